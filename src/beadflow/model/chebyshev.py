@@ -1,0 +1,116 @@
+"""Chebyshev (Clenshaw-Curtis) nodes on [0, 1]: cumulative integration and interpolation.
+
+Nodes ``z_j = (1 - cos(pi j / N)) / 2``, ``j = 0..N``, cluster at both ends like ``1/N^2``, where the
+membrane's bending layers and the outlet compaction layer sit. The nodes of ``N`` are every other
+node of ``2 N``, so a solution on a coarse grid seeds the next one exactly.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import scipy.fft as sfft
+
+
+@lru_cache(maxsize=32)
+def nodes(N: int) -> np.ndarray:
+    """The ``N + 1`` nodes on [0, 1], from 0 to 1."""
+    z = 0.5 * (1.0 - np.cos(np.pi * np.arange(N + 1) / N))
+    z[0], z[-1] = 0.0, 1.0
+    z.setflags(write=False)
+    return z
+
+
+def coefficients(f: np.ndarray) -> np.ndarray:
+    """Chebyshev coefficients ``c_k`` with ``f(x) = sum_k c_k T_k(x)``, ``x = 1 - 2 z``, along the last axis."""
+    N = f.shape[-1] - 1
+    c = sfft.dct(f, type=1, axis=-1) / N
+    c[..., 0] *= 0.5
+    c[..., -1] *= 0.5
+    return c
+
+
+def values(c: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`coefficients`: values at the nodes."""
+    b = c.copy()
+    b[..., 1:-1] *= 0.5
+    return sfft.dct(b, type=1, axis=-1)
+
+
+@lru_cache(maxsize=32)
+def cumint_matrix(N: int) -> np.ndarray:
+    """Matrix ``J`` with ``(J f)_j = int_0^{z_j} f dz`` for ``f`` given at the nodes (spectral)."""
+    eye = np.eye(N + 1)
+    J = _cumint_dct(eye, N).T.copy()
+    J.setflags(write=False)
+    return J
+
+
+def _cumint_dct(f: np.ndarray, N: int) -> np.ndarray:
+    c = coefficients(f)
+    cp = np.concatenate([c, np.zeros(c.shape[:-1] + (2,))], axis=-1)
+    b = np.zeros_like(c)
+    b[..., 1] = cp[..., 0] - 0.5 * cp[..., 2]
+    k = np.arange(2, N + 1)
+    b[..., 2:] = (cp[..., 1:N] - cp[..., 3 : N + 2]) / (2.0 * k)
+    F = values(b)
+    F1 = b.sum(axis=-1, keepdims=True)  # value at x = 1 (z = 0)
+    return 0.5 * (F1 - F)
+
+
+_MATRIX_MAX_N = 96
+
+
+def cumint(f: np.ndarray) -> np.ndarray:
+    """``int_0^{z_j} f dz`` at every node, along the last axis (matrix product for small N, DCT above)."""
+    N = f.shape[-1] - 1
+    if N <= _MATRIX_MAX_N:
+        return f @ cumint_matrix(N).T
+    return _cumint_dct(f, N)
+
+
+def integral(f: np.ndarray) -> np.ndarray:
+    """``int_0^1 f dz`` (Clenshaw-Curtis), along the last axis."""
+    return clenshaw_curtis_weights(f.shape[-1] - 1) @ np.moveaxis(f, -1, 0) if f.ndim > 1 else clenshaw_curtis_weights(f.shape[-1] - 1) @ f
+
+
+@lru_cache(maxsize=32)
+def clenshaw_curtis_weights(N: int) -> np.ndarray:
+    w = cumint_matrix(N)[-1].copy()
+    w.setflags(write=False)
+    return w
+
+
+@lru_cache(maxsize=64)
+def _bary_weights(N: int) -> np.ndarray:
+    w = np.ones(N + 1)
+    w[1::2] = -1.0
+    w[0] *= 0.5
+    w[-1] *= 0.5
+    return w
+
+
+def interpolate(f: np.ndarray, z_new) -> np.ndarray:
+    """Barycentric interpolation of node values ``f`` (last axis) to the points ``z_new``."""
+    N = f.shape[-1] - 1
+    z = nodes(N)
+    z_new = np.atleast_1d(np.asarray(z_new, dtype=float))
+    w = _bary_weights(N)
+    diff = z_new[:, None] - z[None, :]
+    exact = diff == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kern = w / diff
+    hit = exact.any(axis=1)
+    kern[hit] = exact[hit].astype(float)
+    kern /= kern.sum(axis=1, keepdims=True)
+    return f @ kern.T
+
+
+def resample(f: np.ndarray, N_out: int) -> np.ndarray:
+    """Values on the ``N_out`` node set: a subsample when the grids nest, else interpolation."""
+    N = f.shape[-1] - 1
+    if N == N_out:
+        return f
+    if N > N_out and N % N_out == 0:
+        return f[..., :: N // N_out]
+    return interpolate(f, nodes(N_out))

@@ -1,0 +1,54 @@
+"""Profiles and validity diagnostics shared by both solution methods.
+
+From ``phi(z)`` and ``chi(z)`` on any nodes: axial strain ``eps_zz = (phi - Phi)/(1 - Phi) - 2 chi``,
+pore pressure ``p = P + L(1-z) + sigma(phi) - 4G chi`` (eq. p_0), axial displacement
+``D_z = int_0^z eps_zz``, Eulerian Darcy velocity ``u_z = F_zz U_z / J`` with ``F_zz = 1 + eps_zz``,
+``J = (1-Phi)/(1-phi)``, ``|U_z| = |Q|/pi``, and the contact margin of eq. contcondnond.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from beadflow.model import chebyshev as cheb
+from beadflow.model.result import STRAIN_LIMIT
+
+
+def trapezoid_cumint(f, z):
+    out = np.zeros_like(f)
+    out[..., 1:] = np.cumsum(0.5 * (f[..., 1:] + f[..., :-1]) * np.diff(z), axis=-1)
+    return out
+
+
+def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
+    """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``."""
+    col = lambda x: np.asarray(x, dtype=float)[:, None]
+    Pc, Lc, Phic = col(P), col(L), col(Phi)
+    G = closure.G(Phi)
+    eps = (phi - Phic) / (1.0 - Phic) - 2.0 * chi
+    p = Pc + Lc * (1.0 - z) + closure.sigma(np.maximum(phi, 1e-300), Phic) - 4.0 * G * chi
+    Dz = cheb.cumint(eps) if spectral else trapezoid_cumint(eps, z)
+    u = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
+    margin = Pc + Lc * (1.0 - z) + 2.0 * G * (phi - Phic) / (1.0 - Phic) - 6.0 * G * chi
+    return dict(phi=phi, chi=chi, p=p, D_z=Dz, u_z=u, eps_zz=eps), margin
+
+
+def summarise(prof, margin, P, L, Phi, rtol):
+    """Scalar diagnostics per point from :func:`profiles`.
+
+    Contact holds where the margin is ``>= 0`` up to rounding (``1e-9 (P + L)``): at the inlet the
+    margin is exactly ``P``, which is 0 for gravity-driven flow.
+    """
+    eps = prof["eps_zz"]
+    max_strain = np.max(np.abs(eps), axis=-1)
+    contact_margin = np.min(margin, axis=-1)
+    slack = 1e-9 * (np.asarray(P, dtype=float) + np.asarray(L, dtype=float)) + 1e-15
+    excess = np.max(prof["phi"], axis=-1) - np.asarray(Phi, dtype=float)
+    compacted = excess <= max(10.0 * rtol, 1e-12) * np.asarray(Phi, dtype=float)
+    return dict(
+        max_strain=max_strain,
+        contact_margin=contact_margin,
+        contact_ok=contact_margin >= -slack,
+        compacted=compacted,
+        valid_small_strain=max_strain <= STRAIN_LIMIT,
+        length_change=prof["D_z"][..., -1],
+    )

@@ -1,0 +1,385 @@
+"""Constitutive closures: effective stiffness and permeability as swappable laws.
+
+The reduced model needs, of the porosity ``phi`` (and the reference porosity ``Phi``):
+
+* the axial effective stress ``sigma(phi) = M(phi) (phi - Phi) / (1 - Phi)`` (eq. p_0) and the
+  constant shear modulus ``G``;
+* the mobility ``lam(phi) = k(phi) (1 - phi) / (1 - Phi)``.
+
+The flux (eq. flowrate) is ``Q = (1 + chi)^4 [ -a(phi) phi' + c(phi) chi' ]`` with
+``a = pi lam sigma'`` and ``c = 4 pi G lam``; the Kirchhoff potential is ``W(phi) = int_0^phi a``.
+
+:class:`Closure` combines an :class:`ElasticLaw` and a :class:`PermeabilityLaw`. The paper's pair,
+Mackenzie moduli ``M = 4/(9 phi)``, ``G = 1/3`` with Kozeny-Carman ``k = phi^3/(1-phi)^2``, has closed
+forms for everything (``W = kappa (-phi - ln(1-phi))``, ``kappa = 4 pi Phi / (9 (1-Phi)^2)``); any other
+pair is handled by quadrature and Newton iterations that are tested against the closed forms.
+All functions take and return plain floats or numpy arrays (dimensionless groups).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+_GL_T = 0.5 * (_GL_X + 1.0)
+_GL_WT = 0.5 * _GL_W
+
+
+class ElasticLaw:
+    """Effective longitudinal modulus ``M(phi)`` and shear modulus ``G`` (both / E_s)."""
+
+    name = "elastic"
+
+    def M(self, phi, Phi):
+        raise NotImplementedError
+
+    def dM(self, phi, Phi):
+        raise NotImplementedError
+
+    def d2M(self, phi, Phi):
+        raise NotImplementedError
+
+    def G(self, Phi):
+        """Shear modulus / E_s (a constant at leading order)."""
+        return 1.0 / 3.0
+
+    def sigma(self, phi, Phi):
+        """Axial effective stress ``M(phi) (phi - Phi)/(1 - Phi)`` (negative in compression)."""
+        return self.M(phi, Phi) * (phi - Phi) / (1.0 - Phi)
+
+    def dsigma(self, phi, Phi):
+        return (self.dM(phi, Phi) * (phi - Phi) + self.M(phi, Phi)) / (1.0 - Phi)
+
+    def d2sigma(self, phi, Phi):
+        return (self.d2M(phi, Phi) * (phi - Phi) + 2.0 * self.dM(phi, Phi)) / (1.0 - Phi)
+
+    def describe(self) -> str:
+        return self.name
+
+
+class Mackenzie(ElasticLaw):
+    """Mackenzie (1950) moduli of an incompressible skeleton: ``M = 4/(9 phi)``, ``G = 1/3``."""
+
+    name = "mackenzie"
+
+    def M(self, phi, Phi):
+        return 4.0 / (9.0 * phi)
+
+    def dM(self, phi, Phi):
+        return -4.0 / (9.0 * phi * phi)
+
+    def d2M(self, phi, Phi):
+        return 8.0 / (9.0 * phi**3)
+
+
+class PowerLawStiffness(ElasticLaw):
+    """``M = (4/9) phi^(-n)``, ``G = 1/3``: the family of Bouckley et al.; ``n = 1`` is Mackenzie."""
+
+    def __init__(self, n: float = 1.0):
+        if not (0.0 < n < 3.0):
+            raise ValueError("PowerLawStiffness needs 0 < n < 3 (W must stay finite as phi -> 0)")
+        self.n = float(n)
+        self.name = f"power-law-stiffness(n={self.n:g})"
+
+    def M(self, phi, Phi):
+        return 4.0 / 9.0 * phi ** (-self.n)
+
+    def dM(self, phi, Phi):
+        return -self.n * 4.0 / 9.0 * phi ** (-self.n - 1.0)
+
+    def d2M(self, phi, Phi):
+        return self.n * (self.n + 1.0) * 4.0 / 9.0 * phi ** (-self.n - 2.0)
+
+
+class PermeabilityLaw:
+    """Dimensionless permeability ``k(phi) = k*(phi) / k_bar``."""
+
+    name = "permeability"
+
+    def k(self, phi):
+        raise NotImplementedError
+
+    def dk(self, phi):
+        raise NotImplementedError
+
+    def d2k(self, phi):
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return self.name
+
+
+class KozenyCarman(PermeabilityLaw):
+    """Kozeny-Carman ``k = phi^3 / (1 - phi)^2``."""
+
+    name = "kozeny-carman"
+
+    def k(self, phi):
+        return phi**3 / (1.0 - phi) ** 2
+
+    def dk(self, phi):
+        return phi**2 * (3.0 - phi) / (1.0 - phi) ** 3
+
+    def d2k(self, phi):
+        return 6.0 * phi / (1.0 - phi) ** 4
+
+
+class PowerLawPermeability(PermeabilityLaw):
+    """``k = phi^m``."""
+
+    def __init__(self, m: float = 3.0):
+        if m <= 0:
+            raise ValueError("PowerLawPermeability needs m > 0")
+        self.m = float(m)
+        self.name = f"power-law-permeability(m={self.m:g})"
+
+    def k(self, phi):
+        return phi**self.m
+
+    def dk(self, phi):
+        return self.m * phi ** (self.m - 1.0)
+
+    def d2k(self, phi):
+        return self.m * (self.m - 1.0) * phi ** (self.m - 2.0)
+
+
+ELASTIC_LAWS = {"mackenzie": Mackenzie}
+PERMEABILITY_LAWS = {"kozeny-carman": KozenyCarman}
+
+
+def _w_small(phi):
+    """``w(phi) = -phi - ln(1 - phi)`` to a few ulp for all phi in [0, 1).
+
+    Below 0.35 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
+    ``w = 2 t^2/(1 + t) + 2 (atanh t - t)`` with the odd series of ``atanh t - t``: all terms positive,
+    no cancellation. Above, the direct form loses at most a factor ``2/phi`` < 6.
+    """
+    phi = np.asarray(phi, dtype=float)
+    p = np.minimum(phi, 0.35)
+    t = p / (2.0 - p)
+    t2 = t * t
+    acc = 1.0 / 31.0
+    for k in range(13, -1, -1):
+        acc = acc * t2 + 1.0 / (2 * k + 3)
+    series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(phi < 0.35, series, -phi - np.log1p(-phi))
+
+
+def _h_log1p(x):
+    """``log1p(x) - x`` accurate for small ``x`` (series) and large (direct)."""
+    x = np.asarray(x, dtype=float)
+    small = np.abs(x) < 0.05
+    p = np.where(small, x, 0.0)
+    acc = np.zeros_like(p)
+    for n in range(18, 1, -1):
+        acc = acc * (-p) + 1.0 / n
+    series = -acc * p * p
+    direct = np.log1p(np.where(small, 0.0, x)) - x
+    return np.where(small, series, direct)
+
+
+class Closure:
+    """A pair of laws and everything the solvers need of them.
+
+    Parameters
+    ----------
+    elastic : ElasticLaw, optional
+        Default :class:`Mackenzie`.
+    permeability : PermeabilityLaw, optional
+        Default :class:`KozenyCarman`.
+    """
+
+    def __init__(self, elastic: ElasticLaw | None = None, permeability: PermeabilityLaw | None = None):
+        self.elastic = elastic if elastic is not None else Mackenzie()
+        self.permeability = permeability if permeability is not None else KozenyCarman()
+        self.analytic = type(self.elastic) is Mackenzie and type(self.permeability) is KozenyCarman
+
+    def describe(self) -> dict:
+        return {"elastic_law": self.elastic.describe(), "permeability_law": self.permeability.describe()}
+
+    def G(self, Phi):
+        return self.elastic.G(Phi)
+
+    # ------------------------------------------------------------------ stress and outlet
+    def sigma(self, phi, Phi):
+        return self.elastic.sigma(phi, Phi)
+
+    def outlet_porosity(self, load, Phi):
+        """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen).
+
+        Solves ``load + sigma(varphi) = 0``; with Mackenzie moduli
+        ``varphi = Phi / (1 + 9 load (1 - Phi)/4)`` (eq. varphieqn).
+        """
+        load = np.asarray(load, dtype=float)
+        Phi = np.asarray(Phi, dtype=float)
+        if type(self.elastic) is Mackenzie:
+            return Phi / (1.0 + 9.0 * load * (1.0 - Phi) / 4.0)
+        # monotone in phi: bisection in log(phi) then Newton polish
+        lo = np.full(np.broadcast(load, Phi).shape, 1e-300)
+        hi = np.broadcast_to(np.where(load >= 0, Phi, 1.0 - 1e-12), lo.shape).copy()
+        lo = np.where(load >= 0, lo, np.broadcast_to(Phi, lo.shape))
+        for _ in range(200):
+            mid = np.sqrt(lo * hi)
+            f = load + self.elastic.sigma(mid, Phi)
+            lo = np.where(f < 0, mid, lo)
+            hi = np.where(f < 0, hi, mid)
+            if np.all(hi - lo <= 1e-15 * hi):
+                break
+        return 0.5 * (lo + hi)
+
+    def outlet_gap(self, load, Phi):
+        """``Phi - varphi`` computed without cancellation (matters as the load tends to 0)."""
+        load = np.asarray(load, dtype=float)
+        if type(self.elastic) is Mackenzie:
+            u = 9.0 * load * (1.0 - Phi) / 4.0
+            return Phi * u / (1.0 + u)
+        return Phi - self.outlet_porosity(load, Phi)
+
+    # ------------------------------------------------------------------ mobility and flux coefficients
+    def lam(self, phi, Phi):
+        return self.permeability.k(phi) * (1.0 - phi) / (1.0 - Phi)
+
+    def c(self, phi, Phi):
+        """Coefficient of ``chi'`` in the flux: ``4 pi G lam(phi)``."""
+        if self.analytic:
+            return 4.0 * np.pi * phi**3 / (3.0 * (1.0 - phi) * (1.0 - Phi))
+        return 4.0 * np.pi * self.G(Phi) * self.lam(phi, Phi)
+
+    def dc(self, phi, Phi):
+        if self.analytic:
+            return 4.0 * np.pi * phi**2 * (3.0 - 2.0 * phi) / (3.0 * (1.0 - phi) ** 2 * (1.0 - Phi))
+        k, dk = self.permeability.k(phi), self.permeability.dk(phi)
+        return 4.0 * np.pi * self.G(Phi) * (dk * (1.0 - phi) - k) / (1.0 - Phi)
+
+    def d2c(self, phi, Phi):
+        if self.analytic:
+            return 8.0 * np.pi * phi * (3.0 - 3.0 * phi + phi**2) / (3.0 * (1.0 - phi) ** 3 * (1.0 - Phi))
+        k, dk, d2k = self.permeability.k(phi), self.permeability.dk(phi), self.permeability.d2k(phi)
+        return 4.0 * np.pi * self.G(Phi) * (d2k * (1.0 - phi) - 2.0 * dk) / (1.0 - Phi)
+
+    def a(self, phi, Phi):
+        """Coefficient of ``-phi'`` in the flux: ``pi lam sigma'`` (= ``dW/dphi``)."""
+        if self.analytic:
+            return 4.0 * np.pi * Phi * phi / (9.0 * (1.0 - Phi) ** 2 * (1.0 - phi))
+        return np.pi * self.lam(phi, Phi) * self.elastic.dsigma(phi, Phi)
+
+    def da(self, phi, Phi):
+        if self.analytic:
+            return 4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2 * (1.0 - phi) ** 2)
+        k, dk = self.permeability.k(phi), self.permeability.dk(phi)
+        lam = k * (1.0 - phi) / (1.0 - Phi)
+        dlam = (dk * (1.0 - phi) - k) / (1.0 - Phi)
+        return np.pi * (dlam * self.elastic.dsigma(phi, Phi) + lam * self.elastic.d2sigma(phi, Phi))
+
+    def d2a(self, phi, Phi):
+        if self.analytic:
+            return 8.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2 * (1.0 - phi) ** 3)
+        h = 1e-6 * np.maximum(phi, 1e-8)
+        return (self.da(phi + h, Phi) - self.da(phi - h, Phi)) / (2.0 * h)
+
+    # ------------------------------------------------------------------ Kirchhoff potential
+    def kappa(self, Phi):
+        """``4 pi Phi / (9 (1 - Phi)^2)``: the scale of W for the paper's closure."""
+        return 4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2)
+
+    def W(self, phi, Phi):
+        """Kirchhoff potential ``W(phi) = int_0^phi a``; for the paper's closure ``kappa (-phi - ln(1-phi))``."""
+        phi = np.asarray(phi, dtype=float)
+        if self.analytic:
+            return self.kappa(Phi) * _w_small(phi)
+        phi_b, Phi_b = np.broadcast_arrays(phi, np.asarray(Phi, dtype=float))
+        s = phi_b[..., None] * _GL_T
+        return phi_b * np.sum(_GL_WT * self.a(s, Phi_b[..., None]), axis=-1)
+
+    def delta_W(self, load, Phi):
+        """``W(Phi) - W(varphi)`` for an outlet load, without cancellation as the load tends to 0.
+
+        This is the rigid-wall flow rate magnitude (Hewitt's plateau as the load grows).
+        """
+        load = np.asarray(load, dtype=float)
+        Phi = np.asarray(Phi, dtype=float)
+        if self.analytic:
+            d = self.outlet_gap(load, Phi)  # Phi - varphi >= 0
+            x = d / (1.0 - Phi)
+            # W(Phi) - W(varphi) = kappa [ -(Phi - varphi) + ln((1 - varphi)/(1 - Phi)) ]
+            return self.kappa(Phi) * (d * Phi / (1.0 - Phi) + _h_log1p(x))
+        varphi = self.outlet_porosity(load, Phi)
+        lo, hi = np.broadcast_arrays(np.minimum(varphi, Phi), np.maximum(varphi, Phi))
+        s = lo[..., None] + (hi - lo)[..., None] * _GL_T
+        Phi_b = np.broadcast_to(Phi, lo.shape)[..., None]
+        val = (hi - lo) * np.sum(_GL_WT * self.a(s, Phi_b), axis=-1)
+        return np.where(varphi <= Phi, val, -val)
+
+    def W_inverse(self, y, Phi, guess=None, max_iter: int = 60):
+        """Porosity with ``W(phi) = y``; Newton from ``phi ~ sqrt(2 y / kappa)`` (or ``guess``).
+
+        ``y < 0`` gives 0 (no porosity): callers check for it. Converges to ~1 ulp.
+        """
+        y = np.asarray(y, dtype=float)
+        Phi = np.asarray(Phi, dtype=float)
+        if self.analytic:
+            return _w_inverse_analytic(y / self.kappa(Phi), guess)
+        yb, Phib = np.broadcast_arrays(y, Phi)
+        phi = np.clip(np.sqrt(2.0 * np.maximum(yb, 0.0) / self.kappa(Phib)), 1e-300, 0.999) if guess is None else guess.copy()
+        lo = np.zeros_like(phi)
+        hi = np.ones_like(phi)
+        for _ in range(max_iter):
+            f = self.W(phi, Phib) - yb
+            lo = np.where(f < 0, phi, lo)
+            hi = np.where(f < 0, hi, phi)
+            step = f / np.maximum(self.a(phi, Phib), 1e-300)
+            new = phi - step
+            bad = (new <= lo) | (new >= hi) | ~np.isfinite(new)
+            new = np.where(bad, 0.5 * (lo + hi), new)
+            done = np.abs(new - phi) <= 4e-16 * np.abs(new)
+            phi = new
+            if np.all(done):
+                break
+        return np.where(yb > 0, phi, 0.0)
+
+
+def _w_inverse_analytic(y, guess=None):
+    """Solve ``-phi - ln(1 - phi) = y`` for ``phi`` in [0, 1) by safeguarded Halley iterations.
+
+    The Lambert-W form ``phi = 1 + W0(-exp(-1-y))`` loses all precision for small ``y``, so it is not used.
+    Cubic convergence: from the series or asymptotic start (or a nearby ``guess``) two or three steps reach
+    a few ulp.
+    """
+    y = np.asarray(y, dtype=float)
+    yp = np.maximum(y, 0.0)
+    if guess is None:
+        s = np.sqrt(2.0 * yp)
+        phi = np.where(yp < 0.5, s - s * s / 3.0 + s**3 / 36.0, 1.0 - np.exp(-1.0 - yp))
+    else:
+        phi = np.asarray(guess, dtype=float)
+    phi = np.clip(phi, 1e-300, 1.0 - 1e-16)
+    for _ in range(30):
+        f = _w_small(phi) - yp
+        d = phi / (1.0 - phi)  # w'
+        d2 = 1.0 / (1.0 - phi) ** 2  # w''
+        step = f / d / (1.0 - 0.5 * f * d2 / (d * d))
+        new = phi - step
+        new = np.where(new <= 0.0, 0.5 * phi, new)
+        new = np.where(new >= 1.0, 0.5 * (1.0 + phi), new)
+        delta = np.abs(new - phi)
+        phi = new
+        if np.all((delta <= 4e-15 * phi) | (yp == 0)):
+            break
+    return np.where(y > 0, phi, 0.0)
+
+
+def make_closure(elastic=None, permeability=None) -> Closure:
+    """A :class:`Closure` from law objects or registry names (``"mackenzie"``, ``"kozeny-carman"``)."""
+    from beadflow.errors import OptionError
+
+    def pick(value, registry, base, label):
+        if value is None:
+            return None
+        if isinstance(value, base):
+            return value
+        if isinstance(value, str) and value in registry:
+            return registry[value]()
+        raise OptionError(label, value, sorted(registry) + [f"a {base.__name__} instance"])
+
+    return Closure(pick(elastic, ELASTIC_LAWS, ElasticLaw, "elastic_law"),
+                   pick(permeability, PERMEABILITY_LAWS, PermeabilityLaw, "permeability_law"))

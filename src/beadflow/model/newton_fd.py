@@ -1,0 +1,191 @@
+"""The reference method: the paper's finite-difference Newton scheme (appendix "Implementation of the scheme").
+
+Second-order central differences of the expanded eq. eqnforSSsol1 on a uniform grid of M points,
+
+    A (1+chi) phi'' + A' (1+chi) phi'^2 + (4A - B'(1+chi)) chi' phi' - B (1+chi) chi'' - 4 B chi'^2 = 0,
+
+with ``A = a(phi) s``, ``B = c(phi) s``, ``s = 9 (1 - Phi)/(4 pi)`` (for the paper's closure
+``A = Phi phi/((1-phi)(1-Phi))``, ``B = 3 phi^3/(1-phi)``), ``phi(0) = varphi``, ``phi(1) = Phi``; Newton
+with the tridiagonal Jacobian from ``sqrt((Phi^2 - varphi^2) z + varphi^2)`` until ``||q||_inf`` and the
+relative step are below ``tol_it = 1e-6``; grid doubling from ``M = 625`` until the relative L1 change of
+``phi`` (previous grid interpolated cubically) is below ``tol_grid`` (1e-4); ``Q`` is the mean of the
+central half of the flux vector. The coupled wall alternates this with a pentadiagonal solve of eq. nonDFvk2.
+
+The flow rate converges only like ``1/M`` once the outlet layer forms (the paper's convergence figure),
+which is why it is the reference, not the default.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.linalg import solve_banded
+
+from beadflow.model.wall import CoupledWall
+
+M_START = 625
+M_MAX = 625 * 2**8
+TOL_IT = 1e-6
+MAX_NEWTON = 60
+
+
+def _coefficients(closure, v, Phi):
+    s = 9.0 * (1.0 - Phi) / (4.0 * np.pi)
+    return (closure.a(v, Phi) * s, closure.da(v, Phi) * s, closure.d2a(v, Phi) * s,
+            closure.c(v, Phi) * s, closure.dc(v, Phi) * s, closure.d2c(v, Phi) * s)
+
+
+def newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v0, tol_it=TOL_IT, max_iter=MAX_NEWTON):
+    """Newton iterations for ``phi`` on the grid ``z``; returns ``phi, iterations, converged``."""
+    M = z.size
+    h = z[1] - z[0]
+    v = v0.copy()
+    v[0], v[-1] = varphi, Phi
+    one = 1.0 + chi
+    for it in range(1, max_iter + 1):
+        A, dA, d2A, B, dB, d2B = _coefficients(closure, v[1:-1], Phi)
+        vm, vi, vp = v[:-2], v[1:-1], v[2:]
+        o, c1, c2 = one[1:-1], dchi[1:-1], d2chi[1:-1]
+        d1 = (vp - vm) / (2 * h)
+        d2 = (vp - 2 * vi + vm) / h**2
+        q = A * o * d2 + dA * o * d1**2 + (4 * A - dB * o) * c1 * d1 - B * o * c2 - 4 * B * c1**2
+        lower = A * o / h**2 - 2 * dA * o * (vp - vm) / (4 * h**2) - (4 * A - dB * o) * c1 / (2 * h)
+        diag = (dA * o * d2 - 2 * A * o / h**2 + d2A * o * d1**2 + (4 * dA - d2B * o) * c1 * d1
+                - dB * o * c2 - 4 * dB * c1**2)
+        upper = A * o / h**2 + 2 * dA * o * (vp - vm) / (4 * h**2) + (4 * A - dB * o) * c1 / (2 * h)
+        ab = np.zeros((3, M))
+        ab[1, 0] = ab[1, -1] = 1.0
+        ab[1, 1:-1] = diag
+        ab[0, 2:] = upper
+        ab[2, :-2] = lower
+        rhs = np.zeros(M)
+        rhs[1:-1] = q
+        try:
+            step = solve_banded((1, 1), ab, rhs)
+        except (np.linalg.LinAlgError, ValueError):
+            return v, it, False
+        if not np.all(np.isfinite(step)):
+            return v, it, False
+        new = v - step
+        new = np.clip(new, 1e-12, 0.999)
+        rel = np.max(np.abs(new - v)) / np.max(np.abs(new))
+        v = new
+        if np.max(np.abs(q)) < tol_it and rel < tol_it:
+            return v, it, True
+    return v, max_iter, False
+
+
+def flux(z, v, chi, dchi, Phi, closure):
+    """Flux vector (eq. flowrate) at the interior nodes, central differences."""
+    h = z[1] - z[0]
+    d1 = (v[2:] - v[:-2]) / (2 * h)
+    vi = v[1:-1]
+    return (1.0 + chi[1:-1]) ** 4 * (-closure.a(vi, Phi) * d1 + closure.c(vi, Phi) * dchi[1:-1])
+
+
+def central_mean(qv):
+    n = qv.size
+    return float(np.mean(qv[n // 4: n - n // 4]))
+
+
+def fd_bending(z, rhs, S, T, G):
+    """Pentadiagonal finite differences of ``T S chi'''' + (S + 6G) chi = rhs``, clamped at both ends."""
+    M = z.size
+    h = z[1] - z[0]
+    TS = T * S
+    n = M - 2  # unknowns chi_1..chi_{M-2}; chi_0 = chi_{M-1} = 0, ghosts chi_{-1} = chi_1 (chi' = 0)
+    main = np.full(n, 6.0 * TS / h**4 + S + 6.0 * G)
+    main[0] += TS / h**4
+    main[-1] += TS / h**4
+    off1 = np.full(n - 1, -4.0 * TS / h**4)
+    off2 = np.full(n - 2, TS / h**4)
+    ab = np.zeros((5, n))
+    ab[0, 2:] = off2
+    ab[1, 1:] = off1
+    ab[2] = main
+    ab[3, :-1] = off1
+    ab[4, :-2] = off2
+    x = solve_banded((2, 2), ab, rhs[1:-1])
+    chi = np.concatenate([[0.0], x, [0.0]])
+    dchi = np.gradient(chi, h, edge_order=2)
+    dchi[0] = dchi[-1] = 0.0
+    d2chi = np.gradient(dchi, h, edge_order=2)
+    return chi, dchi, d2chi
+
+
+def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
+    """One grid: returns phi, chi, Q, newton iterations, converged."""
+    P, L, S, T, Phi = p
+    z = np.linspace(0.0, 1.0, M)
+    G = closure.G(Phi)
+    varphi = float(closure.outlet_porosity(P + L, Phi))
+    if v_guess is None:
+        v_guess = np.sqrt((Phi**2 - varphi**2) * z + varphi**2)
+    shp = wall.shape(z, np.array([P]), np.array([L]), np.array([S]), np.array([T]), G, bending=bending)
+    chi, dchi, d2chi = shp.chi[0], shp.dchi[0], shp.d2chi[0]
+    total = 0
+    if isinstance(wall, CoupledWall):
+        base = P + L * (1.0 - z)
+        v = v_guess
+        ok = False
+        for _ in range(40):
+            v, it, okn = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v)
+            total += it
+            if not okn:
+                break
+            new = fd_bending(z, base + 2.0 * G * (v - Phi) / (1.0 - Phi), S, T, G)
+            change = np.max(np.abs(new[0] - chi)) / max(np.max(np.abs(new[0])), 1e-300)
+            chi, dchi, d2chi = new
+            if change < 1e-9:
+                v, it, okn = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v)
+                total += it
+                ok = okn
+                break
+    else:
+        v, total, ok = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v_guess)
+    Q = -central_mean(flux(z, v, chi, dchi, Phi, closure))
+    return z, v, chi, Q, total, ok, shp.treatment[0]
+
+
+def solve(g, wall, closure, *, tol_grid=1e-4, fixed_M=None, m_start=M_START, m_max=M_MAX):
+    """Solve each point of the flattened groups ``g`` with the paper's scheme (a loop over points)."""
+    n = g.size
+    out = dict(Q=np.zeros(n), M=np.zeros(n, dtype=int), iterations=np.zeros(n, dtype=int), est=np.full(n, np.inf),
+               status=np.full(n, "not-converged", dtype=object), treatment=np.full(n, "", dtype=object),
+               z=[None] * n, phi=[None] * n, chi=[None] * n, warnings=[])
+    for i in range(n):
+        p = (float(g.P[i]), float(g.L[i]), float(g.S[i]), float(g.T[i]), float(g.Phi[i]))
+        ladder = [max(fixed_M // 2, 5), fixed_M] if fixed_M else None
+        M = m_start
+        prev = None
+        it_total = 0
+        while True:
+            Mi = ladder.pop(0) if ladder is not None else M
+            guess = None
+            if prev is not None:
+                guess = CubicSpline(prev[0], prev[1])(np.linspace(0.0, 1.0, Mi))
+            z, v, chi, Q, it, ok, treat = _solve_grid(Mi, p, wall, closure, guess)
+            it_total += it
+            if not ok:
+                out["status"][i] = "not-converged"
+                out["Q"][i], out["M"][i] = Q, Mi
+                out["z"][i], out["phi"][i], out["chi"][i] = z, v, chi
+                break
+            done = False
+            if prev is not None:
+                interp = CubicSpline(prev[0], prev[1])(z)
+                l1 = np.sum(np.abs(v - interp)) / np.sum(np.abs(v))
+                out["est"][i] = abs(Q - prev[2]) / max(abs(Q), 1e-300)
+                done = (l1 < tol_grid) if fixed_M is None else not ladder
+            out["Q"][i], out["M"][i] = Q, Mi
+            out["z"][i], out["phi"][i], out["chi"][i] = z, v, chi
+            out["treatment"][i] = treat
+            if done:
+                out["status"][i] = "ok"
+                break
+            prev = (z, v, Q)
+            M = 2 * Mi
+            if fixed_M is None and M > m_max:
+                out["status"][i] = "not-converged"
+                break
+        out["iterations"][i] = it_total
+    return out

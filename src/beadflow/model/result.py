@@ -1,0 +1,260 @@
+"""Results of a steady solve: flow rate, profiles, validity diagnostics, and how they were computed.
+
+A :class:`SteadyResult` holds arrays of the broadcast shape of the inputs (plain Python scalars for
+scalar input). It can report itself, turn into a table, and save and reload itself.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.fileio import write_bytes, write_json
+
+#: Small-strain validity bound used by the paper (max |eps_zz|).
+STRAIN_LIMIT = 0.2
+
+SCALAR_FIELDS = (
+    "P", "L", "S", "T", "Phi",
+    "Q", "Q_darcy", "Q_plateau", "Q_asymptotic", "asymptotic_valid", "varphi",
+    "max_strain", "contact_margin", "contact_ok", "compacted", "valid_small_strain", "regime",
+    "length_change", "nodes", "iterations", "estimated_rel_error", "status", "chi_treatment",
+)
+PROFILE_FIELDS = ("phi", "chi", "p", "D_z", "u_z", "eps_zz")
+
+
+@dataclass
+class SteadyResult:
+    """Flow rate, profiles and diagnostics of the reduced model (dimensionless).
+
+    Attributes
+    ----------
+    Q : float or ndarray
+        Flow-rate magnitude in the paper's scaling, pi included (``Q* = Q eps^2 k_bar E_s l0 / mu``).
+    Q_darcy, Q_plateau : float or ndarray
+        Undeformable (Darcy) flow ``pi (P + L) Phi^3/(1-Phi)^2`` and Hewitt's plateau ``W(Phi)``.
+    Q_asymptotic : float or ndarray
+        The paper's eq. asympflowrate (meaningful where ``asymptotic_valid``).
+    varphi : float or ndarray
+        Outlet porosity (eq. varphieqn).
+    max_strain : float or ndarray
+        ``max_z |eps_zz|``, ``eps_zz = (phi - Phi)/(1 - Phi) - 2 chi``.
+    contact_margin : float or ndarray
+        ``min_z [P + L(1-z) + 2G (phi-Phi)/(1-Phi) - 6G chi]`` (eq. contcondnond); ``>= 0`` keeps contact.
+    compacted : bool or ndarray
+        ``phi <= Phi`` everywhere (needed for granular packings).
+    valid_small_strain : bool or ndarray
+        ``max_strain <= 0.2``.
+    regime : str or ndarray
+        ``darcy``, ``sub-darcy``, ``plateau`` or ``super-darcy`` (regime-map caption).
+    length_change : float or ndarray
+        ``D_z(1)``: change of the bed height over its initial height.
+    nodes, iterations, estimated_rel_error, status, chi_treatment :
+        How the point was solved; ``status`` is ``ok``, ``not-converged`` or ``no-steady-state``.
+    z : ndarray
+        Nodes of the profiles (clustered at both ends).
+    profiles : dict
+        ``phi, chi, p`` (pore pressure), ``D_z`` (axial displacement), ``u_z`` (magnitude of the
+        Eulerian axial Darcy velocity ``(1 + eps_zz) (1-phi)/(1-Phi) |Q|/pi``), ``eps_zz``; each of shape
+        ``shape + (len(z),)``. Empty when profiles were not kept.
+    """
+
+    P: object
+    L: object
+    S: object
+    T: object
+    Phi: object
+    Q: object
+    Q_darcy: object
+    Q_plateau: object
+    Q_asymptotic: object
+    asymptotic_valid: object
+    varphi: object
+    max_strain: object
+    contact_margin: object
+    contact_ok: object
+    compacted: object
+    valid_small_strain: object
+    regime: object
+    length_change: object
+    nodes: object
+    iterations: object
+    estimated_rel_error: object
+    status: object
+    chi_treatment: object
+    wall: str = "membrane"
+    method: str = "kirchhoff"
+    effects: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
+    rtol: float = 1e-8
+    elapsed_s: float = 0.0
+    warnings: list = field(default_factory=list)
+    z: np.ndarray | None = None
+    profiles: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ access
+    @property
+    def shape(self):
+        return np.shape(self.Q)
+
+    @property
+    def converged(self):
+        st = np.asarray(self.status)
+        out = st == "ok"
+        return bool(out) if out.ndim == 0 else out
+
+    def __len__(self):
+        return int(np.size(self.Q)) if np.ndim(self.Q) else 1
+
+    def __getitem__(self, idx) -> "SteadyResult":
+        """One point (or a slice) of a batch result."""
+        if not np.ndim(self.Q):
+            raise TypeError("a scalar result cannot be indexed")
+        kw = {}
+        for name in SCALAR_FIELDS:
+            v = np.asarray(getattr(self, name))[idx]
+            kw[name] = v.item() if np.ndim(v) == 0 else v
+        prof = {k: np.asarray(v)[idx] for k, v in self.profiles.items()}
+        return SteadyResult(**kw, wall=self.wall, method=self.method, effects=dict(self.effects),
+                            options=dict(self.options), rtol=self.rtol, elapsed_s=self.elapsed_s,
+                            warnings=list(self.warnings), z=self.z, profiles=prof)
+
+    # ------------------------------------------------------------------ export
+    def to_dict(self, profiles: bool = False) -> dict:
+        """JSON-ready dictionary (lists for batch results)."""
+        out = {}
+        for name in SCALAR_FIELDS:
+            out[name] = _jsonable(getattr(self, name))
+        out["wall"] = self.wall
+        out["method"] = self.method
+        out["effects"] = self.effects
+        out["options"] = self.options
+        out["rtol"] = self.rtol
+        out["elapsed_s"] = self.elapsed_s
+        out["warnings"] = list(self.warnings)
+        if profiles and self.profiles:
+            out["z"] = _jsonable(self.z)
+            out["profiles"] = {k: _jsonable(v) for k, v in self.profiles.items()}
+        return out
+
+    def to_json(self, **kw) -> str:
+        return json.dumps(self.to_dict(**kw), allow_nan=False)
+
+    def to_frame(self):
+        """One row per point: inputs, flow rates and diagnostics (pandas)."""
+        import pandas as pd
+
+        cols = {name: np.ravel(np.asarray(getattr(self, name))) for name in SCALAR_FIELDS}
+        df = pd.DataFrame(cols)
+        df["wall"] = self.wall
+        df["method"] = self.method
+        return df
+
+    def profile_frame(self):
+        """Profiles of a single point as a table ``z, phi, chi, p, D_z, u_z, eps_zz`` (pandas)."""
+        import pandas as pd
+
+        if np.ndim(self.Q):
+            raise TypeError("profile_frame() needs a single point: index the batch result first")
+        if not self.profiles:
+            raise ValueError("this result kept no profiles (solve(..., profiles=True) keeps them)")
+        data = {"z": np.asarray(self.z)}
+        data.update({k: np.asarray(self.profiles[k]) for k in PROFILE_FIELDS})
+        return pd.DataFrame(data)
+
+    def profile(self, name: str, z):
+        """A profile evaluated anywhere in [0, 1] by Chebyshev interpolation (single point)."""
+        from beadflow.model import chebyshev as cheb
+
+        values = np.asarray(self.profiles[name])
+        if self.z is not None and len(self.z) == values.shape[-1] and np.allclose(self.z, cheb.nodes(len(self.z) - 1)):
+            return cheb.interpolate(values, z)
+        return np.interp(z, self.z, values)
+
+    def summary(self) -> str:
+        """A few readable lines about a single point."""
+        if np.ndim(self.Q):
+            return f"{len(self)} points, wall={self.wall}, method={self.method}, " \
+                   f"{int(np.sum(self.converged))} converged, elapsed {self.elapsed_s:.3g} s"
+        flags = []
+        if not self.valid_small_strain:
+            flags.append(f"max strain {self.max_strain:.3g} > {STRAIN_LIMIT}")
+        if not self.contact_ok:
+            flags.append("wall contact lost")
+        if not self.compacted:
+            flags.append("dilated somewhere (phi > Phi)")
+        lines = [
+            f"P={self.P:g} L={self.L:g} S={self.S:g} T={self.T:g} Phi={self.Phi:g}  wall={self.wall} method={self.method}",
+            f"Q = {self.Q:.10g}   (Darcy {self.Q_darcy:.6g}, plateau {self.Q_plateau:.6g}; regime {self.regime})",
+            f"max |eps_zz| = {self.max_strain:.4g}, contact margin = {self.contact_margin:.4g}, "
+            f"outlet porosity = {self.varphi:.4g}",
+            f"nodes {self.nodes}, iterations {self.iterations}, estimated rel. error {self.estimated_rel_error:.2g}, "
+            f"{self.elapsed_s * 1e3:.3g} ms, status {self.status}",
+        ]
+        if flags:
+            lines.append("validity: " + "; ".join(flags))
+        for w in self.warnings:
+            lines.append("warning: " + w)
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path) -> Path:
+        """Save to ``.npz`` (arrays) with the metadata as JSON inside; :meth:`load` reads it back."""
+        import io
+
+        path = Path(path)
+        arrays = {name: np.asarray(getattr(self, name)) for name in SCALAR_FIELDS}
+        arrays = {k: (v.astype(str) if v.dtype == object else v) for k, v in arrays.items()}
+        for k, v in self.profiles.items():
+            arrays[f"profile_{k}"] = np.asarray(v)
+        if self.z is not None:
+            arrays["z"] = np.asarray(self.z)
+        meta = dict(wall=self.wall, method=self.method, effects=self.effects, options=self.options,
+                    rtol=self.rtol, elapsed_s=self.elapsed_s, warnings=self.warnings,
+                    scalar=not np.ndim(self.Q), kind="beadflow.SteadyResult", version=1)
+        arrays["__meta__"] = np.array(json.dumps(meta))
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        write_bytes(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def load(cls, path) -> "SteadyResult":
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["__meta__"]))
+            kw = {}
+            for name in SCALAR_FIELDS:
+                v = data[name]
+                if v.dtype.kind == "U":
+                    v = v.astype(object)
+                kw[name] = v.item() if meta["scalar"] else v
+            profiles = {k[len("profile_"):]: data[k] for k in data.files if k.startswith("profile_")}
+            z = data["z"] if "z" in data.files else None
+        return cls(**kw, wall=meta["wall"], method=meta["method"], effects=meta["effects"], options=meta["options"],
+                   rtol=meta["rtol"], elapsed_s=meta["elapsed_s"], warnings=meta["warnings"], z=z, profiles=profiles)
+
+    def save_json(self, path, profiles: bool = False) -> Path:
+        return write_json(path, self.to_dict(profiles=profiles))
+
+
+def _jsonable(v):
+    a = np.asarray(v)
+    if a.dtype == object:
+        return a.tolist()
+    if a.dtype.kind == "b":
+        return a.tolist()
+    if a.dtype.kind in "iu":
+        return a.tolist()
+    if a.dtype.kind == "f":
+        if a.ndim == 0:
+            x = float(a)
+            return x if np.isfinite(x) else None
+        return [None if not np.isfinite(x) else float(x) for x in a.ravel()] if a.ndim == 1 else \
+            np.where(np.isfinite(a), a, np.nan).tolist()
+    return a.tolist()
+
+
+def result_fields():
+    return [f.name for f in fields(SteadyResult)]

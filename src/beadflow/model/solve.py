@@ -1,0 +1,279 @@
+"""The one entry point of the model: groups + effects -> method -> :class:`SteadyResult`."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from beadflow.errors import OptionError, SolverError
+from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, kirchhoff, newton_fd
+from beadflow.model.effects import DEFAULT_RTOL, Options
+from beadflow.model.groups import Groups, make_groups
+from beadflow.model.laws import make_closure
+from beadflow.model.result import SCALAR_FIELDS, SteadyResult
+from beadflow.model.wall import make_wall
+
+#: Profiles of batch results are resampled onto the Chebyshev nodes of this order.
+PROFILE_N = 256
+RIGID_N = 128
+PROFILES_AUTO_MAX = 1000
+CHUNK = 2048
+
+
+def solve(
+    P,
+    L=0.0,
+    S=None,
+    T=1e-4,
+    Phi=0.05,
+    *,
+    wall: str = "membrane",
+    method: str = "kirchhoff",
+    rtol: float | None = None,
+    gravity: str = "on",
+    bending: str = "on",
+    chi_form: str = "auto",
+    elastic_law=None,
+    permeability_law=None,
+    profiles: bool | None = None,
+    errors: str = "raise",
+    resolution: int | None = None,
+    progress=None,
+) -> SteadyResult:
+    """Solve the steady reduced model for one point or a broadcast batch of points.
+
+    Parameters
+    ----------
+    P : float or array_like
+        Imposed pressure drop over the skeleton modulus, ``P*/E_s``.
+    L : float or array_like
+        Gravity group ``rho g l0 / E_s`` (the bed's weight).
+    S : float or array_like
+        Membrane-to-skeleton stiffness ratio ``E_b t_w / (E_s r0)``; required unless ``wall="rigid"``.
+    T : float or array_like
+        Bending parameter ``eps^4 (t_w/r0)^2 / (12 (1 - nu_b^2))``.
+    Phi : float or array_like
+        Reference porosity, in (0, 1).
+    wall : {"membrane", "rigid", "coupled"}
+        ``membrane`` is the paper's simplified model (eq. nonDFvk3/F(z)); ``coupled`` solves the full membrane
+        equation (eq. nonDFvk2) together with the porosity.
+    method : {"kirchhoff", "newton-fd"}
+        ``kirchhoff`` (default): spectral solution of the Kirchhoff-transformed problem with an error
+        estimate; ``newton-fd``: the paper's finite-difference Newton scheme with grid doubling.
+    rtol : float, optional
+        Requested relative accuracy of ``Q``: default 1e-8 (kirchhoff); for newton-fd it is the paper's
+        grid tolerance on the L1 change of ``phi`` (default 1e-4).
+    gravity, bending : {"on", "off"}
+        Effects: gravity off drops ``L``; bending off is the ``T -> 0`` limit of the clamped membrane.
+    chi_form : {"auto", "exact", "boundary-layer"}
+        How the membrane's bending layers are computed (see :class:`~beadflow.model.wall.MembraneWall`).
+    elastic_law, permeability_law : str or law instance, optional
+        Closures; default the paper's Mackenzie moduli and Kozeny-Carman permeability.
+    profiles : bool, optional
+        Keep ``phi(z)``, ``chi(z)``, ... (default: for up to 1000 points).
+    errors : {"raise", "flag"}
+        ``raise``: a point without a converged solution raises :class:`~beadflow.errors.SolverError`;
+        ``flag``: its ``status`` says why and its ``Q`` is NaN.
+    resolution : int, optional
+        Fix the resolution (Chebyshev order for kirchhoff, grid points M for newton-fd) instead of adapting
+        it to ``rtol``; for convergence studies and benchmarks.
+
+    Returns
+    -------
+    SteadyResult
+        Fields have the broadcast shape of the inputs; scalars in give scalars out.
+
+    Examples
+    --------
+    >>> r = solve(890.0, S=1e4, T=1e-4, Phi=0.05)
+    >>> round(r.Q / r.Q_plateau, 3)
+    1.84
+    """
+    t0 = time.perf_counter()
+    opts = Options(wall=wall, method=method, gravity=gravity, bending=bending, chi_form=chi_form,
+                   elastic_law=elastic_law, permeability_law=permeability_law)
+    if errors not in ("raise", "flag"):
+        raise OptionError("errors", errors, ("raise", "flag"))
+    wall_obj = make_wall(opts["wall"], chi_form=opts["chi_form"])
+    closure = make_closure(opts["elastic_law"], opts["permeability_law"])
+    deformable = wall_obj.deformable
+    bending_on = opts["bending"] == "on"
+    if deformable and S is None:
+        raise OptionError("S", None, message=f"S is required for wall='{opts['wall']}' (or use wall='rigid')")
+    if not deformable:
+        S = np.inf if S is None else S
+    meth = opts["method"]
+    if rtol is None:
+        rtol = DEFAULT_RTOL[meth]
+    rtol = float(rtol)
+    if not (1e-14 <= rtol < 1):
+        raise OptionError("rtol", rtol, message=f"rtol={rtol!r} is out of range; need 1e-14 <= rtol < 1")
+    if meth == "newton-fd" and deformable and not bending_on:
+        raise OptionError("bending", "off", message="bending='off' (zero-width layers) needs method='kirchhoff'; "
+                          "the finite-difference scheme needs T > 0")
+    if opts["wall"] == "coupled" and not bending_on:
+        raise OptionError("bending", "off", message="the coupled wall needs bending on (T > 0); "
+                          "use wall='membrane' for the T -> 0 limit")
+    g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    if opts["gravity"] == "off":
+        g = Groups(g.P, np.zeros_like(g.L), g.S, g.T, g.Phi)
+    shape = g.shape
+    flat = g.flat()
+    n = flat.size
+    keep = (n <= PROFILES_AUTO_MAX) if profiles is None else bool(profiles)
+    native = keep and n == 1
+
+    out = {name: np.empty(n, dtype=object if name in ("regime", "status", "chi_treatment") else float)
+           for name in SCALAR_FIELDS}
+    prof_out = {}
+    z_out = None
+    warnings: list[str] = []
+    chunks = range(0, n, CHUNK)
+    for start in chunks:
+        sl = slice(start, min(start + CHUNK, n))
+        sub = flat.take(sl)
+        res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution)
+        for w in res["warnings"]:
+            if w not in warnings:
+                warnings.append(w)
+        for k, v in res["scalars"].items():
+            out[k][sl] = v
+        if keep:
+            if native:
+                z_out = res["z"][0]
+                for k, v in res["profiles"].items():
+                    prof_out[k] = v[0]
+            else:
+                z_out = cheb.nodes(PROFILE_N)
+                for k, v in res["profiles"].items():
+                    arr = prof_out.setdefault(k, np.empty((n, PROFILE_N + 1)))
+                    arr[sl] = np.stack([_to_output_grid(zz, vv) for zz, vv in zip(res["z"], v)])
+        if progress is not None:
+            progress(sl.stop - sl.start)
+
+    out["P"], out["L"], out["S"], out["T"], out["Phi"] = flat.P, flat.L, flat.S, flat.T, flat.Phi
+    bad = out["status"] != "ok"
+    if np.any(bad) and errors == "raise":
+        raise _failure(flat, out, bad, opts)
+    for name in ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error"):
+        out[name] = np.where(bad, np.nan, out[name].astype(float))
+
+    def shaped(name, v):
+        if name in ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid"):
+            v = v.astype(bool)
+        elif name in ("nodes", "iterations"):
+            v = v.astype(int)
+        elif v.dtype == object and name not in ("regime", "status", "chi_treatment"):
+            v = v.astype(float)
+        v = v.reshape(shape)
+        return v.item() if v.ndim == 0 else v
+
+    fields = {name: shaped(name, out[name]) for name in SCALAR_FIELDS}
+    if keep and not native:
+        prof_out = {k: v.reshape(shape + (PROFILE_N + 1,)) for k, v in prof_out.items()}
+    return SteadyResult(**fields, wall=opts["wall"], method=meth, effects=opts.effects(), options=opts.describe(),
+                        rtol=rtol, elapsed_s=time.perf_counter() - t0, warnings=warnings, z=z_out, profiles=prof_out)
+
+
+def _to_output_grid(z, v):
+    N = len(z) - 1
+    if len(z) > 2 and np.allclose(z, cheb.nodes(N)):
+        return cheb.resample(v, PROFILE_N)
+    return np.interp(cheb.nodes(PROFILE_N), z, v)
+
+
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution):
+    n = g.size
+    warnings = []
+    varphi = closure.outlet_porosity(g.P + g.L, g.Phi)
+    if not wall.deformable and meth == "kirchhoff":
+        N = resolution or RIGID_N
+        z = cheb.nodes(N)
+        dW = closure.delta_W(g.P + g.L, g.Phi)
+        W0 = closure.W(varphi, g.Phi)
+        phi = closure.W_inverse(W0[:, None] + dW[:, None] * z, g.Phi[:, None])
+        phi[:, -1] = g.Phi
+        chi = np.zeros_like(phi)
+        Q = dW
+        zs = [z] * n
+        phis, chis = list(phi), list(chi)
+        N_arr = np.full(n, N)
+        it = np.zeros(n, dtype=int)
+        est = np.full(n, 1e-15)
+        status = np.full(n, "ok", dtype=object)
+        treatment = np.full(n, "none", dtype=object)
+        spectral = True
+    elif meth == "kirchhoff":
+        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution)
+        warnings += r["warnings"]
+        Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
+        zs = [cheb.nodes(max(int(N), 1)) for N in N_arr]
+        phis = [p if p is not None else np.full(len(z), np.nan) for p, z in zip(r["phi"], zs)]
+        chis = [c[0] if c is not None else np.full(len(z), np.nan) for c, z in zip(r["chi"], zs)]
+        spectral = True
+    else:
+        r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution)
+        warnings += r["warnings"]
+        Q, N_arr, it, est, status, treatment = r["Q"], r["M"], r["iterations"], r["est"], r["status"], r["treatment"]
+        zs, phis, chis = r["z"], r["phi"], r["chi"]
+        spectral = False
+    # profiles and diagnostics, per point on its own nodes (lengths differ between points)
+    scal = {k: np.empty(n) for k in ("max_strain", "contact_margin", "length_change")}
+    flags = {k: np.zeros(n, dtype=bool) for k in ("contact_ok", "compacted", "valid_small_strain")}
+    profiles = {}
+    by_len = {}
+    for i in range(n):
+        by_len.setdefault(len(zs[i]), []).append(i)
+    prof_lists = {}
+    for m, idx in by_len.items():
+        idx = np.array(idx)
+        z = zs[idx[0]]
+        same = all(np.array_equal(zs[i], z) for i in idx)
+        groups_ = [idx] if same else [np.array([i]) for i in idx]
+        for ids in groups_:
+            zz = zs[ids[0]]
+            phi = np.stack([phis[i] for i in ids])
+            chi = np.stack([chis[i] for i in ids])
+            ok = np.all(np.isfinite(phi), axis=1)
+            phi = np.where(np.isfinite(phi), phi, g.Phi[ids][:, None])
+            chi = np.where(np.isfinite(chi), chi, 0.0)
+            prof, margin = diagnostics.profiles(zz, phi, chi, Q[ids], g.P[ids], g.L[ids], g.Phi[ids], closure, spectral=spectral)
+            summ = diagnostics.summarise(prof, margin, g.P[ids], g.L[ids], g.Phi[ids], rtol)
+            for k in scal:
+                scal[k][ids] = summ[k]
+            for k in flags:
+                flags[k][ids] = summ[k] & ok
+            for j, i in enumerate(ids):
+                prof_lists[i] = {k: v[j] for k, v in prof.items()}
+    for k in ("phi", "chi", "p", "D_z", "u_z", "eps_zz"):
+        profiles[k] = [prof_lists[i][k] for i in range(n)]
+    Q_D = asymptotics.Q_darcy(g.P, g.L, g.Phi, closure)
+    Q_p = asymptotics.Q_plateau(g.Phi, closure)
+    scalars = dict(
+        Q=Q, Q_darcy=Q_D, Q_plateau=Q_p,
+        Q_asymptotic=asymptotics.Q_asymptotic(g.P, g.S if wall.deformable else np.full(n, np.inf), g.Phi),
+        asymptotic_valid=asymptotics.asymptotic_valid(g.P, g.L, g.S, g.T, g.Phi) if wall.deformable else np.zeros(n, bool),
+        varphi=varphi, regime=asymptotics.classify(Q, Q_D, Q_p),
+        nodes=N_arr, iterations=it, estimated_rel_error=est, status=status, chi_treatment=treatment,
+        **scal, **flags,
+    )
+    return dict(scalars=scalars, profiles=profiles, z=zs, warnings=warnings)
+
+
+def _failure(g, out, bad, opts):
+    i = int(np.flatnonzero(bad)[0])
+    nbad = int(np.sum(bad))
+    where = f"P={g.P[i]:g}, L={g.L[i]:g}, S={g.S[i]:g}, T={g.T[i]:g}, Phi={g.Phi[i]:g}"
+    more = f" ({nbad} of {g.size} points)" if g.size > 1 else ""
+    if out["status"][i] == "no-steady-state":
+        chi_scale = (g.P[i] + g.L[i]) / (g.S[i] + 2.0) if np.isfinite(g.S[i]) else 0.0
+        return SolverError(
+            f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) that the porosity "
+            f"would have to exceed {kirchhoff.PHI_MAX} somewhere; the reduced model does not apply here "
+            f"(strains far above 0.2)",
+            regime="wall-driven dilation", hint="a stiffer sleeve (larger S), a lower P, or errors='flag' to map it",
+        )
+    return SolverError(
+        f"did not converge at {where}{more} (method {opts['method']}, status {out['status'][i]})",
+        regime="solver", hint="a looser rtol, method='kirchhoff', or errors='flag' to keep the other points",
+    )

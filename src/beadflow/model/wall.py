@@ -1,0 +1,250 @@
+"""Wall models: the radial displacement profile ``chi(z)`` of the skeleton at the sleeve.
+
+All walls share one interface, and a rigid tube is a wall like the others:
+
+* :class:`RigidWall` -- ``chi = 0``; with it the model has a closed form (Hewitt et al.).
+* :class:`MembraneWall` -- the paper's simplified model (eq. nonDFvk3),
+  ``T S chi'''' + (S + 6G) chi = P + L (1 - z)`` with ``chi = chi' = 0`` at both collars, whose solution
+  is ``chi = (P + L(1-z) + chi_b(z)) / (S + 6G)`` (eq. F(z)). The boundary-layer form ``chi_b`` printed in the
+  paper neglects ``exp(-Omega)``; here the four layer amplitudes come from the exact 4x4 system, and the
+  boundary-layer form is used only where the two agree to far below the tolerance (``chi_form="auto"``).
+  With bending off (``T -> 0``) the layers have zero width: ``chi = (P + L(1-z))/(S + 6G)`` inside.
+* :class:`CoupledWall` -- the full membrane equation (eq. nonDFvk2), whose forcing has the extra
+  ``2G (phi - Phi)/(1 - Phi)``: ``chi`` is solved together with ``phi``.
+
+Note on the printed eq. FbandOmega: the inlet-layer sine amplitude is printed as
+``P (1 - L/(Omega P))``; clamping ``chi'(1) = 0`` needs ``P (1 + L/(Omega P))`` (appendix: ``D = C - L/(Omega (S+6G))``).
+The two differ only when gravity acts (``L > 0``). This module uses the form that satisfies the boundary conditions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from beadflow.errors import OptionError
+from beadflow.model import chebyshev as cheb
+
+CHI_FORMS = ("auto", "exact", "boundary-layer")
+
+
+@dataclass
+class WallShape:
+    """``chi`` and its first two derivatives at the nodes, shape ``(n, nodes)``."""
+
+    chi: np.ndarray
+    dchi: np.ndarray
+    d2chi: np.ndarray
+    treatment: np.ndarray  # per point: "none", "exact", "boundary-layer", "zero-width-layers"
+    chi_outlet: np.ndarray | None = None  # jump of chi across a zero-width layer at z = 0
+    chi_inlet: np.ndarray | None = None  # jump at z = 1
+    warnings: list | None = None
+
+
+class Wall:
+    """Common interface of the wall models."""
+
+    name = "wall"
+    deformable = True
+    coupled = False
+    needs_S = True
+
+    def describe(self) -> dict:
+        return {"wall": self.name}
+
+    def shape(self, z, P, L, S, T, G, *, bending: bool = True, rtol: float = 1e-8) -> WallShape:
+        raise NotImplementedError
+
+
+class RigidWall(Wall):
+    """An undeformable tube: ``chi = 0``."""
+
+    name = "rigid"
+    deformable = False
+    needs_S = False
+
+    def shape(self, z, P, L, S, T, G, *, bending=True, rtol=1e-8):
+        n = np.shape(P)[0]
+        zero = np.zeros((n, np.size(z)))
+        return WallShape(zero, zero, zero, np.full(n, "none", dtype=object))
+
+
+def _layer_basis(z, Om):
+    """The four bending-layer functions and their derivatives (shape ``(4, n, nz)``, ``(n,1)`` Omega)."""
+    u = 1.0 - z
+    with np.errstate(under="ignore", invalid="ignore"):
+        e0 = np.exp(-Om * z)
+        e1 = np.exp(-Om * u)
+        c0, s0 = np.cos(Om * z), np.sin(Om * z)
+        c1, s1 = np.cos(Om * u), np.sin(Om * u)
+        b = np.stack([e0 * c0, e0 * s0, e1 * c1, e1 * s1])
+        db = np.stack([-Om * e0 * (c0 + s0), Om * e0 * (c0 - s0), Om * e1 * (c1 + s1), -Om * e1 * (c1 - s1)])
+        d2b = np.stack([2 * Om**2 * e0 * s0, -2 * Om**2 * e0 * c0, 2 * Om**2 * e1 * s1, -2 * Om**2 * e1 * c1])
+    return b, db, d2b
+
+
+def _bc_matrix(Om):
+    """Rows: chi(0), chi'(0), chi(1), chi'(1) of the four layer functions; shape ``(n, 4, 4)``."""
+    Om = np.asarray(Om, dtype=float).reshape(-1)
+    with np.errstate(under="ignore"):
+        e = np.exp(-Om)
+    c, s = np.cos(Om), np.sin(Om)
+    one, zero = np.ones_like(Om), np.zeros_like(Om)
+    rows = [
+        [one, zero, e * c, e * s],
+        [-Om, Om, Om * e * (c + s), -Om * e * (c - s)],
+        [e * c, e * s, one, zero],
+        [-Om * e * (c + s), Om * e * (c - s), Om, -Om],
+    ]
+    return np.moveaxis(np.array(rows), -1, 0)
+
+
+def layer_amplitudes(values0, slope0, values1, slope1, Om):
+    """Amplitudes of the four layer functions that cancel the given end values and slopes (exact)."""
+    M = _bc_matrix(Om)
+    rhs = -np.stack([values0, slope0, values1, slope1], axis=-1)
+    return np.linalg.solve(M, rhs[..., None])[..., 0]
+
+
+class MembraneWall(Wall):
+    """The paper's simplified membrane (eq. nonDFvk3, solution eq. F(z)).
+
+    Parameters
+    ----------
+    chi_form : {"auto", "exact", "boundary-layer"}
+        ``"exact"`` solves the 4x4 system for the layer amplitudes; ``"boundary-layer"`` uses the
+        paper's matched form (neglects ``exp(-Omega)``, flagged when that exceeds the tolerance);
+        ``"auto"`` takes the boundary-layer form only where it is exact to far below ``rtol``.
+    """
+
+    name = "membrane"
+
+    def __init__(self, chi_form: str = "auto"):
+        if chi_form not in CHI_FORMS:
+            raise OptionError("chi_form", chi_form, CHI_FORMS)
+        self.chi_form = chi_form
+
+    def describe(self):
+        return {"wall": self.name, "chi_form": self.chi_form}
+
+    def amplitudes(self, P, L, S, T, G, rtol=1e-8):
+        """Layer amplitudes ``(n, 4)``, Omega, the denominator ``S + 6G`` and the treatment used."""
+        A = S + 6.0 * G
+        Om = ((S + 6.0 * G) / (4.0 * S * T)) ** 0.25
+        a1 = -(P + L) / A
+        a3 = -P / A
+        bl = np.stack([a1, a1 + L / (Om * A), a3, a3 - L / (Om * A)], axis=-1)
+        with np.errstate(under="ignore"):
+            neglected = 2.0 * np.exp(-Om)
+        if self.chi_form == "boundary-layer":
+            use_bl = np.ones(np.shape(P), dtype=bool)
+        elif self.chi_form == "exact":
+            use_bl = np.zeros(np.shape(P), dtype=bool)
+        else:
+            use_bl = neglected < 1e-3 * rtol
+        amps = bl.copy()
+        if not np.all(use_bl):
+            idx = ~use_bl
+            amps[idx] = layer_amplitudes((P + L)[idx] / A[idx], -L[idx] / A[idx], P[idx] / A[idx], -L[idx] / A[idx], Om[idx])
+        treatment = np.where(use_bl, "boundary-layer", "exact").astype(object)
+        warnings = []
+        if self.chi_form == "boundary-layer":
+            bad = neglected > rtol
+            if np.any(bad):
+                warnings.append(
+                    f"boundary-layer chi used where Omega is not large (min Omega={np.min(Om[bad]):.3g}, "
+                    f"neglected exp(-Omega) up to {np.max(neglected[bad]):.2g} > rtol); chi_form='exact' avoids it"
+                )
+        return amps, Om, A, treatment, warnings
+
+    def shape(self, z, P, L, S, T, G, *, bending=True, rtol=1e-8):
+        P, L, S, T = (np.asarray(x, dtype=float).reshape(-1) for x in (P, L, S, T))
+        A = S + 6.0 * G
+        col = lambda x: x[:, None]
+        F0 = (col(P) + col(L) * (1.0 - z)) / col(A)
+        dF0 = np.broadcast_to(-col(L) / col(A), F0.shape)
+        if not bending:
+            # T -> 0: the clamping layers shrink to jumps at the collars
+            return WallShape(F0, np.array(dF0), np.zeros_like(F0), np.full(P.size, "zero-width-layers", dtype=object),
+                             chi_outlet=(P + L) / A, chi_inlet=P / A, warnings=[])
+        amps, Om, A, treatment, warnings = self.amplitudes(P, L, S, T, G, rtol)
+        b, db, d2b = _layer_basis(z, col(Om))
+        chi = F0 + np.einsum("kn,knz->nz", amps.T, b)
+        dchi = dF0 + np.einsum("kn,knz->nz", amps.T, db)
+        d2chi = np.einsum("kn,knz->nz", amps.T, d2b)
+        return WallShape(chi, dchi, d2chi, treatment, warnings=warnings)
+
+
+class CoupledWall(MembraneWall):
+    """The full membrane equation (eq. nonDFvk2), solved together with the porosity.
+
+    ``T S chi'''' + (S + 6G) chi = P + L(1-z) + 2G (phi - Phi)/(1 - Phi)``: ``chi`` is the membrane
+    solution plus the response to the porosity forcing, computed on the same Chebyshev nodes by
+    :func:`bending_response`.
+    """
+
+    name = "coupled"
+    coupled = True
+
+    def __init__(self, chi_form: str = "exact"):
+        super().__init__(chi_form)
+
+
+def bending_response(h, S, T, G):
+    """Solve ``T S chi'''' + (S + 6G) chi = h`` with ``chi = chi' = 0`` at z = 0, 1 on Chebyshev nodes.
+
+    ``h`` has shape ``(n, N + 1)`` (values at :func:`beadflow.model.chebyshev.nodes`). The operator
+    factors as ``prod_k (d/dz - m_k)`` with ``m_k = Omega (+-1 +- i)``; a particular solution is
+    ``sum_k u_k / (4 m_k^3)`` with ``u_k' = m_k u_k + h/(T S)`` integrated from the end where it decays
+    (a spectral solve of ``(I - m J) u = J h/(TS)``), and four layer functions fix the clamped ends.
+
+    Returns
+    -------
+    chi, dchi : ndarray
+        Shape ``(n, N + 1)``.
+    """
+    h = np.asarray(h, dtype=float)
+    n, N1 = h.shape
+    N = N1 - 1
+    S, T = np.asarray(S, float).reshape(-1), np.asarray(T, float).reshape(-1)
+    Om = ((S + 6.0 * G) / (4.0 * S * T)) ** 0.25
+    TS = T * S
+    J = cheb.cumint_matrix(N)
+    m1 = Om * (-1.0 + 1.0j)  # decays forward
+    m3 = Om * (1.0 + 1.0j)  # decays backward
+    r1 = 1.0 / (4.0 * m1**3)
+    r3 = 1.0 / (4.0 * m3**3)
+    chi_p = np.empty_like(h)
+    dchi_p = np.empty_like(h)
+    eye = np.eye(N1)
+    for i in range(n):
+        A = eye - m1[i] * J
+        f = h[i] / TS[i]
+        rhs = np.stack([J @ f, J @ f[::-1]], axis=1).astype(complex)
+        sol = np.linalg.solve(A, rhs)
+        u1 = sol[:, 0]
+        # backward mode: u3(z) = -conj(U(1 - z)), U solving the forward problem on the reversed forcing
+        u3 = -np.conj(sol[::-1, 1])
+        chi_p[i] = 2.0 * np.real(r1[i] * u1) + 2.0 * np.real(r3[i] * u3)
+        dchi_p[i] = 2.0 * np.real(r1[i] * m1[i] * u1) + 2.0 * np.real(r3[i] * m3[i] * u3)
+    amps = layer_amplitudes(chi_p[:, 0], dchi_p[:, 0], chi_p[:, -1], dchi_p[:, -1], Om)
+    z = cheb.nodes(N)
+    b, db, _ = _layer_basis(z, Om[:, None])
+    chi = chi_p + np.einsum("kn,knz->nz", amps.T, b)
+    dchi = dchi_p + np.einsum("kn,knz->nz", amps.T, db)
+    return chi, dchi
+
+
+WALLS = {"rigid": RigidWall, "membrane": MembraneWall, "coupled": CoupledWall}
+
+
+def make_wall(wall, chi_form: str | None = None) -> Wall:
+    """A wall model from its name (``"rigid"``, ``"membrane"``, ``"coupled"``) or an instance."""
+    if isinstance(wall, Wall):
+        return wall
+    if wall not in WALLS:
+        raise OptionError("wall", wall, list(WALLS))
+    cls = WALLS[wall]
+    if cls is RigidWall:
+        return cls()
+    return cls(chi_form) if chi_form is not None else cls()

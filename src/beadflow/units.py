@@ -1,0 +1,140 @@
+"""The one pint unit registry of beadflow, and conversion at the boundary.
+
+Only the lab layer and the CLI see quantities; numerical kernels take plain SI floats.
+"""
+from __future__ import annotations
+
+import math
+
+import pint
+
+from beadflow.errors import InputError
+
+ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+Q_ = ureg.Quantity
+pint.set_application_registry(ureg)
+
+#: SI units used for every dimension beadflow converts to.
+SI_UNITS = {
+    "[length]": "m",
+    "[pressure]": "Pa",
+    "[mass]": "kg",
+    "[time]": "s",
+    "[temperature]": "K",
+    "[density]": "kg/m^3",
+    "[viscosity]": "Pa*s",
+    "[volume]": "m^3",
+    "[flow]": "m^3/s",
+    "[mass_flow]": "kg/s",
+    "[dimensionless]": "",
+    "[acceleration]": "m/s^2",
+}
+
+_DIMENSIONS = {
+    "[length]": "[length]",
+    "[pressure]": "[mass] / [length] / [time] ** 2",
+    "[mass]": "[mass]",
+    "[time]": "[time]",
+    "[temperature]": "[temperature]",
+    "[density]": "[mass] / [length] ** 3",
+    "[viscosity]": "[mass] / [length] / [time]",
+    "[volume]": "[length] ** 3",
+    "[flow]": "[length] ** 3 / [time]",
+    "[mass_flow]": "[mass] / [time]",
+    "[dimensionless]": "",
+    "[acceleration]": "[length] / [time] ** 2",
+}
+
+
+def parse_quantity(value, dimension: str, *, key: str | None = None, path=None, line: int | None = None):
+    """Parse ``value`` (a string such as ``"91 mm"``) into a pint quantity of ``dimension``.
+
+    Parameters
+    ----------
+    value : str
+        Number and unit. A bare number is refused unless ``dimension`` is ``"[dimensionless]"``.
+    dimension : str
+        One of the keys of :data:`SI_UNITS`.
+    key, path, line :
+        Where the value came from, for the error message.
+
+    Raises
+    ------
+    InputError
+        If the text is not a quantity, the unit is unknown, or the dimension is wrong.
+    """
+    if dimension not in _DIMENSIONS:
+        raise ValueError(f"unknown dimension {dimension}")
+    where = dict(key=key, path=path, line=line)
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise InputError(f"expected a string with units such as '{_example(dimension)}', got {value!r}", **where)
+    if not isinstance(value, str):
+        if dimension == "[dimensionless]":
+            return Q_(float(value), "")
+        raise InputError(
+            f"{value!r} has no unit; write it as a string with units, e.g. '{_example(dimension)}'", **where
+        )
+    text = value.strip()
+    if not text:
+        raise InputError(f"empty value; expected e.g. '{_example(dimension)}'", **where)
+    try:
+        q = ureg.Quantity(text)
+    except pint.errors.UndefinedUnitError as exc:
+        raise InputError(f"unknown unit in {value!r} ({exc.unit_names if hasattr(exc, 'unit_names') else exc})", **where) from None
+    except Exception:
+        raise InputError(f"cannot read {value!r} as a quantity; expected e.g. '{_example(dimension)}'", **where) from None
+    if not isinstance(q, pint.Quantity):
+        q = Q_(float(q), "")
+    if dimension != "[dimensionless]" and q.dimensionless:
+        raise InputError(f"{value!r} has no unit; expected a {dimension.strip('[]')} such as '{_example(dimension)}'", **where)
+    if not q.check(_DIMENSIONS[dimension] or "[]"):
+        raise InputError(
+            f"{value!r} is a {_describe(q)}, expected a {dimension.strip('[]')} such as '{_example(dimension)}'",
+            **where,
+        )
+    if not math.isfinite(float(q.magnitude)):
+        raise InputError(f"{value!r} is not a finite number", **where)
+    return q
+
+
+def to_si(value, dimension: str, **where) -> float:
+    """Parse ``value`` as in :func:`parse_quantity` and return its magnitude in SI units."""
+    q = parse_quantity(value, dimension, **where)
+    return float(q.to(SI_UNITS[dimension]).magnitude) if SI_UNITS[dimension] else float(q.to("").magnitude)
+
+
+def unit_factor_to_si(unit_text: str, dimension: str, **where) -> float:
+    """Factor that turns a number in ``unit_text`` (e.g. ``"mbar"``, ``"µl/min"``) into SI."""
+    try:
+        u = ureg.Unit(unit_text.strip())
+    except Exception:
+        raise InputError(f"unknown unit {unit_text!r}", **where) from None
+    q = Q_(1.0, u)
+    if not q.check(_DIMENSIONS[dimension] or "[]"):
+        raise InputError(f"unit {unit_text!r} is not a {dimension.strip('[]')}", **where)
+    return float(q.to(SI_UNITS[dimension]).magnitude)
+
+
+def _describe(q) -> str:
+    dims = str(q.dimensionality)
+    for name, d in _DIMENSIONS.items():
+        if d and q.check(d):
+            return name.strip("[]")
+    return dims
+
+
+def _example(dimension: str) -> str:
+    return {
+        "[length]": "91 mm",
+        "[pressure]": "50 mbar",
+        "[mass]": "12.3 g",
+        "[time]": "10 s",
+        "[temperature]": "21 degC",
+        "[density]": "998 kg/m^3",
+        "[viscosity]": "1.0 mPa*s",
+        "[volume]": "1 mL",
+        "[flow]": "1 mL/min",
+        "[mass_flow]": "1 g/min",
+        "[dimensionless]": "0.5",
+        "[acceleration]": "9.81 m/s^2",
+    }[dimension]
