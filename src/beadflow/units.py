@@ -28,6 +28,7 @@ SI_UNITS = {
     "[mass_flow]": "kg/s",
     "[dimensionless]": "",
     "[acceleration]": "m/s^2",
+    "[frequency]": "Hz",
 }
 
 _DIMENSIONS = {
@@ -43,6 +44,7 @@ _DIMENSIONS = {
     "[mass_flow]": "[mass] / [time]",
     "[dimensionless]": "",
     "[acceleration]": "[length] / [time] ** 2",
+    "[frequency]": "1 / [time]",
 }
 
 
@@ -137,4 +139,5 @@ def _example(dimension: str) -> str:
         "[mass_flow]": "1 g/min",
         "[dimensionless]": "0.5",
         "[acceleration]": "9.81 m/s^2",
+        "[frequency]": "10 Hz",
     }[dimension]

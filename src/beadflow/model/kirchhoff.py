@@ -105,130 +105,124 @@ def _inverse_volterra(k, E, f):
     return f + np.exp(E) * cheb.cumint(np.exp(-E) * k * f)
 
 
-def _newton(pb: _Problem, V, tol, max_iter=40):
-    """Newton on the Volterra system with ``Q`` eliminated; returns V, Q, phi, iterations, ok."""
+def _evaluate(pb: _Problem, V, phi_guess=None):
+    """Residual of the Volterra system at ``V``: returns ``Q, phi, R, bad`` (bad: W left [0, Wcap])."""
+    Q = (V[:, -1] - pb.dW) / pb.G1
+    W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
+    bad = ~np.all(np.isfinite(W), axis=1) | (W.max(axis=1) > pb.Wcap)
+    W = np.where(np.isfinite(W), np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
+    phi = pb.phi_of(W, phi_guess)
+    R = V - cheb.cumint(pb.closure.c(phi, pb.Phic) * pb.dchi)
+    return Q, phi, R, bad
+
+
+def _newton_step(pb: _Problem, phi, R):
+    """Newton direction ``dV`` for the residual ``R`` at porosity ``phi``."""
+    J = cheb.cumint
+    k = pb.kernel(phi)
+    E = J(k)
+    wild = np.abs(E).max(axis=1) > 600
+    E = np.clip(E, -600, 600)
+    y1 = _inverse_volterra(k, E, -R)
+    y2 = _inverse_volterra(k, E, J(k * pb.Gc))
+    dQ = y1[:, -1] / (pb.G1 + y2[:, -1])
+    dV = y1 - dQ[:, None] * y2
+    return np.where(np.isfinite(dV), dV, 0.0), wild | ~np.all(np.isfinite(dV), axis=1)
+
+
+def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
+    """Damped Newton on the Volterra system with ``Q`` eliminated.
+
+    A step is halved (up to ``max_halvings`` times) until the porosity stays below ``PHI_MAX`` and the residual
+    decreases; a full step that is accepted costs one evaluation, as plain Newton.
+    Returns ``V, Q, phi, iterations, converged``.
+    """
     n = V.shape[0]
     it = np.zeros(n, dtype=int)
     done = np.zeros(n, dtype=bool)
     failed = np.zeros(n, dtype=bool)
-    phi = None
-    J = cheb.cumint
-    for i in range(max_iter):
-        Q = (V[:, -1] - pb.dW) / pb.G1
-        W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
-        bad = ~np.all(np.isfinite(W), axis=1) | (W.max(axis=1) > pb.Wcap)
-        failed |= bad & ~done
-        W = np.where(np.isfinite(W), np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
-        phi = pb.phi_of(W, phi if phi is not None and np.all(np.isfinite(phi)) else None)
+    Q, phi, R, bad = _evaluate(pb, V)
+    if pb.coupled:
+        pb.update_coupled_chi(phi)
+        Q, phi, R, bad = _evaluate(pb, V, phi)
+    rn = np.max(np.abs(R), axis=1)
+    for _ in range(max_iter):
+        act = ~done & ~failed
+        if not act.any():
+            break
+        dV, wild = _newton_step(pb, phi, R)
+        lam = np.ones(n)
+        pending = act.copy()
+        for _bt in range(max_halvings + 1):
+            Vt = V + lam[:, None] * dV
+            Qt, phit, Rt, badt = _evaluate(pb, Vt, phi)
+            rnt = np.max(np.abs(Rt), axis=1)
+            small_step = np.max(np.abs(lam[:, None] * dV), axis=1) <= tol
+            accept = pending & ~badt & ((rnt <= (1.0 - 0.25 * lam) * rn) | small_step)
+            V = np.where(accept[:, None], Vt, V)
+            phi = np.where(accept[:, None], phit, phi)
+            R = np.where(accept[:, None], Rt, R)
+            Q = np.where(accept, Qt, Q)
+            rn = np.where(accept, rnt, rn)
+            done |= accept & (lam == 1.0) & (np.max(np.abs(dV), axis=1) <= tol)
+            pending &= ~accept
+            if not pending.any():
+                break
+            lam = np.where(pending, 0.5 * lam, lam)
+        failed |= pending  # no acceptable step
+        it += act
         if pb.coupled:
             pb.update_coupled_chi(phi)
-        c = pb.closure.c(phi, pb.Phic)
-        R = V - J(c * pb.dchi)
-        k = pb.kernel(phi)
-        E = J(k)
-        if np.any(np.abs(E) > 600):
-            failed |= np.abs(E).max(axis=1) > 600
-            E = np.clip(E, -600, 600)
-        y1 = _inverse_volterra(k, E, -R)
-        y2 = _inverse_volterra(k, E, J(k * pb.Gc))
-        dQ = y1[:, -1] / (pb.G1 + y2[:, -1])
-        dV = y1 - dQ[:, None] * y2
-        active = ~done & ~failed
-        step = np.where(active[:, None], dV, 0.0)
-        V = V + step
-        it += active
-        newly = active & (np.max(np.abs(dV), axis=1) <= tol)
-        done |= newly
-        if np.all(done | failed):
-            break
-    Q = (V[:, -1] - pb.dW) / pb.G1
-    W = np.clip(pb.W0[:, None] + V - Q[:, None] * pb.Gc, 0.0, pb.Wcap[:, None])
-    phi = pb.phi_of(W, phi)
+            Q, phi, R, bad = _evaluate(pb, V, phi)
+            rn = np.max(np.abs(R), axis=1)
+            done &= rn <= tol
     ok = done & ~failed & np.isfinite(Q)
     return V, Q, phi, it, ok
 
 
-def _fixed_Q(pb: _Problem, Q, tol, max_iter=60):
-    """Solve the Volterra initial-value problem for given ``Q``; returns W(1) (inf on blow-up) and phi."""
-    n = Q.size
-    V = np.zeros((n, pb.N + 1))
-    phi = None
-    blow = np.zeros(n, dtype=bool)
-    for _ in range(max_iter):
-        W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
-        blow |= ~np.all(np.isfinite(W), axis=1) | (W.max(axis=1) > pb.Wcap)
-        W = np.where(np.isfinite(W), np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
-        phi = pb.phi_of(W, phi)
-        if pb.coupled:
-            pb.update_coupled_chi(phi)
-        R = V - cheb.cumint(pb.closure.c(phi, pb.Phic) * pb.dchi)
-        k = pb.kernel(phi)
-        E = np.clip(cheb.cumint(k), -600, 600)
-        dV = _inverse_volterra(k, E, -R)
-        V = V + np.where(blow[:, None], 0.0, dV)
-        if np.all(blow | (np.max(np.abs(dV), axis=1) <= tol)):
+def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
+    """Reach the wall's full deflection from the rigid state: ``chi -> s chi``, ``s`` from 0 to 1.
+
+    For points where Newton from the usual start fails. Each round tries ``s + ds`` from the last
+    converged state; success grows ``ds``, failure halves it. If ``ds`` falls below ``min_step`` the
+    solution branch has ended before ``s = 1`` (the porosity runs to ``PHI_MAX``): no steady state.
+    Returns ``V, Q, phi, iterations, reached`` (``reached``: ``s = 1`` converged).
+    """
+    n = pb.P.size
+    chi_full, dchi_full = pb.chi_m.copy(), pb.dchi_m.copy()
+    s_ok = np.zeros(n)
+    ds = np.full(n, 0.5)
+    # the rigid state (s = 0) is exact: W linear in G
+    pb_chi = lambda s: pb.set_chi(s[:, None] * chi_full, s[:, None] * dchi_full)
+    pb_chi(s_ok)
+    V_ok = np.zeros((n, pb.N + 1))
+    pb.chi_m, pb.dchi_m = chi_full * 0.0, dchi_full * 0.0
+    iters = np.zeros(n, dtype=int)
+    reached = np.zeros(n, dtype=bool)
+    Q_ok = (V_ok[:, -1] - pb.dW) / pb.G1
+    phi_ok = pb.phi_of(pb.W0[:, None] + V_ok - Q_ok[:, None] * pb.Gc)
+    for _ in range(max_rounds):
+        act = ~reached & (ds >= min_step)
+        if not act.any():
             break
-    W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
-    W1 = np.where(blow, np.inf, W[:, -1])
-    return W1, V, phi
+        s_try = np.where(act, np.minimum(s_ok + ds, 1.0), s_ok)
+        pb_chi(s_try)
+        pb.chi_m, pb.dchi_m = s_try[:, None] * chi_full, s_try[:, None] * dchi_full
+        V, Q, phi, it, ok = _newton(pb, V_ok.copy(), tol, max_iter=10, max_halvings=3)
+        iters += it
+        good = act & ok
+        V_ok = np.where(good[:, None], V, V_ok)
+        Q_ok = np.where(good, Q, Q_ok)
+        phi_ok = np.where(good[:, None], phi, phi_ok)
+        s_ok = np.where(good, s_try, s_ok)
+        reached |= good & (s_try >= 1.0)
+        ds = np.where(good, 2.0 * ds, np.where(act, 0.5 * ds, ds))
+    pb.chi_m, pb.dchi_m = chi_full, dchi_full
+    pb.set_chi(chi_full, dchi_full)
+    return V_ok, Q_ok, phi_ok, iters, reached
 
 
-def _bracketed(pb: _Problem, tol, Q_guess, iters=80):
-    """Regula falsi (Illinois) on Q for points Newton could not converge; W(1; Q) is monotone in Q."""
-    target = pb.W1 if pb.shape.chi_inlet is None else pb.W1_layer
-    n = Q_guess.size
-    # Q < 0 drives flow to the outlet; f(Q) = W(1;Q) - W(Phi) decreases with Q
-    hi = np.zeros(n)  # Q = 0
-    f_hi, _, _ = _fixed_Q(pb, hi, tol)
-    f_hi = f_hi - target
-    lo = np.minimum(Q_guess, -pb.dW / pb.G1) * 2.0
-    f_lo = _fixed_Q(pb, lo, tol)[0] - target
-    for _ in range(60):
-        need = np.isfinite(f_lo) & (f_lo < 0)
-        if not need.any():
-            break
-        lo = np.where(need, lo * 2.0, lo)
-        f_lo = np.where(need, _fixed_Q(pb, lo, tol)[0] - target, f_lo)
-    # a positive f_hi means even Q = 0 overshoots: flow would have to run backwards
-    exists = (f_hi <= 0)
-    # shrink the blown-up side towards hi until finite or bracketing is impossible
-    for _ in range(80):
-        inf = ~np.isfinite(f_lo) & exists
-        if not inf.any():
-            break
-        trial = 0.5 * (lo + hi)
-        f_t = _fixed_Q(pb, trial, tol)[0] - target
-        # if trial is finite and still below target the root would lie in the blown-up part: no solution
-        below = np.isfinite(f_t) & (f_t < 0)
-        lo = np.where(inf & ~below & np.isfinite(f_t), trial, np.where(inf & ~np.isfinite(f_t), trial, lo))
-        f_lo = np.where(inf & np.isfinite(f_t) & ~below, f_t, np.where(inf & ~np.isfinite(f_t), np.inf, f_lo))
-        hi = np.where(inf & below, trial, hi)
-        f_hi = np.where(inf & below, f_t, f_hi)
-        if np.all(np.abs(hi - lo) < 1e-3 * np.abs(lo) + 1e-300):
-            break
-    exists &= np.isfinite(f_lo) & (f_lo >= 0)
-    side = np.zeros(n)
-    for _ in range(iters):
-        denom = f_lo - f_hi
-        q = np.where(exists & (denom != 0), (lo * (-f_hi) + hi * f_lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        q = np.where((q <= lo) | (q >= hi), 0.5 * (lo + hi), q)
-        f_q = _fixed_Q(pb, q, tol)[0] - target
-        f_q = np.where(np.isfinite(f_q), f_q, np.inf)
-        right = f_q < 0  # root between lo and q
-        lo_new = np.where(right, lo, q)
-        hi_new = np.where(right, q, hi)
-        f_lo = np.where(right, np.where(side == 1, 0.5 * f_lo, f_lo), f_q)
-        f_hi = np.where(right, f_q, np.where(side == -1, 0.5 * f_hi, f_hi))
-        side = np.where(right, 1, -1)
-        lo, hi = lo_new, hi_new
-        if np.all(~exists | (np.abs(hi - lo) <= 1e-14 * np.abs(lo))):
-            break
-    Q = 0.5 * (lo + hi)
-    _, V, phi = _fixed_Q(pb, Q, tol)
-    return V, Q, phi, exists
-
-
-def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=N_START, n_max=N_MAX, fixed_N=None):
+def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None):
     """Solve the flattened groups ``g`` (a :class:`~beadflow.model.groups.Groups` of 1-D arrays).
 
     Parameters
@@ -263,7 +257,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=N_START, n_max=N
         ladder = [max(fixed_N // 2, 4), fixed_N]
     else:
         ladder = []
-        N = n_start
+        N = n_start or (N_START if rtol >= 1e-6 else 2 * N_START)
         while N <= n_max:
             ladder.append(N)
             N *= 2
@@ -286,14 +280,16 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=N_START, n_max=N
                 V0[j] = cheb.resample(prev_V[i], N)
         V, Q, phi, it, ok = _newton(pb, V0, tol)
         nosol = np.zeros(active.size, dtype=bool)
-        if np.any(~ok):
-            bad = np.flatnonzero(~ok)
+        last_level = N == ladder[-1]
+        resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
+        if np.any(~ok & (resolved | last_level)):
+            bad = np.flatnonzero(~ok & (resolved | last_level))
             pb_b = _Problem(N, sub.take(bad), wall, closure, rtol, bending)
-            Vb, Qb, phib, exists = _bracketed(pb_b, tol[bad], Q[bad])
+            Vb, Qb, phib, itb, reached = _continuation(pb_b, tol[bad])
             V[bad], Q[bad], phi[bad] = Vb, Qb, phib
-            it[bad] += 1
-            ok[bad] = exists
-            nosol[bad] = ~exists
+            it[bad] += itb
+            ok[bad] = reached
+            nosol[bad] = ~reached
         out_it[active] += it
         Qmag = -Q
         est = np.abs(Qmag - prev_Q[active]) / np.maximum(np.abs(Qmag), 1e-300)
@@ -303,12 +299,12 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=N_START, n_max=N
             final = np.zeros(active.size, dtype=bool)
         else:
             final = ok & ((est <= rtol) | (fixed_N is not None))
-        # "no steady state" is only believed once the grid resolves the layers (N >= 128) or at the end
-        give_up = nosol & ((N >= 128) | last)
+        give_up = nosol
         for j, i in enumerate(active):
             if give_up[j]:
                 status[i] = "no-steady-state"
-                out_N[i] = N
+                if phis[i] is None:
+                    out_N[i] = N
                 continue
             if ok[j]:
                 out_Q[i], out_N[i], out_est[i] = Qmag[j], N, est[j]
@@ -320,7 +316,6 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=N_START, n_max=N
                     status[i] = "ok"
             else:
                 prev_V.pop(i, None)
-                out_N[i] = N
         active = active[~final & ~give_up] if not last else active[:0]
     return dict(Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, phi=phis, chi=chis,
                 treatment=treatment, warnings=warnings)

@@ -149,20 +149,20 @@ PERMEABILITY_LAWS = {"kozeny-carman": KozenyCarman}
 def _w_small(phi):
     """``w(phi) = -phi - ln(1 - phi)`` to a few ulp for all phi in [0, 1).
 
-    Below 0.35 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
+    Below 0.2 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
     ``w = 2 t^2/(1 + t) + 2 (atanh t - t)`` with the odd series of ``atanh t - t``: all terms positive,
-    no cancellation. Above, the direct form loses at most a factor ``2/phi`` < 6.
+    no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``.
     """
     phi = np.asarray(phi, dtype=float)
-    p = np.minimum(phi, 0.35)
+    p = np.minimum(phi, 0.2)
     t = p / (2.0 - p)
     t2 = t * t
-    acc = 1.0 / 31.0
-    for k in range(13, -1, -1):
+    acc = 1.0 / 21.0
+    for k in range(8, -1, -1):
         acc = acc * t2 + 1.0 / (2 * k + 3)
     series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(phi < 0.35, series, -phi - np.log1p(-phi))
+        return np.where(phi < 0.2, series, -phi - np.log1p(-phi))
 
 
 def _h_log1p(x):
@@ -342,29 +342,35 @@ def _w_inverse_analytic(y, guess=None):
     """Solve ``-phi - ln(1 - phi) = y`` for ``phi`` in [0, 1) by safeguarded Halley iterations.
 
     The Lambert-W form ``phi = 1 + W0(-exp(-1-y))`` loses all precision for small ``y``, so it is not used.
-    Cubic convergence: from the series or asymptotic start (or a nearby ``guess``) two or three steps reach
-    a few ulp.
+    Start: ``guess`` where it is within 1% (a previous iterate), else the series ``s - s^2/3 + s^3/36``,
+    ``s = sqrt(2 y)``, or ``1 - exp(-1 - y)`` for large ``y``; cubic convergence to a few ulp.
     """
     y = np.asarray(y, dtype=float)
     yp = np.maximum(y, 0.0)
+    s = np.sqrt(2.0 * yp)
+    fresh = lambda: np.clip(np.where(yp < 0.5, s - s * s / 3.0 + s**3 / 36.0, 1.0 - np.exp(-1.0 - yp)), 1e-300, 1.0 - 1e-16)
     if guess is None:
-        s = np.sqrt(2.0 * yp)
-        phi = np.where(yp < 0.5, s - s * s / 3.0 + s**3 / 36.0, 1.0 - np.exp(-1.0 - yp))
-    else:
-        phi = np.asarray(guess, dtype=float)
-    phi = np.clip(phi, 1e-300, 1.0 - 1e-16)
-    for _ in range(30):
+        phi = fresh()
         f = _w_small(phi) - yp
+    else:
+        phi = np.clip(np.asarray(guess, dtype=float), 1e-300, 1.0 - 1e-16)
+        f = _w_small(phi) - yp
+        far = np.abs(f) > 1e-2 * yp
+        if np.any(far):
+            phi = np.where(far, fresh(), phi)
+            f = _w_small(phi) - yp
+    for _ in range(30):
         d = phi / (1.0 - phi)  # w'
         d2 = 1.0 / (1.0 - phi) ** 2  # w''
         step = f / d / (1.0 - 0.5 * f * d2 / (d * d))
         new = phi - step
         new = np.where(new <= 0.0, 0.5 * phi, new)
         new = np.where(new >= 1.0, 0.5 * (1.0 + phi), new)
-        delta = np.abs(new - phi)
+        done = (np.abs(new - phi) <= 4e-15 * new) | (yp == 0)
         phi = new
-        if np.all((delta <= 4e-15 * phi) | (yp == 0)):
+        if np.all(done):
             break
+        f = _w_small(phi) - yp
     return np.where(y > 0, phi, 0.0)
 
 

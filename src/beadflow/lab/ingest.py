@@ -1,0 +1,369 @@
+"""``beadflow ingest``: a run folder's raw logs to per-step flow rates, as the data contract says.
+
+For one run, :func:`analyse_run` reads ``run.toml`` and both logs, aligns the clocks, stitches the
+outflow across beaker emptyings, finds the pressure steps, and fits each step's mass-time slope
+after the settle time; :func:`write_run` writes ``steps.csv``, ``ingest.json``, a copy of
+``run.toml`` and the QC figure ``qc.png`` into a folder that appears whole or not at all.
+:func:`ingest` does this for several runs. Nothing under the run folders is ever written.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from beadflow.errors import InputError, OptionError
+from beadflow.fileio import atomic_dir, sha256_file, write_bytes, write_json
+from beadflow.lab import steps as st
+from beadflow.lab.outputs import check_replaceable, jsonable
+from beadflow.lab.readers import OVERLOAD, STABLE, STATUS_NAMES, read_balance, read_pressure
+from beadflow.lab.scene import Scene
+
+#: Columns of ``steps.csv``; the first thirteen are the contract's.
+COLUMNS = ("step", "t_start_s", "t_end_s", "p_set_Pa", "p_controller_Pa", "p_hydrostatic_Pa", "p_inlet_Pa",
+           "p_inlet_std_Pa", "q_m3_per_s", "q_stderr_m3_per_s", "n_samples", "steady", "flags",
+           "t_change_s", "level_m", "q_drift", "n_excluded")
+SCHEMA = "beadflow.ingest/1"
+STEP_SOURCES = ("auto", "target", "read")
+
+
+@dataclass(frozen=True)
+class IngestSettings:
+    """How a run is analysed; ``None`` means: take it from ``run.toml``.
+
+    Attributes
+    ----------
+    settle : float, optional
+        Time excluded after each pressure change, s (default ``[protocol] settle``).
+    hydrostatic : bool
+        Add the reservoir head to the controller pressure.
+    steps_from : {"auto", "target", "read"}
+        Where steps are found (``auto``: the target column when it changes).
+    pressure_dialect, balance_dialect : str, optional
+        Override ``[dialect]`` and detection.
+    drift_tolerance : float
+        A step whose second-half rate differs from its first-half rate by more than this fraction
+        (and by more than three standard errors) is not steady.
+    empty_threshold : float
+        Fall in mass (kg) between consecutive readings taken as a beaker emptying.
+    min_samples : int
+        Fewest stable readings for a usable window.
+    skip_bad_lines : bool
+        Count unreadable balance lines as errors instead of stopping.
+    figure : bool
+        Write the QC figure.
+    """
+
+    settle: float | None = None
+    hydrostatic: bool = True
+    steps_from: str = "auto"
+    pressure_dialect: str | None = None
+    balance_dialect: str | None = None
+    drift_tolerance: float = 0.02
+    empty_threshold: float = 1e-3
+    min_samples: int = st.MIN_SAMPLES
+    skip_bad_lines: bool = False
+    figure: bool = True
+
+    def __post_init__(self):
+        if self.steps_from not in STEP_SOURCES:
+            raise OptionError("steps_from", self.steps_from, STEP_SOURCES)
+        if self.settle is not None and not (self.settle >= 0 and math.isfinite(self.settle)):
+            raise OptionError("settle", self.settle, message=f"settle must be >= 0 s, got {self.settle!r}")
+        if not (0 < self.drift_tolerance < 1):
+            raise OptionError("drift_tolerance", self.drift_tolerance,
+                              message=f"drift_tolerance must be in (0, 1), got {self.drift_tolerance!r}")
+        if not self.empty_threshold > 0:
+            raise OptionError("empty_threshold", self.empty_threshold, message="empty_threshold must be > 0 kg")
+        if self.min_samples < 3:
+            raise OptionError("min_samples", self.min_samples, message="min_samples must be at least 3")
+
+
+@dataclass
+class RunAnalysis:
+    """Everything :func:`analyse_run` found for one run (inputs, intermediate arrays, the table)."""
+
+    scene: Scene
+    settings: dict
+    pressure: object
+    balance: object
+    t_balance: np.ndarray
+    stitched: st.Stitched
+    level: np.ndarray
+    steps: st.Steps
+    table: pd.DataFrame
+    diagnostics: list
+    fits: list
+    warnings: list = field(default_factory=list)
+
+
+def analyse_run(run, settings: IngestSettings | None = None) -> RunAnalysis:
+    """Analyse one run folder (or a loaded :class:`Scene`) without writing anything.
+
+    Raises
+    ------
+    InputError
+        Bad metadata, unreadable logs, clocks that do not overlap, or no steps.
+    """
+    settings = settings or IngestSettings()
+    scene = run if isinstance(run, Scene) else Scene.load(run)
+    warnings = [f"unknown table [{t}] in run.toml ignored" for t in scene.extra_tables]
+    settle = scene.settle if settings.settle is None else settings.settle
+    pressure = read_pressure(scene, settings.pressure_dialect)
+    balance = read_balance(scene, settings.balance_dialect, skip_bad_lines=settings.skip_bad_lines)
+    tb = align_balance(balance, scene)
+    _check_overlap(pressure.t, tb, scene)
+    back = np.flatnonzero(np.diff(tb) < 0)
+    if back.size:
+        raise InputError("time stamps go backwards (clock changed while logging?)", path=balance.path,
+                         line=int(balance.line[back[0] + 1]))
+    usable = (balance.status == STABLE) & np.isfinite(balance.mass)
+    if not usable.any():
+        raise InputError("no stable balance readings", path=balance.path)
+    stitched = st.stitch(tb, balance.mass, usable, threshold=settings.empty_threshold)
+    if settings.hydrostatic:
+        level = st.reservoir_level(pressure.t, tb, stitched.cumulative, level0=scene.level0,
+                                   area=scene.reservoir_area, rho=scene.rho, refilled=scene.refilled)
+    else:
+        level = np.zeros_like(pressure.t)
+    steps = st.find_steps(pressure.t, pressure.read, pressure.target, min_step=scene.min_step,
+                          source=settings.steps_from, path=pressure.path)
+    rows, diags, fits = [], [], []
+    for k in range(len(steps)):
+        row, diag, fit = _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settle, settings)
+        rows.append(row)
+        diags.append(diag)
+        fits.append(fit)
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    if not np.isfinite(table["q_m3_per_s"]).any():
+        raise InputError(f"no balance readings fall in any step window (windows start {settle:g} s after each "
+                         f"change); check [clock] and [protocol] settle", path=scene.source, key="clock.pressure_start")
+    if stitched.glitches:
+        warnings.append(f"{stitched.glitches} isolated balance readings left out as glitches")
+    used = dict(asdict(settings), settle=settle, min_step_Pa=scene.min_step, min_window_s=scene.min_window,
+                steps_source=steps.source)
+    return RunAnalysis(scene=scene, settings=used, pressure=pressure, balance=balance, t_balance=tb,
+                       stitched=stitched, level=level, steps=steps, table=table, diagnostics=diags, fits=fits,
+                       warnings=warnings)
+
+
+def align_balance(balance, scene: Scene) -> np.ndarray:
+    """Balance time stamps on the pressure clock (s since the export's ``Time [s] = 0``)."""
+    if balance.origin is not None:
+        base = balance.origin
+    else:
+        base = scene.balance_start or scene.pressure_start
+    return balance.time + (base - scene.pressure_start).total_seconds() + scene.balance_offset
+
+
+def _check_overlap(tp, tb, scene):
+    lo, hi = max(tp[0], tb[0]), min(tp[-1], tb[-1])
+    if hi > lo:
+        return
+
+    def clock(s):
+        return (scene.pressure_start + dt.timedelta(seconds=float(s))).isoformat(sep=" ", timespec="seconds")
+
+    raise InputError(f"the balance log ({clock(tb[0])} to {clock(tb[-1])}) and the pressure log ({clock(tp[0])} "
+                     f"to {clock(tp[-1])}) do not overlap; check clock.pressure_start and clock.balance_offset",
+                     path=scene.source, key="clock.pressure_start")
+
+
+def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settle, settings):
+    t_change, t_end = float(steps.t_change[k]), float(steps.t_stop[k])
+    t_start = t_change + settle
+    a = max(int(steps.start[k]), int(np.searchsorted(pressure.t, t_start, "left")))
+    b = int(steps.stop[k])
+    head = scene.head_pressure(level[a:b]) if b > a else np.zeros(0)
+    p_read = pressure.read[a:b]
+    inlet = p_read + head
+    i0, i1 = np.searchsorted(tb, t_start, "left"), np.searchsorted(tb, t_end, "left")
+    seg = stitched.segment[i0:i1]
+    use = seg >= 0
+    tt, mm, ss = tb[i0:i1][use], balance.mass[i0:i1][use], seg[use]
+    n = int(use.sum())
+    flags = []
+    fit = None
+    q = se = drift = np.nan
+    duration = t_end - t_start
+    if duration < scene.min_window or n < settings.min_samples:
+        flags.append("too-short")
+    if n >= 3 and n > len(np.unique(ss)) + 1:
+        fit = st.fit_rate(tt, mm, ss)
+        q, se = fit.slope / scene.rho, fit.stderr / scene.rho
+        drift = _drift(tt, mm, ss, fit, settings)
+        if np.isfinite(drift["drift"]) and drift["significant"] and abs(drift["drift"]) > settings.drift_tolerance:
+            flags.append("drifting")
+        drift = drift["drift"]
+    else:
+        flags.append("no-balance-data")
+    if len(np.unique(ss)) > 1 or any(t_start < e["t_end"] and e["t_start"] < t_end for e in stitched.events):
+        flags.append("beaker-emptied")
+    status = balance.status[i0:i1]
+    if np.any(status == OVERLOAD):
+        flags.append("overload")
+    steady = not ({"too-short", "no-balance-data", "drifting"} & set(flags))
+    mean = (lambda x: float(np.mean(x)) if len(x) else np.nan)
+    row = dict(step=k + 1, t_start_s=t_start, t_end_s=t_end, p_set_Pa=float(steps.p_set[k]),
+               p_controller_Pa=mean(p_read), p_hydrostatic_Pa=mean(head), p_inlet_Pa=mean(inlet),
+               p_inlet_std_Pa=float(np.std(inlet)) if len(inlet) else np.nan, q_m3_per_s=q, q_stderr_m3_per_s=se,
+               n_samples=n, steady=steady, flags=";".join(flags), t_change_s=t_change,
+               level_m=mean(level[a:b]) if settings.hydrostatic else np.nan, q_drift=drift,
+               n_excluded=int(i1 - i0 - n))
+    counts = {name: int(np.sum(status == code)) for code, name in enumerate(STATUS_NAMES)}
+    diag = dict(step=k + 1, t_change_s=t_change, window_s=[t_start, t_end], n_pressure_samples=b - a,
+                balance_lines=counts, used=n, segments=int(len(np.unique(ss))),
+                mass_rate_kg_per_s=fit.slope if fit else None, mass_rate_stderr_kg_per_s=fit.stderr if fit else None,
+                residual_scale_kg=fit.scale if fit else None, hac_lags=fit.lags if fit else None,
+                q_drift=drift, flags=flags)
+    return row, diag, fit
+
+
+def _drift(t, m, seg, fit, settings):
+    mid = 0.5 * (t[0] + t[-1])
+    first, second = t < mid, t >= mid
+    if first.sum() < 5 or second.sum() < 5:
+        return {"drift": np.nan, "significant": False}
+    f1 = st.fit_rate(t[first], m[first], seg[first])
+    f2 = st.fit_rate(t[second], m[second], seg[second])
+    diff = f2.slope - f1.slope
+    return {"drift": diff / abs(fit.slope) if fit.slope else np.nan,
+            "significant": abs(diff) > 3.0 * math.hypot(f1.stderr, f2.stderr)}
+
+
+# ------------------------------------------------------------------------------------------ writing
+def write_run(analysis: RunAnalysis, out_dir) -> Path:
+    """Write the outputs of one analysed run into ``out_dir`` (replaced as a whole, atomically)."""
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir, [analysis.scene.run_dir])
+    scene = analysis.scene
+    with atomic_dir(out_dir) as tmp:
+        analysis.table.to_csv(tmp / "steps.csv", index=False)
+        write_bytes(tmp / "run.toml", scene.source.read_bytes())
+        if analysis.settings["figure"]:
+            from beadflow.lab.qc import qc_figure
+
+            qc_figure(analysis, tmp / "qc.png")
+        write_json(tmp / "ingest.json", jsonable(_provenance(analysis)))
+    return out_dir
+
+
+def _provenance(a: RunAnalysis) -> dict:
+    from beadflow import __version__
+
+    s = a.scene
+    return {
+        "schema": SCHEMA,
+        "beadflow_version": __version__,
+        "created_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "run": {"id": s.run_id, "wall": s.wall, "date": s.date, "source": str(s.run_dir)},
+        "inputs": {
+            "run.toml": {"file": s.source.name, "sha256": sha256_file(s.source)},
+            "pressure": {"file": s.pressure_file, "sha256": sha256_file(a.pressure.path), "dialect": a.pressure.dialect,
+                         "encoding": a.pressure.encoding, "columns": a.pressure.columns, "samples": len(a.pressure.t)},
+            "balance": {"file": s.balance_file, "sha256": sha256_file(a.balance.path), "dialect": a.balance.dialect,
+                        "encoding": a.balance.encoding, "lines": a.balance.counts()},
+        },
+        "settings": a.settings,
+        "scene_si": s.describe(),
+        "clock": {"pressure_start": s.pressure_start.isoformat(), "balance_offset_s": s.balance_offset,
+                  "overlap_s": [max(a.pressure.t[0], a.t_balance[0]), min(a.pressure.t[-1], a.t_balance[-1])]},
+        "emptyings": a.stitched.events,
+        "steps": a.diagnostics,
+        "warnings": a.warnings,
+        "outputs": ["steps.csv", "ingest.json", "run.toml"] + (["qc.png"] if a.settings["figure"] else []),
+    }
+
+
+def _check_out_dir(out_dir: Path, run_dirs) -> None:
+    out = out_dir.resolve()
+    parts = out.parts
+    if any(parts[i:i + 2] == ("data", "raw") for i in range(len(parts) - 1)):
+        raise InputError("refusing to write under data/raw/ (raw data are read-only); choose another --out",
+                         path=out_dir)
+    for r in run_dirs:
+        r = Path(r).resolve()
+        if out == r or r in out.parents or out in r.parents:
+            raise InputError(f"the output folder overlaps the run folder {r}; choose another --out", path=out_dir)
+    check_replaceable(out_dir, "ingest.json", "ingest output")
+
+
+def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progress=None) -> list[Path]:
+    """Ingest one or several runs.
+
+    One run writes into ``out_dir`` itself; several write ``out_dir/<run id>/`` each. All
+    ``run.toml`` files are checked before any log is read, and each output folder appears whole.
+
+    Parameters
+    ----------
+    run_dirs : path-like or sequence of path-like
+        Run folders (each with a ``run.toml``).
+    out_dir : path-like
+        Output folder.
+    settings : IngestSettings, optional
+    progress : callable, optional
+        Called as ``progress(run_dir)`` after each run.
+
+    Returns
+    -------
+    list of Path
+        The output folder of each run.
+    """
+    if isinstance(run_dirs, (str, Path)):
+        run_dirs = [run_dirs]
+    run_dirs = [Path(r) for r in run_dirs]
+    if not run_dirs:
+        raise InputError("no run folders given")
+    settings = settings or IngestSettings()
+    scenes = []
+    for r in run_dirs:
+        if not r.exists():
+            raise InputError("no such run folder", path=r)
+        if not r.is_dir():
+            raise InputError("not a folder (give the run folder holding run.toml)", path=r)
+        scenes.append(Scene.load(r))
+    out_dir = Path(out_dir)
+    if len(scenes) == 1:
+        targets = [out_dir]
+    else:
+        ids = [s.run_id for s in scenes]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise InputError(f"several runs have the id {dup[0]!r}; run ids must differ to share an --out folder",
+                             key="run.id")
+        targets = [out_dir / _safe_name(i) for i in ids]
+    for target in targets:
+        _check_out_dir(target, run_dirs)
+    written = []
+    for scene, target in zip(scenes, targets):
+        analysis = analyse_run(scene, settings)
+        written.append(write_run(analysis, target))
+        if progress is not None:
+            progress(scene.run_dir)
+    return written
+
+
+def _safe_name(run_id: str) -> str:
+    name = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_id).strip(".")
+    if not name:
+        raise InputError(f"run id {run_id!r} cannot be a folder name", key="run.id")
+    return name
+
+
+def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
+    """Read an ingest output folder back: its :class:`Scene` (from the copied ``run.toml``) and ``steps.csv``."""
+    out_dir = Path(out_dir)
+    path = out_dir / "steps.csv"
+    if not path.exists():
+        raise InputError("no steps.csv (not an ingest output folder?)", path=out_dir)
+    table = pd.read_csv(path, keep_default_na=True, dtype={"flags": str})
+    table["flags"] = table["flags"].fillna("")
+    return Scene.load(out_dir / "run.toml"), table
+
+
+__all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "align_balance",
+           "COLUMNS"]

@@ -1,0 +1,261 @@
+"""Balance logs: Kern classic print lines, MT-SICS-style replies, and CSV exports.
+
+The balance sends no time stamps; the logging PC adds one to every line.
+
+``kern``
+    ``<stamp> <18-character reading>``, e.g. ``2025-03-14 10:02:11.250     +  12.345 g``. A reading
+    is stable when its unit is present; ``=Overload=``, ``=Underload=`` and ``Error`` lines carry no mass.
+``sics``
+    ``<stamp> S S      12.345 g`` (stable), ``S D`` (dynamic), ``S I`` (busy), ``S +`` / ``S -``
+    (over / under range); ``ES``, ``ET``, ``EL`` are error replies.
+``csv``
+    A header row naming a time column and a mass column, the unit in the mass header
+    (``mass [g]``) or in a unit column (an empty unit marks an unstable Kern reading), optionally a
+    status column (``S``/``ST``/``stable`` or ``D``/``US``/``unstable``, ``overload``, ``error``).
+
+Stamps are ISO date-times, ``dd.mm.yyyy hh:mm:ss`` or plain seconds (see
+:func:`~beadflow.lab.readers.base.parse_stamps`).
+"""
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+import pandas as pd
+
+from beadflow.errors import InputError
+from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog,
+                                       match_column, parse_stamps, read_text)
+from beadflow.units import unit_factor_to_si
+
+_LINE = re.compile(r"^\s*" + STAMP + r"[\s,;]+(?P<rest>.*?)\s*$")
+_NUMBER = r"[+-]?\s*(?:\d+(?:\.\d*)?|\.\d+)"
+_KERN = re.compile(r"^(?P<value>" + _NUMBER + r")\s*(?P<unit>[^\d\s.+-]\S*)?$")
+_SICS = re.compile(r"^S\s+(?P<flag>[SDI+-])(?:\s+(?P<value>" + _NUMBER + r")\s*(?P<unit>\S+))?$")
+_SICS_ERROR = re.compile(r"^(?:ES|ET|EL|S\s+[EL])$")
+_WORDS = (
+    (re.compile(r"^[=\-\s]*(?:overload|over|ol|h)[=\-\s]*$", re.IGNORECASE), OVERLOAD),
+    (re.compile(r"^[=\-\s]*(?:underload|under|ul|lo|low|l)[=\-\s]*$", re.IGNORECASE), UNDERLOAD),
+    (re.compile(r"^[=\-\s]*err(?:or)?\b.*$", re.IGNORECASE), ERROR),
+    (re.compile(r"^[=\-\s]*busy[=\-\s]*$", re.IGNORECASE), BUSY),
+)
+_STATUS_WORDS = {"s": STABLE, "st": STABLE, "stable": STABLE, "1": STABLE, "true": STABLE, "yes": STABLE,
+                 "d": UNSTABLE, "us": UNSTABLE, "unstable": UNSTABLE, "dynamic": UNSTABLE, "0": UNSTABLE,
+                 "false": UNSTABLE, "no": UNSTABLE, "i": BUSY, "busy": BUSY, "+": OVERLOAD, "overload": OVERLOAD,
+                 "-": UNDERLOAD, "underload": UNDERLOAD, "error": ERROR, "e": ERROR}
+_SICS_FLAGS = {"S": STABLE, "D": UNSTABLE, "I": BUSY, "+": OVERLOAD, "-": UNDERLOAD}
+DIALECTS = ("kern", "sics", "csv")
+_TIME_WORDS = re.compile(r"time|date|stamp|zeit|datum|^t\b", re.IGNORECASE)
+_MASS_WORDS = re.compile(r"mass|weight|gewicht|masse|reading|value|net|gross|brutto|netto", re.IGNORECASE)
+_UNIT_WORDS = re.compile(r"^\s*(unit|units|einheit)\s*$", re.IGNORECASE)
+_STATUS_COL = re.compile(r"^\s*(stable|stability|status|state|flag)\s*$", re.IGNORECASE)
+_BRACKET_UNIT = re.compile(r"[\[(]\s*(?P<unit>[^\])]+?)\s*[\])]\s*$")
+
+
+def detect(text: str) -> str | None:
+    """``"kern"``, ``"sics"`` or ``"csv"`` from the first lines of a balance log; None if unclear."""
+    lines = [ln for ln in text.splitlines()[:60] if ln.strip()]
+    if not lines:
+        return None
+    if not _LINE.match(lines[0]) and any(d in lines[0] for d in ",;\t") and _TIME_WORDS.search(lines[0]):
+        return "csv"
+    votes = {"kern": 0, "sics": 0}
+    for ln in lines:
+        m = _LINE.match(ln)
+        if not m:
+            continue
+        rest = m["rest"]
+        if _SICS.match(rest) or _SICS_ERROR.match(rest):
+            votes["sics"] += 1
+        elif _KERN.match(rest) or any(rx.match(rest) for rx, _ in _WORDS):
+            votes["kern"] += 1
+    best = max(votes, key=votes.get)
+    return best if votes[best] and votes[best] >= 0.8 * len(lines) else None
+
+
+def read_balance(path, dialect: str | None = None, *, text: str | None = None, encoding: str | None = None,
+                 skip_bad_lines: bool = False, **csv_options) -> BalanceLog:
+    """Read a balance log in ``dialect`` (detected when None).
+
+    Parameters
+    ----------
+    path : path-like
+        The log.
+    dialect : {"kern", "sics", "csv"}, optional
+        Overrides detection.
+    skip_bad_lines : bool
+        Count unreadable lines as errors instead of stopping at the first one (kern and sics).
+    **csv_options
+        ``delimiter``, ``decimal``, ``time_column``, ``mass_column`` for the csv dialect.
+
+    Raises
+    ------
+    InputError
+        Unknown dialect, an unreadable or truncated line, an unknown unit, no readings.
+    """
+    if text is None:
+        text, encoding = read_text(path)
+    if dialect is None:
+        dialect = detect(text)
+        if dialect is None:
+            raise InputError("cannot tell the balance log's dialect (kern, sics or csv); set [dialect] balance "
+                             "in run.toml or --balance-dialect", path=path)
+    if dialect not in DIALECTS:
+        raise InputError(f"unknown balance dialect {dialect!r}; allowed: {', '.join(DIALECTS)}", path=path,
+                         key="dialect.balance")
+    if dialect == "csv":
+        return _read_csv(path, text, encoding, **csv_options)
+    return _read_lines(path, text, encoding, dialect, skip_bad_lines)
+
+
+def _read_lines(path, text, encoding, dialect, skip_bad_lines) -> BalanceLog:
+    classify = _kern if dialect == "kern" else _sics
+    units: dict = {}
+    stamps, mass, status, line_no = [], [], [], []
+    for n, raw in enumerate(text.splitlines(), start=1):
+        if not raw.strip():
+            continue
+        m = _LINE.match(raw)
+        got = classify(m["rest"], units, path, n) if m else None
+        if got is None:
+            if not (skip_bad_lines and (m or stamps)):
+                what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
+                raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
+            got = (np.nan, ERROR)
+        stamps.append(m["stamp"] if m else stamps[-1])
+        mass.append(got[0])
+        status.append(got[1])
+        line_no.append(n)
+    return _log(path, dialect, encoding, stamps, mass, status, line_no)
+
+
+def _log(path, dialect, encoding, stamps, mass, status, line_no) -> BalanceLog:
+    if not stamps:
+        raise InputError("no balance readings", path=path)
+    line_no = np.asarray(line_no, dtype=int)
+    time, origin = parse_stamps(stamps, line_no, path)
+    return BalanceLog(path=path, dialect=dialect, encoding=encoding, time=time, mass=np.asarray(mass, dtype=float),
+                      status=np.asarray(status, dtype=np.int8), line=line_no, origin=origin)
+
+
+def _kern(rest, units, path, n):
+    m = _KERN.match(rest)
+    if m:
+        value = float(m["value"].replace(" ", ""))
+        unit = m["unit"]
+        if unit is None:
+            return value * _last_factor(units), UNSTABLE
+        return value * _factor(unit, units, path, n), STABLE
+    for rx, code in _WORDS:
+        if rx.match(rest):
+            return np.nan, code
+    return None
+
+
+def _sics(rest, units, path, n):
+    m = _SICS.match(rest)
+    if m:
+        code = _SICS_FLAGS[m["flag"]]
+        if m["value"] is None:
+            return np.nan, code
+        return float(m["value"].replace(" ", "")) * _factor(m["unit"], units, path, n), code
+    if _SICS_ERROR.match(rest):
+        return np.nan, ERROR
+    return None
+
+
+def _factor(unit, units, path, n):
+    if unit not in units:
+        units[unit] = unit_factor_to_si(unit, "[mass]", path=path, line=n)
+    units["_last"] = units[unit]
+    return units[unit]
+
+
+def _last_factor(units):
+    """Unit-less (unstable) Kern readings are in the unit of the last stable reading (grams before any)."""
+    return units.get("_last", 1e-3)
+
+
+def _read_csv(path, text, encoding, delimiter=None, decimal=None, time_column=None, mass_column=None) -> BalanceLog:
+    header = text.splitlines()[0]
+    if delimiter is None:
+        delimiter = max(",;\t", key=header.count)
+        if not header.count(delimiter):
+            raise InputError("no delimiter (',', ';' or tab) in the header line", path=path, line=1)
+    if decimal is None:
+        decimal = "," if delimiter == ";" and re.search(r"\d,\d", text[len(header):len(header) + 4000]) else "."
+    try:
+        df = pd.read_csv(io.StringIO(text), sep=delimiter, dtype=str, skip_blank_lines=False, keep_default_na=False,
+                         engine="c", index_col=False)
+    except (ValueError, pd.errors.ParserError) as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise InputError("corrupt line (more fields than the header)", path=path,
+                         line=int(m.group(1)) if m else None) from None
+    df.columns = [str(c).strip() for c in df.columns]
+    names = [c for c in df.columns if c and not c.startswith("Unnamed:")]
+    tcol = (match_column(names, time_column, what="time", path=path, key="dialect.balance_time_column")
+            if time_column else _first(names, _TIME_WORDS, "time", path))
+    mcol = (match_column(names, mass_column, what="mass", path=path, key="dialect.balance_mass_column")
+            if mass_column else _first([c for c in names if c != tcol], _MASS_WORDS, "mass", path))
+    ucol = next((c for c in names if _UNIT_WORDS.match(c)), None)
+    scol = next((c for c in names if _STATUS_COL.match(c)), None)
+    line_no = np.arange(2, len(df) + 2)
+    raw_lines = text.splitlines()
+    blank = np.array([not raw_lines[i - 1].strip() if i - 1 < len(raw_lines) else True for i in line_no], dtype=bool)
+    df, line_no = df[~blank], line_no[~blank]
+    if not len(df):
+        raise InputError("no balance readings after the header", path=path)
+    tvals = df[tcol].str.strip()
+    if (tvals == "").any():
+        i = int(np.flatnonzero((tvals == "").to_numpy())[0])
+        raise InputError(f"truncated line: no value for {tcol!r}", path=path, line=int(line_no[i]))
+    bracket = _BRACKET_UNIT.search(mcol)
+    mvals = df[mcol].str.strip()
+    number = pd.to_numeric(mvals.str.replace(decimal, ".", regex=False) if decimal != "." else mvals, errors="coerce")
+    mass = number.to_numpy(dtype=float)
+    status = np.full(len(df), STABLE, dtype=np.int8)
+    units: dict = {}
+    if ucol is not None:
+        unit_text = df[ucol].str.strip().to_numpy()
+        factor = np.empty(len(df))
+        for i, u in enumerate(unit_text):
+            factor[i] = _factor(u, units, path, int(line_no[i])) if u else _last_factor(units)
+            if not u:
+                status[i] = UNSTABLE
+        mass = mass * factor
+    elif bracket:
+        mass = mass * unit_factor_to_si(bracket["unit"], "[mass]", path=path, line=1)
+    else:
+        raise InputError(f"no unit for the mass column {mcol!r}: write it as 'mass [g]' or add a 'unit' column",
+                         path=path, line=1)
+    for i in np.flatnonzero(np.isnan(mass)):
+        word = mvals.iloc[i]
+        code = next((c for rx, c in _WORDS if word and rx.match(word)), None)
+        if code is None:
+            what = "truncated line: no mass" if not word else f"cannot read {word!r} as a mass"
+            raise InputError(what, path=path, line=int(line_no[i]))
+        status[i] = code
+    if scol is not None:
+        for i, s in enumerate(df[scol].str.strip().str.lower().to_numpy()):
+            if status[i] == STABLE and s:
+                if s not in _STATUS_WORDS:
+                    raise InputError(f"unknown status {s!r} in column {scol!r}", path=path, line=int(line_no[i]))
+                status[i] = _STATUS_WORDS[s]
+    tnum = pd.to_numeric(tvals.str.replace(decimal, ".", regex=False) if decimal != "." else tvals, errors="coerce")
+    if tnum.notna().all():
+        tb = _BRACKET_UNIT.search(tcol)
+        factor = unit_factor_to_si(tb["unit"], "[time]", path=path, line=1) if tb else 1.0
+        time, origin = tnum.to_numpy(dtype=float) * factor, None
+    else:
+        time, origin = parse_stamps(tvals.to_list(), line_no, path)
+    return BalanceLog(path=path, dialect="csv", encoding=encoding, time=time, mass=mass, status=status,
+                      line=line_no, origin=origin)
+
+
+def _first(names, rx, what, path):
+    hit = next((c for c in names if rx.search(c)), None)
+    if hit is None:
+        raise InputError(f"no {what} column in the header ({', '.join(map(repr, names))}); name it in "
+                         f"[dialect] balance_{what}_column", path=path, line=1)
+    return hit

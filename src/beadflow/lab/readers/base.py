@@ -1,0 +1,191 @@
+"""What every reader returns, and the text handling they share.
+
+A pressure reader returns a :class:`PressureLog`; a balance reader a :class:`BalanceLog`. Times,
+pressures and masses are SI floats; balance readings keep their status (stable, unstable,
+overload, ...) so that only stable ones enter a fit while the others are counted.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.errors import InputError
+
+#: Balance reading status codes.
+STABLE, UNSTABLE, OVERLOAD, UNDERLOAD, ERROR, BUSY = range(6)
+STATUS_NAMES = ("stable", "unstable", "overload", "underload", "error", "busy")
+
+
+@dataclass
+class PressureLog:
+    """A pressure-controller export.
+
+    Attributes
+    ----------
+    t : ndarray
+        Seconds since the start of recording (the pressure clock).
+    read, target : ndarray
+        Read and target pressure of the chosen channel, Pa (``target`` None without a target column).
+    columns : dict
+        Header names used: ``{"time": ..., "read": ..., "target": ...}``.
+    """
+
+    path: Path
+    dialect: str
+    encoding: str
+    t: np.ndarray
+    read: np.ndarray
+    target: np.ndarray | None
+    columns: dict
+    header: list = field(default_factory=list)
+
+
+@dataclass
+class BalanceLog:
+    """A balance log: one entry per line that carries a reading or a status.
+
+    Attributes
+    ----------
+    time : ndarray
+        Time stamps, seconds after ``origin`` (absolute stamps) or as logged (relative stamps,
+        ``origin`` None).
+    mass : ndarray
+        Mass in kg, NaN where the line carries none (overload, error, busy).
+    status : ndarray of int
+        One of :data:`STABLE`, :data:`UNSTABLE`, :data:`OVERLOAD`, :data:`UNDERLOAD`, :data:`ERROR`,
+        :data:`BUSY`.
+    line : ndarray of int
+        1-based line numbers in the file.
+    """
+
+    path: Path
+    dialect: str
+    encoding: str
+    time: np.ndarray
+    mass: np.ndarray
+    status: np.ndarray
+    line: np.ndarray
+    origin: dt.datetime | None
+
+    def counts(self) -> dict:
+        """Number of lines of each status, by name."""
+        return {name: int(np.sum(self.status == code)) for code, name in enumerate(STATUS_NAMES)}
+
+
+def read_text(path) -> tuple[str, str]:
+    """Decode a log file: UTF-8 if it is valid UTF-8, else latin-1 (cp1252 exports; ``0xB5`` is the micro sign).
+
+    Raises
+    ------
+    InputError
+        The file does not exist, is a folder, or is empty.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path)
+    if path.is_dir():
+        raise InputError("is a folder, expected a log file", path=path)
+    data = path.read_bytes()
+    if not data.strip():
+        raise InputError("the file is empty", path=path)
+    if b"\x00" in data[:4096]:
+        raise InputError("looks like a binary file, expected a text log", path=path)
+    try:
+        return data.decode("utf-8-sig"), "utf-8"
+    except UnicodeDecodeError:
+        return data.decode("latin-1"), "latin-1"
+
+
+def normalise_name(name: str) -> str:
+    """Header name with runs of white space collapsed, for matching user patterns."""
+    return " ".join(str(name).split())
+
+
+def match_column(names, pattern: str, *, what: str, path, key: str | None = None, among=None) -> str:
+    """The one header name matching ``pattern``.
+
+    A pattern with ``*``, ``?`` or ``[`` is a shell-style glob of the whole name; otherwise it
+    matches as a case-insensitive substring. White space runs count as one space on both sides.
+
+    Raises
+    ------
+    InputError
+        No column or several columns match.
+    """
+    import fnmatch
+
+    pat = normalise_name(pattern).lower()
+    pool = list(names if among is None else among)
+    glob = any(c in pattern for c in "*?[")
+    hits = [n for n in pool if (fnmatch.fnmatchcase(normalise_name(n).lower(), pat) if glob
+                                else pat in normalise_name(n).lower())]
+    if len(hits) == 1:
+        return hits[0]
+    listed = ", ".join(repr(n) for n in pool)
+    if not hits:
+        raise InputError(f"no {what} column matches {pattern!r}; columns: {listed}", path=path, key=key)
+    raise InputError(f"{pattern!r} matches several {what} columns ({', '.join(map(repr, hits))}); "
+                     f"make the pattern more specific", path=path, key=key)
+
+
+_ISO = re.compile(r"^\d{4}-\d{2}-\d{2}[ T]\d{2}:\d{2}:\d{2}(?:[.,]\d+)?$")
+_DOTTED = re.compile(r"^\d{2}\.\d{2}\.\d{4} \d{2}:\d{2}:\d{2}(?:[.,]\d+)?$")
+#: A time stamp at the start of a line: ISO date-time, dd.mm.yyyy date-time, or seconds.
+STAMP = (r"(?P<stamp>\d{4}-\d{2}-\d{2}[ T]\d{2}:\d{2}:\d{2}(?:[.,]\d+)?"
+         r"|\d{2}\.\d{2}\.\d{4} \d{2}:\d{2}:\d{2}(?:[.,]\d+)?|\d+(?:\.\d+)?)")
+
+
+def parse_stamps(stamps, lines, path) -> tuple[np.ndarray, dt.datetime | None]:
+    """Turn time-stamp strings into seconds.
+
+    Date-times (``2025-03-14 10:02:11.250``, ``14.03.2025 10:02:11``) become seconds after the
+    midnight before the first stamp, returned as ``origin``; plain numbers are seconds as logged
+    (``origin`` None). All stamps of a file must have the form of the first.
+    """
+    import pandas as pd
+
+    stamps = list(stamps)
+    first = stamps[0]
+    rx = _ISO if _ISO.match(first) else _DOTTED if _DOTTED.match(first) else None
+    if rx is None:
+        try:
+            return np.array(stamps, dtype=float), None
+        except ValueError:
+            bad = next(i for i, s in enumerate(stamps) if not _is_float(s))
+            _odd_stamp(stamps, lines, bad, path)
+    bad = next((i for i, s in enumerate(stamps) if not rx.match(s)), None)
+    if bad is not None:
+        _odd_stamp(stamps, lines, bad, path)
+    if rx is _DOTTED:
+        stamps = [f"{s[6:10]}-{s[3:5]}-{s[0:2]}{s[10:]}" for s in stamps]
+    iso = pd.Series([s.replace("T", " ", 1).replace(",", ".") for s in stamps])
+    try:
+        ts = pd.to_datetime(iso, format="ISO8601")
+    except (ValueError, OverflowError):
+        for i, s in enumerate(iso):
+            try:
+                pd.Timestamp(s)
+            except (ValueError, OverflowError):
+                raise InputError(f"time stamp {stamps[i]!r} is not a valid date and time",
+                                 path=path, line=int(lines[i])) from None
+        raise
+    origin = ts.iloc[0].to_pydatetime().replace(hour=0, minute=0, second=0, microsecond=0)
+    secs = (ts - pd.Timestamp(origin)).dt.total_seconds().to_numpy(dtype=float)
+    return secs, origin
+
+
+def _odd_stamp(stamps, lines, i, path):
+    raise InputError(f"time stamp {stamps[i]!r} is not in the form of the first line's ({stamps[0]!r})",
+                     path=path, line=int(lines[i]))
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False

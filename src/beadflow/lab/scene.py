@@ -1,0 +1,418 @@
+"""A run's physical description (``run.toml``) as SI floats, and its dimensionless groups.
+
+Every dimensional value in ``run.toml`` is a string with units, parsed with the one pint registry
+of :mod:`beadflow.units`; a missing key, a bare number or a wrong unit stops with an
+:class:`~beadflow.errors.InputError` naming the file and the key. The folder and key layout is the
+data contract (``docs/data-contract.md``); optional extras are listed in :data:`KEYS`.
+
+Groups (paper, eq. nondimscheme and the definitions after it), for a skeleton modulus ``E_s``:
+
+* ``P = P*/E_s`` with ``P*`` the inlet pressure above the outlet (controller + reservoir head);
+* ``L = rho g l0 / E_s``;
+* ``S = E_b t_w / (E_s r0)``;
+* ``T = eps^4 (t_w/r0)^2 / (12 (1 - nu_b^2))``, ``eps = r0/l0``;
+* permeability scale ``k_bar = r_b^2 / C_KC`` (Kozeny-Carman, ``C_KC = 150``; ``r_b`` the bead radius);
+* flow ``Q* = Q k_bar E_s r0^2 / (mu l0)`` (``Q`` the model's dimensionless flow rate, pi included).
+"""
+from __future__ import annotations
+
+import datetime as dt
+import difflib
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.errors import InputError
+from beadflow.lab.fluid import water_properties
+from beadflow.units import to_si
+
+#: Standard gravity (m/s^2).
+G_STANDARD = 9.80665
+#: Kozeny-Carman constant of the paper's permeability scale ``k_bar = r_b^2 / 150``.
+KOZENY_CARMAN = 150.0
+
+#: Known tables and keys of ``run.toml``: ``True`` required, ``False`` optional.
+KEYS = {
+    "run": {"id": True, "wall": True, "date": True, "notes": False},
+    "files": {"pressure": True, "balance": True},
+    "clock": {"pressure_start": True, "balance_offset": False, "balance_start": False},
+    "pressure": {"read_column": True, "target_column": False},
+    "bed": {"height": True, "diameter": True, "bead_diameter": True, "kozeny_carman": False},
+    "wall": {"youngs_modulus": True, "thickness": True, "poisson_ratio": True},
+    "reservoir": {"inner_diameter": True, "initial_level_above_bed_top": True, "refilled": True},
+    "fluid": {"temperature": True, "density": False, "viscosity": False},
+    "protocol": {"settle": False, "min_step": False, "min_window": False},
+    "dialect": {"pressure": False, "balance": False, "pressure_delimiter": False, "pressure_decimal": False,
+                "balance_delimiter": False, "balance_decimal": False, "balance_time_column": False,
+                "balance_mass_column": False},
+}
+#: Tables that may be left out: ``wall`` (rigid runs, and until groups are asked for),
+#: ``protocol`` and ``dialect``.
+OPTIONAL_TABLES = ("wall", "protocol", "dialect")
+WALLS = ("rigid", "flexible")
+DEFAULTS = {"protocol.settle": "10 s", "protocol.min_step": "1 mbar", "protocol.min_window": "5 s",
+            "clock.balance_offset": "0 s"}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The physical description of one run, in SI units.
+
+    Attributes
+    ----------
+    run_id, wall : str
+        ``[run] id`` and ``wall`` (``"rigid"`` or ``"flexible"``).
+    l0, r0 : float
+        Bed height and bed radius (channel diameter / 2), m.
+    r_b : float
+        Bead radius (bead diameter / 2), m.
+    kozeny_carman : float
+        Constant ``C_KC`` of ``k_bar = r_b^2 / C_KC``.
+    E_b, t_w, nu_b : float or None
+        Wall Young's modulus (Pa), thickness (m) and Poisson ratio; None without ``[wall]``.
+    reservoir_diameter, level0 : float
+        Reservoir inner diameter and initial water level above the bed top, m.
+    refilled : bool
+        The reservoir is kept topped up (its level does not fall).
+    temperature, rho, mu : float
+        Fluid temperature (K), density (kg/m^3) and viscosity (Pa s).
+    settle, min_window : float
+        Time excluded after each pressure change, and the shortest usable window, s.
+    min_step : float
+        Smallest pressure change that counts as a new step, Pa.
+    pressure_start : datetime.datetime
+        Local time of the pressure export's ``Time [s] = 0``.
+    balance_offset : float
+        Added to balance time stamps to put them on the pressure clock, s.
+    balance_start : datetime.datetime or None
+        Origin of relative (numeric) balance time stamps; default ``pressure_start``.
+    """
+
+    run_id: str
+    wall: str
+    date: str
+    pressure_file: str
+    balance_file: str
+    pressure_start: dt.datetime
+    read_column: str
+    l0: float
+    r0: float
+    r_b: float
+    reservoir_diameter: float
+    level0: float
+    refilled: bool
+    temperature: float
+    rho: float
+    mu: float
+    notes: str | None = None
+    target_column: str | None = None
+    balance_offset: float = 0.0
+    balance_start: dt.datetime | None = None
+    kozeny_carman: float = KOZENY_CARMAN
+    E_b: float | None = None
+    t_w: float | None = None
+    nu_b: float | None = None
+    settle: float = 10.0
+    min_step: float = 100.0
+    min_window: float = 5.0
+    dialect: dict = field(default_factory=dict)
+    source: Path | None = None
+    extra_tables: tuple = ()
+    g: float = G_STANDARD
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def load(cls, path) -> "Scene":
+        """Read ``path`` (a ``run.toml`` or a run folder holding one).
+
+        Raises
+        ------
+        InputError
+            The folder or file does not exist, the TOML is malformed, or a key is missing or wrong.
+        """
+        path = Path(path)
+        if path.is_dir():
+            path = path / "run.toml"
+        if not path.exists():
+            where = path.parent if path.name == "run.toml" and not path.parent.exists() else path
+            raise InputError("no such file or folder", path=where)
+        try:
+            data = tomllib.loads(path.read_bytes().decode("utf-8"))
+        except UnicodeDecodeError:
+            raise InputError("run.toml must be UTF-8 text", path=path) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"malformed TOML: {exc}", path=path) from None
+        return cls.from_dict(data, source=path)
+
+    @classmethod
+    def from_dict(cls, data: dict, source=None) -> "Scene":
+        """Build a scene from the parsed TOML tables ``data``; ``source`` names the file in errors."""
+        r = _Reader(data, source)
+        wall = r.text("run.wall")
+        if wall not in WALLS:
+            raise InputError(f"wall = {wall!r}; allowed: {', '.join(WALLS)}", path=source, key="run.wall")
+        kw = {}
+        if "wall" in data:
+            kw["E_b"] = r.positive("wall.youngs_modulus", "[pressure]")
+            kw["t_w"] = r.positive("wall.thickness", "[length]")
+            nu = r.quantity("wall.poisson_ratio", "[dimensionless]")
+            if not (-1.0 < nu <= 0.5):
+                raise InputError(f"poisson_ratio = {nu:g}; need -1 < nu <= 0.5", path=source, key="wall.poisson_ratio")
+            kw["nu_b"] = nu
+        temperature = r.positive("fluid.temperature", "[temperature]")
+        rho = r.positive("fluid.density", "[density]", required=False)
+        mu = r.positive("fluid.viscosity", "[viscosity]", required=False)
+        if rho is None or mu is None:
+            rho_w, mu_w = water_properties(temperature, path=source)
+            rho = rho_w if rho is None else rho
+            mu = mu_w if mu is None else mu
+        diameter = r.positive("bed.diameter", "[length]")
+        bead = r.positive("bed.bead_diameter", "[length]")
+        if bead >= diameter:
+            raise InputError("bead_diameter is not smaller than the bed diameter", path=source, key="bed.bead_diameter")
+        kc = r.quantity("bed.kozeny_carman", "[dimensionless]", required=False)
+        if kc is not None and not kc > 0:
+            raise InputError(f"kozeny_carman = {kc:g}; need > 0", path=source, key="bed.kozeny_carman")
+        level0 = r.quantity("reservoir.initial_level_above_bed_top", "[length]")
+        dialect = {k: r.text(f"dialect.{k}") for k in KEYS["dialect"] if k in data.get("dialect", {})}
+        return cls(
+            run_id=r.text("run.id"), wall=wall, date=r.text("run.date"),
+            notes=r.text("run.notes", required=False),
+            pressure_file=r.text("files.pressure"), balance_file=r.text("files.balance"),
+            pressure_start=r.datetime("clock.pressure_start"),
+            balance_offset=r.quantity("clock.balance_offset", "[time]"),
+            balance_start=r.datetime("clock.balance_start", required=False),
+            read_column=r.text("pressure.read_column"), target_column=r.text("pressure.target_column", required=False),
+            l0=r.positive("bed.height", "[length]"), r0=diameter / 2.0, r_b=bead / 2.0,
+            kozeny_carman=KOZENY_CARMAN if kc is None else kc,
+            reservoir_diameter=r.positive("reservoir.inner_diameter", "[length]"), level0=level0,
+            refilled=r.boolean("reservoir.refilled"),
+            temperature=temperature, rho=rho, mu=mu,
+            settle=r.nonnegative("protocol.settle", "[time]"),
+            min_step=r.positive("protocol.min_step", "[pressure]"),
+            min_window=r.positive("protocol.min_window", "[time]"),
+            dialect=dialect, source=Path(source) if source is not None else None,
+            extra_tables=tuple(sorted(k for k in data if k not in KEYS)), **kw,
+        )
+
+    # ---------------------------------------------------------------- files
+    @property
+    def run_dir(self) -> Path:
+        """The folder of ``run.toml`` (where the log files are looked up)."""
+        if self.source is None:
+            raise InputError("this scene was not loaded from a file, so its log files cannot be found")
+        return self.source.parent
+
+    @property
+    def pressure_path(self) -> Path:
+        return self.run_dir / self.pressure_file
+
+    @property
+    def balance_path(self) -> Path:
+        return self.run_dir / self.balance_file
+
+    # ---------------------------------------------------------------- geometry and scales
+    @property
+    def eps(self) -> float:
+        """Aspect ratio ``r0 / l0``."""
+        return self.r0 / self.l0
+
+    @property
+    def k_bar(self) -> float:
+        """Permeability scale ``r_b^2 / C_KC`` (m^2)."""
+        return self.r_b**2 / self.kozeny_carman
+
+    @property
+    def reservoir_area(self) -> float:
+        """Reservoir cross-section (m^2)."""
+        return np.pi * self.reservoir_diameter**2 / 4.0
+
+    @property
+    def bed_volume(self) -> float:
+        """Undeformed bed volume ``pi r0^2 l0`` (m^3)."""
+        return np.pi * self.r0**2 * self.l0
+
+    @property
+    def has_wall_properties(self) -> bool:
+        return self.E_b is not None
+
+    @property
+    def model_wall(self) -> str:
+        """The model's wall for this run: ``"rigid"`` or ``"membrane"``."""
+        return "rigid" if self.wall == "rigid" else "membrane"
+
+    def head_pressure(self, level):
+        """Hydrostatic pressure ``rho g level`` (Pa) of a water level (m) above the bed top."""
+        return _out(self.rho * self.g * np.asarray(level, dtype=float))
+
+    # ---------------------------------------------------------------- groups
+    def P(self, p_inlet, E_s):
+        """``P = P*/E_s`` for inlet pressures ``p_inlet`` (Pa) and skeleton modulus ``E_s`` (Pa); broadcasts."""
+        return _out(np.asarray(p_inlet, dtype=float) / _modulus(E_s))
+
+    def L(self, E_s):
+        """Gravity group ``rho g l0 / E_s``."""
+        return _out(self.rho * self.g * self.l0 / _modulus(E_s))
+
+    def S(self, E_s):
+        """Wall stiffness group ``E_b t_w / (E_s r0)``; InputError without ``[wall]``."""
+        self._need_wall("S")
+        return _out(self.E_b * self.t_w / (_modulus(E_s) * self.r0))
+
+    def T(self):
+        """Bending group ``eps^4 (t_w/r0)^2 / (12 (1 - nu_b^2))``; InputError without ``[wall]``."""
+        self._need_wall("T")
+        return self.eps**4 * (self.t_w / self.r0) ** 2 / (12.0 * (1.0 - self.nu_b**2))
+
+    def groups(self, E_s, p_inlet=None) -> dict:
+        """The model's groups for ``E_s``: ``L`` always, ``P`` when ``p_inlet`` (Pa) is given, ``S`` and ``T``
+        when the run has wall properties (a flexible run without ``[wall]`` raises InputError)."""
+        if self.wall == "flexible":
+            self._need_wall("S and T")
+        out = {} if p_inlet is None else {"P": self.P(p_inlet, E_s)}
+        out["L"] = self.L(E_s)
+        if self.has_wall_properties:
+            out["S"] = self.S(E_s)
+            out["T"] = self.T()
+        return out
+
+    def model_inputs(self, E_s, p_inlet) -> dict:
+        """Keyword arguments for :func:`beadflow.solve` (add ``Phi``): groups plus ``wall``.
+
+        >>> r = beadflow.solve(**scene.model_inputs(2.5e4, p_inlet), Phi=0.15)  # doctest: +SKIP
+        """
+        g = self.groups(E_s, p_inlet)
+        if self.wall == "rigid":
+            g.pop("S", None)
+            g.pop("T", None)
+        return {**g, "wall": self.model_wall}
+
+    def flow_scale(self, E_s):
+        """``k_bar E_s r0^2 / (mu l0)`` (m^3/s): the dimensional flow of ``Q = 1``."""
+        return _out(self.k_bar * _modulus(E_s) * self.r0**2 / (self.mu * self.l0))
+
+    def dimensional_flow(self, Q, E_s):
+        """``Q* = Q k_bar E_s r0^2 / (mu l0)``: model flow ``Q`` to m^3/s."""
+        return _out(np.asarray(Q, dtype=float) * self.flow_scale(E_s))
+
+    def dimensionless_flow(self, q, E_s):
+        """Inverse of :meth:`dimensional_flow`: ``q`` (m^3/s) to the model's ``Q``."""
+        return _out(np.asarray(q, dtype=float) / self.flow_scale(E_s))
+
+    def _need_wall(self, what: str) -> None:
+        if not self.has_wall_properties:
+            raise InputError(f"{what} need the wall's youngs_modulus, thickness and poisson_ratio; "
+                             f"add a [wall] table", path=self.source, key="wall")
+
+    def describe(self) -> dict:
+        """The scene as JSON-ready SI values (for provenance)."""
+        d = asdict(self)
+        d["pressure_start"] = self.pressure_start.isoformat()
+        d["balance_start"] = self.balance_start.isoformat() if self.balance_start else None
+        d["source"] = str(self.source) if self.source else None
+        d["extra_tables"] = list(self.extra_tables)
+        d["k_bar"] = self.k_bar
+        return d
+
+
+def _modulus(E_s):
+    E = np.asarray(E_s, dtype=float)
+    if np.any(~np.isfinite(E)) or np.any(E <= 0):
+        raise InputError(f"E_s must be positive and finite, got {E_s!r}")
+    return E
+
+
+def _out(x):
+    x = np.asarray(x, dtype=float)
+    return x.item() if x.ndim == 0 else x
+
+
+class _Reader:
+    """Reads dotted keys (``table.key``, tables may nest) of parsed TOML, checking presence, types and
+    unknown keys of the ``keys`` tables."""
+
+    def __init__(self, data: dict, source, keys=None, optional=OPTIONAL_TABLES, defaults=None):
+        self.data, self.source = data, source
+        self.defaults = DEFAULTS if defaults is None else defaults
+        keys = KEYS if keys is None else keys
+        if not isinstance(data, dict):
+            raise InputError("expected TOML tables", path=source)
+        for table, known in keys.items():
+            found = self.table(table)
+            if found is None:
+                if table not in optional:
+                    raise InputError(f"missing table [{table}]", path=source, key=table)
+                continue
+            if not isinstance(found, dict):
+                raise InputError(f"[{table}] must be a table", path=source, key=table)
+            for k, v in found.items():
+                if k not in known and not (isinstance(v, dict) and f"{table}.{k}" in keys):
+                    near = difflib.get_close_matches(k, known, n=1)
+                    hint = f"; did you mean '{near[0]}'?" if near else f"; known keys: {', '.join(known)}"
+                    raise InputError(f"unknown key{hint}", path=source, key=f"{table}.{k}")
+
+    def table(self, name: str):
+        node = self.data
+        for part in name.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return None
+            node = node[part]
+        return node
+
+    def raw(self, key: str, required: bool = True):
+        table, _, name = key.rpartition(".")
+        found = self.table(table)
+        value = found.get(name) if isinstance(found, dict) else None
+        if value is None and key in self.defaults:
+            value = self.defaults[key]
+        if value is None and required:
+            raise InputError("missing required key", path=self.source, key=key)
+        return value
+
+    def text(self, key: str, required: bool = True):
+        v = self.raw(key, required)
+        if v is None:
+            return None
+        if isinstance(v, (dt.date, dt.datetime)) and key == "run.date":
+            return v.isoformat()
+        if not isinstance(v, str) or not v.strip():
+            raise InputError(f"expected a non-empty string, got {v!r}", path=self.source, key=key)
+        return v
+
+    def quantity(self, key: str, dimension: str, required: bool = True):
+        v = self.raw(key, required)
+        return None if v is None else to_si(v, dimension, key=key, path=self.source)
+
+    def positive(self, key: str, dimension: str, required: bool = True):
+        v = self.quantity(key, dimension, required)
+        if v is not None and not v > 0:
+            raise InputError(f"must be positive, got {self.raw(key)!r}", path=self.source, key=key)
+        return v
+
+    def nonnegative(self, key: str, dimension: str):
+        v = self.quantity(key, dimension)
+        if v < 0:
+            raise InputError(f"must not be negative, got {self.raw(key)!r}", path=self.source, key=key)
+        return v
+
+    def boolean(self, key: str) -> bool:
+        v = self.raw(key)
+        if not isinstance(v, bool):
+            raise InputError(f"expected true or false, got {v!r}", path=self.source, key=key)
+        return v
+
+    def datetime(self, key: str, required: bool = True):
+        v = self.raw(key, required)
+        if v is None:
+            return None
+        if isinstance(v, dt.datetime):
+            return v.replace(tzinfo=None)
+        if isinstance(v, str):
+            try:
+                return dt.datetime.fromisoformat(v.strip()).replace(tzinfo=None)
+            except ValueError:
+                pass
+        raise InputError(f"expected an ISO 8601 local time such as '2025-03-14T10:02:00', got {v!r}",
+                         path=self.source, key=key)
