@@ -61,7 +61,8 @@ SIM_DEFAULTS = {"simulate.seed": 0, "simulate.hold": "30 s", "simulate.lead": "0
 #: ``[clock] pressure_start`` of a generated run when the scene gives none.
 DEFAULT_START = "2025-03-14T10:00:00"
 #: Independent random streams, one per artefact, so that switching one off leaves the others' draws alone.
-STREAMS = ("controller", "balance_noise", "impact", "handling", "jitter", "sensor")
+STREAMS = ("controller", "balance_noise", "impact", "handling", "jitter", "drops")
+DROP_SPREAD = 0.1  # relative spread of drop masses (detachment is irregular)
 HANDLING = 1.5  # s of unstable readings while the beaker is lifted or put back
 RESIDUAL = 0.3e-3  # kg of water left wetting an emptied beaker
 LEAD_IN = 2.0  # s of balance log before the pressure export starts (and after it ends)
@@ -164,15 +165,14 @@ class Simulation:
             raise InputError(f"seed must be a non-negative integer, got {seed!r}", path=source, key="simulate.seed")
         artefacts = _artefacts(r)
         channel = r.text("simulate.channel")
-        tables = _run_tables(data, channel, dialect, artefacts.clock_offset or 0.0)
-        scene = Scene.from_dict(tables, source=source)
+        scene = Scene.from_dict(_run_tables(data, channel, dialect, artefacts.clock_offset or 0.0), source=source)
         return cls(scene=scene, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
                    pressures=_ladder(r, source), hold=r.positive("simulate.hold", "[time]"),
                    lead=r.nonnegative("simulate.lead", "[time]"),
                    pressure_rate=r.positive("simulate.pressure_rate", "[frequency]"),
                    balance_rate=r.positive("simulate.balance_rate", "[frequency]"), balance_dialect=dialect,
                    channel=channel, beaker_mass=r.positive("simulate.beaker_mass", "[mass]"),
-                   capacity=r.positive("simulate.capacity", "[mass]"), seed=seed, artefacts=artefacts, tables=tables)
+                   capacity=r.positive("simulate.capacity", "[mass]"), seed=seed, artefacts=artefacts, tables=data)
 
     @property
     def t_change(self) -> np.ndarray:
@@ -451,9 +451,13 @@ def record(sim: Simulation, tr: Trace, streams) -> Logs:
     mass_out = scene.rho * tr.outflow
     mass_out = mass_out - np.interp(t_b[0], tr.t, mass_out)
     if a.drops:
-        n_drops = int(mass_out[-1] // a.drops)
-        t_drop = np.interp(a.drops * np.arange(1, n_drops + 1), mass_out, tr.t)
-        collected = a.drops * np.searchsorted(t_drop, t_b, side="right")
+        n_max = int(mass_out[-1] / (a.drops * (1 - 3 * DROP_SPREAD))) + 2
+        sizes = a.drops * np.clip(1 + DROP_SPREAD * streams["drops"].standard_normal(n_max), 0.5, 1.5)
+        landed = np.cumsum(sizes)
+        landed = landed[landed <= mass_out[-1]]
+        t_drop = np.interp(landed, mass_out, tr.t)
+        count = np.searchsorted(t_drop, t_b, side="right")
+        collected = np.concatenate([[0.0], landed])[count]
     else:
         t_drop = np.zeros(0)
         collected = np.maximum(np.interp(t_b, tr.t, mass_out), 0.0)
@@ -563,7 +567,7 @@ def simulate(sim: Simulation, out_dir, *, command: str | None = None) -> dict:
     result = truth(sim, tr, logs)
     if command:
         result["command"] = command
-    files = sim.tables["files"]
+    files = _run_tables(sim.tables, sim.channel, sim.balance_dialect, 0.0)["files"]
     with atomic_dir(out_dir) as tmp:
         write_bytes(tmp / files["pressure"], esi_text(sim, logs).encode("latin-1"))
         write_bytes(tmp / files["balance"], balance_text(sim, logs).encode("ascii"))
@@ -620,7 +624,7 @@ def _decimals(resolution):
 
 def run_toml(sim: Simulation) -> str:
     """The generated run's ``run.toml`` (:attr:`Simulation.tables`, with a note that it is synthetic)."""
-    t = copy.deepcopy(sim.tables)
+    t = _run_tables(sim.tables, sim.channel, sim.balance_dialect, sim.artefacts.clock_offset or 0.0)
     run = t.setdefault("run", {})
     note = ("SYNTHETIC run made by beadflow simulate (seed %d; true Phi = %g, E_s = %g Pa); see truth.json"
             % (sim.seed, sim.Phi, sim.E_s))

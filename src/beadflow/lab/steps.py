@@ -317,8 +317,7 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 30) -> R
     B = X.T @ (X * w[:, None])
     Binv = np.linalg.pinv(B)
     u = X * (w * r)[:, None]
-    lags = int(np.floor(4.0 * (n / 100.0) ** (2.0 / 9.0)))
-    lags = max(lags, 1)
+    lags = _bandwidth(u[:, 0], n)
     Smat = u.T @ u
     for lag in range(1, min(lags, n - 1) + 1):
         g = u[lag:].T @ u[:-lag]
@@ -327,6 +326,18 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 30) -> R
     stderr = float(np.sqrt(max(V[0, 0], 0.0)))
     intercepts = beta[1:] - beta[0] * t0
     return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, lags=lags)
+
+
+def _bandwidth(score, n):
+    """Bartlett-kernel lag count: Andrews' (1991) AR(1) plug-in rule, at least Newey-West's ``4 (n/100)^(2/9)``."""
+    nw = max(1, int(np.floor(4.0 * (n / 100.0) ** (2.0 / 9.0))))
+    a, b = score[1:], score[:-1]
+    denom = float(b @ b)
+    rho = float(a @ b) / denom if denom > 0 else 0.0
+    rho = min(max(rho, -0.97), 0.97)
+    alpha = 4.0 * rho**2 / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)
+    andrews = int(np.floor(1.1447 * (alpha * n) ** (1.0 / 3.0)))
+    return int(min(max(nw, andrews), n - 1))
 
 
 # ------------------------------------------------------------------------------------------ head

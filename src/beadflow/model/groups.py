@@ -85,5 +85,5 @@ def make_groups(P, L=0.0, S=np.inf, T=1e-4, Phi=0.05, *, need_S: bool = True, ne
 def _check(arr, name, rule, ok):
     good = ok(arr)
     if not np.all(good):
-        bad = arr[~good].ravel()[0]
-        raise OptionError(name, float(bad), message=f"{name}={bad!r} is out of range; need {rule}")
+        bad = float(arr[~good].ravel()[0])
+        raise OptionError(name, bad, message=f"{name}={bad:g} is out of range; need {rule}")

@@ -31,7 +31,7 @@ N_MAX = 2048
 class _Problem:
     """Arrays of one resolution level for the active points."""
 
-    def __init__(self, N, g, wall, closure, rtol, bending):
+    def __init__(self, N, g, wall, closure, rtol, bending, layers=None):
         self.N = N
         self.z = cheb.nodes(N)
         self.closure = closure
@@ -50,8 +50,10 @@ class _Problem:
         self.W1 = closure.W(Phi, Phi)
         self.dW = closure.delta_W(load, Phi)
         if shape.chi_outlet is not None:  # zero-width bending layers: jumps of W at the collars
-            self.W0_layer = layer_map(self.W0, shape.chi_outlet, Phi, closure)
-            self.W1_layer = layer_map(self.W1, shape.chi_inlet, Phi, closure)
+            if layers is None:
+                layers = (layer_map(self.W0, shape.chi_outlet, Phi, closure, rtol),
+                          layer_map(self.W1, shape.chi_inlet, Phi, closure, rtol))
+            self.W0_layer, self.W1_layer = layers
             self.dW = self.dW + (self.W1_layer - self.W1) - (self.W0_layer - self.W0)
             self.W0 = self.W0_layer
         self.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
@@ -82,22 +84,37 @@ class _Problem:
         self.set_chi(self.chi_m + chi_c, self.dchi_m + dchi_c)
 
 
-def layer_map(W_start, chi_jump, Phi, closure, steps: int = 64):
+def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int = 32):
     """Carry ``W`` across a zero-width bending layer: ``dW/dchi = c(phi(W))`` from chi = 0 to ``chi_jump``.
 
     Inside a layer of vanishing width the ``Q`` term integrates to nothing, so ``W - int c dchi`` is
-    conserved (the ``T -> 0`` limit of the membrane). Classical RK4 in ``chi``.
+    conserved (the ``T -> 0`` limit of the clamped membrane). Classical RK4 in ``chi``, with the number
+    of steps doubled until two results agree to ``1e-3 rtol`` (then Richardson-extrapolated).
     """
-    W = np.array(W_start, dtype=float)
-    h = np.asarray(chi_jump, dtype=float) / steps
+    W_start = np.asarray(W_start, dtype=float)
+    h_total = np.asarray(chi_jump, dtype=float)
     f = lambda w: closure.c(closure.W_inverse(np.maximum(w, 0.0), Phi), Phi)
-    for _ in range(steps):
-        k1 = f(W)
-        k2 = f(W + 0.5 * h * k1)
-        k3 = f(W + 0.5 * h * k2)
-        k4 = f(W + h * k3)
-        W = W + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return W
+
+    def rk4(m):
+        W = W_start.copy()
+        h = h_total / m
+        for _ in range(m):
+            k1 = f(W)
+            k2 = f(W + 0.5 * h * k1)
+            k3 = f(W + 0.5 * h * k2)
+            k4 = f(W + h * k3)
+            W = W + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return W
+
+    cap = closure.W(np.full_like(h_total, PHI_MAX), Phi)
+    coarse = rk4(steps)
+    while True:
+        fine = rk4(2 * steps)
+        blown = ~np.isfinite(fine) | (fine > cap)  # porosity reaches PHI_MAX inside the layer
+        close = np.abs(fine - coarse) <= 1e-3 * rtol * np.abs(fine)
+        if np.all(close | blown) or steps >= 4096:
+            return np.where(blown, np.inf, fine + (fine - coarse) / 15.0)
+        coarse, steps = fine, 2 * steps
 
 
 def _inverse_volterra(k, E, f):
@@ -262,11 +279,16 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             ladder.append(N)
             N *= 2
     tol_rel = min(1e-3 * rtol, 1e-6)
+    layers = None
+    if not bending and wall.deformable:  # zero-width layers: the same for every resolution
+        pb0 = _Problem(2, g, wall, closure, rtol, bending)
+        layers = (pb0.W0_layer, pb0.W1_layer)
     for level, N in enumerate(ladder):
         if active.size == 0:
             break
         sub = g.take(active)
-        pb = _Problem(N, sub, wall, closure, rtol, bending)
+        sub_layers = None if layers is None else (layers[0][active], layers[1][active])
+        pb = _Problem(N, sub, wall, closure, rtol, bending, sub_layers)
         if pb.shape.warnings:
             for w in pb.shape.warnings:
                 if w not in warnings:
@@ -278,13 +300,19 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         for j, i in enumerate(active):
             if i in prev_V:
                 V0[j] = cheb.resample(prev_V[i], N)
+        blown = ~np.isfinite(pb.dW)
+        if np.any(blown):  # zero-width layer already needs phi > PHI_MAX: no steady state
+            pb.dW = np.where(blown, 1.0, pb.dW)
+            pb.W0 = np.where(np.isfinite(pb.W0), pb.W0, 0.0)
         V, Q, phi, it, ok = _newton(pb, V0, tol)
-        nosol = np.zeros(active.size, dtype=bool)
+        ok &= ~blown
+        nosol = blown.copy()
         last_level = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
-        if np.any(~ok & (resolved | last_level)):
-            bad = np.flatnonzero(~ok & (resolved | last_level))
-            pb_b = _Problem(N, sub.take(bad), wall, closure, rtol, bending)
+        if np.any(~ok & ~blown & (resolved | last_level)):
+            bad = np.flatnonzero(~ok & ~blown & (resolved | last_level))
+            pb_b = _Problem(N, sub.take(bad), wall, closure, rtol, bending,
+                            None if sub_layers is None else (sub_layers[0][bad], sub_layers[1][bad]))
             Vb, Qb, phib, itb, reached = _continuation(pb_b, tol[bad])
             V[bad], Q[bad], phi[bad] = Vb, Qb, phib
             it[bad] += itb
@@ -293,7 +321,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         out_it[active] += it
         Qmag = -Q
         est = np.abs(Qmag - prev_Q[active]) / np.maximum(np.abs(Qmag), 1e-300)
-        est = np.where(Qmag == 0, 0.0, est)
+        est = np.where(Qmag == 0, 0.0, np.maximum(est, 2.2e-16))
         last = N == ladder[-1]
         if fixed_N is not None and level == 0:
             final = np.zeros(active.size, dtype=bool)

@@ -132,7 +132,8 @@ def solve(
     for start in chunks:
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
-        res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution)
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)

@@ -1,0 +1,3 @@
+from beadflow.cli import main
+
+main()
