@@ -218,7 +218,7 @@ def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settl
     diag = dict(step=k + 1, t_change_s=t_change, window_s=[t_start, t_end], n_pressure_samples=b - a,
                 balance_lines=counts, used=n, segments=int(len(np.unique(ss))),
                 mass_rate_kg_per_s=fit.slope if fit else None, mass_rate_stderr_kg_per_s=fit.stderr if fit else None,
-                residual_scale_kg=fit.scale if fit else None, hac_lags=fit.lags if fit else None,
+                residual_scale_kg=fit.scale if fit else None, residual_lag1=fit.rho if fit else None,
                 q_drift=drift, flags=flags)
     return row, diag, fit
 

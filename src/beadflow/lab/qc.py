@@ -11,13 +11,15 @@ def qc_figure(analysis, path) -> None:
     """Draw the QC figure of a :class:`~beadflow.lab.ingest.RunAnalysis` to ``path`` (PNG, drawn by Agg without pyplot).
 
     Top: stitched cumulative outflow (g) with each window's fitted line (green: steady, red: not);
-    grey marks show beaker emptyings. Bottom: read, target and inlet pressure (mbar) with the windows shaded.
+    grey marks show beaker emptyings. Middle: read, target and inlet pressure (mbar) with the windows
+    shaded. Bottom: each step's flow rate (mL/min, two standard errors) against its inlet pressure.
     """
     from matplotlib.figure import Figure
 
     a = analysis
-    fig = Figure(figsize=(10, 6.5), dpi=100, layout="constrained")
-    ax_m, ax_p = fig.subplots(2, 1, sharex=True)
+    fig = Figure(figsize=(10, 9.5), dpi=100, layout="constrained")
+    ax_m, ax_p, ax_q = fig.subplots(3, 1, height_ratios=[1, 1, 0.9])
+    ax_p.sharex(ax_m)
     tb, cum = a.t_balance, a.stitched.cumulative
     ok = np.isfinite(cum)
     ax_m.plot(*_thin(tb[ok], cum[ok] * 1e3), lw=0.8, color="0.3", label="collected (stitched)")
@@ -45,6 +47,14 @@ def qc_figure(analysis, path) -> None:
     ax_p.set_xlabel("time on the pressure clock [s]")
     ax_p.legend(loc="upper left", fontsize=8)
     ax_m.legend(loc="upper left", fontsize=8)
+    for steady, colour, label in ((True, "tab:green", "steady"), (False, "tab:red", "not steady")):
+        rows = table[table["steady"] == steady]
+        if len(rows):
+            ax_q.errorbar(rows["p_inlet_Pa"] / 100.0, rows["q_m3_per_s"] * 6e7, yerr=2 * rows["q_stderr_m3_per_s"] * 6e7,
+                          fmt="o", ms=4, color=colour, label=label)
+    ax_q.set_xlabel("inlet pressure [mbar]")
+    ax_q.set_ylabel("flow rate [mL/min]")
+    ax_q.legend(loc="upper left", fontsize=8)
     fig.savefig(path, format="png", metadata={"Software": None})
 
 

@@ -178,13 +178,14 @@ class Stitched:
 
 
 def stitch(t, mass, usable, *, threshold: float = 1e-3, span: float = 10.0) -> Stitched:
-    """Split stable readings at abrupt changes (beaker emptying) and stitch the cumulative outflow.
+    """Split stable readings at beaker emptyings and stitch the cumulative outflow across them.
 
     A fall of more than ``threshold`` (kg) between consecutive usable readings starts a new
-    segment; a stretch that starts with such a fall and ends with a rise of more than
-    ``threshold`` is the pan without its beaker and is left out, as are stretches of fewer than
-    three readings (glitches). Each new segment is offset so that the cumulative outflow runs on
-    at the local rate (fitted over ``span`` seconds either side) across the gap.
+    segment (outflow only ever adds mass). Readings after a fall that stay below the level the
+    balance shows after the next rise of more than ``threshold`` are the pan without its beaker and
+    are left out; so are stretches of fewer than three readings (glitches). Each new segment is
+    offset so that the cumulative outflow runs on across the gap at the local rate, fitted over
+    ``span`` seconds either side.
     """
     t = np.asarray(t, dtype=float)
     mass = np.asarray(mass, dtype=float)
@@ -193,52 +194,43 @@ def stitch(t, mass, usable, *, threshold: float = 1e-3, span: float = 10.0) -> S
     cumulative = np.full(len(t), np.nan)
     if idx.size == 0:
         return Stitched(segment, cumulative)
-    glitches = 0
-    for _ in range(3):
-        bounds = _split(mass[idx], threshold)
-        tiny = [(a, b) for a, b in bounds if b - a < 3]
-        if not tiny or len(bounds) == 1:
-            break
-        drop = np.concatenate([np.arange(a, b) for a, b in tiny])
-        glitches += len(drop)
-        idx = np.delete(idx, drop)
-    bounds = _split(mass[idx], threshold)
     m = mass[idx]
-    on = []
-    for j, (a, b) in enumerate(bounds):
-        fell = j > 0 and m[a] < m[a - 1]
-        rises = j + 1 < len(bounds) and m[b] > m[b - 1]
-        if not (fell and rises and j > 0):
-            on.append((a, b))
+    keep = np.ones(len(m), dtype=bool)
+    d = np.diff(m)
+    falls = np.flatnonzero(d < -threshold) + 1
+    for j, f in enumerate(falls):
+        nxt = falls[j + 1] if j + 1 < len(falls) else len(m)
+        rises = np.flatnonzero(d[f:nxt - 1] > threshold)
+        if rises.size:
+            e = f + int(rises[0]) + 1
+            if m[f:e].max() < m[e] - threshold:
+                keep[f:e] = False
+    cuts = np.concatenate([[0], falls, [len(m)]])
+    pieces = [np.flatnonzero(keep[a:b]) + a for a, b in zip(cuts[:-1], cuts[1:])]
+    glitches = sum(len(p) for p in pieces if 0 < len(p) < 3)
+    pieces = [p for p in pieces if len(p) >= 3]
+    if not pieces:
+        return Stitched(segment, cumulative, glitches=glitches)
     events = []
     offset = 0.0
-    base = m[on[0][0]]
-    for j, (a, b) in enumerate(on):
+    base = m[pieces[0][0]]
+    for j, piece in enumerate(pieces):
         if j:
-            pa, pb = on[j - 1]
-            ta, tb = t[idx[pb - 1]], t[idx[a]]
-            mid = 0.5 * (ta + tb)
-            before = _edge(t[idx[pa:pb]], m[pa:pb], tail=True, span=span)
-            after = _edge(t[idx[a:b]], m[a:b], tail=False, span=span)
+            prev = pieces[j - 1]
+            ta, tb = t[idx[prev[-1]]], t[idx[piece[0]]]
+            before = _edge(t[idx[prev]], m[prev], tail=True, span=span)
+            after = _edge(t[idx[piece]], m[piece], tail=False, span=span)
             tt = np.concatenate([before[0], after[0]])
             yy = np.concatenate([before[1], after[1]])
-            seg = np.concatenate([np.zeros(len(before[0]), int), np.ones(len(after[0]), int)])
-            fit = fit_rate(tt, yy, seg)
-            jump = fit.intercepts[0] - fit.intercepts[1]
-            previous = offset
+            labels = np.concatenate([np.zeros(len(before[0]), int), np.ones(len(after[0]), int)])
+            fit = fit_rate(tt, yy, labels)
+            jump = float(fit.intercepts[0] - fit.intercepts[1])
             offset += jump
-            lost = max(0.0, fit.slope * (tb - ta))
-            events.append(dict(t_start=float(ta), t_end=float(tb), mass_before=float(m[pb - 1]),
-                               mass_after=float(m[a]), lost=lost, offset=float(offset - previous)))
-        segment[idx[a:b]] = j
-        cumulative[idx[a:b]] = m[a:b] + offset - base
+            events.append(dict(t_start=float(ta), t_end=float(tb), mass_before=float(m[prev[-1]]),
+                               mass_after=float(m[piece[0]]), lost=max(0.0, fit.slope * (tb - ta)), offset=jump))
+        segment[idx[piece]] = j
+        cumulative[idx[piece]] = m[piece] + offset - base
     return Stitched(segment, cumulative, events, glitches)
-
-
-def _split(m, threshold):
-    jumps = np.flatnonzero(np.abs(np.diff(m)) > threshold) + 1
-    cuts = np.concatenate([[0], jumps, [len(m)]])
-    return list(zip(cuts[:-1], cuts[1:]))
 
 
 def _edge(t, y, *, tail: bool, span: float):
@@ -254,10 +246,20 @@ def _edge(t, y, *, tail: bool, span: float):
 # ------------------------------------------------------------------------------------------ slopes
 @dataclass
 class RateFit:
-    """A robust straight-line fit ``y = slope (t - t_mid) + intercept[segment]``.
+    """A robust straight-line fit ``y = slope t + intercepts[segment]``.
 
-    ``stderr`` is a heteroscedasticity- and autocorrelation-consistent (Newey-West) standard error
-    of ``slope``; ``intercepts`` are at ``t = 0`` (not ``t_mid``).
+    Attributes
+    ----------
+    slope, stderr : float
+        The slope and its standard error (units of ``y`` per second).
+    intercepts : ndarray
+        One per segment (at ``t = 0``).
+    n : int
+        Points used.
+    scale : float
+        Robust (MAD) scale of the residuals.
+    rho : float
+        Lag-1 autocorrelation of the residuals, which widens ``stderr`` by ``sqrt((1 + rho)/(1 - rho))``.
     """
 
     slope: float
@@ -265,24 +267,25 @@ class RateFit:
     intercepts: np.ndarray
     n: int
     scale: float
-    lags: int
+    rho: float
 
 
-def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 30) -> RateFit:
-    """Huber-robust slope of ``y(t)`` with one intercept per segment, and its HAC standard error.
+def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 50) -> RateFit:
+    """Huber-robust slope of ``y(t)`` with one intercept per segment, and its standard error.
+
+    The fit is iteratively reweighted least squares with Huber weights on the MAD scale of the
+    residuals. The standard error is Huber's asymptotic one, ``s^2 mean(psi^2) / mean(psi')^2 (X'X)^-1``,
+    widened for serially correlated residuals (drops landing, balance filtering) by the AR(1)
+    long-run factor ``(1 + rho)/(1 - rho)`` (never narrowed: ``rho`` is taken as at least 0, at most 0.95).
 
     Parameters
     ----------
     t, y : array_like
-        Times (s) and values (e.g. kg), at least three.
+        Times (s) and values (e.g. kg), in time order; more points than segments + 1.
     segment : array_like of int, optional
         Segment label per point (a beaker emptying between segments); default one segment.
     c : float
-        Huber constant, in units of the MAD scale of the residuals.
-
-    Returns
-    -------
-    RateFit
+        Huber constant, in units of the residuals' MAD scale.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -297,47 +300,49 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 30) -> R
     if n <= p:
         raise ValueError("too few points for a slope")
     w = np.ones(n)
-    scale = 0.0
+    beta = np.linalg.lstsq(X, y, rcond=None)[0]
+    r = y - X @ beta
+    scale = _mad(r)
     for _ in range(max_iter):
-        sw = np.sqrt(w)
+        if scale <= 0:
+            break
+        w_new = np.minimum(1.0, c * scale / np.maximum(np.abs(r), 1e-300))
+        sw = np.sqrt(w_new)
         beta = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
         r = y - X @ beta
-        scale = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        if scale <= 0 or not np.isfinite(scale):
-            break
-        a = np.abs(r) / (c * scale)
-        w_new = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-300))
-        if np.max(np.abs(w_new - w)) < 1e-8:
-            w = w_new
-            break
+        done = np.max(np.abs(w_new - w)) < 1e-10
         w = w_new
-    sw = np.sqrt(w)
-    beta = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
-    r = y - X @ beta
-    B = X.T @ (X * w[:, None])
-    Binv = np.linalg.pinv(B)
-    u = X * (w * r)[:, None]
-    lags = _bandwidth(u[:, 0], n)
-    Smat = u.T @ u
-    for lag in range(1, min(lags, n - 1) + 1):
-        g = u[lag:].T @ u[:-lag]
-        Smat += (1.0 - lag / (lags + 1.0)) * (g + g.T)
-    V = Binv @ Smat @ Binv * n / (n - p)
-    stderr = float(np.sqrt(max(V[0, 0], 0.0)))
+        if done:
+            break
+    if scale > 0:
+        e = np.clip(r, -c * scale, c * scale)
+        dpsi = max(float(np.mean(np.abs(r) <= c * scale)), 1.0 / n)
+        s2 = float(e @ e) / (n - p) / dpsi**2
+    else:
+        e = r
+        s2 = float(r @ r) / (n - p)
+    cov = np.linalg.pinv(X.T @ X)
+    rho = _lag1(e, inv)
+    stderr = float(np.sqrt(max(s2 * cov[0, 0] * (1.0 + rho) / (1.0 - rho), 0.0)))
     intercepts = beta[1:] - beta[0] * t0
-    return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, lags=lags)
+    return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, rho=rho)
 
 
-def _bandwidth(score, n):
-    """Bartlett-kernel lag count: Andrews' (1991) AR(1) plug-in rule, at least Newey-West's ``4 (n/100)^(2/9)``."""
-    nw = max(1, int(np.floor(4.0 * (n / 100.0) ** (2.0 / 9.0))))
-    a, b = score[1:], score[:-1]
-    denom = float(b @ b)
-    rho = float(a @ b) / denom if denom > 0 else 0.0
-    rho = min(max(rho, -0.97), 0.97)
-    alpha = 4.0 * rho**2 / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)
-    andrews = int(np.floor(1.1447 * (alpha * n) ** (1.0 / 3.0)))
-    return int(min(max(nw, andrews), n - 1))
+def _mad(r) -> float:
+    return 1.4826 * float(np.median(np.abs(r - np.median(r))))
+
+
+def _lag1(e, seg) -> float:
+    """Lag-1 autocorrelation of ``e`` within segments, with a first-order small-sample bias correction
+    (residuals of a fitted trend are less correlated than the errors), clipped to [0, 0.95]."""
+    same = seg[1:] == seg[:-1]
+    a, b = e[1:][same], e[:-1][same]
+    denom = float(e @ e)
+    if denom <= 0 or not a.size:
+        return 0.0
+    rho = float(a @ b) / denom
+    rho += (1.0 + 4.0 * rho) / len(e)
+    return float(min(max(rho, 0.0), 0.95))
 
 
 # ------------------------------------------------------------------------------------------ head

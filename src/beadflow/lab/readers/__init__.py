@@ -25,7 +25,7 @@ def read_pressure(scene, dialect: str | None = None) -> PressureLog:
     """The pressure export of ``scene`` (a :class:`~beadflow.lab.scene.Scene`), read channel as in ``[pressure]``."""
     path = scene.pressure_path
     dialect = dialect or scene.dialect.get("pressure")
-    text, _ = read_text(path)
+    text, encoding = read_text(path)
     if dialect is None:
         if not looks_like_esi(text):
             raise InputError("not an Elveflow ESI export (expected a 'Time [s]' column then '<name>(Read)[unit]' "
@@ -36,7 +36,7 @@ def read_pressure(scene, dialect: str | None = None) -> PressureLog:
                          path=scene.source, key="dialect.pressure")
     return read_esi(path, read_column=scene.read_column, target_column=scene.target_column,
                     delimiter=scene.dialect.get("pressure_delimiter", "\t"),
-                    decimal=scene.dialect.get("pressure_decimal", "."))
+                    decimal=scene.dialect.get("pressure_decimal", "."), text=text, encoding=encoding)
 
 
 def read_balance(scene, dialect: str | None = None, *, skip_bad_lines: bool = False) -> BalanceLog:

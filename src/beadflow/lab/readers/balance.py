@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -94,6 +95,7 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
     InputError
         Unknown dialect, an unreadable or truncated line, an unknown unit, no readings.
     """
+    path = Path(path)
     if text is None:
         text, encoding = read_text(path)
     if dialect is None:

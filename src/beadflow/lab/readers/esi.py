@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -30,7 +31,8 @@ def looks_like_esi(text: str) -> bool:
 
 
 def read_esi(path, *, read_column: str, target_column: str | None = None, delimiter: str = "\t",
-             decimal: str = ".", pair_target: bool = True) -> PressureLog:
+             decimal: str = ".", pair_target: bool = True, text: str | None = None,
+             encoding: str | None = None) -> PressureLog:
     """Read one channel of an ESI export.
 
     Parameters
@@ -45,6 +47,8 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
         Field separator (tab) and decimal mark (``.``).
     pair_target : bool
         Look for the read channel's ``(Target)`` column when ``target_column`` is not given.
+    text, encoding : str, optional
+        The file's decoded text, when already read.
 
     Returns
     -------
@@ -57,7 +61,9 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
         Missing or ambiguous columns, units that are not a time or a pressure, unreadable, truncated
         or out-of-order lines, or no data.
     """
-    text, encoding = read_text(path)
+    path = Path(path)
+    if text is None:
+        text, encoding = read_text(path)
     lines = text.splitlines()
     names = [h.strip() for h in lines[0].split(delimiter)]
     trailing = len(names) > 1 and names[-1] == ""
