@@ -86,13 +86,13 @@ def find_steps(t, read, target=None, *, min_step: float = 100.0, smooth: float =
         change = np.flatnonzero(np.abs(np.diff(target)) > tol) + 1
         if change.size or source == "target":
             if not change.size:
-                raise InputError(f"no pressure steps: the target stays at {target[0] / 100:g} mbar", path=path)
+                raise InputError(f"no pressure steps: the target stays at {target[0] / 100:.4g} mbar", path=path)
             start = np.concatenate([[0], change])
             return _steps(t, start, target[start], "target")
     change = _changes_from_read(t, read, min_step, smooth, min_hold)
     if not change.size:
         level = float(np.median(read))
-        raise InputError(f"no pressure steps: the read pressure stays near {level / 100:g} mbar "
+        raise InputError(f"no pressure steps: the read pressure stays near {level / 100:.4g} mbar "
                          f"(no change of {min_step / 100:g} mbar or more)", path=path)
     start = np.concatenate([[0], change])
     stop = np.concatenate([change, [len(t)]])
@@ -183,7 +183,8 @@ def stitch(t, mass, usable, *, threshold: float = 1e-3, span: float = 10.0) -> S
     A fall of more than ``threshold`` (kg) between consecutive usable readings starts a new
     segment (outflow only ever adds mass). Readings after a fall that stay below the level the
     balance shows after the next rise of more than ``threshold`` are the pan without its beaker and
-    are left out; so are stretches of fewer than three readings (glitches). Each new segment is
+    are left out; so are stretches of fewer than three readings, and a left-out stretch with no net fall
+    across it is a glitch, not an emptying. Each new segment is
     offset so that the cumulative outflow runs on across the gap at the local rate, fitted over
     ``span`` seconds either side.
     """
@@ -207,8 +208,17 @@ def stitch(t, mass, usable, *, threshold: float = 1e-3, span: float = 10.0) -> S
                 keep[f:e] = False
     cuts = np.concatenate([[0], falls, [len(m)]])
     pieces = [np.flatnonzero(keep[a:b]) + a for a, b in zip(cuts[:-1], cuts[1:])]
-    glitches = sum(len(p) for p in pieces if 0 < len(p) < 3)
+    short = [p for p in pieces if len(p) < 3]
     pieces = [p for p in pieces if len(p) >= 3]
+    merged = []
+    for p in pieces:  # no net fall across a left-out stretch: a glitch, not an emptying
+        if merged and m[p[0]] >= m[merged[-1][-1]] - threshold:
+            merged[-1] = np.concatenate([merged[-1], p])
+        else:
+            merged.append(p)
+    pieces = merged
+    inside = sum(int(np.sum(~keep[p[0]:p[-1] + 1])) for p in pieces)
+    glitches = sum(len(p) for p in short) + inside
     if not pieces:
         return Stitched(segment, cumulative, glitches=glitches)
     events = []

@@ -90,6 +90,16 @@ def _bary_weights(N: int) -> np.ndarray:
     return w
 
 
+@lru_cache(maxsize=16)
+def midpoint_matrix(N: int) -> np.ndarray:
+    """Matrix taking node values to the midpoints ``(z_j + z_{j+1})/2`` (barycentric interpolation)."""
+    z = nodes(N)
+    M = interpolate(np.eye(N + 1), 0.5 * (z[1:] + z[:-1]))
+    M = np.ascontiguousarray(M)
+    M.setflags(write=False)
+    return M
+
+
 def interpolate(f: np.ndarray, z_new) -> np.ndarray:
     """Barycentric interpolation of node values ``f`` (last axis) to the points ``z_new``."""
     N = f.shape[-1] - 1

@@ -26,6 +26,8 @@ from beadflow.model.wall import CoupledWall, bending_response
 PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
 N_MAX = 2048
+#: Below this the difference of two resolutions is rounding noise, not an error estimate.
+EST_FLOOR = 5e-14
 
 
 class _Problem:
@@ -197,6 +199,104 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     return V, Q, phi, it, ok
 
 
+def _march(pb: _Problem, Q):
+    """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
+
+    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes.
+    Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
+    to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is.
+    """
+    Mid = cheb.midpoint_matrix(pb.N)
+    dchi_m, g_m = pb.dchi @ Mid, pb.gfun @ Mid
+    h = np.diff(pb.z)
+    Phi = pb.Phi
+    cap = pb.Wcap
+    W = pb.W0.copy()
+    out = np.empty((Q.size, pb.N + 1))
+    out[:, 0] = W
+    blow = np.zeros(Q.size, dtype=bool)
+    guess = [None]
+
+    def F(w, dc, g):
+        phi = pb.closure.W_inverse(np.clip(w, 0.0, cap), Phi, guess[0])
+        guess[0] = phi
+        return pb.closure.c(phi, Phi) * dc - Q * g
+
+    for j in range(pb.N):
+        hj = h[j]
+        k1 = F(W, pb.dchi[:, j], pb.gfun[:, j])
+        k2 = F(W + 0.5 * hj * k1, dchi_m[:, j], g_m[:, j])
+        k3 = F(W + 0.5 * hj * k2, dchi_m[:, j], g_m[:, j])
+        k4 = F(W + hj * k3, pb.dchi[:, j + 1], pb.gfun[:, j + 1])
+        W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        blow |= ~np.isfinite(W) | (W > cap)
+        W = np.where(np.isfinite(W), np.clip(W, 0.0, cap), cap)
+        out[:, j + 1] = W
+    return np.where(blow, np.inf, W), out
+
+
+def _shoot(pb: _Problem, Q_guess, max_iter=60, qtol=1e-7):
+    """Bracket ``Q`` where Newton failed, using that ``W(1; Q)`` decreases monotonically with ``Q``.
+
+    ``f(Q) = W(1; Q) - W(Phi)`` (the inlet value, after a zero-width layer if bending is off). ``f(0) <= 0``
+    is needed (else the flow would have to run backwards); making ``Q`` more negative raises ``f`` until
+    the porosity reaches ``PHI_MAX`` on the way (``f = inf``). A steady state exists when a finite
+    ``f >= 0`` is found before that edge (located to ``qtol``); the root is then refined by Illinois
+    regula falsi to ``qtol``, enough for Newton to finish from.
+    Returns ``Q, W at the nodes, exists``.
+    """
+    target = pb.W1 if pb.shape.chi_inlet is None else pb.W1_layer
+    f = lambda q: _march(pb, q)[0] - target
+    n = Q_guess.size
+    hi = np.zeros(n)
+    f_hi = f(hi)
+    exists = np.isfinite(f_hi) & (f_hi <= 0)
+    lo = -np.maximum(np.abs(Q_guess), pb.dW / pb.G1)
+    f_lo = f(lo)
+    for _ in range(60):  # expand until f_lo >= 0 (finite) or blown up
+        need = exists & np.isfinite(f_lo) & (f_lo < 0)
+        if not need.any():
+            break
+        hi, f_hi = np.where(need, lo, hi), np.where(need, f_lo, f_hi)
+        lo = np.where(need, 2.0 * lo, lo)
+        f_lo = np.where(need, f(lo), f_lo)
+    for _ in range(60):  # blown up: bisect towards the edge until a finite f >= 0 turns up
+        blown = exists & ~np.isfinite(f_lo)
+        if not blown.any():
+            break
+        mid = 0.5 * (lo + hi)
+        f_mid = f(mid)
+        up = blown & ~np.isfinite(f_mid)
+        found = blown & np.isfinite(f_mid) & (f_mid >= 0)
+        still = blown & np.isfinite(f_mid) & (f_mid < 0)
+        lo = np.where(up | found, mid, lo)
+        f_lo = np.where(found, f_mid, f_lo)
+        hi, f_hi = np.where(still, mid, hi), np.where(still, f_mid, f_hi)
+        edge = blown & ~found & (np.abs(lo - hi) <= qtol * np.abs(lo))
+        exists &= ~edge  # f < 0 right up to the edge of blow-up: no root
+    exists &= np.isfinite(f_lo) & (f_lo >= 0)
+    side = np.zeros(n)
+    for _ in range(max_iter):
+        act = exists & (np.abs(hi - lo) > qtol * np.abs(lo))
+        if not act.any():
+            break
+        denom = f_lo - f_hi
+        q = np.where(denom > 0, (lo * f_hi - hi * f_lo) / np.where(denom > 0, -denom, -1.0), 0.5 * (lo + hi))
+        q = np.where((q <= lo) | (q >= hi) | ~act, 0.5 * (lo + hi), q)
+        f_q = f(q)
+        f_q = np.where(np.isfinite(f_q), f_q, np.inf)
+        right = act & (f_q < 0)  # root between lo and q
+        left = act & ~right
+        hi = np.where(right, q, hi)
+        f_hi = np.where(right, f_q, np.where(left & (side == -1), 0.5 * f_hi, f_hi))
+        lo = np.where(left, q, lo)
+        f_lo = np.where(left, f_q, np.where(right & (side == 1), 0.5 * f_lo, f_lo))
+        side = np.where(right, 1, np.where(left, -1, side))
+    Q = np.where(exists, 0.5 * (lo + hi), Q_guess)
+    _, Wz = _march(pb, Q)
+    return Q, Wz, exists
+
+
 def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
     """Reach the wall's full deflection from the rigid state: ``chi -> s chi``, ``s`` from 0 to 1.
 
@@ -252,24 +352,21 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     -------
     dict
         ``Q`` (magnitude), ``N``, ``iterations``, ``est`` (estimated relative error), ``status``
-        ("ok", "not-converged", "no-steady-state"), ``phi`` and ``chi`` (lists of per-point node arrays),
-        ``treatment``, ``warnings``.
+        ("ok", "not-converged", "no-steady-state"), ``treatment``, ``warnings`` and ``profiles``:
+        ``{N: (indices, phi, chi)}``, each point's last converged profile on the nodes of its ``N``.
     """
     n = g.size
+    if not wall.deformable:
+        raise ValueError("the rigid wall has a closed form; solve.py does not call the iteration for it")
     out_Q = np.zeros(n)
     out_N = np.zeros(n, dtype=int)
     out_it = np.zeros(n, dtype=int)
     out_est = np.full(n, np.inf)
     status = np.full(n, "not-converged", dtype=object)
     treatment = np.full(n, "", dtype=object)
-    phis = [None] * n
-    chis = [None] * n
+    prof_level = np.zeros(n, dtype=int)  # N of each point's last converged profile (0: none)
+    store = {}
     warnings = []
-    if not wall.deformable:
-        raise ValueError("the rigid wall has a closed form; solve.py does not call the iteration for it")
-    active = np.arange(n)
-    prev_Q = np.full(n, np.nan)
-    prev_V = {}
     if fixed_N is not None:
         ladder = [max(fixed_N // 2, 4), fixed_N]
     else:
@@ -280,70 +377,91 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             N *= 2
     tol_rel = min(1e-3 * rtol, 1e-6)
     layers = None
-    if not bending and wall.deformable:  # zero-width layers: the same for every resolution
+    if not bending:  # zero-width layers: the same for every resolution
         pb0 = _Problem(2, g, wall, closure, rtol, bending)
         layers = (pb0.W0_layer, pb0.W1_layer)
+    active = np.arange(n)
+    prev_Q = np.full(n, np.nan)
+    prev_V = None  # rows aligned with `active`, on the previous level's nodes
+    has_prev = np.zeros(n, dtype=bool)
     for level, N in enumerate(ladder):
         if active.size == 0:
             break
         sub = g.take(active)
         sub_layers = None if layers is None else (layers[0][active], layers[1][active])
         pb = _Problem(N, sub, wall, closure, rtol, bending, sub_layers)
-        if pb.shape.warnings:
-            for w in pb.shape.warnings:
-                if w not in warnings:
-                    warnings.append(w)
+        for w in pb.shape.warnings or []:
+            if w not in warnings:
+                warnings.append(w)
         scale = np.maximum(np.abs(pb.dW), 1e-300)
         tol = np.maximum(tol_rel * scale, 1e-15 * scale)
         phi_r = pb.phi_of(pb.W0[:, None] + pb.dW[:, None] * pb.Gc / pb.G1[:, None])
         V0 = cheb.cumint(closure.c(phi_r, pb.Phic) * pb.dchi)
-        for j, i in enumerate(active):
-            if i in prev_V:
-                V0[j] = cheb.resample(prev_V[i], N)
+        if prev_V is not None and np.any(has_prev):
+            V0[has_prev] = cheb.resample(prev_V[has_prev], N)
         blown = ~np.isfinite(pb.dW)
-        if np.any(blown):  # zero-width layer already needs phi > PHI_MAX: no steady state
+        if np.any(blown):  # a zero-width layer already needs phi > PHI_MAX: no steady state
             pb.dW = np.where(blown, 1.0, pb.dW)
             pb.W0 = np.where(np.isfinite(pb.W0), pb.W0, 0.0)
         V, Q, phi, it, ok = _newton(pb, V0, tol)
         ok &= ~blown
         nosol = blown.copy()
-        last_level = N == ladder[-1]
+        last = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
-        if np.any(~ok & ~blown & (resolved | last_level)):
-            bad = np.flatnonzero(~ok & ~blown & (resolved | last_level))
-            pb_b = _Problem(N, sub.take(bad), wall, closure, rtol, bending,
-                            None if sub_layers is None else (sub_layers[0][bad], sub_layers[1][bad]))
-            Vb, Qb, phib, itb, reached = _continuation(pb_b, tol[bad])
-            V[bad], Q[bad], phi[bad] = Vb, Qb, phib
+        hard = ~ok & ~blown & (resolved | last)
+        if np.any(hard):
+            bad = np.flatnonzero(hard)
+            V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
+                pb_factory=lambda idx: _Problem(N, sub.take(idx), wall, closure, rtol, bending,
+                                                None if sub_layers is None else (sub_layers[0][idx], sub_layers[1][idx])),
+                bad=bad, Q=Q[bad], tol=tol[bad])
             it[bad] += itb
-            ok[bad] = reached
-            nosol[bad] = ~reached
+            nosol[bad] = ~exists
         out_it[active] += it
         Qmag = -Q
         est = np.abs(Qmag - prev_Q[active]) / np.maximum(np.abs(Qmag), 1e-300)
-        est = np.where(Qmag == 0, 0.0, np.maximum(est, 2.2e-16))
-        last = N == ladder[-1]
+        est = np.where(Qmag == 0, 0.0, np.maximum(est, EST_FLOOR))
         if fixed_N is not None and level == 0:
             final = np.zeros(active.size, dtype=bool)
         else:
             final = ok & ((est <= rtol) | (fixed_N is not None))
-        give_up = nosol
-        for j, i in enumerate(active):
-            if give_up[j]:
-                status[i] = "no-steady-state"
-                if phis[i] is None:
-                    out_N[i] = N
-                continue
-            if ok[j]:
-                out_Q[i], out_N[i], out_est[i] = Qmag[j], N, est[j]
-                phis[i], chis[i] = phi[j], (pb.chi[j], pb.dchi[j])
-                treatment[i] = pb.shape.treatment[j]
-                prev_Q[i] = Qmag[j]
-                prev_V[i] = V[j]
-                if final[j]:
-                    status[i] = "ok"
-            else:
-                prev_V.pop(i, None)
-        active = active[~final & ~give_up] if not last else active[:0]
-    return dict(Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, phi=phis, chi=chis,
-                treatment=treatment, warnings=warnings)
+        idx_ok = active[ok]
+        out_Q[idx_ok], out_N[idx_ok], out_est[idx_ok] = Qmag[ok], N, est[ok]
+        treatment[idx_ok] = pb.shape.treatment[ok]
+        prev_Q[idx_ok] = Qmag[ok]
+        prof_level[idx_ok] = N
+        store[N] = (idx_ok, phi[ok], pb.chi[ok])
+        status[active[final]] = "ok"
+        status[active[nosol]] = "no-steady-state"
+        none_yet = active[nosol & (prof_level[active] == 0)]
+        out_N[none_yet] = N
+        keep = ~final & ~nosol
+        if last:
+            break
+        active = active[keep]
+        prev_V = V[keep]
+        has_prev = ok[keep]
+    profiles = {}
+    for N, (idx, phi, chi) in store.items():
+        sel = prof_level[idx] == N
+        if np.any(sel):
+            profiles[N] = (idx[sel], phi[sel], chi[sel])
+    return dict(Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, treatment=treatment,
+                warnings=warnings, profiles=profiles)
+
+
+def _hard_points(pb_factory, bad, Q, tol):
+    """Points Newton could not converge: bracket Q by marching, polish by Newton, continuation last.
+
+    Returns ``V, Q, phi, iterations, converged, exists`` for the points ``bad``.
+    """
+    pb = pb_factory(bad)
+    Qs, Wz, exists = _shoot(pb, Q)
+    V, Qb, phi, it, ok = _newton(pb, Wz - pb.W0[:, None] + Qs[:, None] * pb.Gc, tol)
+    retry = exists & ~ok
+    if np.any(retry):
+        r = np.flatnonzero(retry)
+        pb_r = pb_factory(bad[r])
+        Vr, Qr, phir, itr, okr = _continuation(pb_r, tol[r])
+        V[r], Qb[r], phi[r], it[r], ok[r] = Vr, Qr, phir, it[r] + itr, okr
+    return V, Qb, phi, it + 1, exists & ok, exists

@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import numpy as np
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(64)
 _GL_T = 0.5 * (_GL_X + 1.0)
 _GL_WT = 0.5 * _GL_W
+# int_0^1 f(t) dt with t = u^3: tames the algebraic behaviour of a(phi) ~ phi^(2-n) at phi = 0
+_GL_T3 = _GL_T**3
+_GL_WT3 = _GL_WT * 3.0 * _GL_T**2
 
 
 class ElasticLaw:
@@ -38,6 +41,9 @@ class ElasticLaw:
     def d2M(self, phi, Phi):
         raise NotImplementedError
 
+    def d3M(self, phi, Phi):
+        raise NotImplementedError
+
     def G(self, Phi):
         """Shear modulus / E_s (a constant at leading order)."""
         return 1.0 / 3.0
@@ -51,6 +57,9 @@ class ElasticLaw:
 
     def d2sigma(self, phi, Phi):
         return (self.d2M(phi, Phi) * (phi - Phi) + 2.0 * self.dM(phi, Phi)) / (1.0 - Phi)
+
+    def d3sigma(self, phi, Phi):
+        return (self.d3M(phi, Phi) * (phi - Phi) + 3.0 * self.d2M(phi, Phi)) / (1.0 - Phi)
 
     def describe(self) -> str:
         return self.name
@@ -70,6 +79,9 @@ class Mackenzie(ElasticLaw):
     def d2M(self, phi, Phi):
         return 8.0 / (9.0 * phi**3)
 
+    def d3M(self, phi, Phi):
+        return -24.0 / (9.0 * phi**4)
+
 
 class PowerLawStiffness(ElasticLaw):
     """``M = (4/9) phi^(-n)``, ``G = 1/3``: the family of Bouckley et al.; ``n = 1`` is Mackenzie."""
@@ -88,6 +100,9 @@ class PowerLawStiffness(ElasticLaw):
 
     def d2M(self, phi, Phi):
         return self.n * (self.n + 1.0) * 4.0 / 9.0 * phi ** (-self.n - 2.0)
+
+    def d3M(self, phi, Phi):
+        return -self.n * (self.n + 1.0) * (self.n + 2.0) * 4.0 / 9.0 * phi ** (-self.n - 3.0)
 
 
 class PermeabilityLaw:
@@ -146,6 +161,9 @@ ELASTIC_LAWS = {"mackenzie": Mackenzie}
 PERMEABILITY_LAWS = {"kozeny-carman": KozenyCarman}
 
 
+_ATANH_K = tuple(1.0 / (2 * k + 3) for k in range(8, -1, -1))
+
+
 def _w_small(phi):
     """``w(phi) = -phi - ln(1 - phi)`` to a few ulp for all phi in [0, 1).
 
@@ -154,13 +172,16 @@ def _w_small(phi):
     no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``.
     """
     phi = np.asarray(phi, dtype=float)
-    p = np.minimum(phi, 0.2)
+    all_small = phi.size > 0 and phi.max() < 0.2
+    p = phi if all_small else np.minimum(phi, 0.2)
     t = p / (2.0 - p)
     t2 = t * t
     acc = 1.0 / 21.0
-    for k in range(8, -1, -1):
-        acc = acc * t2 + 1.0 / (2 * k + 3)
+    for k in _ATANH_K:
+        acc = acc * t2 + k
     series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
+    if all_small:
+        return series
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(phi < 0.2, series, -phi - np.log1p(-phi))
 
@@ -274,8 +295,12 @@ class Closure:
     def d2a(self, phi, Phi):
         if self.analytic:
             return 8.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2 * (1.0 - phi) ** 3)
-        h = 1e-6 * np.maximum(phi, 1e-8)
-        return (self.da(phi + h, Phi) - self.da(phi - h, Phi)) / (2.0 * h)
+        k, dk, d2k = self.permeability.k(phi), self.permeability.dk(phi), self.permeability.d2k(phi)
+        lam = k * (1.0 - phi) / (1.0 - Phi)
+        dlam = (dk * (1.0 - phi) - k) / (1.0 - Phi)
+        d2lam = (d2k * (1.0 - phi) - 2.0 * dk) / (1.0 - Phi)
+        el = self.elastic
+        return np.pi * (d2lam * el.dsigma(phi, Phi) + 2.0 * dlam * el.d2sigma(phi, Phi) + lam * el.d3sigma(phi, Phi))
 
     # ------------------------------------------------------------------ Kirchhoff potential
     def kappa(self, Phi):
@@ -288,8 +313,8 @@ class Closure:
         if self.analytic:
             return self.kappa(Phi) * _w_small(phi)
         phi_b, Phi_b = np.broadcast_arrays(phi, np.asarray(Phi, dtype=float))
-        s = phi_b[..., None] * _GL_T
-        return phi_b * np.sum(_GL_WT * self.a(s, Phi_b[..., None]), axis=-1)
+        s = phi_b[..., None] * _GL_T3
+        return phi_b * np.sum(_GL_WT3 * self.a(s, Phi_b[..., None]), axis=-1)
 
     def delta_W(self, load, Phi):
         """``W(Phi) - W(varphi)`` for an outlet load, without cancellation as the load tends to 0.
@@ -308,7 +333,12 @@ class Closure:
         s = lo[..., None] + (hi - lo)[..., None] * _GL_T
         Phi_b = np.broadcast_to(Phi, lo.shape)[..., None]
         val = (hi - lo) * np.sum(_GL_WT * self.a(s, Phi_b), axis=-1)
-        return np.where(varphi <= Phi, val, -val)
+        val = np.where(varphi <= Phi, val, -val)
+        # far from Phi the difference has no cancellation, and W's own quadrature handles phi -> 0
+        far = varphi < 0.5 * Phi
+        if np.any(far):
+            val = np.where(far, self.W(Phi, Phi) - self.W(varphi, Phi), val)
+        return val
 
     def W_inverse(self, y, Phi, guess=None, max_iter: int = 60):
         """Porosity with ``W(phi) = y``; Newton from ``phi ~ sqrt(2 y / kappa)`` (or ``guess``).
@@ -366,7 +396,8 @@ def _w_inverse_analytic(y, guess=None):
         new = phi - step
         new = np.where(new <= 0.0, 0.5 * phi, new)
         new = np.where(new >= 1.0, 0.5 * (1.0 + phi), new)
-        done = (np.abs(new - phi) <= 4e-15 * new) | (yp == 0)
+        # cubic convergence: a relative step below 1e-8 leaves an error far below 1 ulp
+        done = (np.abs(new - phi) <= 1e-8 * new) | (yp == 0)
         phi = new
         if np.all(done):
             break

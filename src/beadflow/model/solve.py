@@ -106,8 +106,9 @@ def solve(
     if rtol is None:
         rtol = DEFAULT_RTOL[meth]
     rtol = float(rtol)
-    if not (1e-14 <= rtol < 1):
-        raise OptionError("rtol", rtol, message=f"rtol={rtol!r} is out of range; need 1e-14 <= rtol < 1")
+    if not (1e-13 <= rtol < 1):
+        raise OptionError("rtol", rtol, message=f"rtol={rtol:g} is out of range; need 1e-13 <= rtol < 1 "
+                          "(below 1e-13 the result is limited by rounding)")
     if meth == "newton-fd" and deformable and not bending_on:
         raise OptionError("bending", "off", message="bending='off' (zero-width layers) needs method='kirchhoff'; "
                           "the finite-difference scheme needs T > 0")
@@ -128,27 +129,25 @@ def solve(
     prof_out = {}
     z_out = None
     warnings: list[str] = []
-    chunks = range(0, n, CHUNK)
-    for start in chunks:
+    for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution)
+            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep)
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
         for k, v in res["scalars"].items():
             out[k][sl] = v
-        if keep:
+        for z, idx, prof in res["profiles"]:
             if native:
-                z_out = res["z"][0]
-                for k, v in res["profiles"].items():
-                    prof_out[k] = v[0]
-            else:
-                z_out = cheb.nodes(PROFILE_N)
-                for k, v in res["profiles"].items():
-                    arr = prof_out.setdefault(k, np.empty((n, PROFILE_N + 1)))
-                    arr[sl] = np.stack([_to_output_grid(zz, vv) for zz, vv in zip(res["z"], v)])
+                z_out = z
+                prof_out = {k: v[0] for k, v in prof.items()}
+                continue
+            z_out = cheb.nodes(PROFILE_N)
+            for k, v in prof.items():
+                arr = prof_out.setdefault(k, np.full((n, PROFILE_N + 1), np.nan))
+                arr[start + idx] = _to_output_grid(z, v)
         if progress is not None:
             progress(sl.stop - sl.start)
 
@@ -158,6 +157,8 @@ def solve(
         raise _failure(flat, out, bad, opts)
     for name in ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error"):
         out[name] = np.where(bad, np.nan, out[name].astype(float))
+    for name in ("contact_ok", "compacted", "valid_small_strain"):
+        out[name] = np.where(bad, False, out[name].astype(bool))
 
     def shaped(name, v):
         if name in ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid"):
@@ -177,88 +178,67 @@ def solve(
 
 
 def _to_output_grid(z, v):
+    """Rows ``v`` on nodes ``z`` to the output Chebyshev grid (spectral resampling, or linear for FD grids)."""
     N = len(z) - 1
     if len(z) > 2 and np.allclose(z, cheb.nodes(N)):
         return cheb.resample(v, PROFILE_N)
-    return np.interp(cheb.nodes(PROFILE_N), z, v)
+    return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep):
+    """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
     varphi = closure.outlet_porosity(g.P + g.L, g.Phi)
     if not wall.deformable and meth == "kirchhoff":
         N = resolution or RIGID_N
         z = cheb.nodes(N)
-        dW = closure.delta_W(g.P + g.L, g.Phi)
         W0 = closure.W(varphi, g.Phi)
-        phi = closure.W_inverse(W0[:, None] + dW[:, None] * z, g.Phi[:, None])
+        Q = closure.delta_W(g.P + g.L, g.Phi)
+        phi = closure.W_inverse(W0[:, None] + Q[:, None] * z, g.Phi[:, None])
         phi[:, -1] = g.Phi
-        chi = np.zeros_like(phi)
-        Q = dW
-        zs = [z] * n
-        phis, chis = list(phi), list(chi)
-        N_arr = np.full(n, N)
-        it = np.zeros(n, dtype=int)
-        est = np.full(n, 1e-15)
-        status = np.full(n, "ok", dtype=object)
-        treatment = np.full(n, "none", dtype=object)
+        groups = [(z, np.arange(n), phi, np.zeros_like(phi))]
+        N_arr, it, est = np.full(n, N), np.zeros(n, dtype=int), np.full(n, 1e-15)
+        status, treatment = np.full(n, "ok", dtype=object), np.full(n, "none", dtype=object)
         spectral = True
     elif meth == "kirchhoff":
         r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
-        zs = [cheb.nodes(max(int(N), 1)) for N in N_arr]
-        phis = [p if p is not None else np.full(len(z), np.nan) for p, z in zip(r["phi"], zs)]
-        chis = [c[0] if c is not None else np.full(len(z), np.nan) for c, z in zip(r["chi"], zs)]
+        groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
     else:
         r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["M"], r["iterations"], r["est"], r["status"], r["treatment"]
-        zs, phis, chis = r["z"], r["phi"], r["chi"]
+        groups = [(r["z"][i], np.array([i]), r["phi"][i][None, :], r["chi"][i][None, :])
+                  for i in range(n) if r["z"][i] is not None]
         spectral = False
-    # profiles and diagnostics, per point on its own nodes (lengths differ between points)
-    scal = {k: np.empty(n) for k in ("max_strain", "contact_margin", "length_change")}
+    scal = {k: np.full(n, np.nan) for k in ("max_strain", "contact_margin", "length_change")}
     flags = {k: np.zeros(n, dtype=bool) for k in ("contact_ok", "compacted", "valid_small_strain")}
-    profiles = {}
-    by_len = {}
-    for i in range(n):
-        by_len.setdefault(len(zs[i]), []).append(i)
-    prof_lists = {}
-    for m, idx in by_len.items():
-        idx = np.array(idx)
-        z = zs[idx[0]]
-        same = all(np.array_equal(zs[i], z) for i in idx)
-        groups_ = [idx] if same else [np.array([i]) for i in idx]
-        for ids in groups_:
-            zz = zs[ids[0]]
-            phi = np.stack([phis[i] for i in ids])
-            chi = np.stack([chis[i] for i in ids])
-            ok = np.all(np.isfinite(phi), axis=1)
-            phi = np.where(np.isfinite(phi), phi, g.Phi[ids][:, None])
-            chi = np.where(np.isfinite(chi), chi, 0.0)
-            prof, margin = diagnostics.profiles(zz, phi, chi, Q[ids], g.P[ids], g.L[ids], g.Phi[ids], closure, spectral=spectral)
-            summ = diagnostics.summarise(prof, margin, g.P[ids], g.L[ids], g.Phi[ids], rtol)
-            for k in scal:
-                scal[k][ids] = summ[k]
-            for k in flags:
-                flags[k][ids] = summ[k] & ok
-            for j, i in enumerate(ids):
-                prof_lists[i] = {k: v[j] for k, v in prof.items()}
-    for k in ("phi", "chi", "p", "D_z", "u_z", "eps_zz"):
-        profiles[k] = [prof_lists[i][k] for i in range(n)]
+    out_profiles = []
+    for z, idx, phi, chi in groups:
+        prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure, spectral=spectral)
+        summ = diagnostics.summarise(prof, margin, g.P[idx], g.L[idx], g.Phi[idx], rtol)
+        for k in scal:
+            scal[k][idx] = summ[k]
+        for k in flags:
+            flags[k][idx] = summ[k]
+        if keep:
+            out_profiles.append((z, idx, prof))
     Q_D = asymptotics.Q_darcy(g.P, g.L, g.Phi, closure)
     Q_p = asymptotics.Q_plateau(g.Phi, closure)
+    regime = asymptotics.classify(Q, Q_D, Q_p)
+    regime[status != "ok"] = "none"
     scalars = dict(
         Q=Q, Q_darcy=Q_D, Q_plateau=Q_p,
         Q_asymptotic=asymptotics.Q_asymptotic(g.P, g.S if wall.deformable else np.full(n, np.inf), g.Phi),
         asymptotic_valid=asymptotics.asymptotic_valid(g.P, g.L, g.S, g.T, g.Phi) if wall.deformable else np.zeros(n, bool),
-        varphi=varphi, regime=asymptotics.classify(Q, Q_D, Q_p),
+        varphi=varphi, regime=regime,
         nodes=N_arr, iterations=it, estimated_rel_error=est, status=status, chi_treatment=treatment,
         **scal, **flags,
     )
-    return dict(scalars=scalars, profiles=profiles, z=zs, warnings=warnings)
+    return dict(scalars=scalars, profiles=out_profiles, warnings=warnings)
 
 
 def _failure(g, out, bad, opts):

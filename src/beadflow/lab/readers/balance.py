@@ -231,19 +231,20 @@ def _read_csv(path, text, encoding, delimiter=None, decimal=None, time_column=No
     else:
         raise InputError(f"no unit for the mass column {mcol!r}: write it as 'mass [g]' or add a 'unit' column",
                          path=path, line=1)
+    if scol is not None:
+        for i, word in enumerate(df[scol].str.strip().str.lower().to_numpy()):
+            if word and status[i] == STABLE:
+                if word not in _STATUS_WORDS:
+                    raise InputError(f"unknown status {word!r} in column {scol!r}", path=path, line=int(line_no[i]))
+                status[i] = _STATUS_WORDS[word]
     for i in np.flatnonzero(np.isnan(mass)):
         word = mvals.iloc[i]
         code = next((c for rx, c in _WORDS if word and rx.match(word)), None)
-        if code is None:
+        if code is None and status[i] in (STABLE, UNSTABLE):
             what = "truncated line: no mass" if not word else f"cannot read {word!r} as a mass"
             raise InputError(what, path=path, line=int(line_no[i]))
-        status[i] = code
-    if scol is not None:
-        for i, s in enumerate(df[scol].str.strip().str.lower().to_numpy()):
-            if status[i] == STABLE and s:
-                if s not in _STATUS_WORDS:
-                    raise InputError(f"unknown status {s!r} in column {scol!r}", path=path, line=int(line_no[i]))
-                status[i] = _STATUS_WORDS[s]
+        if code is not None:
+            status[i] = code
     tnum = pd.to_numeric(tvals.str.replace(decimal, ".", regex=False) if decimal != "." else tvals, errors="coerce")
     if tnum.notna().all():
         tb = _BRACKET_UNIT.search(tcol)

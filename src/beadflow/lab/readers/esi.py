@@ -102,6 +102,9 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
 
 def _parse(text, lines, names, idx, trailing, delimiter, decimal, path):
     """The used columns as floats (rows = data lines) and the 1-based line number of each row."""
+    width = len(names) + (1 if trailing else 0)
+    if any(ln.count(delimiter) >= width for ln in lines[1:]):
+        _scan(lines, names, idx, trailing, delimiter, decimal, path)
     try:
         df = pd.read_csv(io.StringIO(text), sep=delimiter, header=0, usecols=idx, dtype=float, decimal=decimal,
                          skip_blank_lines=False, engine="c", index_col=False)

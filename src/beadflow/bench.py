@@ -1,0 +1,161 @@
+"""What accuracy costs in time: both methods over a ladder of tolerances/resolutions on a fixed panel.
+
+For each case of :data:`PANEL` the reference is a kirchhoff solve at ``rtol = 1e-12`` (its error
+estimate is reported beside it). ``kirchhoff`` runs over a ladder of requested tolerances, ``newton-fd``
+over a ladder of grid sizes M (one grid each, the paper's scheme); each point is timed as the median of
+``repeats`` wall-clock runs. Outputs: ``bench.csv`` (one row per case, method and rung), ``bench.md``
+(a table per case and a summary of the accuracy gain of the default method at equal time) and
+``bench.png`` (error against time, log-log, one line per method and case).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.fileio import write_bytes, write_text
+from beadflow.model.solve import solve
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    P: float
+    L: float
+    S: float
+    T: float = 1e-4
+    Phi: float = 0.05
+    wall: str = "membrane"
+
+
+#: The fixed panel: one case per regime the solver must handle.
+PANEL = (
+    Case("rigid-like", P=10.0, L=0.0, S=1e7),
+    Case("plateau", P=890.0, L=0.0, S=1e7),
+    Case("breakthrough", P=890.0, L=0.0, S=1e4),
+    Case("soft-wall super-Darcy", P=0.1, L=0.0, S=0.2),
+    Case("gravity-driven", P=0.0, L=1350.0, S=1e4),
+    Case("coupled", P=0.1, L=0.0, S=0.2, wall="coupled"),
+)
+
+KIRCHHOFF_RTOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
+NEWTON_FD_M = (625, 1250, 2500, 5000, 10000, 20000)
+QUICK_RTOLS = (1e-3, 1e-6, 1e-8, 1e-10)
+QUICK_M = (625, 1250, 2500)
+
+
+def _time(fn, repeats):
+    times = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def run(repeats: int = 5, quick: bool = False, cases=PANEL, progress=None):
+    """Measure the panel; returns a pandas DataFrame (one row per case, method and rung)."""
+    import pandas as pd
+
+    rows = []
+    rtols = QUICK_RTOLS if quick else KIRCHHOFF_RTOLS
+    Ms = QUICK_M if quick else NEWTON_FD_M
+    for case in cases:
+        kw = dict(L=case.L, S=case.S, T=case.T, Phi=case.Phi, wall=case.wall, profiles=False)
+        ref = solve(case.P, rtol=1e-12, **kw)
+        for rtol in rtols:
+            t, r = _time(lambda: solve(case.P, rtol=rtol, **kw), repeats)
+            rows.append(_row(case, "kirchhoff", "rtol", rtol, t, r, ref))
+            if progress:
+                progress()
+        for M in Ms:
+            t, r = _time(lambda: solve(case.P, method="newton-fd", resolution=M, **kw), max(1, repeats if M <= 5000 else min(repeats, 3)))
+            rows.append(_row(case, "newton-fd", "M", M, t, r, ref))
+            if progress:
+                progress()
+    return pd.DataFrame(rows)
+
+
+def _row(case, method, knob, value, t, r, ref):
+    return dict(case=case.name, P=case.P, L=case.L, S=case.S, T=case.T, Phi=case.Phi, wall=case.wall,
+                method=method, knob=knob, value=value, time_s=t, Q=r.Q, Q_ref=ref.Q,
+                rel_error=abs(r.Q - ref.Q) / abs(ref.Q), estimated_rel_error=r.estimated_rel_error,
+                ref_estimated_rel_error=ref.estimated_rel_error, nodes=r.nodes, iterations=r.iterations)
+
+
+def accuracy_gain(df):
+    """Per case: newton-fd error over the kirchhoff error at the same time (log-log interpolation).
+
+    For every newton-fd rung, the kirchhoff error-time curve (made monotone: the best error reached at
+    that time or less) is evaluated at the newton-fd time; the median ratio over the rungs is reported,
+    with the smallest ratio. Kirchhoff errors are floored at 1e-16 (the reference's own accuracy).
+    """
+    out = {}
+    for case, d in df.groupby("case", sort=False):
+        k = d[d.method == "kirchhoff"].sort_values("time_s")
+        f = d[d.method == "newton-fd"].sort_values("time_s")
+        kt = k.time_s.to_numpy()
+        ke = np.maximum(np.minimum.accumulate(k.rel_error.to_numpy()), 1e-16)
+        ratios = []
+        for t, e in zip(f.time_s, f.rel_error):
+            if t < kt[0]:
+                ek = ke[0]  # slower than the fastest kirchhoff rung would be fairer still
+            else:
+                ek = 10 ** np.interp(np.log10(t), np.log10(kt), np.log10(ke))
+            ratios.append(e / ek)
+        out[case] = (float(np.median(ratios)), float(np.min(ratios)))
+    return out
+
+
+def markdown(df) -> str:
+    lines = ["| case | method | setting | time (median) | rel. error vs reference | estimated error | nodes |",
+             "|---|---|---|---:|---:|---:|---:|"]
+    for _, r in df.iterrows():
+        setting = f"rtol={r.value:.0e}" if r.knob == "rtol" else f"M={int(r.value)}"
+        lines.append(f"| {r.case} | {r.method} | {setting} | {r.time_s * 1e3:.3g} ms | {r.rel_error:.2e} | "
+                     f"{r.estimated_rel_error:.1e} | {int(r.nodes)} |")
+    gains = accuracy_gain(df)
+    lines += ["", "| case | accuracy gain of kirchhoff over newton-fd at equal time (median, min) |", "|---|---:|"]
+    for case, (med, mn) in gains.items():
+        lines.append(f"| {case} | {med:.3g} (min {mn:.3g}) |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(df, path):
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (case, d) in enumerate(df.groupby("case", sort=False)):
+        for method, style in (("kirchhoff", "-o"), ("newton-fd", "--s")):
+            m = d[d.method == method].sort_values("time_s")
+            ax.loglog(m.time_s * 1e3, np.maximum(m.rel_error, 1e-16), style, color=colors[i % len(colors)],
+                      ms=4, label=f"{case} ({method})")
+    ax.set_xlabel("wall time per solve, median [ms]")
+    ax.set_ylabel("relative error in Q vs reference")
+    ax.set_title("beadflow: accuracy against time (solid: kirchhoff, dashed: newton-fd)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6.5, ncol=2)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130)
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())
+
+
+def write(df, out_dir) -> dict:
+    """Write ``bench.csv``, ``bench.md`` and ``bench.png`` into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "bench.csv", df.to_csv(index=False, float_format="%.6g"))
+    write_text(out / "bench.md", markdown(df))
+    plot(df, out / "bench.png")
+    return {"csv": out / "bench.csv", "md": out / "bench.md", "png": out / "bench.png"}

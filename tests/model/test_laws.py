@@ -1,0 +1,104 @@
+import mpmath as mp
+import numpy as np
+import pytest
+
+from beadflow.model.laws import (Closure, KozenyCarman, Mackenzie, PowerLawPermeability, PowerLawStiffness,
+                                 _w_inverse_analytic, _w_small, make_closure)
+from beadflow.errors import OptionError
+
+mp.mp.dps = 40
+
+
+def w_exact(p):
+    p = mp.mpf(p)
+    return -p - mp.log(1 - p)
+
+
+PHIS = np.concatenate([np.logspace(-14, -1e-4, 300), [0.05, 0.15, 0.2, 0.35, 0.4, 0.9, 0.999]])
+
+
+def test_w_matches_mpmath_to_a_few_ulp():
+    exact = np.array([float(w_exact(p)) for p in PHIS])
+    assert np.max(np.abs(_w_small(PHIS) / exact - 1)) < 2e-15
+
+
+def test_w_inverse_round_trip_from_cold_and_warm_starts():
+    y = np.array([float(w_exact(p)) for p in PHIS])
+    for guess in (None, PHIS * 1.3, PHIS * (1 + 1e-7), np.full_like(PHIS, 0.5)):
+        g = None if guess is None else np.clip(guess, 0, 0.9999)
+        assert np.max(np.abs(_w_inverse_analytic(y, g) / PHIS - 1)) < 2e-15
+
+
+def test_w_inverse_of_zero_and_negative_is_zero():
+    assert np.all(_w_inverse_analytic(np.array([0.0, -1e-9])) == 0.0)
+
+
+@pytest.mark.parametrize("load", [1e-12, 1e-9, 1e-5, 0.1, 10.0, 1e4])
+@pytest.mark.parametrize("Phi", [0.001, 0.05, 0.4])
+def test_rigid_flow_delta_W_is_stable_as_the_load_vanishes(load, Phi):
+    cl = Closure()
+    Pm, lm = mp.mpf(Phi), mp.mpf(load)
+    varphi = Pm / (1 + 9 * lm * (1 - Pm) / 4)
+    kappa = 4 * mp.pi * Pm / (9 * (1 - Pm) ** 2)
+    exact = kappa * (w_exact(Pm) - w_exact(varphi))
+    assert float(cl.delta_W(load, Phi)) == pytest.approx(float(exact), rel=1e-13)
+
+
+def test_darcy_limit_of_delta_W():
+    cl = Closure()
+    P, Phi = 1e-10, 0.05
+    assert cl.delta_W(P, Phi) / (np.pi * P * Phi**3 / (1 - Phi) ** 2) == pytest.approx(1.0, abs=1e-8)
+
+
+class GenericMackenzie(Mackenzie):
+    """Same law, but not the class the closed forms recognise: exercises the quadrature path."""
+
+
+class GenericKC(KozenyCarman):
+    pass
+
+
+def test_generic_closure_path_reproduces_the_closed_forms():
+    fast = Closure()
+    slow = Closure(GenericMackenzie(), GenericKC())
+    assert not slow.analytic
+    phi = np.array([1e-4, 0.01, 0.04, 0.05, 0.2])
+    Phi = 0.05
+    for name in ("W", "a", "c", "dc", "da", "sigma"):
+        np.testing.assert_allclose(getattr(slow, name)(phi, Phi), getattr(fast, name)(phi, Phi), rtol=1e-10)
+    loads = np.array([1e-6, 0.3, 50.0])
+    np.testing.assert_allclose(slow.outlet_porosity(loads, Phi), fast.outlet_porosity(loads, Phi), rtol=1e-12)
+    np.testing.assert_allclose(slow.delta_W(loads, Phi), fast.delta_W(loads, Phi), rtol=1e-9)
+    y = fast.W(phi, Phi)
+    np.testing.assert_allclose(slow.W_inverse(y, Phi), phi, rtol=1e-11)
+
+
+def test_power_law_n1_equals_mackenzie():
+    a = Closure(PowerLawStiffness(1.0))
+    b = Closure()
+    phi = np.linspace(0.01, 0.3, 7)
+    np.testing.assert_allclose(a.W(phi, 0.1), b.W(phi, 0.1), rtol=1e-10)
+
+
+@pytest.mark.parametrize("law", [Closure(), Closure(PowerLawStiffness(1.5), PowerLawPermeability(3.0))])
+def test_derivatives_are_consistent(law):
+    phi = np.array([0.01, 0.05, 0.12])
+    Phi, h = 0.05, 1e-6
+    for f, df in (("a", "da"), ("c", "dc"), ("da", "d2a"), ("dc", "d2c")):
+        num = (getattr(law, f)(phi + h, Phi) - getattr(law, f)(phi - h, Phi)) / (2 * h)
+        np.testing.assert_allclose(getattr(law, df)(phi, Phi), num, rtol=1e-5)
+    num_W = (law.W(phi + h, Phi) - law.W(phi - h, Phi)) / (2 * h)
+    np.testing.assert_allclose(law.a(phi, Phi), num_W, rtol=1e-6)
+
+
+def test_outlet_porosity_balances_the_load():
+    law = Closure(PowerLawStiffness(2.0))
+    Phi = 0.1
+    for load in (0.01, 1.0, 100.0):
+        vp = law.outlet_porosity(load, Phi)
+        assert load + law.sigma(vp, Phi) == pytest.approx(0.0, abs=1e-9 * load)
+
+
+def test_make_closure_refuses_unknown_names_listing_what_is_allowed():
+    with pytest.raises(OptionError, match="allowed: mackenzie"):
+        make_closure("hooke")
