@@ -200,7 +200,7 @@ def _run_tables(data: dict, channel: str, dialect: str, clock_offset: float) -> 
     tables["pressure"] = {"read_column": f"{name}(Read)", "target_column": f"{name}(Target)"}
     clock = tables.setdefault("clock", {})
     clock.setdefault("pressure_start", DEFAULT_START)
-    clock["balance_offset"] = f"{-clock_offset:g} s"
+    clock["balance_offset"] = f"{0.0 - clock_offset:g} s"
     return tables
 
 
@@ -407,7 +407,7 @@ def _relax(t, q_ss, sidx, t_change, tau, water, settling):
         if j > 0:
             dw = water[j - 1] - water[j]
             s = t[a_:] - t[a_]
-            pulse = abs(dw) / tau[j] * np.exp(-np.minimum(s / tau[j], 700.0))
+            pulse = abs(dw) * (1.0 - decay) / dt_f * np.exp(-np.minimum(s / tau[j], 700.0))  # sums to |dw|
             (expel if dw > 0 else absorb)[a_:] += pulse
     return q_in, expel, absorb
 

@@ -92,7 +92,9 @@ def read_text(path) -> tuple[str, str]:
     data = path.read_bytes()
     if not data.strip():
         raise InputError("the file is empty", path=path)
-    if b"\x00" in data[:4096]:
+    head = data[:4096]
+    control = sum(1 for b in head if b < 32 and b not in (9, 10, 13))
+    if control > 0.1 * len(head):
         raise InputError("looks like a binary file, expected a text log", path=path)
     try:
         return data.decode("utf-8-sig"), "utf-8"
