@@ -25,6 +25,7 @@ from beadflow.model.wall import CoupledWall
 M_START = 625
 M_MAX = 625 * 2**8
 TOL_IT = 1e-6
+TOL_CHI = 1e-9
 MAX_NEWTON = 60
 
 
@@ -88,27 +89,42 @@ def central_mean(qv):
 
 
 def fd_bending(z, rhs, S, T, G):
-    """Pentadiagonal finite differences of ``T S chi'''' + (S + 6G) chi = rhs``, clamped at both ends."""
+    """Finite differences of ``T S chi'''' + (S + 6G) chi = rhs``, clamped at both ends (second order).
+
+    Written as the pair ``chi'' = m``, ``T S m'' + (S + 6G) chi = rhs`` (conditioning ~ 1/h^2 rather than
+    the 1/h^4 of the five-point stencil, which loses all digits at M ~ 10^4); ``chi' = 0`` enters through
+    the ghost node ``chi_{-1} = chi_1``, so ``m_0 = 2 chi_1 / h^2``. Returns ``chi, chi', chi''``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
     M = z.size
     h = z[1] - z[0]
     TS = T * S
-    n = M - 2  # unknowns chi_1..chi_{M-2}; chi_0 = chi_{M-1} = 0, ghosts chi_{-1} = chi_1 (chi' = 0)
-    main = np.full(n, 6.0 * TS / h**4 + S + 6.0 * G)
-    main[0] += TS / h**4
-    main[-1] += TS / h**4
-    off1 = np.full(n - 1, -4.0 * TS / h**4)
-    off2 = np.full(n - 2, TS / h**4)
-    ab = np.zeros((5, n))
-    ab[0, 2:] = off2
-    ab[1, 1:] = off1
-    ab[2] = main
-    ab[3, :-1] = off1
-    ab[4, :-2] = off2
-    x = solve_banded((2, 2), ab, rhs[1:-1])
-    chi = np.concatenate([[0.0], x, [0.0]])
+    A = S + 6.0 * G
+    n_eq = 2 * M - 2  # unknowns: m_0..m_{M-1} at 0..M-1, chi_1..chi_{M-2} at M..2M-3
+    i = np.arange(1, M - 1)
+    rows, cols, vals = [np.array([0, 0, 1, 1])], [np.array([0, M, M - 1, 2 * M - 3])], \
+        [np.array([1.0, -2.0 / h**2, 1.0, -2.0 / h**2])]
+    r1 = 2 + np.arange(i.size)  # chi'' = m
+    r2 = 2 + i.size + np.arange(i.size)  # T S m'' + A chi = rhs
+    for off, v in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+        j = i + off
+        inside = (j >= 1) & (j <= M - 2)  # chi_0 = chi_{M-1} = 0 drop out
+        rows += [r1[inside], r2]
+        cols += [M + j[inside] - 1, j]
+        vals += [np.full(inside.sum(), v / h**2), np.full(i.size, TS * v / h**2)]
+    rows += [r1, r2]
+    cols += [i, M + i - 1]
+    vals += [np.full(i.size, -1.0), np.full(i.size, A)]
+    mat = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_eq, n_eq)).tocsc()
+    b = np.zeros(n_eq)
+    b[r2] = rhs[1:-1]
+    x = spsolve(mat, b)
+    chi = np.concatenate([[0.0], x[M:], [0.0]])
+    d2chi = x[:M].copy()
     dchi = np.gradient(chi, h, edge_order=2)
     dchi[0] = dchi[-1] = 0.0
-    d2chi = np.gradient(dchi, h, edge_order=2)
     return chi, dchi, d2chi
 
 
@@ -124,9 +140,12 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
     chi, dchi, d2chi = shp.chi[0], shp.dchi[0], shp.d2chi[0]
     total = 0
     if isinstance(wall, CoupledWall):
+        # Picard between phi (Newton) and chi (pentadiagonal solve); the 4th-order differences carry rounding
+        # noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
         base = P + L * (1.0 - z)
         v = v_guess
         ok = False
+        last_change = np.inf
         for _ in range(40):
             v, it, okn = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v)
             total += it
@@ -135,11 +154,12 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
             new = fd_bending(z, base + 2.0 * G * (v - Phi) / (1.0 - Phi), S, T, G)
             change = np.max(np.abs(new[0] - chi)) / max(np.max(np.abs(new[0])), 1e-300)
             chi, dchi, d2chi = new
-            if change < 1e-9:
+            if change < TOL_CHI or (change < 1e-5 and change > 0.5 * last_change):
                 v, it, okn = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v)
                 total += it
                 ok = okn
                 break
+            last_change = change
     else:
         v, total, ok = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v_guess)
     Q = -central_mean(flux(z, v, chi, dchi, Phi, closure))
