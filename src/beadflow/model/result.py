@@ -115,7 +115,7 @@ class SteadyResult:
         kw = {}
         for name in SCALAR_FIELDS:
             v = np.asarray(getattr(self, name))[idx]
-            kw[name] = v.item() if np.ndim(v) == 0 else v
+            kw[name] = v.item() if isinstance(v, np.generic) or (isinstance(v, np.ndarray) and v.ndim == 0) else v
         prof = {k: np.asarray(v)[idx] for k, v in self.profiles.items()}
         return SteadyResult(**kw, wall=self.wall, method=self.method, effects=dict(self.effects),
                             options=dict(self.options), rtol=self.rtol, elapsed_s=self.elapsed_s,

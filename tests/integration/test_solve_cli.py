@@ -1,0 +1,70 @@
+"""The solve and bench commands, run as a user would."""
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from beadflow.cli import app
+
+runner = CliRunner()
+KEYS = ("Q", "Q_darcy", "Q_plateau", "max_strain", "contact_margin", "compacted", "valid_small_strain", "regime",
+        "wall", "method", "nodes", "iterations", "estimated_rel_error", "elapsed_s")
+
+
+def test_solve_json_contract():
+    res = runner.invoke(app, ["solve", "--P", "890", "--S", "1e4", "--T", "1e-4", "--L", "0", "--Phi", "0.05", "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    for k in KEYS:
+        assert k in d
+    assert d["regime"] == "sub-darcy" and d["wall"] == "membrane" and d["method"] == "kirchhoff"
+    assert d["estimated_rel_error"] <= 1e-8
+
+
+@pytest.mark.parametrize("wall,method", [("rigid", "kirchhoff"), ("coupled", "newton-fd"), ("membrane", "newton-fd")])
+def test_solve_walls_and_methods(wall, method):
+    res = runner.invoke(app, ["solve", "--P", "100", "--S", "1e4", "--wall", wall, "--method", method, "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["wall"] == wall and d["method"] == method and d["status"] == "ok"
+
+
+def test_solve_writes_a_profile_csv(tmp_path):
+    out = tmp_path / "prof.csv"
+    res = runner.invoke(app, ["solve", "--P", "890", "--S", "1e4", "--profile", str(out)])
+    assert res.exit_code == 0 and "Q = " in res.stdout
+    df = pd.read_csv(out)
+    assert list(df.columns) == ["z", "phi", "chi", "p", "D_z", "u_z", "eps_zz"]
+    assert df.z.iloc[0] == 0 and df.z.iloc[-1] == 1 and df.phi.iloc[-1] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--P", "5", "--S", "0.01"], "no steady state"),
+    (["--P", "1", "--S", "-3"], "S=-3 is out of range"),
+    (["--P", "1", "--S", "1", "--wall", "elastic"], "allowed: rigid, membrane, coupled"),
+    (["--P", "1"], "S is required"),
+])
+def test_a_solve_that_cannot_be_done_exits_2_with_one_line(args, needle):
+    proc = subprocess.run([sys.executable, "-m", "beadflow", "solve", *args], capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("beadflow: error:") and needle in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_bench_quick_writes_its_three_outputs(tmp_path):
+    res = runner.invoke(app, ["bench", "--quick", "--repeats", "1", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    df = pd.read_csv(tmp_path / "bench.csv")
+    assert set(df.method) == {"kirchhoff", "newton-fd"} and df.case.nunique() == 6
+    assert (df.rel_error >= 0).all() and (df.time_s > 0).all()
+    assert (tmp_path / "bench.png").stat().st_size > 10_000
+    md = (tmp_path / "bench.md").read_text()
+    assert "accuracy gain" in md and "| breakthrough |" in md
+    # accuracy (not speed): the default method at its usual tolerance beats the paper's scheme by far
+    k = df[(df.method == "kirchhoff") & (df.value == 1e-8)].set_index("case").rel_error
+    f = df[(df.method == "newton-fd") & (df.value == 2500)].set_index("case").rel_error
+    assert (f / k.clip(lower=1e-16) > 100).all()

@@ -1,0 +1,115 @@
+"""The batch API: broadcasting, options, errors, and what a result carries."""
+import json
+
+import numpy as np
+import pytest
+
+import beadflow
+from beadflow.errors import OptionError
+
+
+def test_scalars_in_scalars_out():
+    r = beadflow.solve(890.0, S=1e4, T=1e-4, Phi=0.05)
+    for name in ("Q", "Q_darcy", "Q_plateau", "max_strain", "contact_margin", "estimated_rel_error"):
+        assert isinstance(getattr(r, name), float), name
+    assert isinstance(r.compacted, bool) and isinstance(r.regime, str) and isinstance(r.nodes, int)
+
+
+def test_broadcast_shape_and_equality_with_single_solves():
+    P = np.array([0.01, 0.1, 1.0])
+    S = np.array([[1e4], [1.0]])
+    r = beadflow.solve(P, S=S, Phi=0.05)
+    assert r.Q.shape == (2, 3) and r.max_strain.shape == (2, 3) and r.regime.shape == (2, 3)
+    assert r.profiles["phi"].shape == (2, 3, len(r.z))
+    for i in range(2):
+        for j in range(3):
+            one = beadflow.solve(P[j], S=S[i, 0], Phi=0.05)
+            assert r.Q[i, j] == pytest.approx(one.Q, rel=1e-13)
+            assert r[i, j].Q == r.Q[i, j]
+
+
+def test_a_thousand_point_curve_is_one_vectorised_call():
+    P = np.logspace(-4, 3, 1000)
+    r = beadflow.solve(P, S=1e4, profiles=False)
+    assert r.Q.shape == (1000,) and np.all(r.converged) and not r.profiles
+    assert np.all(np.diff(r.Q) > 0)  # the flow rate grows with the pressure on this curve
+
+
+def test_regime_labels_and_references():
+    r = beadflow.solve(np.array([1e-6, 100.0, 890.0]), S=np.array([1e4, 1e7, 1e4]), Phi=0.05)
+    assert list(r.regime) == ["darcy", "plateau", "sub-darcy"]
+    np.testing.assert_allclose(r.Q_darcy, np.pi * r.P * 0.05**3 / 0.95**2)
+    np.testing.assert_allclose(r.Q_plateau, 4 * np.pi * 0.05 / (9 * 0.95**2) * (-0.05 - np.log(0.95)))
+    np.testing.assert_allclose(r.varphi, 0.05 / (1 + 9 * r.P * 0.95 / 4))
+
+
+def test_profiles_are_consistent():
+    r = beadflow.solve(890.0, S=1e4, Phi=0.05)
+    z, p = r.z, r.profiles
+    assert p["phi"][0] == pytest.approx(r.varphi, rel=1e-12) and p["phi"][-1] == pytest.approx(0.05, rel=1e-14)
+    assert abs(p["p"][0]) < 1e-6 and p["p"][-1] == pytest.approx(890.0, rel=1e-12)  # pore pressure: 0 -> P
+    assert abs(p["D_z"][0]) < 1e-15 and r.length_change == pytest.approx(p["D_z"][-1])
+    np.testing.assert_allclose(np.gradient(p["D_z"], z), p["eps_zz"], atol=2e-2)  # D_z' = eps_zz (coarse check)
+    uz = (1 + p["eps_zz"]) * (1 - p["phi"]) / 0.95 * r.Q / np.pi
+    np.testing.assert_allclose(p["u_z"], uz)
+    assert r.max_strain == pytest.approx(np.max(np.abs(p["eps_zz"])))
+    frame = r.profile_frame()
+    assert list(frame.columns) == ["z", "phi", "chi", "p", "D_z", "u_z", "eps_zz"]
+
+
+def test_gravity_and_bending_effects_can_be_switched_off():
+    on = beadflow.solve(10.0, L=5.0, S=100.0)
+    off = beadflow.solve(10.0, L=5.0, S=100.0, gravity="off")
+    assert off.L == 0.0 and off.effects["gravity"] == "off"
+    assert off.Q == pytest.approx(beadflow.solve(10.0, L=0.0, S=100.0).Q, rel=1e-14)
+    assert on.Q != off.Q
+    flat = beadflow.solve(10.0, S=100.0, bending="off")
+    assert flat.effects["bending"] == "off" and flat.chi_treatment == "zero-width-layers"
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(wall="elastic"), "allowed: rigid, membrane, coupled"),
+    (dict(method="euler"), "allowed: kirchhoff, newton-fd"),
+    (dict(gravity="maybe"), "allowed: on, off"),
+    (dict(Phi=1.2), "Phi=1.2 is out of range"),
+    (dict(S=-1.0), "S=-1 is out of range"),
+    (dict(S=None), "S is required"),
+    (dict(rtol=1e-20), "rtol=1e-20 is out of range"),
+    (dict(errors="ignore"), "allowed: raise, flag"),
+])
+def test_bad_options_are_refused_with_what_is_allowed(kw, match):
+    args = dict(S=1e4)
+    args.update(kw)
+    with pytest.raises(OptionError, match=match):
+        beadflow.solve(1.0, **args)
+
+
+def test_negative_pressure_is_refused():
+    with pytest.raises(OptionError, match="P=-1 is out of range"):
+        beadflow.solve(np.array([1.0, -1.0]), S=1e4)
+
+
+def test_rigid_needs_no_S_and_newton_fd_refuses_zero_width_layers():
+    assert beadflow.solve(5.0, wall="rigid").status == "ok"
+    with pytest.raises(OptionError, match="needs method='kirchhoff'"):
+        beadflow.solve(5.0, S=10.0, method="newton-fd", bending="off")
+
+
+def test_result_round_trips_through_save_and_json(tmp_path):
+    r = beadflow.solve(np.array([1.0, 890.0]), S=1e4)
+    path = r.save(tmp_path / "r.npz")
+    back = type(r).load(path)
+    np.testing.assert_array_equal(back.Q, r.Q)
+    assert list(back.regime) == list(r.regime) and back.effects == r.effects
+    np.testing.assert_array_equal(back.profiles["phi"], r.profiles["phi"])
+    d = json.loads(r[1].to_json())
+    for key in ("Q", "Q_darcy", "Q_plateau", "max_strain", "contact_margin", "compacted", "valid_small_strain",
+                "regime", "wall", "method", "nodes", "iterations", "estimated_rel_error", "elapsed_s"):
+        assert key in d
+    assert r.to_frame().shape[0] == 2
+
+
+def test_reruns_reproduce_numbers_exactly():
+    a = beadflow.solve(np.logspace(-2, 2, 50), S=1e3, Phi=0.1)
+    b = beadflow.solve(np.logspace(-2, 2, 50), S=1e3, Phi=0.1)
+    np.testing.assert_array_equal(a.Q, b.Q)
