@@ -82,7 +82,8 @@ def parse_quantity(value, dimension: str, *, key: str | None = None, path=None, 
     try:
         q = ureg.Quantity(text)
     except pint.errors.UndefinedUnitError as exc:
-        raise InputError(f"unknown unit in {value!r} ({exc.unit_names if hasattr(exc, 'unit_names') else exc})", **where) from None
+        names = ", ".join(map(repr, getattr(exc, "unit_names", ()) or ())) or str(exc)
+        raise InputError(f"unknown unit {names} in {value!r}", **where) from None
     except Exception:
         raise InputError(f"cannot read {value!r} as a quantity; expected e.g. '{_example(dimension)}'", **where) from None
     if not isinstance(q, pint.Quantity):

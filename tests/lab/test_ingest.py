@@ -8,7 +8,7 @@ import pytest
 import beadflow
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import sha256_file
-from beadflow.lab import ingest as ingest_module
+import beadflow.lab.ingest as ingest_module
 from beadflow.lab.ingest import IngestSettings, analyse_run, ingest, load_steps
 from beadflow.lab.scene import Scene
 from tests.lab.conftest import RUNS

@@ -86,10 +86,6 @@ class Artefacts:
     clock_offset: float | None = None
     jitter: float | None = None
 
-    def off(self) -> "Artefacts":
-        """All artefacts off (ideal logs)."""
-        return Artefacts()
-
     def active(self) -> list:
         return [k for k, v in asdict(self).items()
                 if k not in ("emptying_duration", "controller_noise_time", "overshoot_time") and v not in (None, False)]
@@ -292,7 +288,14 @@ def _step_model(sim: Simulation, p_hat):
 
 @dataclass
 class Trace:
-    """The simulated experiment on a fine time grid (pressure clock, s; SI units)."""
+    """The simulated experiment on a fine time grid (pressure clock, s; SI units).
+
+    Per grid point: ``step`` (-1 before recording), target and real controller pressure, reservoir
+    ``level`` above the bed top, true ``p_inlet``, the flow out of the bed ``q_out`` and drawn from the
+    reservoir ``q_drawn`` (m^3/s) and the cumulative ``outflow`` (m^3). Per state (0: before
+    recording, then one per step): settling time ``tau``, stored ``water`` (m^3), the quadratic
+    ``coeffs`` of the steady flow about ``p_hat``.
+    """
 
     t: np.ndarray
     step: np.ndarray
@@ -321,12 +324,10 @@ def run_physics(sim: Simulation, streams) -> Trace:
     step = np.searchsorted(t_change, t + 1e-9, side="right") - 1  # -1 before the recording starts
     p_set = sim.p_set
     p_target = np.where(step >= 0, p_set[np.maximum(step, 0)], 0.0)
-    p_target = np.where(t > sim.duration + 1e-9, p_set[-1], p_target)
     p_c = _controller(t, t_change, p_set, a, streams["controller"], dt_f)
     rho_g = scene.rho * scene.g
     level0 = scene.level0
     nk = len(p_set)
-    kidx = np.maximum(step, 0)
     pre = step < 0
     p_hat = np.concatenate([[0.0], p_set]) + rho_g * level0  # index 0: the state before recording
     sidx = np.where(pre, 0, step + 1)
@@ -338,7 +339,7 @@ def run_physics(sim: Simulation, streams) -> Trace:
             dp = p_in - p_hat[sidx]
             c = coeffs[sidx]
             q_ss = np.maximum(c[:, 0] + c[:, 1] * dp + c[:, 2] * dp * dp, 0.0)
-            q_in, expel, absorb = _relax(t, q_ss, sidx, t_change, tau, water, a.settling)
+            q_in, expel, absorb = _relax(t, q_ss, sidx, tau, water, a.settling)
             q_drawn = q_in + absorb
             drawn = _cumulative(q_drawn, dt_f)
             drawn -= np.interp(0.0, t, drawn)
@@ -351,8 +352,10 @@ def run_physics(sim: Simulation, streams) -> Trace:
             raise InputError(f"the reservoir runs dry at t = {t[np.argmax(level < 0)]:.0f} s; use a wider reservoir, "
                              f"a higher initial level, fewer steps or refilled = true", path=scene.source,
                              key="reservoir.inner_diameter")
-        means = np.array([np.mean(p_in[sidx == j][len(p_in[sidx == j]) // 2:]) for j in range(nk + 1)])
-        if np.max(np.abs(means / p_hat - 1)) < 0.02:
+        first = np.searchsorted(sidx, np.arange(nk + 1), side="left")
+        last = np.searchsorted(sidx, np.arange(nk + 1), side="right")
+        means = np.array([np.mean(p_in[(a_ + b_) // 2:b_]) for a_, b_ in zip(first, last)])
+        if np.max(np.abs(means - p_hat) / np.maximum(p_hat, 1.0)) < 0.02:
             break
         p_hat = means
     q_out = q_in + expel
@@ -385,7 +388,7 @@ def _controller(t, t_change, p_set, a: Artefacts, rng, dt_f):
     return p
 
 
-def _relax(t, q_ss, sidx, t_change, tau, water, settling):
+def _relax(t, q_ss, sidx, tau, water, settling):
     """Flow through the bed relaxing to ``q_ss`` (time ``tau`` per step) and the water-content exchange."""
     if not settling:
         z = np.zeros_like(q_ss)
