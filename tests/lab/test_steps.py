@@ -139,3 +139,18 @@ def test_reservoir_level_by_hand():
     level = reservoir_level([0.0, 5.0, 20.0], tb, cum, level0=0.15, area=np.pi * 0.05**2, rho=1000.0, refilled=False)
     assert level == pytest.approx([0.15, 0.15 - 5e-6 / (np.pi * 0.05**2), 0.15 - 2e-5 / (np.pi * 0.05**2)])
     assert reservoir_level([5.0], tb, cum, level0=0.15, area=1.0, rho=1000.0, refilled=True) == pytest.approx([0.15])
+
+
+def test_clock_alignment():
+    import datetime as dt
+
+    from beadflow.lab.steps import align_clock
+
+    start = dt.datetime(2025, 3, 14, 10, 0, 0)
+    midnight = dt.datetime(2025, 3, 14)
+    stamps = np.array([36000.0, 36001.5])  # 10:00:00 and 10:00:01.5 after midnight
+    assert align_clock(stamps, midnight, pressure_start=start, offset=-2.5) == pytest.approx([-2.5, -1.0])
+    relative = np.array([0.0, 1.0])
+    assert align_clock(relative, None, pressure_start=start) == pytest.approx([0.0, 1.0])
+    later = dt.datetime(2025, 3, 14, 10, 0, 30)
+    assert align_clock(relative, None, pressure_start=start, balance_start=later) == pytest.approx([30.0, 31.0])

@@ -152,12 +152,9 @@ def analyse_run(run, settings: IngestSettings | None = None) -> RunAnalysis:
 
 
 def align_balance(balance, scene: Scene) -> np.ndarray:
-    """Balance time stamps on the pressure clock (s since the export's ``Time [s] = 0``)."""
-    if balance.origin is not None:
-        base = balance.origin
-    else:
-        base = scene.balance_start or scene.pressure_start
-    return balance.time + (base - scene.pressure_start).total_seconds() + scene.balance_offset
+    """Balance time stamps on the pressure clock (s since the export's ``Time [s] = 0``), from ``[clock]``."""
+    return st.align_clock(balance.time, balance.origin, pressure_start=scene.pressure_start,
+                          balance_start=scene.balance_start, offset=scene.balance_offset)
 
 
 def _check_overlap(tp, tb, scene):

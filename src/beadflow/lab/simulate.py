@@ -409,9 +409,10 @@ def _relax(t, q_ss, sidx, tau, water, settling):
         y_prev = y[-1]
         if j > 0:
             dw = water[j - 1] - water[j]
-            s = t[a_:] - t[a_]
-            pulse = abs(dw) * (1.0 - decay) / dt_f * np.exp(-np.minimum(s / tau[j], 700.0))  # sums to |dw|
-            (expel if dw > 0 else absorb)[a_:] += pulse
+            end = min(len(t), a_ + int(60.0 * tau[j] / dt_f) + 1)  # e^-60: the rest is below rounding
+            s = t[a_:end] - t[a_]
+            pulse = abs(dw) * (1.0 - decay) / dt_f * np.exp(-s / tau[j])  # sums to |dw|
+            (expel if dw > 0 else absorb)[a_:end] += pulse
     return q_in, expel, absorb
 
 

@@ -17,6 +17,24 @@ HUBER_C = 1.345
 MIN_SAMPLES = 10
 
 
+# ------------------------------------------------------------------------------------------ clocks
+def align_clock(time, origin, *, pressure_start, balance_start=None, offset: float = 0.0) -> np.ndarray:
+    """Balance times (s) on the pressure clock: seconds since the export's ``Time [s] = 0``.
+
+    Parameters
+    ----------
+    time : array_like
+        Balance stamps in seconds after ``origin`` (a datetime), or relative seconds (``origin`` None),
+        which then count from ``balance_start`` (default ``pressure_start``).
+    pressure_start : datetime.datetime
+        Local time of the pressure export's zero (``[clock] pressure_start``).
+    offset : float
+        ``[clock] balance_offset``, added to every balance stamp, s.
+    """
+    base = origin if origin is not None else (balance_start or pressure_start)
+    return np.asarray(time, dtype=float) + (base - pressure_start).total_seconds() + offset
+
+
 # ------------------------------------------------------------------------------------------ steps
 @dataclass
 class Steps:
