@@ -18,6 +18,8 @@ porosity reaching 1 there is no steady state, and the point is reported as such.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from beadflow.model import chebyshev as cheb
@@ -59,6 +61,17 @@ class _Problem:
             self.dW = self.dW + (self.W1_layer - self.W1) - (self.W0_layer - self.W0)
             self.W0 = self.W0_layer
         self.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
+
+    _ROWS = ("P", "L", "S", "T", "Phi", "Phic", "chi_m", "dchi_m", "chi", "dchi", "gfun", "Gc", "G1",
+             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer")
+
+    def take(self, rows):
+        """The same level for a subset of its points (arrays sliced, nothing recomputed)."""
+        sub = copy.copy(self)
+        for name in self._ROWS:
+            if hasattr(self, name):
+                setattr(sub, name, getattr(self, name)[rows])
+        return sub
 
     def set_chi(self, chi, dchi):
         self.chi, self.dchi = chi, dchi
@@ -152,11 +165,14 @@ def _newton_step(pb: _Problem, phi, R):
 def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     """Damped Newton on the Volterra system with ``Q`` eliminated.
 
-    A step is halved (up to ``max_halvings`` times) until the porosity stays below ``PHI_MAX`` and the residual
-    decreases; a full step that is accepted costs one evaluation, as plain Newton.
-    Returns ``V, Q, phi, iterations, converged``.
+    A step is halved (up to ``max_halvings`` times) until the porosity stays below ``PHI_MAX`` and the
+    residual decreases; an accepted full step costs one evaluation, as plain Newton. Converged points
+    leave the working set, and a point whose residual has not fallen by 10% over five iterations is
+    given up (it goes to the robust path). Returns ``V, Q, phi, iterations, converged``.
     """
     n = V.shape[0]
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), (n,))
+    V = np.array(V, dtype=float)
     it = np.zeros(n, dtype=int)
     done = np.zeros(n, dtype=bool)
     failed = np.zeros(n, dtype=bool)
@@ -165,31 +181,43 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
         pb.update_coupled_chi(phi)
         Q, phi, R, bad = _evaluate(pb, V, phi)
     rn = np.max(np.abs(R), axis=1)
-    for _ in range(max_iter):
-        act = ~done & ~failed
-        if not act.any():
+    history = [rn.copy()]
+    compact = not pb.coupled  # the coupled wall updates chi for all its points together
+    for k in range(max_iter):
+        act = np.flatnonzero(~done & ~failed)
+        if act.size == 0:
             break
-        dV, wild = _newton_step(pb, phi, R)
-        lam = np.ones(n)
-        pending = act.copy()
+        sp = pb.take(act) if compact and act.size < n else pb
+        rows_all = act if sp is not pb else np.arange(n)
+        Va, phia, Ra, Qa, rna, tola = V[rows_all], phi[rows_all], R[rows_all], Q[rows_all], rn[rows_all], tol[rows_all]
+        dV, _ = _newton_step(sp, phia, Ra)
+        step_max = np.max(np.abs(dV), axis=1)
+        lam = np.ones(rows_all.size)
+        pending = np.isin(rows_all, act)
+        newly_done = np.zeros(rows_all.size, dtype=bool)
         for _bt in range(max_halvings + 1):
-            Vt = V + lam[:, None] * dV
-            Qt, phit, Rt, badt = _evaluate(pb, Vt, phi)
+            rows = np.flatnonzero(pending)
+            spr = sp.take(rows) if (compact and rows.size < rows_all.size) else sp
+            sel = rows if spr is not sp else np.arange(rows_all.size)
+            Vt = Va[sel] + lam[sel, None] * dV[sel]
+            Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[sel])
             rnt = np.max(np.abs(Rt), axis=1)
-            small_step = np.max(np.abs(lam[:, None] * dV), axis=1) <= tol
-            accept = pending & ~badt & ((rnt <= (1.0 - 0.25 * lam) * rn) | small_step)
-            V = np.where(accept[:, None], Vt, V)
-            phi = np.where(accept[:, None], phit, phi)
-            R = np.where(accept[:, None], Rt, R)
-            Q = np.where(accept, Qt, Q)
-            rn = np.where(accept, rnt, rn)
-            done |= accept & (lam == 1.0) & (np.max(np.abs(dV), axis=1) <= tol)
-            pending &= ~accept
+            small = lam[sel] * step_max[sel] <= tola[sel]
+            accept = pending[sel] & ~badt & ((rnt <= (1.0 - 0.25 * lam[sel]) * rna[sel]) | small)
+            acc = sel[accept]
+            Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
+            newly_done[acc] = (lam[acc] == 1.0) & (step_max[acc] <= tola[acc])
+            pending[acc] = False
             if not pending.any():
                 break
-            lam = np.where(pending, 0.5 * lam, lam)
-        failed |= pending  # no acceptable step
-        it += act
+            lam[pending] *= 0.5
+        V[rows_all], phi[rows_all], R[rows_all], Q[rows_all], rn[rows_all] = Va, phia, Ra, Qa, rna
+        done[rows_all] |= newly_done
+        failed[rows_all] |= pending
+        it[act] += 1
+        history.append(rn.copy())
+        if k >= 5:
+            failed |= ~done & (rn > 0.9 * history[-6])
         if pb.coupled:
             pb.update_coupled_chi(phi)
             Q, phi, R, bad = _evaluate(pb, V, phi)
@@ -199,12 +227,55 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     return V, Q, phi, it, ok
 
 
+class _HermiteTable:
+    """Cubic Hermite interpolation on a uniform grid; slopes by fourth-order differences of the values."""
+
+    def __init__(self, x0, x1, f, n=4096):
+        self.x0, self.h, self.n = x0, (x1 - x0) / n, n
+        y = f(x0 + self.h * np.arange(n + 1))
+        m = np.gradient(y, edge_order=2)  # slope times h
+        m[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
+        self.y, self.m = y, m
+
+    def __call__(self, x):
+        t = (x - self.x0) / self.h
+        i = np.clip(t.astype(np.int64), 0, self.n - 1)
+        u = t - i
+        y0, y1, m0, m1 = self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]
+        return y0 + u * (m0 + u * (3.0 * (y1 - y0) - 2.0 * m0 - m1 + u * (2.0 * (y0 - y1) + m0 + m1)))
+
+
+_C_TABLE = None
+
+
+def _c_of_W_table():
+    """``r(s) = phi^3/((1 - phi) s^3)`` against ``s = sqrt(W/kappa)`` for the paper's closure (any Phi).
+
+    ``r`` is smooth, ``r(0) = 2^(3/2)`` with zero slope, so the relative error of ``c = pref s^3 r(s)``
+    is uniform: about 1e-12 on 4096 knots up to ``PHI_MAX``.
+    """
+    global _C_TABLE
+    if _C_TABLE is None:
+        from beadflow.model.laws import _w_inverse_analytic, _w_small
+
+        def ratio(s):
+            phi = _w_inverse_analytic(s * s)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = phi**3 / ((1.0 - phi) * s**3)
+            return np.where(s > 0, r, 2.0**1.5)
+
+        smax = float(np.sqrt(_w_small(np.array(PHI_MAX)))) * 1.001
+        _C_TABLE = _HermiteTable(0.0, smax, ratio)
+    return _C_TABLE
+
+
 def _march(pb: _Problem, Q):
     """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
 
     Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes.
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
-    to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is.
+    to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. For the paper's
+    closure ``c(W)`` comes from a spline of the universal ``phi^3/(1-phi)`` against ``sqrt(W/kappa)``.
     """
     Mid = cheb.midpoint_matrix(pb.N)
     dchi_m, g_m = pb.dchi @ Mid, pb.gfun @ Mid
@@ -215,19 +286,28 @@ def _march(pb: _Problem, Q):
     out = np.empty((Q.size, pb.N + 1))
     out[:, 0] = W
     blow = np.zeros(Q.size, dtype=bool)
-    guess = [None]
+    if pb.closure.analytic:
+        table = _c_of_W_table()
+        kappa = pb.closure.kappa(Phi)
+        pref = 4.0 * np.pi / (3.0 * (1.0 - Phi))
+        def c_of(w):
+            s = np.sqrt(np.clip(w, 0.0, cap) / kappa)
+            return pref * s**3 * table(s)
 
-    def F(w, dc, g):
-        phi = pb.closure.W_inverse(np.clip(w, 0.0, cap), Phi, guess[0])
-        guess[0] = phi
-        return pb.closure.c(phi, Phi) * dc - Q * g
+    else:
+        guess = [None]
+
+        def c_of(w):
+            phi = pb.closure.W_inverse(np.clip(w, 0.0, cap), Phi, guess[0])
+            guess[0] = phi
+            return pb.closure.c(phi, Phi)
 
     for j in range(pb.N):
         hj = h[j]
-        k1 = F(W, pb.dchi[:, j], pb.gfun[:, j])
-        k2 = F(W + 0.5 * hj * k1, dchi_m[:, j], g_m[:, j])
-        k3 = F(W + 0.5 * hj * k2, dchi_m[:, j], g_m[:, j])
-        k4 = F(W + hj * k3, pb.dchi[:, j + 1], pb.gfun[:, j + 1])
+        k1 = c_of(W) * pb.dchi[:, j] - Q * pb.gfun[:, j]
+        k2 = c_of(W + 0.5 * hj * k1) * dchi_m[:, j] - Q * g_m[:, j]
+        k3 = c_of(W + 0.5 * hj * k2) * dchi_m[:, j] - Q * g_m[:, j]
+        k4 = c_of(W + hj * k3) * pb.dchi[:, j + 1] - Q * pb.gfun[:, j + 1]
         W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         blow |= ~np.isfinite(W) | (W > cap)
         W = np.where(np.isfinite(W), np.clip(W, 0.0, cap), cap)
@@ -235,24 +315,34 @@ def _march(pb: _Problem, Q):
     return np.where(blow, np.inf, W), out
 
 
-def _shoot(pb: _Problem, Q_guess, max_iter=60, qtol=1e-7):
+def _shoot(pb: _Problem, Q_guess, max_iter=60, qtol=1e-6, edge_tol=1e-4, Q_prev=None):
     """Bracket ``Q`` where Newton failed, using that ``W(1; Q)`` decreases monotonically with ``Q``.
 
     ``f(Q) = W(1; Q) - W(Phi)`` (the inlet value, after a zero-width layer if bending is off). ``f(0) <= 0``
     is needed (else the flow would have to run backwards); making ``Q`` more negative raises ``f`` until
     the porosity reaches ``PHI_MAX`` on the way (``f = inf``). A steady state exists when a finite
-    ``f >= 0`` is found before that edge (located to ``qtol``); the root is then refined by Illinois
-    regula falsi to ``qtol``, enough for Newton to finish from.
+    ``f >= 0`` is found before that edge (located to ``edge_tol`` relative: a root closer to it than
+    that has the porosity within a hair of ``PHI_MAX`` and is treated as none); the root is then refined
+    by Illinois regula falsi to ``qtol``, enough for Newton to finish from. ``Q_prev`` (the converged
+    flow of a coarser level, NaN where none) is tried first as a tight bracket ``Q_prev (1 +- 1e-3)``.
     Returns ``Q, W at the nodes, exists``.
     """
     target = pb.W1 if pb.shape.chi_inlet is None else pb.W1_layer
     f = lambda q: _march(pb, q)[0] - target
     n = Q_guess.size
     hi = np.zeros(n)
-    f_hi = f(hi)
-    exists = np.isfinite(f_hi) & (f_hi <= 0)
     lo = -np.maximum(np.abs(Q_guess), pb.dW / pb.G1)
-    f_lo = f(lo)
+    tight = np.zeros(n, dtype=bool)
+    if Q_prev is not None and np.any(np.isfinite(Q_prev)):
+        qp = np.where(np.isfinite(Q_prev), Q_prev, lo)
+        f_a, f_b = f(qp * (1.0 + 1e-3)), f(qp * (1.0 - 1e-3))
+        tight = np.isfinite(Q_prev) & np.isfinite(f_a) & np.isfinite(f_b) & (f_a >= 0) & (f_b <= 0)
+    f_hi = np.where(tight, 0.0, f(hi)) if not np.all(tight) else np.zeros(n)
+    exists = tight | (np.isfinite(f_hi) & (f_hi <= 0))
+    f_lo = f(lo) if not np.all(tight) else np.zeros(n)
+    if np.any(tight):
+        lo, f_lo = np.where(tight, qp * (1.0 + 1e-3), lo), np.where(tight, f_a, f_lo)
+        hi, f_hi = np.where(tight, qp * (1.0 - 1e-3), hi), np.where(tight, f_b, f_hi)
     for _ in range(60):  # expand until f_lo >= 0 (finite) or blown up
         need = exists & np.isfinite(f_lo) & (f_lo < 0)
         if not need.any():
@@ -272,7 +362,7 @@ def _shoot(pb: _Problem, Q_guess, max_iter=60, qtol=1e-7):
         lo = np.where(up | found, mid, lo)
         f_lo = np.where(found, f_mid, f_lo)
         hi, f_hi = np.where(still, mid, hi), np.where(still, f_mid, f_hi)
-        edge = blown & ~found & (np.abs(lo - hi) <= qtol * np.abs(lo))
+        edge = blown & ~found & (np.abs(lo - hi) <= edge_tol * np.abs(lo))
         exists &= ~edge  # f < 0 right up to the edge of blow-up: no root
     exists &= np.isfinite(f_lo) & (f_lo >= 0)
     side = np.zeros(n)
@@ -414,7 +504,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
                 pb_factory=lambda idx: _Problem(N, sub.take(idx), wall, closure, rtol, bending,
                                                 None if sub_layers is None else (sub_layers[0][idx], sub_layers[1][idx])),
-                bad=bad, Q=Q[bad], tol=tol[bad])
+                bad=bad, Q=Q[bad], tol=tol[bad], Q_prev=-prev_Q[active[bad]])
             it[bad] += itb
             nosol[bad] = ~exists
         out_it[active] += it
@@ -450,13 +540,13 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
                 warnings=warnings, profiles=profiles)
 
 
-def _hard_points(pb_factory, bad, Q, tol):
+def _hard_points(pb_factory, bad, Q, tol, Q_prev=None):
     """Points Newton could not converge: bracket Q by marching, polish by Newton, continuation last.
 
     Returns ``V, Q, phi, iterations, converged, exists`` for the points ``bad``.
     """
     pb = pb_factory(bad)
-    Qs, Wz, exists = _shoot(pb, Q)
+    Qs, Wz, exists = _shoot(pb, Q, Q_prev=Q_prev)
     V, Qb, phi, it, ok = _newton(pb, Wz - pb.W0[:, None] + Qs[:, None] * pb.Gc, tol)
     retry = exists & ~ok
     if np.any(retry):

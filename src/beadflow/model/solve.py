@@ -17,7 +17,7 @@ from beadflow.model.wall import make_wall
 PROFILE_N = 256
 RIGID_N = 128
 PROFILES_AUTO_MAX = 1000
-CHUNK = 2048
+CHUNK = 8192
 
 
 def solve(
@@ -38,6 +38,7 @@ def solve(
     profiles: bool | None = None,
     errors: str = "raise",
     resolution: int | None = None,
+    max_nodes: int | None = None,
     progress=None,
 ) -> SteadyResult:
     """Solve the steady reduced model for one point or a broadcast batch of points.
@@ -77,6 +78,12 @@ def solve(
     resolution : int, optional
         Fix the resolution (Chebyshev order for kirchhoff, grid points M for newton-fd) instead of adapting
         it to ``rtol``; for convergence studies and benchmarks.
+    max_nodes : int, optional
+        Cap on the adaptive resolution (default 2048 Chebyshev nodes, 160000 grid points): a point that
+        needs more is reported ``not-converged``. Maps use a lower cap to bound the cost of the few
+        points on the edge of existence.
+    progress : callable, optional
+        Called with the number of points finished after each chunk (for progress bars).
 
     Returns
     -------
@@ -133,7 +140,7 @@ def solve(
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep)
+            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes)
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
@@ -185,7 +192,7 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None):
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
@@ -202,13 +209,15 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep):
         status, treatment = np.full(n, "ok", dtype=object), np.full(n, "none", dtype=object)
         spectral = True
     elif meth == "kirchhoff":
-        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution)
+        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution,
+                            n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
     else:
-        r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution)
+        r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution,
+                            m_max=max_nodes or newton_fd.M_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["M"], r["iterations"], r["est"], r["status"], r["treatment"]
         groups = [(r["z"][i], np.array([i]), r["phi"][i][None, :], r["chi"][i][None, :])
@@ -252,9 +261,9 @@ def _failure(g, out, bad, opts):
             f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) that the porosity "
             f"would have to exceed {kirchhoff.PHI_MAX} somewhere; the reduced model does not apply here "
             f"(strains far above 0.2)",
-            regime="wall-driven dilation", hint="a stiffer sleeve (larger S), a lower P, or errors='flag' to map it",
+            regime="wall-driven dilation", hint="a stiffer sleeve (larger S) or a lower P",
         )
     return SolverError(
         f"did not converge at {where}{more} (method {opts['method']}, status {out['status'][i]})",
-        regime="solver", hint="a looser rtol, method='kirchhoff', or errors='flag' to keep the other points",
+        regime="solver", hint="a looser rtol, or the kirchhoff method",
     )
