@@ -10,6 +10,14 @@ cylinder with elastic boundaries", solved fast and to many digits, and a lab pip
 """
 from __future__ import annotations
 
+import os as _os
+
+# The kernels work on many small matrices: threaded BLAS only adds contention (measured: a 129x129
+# complex LU takes 0.6 ms on one thread and 160 ms with two threads on a busy 2-core machine).
+# Effective when beadflow is imported before numpy (the CLI); the caller's environment wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"
 
 from beadflow.errors import BeadflowError, InputError, OptionError, SolverError  # noqa: E402

@@ -6,6 +6,10 @@ refused with the list of what is allowed.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
+import numpy as np
+
 from beadflow.errors import OptionError
 
 #: option -> (default, allowed values). Laws also accept instances of the law classes.
@@ -65,3 +69,197 @@ class Options(dict):
             "elastic_law": self.describe()["elastic_law"],
             "permeability_law": self.describe()["permeability_law"],
         }
+
+
+# --------------------------------------------------------------------------------------------------
+# Effects a scene calls for: auto / on / off, decided from its groups and the requested accuracy
+# --------------------------------------------------------------------------------------------------
+
+#: The optional physical effects of a scene, in the order they are decided.
+EFFECTS = ("wall_compliance", "gravity", "bending", "coupling")
+SETTINGS = ("auto", "on", "off")
+#: ``auto`` keeps an effect when it changes Q by more than ``SAFETY * tolerance`` at a probe pressure
+#: (probes are a subset of the scene's pressures: the margin covers the pressures in between).
+SAFETY = 0.5
+
+_RULES = {
+    "wall_compliance": "elastic sleeve (membrane model) instead of a rigid tube, where |Q_membrane - Q_rigid|/Q "
+                       "exceeds the tolerance; off without wall properties",
+    "gravity": "the bed's own weight L = rho g l0/E_s, where |Q(L) - Q(L=0)|/Q exceeds the tolerance",
+    "bending": "membrane bending (clamped collars, finite T) instead of zero-width layers (T -> 0), where "
+               "|Q(T) - Q(T->0)|/Q exceeds the tolerance",
+    "coupling": "chi-phi coupling (the full membrane equation, wall='coupled') instead of the simplified "
+                "membrane, where the O(Phi) forcing changes Q by more than the tolerance",
+}
+
+
+@dataclass
+class EffectDecision:
+    """One row of the effects ledger."""
+
+    effect: str
+    setting: str
+    used: bool
+    influence: float | None
+    tolerance: float
+    rule: str
+    reason: str
+    probes: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"effect": self.effect, "setting": self.setting, "used": self.used,
+                "influence": self.influence, "tolerance": self.tolerance, "rule": self.rule,
+                "reason": self.reason, "probes_P": list(self.probes)}
+
+
+@dataclass
+class Ledger:
+    """The effects decided for a scene, with the numbers behind each decision."""
+
+    decisions: list
+
+    def __getitem__(self, effect) -> EffectDecision:
+        for d in self.decisions:
+            if d.effect == effect:
+                return d
+        raise KeyError(effect)
+
+    def used(self, effect) -> bool:
+        return self[effect].used
+
+    def solve_options(self) -> dict:
+        """Keyword arguments for :func:`beadflow.solve` that simulate exactly the effects used."""
+        wall = "rigid"
+        if self.used("wall_compliance"):
+            wall = "coupled" if self.used("coupling") else "membrane"
+        opts = {"wall": wall, "gravity": "on" if self.used("gravity") else "off"}
+        if wall != "rigid":
+            opts["bending"] = "on" if self.used("bending") else "off"
+        return opts
+
+    def to_dict(self) -> dict:
+        return {"effects": [d.to_dict() for d in self.decisions], "solve_options": self.solve_options()}
+
+    def markdown(self) -> str:
+        rows = ["| effect | setting | used | influence on Q | tolerance | why |", "|---|---|---|---:|---:|---|"]
+        for d in self.decisions:
+            infl = "n/a" if d.influence is None else f"{d.influence:.2e}"
+            rows.append(f"| {d.effect} | {d.setting} | {'yes' if d.used else 'no'} | {infl} | {d.tolerance:.1e} | {d.reason} |")
+        return "\n".join(rows) + "\n"
+
+
+def _probe_pressures(P, n):
+    P = np.unique(np.asarray(P, dtype=float).ravel())
+    P = P[P > 0] if np.any(P > 0) else P
+    if P.size <= n:
+        return P
+    idx = np.unique(np.round(np.geomspace(1, P.size, n)).astype(int) - 1)
+    return P[idx]
+
+
+def _influence(a, b):
+    """max |a - b| / |a| over the probes; None when either side has no converged solution somewhere."""
+    qa, qb = np.asarray(a.Q, dtype=float), np.asarray(b.Q, dtype=float)
+    if not (np.all(np.isfinite(qa)) and np.all(np.isfinite(qb))):
+        return None
+    return float(np.max(np.abs(qa - qb) / np.abs(qa)))
+
+
+def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=1e-8, probes=5):
+    """Decide which optional effects a scene needs, and record why.
+
+    Parameters
+    ----------
+    P : array_like
+        The scene's pressures over E_s (all steps); the rules evaluate the model at up to ``probes`` of them
+        (smallest, largest and log-spaced between).
+    L, S, T, Phi : float
+        The scene's other groups; ``S = None`` (or infinite) means no wall properties: a rigid tube.
+    policy : dict, optional
+        ``{effect: "auto" | "on" | "off"}`` for the effects in :data:`EFFECTS` (default all ``auto``).
+    tolerance : float
+        Relative change of Q below which ``auto`` leaves an effect out.
+    rtol : float
+        Solver tolerance for the probes (far below ``tolerance``).
+
+    Returns
+    -------
+    Ledger
+        One :class:`EffectDecision` per effect; :meth:`Ledger.solve_options` gives the model to run.
+    """
+    from beadflow.model.solve import solve
+
+    policy = dict(policy or {})
+    for k, v in policy.items():
+        if k not in EFFECTS:
+            raise OptionError(k, v, list(EFFECTS), message=f"unknown effect '{k}'")
+        if v not in SETTINGS:
+            raise OptionError(f"effects.{k}", v, SETTINGS)
+    setting = {e: policy.get(e, "auto") for e in EFFECTS}
+    if not 0 < tolerance < 1:
+        raise OptionError("tolerance", tolerance, message=f"tolerance={tolerance:g} must be in (0, 1)")
+    Pp = _probe_pressures(P, probes)
+    has_wall = S is not None and np.isfinite(S) and S > 0
+    T = 1e-4 if T is None else T
+    kw = dict(L=L, Phi=Phi, rtol=rtol, errors="flag", profiles=False)
+    limit = SAFETY * tolerance
+    decisions = []
+
+    def decide(effect, influence, forced_reason=None):
+        s = setting[effect]
+        if forced_reason is not None:
+            used, reason = False, forced_reason
+        elif s == "on":
+            used, reason = True, "on in the scene's policy"
+        elif s == "off":
+            used, reason = False, "off in the scene's policy"
+        elif influence is None:
+            used, reason = True, "kept: some probe has no converged solution without it, so its size is unknown"
+        else:
+            used = influence > limit
+            reason = (f"changes Q by up to {influence:.2g} > {limit:.2g} at the probes" if used
+                      else f"changes Q by at most {influence:.2g} <= {limit:.2g} at the probes")
+        decisions.append(EffectDecision(effect, s, used, influence, tolerance, _RULES[effect], reason, list(Pp)))
+        return used
+
+    # 1. wall compliance (all other effects on)
+    if not has_wall:
+        if setting["wall_compliance"] == "on":
+            raise OptionError("effects.wall_compliance", "on",
+                              message="wall_compliance 'on' needs the sleeve's properties ([wall] youngs_modulus, "
+                                      "thickness, poisson_ratio in run.toml)")
+        decide("wall_compliance", None, forced_reason="no wall properties: a rigid tube")
+        compliant = False
+    else:
+        infl = None
+        if setting["wall_compliance"] == "auto":
+            infl = _influence(solve(Pp, S=S, T=T, wall="membrane", **kw), solve(Pp, wall="rigid", **kw))
+        compliant = decide("wall_compliance", infl)
+    wall = "membrane" if compliant else "rigid"
+    wall_kw = dict(S=S, T=T) if compliant else {}
+
+    # 2. gravity, with the wall decided
+    if float(L) == 0.0:
+        decide("gravity", 0.0, forced_reason="L = 0: no weight to account for")
+    else:
+        infl = None
+        if setting["gravity"] == "auto":
+            ref = solve(Pp, wall=wall, **wall_kw, **kw)
+            infl = _influence(ref, solve(Pp, wall=wall, gravity="off", **wall_kw, **kw))
+        decide("gravity", infl)
+
+    # 3./4. bending and chi-phi coupling only exist for a compliant wall
+    for effect in ("bending", "coupling"):
+        if not compliant:
+            if setting[effect] == "on":
+                raise OptionError(f"effects.{effect}", "on", message=f"{effect} 'on' needs wall compliance")
+            decide(effect, None, forced_reason="n/a: rigid tube")
+            continue
+        infl = None
+        if setting[effect] == "auto":
+            ref = solve(Pp, wall="membrane", **wall_kw, **kw)
+            other = (solve(Pp, wall="membrane", bending="off", **wall_kw, **kw) if effect == "bending"
+                     else solve(Pp, wall="coupled", **wall_kw, **kw))
+            infl = _influence(other if effect == "coupling" else ref, ref if effect == "coupling" else other)
+        decide(effect, infl)
+    return Ledger(decisions)

@@ -23,7 +23,7 @@ import copy
 import numpy as np
 
 from beadflow.model import chebyshev as cheb
-from beadflow.model.wall import CoupledWall, bending_response
+from beadflow.model.wall import BendingOperator, CoupledWall
 
 PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
@@ -71,6 +71,8 @@ class _Problem:
         for name in self._ROWS:
             if hasattr(self, name):
                 setattr(sub, name, getattr(self, name)[rows])
+        if getattr(self, "bending_op", None) is not None:
+            sub.bending_op = self.bending_op.take(rows)
         return sub
 
     def set_chi(self, chi, dchi):
@@ -94,8 +96,10 @@ class _Problem:
         return ratio * self.dchi
 
     def update_coupled_chi(self, phi):
+        if getattr(self, "bending_op", None) is None:
+            self.bending_op = BendingOperator(self.N, self.S, self.T, self.G)
         h = 2.0 * self.G * (phi - self.Phic) / (1.0 - self.Phic)
-        chi_c, dchi_c = bending_response(h, self.S, self.T, self.G)
+        chi_c, dchi_c = self.bending_op(h)
         self.set_chi(self.chi_m + chi_c, self.dchi_m + dchi_c)
 
 

@@ -190,49 +190,76 @@ class CoupledWall(MembraneWall):
         super().__init__(chi_form)
 
 
+class BendingOperator:
+    """Solve ``T S chi'''' + (S + 6G) chi = h`` (clamped) on the Chebyshev nodes of order N, many times.
+
+    The operator factors as ``prod_k (d/dz - m_k)`` with ``m_k = Omega (+-1 +- i)``; a particular solution
+    is ``sum_k u_k / (4 m_k^3)`` with ``u_k' = m_k u_k + h/(T S)`` integrated from the end where it decays
+    (a spectral solve of ``(I - m J) u = J h/(TS)``; the backward modes are the forward ones on the
+    reversed forcing, conjugated), and four layer functions fix the clamped ends. The LU factors of
+    ``I - m J`` are computed once per point, so each further forcing costs two triangular solves.
+    """
+
+    def __init__(self, N, S, T, G):
+        from scipy.linalg import lu_factor
+
+        self.N = N
+        self.S, self.T = np.asarray(S, float).reshape(-1), np.asarray(T, float).reshape(-1)
+        self.Om = ((self.S + 6.0 * G) / (4.0 * self.S * self.T)) ** 0.25
+        self.TS = self.T * self.S
+        self.J = cheb.cumint_matrix(N)
+        self.m1 = self.Om * (-1.0 + 1.0j)  # decays forward
+        self.m3 = self.Om * (1.0 + 1.0j)  # decays backward
+        self.r1 = 1.0 / (4.0 * self.m1**3)
+        self.r3 = 1.0 / (4.0 * self.m3**3)
+        eye = np.eye(N + 1)
+        self.lu = [lu_factor(eye - m * self.J) for m in self.m1]
+        z = cheb.nodes(N)
+        self.b, self.db, _ = _layer_basis(z, self.Om[:, None])
+        self.bc = _bc_matrix(self.Om)
+
+    def take(self, rows):
+        """The operator for a subset of its points (factors reused)."""
+        sub = object.__new__(BendingOperator)
+        sub.__dict__.update(self.__dict__)
+        rows = np.atleast_1d(np.asarray(rows))
+        for name in ("S", "T", "Om", "TS", "m1", "m3", "r1", "r3"):
+            setattr(sub, name, getattr(self, name)[rows])
+        sub.lu = [self.lu[i] for i in rows]
+        sub.b, sub.db, sub.bc = self.b[:, rows], self.db[:, rows], self.bc[rows]
+        return sub
+
+    def __call__(self, h):
+        """``chi, chi'`` for the forcing ``h`` of shape ``(n, N + 1)``."""
+        from scipy.linalg import lu_solve
+
+        h = np.asarray(h, dtype=float)
+        chi_p = np.empty_like(h)
+        dchi_p = np.empty_like(h)
+        J = self.J
+        for i in range(h.shape[0]):
+            f = h[i] / self.TS[i]
+            rhs = np.stack([J @ f, J @ f[::-1]], axis=1).astype(complex)
+            sol = lu_solve(self.lu[i], rhs)
+            u1 = sol[:, 0]
+            u3 = -np.conj(sol[::-1, 1])  # backward mode: u3(z) = -conj(U(1 - z))
+            chi_p[i] = 2.0 * np.real(self.r1[i] * u1) + 2.0 * np.real(self.r3[i] * u3)
+            dchi_p[i] = 2.0 * np.real(self.r1[i] * self.m1[i] * u1) + 2.0 * np.real(self.r3[i] * self.m3[i] * u3)
+        rhs = -np.stack([chi_p[:, 0], dchi_p[:, 0], chi_p[:, -1], dchi_p[:, -1]], axis=-1)
+        amps = np.linalg.solve(self.bc, rhs[..., None])[..., 0]
+        chi = chi_p + np.einsum("kn,knz->nz", amps.T, self.b)
+        dchi = dchi_p + np.einsum("kn,knz->nz", amps.T, self.db)
+        return chi, dchi
+
+
 def bending_response(h, S, T, G):
     """Solve ``T S chi'''' + (S + 6G) chi = h`` with ``chi = chi' = 0`` at z = 0, 1 on Chebyshev nodes.
 
-    ``h`` has shape ``(n, N + 1)`` (values at :func:`beadflow.model.chebyshev.nodes`). The operator
-    factors as ``prod_k (d/dz - m_k)`` with ``m_k = Omega (+-1 +- i)``; a particular solution is
-    ``sum_k u_k / (4 m_k^3)`` with ``u_k' = m_k u_k + h/(T S)`` integrated from the end where it decays
-    (a spectral solve of ``(I - m J) u = J h/(TS)``), and four layer functions fix the clamped ends.
-
-    Returns
-    -------
-    chi, dchi : ndarray
-        Shape ``(n, N + 1)``.
+    ``h`` has shape ``(n, N + 1)`` (values at :func:`beadflow.model.chebyshev.nodes`); see
+    :class:`BendingOperator`. Returns ``chi, chi'`` of the same shape.
     """
     h = np.asarray(h, dtype=float)
-    n, N1 = h.shape
-    N = N1 - 1
-    S, T = np.asarray(S, float).reshape(-1), np.asarray(T, float).reshape(-1)
-    Om = ((S + 6.0 * G) / (4.0 * S * T)) ** 0.25
-    TS = T * S
-    J = cheb.cumint_matrix(N)
-    m1 = Om * (-1.0 + 1.0j)  # decays forward
-    m3 = Om * (1.0 + 1.0j)  # decays backward
-    r1 = 1.0 / (4.0 * m1**3)
-    r3 = 1.0 / (4.0 * m3**3)
-    chi_p = np.empty_like(h)
-    dchi_p = np.empty_like(h)
-    eye = np.eye(N1)
-    for i in range(n):
-        A = eye - m1[i] * J
-        f = h[i] / TS[i]
-        rhs = np.stack([J @ f, J @ f[::-1]], axis=1).astype(complex)
-        sol = np.linalg.solve(A, rhs)
-        u1 = sol[:, 0]
-        # backward mode: u3(z) = -conj(U(1 - z)), U solving the forward problem on the reversed forcing
-        u3 = -np.conj(sol[::-1, 1])
-        chi_p[i] = 2.0 * np.real(r1[i] * u1) + 2.0 * np.real(r3[i] * u3)
-        dchi_p[i] = 2.0 * np.real(r1[i] * m1[i] * u1) + 2.0 * np.real(r3[i] * m3[i] * u3)
-    amps = layer_amplitudes(chi_p[:, 0], dchi_p[:, 0], chi_p[:, -1], dchi_p[:, -1], Om)
-    z = cheb.nodes(N)
-    b, db, _ = _layer_basis(z, Om[:, None])
-    chi = chi_p + np.einsum("kn,knz->nz", amps.T, b)
-    dchi = dchi_p + np.einsum("kn,knz->nz", amps.T, db)
-    return chi, dchi
+    return BendingOperator(h.shape[1] - 1, S, T, G)(h)
 
 
 WALLS = {"rigid": RigidWall, "membrane": MembraneWall, "coupled": CoupledWall}

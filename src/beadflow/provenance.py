@@ -1,0 +1,91 @@
+"""Where a result came from: package and dependency versions, git state, platform, file hashes.
+
+Everything here is plain data (JSON-ready). Timestamps live only under the key ``"when"`` so that
+reruns can be compared with it left out (:func:`strip_volatile`).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+from beadflow.fileio import sha256_file
+
+DEPENDENCIES = ("numpy", "scipy", "lmfit", "pandas", "pint", "matplotlib", "typer", "rich")
+OPTIONAL = ("emcee", "dask", "distributed")
+
+#: Keys whose values legitimately change between identical reruns.
+VOLATILE_KEYS = ("when", "elapsed_s", "git")
+
+
+def package_version() -> str:
+    from beadflow import __version__
+
+    return __version__
+
+
+def versions(extra=()) -> dict:
+    """Versions of beadflow, Python and the dependencies that are installed."""
+    out = {"beadflow": package_version(), "python": sys.version.split()[0]}
+    for name in DEPENDENCIES + OPTIONAL + tuple(extra):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            if name in DEPENDENCIES:
+                out[name] = "missing"
+    return out
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "machine": platform.machine(), "python_implementation": platform.python_implementation()}
+
+
+def git_state(path=None) -> dict:
+    """Commit and dirty flag of the git work tree holding ``path`` (or of the package); ``{}`` outside git."""
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    where = where if where.is_dir() else where.parent
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=where, capture_output=True, text=True, timeout=10)
+
+    try:
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return {}
+        status = git("status", "--porcelain", "--untracked-files=no")
+        return {"commit": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {}
+
+
+def now() -> str:
+    """UTC timestamp, ISO 8601."""
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def file_hashes(paths, root=None) -> dict:
+    """``{relative path: sha256}`` for files, sorted; ``root`` makes the paths relative."""
+    out = {}
+    for p in sorted(Path(x) for x in paths):
+        key = str(p.relative_to(root)) if root is not None else str(p)
+        out[key] = sha256_file(p)
+    return out
+
+
+def record(path=None, **extra) -> dict:
+    """A provenance record: versions, machine, git state, timestamp, and anything in ``extra``."""
+    rec = {"versions": versions(), "machine": machine(), "git": git_state(path), "when": now()}
+    rec.update(extra)
+    return rec
+
+
+def strip_volatile(obj):
+    """A copy of a JSON-like object without the keys that change between identical reruns."""
+    if isinstance(obj, dict):
+        return {k: strip_volatile(v) for k, v in obj.items() if k not in VOLATILE_KEYS}
+    if isinstance(obj, list):
+        return [strip_volatile(v) for v in obj]
+    return obj
