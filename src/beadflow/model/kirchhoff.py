@@ -30,6 +30,8 @@ N_START = 16
 N_MAX = 2048
 #: Below this the difference of two resolutions is rounding noise, not an error estimate.
 EST_FLOOR = 5e-14
+#: Relative size of a Newton step (or residual) that is rounding noise of V.
+ROUNDING = 1e-14
 
 
 class _Problem:
@@ -170,9 +172,11 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     """Damped Newton on the Volterra system with ``Q`` eliminated.
 
     A step is halved (up to ``max_halvings`` times) until the porosity stays below ``PHI_MAX`` and the
-    residual decreases; an accepted full step costs one evaluation, as plain Newton. Converged points
-    leave the working set, and a point whose residual has not fallen by 10% over five iterations is
-    given up (it goes to the robust path). Returns ``V, Q, phi, iterations, converged``.
+    residual decreases; an accepted full step costs one evaluation, as plain Newton. For the coupled
+    wall ``chi`` is updated from the new porosity after every step (a fixed point on ``chi`` around
+    Newton on ``V``). Converged points leave the working set, and a point whose residual has not
+    fallen by 10% over five iterations is given up (it goes to the robust path).
+    Returns ``V, Q, phi, iterations, converged``.
     """
     n = V.shape[0]
     tol = np.broadcast_to(np.asarray(tol, dtype=float), (n,))
@@ -186,47 +190,48 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
         Q, phi, R, bad = _evaluate(pb, V, phi)
     rn = np.max(np.abs(R), axis=1)
     history = [rn.copy()]
-    compact = not pb.coupled  # the coupled wall updates chi for all its points together
     for k in range(max_iter):
         act = np.flatnonzero(~done & ~failed)
         if act.size == 0:
             break
-        sp = pb.take(act) if compact and act.size < n else pb
-        rows_all = act if sp is not pb else np.arange(n)
-        Va, phia, Ra, Qa, rna, tola = V[rows_all], phi[rows_all], R[rows_all], Q[rows_all], rn[rows_all], tol[rows_all]
+        whole = act.size == n
+        sp = pb if whole else pb.take(act)
+        Va, phia, Ra, Qa, rna, tola = V[act], phi[act], R[act], Q[act], rn[act], tol[act]
         dV, _ = _newton_step(sp, phia, Ra)
         step_max = np.max(np.abs(dV), axis=1)
-        lam = np.ones(rows_all.size)
-        pending = np.isin(rows_all, act)
-        newly_done = np.zeros(rows_all.size, dtype=bool)
+        lam = np.ones(act.size)
+        pending = np.ones(act.size, dtype=bool)
         for _bt in range(max_halvings + 1):
             rows = np.flatnonzero(pending)
-            spr = sp.take(rows) if (compact and rows.size < rows_all.size) else sp
-            sel = rows if spr is not sp else np.arange(rows_all.size)
-            Vt = Va[sel] + lam[sel, None] * dV[sel]
-            Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[sel])
+            spr = sp if rows.size == act.size else sp.take(rows)
+            Vt = Va[rows] + lam[rows, None] * dV[rows]
+            Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[rows])
             rnt = np.max(np.abs(Rt), axis=1)
-            small = lam[sel] * step_max[sel] <= tola[sel]
-            accept = pending[sel] & ~badt & ((rnt <= (1.0 - 0.25 * lam[sel]) * rna[sel]) | small)
-            acc = sel[accept]
+            small = lam[rows] * step_max[rows] <= tola[rows]
+            accept = ~badt & ((rnt <= (1.0 - 0.25 * lam[rows]) * rna[rows]) | small)
+            acc = rows[accept]
             Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
-            newly_done[acc] = (lam[acc] == 1.0) & (step_max[acc] <= tola[acc])
             pending[acc] = False
             if not pending.any():
                 break
             lam[pending] *= 0.5
-        V[rows_all], phi[rows_all], R[rows_all], Q[rows_all], rn[rows_all] = Va, phia, Ra, Qa, rna
-        done[rows_all] |= newly_done
-        failed[rows_all] |= pending
+        floor = ROUNDING * np.max(np.abs(Va), axis=1)  # below it a step is rounding noise
+        newly_done = ~pending & (lam == 1.0) & (step_max <= np.maximum(tola, floor))
+        if pb.coupled:
+            sp.update_coupled_chi(phia)
+            Qa, phia, Ra, _ = _evaluate(sp, Va, phia)
+            rna = np.max(np.abs(Ra), axis=1)
+            newly_done &= rna <= np.maximum(tola, floor)
+            if not whole:
+                for name in ("chi", "dchi", "gfun", "Gc", "G1"):
+                    getattr(pb, name)[act] = getattr(sp, name)
+        V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
+        done[act] |= newly_done
+        failed[act] |= pending
         it[act] += 1
         history.append(rn.copy())
         if k >= 5:
             failed |= ~done & (rn > 0.9 * history[-6])
-        if pb.coupled:
-            pb.update_coupled_chi(phi)
-            Q, phi, R, bad = _evaluate(pb, V, phi)
-            rn = np.max(np.abs(R), axis=1)
-            done &= rn <= tol
     ok = done & ~failed & np.isfinite(Q)
     return V, Q, phi, it, ok
 
