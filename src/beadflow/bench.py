@@ -110,6 +110,24 @@ def accuracy_gain(df):
     return out
 
 
+def summary_markdown(df) -> str:
+    """One row per case: the default method at rtol 1e-8 against the paper's scheme at two grids."""
+    gains = accuracy_gain(df)
+    lines = ["| case | kirchhoff, rtol 1e-8: time / error | newton-fd, M=2500: time / error | "
+             "newton-fd, M=20000: time / error | accuracy gain at equal time (median) |",
+             "|---|---:|---:|---:|---:|"]
+    for case, d in df.groupby("case", sort=False):
+        def cell(method, value):
+            r = d[(d.method == method) & np.isclose(d.value, value)]
+            if r.empty:
+                return "n/a"
+            r = r.iloc[0]
+            return f"{r.time_s * 1e3:.3g} ms / {r.rel_error:.1e}"
+        lines.append(f"| {case} | {cell('kirchhoff', 1e-8)} | {cell('newton-fd', 2500)} | {cell('newton-fd', 20000)} | "
+                     f"{gains[case][0]:.2g} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(df) -> str:
     lines = ["| case | method | setting | time (median) | rel. error vs reference | estimated error | nodes |",
              "|---|---|---|---:|---:|---:|---:|"]
@@ -118,6 +136,7 @@ def markdown(df) -> str:
         lines.append(f"| {r.case} | {r.method} | {setting} | {r.time_s * 1e3:.3g} ms | {r.rel_error:.2e} | "
                      f"{r.estimated_rel_error:.1e} | {int(r.nodes)} |")
     gains = accuracy_gain(df)
+    lines = ["## Summary", "", summary_markdown(df), "## All rungs", ""] + lines
     lines += ["", "| case | accuracy gain of kirchhoff over newton-fd at equal time (median, min) |", "|---|---:|"]
     for case, (med, mn) in gains.items():
         lines.append(f"| {case} | {med:.3g} (min {mn:.3g}) |")
