@@ -18,7 +18,7 @@ DEPENDENCIES = ("numpy", "scipy", "lmfit", "pandas", "pint", "matplotlib", "type
 OPTIONAL = ("emcee", "dask", "distributed")
 
 #: Keys whose values legitimately change between identical reruns.
-VOLATILE_KEYS = ("when", "elapsed_s", "git")
+VOLATILE_KEYS = ("when", "created_utc", "elapsed_s", "seconds", "git")
 
 
 def package_version() -> str:
