@@ -1,0 +1,108 @@
+"""Figures of a fit and of a prediction (matplotlib, Agg): flow against inlet pressure, linear and log-log.
+
+Units on the axes are the lab's: pressure in mbar, flow in mL/min (the tables stay in SI).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MBAR = 100.0  # Pa
+ML_PER_MIN = 1e-6 / 60.0  # m^3/s
+RIGID_COLOUR, FLEX_COLOUR, REF_COLOUR = "tab:blue", "tab:red", "0.45"
+
+
+def _axes(ncols=2, height=4.2):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, ncols, figsize=(5.6 * ncols, height), constrained_layout=True)
+    return plt, fig, np.atleast_1d(axes)
+
+
+def _data(ax, p, q, dq, colour, label):
+    ax.errorbar(np.asarray(p) / MBAR, np.asarray(q) / ML_PER_MIN, yerr=2.0 * np.asarray(dq) / ML_PER_MIN, fmt="o",
+                ms=3.5, color=colour, ecolor=colour, elinewidth=1, capsize=2, label=label, zorder=3)
+
+
+def _references(ax, p, q_darcy, q_plateau, label_suffix=""):
+    ax.plot(np.asarray(p) / MBAR, np.asarray(q_darcy) / ML_PER_MIN, ls=":", color=REF_COLOUR,
+            label=f"Darcy line{label_suffix}")
+    ax.axhline(float(np.atleast_1d(q_plateau)[0]) / ML_PER_MIN, ls="--", lw=0.9, color=REF_COLOUR,
+               label=f"plateau level{label_suffix}")
+
+
+def _finish(axes, title, q_max, q_min):
+    for ax, log in zip(axes, (False, True)):
+        ax.set_xlabel("inlet pressure above the outlet (mbar)")
+        ax.set_ylabel("flow rate (mL/min)")
+        if log:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_ylim(0.7 * q_min / ML_PER_MIN, 1.6 * q_max / ML_PER_MIN)
+            ax.set_title(f"{title} (log-log)", fontsize=10)
+        else:
+            ax.set_xlim(left=0)
+            ax.set_ylim(0, 1.15 * q_max / ML_PER_MIN)
+            ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3, which="both" if log else "major")
+    axes[0].legend(fontsize=7.5, loc="upper left")
+
+
+def fit_figure(fit, steps, curve, path) -> None:
+    """Data with 2-sigma error bars, the fitted curve with its band, the Darcy line and the plateau level."""
+    plt, fig, axes = _axes()
+    colours = [RIGID_COLOUR, "tab:green", "tab:purple", "tab:orange", "tab:brown"]
+    for ax in axes:
+        for k, run in enumerate(curve["run"].unique()):
+            c = colours[k % len(colours)]
+            s = steps[steps["run"] == run]
+            cv = curve[curve["run"] == run]
+            _data(ax, s["p_inlet_Pa"], s["q_m3_per_s"], s["q_stderr_m3_per_s"], c, f"{run} (data, 2 s.e.)")
+            p, q, dq = (cv[k].to_numpy() / f for k, f in (("p_inlet_Pa", MBAR), ("q_fit_m3_per_s", ML_PER_MIN),
+                                                           ("q_fit_stderr_m3_per_s", ML_PER_MIN)))
+            ax.plot(p, q, color=c, label=f"{run} fit")
+            if np.isfinite(dq).any():
+                ax.fill_between(p, q - 2 * dq, q + 2 * dq, color=c, alpha=0.2, lw=0)
+            if k == 0:
+                _references(ax, cv["p_inlet_Pa"], cv["q_darcy_m3_per_s"], cv["q_plateau_m3_per_s"])
+    title = f"rigid fit: Phi = {fit.Phi:.5g}, E_s = {fit.E_s:.5g} Pa"
+    q = np.r_[steps["q_m3_per_s"].to_numpy(float), curve["q_fit_m3_per_s"].to_numpy(float)]
+    _finish(axes, title, np.nanmax(q), np.nanmin(q))
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def prediction_figure(pred, path) -> None:
+    """The fitted rigid data and curve, the predicted run's data, its prediction with the band, the Darcy
+    line and the plateau level of the predicted run's scene; linear and log-log."""
+    plt, fig, axes = _axes()
+    steps = pred.table[pred.table["point"] == "step"]
+    grid = pred.table[pred.table["point"] == "grid"]
+    colour = FLEX_COLOUR if pred.kind == "flexible" else RIGID_COLOUR
+    q = np.r_[steps["q_meas_m3_per_s"].to_numpy(float), grid["q_pred_m3_per_s"].to_numpy(float)]
+    if pred.kind == "flexible" and pred.fit_steps is not None:
+        q = np.r_[q, pred.fit_steps["q_m3_per_s"].to_numpy(float)]
+    for ax in axes:
+        if pred.kind == "flexible" and pred.fit_steps is not None:
+            fs, fc = pred.fit_steps, pred.fit_curve
+            _data(ax, fs["p_inlet_Pa"], fs["q_m3_per_s"], fs["q_stderr_m3_per_s"], RIGID_COLOUR, "rigid data (fitted)")
+            for run in fc["run"].unique():
+                cv = fc[fc["run"] == run]
+                ax.plot(cv["p_inlet_Pa"] / MBAR, cv["q_fit_m3_per_s"] / ML_PER_MIN, color=RIGID_COLOUR,
+                        label=f"rigid fit ({run})")
+        _data(ax, steps["p_inlet_Pa"], steps["q_meas_m3_per_s"], steps["q_meas_stderr_m3_per_s"], colour,
+              f"{pred.run.name} (data, 2 s.e.)")
+        p = grid["p_inlet_Pa"].to_numpy() / MBAR
+        ax.plot(p, grid["q_pred_m3_per_s"] / ML_PER_MIN, ls="--" if pred.kind == "flexible" else "-", color=colour,
+                label=f"{pred.wall} prediction")
+        if np.isfinite(grid["q_lo_m3_per_s"]).any():
+            ax.fill_between(p, grid["q_lo_m3_per_s"] / ML_PER_MIN, grid["q_hi_m3_per_s"] / ML_PER_MIN, color=colour,
+                            alpha=0.25, lw=0, label=f"{pred.settings.level:.0%} band ({pred.n_samples} samples)")
+        _references(ax, grid["p_inlet_Pa"], grid["q_darcy_m3_per_s"], grid["q_plateau_m3_per_s"])
+    v = pred.verdicts
+    title = (f"{pred.kind} prediction: data '{v['data']['verdict']}', model '{v['model']['verdict']}'")
+    _finish(axes, title, np.nanmax(q), np.nanmin(q[q > 0]))
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -1,0 +1,552 @@
+"""Predict a run's flow curve from the rigid-wall fit, with a sampled band, and compare it with the data.
+
+With the fitted ``Phi`` and ``E_s`` and the run's own scene (for the silicone sleeve ``E_b, t_w, nu_b, r0,
+l0``, hence ``S = E_b t_w/(E_s r0)`` and ``T``) the membrane model (or the coupled one) is solved at the
+run's measured inlet pressures and on a log-spaced grid, with no further fitting (the paper's
+"Experimental comparison"). The band comes from the fit's covariance: ``n_samples`` seeded
+multivariate-normal draws of ``(Phi, log10_E_s)`` (the fitted parametrisation, truncated to the bounds),
+or draws from the fit's emcee posterior, all solved with the best fit in ONE batch call of
+:func:`beadflow.solve`. Samples without a steady state are counted per pressure (``n_band_failed``) and
+left out of that pressure's percentiles; a best-fit point without one has no ``q_pred`` and says why
+in ``status``.
+
+The plateau verdict (:func:`plateau_verdict`) reads the curve's shape, not the solver's point labels.
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings as _warnings
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from beadflow.errors import InputError, OptionError
+from beadflow.fileio import atomic_dir, write_json
+from beadflow.fit.rigid_fit import (LOG10_E_S_BOUNDS, PHI_BOUNDS, RigidFit, RunData, load_run, prepare_out_dir,
+                                    pressure_grid)
+from beadflow.lab.outputs import jsonable
+from beadflow.provenance import git_state, now, versions
+
+SCHEMA = "beadflow.predict/1"
+KINDS = ("flexible", "rigid")
+BANDS = ("covariance", "posterior")
+#: Verdict rule: slope ``d ln q / d ln(P* + rho g l0)`` over the upper half of the (log) load range.
+PLATEAU_SLOPE = 0.25
+DARCY_SLOPE_TOL = 0.1
+MIN_POINTS = 3
+#: ``auto`` uses the coupled wall when the bending layers are not thin: ``Omega < OMEGA_COUPLED``.
+OMEGA_COUPLED = 10.0
+FILES = {"table": "prediction.csv", "summary": "prediction.json", "figure": "prediction.png"}
+
+
+@dataclass(frozen=True)
+class PredictSettings:
+    """How :func:`predict` predicts.
+
+    Attributes
+    ----------
+    kind : {"flexible", "rigid"}
+        The run to predict: a flexible (sleeve) run, or a rigid one (the fitted curve, or another syringe).
+    wall : {"auto", "rigid", "membrane", "coupled"}
+        Model. ``auto``: for a flexible run the membrane model, or the coupled one when the bending
+        layers are not thin (``Omega = ((S+2)/(4 S T))^(1/4) < 10``); for a rigid run the fit's rule.
+    n_samples : int
+        Draws of ``(Phi, E_s)`` for the band (0: no band).
+    seed : int
+        Seed of the draws.
+    level : float
+        Central probability of the band (0.95: the 2.5 and 97.5 percentiles).
+    n_grid : int
+        Log-spaced pressures of the dense curve (from 0.8x the lowest to 1.05x the highest step).
+    band_grid : int
+        How many of the grid pressures the draws are solved at (spread evenly, ends included); the band
+        at the other grid pressures is interpolated (``band_interpolated``). The steps are always sampled.
+    band : {"covariance", "posterior"}
+        Draw from the fit's covariance (multivariate normal in ``Phi, log10_E_s``) or its emcee sample.
+    all_steps : bool
+        Compare every step with a flow, not only the steady ones.
+    compare_walls : bool
+        Also solve the other deformable wall (coupled for membrane and back) at the best fit.
+    rtol : float
+        Relative accuracy of the solves (1e-6 is far below any band).
+    """
+
+    kind: str = "flexible"
+    wall: str = "auto"
+    n_samples: int = 200
+    seed: int = 0
+    level: float = 0.95
+    n_grid: int = 120
+    band_grid: int = 32
+    band: str = "covariance"
+    all_steps: bool = False
+    compare_walls: bool = False
+    rtol: float = 1e-6
+
+    def __post_init__(self):
+        from beadflow.fit.flow import WALLS
+
+        if self.kind not in KINDS:
+            raise OptionError("kind", self.kind, KINDS)
+        if self.wall not in WALLS:
+            raise OptionError("wall", self.wall, WALLS)
+        if self.band not in BANDS:
+            raise OptionError("band", self.band, BANDS)
+        if self.n_samples < 0:
+            raise OptionError("n_samples", self.n_samples, message="n_samples must be >= 0")
+        if not 0 < self.level < 1:
+            raise OptionError("level", self.level, message=f"the band level must be in (0, 1), got {self.level!r}")
+        if self.n_grid < 2 or self.band_grid < 2:
+            raise OptionError("n_grid", self.n_grid, message="the dense curve and its band need at least 2 pressures")
+
+
+# ------------------------------------------------------------------------------------------ verdict
+def plateau_verdict(p_inlet, q, weight, sigma=None) -> dict:
+    """Plateau / no-plateau verdict from a curve's shape.
+
+    Rule: with the load ``x = ln(P* + rho g l0)`` (inlet pressure plus the bed's weight, the load an
+    undeformable bed's Darcy flow is proportional to) and ``y = ln q``, the slope ``s`` of ``y`` against
+    ``x`` is fitted (weighted least squares, ``sigma(ln q) = sigma/q``) over the upper half of the ``x``
+    range (points with ``x >= (x_min + x_max)/2``), and ``s_low`` over the lower half.
+
+    * ``"plateau"``: ``s < 0.25`` (the flow grows by less than 19% per doubling of the load);
+    * ``"darcy"``: ``|s - 1| < 0.1`` and ``|s_low - 1| < 0.1``: the curve has not left the Darcy line, so
+      it cannot tell;
+    * ``"no plateau"``: otherwise (the flow keeps rising);
+    * ``"undetermined"``: fewer than 3 points in either half.
+
+    Parameters
+    ----------
+    p_inlet : array_like
+        Inlet pressures, Pa.
+    q : array_like
+        Flow rates, m^3/s (non-finite points are left out).
+    weight : float
+        ``rho g l0`` of the run, Pa.
+    sigma : array_like, optional
+        Standard errors of ``q`` (default: equal weights).
+
+    Returns
+    -------
+    dict
+        ``verdict``, ``slope_upper`` (+ ``_stderr``), ``slope_lower``, the pressure range used, ``n_upper``,
+        ``n_lower``, and the ``rule`` in words.
+    """
+    p, q = np.asarray(p_inlet, dtype=float), np.asarray(q, dtype=float)
+    s = np.ones_like(q) if sigma is None else np.asarray(sigma, dtype=float) / q
+    ok = np.isfinite(p) & np.isfinite(q) & (q > 0) & np.isfinite(s) & (s > 0)
+    x, y, s = np.log(p[ok] + weight), np.log(q[ok]), s[ok]
+    out = {"rule": f"slope s of ln q against ln(p_inlet + rho g l0) over the upper half of the log-load range: "
+                   f"plateau if s < {PLATEAU_SLOPE:g}; darcy (cannot tell) if |s - 1| < {DARCY_SLOPE_TOL:g} in both "
+                   f"halves; no plateau otherwise", "n_points": int(ok.sum())}
+    if x.size < 2 * MIN_POINTS - 1:
+        return {**out, "verdict": "undetermined", "reason": f"fewer than {2 * MIN_POINTS - 1} points"}
+    mid = 0.5 * (x.min() + x.max())
+    up, low = x >= mid, x <= mid
+    if up.sum() < MIN_POINTS or low.sum() < MIN_POINTS:
+        return {**out, "verdict": "undetermined", "reason": f"fewer than {MIN_POINTS} points in a half of the range"}
+    s_up, e_up = _slope(x[up], y[up], s[up])
+    s_lo, e_lo = _slope(x[low], y[low], s[low])
+    if sigma is None:  # a model curve: no errors to propagate
+        e_up = e_lo = None
+    if s_up < PLATEAU_SLOPE:
+        verdict = "plateau"
+    elif abs(s_up - 1.0) < DARCY_SLOPE_TOL and abs(s_lo - 1.0) < DARCY_SLOPE_TOL:
+        verdict = "darcy"
+    else:
+        verdict = "no plateau"
+    return {**out, "verdict": verdict, "slope_upper": s_up, "slope_upper_stderr": e_up, "slope_lower": s_lo,
+            "slope_lower_stderr": e_lo, "n_upper": int(up.sum()), "n_lower": int(low.sum()),
+            "upper_from_Pa": float(math.exp(mid) - weight), "p_range_Pa": [float(p[ok].min()), float(p[ok].max())]}
+
+
+def _slope(x, y, s):
+    w = 1.0 / s**2
+    xm = np.sum(w * x) / np.sum(w)
+    sxx = np.sum(w * (x - xm) ** 2)
+    slope = float(np.sum(w * (x - xm) * y) / sxx)
+    return slope, float(1.0 / math.sqrt(sxx))
+
+
+# ------------------------------------------------------------------------------------------ result
+@dataclass
+class Prediction:
+    """A predicted curve with its band, compared with the run's data.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per measured step (``point = "step"``) and per grid pressure (``"grid"``), sorted by
+        pressure: ``p_inlet_Pa, P, q_pred_m3_per_s, q_lo_m3_per_s, q_hi_m3_per_s, n_band, n_band_failed``,
+        ``q_meas_m3_per_s, q_meas_stderr_m3_per_s, residual_sigma, rel_residual`` (steps), the Darcy
+        line and plateau level, and the best fit's ``status, regime, max_strain, valid_small_strain,
+        contact_ok, compacted``.
+    verdicts : dict
+        ``data``, ``model`` (at the steps' pressures) and ``model_grid`` (:func:`plateau_verdict`).
+    residuals, validity : dict
+        Summaries of the comparison and of the flags along the curve.
+    """
+
+    run: RunData
+    kind: str
+    wall: str
+    settings: PredictSettings
+    table: pd.DataFrame
+    verdicts: dict
+    residuals: dict
+    validity: dict
+    n_samples: int
+    samples: np.ndarray
+    fit_info: dict
+    fit_steps: pd.DataFrame | None = None
+    fit_curve: pd.DataFrame | None = None
+    warnings: list = field(default_factory=list)
+    created_utc: str = ""
+    elapsed_s: float = 0.0
+    solve_s: float = 0.0
+    n_solves: int = 0
+    versions: dict = field(default_factory=dict)
+    git: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> pd.DataFrame:
+        return self.table[self.table["point"] == "step"].reset_index(drop=True)
+
+    def summary(self) -> dict:
+        """The readable summary written as ``prediction.json``."""
+        return jsonable({
+            "schema": SCHEMA, "created_utc": self.created_utc, "kind": self.kind, "wall": self.wall,
+            "run": self.run.describe(), "fit": self.fit_info,
+            "band": {"source": self.settings.band, "n_samples": self.n_samples, "level": self.settings.level,
+                     "seed": self.settings.seed, "parametrisation": "Phi, log10_E_s",
+                     "n_solves": self.n_solves},
+            "verdicts": self.verdicts, "residuals": self.residuals, "validity": self.validity,
+            "warnings": self.warnings, "settings": asdict(self.settings),
+            "elapsed_s": {"total": self.elapsed_s, "solve": self.solve_s}, "versions": self.versions, "git": self.git,
+            "files": dict(FILES),
+        })
+
+    def headline(self) -> str:
+        v = self.verdicts
+        r = self.residuals
+        rms = f"{r['rms_rel_residual']:.2%}" if r.get("rms_rel_residual") is not None else "n/a"
+        return (f"{self.kind} prediction ({self.wall}) for {self.run.name}: data '{v['data']['verdict']}', model "
+                f"'{v['model']['verdict']}'; {r['n']} steps, rms relative residual {rms}, "
+                f"{r['inside_band']} of {r['n']} within band + 2 s.e.")
+
+    def save(self, out_dir, *, figure: bool = True) -> Path:
+        """Write ``prediction.csv``, ``prediction.json`` and ``prediction.png`` into ``out_dir`` atomically."""
+        out_dir = Path(out_dir)
+        inputs = [self.run.folder] + ([self.fit_info["source"]] if self.fit_info.get("source") else [])
+        prepare_out_dir(out_dir, FILES["summary"], "prediction output", inputs)
+        with atomic_dir(out_dir) as tmp:
+            self.table.to_csv(tmp / FILES["table"], index=False)
+            if figure:
+                from beadflow.fit.figures import prediction_figure
+
+                prediction_figure(self, tmp / FILES["figure"])
+            write_json(tmp / FILES["summary"], self.summary())
+        return out_dir
+
+
+# ------------------------------------------------------------------------------------------ predict
+def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=None, **overrides) -> Prediction:
+    """Predict the flow curve of an ingested run from a rigid-wall fit, with a band, and compare.
+
+    Parameters
+    ----------
+    fit : RigidFit or path-like
+        The fit, or a fit folder written by ``beadflow fit``.
+    out_dir : path-like
+        The ingest output of the run to predict (flexible for ``kind="flexible"``).
+    settings : PredictSettings, optional
+        ``overrides`` replace its fields (``predict(fit, d, kind="rigid", n_samples=100)``).
+    progress : callable, optional
+        Called as ``progress(points_done, points_total)`` while the batch solve runs.
+
+    Returns
+    -------
+    Prediction
+
+    Raises
+    ------
+    InputError
+        The run is of the other kind, a flexible scene has no wall properties, the fit has no
+        covariance (use ``n_samples=0``) or no posterior for ``band="posterior"``, bad steps.
+    """
+    t0 = time.perf_counter()
+    settings = replace(settings or PredictSettings(), **overrides)
+    if not isinstance(fit, RigidFit):
+        fit = RigidFit.load(fit)
+    run = _load(fit, out_dir, settings)
+    warnings = []
+    c = run.constants
+    p_steps = run.steps["p_inlet_Pa"].to_numpy(float)
+    p = np.r_[p_steps, pressure_grid(p_steps, settings.n_grid)]
+    n_s = p_steps.size
+    # the draws are solved at the steps and at up to band_grid of the grid pressures; the best fit everywhere
+    sampled = np.r_[np.arange(n_s), n_s + _subset(settings.n_grid, settings.band_grid)]
+    draws = _draws(fit, settings)
+    n_d = draws.shape[0]
+    Phi = np.r_[np.full(p.size, fit.Phi), np.repeat(draws[:, 0], sampled.size)]
+    E_s = np.r_[np.full(p.size, fit.E_s), np.repeat(draws[:, 1], sampled.size)]
+    p_all = np.r_[p, np.tile(p[sampled], n_d)]
+    import beadflow
+
+    done = [0]
+
+    def tick(n):
+        done[0] += n
+        progress(done[0], p_all.size)
+
+    t1 = time.perf_counter()
+    r = beadflow.solve(**c.groups(p_all, Phi, E_s), rtol=settings.rtol, errors="flag", profiles=False,
+                       progress=tick if progress is not None else None)  # ONE batch: best fit and every draw
+    solve_s = time.perf_counter() - t1
+    q = np.asarray(r.Q, dtype=float) * c.conductance * E_s
+    band = _band(p, q[:p.size], q[p.size:].reshape(n_d, sampled.size), sampled, settings.level)
+    fields = {name: np.asarray(getattr(r, name))[:p.size] for name in
+              ("status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")}
+    table = _table(run, fit, settings, p, q[:p.size], band, fields)
+    if settings.compare_walls and c.wall != "rigid":
+        other = "coupled" if c.wall == "membrane" else "membrane"
+        ro = beadflow.solve(**{**c.groups(p, fit.Phi, fit.E_s), "wall": other}, rtol=settings.rtol, errors="flag",
+                            profiles=False)
+        table[f"q_{other}_m3_per_s"] = np.asarray(ro.Q, dtype=float) * c.conductance * fit.E_s
+    table = table.sort_values(["p_inlet_Pa", "point"], kind="stable").reset_index(drop=True)
+    steps = table[table["point"] == "step"]
+    grid = table[table["point"] == "grid"]
+    verdicts = {
+        "data": plateau_verdict(steps["p_inlet_Pa"], steps["q_meas_m3_per_s"], c.weight,
+                                steps["q_meas_stderr_m3_per_s"]),
+        "model": plateau_verdict(steps["p_inlet_Pa"], steps["q_pred_m3_per_s"], c.weight),
+        "model_grid": plateau_verdict(grid["p_inlet_Pa"], grid["q_pred_m3_per_s"], c.weight),
+    }
+    residuals = _residual_summary(steps, settings)
+    validity = _validity(table)
+    warnings += _warn(table, validity, settings, draws.shape[0])
+    if fit.warnings:
+        warnings += [f"fit: {w}" for w in fit.warnings]
+    fit_steps = fit_curve = None
+    if settings.kind == "flexible":
+        fit_steps, fit_curve = fit.steps_table(), fit.curve(100)
+    return Prediction(run=run, kind=settings.kind, wall=c.wall, settings=settings, table=table, verdicts=verdicts,
+                      residuals=residuals, validity=validity, n_samples=int(draws.shape[0]), samples=draws,
+                      fit_info=_fit_info(fit), fit_steps=fit_steps, fit_curve=fit_curve, warnings=warnings,
+                      created_utc=now(), elapsed_s=time.perf_counter() - t0, solve_s=solve_s, n_solves=int(p_all.size),
+                      versions=versions(), git=git_state())
+
+
+def _load(fit: RigidFit, out_dir, settings: PredictSettings) -> RunData:
+    from beadflow.lab.scene import Scene
+
+    scene = Scene.load(Path(out_dir) / "run.toml") if (Path(out_dir) / "run.toml").exists() else None
+    if scene is not None:
+        if settings.kind == "flexible" and scene.wall != "flexible":
+            raise InputError(f"run '{scene.run_id}' is a rigid run; predict it with --rigid", path=scene.source,
+                             key="run.wall")
+        if settings.kind == "rigid" and scene.wall != "rigid":
+            raise InputError(f"run '{scene.run_id}' is a flexible run; predict it with --flexible", path=scene.source,
+                             key="run.wall")
+        if scene.wall == "flexible":
+            scene.groups(fit.E_s)  # a flexible scene without [wall] stops here, naming the key
+    wall = settings.wall
+    if settings.kind == "flexible":
+        if wall == "rigid":
+            raise OptionError("wall", wall, ("auto", "membrane", "coupled"),
+                              message="a flexible run is predicted with a deformable wall")
+        if wall == "auto":
+            wall = "membrane"
+    elif wall == "auto":
+        wall = fit.settings.wall
+    run = load_run(out_dir, all_steps=settings.all_steps, wall=wall)
+    c = run.constants
+    if settings.kind == "flexible" and settings.wall == "auto":
+        S = c.stiffness / fit.E_s
+        omega = ((S + 2.0) / (4.0 * S * c.bending)) ** 0.25
+        if omega < OMEGA_COUPLED:
+            run.constants = replace(c, wall="coupled")
+    return run
+
+
+def _draws(fit: RigidFit, settings: PredictSettings) -> np.ndarray:
+    """``(n, 2)`` draws of ``(Phi, E_s)``: truncated multivariate normal in ``(Phi, log10_E_s)``, or the posterior."""
+    n = settings.n_samples
+    rng = np.random.default_rng(settings.seed)
+    if n == 0:
+        return np.empty((0, 2))
+    if settings.band == "posterior":
+        if fit.posterior is None:
+            raise InputError("the fit has no posterior sample (fit with --posterior), so --band posterior cannot be used")
+        s = fit.posterior.samples
+        idx = rng.choice(len(s), size=n, replace=len(s) < n)
+        return np.column_stack([s["Phi"].to_numpy()[idx], s["E_s_Pa"].to_numpy()[idx]])
+    cov = fit.covariance
+    if cov is None or not np.all(np.isfinite(cov)):
+        raise InputError("the fit has no covariance (see its warnings), so no band can be drawn; use --samples 0 for "
+                         "the best-fit curve alone")
+    mean = fit.best_values
+    out = np.empty((0, 2))
+    for _ in range(100):
+        x = rng.multivariate_normal(mean, cov, size=n, method="cholesky" if _posdef(cov) else "svd")
+        keep = ((x[:, 0] > PHI_BOUNDS[0]) & (x[:, 0] < PHI_BOUNDS[1]) & (x[:, 1] > LOG10_E_S_BOUNDS[0])
+                & (x[:, 1] < LOG10_E_S_BOUNDS[1]))
+        out = np.vstack([out, x[keep]])
+        if len(out) >= n:
+            break
+    else:
+        raise InputError("the fit's covariance puts almost all draws outside the bounds (0 < Phi < 1); no band")
+    out = out[:n]
+    return np.column_stack([out[:, 0], 10.0 ** out[:, 1]])
+
+
+def _posdef(cov) -> bool:
+    try:
+        np.linalg.cholesky(cov)
+        return True
+    except np.linalg.LinAlgError:
+        return False
+
+
+def _subset(n: int, m: int) -> np.ndarray:
+    """``m`` indices spread evenly over ``range(n)``, both ends included (all of them when ``m >= n``)."""
+    if m >= n:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, m)).astype(int))
+
+
+def _band(p, best, draws, sampled, level) -> dict:
+    """Percentile band of the draws at the sampled pressures; at the other (grid) pressures the band's
+    relative offsets from the best fit are interpolated linearly in ``ln p`` between sampled grid points."""
+    n_d = draws.shape[0]
+    n_ok = np.isfinite(draws).sum(axis=0)
+    lo = np.full(p.size, np.nan)
+    hi = np.full(p.size, np.nan)
+    if n_d:
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore", RuntimeWarning)
+            lo[sampled] = np.where(n_ok > 0, np.nanpercentile(draws, 50.0 * (1.0 - level), axis=0), np.nan)
+            hi[sampled] = np.where(n_ok > 0, np.nanpercentile(draws, 50.0 * (1.0 + level), axis=0), np.nan)
+    interpolated = np.ones(p.size, dtype=bool)
+    interpolated[sampled] = False
+    n_band = np.full(p.size, -1)
+    n_band[sampled] = n_ok
+    if interpolated.any() and n_d:
+        grid_pts = sampled
+        x = np.log(p)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for edge in (lo, hi):
+                rel = np.log(edge[grid_pts] / best[grid_pts])
+                ok = np.isfinite(rel)
+                if ok.sum() >= 2:
+                    order = np.argsort(x[grid_pts][ok])
+                    xs, ys = x[grid_pts][ok][order], rel[ok][order]
+                    edge[interpolated] = best[interpolated] * np.exp(np.interp(x[interpolated], xs, ys))
+    return {"lo": lo, "hi": hi, "n_band": n_band, "n_failed": np.where(n_band >= 0, n_d - n_band, -1),
+            "interpolated": interpolated & bool(n_d)}
+
+
+def _table(run: RunData, fit: RigidFit, settings: PredictSettings, p, best, band, fields) -> pd.DataFrame:
+    c = run.constants
+    steps = run.steps
+    n_steps = len(steps)
+    meas = np.full(p.size, np.nan)
+    meas_se = np.full(p.size, np.nan)
+    meas[:n_steps] = steps["q_m3_per_s"].to_numpy(float)
+    meas_se[:n_steps] = steps["q_stderr_m3_per_s"].to_numpy(float)
+    from scipy.stats import norm
+
+    lo, hi = band["lo"], band["hi"]
+    band_sd = (hi - lo) / (2.0 * norm.ppf(0.5 + 0.5 * settings.level))
+    total_se = np.sqrt(meas_se**2 + np.where(np.isfinite(band_sd), band_sd, 0.0) ** 2)
+
+    def counts(v):
+        return pd.array([int(x) if x >= 0 else pd.NA for x in v], dtype="Int64")
+
+    return pd.DataFrame({
+        "point": ["step"] * n_steps + ["grid"] * (p.size - n_steps),
+        "step": pd.array(list(steps["step"].astype(int)) + [pd.NA] * (p.size - n_steps), dtype="Int64"),
+        "p_inlet_Pa": p, "P": p / fit.E_s,
+        "q_pred_m3_per_s": best, "q_lo_m3_per_s": lo, "q_hi_m3_per_s": hi,
+        "n_band": counts(band["n_band"]), "n_band_failed": counts(band["n_failed"]),
+        "band_interpolated": band["interpolated"],
+        "q_meas_m3_per_s": meas, "q_meas_stderr_m3_per_s": meas_se,
+        "residual_sigma": (meas - best) / total_se, "rel_residual": meas / best - 1.0,
+        "q_darcy_m3_per_s": c.darcy_flow(p, fit.Phi), "q_plateau_m3_per_s": c.plateau_flow(fit.Phi, fit.E_s),
+        "status": fields["status"].astype(object), "regime": fields["regime"].astype(object),
+        "max_strain": fields["max_strain"].astype(float), "valid_small_strain": fields["valid_small_strain"].astype(bool),
+        "contact_ok": fields["contact_ok"].astype(bool), "compacted": fields["compacted"].astype(bool),
+    })
+
+
+def _residual_summary(steps: pd.DataFrame, settings: PredictSettings) -> dict:
+    r = steps["residual_sigma"].to_numpy(float)
+    rel = steps["rel_residual"].to_numpy(float)
+    ok = np.isfinite(r)
+    q, se = steps["q_meas_m3_per_s"].to_numpy(float), steps["q_meas_stderr_m3_per_s"].to_numpy(float)
+    lo, hi = steps["q_lo_m3_per_s"].to_numpy(float), steps["q_hi_m3_per_s"].to_numpy(float)
+    inside = (q + 2 * se >= lo) & (q - 2 * se <= hi)
+    return {"n": int(len(steps)), "n_compared": int(ok.sum()),
+            "chi_square": float(np.sum(r[ok] ** 2)) if ok.any() else None,
+            "rms_rel_residual": float(np.sqrt(np.mean(rel[ok] ** 2))) if ok.any() else None,
+            "max_abs_rel_residual": float(np.max(np.abs(rel[ok]))) if ok.any() else None,
+            "max_abs_residual_sigma": float(np.max(np.abs(r[ok]))) if ok.any() else None,
+            "inside_band": int(np.sum(inside)),
+            "meaning": "residual_sigma = (q_meas - q_pred) / sqrt(q_meas_stderr^2 + band_sd^2), band_sd = band width "
+                       f"/ (2 z_{settings.level:g}); no parameter was fitted to these data"}
+
+
+def _validity(table: pd.DataFrame) -> dict:
+    out = {}
+    for point in ("step", "grid"):
+        t = table[table["point"] == point]
+        ok = t["status"] == "ok"
+        out[point] = {
+            "n": int(len(t)), "no_steady_state": int(np.sum(t["status"] == "no-steady-state")),
+            "not_converged": int(np.sum(t["status"] == "not-converged")),
+            "strain_above_limit": int(np.sum(ok & ~t["valid_small_strain"])),
+            "contact_lost": int(np.sum(ok & ~t["contact_ok"])),
+            "not_compacted": int(np.sum(ok & ~t["compacted"])),
+            "max_strain": float(np.nanmax(t["max_strain"])) if ok.any() else None,
+            "band_points_without_steady_state": int((t["n_band_failed"].fillna(0) > 0).sum()),
+            "first_invalid_strain_Pa": _first(t, ok & ~t["valid_small_strain"]),
+        }
+    return out
+
+
+def _first(t, mask):
+    return float(t["p_inlet_Pa"][mask].min()) if mask.any() else None
+
+
+def _warn(table, validity, settings: PredictSettings, n_draws: int) -> list:
+    out = []
+    for point, what in (("step", "measured pressures"), ("grid", "grid pressures")):
+        v = validity[point]
+        if v["no_steady_state"] or v["not_converged"]:
+            out.append(f"the best-fit model has no steady state at {v['no_steady_state']} and did not converge at "
+                       f"{v['not_converged']} of the {v['n']} {what} (no q_pred there)")
+        if v["band_points_without_steady_state"]:
+            t = table[table["point"] == point]
+            worst = int(t["n_band_failed"].max())
+            out.append(f"{v['band_points_without_steady_state']} of the {v['n']} {what} have band samples without a "
+                       f"steady state (up to {worst} of {n_draws}); the band there uses the others")
+        if v["strain_above_limit"]:
+            out.append(f"the model's strain exceeds the small-strain limit at {v['strain_above_limit']} of the "
+                       f"{v['n']} {what} (from {v['first_invalid_strain_Pa']:.4g} Pa): outside the model's validity")
+        if v["contact_lost"]:
+            out.append(f"the wall loses contact with the bed at {v['contact_lost']} of the {v['n']} {what}")
+    return out
+
+
+def _fit_info(fit: RigidFit) -> dict:
+    return {"source": str(getattr(fit, "source", "")) or None, "hashes": getattr(fit, "hashes", None),
+            "Phi": fit.Phi, "Phi_stderr": fit.Phi_stderr, "E_s_Pa": fit.E_s, "E_s_Pa_stderr": fit.E_s_stderr,
+            "correlation": fit.correlation,
+            "covariance": None if fit.covariance is None else fit.covariance.tolist(),
+            "runs": [r.name for r in fit.runs], "warnings": list(fit.warnings)}
+
+
+__all__ = ["PredictSettings", "Prediction", "predict", "plateau_verdict"]

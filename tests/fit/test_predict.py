@@ -1,0 +1,179 @@
+"""The prediction: band from the fit's covariance, the truth inside it, verdicts, validity, failures reported."""
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from beadflow.errors import InputError, OptionError
+from beadflow.fit import PredictSettings, RigidFit, flow_rate, plateau_verdict, predict
+from beadflow.fit.predict import _draws
+from tests.fit.conftest import TRUE_E_S, TRUE_PHI
+
+REQUIRED = ("p_inlet_Pa", "q_pred_m3_per_s", "q_lo_m3_per_s", "q_hi_m3_per_s", "q_meas_m3_per_s")
+
+
+def test_the_generated_truth_lies_within_the_flexible_band(flexible_prediction):
+    pred = flexible_prediction
+    steps = pred.steps
+    c = pred.run.constants
+    assert pred.wall == "membrane" and pred.n_samples == 200 and len(steps) == 18
+    # the generator's own model curve (true Phi and E_s) at the measured pressures ...
+    q_true = flow_rate(steps["p_inlet_Pa"], TRUE_PHI, TRUE_E_S, c.weight, c.conductance, c.stiffness, c.bending)
+    assert np.all((steps["q_lo_m3_per_s"] <= q_true) & (q_true <= steps["q_hi_m3_per_s"]))
+    # ... and the band is a band, not a line: it spans the truth's offset but stays well under 1 %
+    width = (steps["q_hi_m3_per_s"] - steps["q_lo_m3_per_s"]) / steps["q_pred_m3_per_s"]
+    assert np.all(width > 0) and np.all(width < 0.01)
+    assert np.all((steps["q_lo_m3_per_s"] <= steps["q_pred_m3_per_s"]) & (steps["q_pred_m3_per_s"] <= steps["q_hi_m3_per_s"]))
+
+
+def test_the_flexible_data_agree_with_the_prediction(flexible_prediction, example):
+    # no parameter was fitted to the sleeve data: residuals within their combined errors
+    steps = flexible_prediction.steps
+    assert np.abs(steps["residual_sigma"]).max() < 4
+    truth = pd.DataFrame(example[1]["flexible"]["steps"])
+    rel = steps.sort_values("step")["q_pred_m3_per_s"].to_numpy() / truth["q_steady_m3_per_s"].to_numpy() - 1
+    assert np.abs(rel).max() < 0.005
+    r = flexible_prediction.residuals
+    assert r["n"] == r["n_compared"] == 18 and r["inside_band"] == 18
+
+
+def test_verdicts_read_as_in_the_paper(flexible_prediction, example_fit_dir, example):
+    v = flexible_prediction.verdicts
+    assert v["data"]["verdict"] == "no plateau" and v["model"]["verdict"] == "no plateau"
+    assert v["model_grid"]["verdict"] == "no plateau"
+    rigid = predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=50)
+    assert rigid.wall == "rigid"
+    assert rigid.verdicts["data"]["verdict"] == "plateau" and rigid.verdicts["model"]["verdict"] == "plateau"
+    assert np.abs(rigid.steps["residual_sigma"]).max() < 4
+
+
+def test_validity_flags_along_the_curve(flexible_prediction):
+    t = flexible_prediction.table
+    assert set(t["point"]) == {"step", "grid"} and (t["status"] == "ok").all()
+    assert t["p_inlet_Pa"].is_monotonic_increasing
+    strain = t["max_strain"].to_numpy()
+    # the sleeve bulges more as the pressure rises; from ~16 kPa the strain is beyond the small-strain limit
+    assert np.all(np.diff(strain) > 0)
+    assert (~t["valid_small_strain"] == (strain > 0.2)).all()
+    v = flexible_prediction.validity["step"]
+    assert v["strain_above_limit"] == int(np.sum(strain[t["point"] == "step"] > 0.2)) > 0
+    assert any("small-strain" in w for w in flexible_prediction.warnings)
+
+
+def test_the_band_is_seeded(example_fit_dir, example):
+    a = predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=40, seed=3)
+    b = predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=40, seed=3)
+    c = predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=40, seed=4)
+    pd.testing.assert_frame_equal(a.table, b.table)
+    assert not np.allclose(a.table["q_lo_m3_per_s"], c.table["q_lo_m3_per_s"], rtol=0, atol=0)
+    none = predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=0)
+    assert none.table["q_lo_m3_per_s"].isna().all() and none.table["q_pred_m3_per_s"].notna().all()
+
+
+def test_the_interpolated_band_matches_a_fully_sampled_one(example, example_fit):
+    kw = dict(kind="flexible", n_samples=40, seed=1, n_grid=40)
+    full = predict(example_fit, example[0]["flexible"], band_grid=40, **kw).table
+    part = predict(example_fit, example[0]["flexible"], band_grid=8, **kw).table
+    assert not full["band_interpolated"].any() and part["band_interpolated"].sum() == 40 - 8
+    assert part.loc[part["band_interpolated"], "n_band"].isna().all()
+    width = full["q_hi_m3_per_s"] - full["q_lo_m3_per_s"]
+    for edge in ("q_lo_m3_per_s", "q_hi_m3_per_s"):
+        assert np.max(np.abs(part[edge] - full[edge]) / width) < 0.05
+
+
+def test_draws_follow_the_fit_covariance(example_fit):
+    x = _draws(example_fit, PredictSettings(n_samples=4000, seed=1))
+    y = np.column_stack([x[:, 0], np.log10(x[:, 1])])
+    se = np.sqrt(np.diag(example_fit.covariance) / len(y))
+    assert np.all(np.abs(y.mean(axis=0) - example_fit.best_values) < 4 * se)
+    np.testing.assert_allclose(np.cov(y.T), example_fit.covariance, rtol=0.1)
+
+
+def test_points_without_a_steady_state_are_reported(example, example_fit_dir, tmp_path):
+    soft = tmp_path / "soft"
+    shutil.copytree(example[0]["flexible"], soft)
+    toml = (soft / "run.toml").read_text()
+    (soft / "run.toml").write_text(toml.replace('youngs_modulus = "2.1 MPa"', 'youngs_modulus = "0.3 MPa"'))
+    pred = predict(example_fit_dir, soft, kind="flexible", n_samples=20, n_grid=8)
+    steps = pred.steps
+    failed = steps["status"] == "no-steady-state"
+    assert failed.sum() >= 1 and len(steps) == 18  # reported, not dropped
+    assert steps.loc[failed, "q_pred_m3_per_s"].isna().all() and steps.loc[~failed, "q_pred_m3_per_s"].notna().all()
+    assert (steps.loc[failed, "n_band_failed"] > 0).all()
+    assert pred.validity["step"]["no_steady_state"] == failed.sum()
+    assert any("no steady state" in w for w in pred.warnings)
+
+
+def test_a_flexible_scene_without_wall_properties(example, example_fit_dir, tmp_path):
+    bare = tmp_path / "bare"
+    shutil.copytree(example[0]["flexible"], bare)
+    text = (bare / "run.toml").read_text()
+    start = text.index("[wall]")
+    end = text.index("[", start + 1)
+    (bare / "run.toml").write_text(text[:start] + text[end:])
+    with pytest.raises(InputError, match=r"run.toml, key 'wall'.*youngs_modulus"):
+        predict(example_fit_dir, bare, kind="flexible")
+
+
+def test_the_run_must_be_of_the_kind_asked(example, example_fit_dir):
+    with pytest.raises(InputError, match="rigid run; predict it with --rigid"):
+        predict(example_fit_dir, example[0]["rigid"], kind="flexible")
+    with pytest.raises(InputError, match="flexible run; predict it with --flexible"):
+        predict(example_fit_dir, example[0]["flexible"], kind="rigid")
+    with pytest.raises(OptionError):
+        predict(example_fit_dir, example[0]["flexible"], kind="flexible", wall="rigid")
+    with pytest.raises(InputError, match="no posterior"):
+        predict(example_fit_dir, example[0]["flexible"], kind="flexible", band="posterior")
+
+
+def test_compare_walls_adds_the_coupled_curve(example, example_fit):
+    pred = predict(example_fit, example[0]["flexible"], kind="flexible", n_samples=0, n_grid=4, compare_walls=True)
+    ok = pred.table["status"] == "ok"
+    rel = pred.table.loc[ok, "q_coupled_m3_per_s"] / pred.table.loc[ok, "q_pred_m3_per_s"] - 1
+    assert np.abs(rel).max() < 0.05  # thin bending layers: the membrane simplification holds
+
+
+def test_save_writes_the_tables_and_summary(flexible_prediction, tmp_path):
+    out = flexible_prediction.save(tmp_path / "pred")
+    assert sorted(p.name for p in out.iterdir()) == ["prediction.csv", "prediction.json", "prediction.png"]
+    t = pd.read_csv(out / "prediction.csv")
+    assert all(c in t.columns for c in REQUIRED)
+    assert t.loc[t["point"] == "step", "q_meas_m3_per_s"].notna().all()
+    assert t.loc[t["point"] == "grid", "q_meas_m3_per_s"].isna().all()
+    s = json.loads((out / "prediction.json").read_text())
+    assert s["verdicts"]["data"]["verdict"] == "no plateau" and s["band"]["n_samples"] == 200
+    assert s["fit"]["hashes"]["fit.json"] and s["run"]["hashes"]["steps.csv"]
+    with pytest.raises(InputError, match="data/raw"):
+        flexible_prediction.save(tmp_path / "data" / "raw" / "x")
+
+
+def test_a_reloaded_fit_predicts_like_the_original(example_fit, example_fit_dir, example):
+    a = predict(example_fit, example[0]["rigid"], kind="rigid", n_samples=30, seed=2)
+    b = predict(RigidFit.load(example_fit_dir), example[0]["rigid"], kind="rigid", n_samples=30, seed=2)
+    pd.testing.assert_frame_equal(a.table, b.table)
+
+
+# ------------------------------------------------------------------------------------------ the verdict rule
+W = 890.0
+P = np.geomspace(3e3, 2e5, 15)
+
+
+def test_verdict_rule_on_shapes():
+    assert plateau_verdict(P, 1e-7 * (P + W), W)["verdict"] == "darcy"
+    assert plateau_verdict(P, 1e-7 * (1 - np.exp(-P / 2e4)), W)["verdict"] == "plateau"
+    assert plateau_verdict(P, 1e-12 * (P + W) ** 1.4, W)["verdict"] == "no plateau"
+    sub_then_super = 1e-7 * (P + W) * (0.7 + 0.3 * (P / P[-1]) ** 0.8)
+    assert plateau_verdict(P, sub_then_super, W)["verdict"] == "no plateau"
+    assert plateau_verdict(P[:4], 1e-7 * P[:4], W)["verdict"] == "undetermined"
+
+
+def test_verdict_slope_and_its_error():
+    q = 1e-9 * (P + W) ** 0.5
+    v = plateau_verdict(P, q * (1 + 1e-3 * np.sin(np.arange(P.size))), W, sigma=1e-3 * q)
+    assert v["slope_upper"] == pytest.approx(0.5, abs=0.01) and v["slope_upper_stderr"] < 0.01
+    assert v["verdict"] == "no plateau" and v["n_upper"] + v["n_lower"] >= P.size
+    nan = q.copy()
+    nan[-1] = np.nan
+    assert plateau_verdict(P, nan, W)["n_points"] == P.size - 1
