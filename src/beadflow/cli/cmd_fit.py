@@ -1,0 +1,93 @@
+"""``beadflow fit``: Phi and E_s from rigid-wall ingest outputs (fit.json, modelresult.json, report, plots)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from beadflow.cli import command
+
+HELP = (
+    "Fit the reference porosity Phi and the skeleton modulus E_s on rigid-wall runs (lmfit).\n\n"
+    "Each OUT_DIR is a beadflow ingest output (steps.csv + run.toml); several are fitted jointly. The model is "
+    "the rigid closed form (or the membrane model with the syringe's stiffness when run.toml has a \\[wall]), "
+    "weighted by the per-step standard errors, started from a coarse chi-square scan. FIT_DIR gets fit.json "
+    "(values, standard errors, correlation, intervals, chi-square, data hashes), modelresult.json (lmfit's "
+    "save_modelresult), fit_report.txt, fit_steps.csv, fit_curve.csv, scan.csv and fit.png.\n\n"
+    "Example: beadflow fit out/example/rigid-syringe --out data/processed/fit/rigid-syringe"
+)
+
+
+@command("fit", help=HELP, no_args_is_help=True)
+def fit_cmd(
+    out_dirs: list[Path] = typer.Argument(..., metavar="OUT_DIR...", help="Ingest output folders of rigid runs."),
+    out: Path = typer.Option(None, "--out", "-o", help="Fit folder (default: data/processed/fit/<run ids>)."),
+    all_steps: bool = typer.Option(False, "--all-steps", help="Fit every step with a flow, not only steady ones."),
+    wall: str = typer.Option("auto", "--wall", help="Model: auto (rigid closed form, or membrane when run.toml "
+                             "gives the syringe's \\[wall]), rigid, membrane or coupled."),
+    scale_covar: bool = typer.Option(False, "--scale-covar", help="Rescale the uncertainties by the reduced "
+                                     "chi-square (default: the per-step standard errors are trusted)."),
+    no_scan: bool = typer.Option(False, "--no-scan", help="Start from the guess instead of the chi-square scan."),
+    guess_phi: float = typer.Option(0.2, "--guess-phi", help="Start value of Phi with --no-scan."),
+    guess_e_s: str = typer.Option("10 kPa", "--guess-E-s", help="Start value of E_s with --no-scan, e.g. '25 kPa'."),
+    scan_e_s: str = typer.Option("100 Pa, 10 MPa", "--scan-E-s", help="Range of the E_s scan (log-spaced)."),
+    scan_phi: str = typer.Option("0.01, 0.7", "--scan-phi", help="Range of the Phi scan."),
+    sigmas: str = typer.Option("1, 2", "--sigmas", help="Levels of the profile-likelihood intervals ('' for none)."),
+    posterior: bool = typer.Option(False, "--posterior", help="Also sample the posterior (lmfit's emcee method)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the posterior sampler."),
+    walkers: int = typer.Option(24, "--walkers", help="emcee walkers."),
+    mcmc_steps: int = typer.Option(2000, "--mcmc-steps", help="emcee steps per walker."),
+    burn: int = typer.Option(300, "--burn", help="emcee steps discarded per walker."),
+    thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
+    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
+):
+    from beadflow.fit.rigid_fit import FitSettings, fit_rigid
+    from beadflow.units import to_si
+
+    settings = FitSettings(
+        all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
+        guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
+        scan_E_s=_pair(scan_e_s, "--scan-E-s", lambda v: to_si(v, "[pressure]", key="--scan-E-s")),
+        scan_Phi=_pair(scan_phi, "--scan-phi", lambda v: to_si(v, "[dimensionless]", key="--scan-phi")),
+        sigmas=_floats(sigmas, "--sigmas"), posterior=posterior, seed=seed, walkers=walkers, steps=mcmc_steps,
+        burn=burn, thin=thin,
+    )
+    console = _stderr()
+    with console.status("sampling the posterior (emcee)" if posterior else "fitting", spinner="dots"):
+        fit = fit_rigid(out_dirs, settings)
+        target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+        fit.save(target, figure=not no_figure)
+    for w in fit.warnings:
+        typer.echo(f"beadflow: warning: {w}", err=True)
+    typer.echo(fit.headline())
+    typer.echo(f"wrote {target}")
+
+
+def default_out(stage: str, name: str) -> Path:
+    """``data/processed/<stage>/<name>`` below the working directory."""
+    safe = "".join(c if c.isalnum() or c in "-_.+" else "_" for c in name).strip(".") or stage
+    return Path("data") / "processed" / stage / safe
+
+
+def _pair(text: str, key: str, convert) -> tuple:
+    from beadflow.errors import InputError
+
+    parts = [p for p in text.split(",") if p.strip()]
+    if len(parts) != 2:
+        raise InputError(f"{key} takes two values separated by a comma, got {text!r}")
+    return tuple(convert(p.strip()) for p in parts)
+
+
+def _floats(text: str, key: str) -> tuple:
+    from beadflow.errors import InputError
+
+    try:
+        return tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise InputError(f"{key} takes numbers separated by commas, got {text!r}") from None
+
+
+def _stderr():
+    from rich.console import Console
+
+    return Console(stderr=True)

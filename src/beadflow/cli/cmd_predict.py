@@ -1,0 +1,64 @@
+"""``beadflow predict``: a run's curve from a rigid-wall fit, with a sampled band, against its data."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from beadflow.cli import command
+
+HELP = (
+    "Predict a run's flow curve from a fit (no further fitting), with a band, and compare it with the data.\n\n"
+    "--flexible: the sleeve run's own wall (E_b, t_w, nu_b) gives S and T and the membrane model (or the coupled "
+    "one) is solved at its measured pressures and on a grid; --rigid: the same for a rigid run. The band comes "
+    "from SAMPLES seeded draws of (Phi, E_s) from the fit's covariance. PRED_DIR gets prediction.csv (steps and "
+    "grid: q_pred, q_lo, q_hi, q_meas, residuals, validity flags), prediction.json (verdicts, residual summary, "
+    "provenance) and prediction.png.\n\n"
+    "Example: beadflow predict --flexible data/processed/fit/rigid-syringe out/example/silicone-sleeve "
+    "--out data/processed/predict/silicone-sleeve"
+)
+
+
+@command("predict", help=HELP, no_args_is_help=True)
+def predict_cmd(
+    fit_dir: Path = typer.Argument(..., metavar="FIT_DIR", help="A beadflow fit output folder."),
+    out_dir: Path = typer.Argument(..., metavar="OUT_DIR", help="The ingest output of the run to predict."),
+    flexible: bool = typer.Option(False, "--flexible", help="Predict a flexible-wall (sleeve) run."),
+    rigid: bool = typer.Option(False, "--rigid", help="Predict a rigid-wall run."),
+    out: Path = typer.Option(None, "--out", "-o", help="Prediction folder (default: "
+                             "data/processed/predict/<run id>-<flexible|rigid>)."),
+    wall: str = typer.Option("auto", "--wall", help="Model: auto (flexible: membrane, coupled when the bending "
+                             "layers are thick; rigid: as the fit), membrane, coupled or rigid."),
+    samples: int = typer.Option(200, "--samples", help="Draws of (Phi, E_s) for the band (0: none)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the draws."),
+    level: float = typer.Option(0.95, "--level", help="Central probability of the band."),
+    grid: int = typer.Option(120, "--grid", help="Pressures of the dense curve."),
+    band_grid: int = typer.Option(32, "--band-grid", help="Grid pressures the draws are solved at (the band is "
+                                  "interpolated in between; the steps are always sampled)."),
+    band: str = typer.Option("covariance", "--band", help="covariance (multivariate normal) or posterior "
+                             "(the fit's emcee sample)."),
+    all_steps: bool = typer.Option(False, "--all-steps", help="Compare every step with a flow, not only steady ones."),
+    compare_walls: bool = typer.Option(False, "--compare-walls", help="Also solve the other deformable wall "
+                                       "(coupled/membrane) at the best fit."),
+    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw prediction.png."),
+):
+    from rich.progress import Progress
+
+    from beadflow.cli.cmd_fit import _stderr, default_out
+    from beadflow.errors import InputError
+    from beadflow.fit.predict import PredictSettings, predict
+
+    if flexible == rigid:
+        raise InputError("say which run this is: --flexible or --rigid (one of them)")
+    settings = PredictSettings(kind="flexible" if flexible else "rigid", wall=wall, n_samples=samples, seed=seed,
+                               level=level, n_grid=grid, band_grid=band_grid, band=band, all_steps=all_steps, compare_walls=compare_walls)
+    with Progress(transient=True, console=_stderr()) as bar:
+        task = bar.add_task("solving", total=None)
+        pred = predict(fit_dir, out_dir, settings,
+                       progress=lambda done, total: bar.update(task, completed=done, total=total))
+    target = out if out is not None else default_out("predict", f"{pred.run.name}-{pred.kind}")
+    pred.save(target, figure=not no_figure)
+    for w in pred.warnings:
+        typer.echo(f"beadflow: warning: {w}", err=True)
+    typer.echo(pred.headline())
+    typer.echo(f"wrote {target}")

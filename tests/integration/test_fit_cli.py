@@ -1,0 +1,158 @@
+"""beadflow fit and beadflow predict end to end: outputs, defaults, and one clear line (exit 2) for bad input."""
+import json
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from beadflow.cli import app
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "data" / "raw" / "example"
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def one_line_error(result, *fragments):
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("beadflow: error: "), result.stderr
+    for f in fragments:
+        assert f in lines[0], lines[0]
+    assert "Traceback" not in result.output
+
+
+@pytest.fixture(scope="module")
+def ingested(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "example"
+    result = invoke("ingest", EXAMPLE / "rigid-syringe", EXAMPLE / "silicone-sleeve", "--out", out, "--no-figure")
+    assert result.exit_code == 0, result.output
+    return out / "rigid-syringe", out / "silicone-sleeve"
+
+
+@pytest.fixture(scope="module")
+def fit_dir(ingested, tmp_path_factory):
+    target = tmp_path_factory.mktemp("cli") / "fit"
+    result = invoke("fit", ingested[0], "--out", target)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("Phi = 0.1") and f"wrote {target}" in result.stdout
+    return target
+
+
+def test_fit_writes_the_summary(fit_dir):
+    s = json.loads((fit_dir / "fit.json").read_text())
+    assert abs(s["Phi"] / 0.15 - 1) < 0.05 and abs(s["E_s_Pa"] / 2.5e4 - 1) < 0.05
+    assert s["n_steps"] == 20 and s["Phi_stderr"] > 0 and s["E_s_Pa_stderr"] > 0 and -1 < s["correlation"] < 1
+    assert s["chi_square"] > 0 and s["intervals"]["E_s_Pa"]["1sigma"][0] < s["E_s_Pa"]
+    for name in ("modelresult.json", "fit_report.txt", "fit_steps.csv", "fit_curve.csv", "scan.csv", "fit.png"):
+        assert (fit_dir / name).exists(), name
+
+
+def test_predict_flexible_and_rigid(fit_dir, ingested, tmp_path):
+    result = invoke("predict", "--flexible", fit_dir, ingested[1], "--out", tmp_path / "flex", "--samples", 60)
+    assert result.exit_code == 0, result.output
+    assert "data 'no plateau', model 'no plateau'" in result.stdout
+    assert "small-strain limit" in result.stderr  # a warning, on stderr
+    t = pd.read_csv(tmp_path / "flex" / "prediction.csv")
+    for c in ("p_inlet_Pa", "q_pred_m3_per_s", "q_lo_m3_per_s", "q_hi_m3_per_s", "q_meas_m3_per_s"):
+        assert c in t.columns
+    assert (t["point"] == "step").sum() == 18 and (t["point"] == "grid").sum() == 120
+    result = invoke("predict", "--rigid", fit_dir, ingested[0], "--out", tmp_path / "rigid", "--samples", 20,
+                    "--no-figure")
+    assert result.exit_code == 0, result.output
+    v = json.loads((tmp_path / "rigid" / "prediction.json").read_text())["verdicts"]
+    assert v["data"]["verdict"] == "plateau" and v["model"]["verdict"] == "plateau"
+    assert not (tmp_path / "rigid" / "prediction.png").exists()
+
+
+def test_default_outputs_go_under_data_processed(ingested, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke("fit", ingested[0], "--no-figure", "--sigmas", "")
+    assert result.exit_code == 0, result.output
+    fit = tmp_path / "data" / "processed" / "fit" / "rigid-syringe"
+    assert (fit / "fit.json").exists()
+    result = invoke("predict", "--flexible", fit, ingested[1], "--samples", 0, "--no-figure")
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "data" / "processed" / "predict" / "silicone-sleeve-flexible" / "prediction.csv").exists()
+
+
+def test_posterior_through_the_cli_is_reproducible(ingested, tmp_path):
+    args = ["--posterior", "--seed", 11, "--walkers", 8, "--mcmc-steps", 120, "--burn", 40, "--thin", 4,
+            "--sigmas", "", "--no-figure"]
+    a = invoke("fit", ingested[0], "--out", tmp_path / "a", *args)
+    b = invoke("fit", ingested[0], "--out", tmp_path / "b", *args)
+    assert a.exit_code == 0 and b.exit_code == 0, a.output + b.output
+    assert (tmp_path / "a" / "posterior.csv").read_bytes() == (tmp_path / "b" / "posterior.csv").read_bytes()
+    s = json.loads((tmp_path / "a" / "fit.json").read_text())
+    assert s["posterior"]["settings"]["seed"] == 11 and s["posterior"]["n_samples"] == 8 * 80 // 4
+    result = invoke("predict", "--rigid", tmp_path / "a", ingested[0], "--out", tmp_path / "p", "--band",
+                    "posterior", "--samples", 20, "--no-figure")
+    assert result.exit_code == 0, result.output
+
+
+# ------------------------------------------------------------------------------------------ bad input
+def edited(src, dst, edit):
+    shutil.copytree(src, dst)
+    t = pd.read_csv(dst / "steps.csv")
+    edit(t).to_csv(dst / "steps.csv", index=False)
+    return dst
+
+
+def test_fewer_steady_steps_than_parameters(ingested, tmp_path):
+    out = edited(ingested[0], tmp_path / "o", lambda t: t.assign(steady=t["step"] == 1))
+    one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "1 usable step", "fewer than the 2 fitted parameters")
+
+
+def test_all_steps_flagged(ingested, tmp_path):
+    out = edited(ingested[0], tmp_path / "o", lambda t: t.assign(steady=False, flags="too-short"))
+    one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "all 20 steps are flagged", "too-short: 20")
+
+
+@pytest.mark.parametrize("value, shown", [(0.0, "= 0;"), (-1e-7, "= -1e-07")])
+def test_negative_or_zero_flow(ingested, tmp_path, value, shown):
+    out = edited(ingested[0], tmp_path / "o", lambda t: t.assign(q_m3_per_s=t["q_m3_per_s"].where(t["step"] != 2, value)))
+    one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "steps.csv:3", "step 2", shown, "must be positive")
+
+
+def test_inconsistent_units(ingested, tmp_path):
+    out = edited(ingested[0], tmp_path / "o", lambda t: t.rename(columns={"q_m3_per_s": "q_uL_per_min"}))
+    one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "q_uL_per_min", "q_m3_per_s")
+    one_line_error(invoke("fit", ingested[0], "--out", tmp_path / "g", "--no-scan", "--guess-E-s", "25 mm"),
+                   "--guess-E-s")
+    bad = tmp_path / "bad"
+    shutil.copytree(ingested[0], bad)
+    text = (bad / "run.toml").read_text().replace('height = "91 mm"', 'height = "91 kPa"')
+    (bad / "run.toml").write_text(text)
+    one_line_error(invoke("fit", bad, "--out", tmp_path / "h"), "bed.height")
+
+
+def test_a_flexible_scene_without_wall_properties(fit_dir, ingested, tmp_path):
+    bare = tmp_path / "bare"
+    shutil.copytree(ingested[1], bare)
+    text = (bare / "run.toml").read_text()
+    start = text.index("[wall]")
+    (bare / "run.toml").write_text(text[:start] + text[text.index("[", start + 1):])
+    one_line_error(invoke("predict", "--flexible", fit_dir, bare, "--out", tmp_path / "p"), "key 'wall'",
+                   "youngs_modulus")
+
+
+def test_wrong_kind_and_missing_choice(fit_dir, ingested, tmp_path):
+    one_line_error(invoke("fit", ingested[1], "--out", tmp_path / "f"), "flexible run")
+    one_line_error(invoke("predict", fit_dir, ingested[1], "--out", tmp_path / "p"), "--flexible or --rigid")
+    one_line_error(invoke("predict", "--rigid", fit_dir, ingested[1], "--out", tmp_path / "p"), "--flexible")
+    one_line_error(invoke("predict", "--flexible", ingested[0], ingested[1], "--out", tmp_path / "p"), "no fit.json")
+    one_line_error(invoke("fit", ingested[0], "--wall", "soft", "--out", tmp_path / "f"), "wall", "allowed")
+
+
+def test_outputs_never_under_data_raw_or_over_other_content(ingested, tmp_path):
+    one_line_error(invoke("fit", ingested[0], "--out", tmp_path / "data" / "raw" / "fit"), "data/raw")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    one_line_error(invoke("fit", ingested[0], "--out", other), "not an earlier fit output")
+    assert (other / "notes.txt").read_text() == "keep me"
