@@ -13,10 +13,12 @@ How the fit is done (all with lmfit's own machinery):
   ``1/sigma`` from ``q_stderr_m3_per_s``. Several runs are one joint residual: their steps are stacked
   into one :class:`lmfit.Model` whose independent variables carry each step's run constants, so the
   joint fit keeps ``fit_report``, ``conf_interval``, ``eval_uncertainty`` and ``save_modelresult``.
-* **Parameters**: ``Phi`` bounded in (0, 1); ``log10_E_s`` free (``E_s = 10**log10_E_s`` is an lmfit
-  expression parameter, so its standard error comes from the covariance): ``E_s`` spans decades and
-  the flow depends on it through ratios, so the log scale is better conditioned and its profile
-  intervals map exactly onto ``E_s``.
+* **Parameters**: ``Phi`` bounded in (0, 1); ``log10_E_s`` bounded in [1, 9] (``E_s = 10**log10_E_s``
+  is an lmfit expression parameter, so its standard error comes from the covariance). ``E_s`` spans
+  decades and the flow depends on it only through ratios ``P*/E_s``, ``rho g l0/E_s``: on the log scale
+  both parameters are of order one, the scan and the steps of the fit are even across decades,
+  positivity needs no bound at zero, and the profile intervals map exactly onto ``E_s`` (the
+  correlation with ``Phi`` is the same to first order).
 * **Covariance**: ``scale_covar=False`` by default. The per-step standard errors are measured (Huber
   slope widened for AR(1) residuals; ingest's recovery benchmark finds them calibrated), so the
   uncertainties are not rescaled by the reduced chi-square; a reduced chi-square that the chi-square
@@ -608,8 +610,9 @@ class RigidFit:
             lines.append("")
         dg = self.diagnostics
         lines.append("[[Checks]]")
-        lines.append(f"    largest departure from the Darcy line: {dg.get('darcy_departure', float('nan')):.3g} "
-                     f"({dg.get('darcy_departure_sigma', float('nan')):.3g} standard errors)")
+        lines.append(f"    largest shortfall of the fitted flow below the Darcy line: "
+                     f"{dg.get('darcy_departure', float('nan')):.1%} of it, or "
+                     f"{dg.get('darcy_departure_sigma', float('nan')):.3g} standard errors (E_s is identified by these)")
         for w in self.warnings:
             lines.append(f"    warning: {w}")
         if not self.warnings:
