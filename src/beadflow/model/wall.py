@@ -19,6 +19,7 @@ The two differ only when gravity acts (``L > 0``). This module uses the form tha
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -190,63 +191,111 @@ class CoupledWall(MembraneWall):
         super().__init__(chi_form)
 
 
+@lru_cache(maxsize=16)
+def _antiderivative_matrix(N: int) -> np.ndarray:
+    """``b = B c``: Chebyshev coefficients of an antiderivative (``b_0 = 0``), truncated at degree N."""
+    B = np.zeros((N + 1, N + 1))
+    B[1, 0] = 1.0
+    if N >= 2:
+        B[1, 2] = -0.5
+    for k in range(2, N + 1):
+        B[k, k - 1] = 1.0 / (2 * k)
+        if k + 1 <= N:
+            B[k, k + 1] = -1.0 / (2 * k)
+    B.setflags(write=False)
+    return B
+
+
 class BendingOperator:
     """Solve ``T S chi'''' + (S + 6G) chi = h`` (clamped) on the Chebyshev nodes of order N, many times.
 
     The operator factors as ``prod_k (d/dz - m_k)`` with ``m_k = Omega (+-1 +- i)``; a particular solution
-    is ``sum_k u_k / (4 m_k^3)`` with ``u_k' = m_k u_k + h/(T S)`` integrated from the end where it decays
-    (a spectral solve of ``(I - m J) u = J h/(TS)``; the backward modes are the forward ones on the
-    reversed forcing, conjugated), and four layer functions fix the clamped ends. The LU factors of
-    ``I - m J`` are computed once per point, so each further forcing costs two triangular solves.
+    is ``sum_k u_k / (4 m_k^3)`` with ``u_k' = m_k u_k + h/(T S)`` integrated from the end where it decays,
+    i.e. ``(I - m J) u = J h/(T S)`` with ``J`` the spectral integral from z = 0 (the backward modes are
+    the forward ones on the reversed forcing, conjugated); four layer functions then fix the clamped ends.
+    In Chebyshev coefficients ``J`` is tridiagonal plus one dense row, so the solve is a tridiagonal
+    elimination (vectorised over the points, factors computed once) and a rank-one correction:
+    O(N) per point and forcing, and as accurate as a dense solve (tested to 1e-12 for |m| up to 1000).
     """
 
     def __init__(self, N, S, T, G):
-        from scipy.linalg import lu_factor
-
         self.N = N
         self.S, self.T = np.asarray(S, float).reshape(-1), np.asarray(T, float).reshape(-1)
         self.Om = ((self.S + 6.0 * G) / (4.0 * self.S * self.T)) ** 0.25
         self.TS = self.T * self.S
-        self.J = cheb.cumint_matrix(N)
         self.m1 = self.Om * (-1.0 + 1.0j)  # decays forward
         self.m3 = self.Om * (1.0 + 1.0j)  # decays backward
         self.r1 = 1.0 / (4.0 * self.m1**3)
         self.r3 = 1.0 / (4.0 * self.m3**3)
-        eye = np.eye(N + 1)
-        self.lu = [lu_factor(eye - m * self.J) for m in self.m1]
+        B = _antiderivative_matrix(N)
+        self.B = B
+        self.beta = B[1:].sum(axis=0)
+        k = np.arange(1, N + 1)
+        m = self.m1[:, None]
+        # rows k = 1..N in the unknowns a_1..a_N: a_k + m/(4k) (a_{k-1} - a_{k+1}) (row 1: a_0 term moved out)
+        self.sub = m / (4.0 * k[1:])  # coefficient of a_{k-1}, rows 2..N
+        self.sup = -m / (4.0 * k[:-1])  # coefficient of a_{k+1}, rows 1..N-1
+        n = self.m1.size
+        den = np.ones((n, N), dtype=complex)
+        cp = np.zeros((n, max(N - 1, 1)), dtype=complex)
+        cp[:, 0] = self.sup[:, 0]
+        for i in range(1, N):
+            den[:, i] = 1.0 - self.sub[:, i - 1] * cp[:, i - 1]
+            if i < N - 1:
+                cp[:, i] = self.sup[:, i] / den[:, i]
+        self.den, self.cp = den, cp
+        e1 = np.zeros((n, N), dtype=complex)
+        e1[:, 0] = 0.5 * self.m1
+        self.w = self._tridiagonal(e1)
+        self.D0 = 1.0 - 0.5 * self.m1 * self.beta[0] + 0.5 * self.m1 * (self.w @ self.beta[1:])
         z = cheb.nodes(N)
         self.b, self.db, _ = _layer_basis(z, self.Om[:, None])
         self.bc = _bc_matrix(self.Om)
 
+    def _tridiagonal(self, rhs):
+        """Solve the rows 1..N for right-hand sides ``rhs`` of shape ``(n, ..., N)`` (factors precomputed)."""
+        extra = (slice(None),) + (None,) * (rhs.ndim - 2)
+        dp = np.empty_like(rhs, dtype=complex)
+        dp[..., 0] = rhs[..., 0] / self.den[:, 0][extra]
+        for i in range(1, self.N):
+            dp[..., i] = (rhs[..., i] - self.sub[:, i - 1][extra] * dp[..., i - 1]) / self.den[:, i][extra]
+        x = dp
+        for i in range(self.N - 2, -1, -1):
+            x[..., i] = dp[..., i] - self.cp[:, i][extra] * x[..., i + 1]
+        return x
+
     def take(self, rows):
         """The operator for a subset of its points (factors reused)."""
+        rows = np.atleast_1d(np.asarray(rows))
         sub = object.__new__(BendingOperator)
         sub.__dict__.update(self.__dict__)
-        rows = np.atleast_1d(np.asarray(rows))
-        for name in ("S", "T", "Om", "TS", "m1", "m3", "r1", "r3"):
+        for name in ("S", "T", "Om", "TS", "m1", "m3", "r1", "r3", "sub", "sup", "den", "cp", "w", "D0"):
             setattr(sub, name, getattr(self, name)[rows])
-        sub.lu = [self.lu[i] for i in rows]
         sub.b, sub.db, sub.bc = self.b[:, rows], self.db[:, rows], self.bc[rows]
         return sub
 
+    def _forward_mode(self, f):
+        """``u`` at the nodes with ``(I - m1 J) u = J f``, for ``f`` of shape ``(n, 2, N + 1)``."""
+        b = cheb.coefficients(f) @ self.B.T
+        s0 = 0.5 * b[..., 1:].sum(axis=-1)
+        y = self._tridiagonal(-0.5 * b[..., 1:])
+        m = self.m1[:, None]
+        a0 = (s0 + 0.5 * m * (y @ self.beta[1:])) / self.D0[:, None]
+        a = np.concatenate([a0[..., None], y - a0[..., None] * self.w[:, None, :]], axis=-1)
+        return cheb.values(a.real) + 1j * cheb.values(a.imag)
+
     def __call__(self, h):
         """``chi, chi'`` for the forcing ``h`` of shape ``(n, N + 1)``."""
-        from scipy.linalg import lu_solve
-
         h = np.asarray(h, dtype=float)
-        chi_p = np.empty_like(h)
-        dchi_p = np.empty_like(h)
-        J = self.J
-        for i in range(h.shape[0]):
-            f = h[i] / self.TS[i]
-            rhs = np.stack([J @ f, J @ f[::-1]], axis=1).astype(complex)
-            sol = lu_solve(self.lu[i], rhs)
-            u1 = sol[:, 0]
-            u3 = -np.conj(sol[::-1, 1])  # backward mode: u3(z) = -conj(U(1 - z))
-            chi_p[i] = 2.0 * np.real(self.r1[i] * u1) + 2.0 * np.real(self.r3[i] * u3)
-            dchi_p[i] = 2.0 * np.real(self.r1[i] * self.m1[i] * u1) + 2.0 * np.real(self.r3[i] * self.m3[i] * u3)
-        rhs = -np.stack([chi_p[:, 0], dchi_p[:, 0], chi_p[:, -1], dchi_p[:, -1]], axis=-1)
-        amps = np.linalg.solve(self.bc, rhs[..., None])[..., 0]
+        f = h / self.TS[:, None]
+        sol = self._forward_mode(np.stack([f, f[:, ::-1]], axis=1))
+        u1 = sol[:, 0]
+        u3 = -np.conj(sol[:, 1, ::-1])  # backward mode: u3(z) = -conj(U(1 - z))
+        r1, r3 = self.r1[:, None], self.r3[:, None]
+        chi_p = 2.0 * np.real(r1 * u1) + 2.0 * np.real(r3 * u3)
+        dchi_p = 2.0 * np.real(r1 * self.m1[:, None] * u1) + 2.0 * np.real(r3 * self.m3[:, None] * u3)
+        end = -np.stack([chi_p[:, 0], dchi_p[:, 0], chi_p[:, -1], dchi_p[:, -1]], axis=-1)
+        amps = np.linalg.solve(self.bc, end[..., None])[..., 0]
         chi = chi_p + np.einsum("kn,knz->nz", amps.T, self.b)
         dchi = dchi_p + np.einsum("kn,knz->nz", amps.T, self.db)
         return chi, dchi
