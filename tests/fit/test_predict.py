@@ -14,13 +14,16 @@ from tests.fit.conftest import TRUE_E_S, TRUE_PHI
 REQUIRED = ("p_inlet_Pa", "q_pred_m3_per_s", "q_lo_m3_per_s", "q_hi_m3_per_s", "q_meas_m3_per_s")
 
 
-def test_the_generated_truth_lies_within_the_flexible_band(flexible_prediction):
+def test_the_generated_truth_lies_within_the_flexible_band(flexible_prediction, example):
     pred = flexible_prediction
     steps = pred.steps
     c = pred.run.constants
-    assert pred.wall == "membrane" and pred.n_samples == 200 and len(steps) == 18
+    # auto picks the wall the generator's effects rules picked for the truth (coupled for this sleeve)
+    assert pred.wall == example[1]["flexible"]["model"]["wall"] == "coupled"
+    assert pred.n_samples == 200 and len(steps) == 18
     # the generator's own model curve (true Phi and E_s) at the measured pressures ...
-    q_true = flow_rate(steps["p_inlet_Pa"], TRUE_PHI, TRUE_E_S, c.weight, c.conductance, c.stiffness, c.bending)
+    q_true = flow_rate(steps["p_inlet_Pa"], TRUE_PHI, TRUE_E_S, c.weight, c.conductance, c.stiffness, c.bending,
+                       wall=pred.wall)
     assert np.all((steps["q_lo_m3_per_s"] <= q_true) & (q_true <= steps["q_hi_m3_per_s"]))
     # ... and the band is a band, not a line: it spans the truth's offset but stays well under 1 %
     width = (steps["q_hi_m3_per_s"] - steps["q_lo_m3_per_s"]) / steps["q_pred_m3_per_s"]
@@ -98,11 +101,12 @@ def test_points_without_a_steady_state_are_reported(example, example_fit_dir, tm
     (soft / "run.toml").write_text(toml.replace('youngs_modulus = "2.1 MPa"', 'youngs_modulus = "0.3 MPa"'))
     pred = predict(example_fit_dir, soft, kind="flexible", n_samples=20, n_grid=8)
     steps = pred.steps
-    failed = steps["status"] == "no-steady-state"
-    assert failed.sum() >= 1 and len(steps) == 18  # reported, not dropped
+    failed = steps["status"] != "ok"  # no steady state, or (far beyond the strain limit) not converged
+    assert (steps["status"] == "no-steady-state").sum() >= 1 and len(steps) == 18  # reported, not dropped
     assert steps.loc[failed, "q_pred_m3_per_s"].isna().all() and steps.loc[~failed, "q_pred_m3_per_s"].notna().all()
     assert (steps.loc[failed, "n_band_failed"] > 0).all()
-    assert pred.validity["step"]["no_steady_state"] == failed.sum()
+    v = pred.validity["step"]
+    assert v["no_steady_state"] + v["not_converged"] == failed.sum()
     assert any("no steady state" in w for w in pred.warnings)
 
 
@@ -128,11 +132,13 @@ def test_the_run_must_be_of_the_kind_asked(example, example_fit_dir):
         predict(example_fit_dir, example[0]["flexible"], kind="flexible", band="posterior")
 
 
-def test_compare_walls_adds_the_coupled_curve(example, example_fit):
+def test_compare_walls_adds_the_other_wall_curve(example, example_fit):
     pred = predict(example_fit, example[0]["flexible"], kind="flexible", n_samples=0, n_grid=4, compare_walls=True)
+    other = "membrane" if pred.wall == "coupled" else "coupled"
     ok = pred.table["status"] == "ok"
-    rel = pred.table.loc[ok, "q_coupled_m3_per_s"] / pred.table.loc[ok, "q_pred_m3_per_s"] - 1
-    assert np.abs(rel).max() < 0.05  # thin bending layers: the membrane simplification holds
+    rel = pred.table.loc[ok, f"q_{other}_m3_per_s"] / pred.table.loc[ok, "q_pred_m3_per_s"] - 1
+    # the simplification changes Q by O(Phi): a few percent at Phi = 0.15, which is why auto couples here
+    assert 1e-3 < np.abs(rel).max() < 0.05
 
 
 def test_save_writes_the_tables_and_summary(flexible_prediction, tmp_path):

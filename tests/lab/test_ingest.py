@@ -222,7 +222,10 @@ def test_the_output_folder_is_enough_for_the_model(generated, tmp_path):
     assert isinstance(scene, Scene) and all(isinstance(f, str) for f in table["flags"])
     E_s, Phi = truth["E_s_Pa"], truth["Phi"]
     steady = table[table["steady"]]
-    r = beadflow.solve(**scene.model_inputs(E_s, steady["p_inlet_Pa"].to_numpy()), Phi=Phi)
+    # the model with the effects the generator's rules chose for this scene (truth.json records them)
+    kw = scene.model_inputs(E_s, steady["p_inlet_Pa"].to_numpy())
+    kw.update(wall=truth["model"]["wall"], gravity=truth["model"]["gravity"], bending=truth["model"]["bending"])
+    r = beadflow.solve(**kw, Phi=Phi)
     q_model = scene.dimensional_flow(r.Q, E_s)
     assert np.all(np.abs(q_model / steady["q_m3_per_s"] - 1) < 0.01)
     assert scene.groups(E_s)["S"] == pytest.approx(truth["model"]["S"])

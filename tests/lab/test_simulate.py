@@ -5,6 +5,7 @@ import pandas as pd
 import pytest
 
 import beadflow
+from beadflow.model.effects import decide_effects
 from beadflow.errors import InputError
 from beadflow.lab.readers import read_balance, read_pressure
 from beadflow.lab.readers.base import STABLE, UNSTABLE
@@ -48,9 +49,14 @@ def test_steady_flow_is_the_model_at_the_true_inlet_pressure(ideal_run, generate
     folder, flex = generated("flexible-sics")
     fs = Scene.load(folder)
     ft = pd.DataFrame(flex["steps"])
-    r = beadflow.solve(ft["p_inlet_Pa"].to_numpy() / E_s, L=fs.L(E_s), S=fs.S(E_s), T=fs.T(), Phi=Phi, wall="membrane")
+    # the generator simulates the effects its scene calls for (the auto rules at the true values) ...
+    P = ft["p_inlet_Pa"].to_numpy() / E_s
+    ledger = decide_effects(P, fs.L(E_s), fs.S(E_s), fs.T(), Phi)
+    assert flex["model"]["wall"] == ledger.solve_options()["wall"] and flex["model"]["S"] == pytest.approx(8.4)
+    assert flex["effects"]["solve_options"] == ledger.solve_options()
+    # ... and its steady flow is that model at the true inlet pressure
+    r = beadflow.solve(P, L=fs.L(E_s), S=fs.S(E_s), T=fs.T(), Phi=Phi, **ledger.solve_options())
     assert ft["q_steady_m3_per_s"].to_numpy() == pytest.approx(fs.dimensional_flow(r.Q, E_s), rel=1e-9)
-    assert flex["model"]["wall"] == "membrane" and flex["model"]["S"] == pytest.approx(8.4)
 
 
 def test_settling_time_is_the_slowest_poroelastic_mode():

@@ -52,12 +52,17 @@ class RunConstants:
     wall: str = "rigid"
 
     @classmethod
-    def from_scene(cls, scene: Scene, wall: str = "auto") -> "RunConstants":
-        """Constants of ``scene`` for the model ``wall`` (see :func:`model_wall`)."""
+    def from_scene(cls, scene: Scene, wall: str = "auto", gravity: bool = True, bending: bool = True) -> "RunConstants":
+        """Constants of ``scene`` for the model ``wall`` (see :func:`model_wall`).
+
+        ``gravity=False`` leaves out the bed's weight (``weight = 0``); ``bending=False`` uses the
+        zero-width bending layers of the ``T -> 0`` limit (``bending = 0``). The pipeline sets both from
+        the scene's effects ledger.
+        """
         wall = model_wall(scene, wall)
-        kw = dict(weight=scene.L(1.0), conductance=scene.flow_scale(1.0), wall=wall)
+        kw = dict(weight=scene.L(1.0) if gravity else 0.0, conductance=scene.flow_scale(1.0), wall=wall)
         if wall != "rigid":
-            kw.update(stiffness=scene.S(1.0), bending=scene.T())
+            kw.update(stiffness=scene.S(1.0), bending=scene.T() if bending else 0.0)
         return cls(**kw)
 
     def describe(self) -> dict:
@@ -124,7 +129,7 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
         Wall stiffness ``E_b t_w / r0``, Pa; ``inf`` (the default) gives the rigid closed form
         (:func:`beadflow.model.asymptotics.Q_rigid`), exact and vectorised.
     bending : float or array_like
-        Bending group ``T`` (deformable points only).
+        Bending group ``T`` (deformable points only); 0 means the ``T -> 0`` limit (bending off).
     wall : {"membrane", "coupled"}
         Model of the points with a finite ``stiffness``.
     rtol : float
@@ -142,13 +147,15 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
     rigid = ~np.isfinite(stiffness)
     if rigid.any():
         Q[rigid] = Q_rigid(p[rigid] / E_s[rigid], weight[rigid] / E_s[rigid], Phi[rigid])
-    soft = ~rigid
-    if soft.any():
-        import beadflow
+    import beadflow
 
+    for soft, layers in ((~rigid & (bending > 0), "on"), (~rigid & (bending == 0), "off")):
+        if not soft.any():
+            continue
         E = E_s[soft]
-        r = beadflow.solve(p[soft] / E, L=weight[soft] / E, S=stiffness[soft] / E, T=bending[soft], Phi=Phi[soft],
-                           wall=wall, rtol=rtol, errors="flag", profiles=False)
+        T = bending[soft] if layers == "on" else 1.0
+        r = beadflow.solve(p[soft] / E, L=weight[soft] / E, S=stiffness[soft] / E, T=T, Phi=Phi[soft],
+                           wall=wall, bending=layers, rtol=rtol, errors="flag", profiles=False)
         Q[soft] = r.Q
     return Q * conductance * E_s
 

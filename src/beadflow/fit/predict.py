@@ -37,8 +37,9 @@ BANDS = ("covariance", "posterior")
 PLATEAU_SLOPE = 0.25
 DARCY_SLOPE_TOL = 0.1
 MIN_POINTS = 3
-#: ``auto`` uses the coupled wall when the bending layers are not thin: ``Omega < OMEGA_COUPLED``.
-OMEGA_COUPLED = 10.0
+#: ``auto`` uses the coupled wall where the chi-phi coupling changes Q by more than this at the fitted
+#: values (the effects rule of :func:`beadflow.model.effects.decide_effects`).
+COUPLING_TOLERANCE = 1e-3
 FILES = {"table": "prediction.csv", "summary": "prediction.json", "figure": "prediction.png"}
 
 
@@ -51,8 +52,9 @@ class PredictSettings:
     kind : {"flexible", "rigid"}
         The run to predict: a flexible (sleeve) run, or a rigid one (the fitted curve, or another syringe).
     wall : {"auto", "rigid", "membrane", "coupled"}
-        Model. ``auto``: for a flexible run the membrane model, or the coupled one when the bending
-        layers are not thin (``Omega = ((S+2)/(4 S T))^(1/4) < 10``); for a rigid run the fit's rule.
+        Model. ``auto``: for a flexible run the membrane model, or the coupled one where the chi-phi
+        coupling changes Q by more than 1e-3 at the fitted values and the run's pressures (the effects
+        rule); for a rigid run the fit's rule.
     n_samples : int
         Draws of ``(Phi, E_s)`` for the band (0: no band).
     seed : int
@@ -72,6 +74,9 @@ class PredictSettings:
         Also solve the other deformable wall (coupled for membrane and back) at the best fit.
     rtol : float
         Relative accuracy of the solves (1e-6 is far below any band).
+    gravity, bending : bool
+        Effects of the model (the bed's weight; finite bending layers), set by the pipeline from the
+        effects ledger; off: ``L = 0``, the ``T -> 0`` limit.
     """
 
     kind: str = "flexible"
@@ -85,6 +90,8 @@ class PredictSettings:
     all_steps: bool = False
     compare_walls: bool = False
     rtol: float = 1e-6
+    gravity: bool = True
+    bending: bool = True
 
     def __post_init__(self):
         from beadflow.fit.flow import WALLS
@@ -362,12 +369,16 @@ def _load(fit: RigidFit, out_dir, settings: PredictSettings) -> RunData:
             wall = "membrane"
     elif wall == "auto":
         wall = fit.settings.wall
-    run = load_run(out_dir, all_steps=settings.all_steps, wall=wall)
+    run = load_run(out_dir, all_steps=settings.all_steps, wall=wall, gravity=settings.gravity, bending=settings.bending)
     c = run.constants
-    if settings.kind == "flexible" and settings.wall == "auto":
-        S = c.stiffness / fit.E_s
-        omega = ((S + 2.0) / (4.0 * S * c.bending)) ** 0.25
-        if omega < OMEGA_COUPLED:
+    if settings.kind == "flexible" and settings.wall == "auto" and c.bending > 0:
+        from beadflow.model.effects import decide_effects
+
+        p = run.steps["p_inlet_Pa"].to_numpy(float)
+        ledger = decide_effects(p / fit.E_s, c.weight / fit.E_s, c.stiffness / fit.E_s, c.bending, fit.Phi,
+                                policy={"wall_compliance": "on", "gravity": "on", "bending": "on"},
+                                tolerance=COUPLING_TOLERANCE)
+        if ledger.used("coupling"):
             run.constants = replace(c, wall="coupled")
     return run
 

@@ -92,6 +92,9 @@ class FitSettings:
     wall : {"auto", "rigid", "membrane", "coupled"}
         Model of the rigid runs (see :func:`beadflow.fit.flow.model_wall`): ``auto`` is the rigid closed
         form, or the membrane model with the syringe's stiffness when ``run.toml`` has a ``[wall]``.
+    gravity, bending : bool
+        Effects of the model (the bed's weight; finite bending layers): the pipeline sets them from the
+        effects ledger. Off: ``L = 0``; the ``T -> 0`` limit.
     scale_covar : bool
         Rescale the covariance by the reduced chi-square (default False: the standard errors are trusted).
     scan : bool
@@ -114,6 +117,8 @@ class FitSettings:
 
     all_steps: bool = False
     wall: str = "auto"
+    gravity: bool = True
+    bending: bool = True
     scale_covar: bool = False
     scan: bool = True
     guess_Phi: float = 0.2
@@ -203,7 +208,8 @@ class RunData:
                 "constants": self.constants.describe(), "hashes": self.hashes}
 
 
-def load_run(out_dir, *, all_steps: bool = False, wall: str = "auto") -> RunData:
+def load_run(out_dir, *, all_steps: bool = False, wall: str = "auto", gravity: bool = True,
+             bending: bool = True) -> RunData:
     """Read and check one ingest output folder (``steps.csv`` + ``run.toml``) for fitting or comparison.
 
     Parameters
@@ -214,6 +220,8 @@ def load_run(out_dir, *, all_steps: bool = False, wall: str = "auto") -> RunData
         Use every step with a flow rate, not only the steady ones.
     wall : str
         Model wall (see :func:`beadflow.fit.flow.model_wall`).
+    gravity, bending : bool
+        Effects (see :meth:`beadflow.fit.flow.RunConstants.from_scene`).
 
     Raises
     ------
@@ -230,7 +238,7 @@ def load_run(out_dir, *, all_steps: bool = False, wall: str = "auto") -> RunData
     if path.exists():
         _check_columns(path)
     scene, table = load_steps(folder)
-    constants = RunConstants.from_scene(scene, wall)
+    constants = RunConstants.from_scene(scene, wall, gravity=gravity, bending=bending)
     n_total = len(table)
     steady = table["steady"].astype(str).str.lower().isin(("true", "1"))
     have_q = np.isfinite(table["q_m3_per_s"].to_numpy(float))
@@ -765,7 +773,8 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
     dirs = [out_dirs] if isinstance(out_dirs, (str, Path)) else list(out_dirs)
     if not dirs:
         raise InputError("no ingest output folders given")
-    runs = [load_run(d, all_steps=settings.all_steps, wall=settings.wall) for d in dirs]
+    runs = [load_run(d, all_steps=settings.all_steps, wall=settings.wall, gravity=settings.gravity,
+                     bending=settings.bending) for d in dirs]
     for r in runs:
         if r.run_wall != "rigid":
             raise InputError(f"run '{r.name}' is a flexible run ([run] wall = \"{r.run_wall}\"); Phi and E_s are "

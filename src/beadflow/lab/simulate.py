@@ -4,9 +4,11 @@ From a scene (``run.toml`` keys plus a ``[simulate]`` table: true ``Phi`` and ``
 protocol, the instruments, and the artefacts to switch on) the generator writes the pressure
 export (ESI style), the balance log (kern, sics or csv), ``run.toml``, and ``truth.json``.
 
-Physics. At each step the steady flow comes from :func:`beadflow.solve` (``wall="rigid"`` for a
-rigid run, ``"membrane"`` with the scene's ``S`` and ``T`` for a flexible one) at the true ``Phi`` and
-``E_s`` and the true inlet pressure (controller + reservoir head); within a step it follows the
+Physics. At each step the steady flow comes from :func:`beadflow.solve` with the effects the scene
+calls for at the true ``Phi`` and ``E_s`` (the ``auto`` rules of :func:`beadflow.model.effects.decide_effects`
+over the protocol's pressures: a rigid tube, or the membrane or coupled wall with the scene's ``S`` and
+``T``; gravity where it matters), at the true inlet pressure (controller + reservoir head); the ledger is
+written to ``truth.json``. Within a step it follows the
 inlet pressure through a local quadratic fitted to three solves. With ``settling`` on, the flow
 relaxes to it with the time of the slowest linear poroelastic mode,
 ``tau = mu l0^2 / (pi^2 k_bar E_s) (int_0^1 dz / sqrt(k(phi) M(phi)))^2``, ``k = phi^3/(1-phi)^2``,
@@ -126,6 +128,7 @@ class Simulation:
     seed: int = 0
     artefacts: Artefacts = field(default_factory=Artefacts)
     tables: dict = field(default_factory=dict, compare=False, repr=False)
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def load(cls, path) -> "Simulation":
@@ -255,6 +258,9 @@ def _solve(sim: Simulation, p_inlet, profiles=False):
 
     scene = sim.scene
     kw = scene.model_inputs(sim.E_s, np.asarray(p_inlet, dtype=float))
+    kw.update(model_effects(sim).solve_options())
+    if kw["wall"] == "rigid":
+        kw.pop("S", None), kw.pop("T", None)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -265,6 +271,17 @@ def _solve(sim: Simulation, p_inlet, profiles=False):
         top = float(np.max(p_inlet))
         raise SolverError(f"the model failed for this scene up to P = {top / sim.E_s:.3g} ({top / 100:.4g} mbar): "
                           f"{exc}", regime="simulate", hint="a lower top pressure or a stiffer wall") from None
+
+
+def model_effects(sim: Simulation):
+    """The effects ledger of the simulated scene at the true values (``auto`` for every effect), cached."""
+    if "effects" not in sim.cache:
+        from beadflow.model.effects import decide_effects
+
+        p = np.asarray(sim.pressures, dtype=float)
+        g = sim.scene.groups(sim.E_s, p[p > 0])
+        sim.cache["effects"] = decide_effects(g["P"], g["L"], g.get("S"), g.get("T"), sim.Phi)
+    return sim.cache["effects"]
 
 
 def _step_model(sim: Simulation, p_hat):
@@ -539,7 +556,8 @@ def truth(sim: Simulation, tr: Trace, logs: Logs) -> dict:
     return {
         "synthetic": True,
         "Phi": sim.Phi, "E_s_Pa": sim.E_s, "seed": sim.seed,
-        "model": {"wall": scene.model_wall, **{k: float(v) for k, v in groups.items()}},
+        "model": {**model_effects(sim).solve_options(), **{k: float(v) for k, v in groups.items()}},
+        "effects": model_effects(sim).to_dict(),
         "k_bar_m2": scene.k_bar, "flow_scale_m3_per_s": float(scene.flow_scale(sim.E_s)),
         "settle_s": settle, "hold_s": sim.hold, "lead_s": sim.lead,
         "pressure_rate_Hz": sim.pressure_rate, "balance_rate_Hz": sim.balance_rate,

@@ -65,7 +65,7 @@ class _Problem:
         self.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
 
     _ROWS = ("P", "L", "S", "T", "Phi", "Phic", "chi_m", "dchi_m", "chi", "dchi", "gfun", "Gc", "G1",
-             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer")
+             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer", "coupling_scale")
 
     def take(self, rows):
         """The same level for a subset of its points (arrays sliced, nothing recomputed)."""
@@ -101,7 +101,8 @@ class _Problem:
         if getattr(self, "bending_op", None) is None:
             self.bending_op = BendingOperator(self.N, self.S, self.T, self.G)
         h = 2.0 * self.G * (phi - self.Phic) / (1.0 - self.Phic)
-        chi_c, dchi_c = self.bending_op(h)
+        scale = getattr(self, "coupling_scale", None)
+        chi_c, dchi_c = self.bending_op(h if scale is None else scale[:, None] * h)
         self.set_chi(self.chi_m + chi_c, self.dchi_m + dchi_c)
 
 
@@ -180,6 +181,8 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     """
     n = V.shape[0]
     tol = np.broadcast_to(np.asarray(tol, dtype=float), (n,))
+    if pb.coupled:
+        max_iter = 3 * max_iter  # the fixed point on chi converges linearly
     V = np.array(V, dtype=float)
     it = np.zeros(n, dtype=int)
     done = np.zeros(n, dtype=bool)
@@ -480,6 +483,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         pb0 = _Problem(2, g, wall, closure, rtol, bending)
         layers = (pb0.W0_layer, pb0.W1_layer)
     active = np.arange(n)
+    hard_tries = np.zeros(n, dtype=int)
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     has_prev = np.zeros(n, dtype=bool)
@@ -508,6 +512,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         last = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
         hard = ~ok & ~blown & (resolved | last)
+        hard_tries[active[hard]] += 1
         if np.any(hard):
             bad = np.flatnonzero(hard)
             V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
@@ -516,6 +521,8 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
                 bad=bad, Q=Q[bad], tol=tol[bad], Q_prev=-prev_Q[active[bad]])
             it[bad] += itb
             nosol[bad] = ~exists
+        # a point the robust path could not converge at two resolutions will not converge at finer ones
+        stuck = hard & ~ok & ~nosol & (hard_tries[active] >= 2)
         out_it[active] += it
         Qmag = -Q
         est = np.abs(Qmag - prev_Q[active]) / np.maximum(np.abs(Qmag), 1e-300)
@@ -534,7 +541,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         status[active[nosol]] = "no-steady-state"
         none_yet = active[nosol & (prof_level[active] == 0)]
         out_N[none_yet] = N
-        keep = ~final & ~nosol
+        keep = ~final & ~nosol & ~stuck
         if last:
             break
         active = active[keep]
@@ -552,15 +559,58 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
 def _hard_points(pb_factory, bad, Q, tol, Q_prev=None):
     """Points Newton could not converge: bracket Q by marching, polish by Newton, continuation last.
 
+    For the coupled wall the march cannot follow chi (it depends on the whole porosity profile): the
+    simplified membrane problem is solved this way first, and its solution is carried to the coupled
+    one by Newton, then if need be by continuation in the strength of the porosity forcing.
     Returns ``V, Q, phi, iterations, converged, exists`` for the points ``bad``.
     """
     pb = pb_factory(bad)
+    if pb.coupled:
+        pb.coupled = False  # the simplified membrane first
+        pb.set_chi(pb.chi_m, pb.dchi_m)
     Qs, Wz, exists = _shoot(pb, Q, Q_prev=Q_prev)
     V, Qb, phi, it, ok = _newton(pb, Wz - pb.W0[:, None] + Qs[:, None] * pb.Gc, tol)
     retry = exists & ~ok
     if np.any(retry):
         r = np.flatnonzero(retry)
         pb_r = pb_factory(bad[r])
+        if pb_r.coupled:
+            pb_r.coupled = False
+            pb_r.set_chi(pb_r.chi_m, pb_r.dchi_m)
         Vr, Qr, phir, itr, okr = _continuation(pb_r, tol[r])
         V[r], Qb[r], phi[r], it[r], ok[r] = Vr, Qr, phir, it[r] + itr, okr
+    if pb_factory(bad[:1]).coupled and np.any(ok):
+        c = np.flatnonzero(ok)
+        Vc, Qc, phic, itc, okc = _coupling_continuation(pb_factory(bad[c]), V[c], tol[c])
+        V[c], Qb[c], phi[c], it[c] = Vc, Qc, phic, it[c] + itc
+        ok[c] = okc
     return V, Qb, phi, it + 1, exists & ok, exists
+
+
+def _coupling_continuation(pb: _Problem, V, tol, min_step=1.0 / 64):
+    """From the simplified-membrane solution ``V`` to the coupled one: the forcing ``2G (phi - Phi)/(1-Phi)``
+    is scaled by ``s`` from 0 to 1 (a full step first), halving the step where Newton fails."""
+    n = V.shape[0]
+    s_ok = np.zeros(n)
+    ds = np.ones(n)
+    V_ok = V.copy()
+    Q_ok = np.zeros(n)
+    phi_ok = np.zeros_like(V)
+    it = np.zeros(n, dtype=int)
+    reached = np.zeros(n, dtype=bool)
+    for _ in range(40):
+        act = np.flatnonzero(~reached & (ds >= min_step))
+        if act.size == 0:
+            break
+        sp = pb.take(act)
+        s_try = np.minimum(s_ok[act] + ds[act], 1.0)
+        sp.coupling_scale = s_try
+        sp.bending_op = None
+        Va, Qa, phia, ita, oka = _newton(sp, V_ok[act], tol[act], max_iter=30)
+        it[act] += ita
+        good = act[oka]
+        V_ok[good], Q_ok[good], phi_ok[good] = Va[oka], Qa[oka], phia[oka]
+        s_ok[good] = s_try[oka]
+        reached[good] = s_try[oka] >= 1.0
+        ds[act[~oka]] *= 0.5
+    return V_ok, Q_ok, phi_ok, it, reached
