@@ -312,6 +312,15 @@ def staleness(stage: Stage, lock: Lock, base: Path) -> tuple[bool, list[str], di
     return bool(reasons), reasons, inputs
 
 
+def _remove_leftovers(out: Path) -> None:
+    """Delete temporary folders an interrupted run of this stage left beside its output."""
+    import shutil
+
+    if out.parent.is_dir():
+        for p in out.parent.glob(f".{out.name}.*.tmp"):
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+
+
 def _flat_diff(a: dict, b: dict, prefix="") -> list[str]:
     out = []
     for k in sorted(set(a) | set(b)):
@@ -346,6 +355,7 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
             continue
         say(f"{st.name}: running ({'; '.join(reasons)})")
         t0 = time.perf_counter()
+        _remove_leftovers(st.out)
         inputs = _hash_inputs(st, base)
         with atomic_dir(st.out) as tmp:
             st.body(tmp)
