@@ -65,7 +65,7 @@ class _Problem:
         self.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
 
     _ROWS = ("P", "L", "S", "T", "Phi", "Phic", "chi_m", "dchi_m", "chi", "dchi", "gfun", "Gc", "G1",
-             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer", "coupling_scale")
+             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer", "coupling_scale", "chi_c", "dchi_c")
 
     def take(self, rows):
         """The same level for a subset of its points (arrays sliced, nothing recomputed)."""
@@ -98,12 +98,13 @@ class _Problem:
         return ratio * self.dchi
 
     def update_coupled_chi(self, phi):
+        """chi = chi_membrane + B[2G (phi - Phi)/(1 - Phi)] (one step of the fixed point on chi)."""
         if getattr(self, "bending_op", None) is None:
             self.bending_op = BendingOperator(self.N, self.S, self.T, self.G)
         h = 2.0 * self.G * (phi - self.Phic) / (1.0 - self.Phic)
         scale = getattr(self, "coupling_scale", None)
-        chi_c, dchi_c = self.bending_op(h if scale is None else scale[:, None] * h)
-        self.set_chi(self.chi_m + chi_c, self.dchi_m + dchi_c)
+        self.chi_c, self.dchi_c = self.bending_op(h if scale is None else scale[:, None] * h)
+        self.set_chi(self.chi_m + self.chi_c, self.dchi_m + self.dchi_c)
 
 
 def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int = 32):
@@ -226,8 +227,11 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
             rna = np.max(np.abs(Ra), axis=1)
             newly_done &= rna <= np.maximum(tola, floor)
             if not whole:
-                for name in ("chi", "dchi", "gfun", "Gc", "G1"):
-                    getattr(pb, name)[act] = getattr(sp, name)
+                for name in ("chi", "dchi", "gfun", "Gc", "G1", "chi_c", "dchi_c"):
+                    if getattr(sp, name, None) is not None:
+                        if getattr(pb, name, None) is None:
+                            setattr(pb, name, np.zeros((n,) + getattr(sp, name).shape[1:]))
+                        getattr(pb, name)[act] = getattr(sp, name)
         V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
         done[act] |= newly_done
         failed[act] |= pending
@@ -486,6 +490,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     hard_tries = np.zeros(n, dtype=int)
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
+    prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise
     has_prev = np.zeros(n, dtype=bool)
     for level, N in enumerate(ladder):
         if active.size == 0:
@@ -498,6 +503,10 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
                 warnings.append(w)
         scale = np.maximum(np.abs(pb.dW), 1e-300)
         tol = np.maximum(tol_rel * scale, 1e-15 * scale)
+        if pb.coupled and prev_chi is not None and np.all(has_prev):
+            # carry the coupled part of chi over from the coarser level (the fixed point then starts close)
+            pb.chi_c, pb.dchi_c = cheb.resample(prev_chi[0], N), cheb.resample(prev_chi[1], N)
+            pb.set_chi(pb.chi_m + pb.chi_c, pb.dchi_m + pb.dchi_c)
         phi_r = pb.phi_of(pb.W0[:, None] + pb.dW[:, None] * pb.Gc / pb.G1[:, None])
         V0 = cheb.cumint(closure.c(phi_r, pb.Phic) * pb.dchi)
         if prev_V is not None and np.any(has_prev):
@@ -547,6 +556,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         active = active[keep]
         prev_V = V[keep]
         has_prev = ok[keep]
+        prev_chi = (pb.chi_c[keep], pb.dchi_c[keep]) if pb.coupled and getattr(pb, "chi_c", None) is not None else None
     profiles = {}
     for N, (idx, phi, chi) in store.items():
         sel = prof_level[idx] == N
