@@ -206,3 +206,16 @@ def test_scene_mark_of_the_flexible_example():
     assert gravity.load == pytest.approx(0.0356, rel=1e-2)
     with pytest.raises(InputError, match="no \\[wall\\] table"):
         scene_mark(DATA_RAW / "example" / "rigid-syringe", 2.5e4)
+
+
+def test_parquet_only_with_pyarrow(ps, tmp_path):
+    from beadflow.regime_map import write_parquet
+
+    path = write_parquet(ps, tmp_path / "map.parquet")
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        assert path is None and not (tmp_path / "map.parquet").exists()
+        return
+    table = pq.read_table(path)
+    assert table.num_rows == 23 * 19 and b"beadflow" in table.schema.metadata

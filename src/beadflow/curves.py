@@ -204,8 +204,8 @@ def figure_flow_rates(data: dict):
     _ylim(ax, pr)
     ax.set_xlabel(r"$\mathcal{P}$")
     ax.set_title(f"(a) L = 0, T = {T:g}, Phi = {Phi:g}; dotted: asymptotic", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", ncol=2)
-    sub = ax.inset_axes([0.6, 0.1, 0.36, 0.36])
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.2, 0.02))
+    sub = ax.inset_axes([0.64, 0.1, 0.34, 0.36])
     for k, p in enumerate(inset["P"]):
         sub.plot(inset["z"], inset["chi"][k], lw=1.1, label=f"P = {p:g}")
     sub.set_xlabel("z", fontsize=7, labelpad=0)
@@ -264,23 +264,31 @@ def figure_soft_wall(data: dict):
     return fig
 
 
-def figure_plateau_error(df):
-    """Relative distance ``|Q/Q_p - 1|`` to Hewitt's plateau against P for several S."""
+def figure_relative_error(df, error, *, ylabel: str, title: str, lines=()):
+    """One log-log curve of ``error`` (a column of ``df``, or a function of its rows) against P per S, with
+    horizontal reference ``lines`` given as ``(value, style, label)``."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.6), layout="constrained")
     colours = s_colours(df.S.unique())
     for s, d in df.groupby("S", sort=True):
-        d = d[d.shown]
-        ax.loglog(d.P, np.abs(d.Q / d.Q_plateau - 1.0), color=colours[float(s)], lw=1.5, label=f"S = {s:g}")
-    ax.axhline(1e-3, color="k", ls=":", lw=1.0, label="0.1%")
-    ax.axhline(0.025, color="0.5", ls="--", lw=1.0, label="2.5% (plateau class)")
-    ax.set_xlabel(r"$\mathcal{P}$")
-    ax.set_ylabel(r"$|Q_0/Q_p - 1|$")
+        e = d[error] if isinstance(error, str) else error(d)
+        ax.loglog(d.P, np.maximum(e, 1e-16), color=colours[float(s)], lw=1.5, label=f"S = {s:g}")
+    for value, style, label in lines:
+        ax.axhline(value, color="k" if style == ":" else "0.5", ls=style, lw=1.0, label=label)
+    ax.set_xlabel(r"$\mathcal{P}$ ($\mathcal{L}$ = 0)")
+    ax.set_ylabel(ylabel)
     T, Phi = float(df["T"].iloc[0]), float(df.Phi.iloc[0])
-    ax.set_title(f"Distance to Hewitt's plateau (L = 0, T = {T:g}, Phi = {Phi:g})", fontsize=10)
+    ax.set_title(f"{title} (T = {T:g}, Phi = {Phi:g})", fontsize=10)
     ax.grid(True, which="major", alpha=0.25)
     ax.legend(fontsize=7)
     return fig
+
+
+def figure_plateau_error(df):
+    """Relative distance ``|Q/Q_p - 1|`` to Hewitt's plateau against P for several S (shown parts)."""
+    return figure_relative_error(df[df.shown], lambda d: np.abs(d.Q / d.Q_plateau - 1.0), ylabel=r"$|Q_0/Q_p - 1|$",
+                                 title="Distance to Hewitt's plateau",
+                                 lines=((1e-3, ":", "0.1%"), (0.025, "--", "2.5% (plateau class)")))
 
 
 def write_curves(out_dir, *, T: float = 1e-4, T_small: float = 1e-7, Phi: float = 0.05, n: int = 80,
@@ -315,5 +323,5 @@ def curve_points(n: int = 80) -> int:
 
 
 __all__ = ["flow_curves", "chi_profiles", "compute_flow_rates", "compute_soft_wall", "compute_plateau_error",
-           "plot_pressure_family", "figure_flow_rates", "figure_soft_wall", "figure_plateau_error",
+           "plot_pressure_family", "figure_flow_rates", "figure_soft_wall", "figure_plateau_error", "figure_relative_error",
            "write_curves", "curve_points", "s_colours", "STIFF_S", "SOFT_S", "TABLE_COLUMNS"]

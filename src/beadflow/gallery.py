@@ -70,8 +70,9 @@ GALLERY = (
           "undeformable Darcy line, grey dash-dotted Hewitt's plateau, dotted the asymptotic formula; inset chi(z) for "
           "S = 1e4 at P = 10, 250, 800 (circles). (b) The same against P/S. (c) Solid Q(P), dashed Q(L/2) at P = 0, "
           "dotted Q(P) at T = 1e-7. Curves stop where the max strain first exceeds 0.2.",
-          "As the caption: Darcy at small P, a plateau on Hewitt's value for P between about 3 and S Phi, then "
-          "breakthrough; (b) the branches collapse at large P/S; (c) Q(L/2) nearly collapses on Q(P) once the bed "
+          "As the caption: Darcy at small P, a plateau on Hewitt's value (within 2.5%) for P between about 3 and "
+          "3e-3 S, then breakthrough (the paper says divergence sets in once P exceeds S Phi; at P = S Phi the flow "
+          "is already 42% above the plateau); (b) the branches collapse at large P/S; (c) Q(L/2) nearly collapses on Q(P) once the bed "
           "is compacted (at small load gravity is exactly twice as effective per L/2, so the dashed curves start a "
           "factor 2 above); T = 1e-7 changes the curves only near their ends (by less than 3% up to P/S = 0.01, "
           "up to about 16% at the strain limit). The asymptotic formula stays within about 10% up to the strain "
@@ -81,7 +82,8 @@ GALLERY = (
           "(a) Q_0 against P (L = 0) and (b) against L (P = 0) for S = 0.2 ... 10, T = 1e-4, Phi = 0.05; only "
           "admissible solutions (contact kept, max strain <= 0.2); insets: chi(z) at the last point of each curve "
           "(markers).",
-          "As the caption: the curves leave the Darcy line for P of order Phi (S + 2); S <= 1 ends slightly above it "
+          "As the caption: the curves bend away from the Darcy line for P of order 0.1 (the paper: P ~ Phi (S + 2)); "
+          "S <= 1 ends above it "
           "(super-Darcy, at most about 40% at S = 0.2), S >= 2 below it; for gravity every curve stays at or below "
           "Darcy. Difference: the contact condition fails only below S of about 0.16 for gravity (0.1 under "
           "pressure); the paper says it fails at larger S for gravity, which holds here but only by a factor 1.6.",
@@ -99,7 +101,7 @@ GALLERY = (
           "edge instead of the whole north-west; "
           "(2) thin orange bands at S between 3 and 1e3 where a rising Q passes through the plateau value (the 2.5% "
           "rule of the caption, applied literally); (3) contact fails only for S below about 0.1, at small P.",
-          "beadflow map --plane P-S --T 1e-4 --Phi 0.05 --resolution 200 --out DIR"),
+          "beadflow map --plane P-S --T 1e-4 --Phi 0.05 --resolution 200 --transects 0.1,10,1e4,1e6 --out DIR"),
     Entry("regime-map-LS.png", "Regime map, (L, S) at P = 0", "Fig. 4, lower-right inset",
           "The gravity-driven map (P = 0, T = 1e-4, Phi = 0.05), same classes and overlays; star: Fig. 1 (c).",
           "No super-Darcy region anywhere, as the paper says; otherwise like the (P, S) map. Difference: contact "
@@ -119,7 +121,7 @@ GALLERY = (
           "and the simplified membrane (wall='membrane') against P at L = 0, for S = 1e-2 ... 1e4, up to max strain "
           "0.2 (of the simplified model).",
           "As the caption: negligible at large S (below 1e-5 at S = 1e4), growing with P and with softness. The "
-          "largest difference is 2.6% at S = 1e-2 near the strain limit (1.8% at S = 0.1); the caption quotes 6%.",
+          "largest difference is 3.0% at S = 1e-2 near the strain limit (2.0% at S = 0.1); the caption quotes 6%.",
           "beadflow figures --out docs/figures"),
     Entry("convergence.png", "Convergence of both methods", "Fig. 9 (conv)",
           "Relative errors against resolution, reference a kirchhoff solve at rtol = 1e-12 (spectrally interpolated "
@@ -259,19 +261,8 @@ def figure_deformation(data: dict):
 
 def figure_coupled_error(df):
     """Relative difference between the coupled and the simplified membrane against P, one curve per S."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.6), layout="constrained")
-    colours = curves.s_colours(df.S.unique())
-    for s, d in df.groupby("S", sort=True):
-        d = d[d.status_coupled == "ok"]
-        ax.loglog(d.P, np.maximum(d.rel_error, 1e-16), color=colours[float(s)], lw=1.5, label=f"S = {s:g}")
-    ax.set_xlabel(r"$\mathcal{P}$ ($\mathcal{L}$ = 0)")
-    ax.set_ylabel(r"$|Q_0^f - Q_0^a| / Q_0^f$")
-    T, Phi = float(df["T"].iloc[0]), float(df.Phi.iloc[0])
-    ax.set_title(f"Coupled against simplified membrane (T = {T:g}, Phi = {Phi:g}; up to max strain 0.2)", fontsize=10)
-    ax.grid(True, which="major", alpha=0.25)
-    ax.legend(fontsize=7)
-    return fig
+    return curves.figure_relative_error(df[df.status_coupled == "ok"], "rel_error", ylabel=r"$|Q_0^f - Q_0^a| / Q_0^f$",
+                                        title="Coupled against simplified membrane, up to max strain 0.2")
 
 
 def figure_convergence(data: list):

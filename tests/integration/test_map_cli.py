@@ -77,14 +77,15 @@ def test_bad_options_exit_2_with_one_line(tmp_path, args, message):
 
 
 def test_map_as_a_subprocess_with_local_worker_processes(tmp_path):
-    # 45 x 45 points: two chunks, so two worker processes
-    done = subprocess.run([sys.executable, "-m", "beadflow", "map", "--out", str(tmp_path), "--resolution", "45",
-                           "--S-range", "1e2,1e7", "--workers", "2"], capture_output=True, text=True, timeout=300)
+    # 45 x 45 points: two chunks, so two worker processes (a corner of the map without hard points, to be quick)
+    grid = ["--resolution", "45", "--range", "1e-5,1e2", "--S-range", "1e3,1e7", "--workers", "2"]
+    done = subprocess.run([sys.executable, "-m", "beadflow", "map", "--out", str(tmp_path), *grid],
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""  # no progress bar when stderr is not a terminal
     df, _ = read_table(tmp_path / "map.csv")
-    serial = runner.invoke(app, ["map", "--out", str(tmp_path / "serial"), "--resolution", "45", "--S-range", "1e2,1e7",
-                                 "--executor", "serial", "--workers", "2"])
+    assert {"darcy", "sub-darcy", "plateau"} <= set(df.regime)
+    serial = runner.invoke(app, ["map", "--out", str(tmp_path / "serial"), *grid, "--executor", "serial"])
     assert serial.exit_code == 0
     df2, _ = read_table(tmp_path / "serial" / "map.csv")
     pd.testing.assert_frame_equal(df, df2)
