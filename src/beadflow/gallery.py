@@ -332,7 +332,7 @@ def build(out_dir, *, resolution: int = 200, n_curve: int = 80, quick: bool = Fa
 
     def regime_map(description, **map_kw):
         log(description)
-        with bar(resolution * resolution, description) as progress:
+        with bar(resolution * (resolution + len(map_kw.get("transects", ()))), description) as progress:
             return compute_map(resolution=resolution, progress=progress, **map_kw, **kw)
 
     fig1 = [Mark(S=[DEFORMATION_CASES[0][1], DEFORMATION_CASES[1][1]], load=[890.0, 890.0],

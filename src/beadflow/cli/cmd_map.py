@@ -103,10 +103,11 @@ def map_cmd(
         marks.append(rm.scene_mark(mark_scene, parse_pressure(E_s, "--E-s"), plane))
     elif E_s is not None:
         raise OptionError("--E-s", E_s, message="--E-s is only used with --mark-scene")
-    with progress_bar(resolution * resolution, f"map {plane}") as progress:
+    cuts = parse_list(transects, "--transects")
+    with progress_bar(resolution * (resolution + len(cuts)), f"map {plane}") as progress:
         m = rm.compute_map(plane, P=P, L=L, T=T, Phi=Phi, resolution=resolution, wall=wall, rtol=rtol,
-                           max_nodes=max_nodes, transects=parse_list(transects, "--transects"), executor=executor,
-                           workers=workers, scheduler=scheduler, progress=progress, **kw)
+                           max_nodes=max_nodes, transects=cuts, executor=executor, workers=workers,
+                           scheduler=scheduler, progress=progress, **kw)
     paths = rm.write_map(m, out, marks=marks)
     counts = ", ".join(f"{k} {v}" for k, v in m.counts().items() if v)
     typer.echo(f"{plane} map, {resolution} x {resolution} points in {m.result.elapsed_s:.3g} s: {counts}")
