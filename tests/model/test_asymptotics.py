@@ -50,6 +50,13 @@ def test_plateau_has_pi_and_the_right_sign():
     assert asy.Q_plateau(Phi) == pytest.approx(-np.pi * printed, rel=1e-14)
 
 
+def test_the_validity_window_exists_at_the_papers_porosity():
+    S, T, Phi = 1e4, 1e-4, 0.05
+    P = np.array([100.0, 1000.0, 1400.0, 3000.0])  # gamma = 0.02, 0.2, 0.28, 0.6
+    assert list(asy.asymptotic_valid(P, 0.0, S, T, Phi)) == [False, True, True, False]
+    assert not asy.asymptotic_valid(1000.0, 1.0, S, T, Phi)  # gravity is outside its derivation
+
+
 def test_classify_thresholds():
     Q_D, Q_p = 1.0, 0.5
     labels = asy.classify(np.array([1.0005, 1.01, 0.51, 0.7]), Q_D, Q_p)

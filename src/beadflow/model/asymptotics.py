@@ -68,13 +68,17 @@ def Q_asymptotic(P, S, Phi):
     return np.pi * Phi**3 * B * (1.0 + B) * P / (2.0 * (1.0 - Phi)) * bracket
 
 
-def asymptotic_valid(P, L, S, T, Phi, margin: float = 10.0):
-    """Where eq. asympflowrate is meant to hold: ``L = 0``, ``gamma < 1/margin``, ``gamma > margin Phi``, ``Omega > margin``."""
+def asymptotic_valid(P, L, S, T, Phi, margin: float = 3.0, omega_min: float = 10.0):
+    """Where eq. asympflowrate is meant to hold: ``L = 0``, ``1 >> gamma >> Phi`` (read as
+    ``gamma < 1/margin`` and ``gamma > margin Phi``) and ``Omega >> 1`` (``Omega > omega_min``).
+
+    With ``margin = 3`` the window exists for ``Phi < 1/9`` (at ``Phi = 0.05``: ``0.15 < gamma < 0.33``).
+    """
     P, L, S, T, Phi = (np.asarray(x, dtype=float) for x in (P, L, S, T, Phi))
     gamma = 2.0 * P / (S + 2.0)
     with np.errstate(divide="ignore"):
         Om = ((S + 2.0) / (4.0 * S * T)) ** 0.25
-    return (L == 0) & (gamma * margin < 1.0) & (gamma > margin * Phi) & (Om > margin)
+    return (L == 0) & (gamma * margin < 1.0) & (gamma > margin * Phi) & (Om > omega_min)
 
 
 def phi_asymptotic(z, P, S, T, Phi):
