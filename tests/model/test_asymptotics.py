@@ -51,8 +51,9 @@ def test_plateau_has_pi_and_the_right_sign():
 
 
 def test_the_validity_window_exists_at_the_papers_porosity():
-    S, T, Phi = 1e4, 1e-4, 0.05
+    S, T, Phi = 1e4, 1e-7, 0.05  # Omega = 40
     P = np.array([100.0, 1000.0, 1400.0, 3000.0])  # gamma = 0.02, 0.2, 0.28, 0.6
+    assert not asy.asymptotic_valid(1000.0, 0.0, S, 1e-4, Phi)  # Omega = 7: the layers are not thin
     assert list(asy.asymptotic_valid(P, 0.0, S, T, Phi)) == [False, True, True, False]
     assert not asy.asymptotic_valid(1000.0, 1.0, S, T, Phi)  # gravity is outside its derivation
 
