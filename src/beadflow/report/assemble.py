@@ -119,9 +119,7 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path) ->
     # --------------------------------------------------------------------------------------- regime map
     sec = Section("Where the experiment sits on the regime map", anchor="regime-map")
     fig, map_data = figures.regime_map_figure(pl, ingest_out, fit, resolution=s["report"]["map_resolution"])
-    if fig is not None:
-        sec.add(fig)
-    sec.add(_p(esc(map_data.get("note", ""))))
+    sec.add(fig if fig is not None else _p(esc(map_data.get("note", ""))))
     data["regime_map"] = map_data
     sections.append(sec)
 
