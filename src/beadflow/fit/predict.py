@@ -25,9 +25,8 @@ import pandas as pd
 
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import atomic_dir, write_json
-from beadflow.fit.rigid_fit import (LOG10_E_S_BOUNDS, PHI_BOUNDS, RigidFit, RunData, load_run, prepare_out_dir,
-                                    pressure_grid)
-from beadflow.lab.outputs import jsonable
+from beadflow.fit.rigid_fit import LOG10_E_S_BOUNDS, PHI_BOUNDS, RigidFit, RunData, load_run, pressure_grid
+from beadflow.lab.outputs import jsonable, prepare_out_dir
 from beadflow.provenance import git_state, now, versions
 
 SCHEMA = "beadflow.predict/1"

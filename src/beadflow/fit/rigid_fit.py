@@ -50,7 +50,7 @@ import pandas as pd
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import atomic_dir, sha256_file, write_json, write_text
 from beadflow.fit.flow import RunConstants, flow_rate
-from beadflow.lab.outputs import check_replaceable, jsonable
+from beadflow.lab.outputs import jsonable, prepare_out_dir
 from beadflow.provenance import git_state, now, versions
 
 SCHEMA = "beadflow.fit/1"
@@ -731,20 +731,6 @@ def pressure_grid(p, n: int) -> np.ndarray:
     p = np.asarray(p, dtype=float)
     lo = max(float(np.min(p)), 1.0) / 1.25
     return np.geomspace(lo, float(np.max(p)) * 1.05, n)
-
-
-def prepare_out_dir(out_dir: Path, marker: str, what: str, inputs) -> None:
-    """Refuse an output folder under ``data/raw/``, inside or around an input, or holding other content."""
-    out = Path(out_dir).resolve()
-    parts = out.parts
-    if any(parts[i:i + 2] == ("data", "raw") for i in range(len(parts) - 1)):
-        raise InputError("refusing to write under data/raw/ (raw data are read-only); choose another --out",
-                         path=out_dir)
-    for folder in inputs:
-        f = Path(folder).resolve()
-        if out == f or f in out.parents or out in f.parents:
-            raise InputError(f"the output folder overlaps the input folder {folder}; choose another --out", path=out_dir)
-    check_replaceable(out_dir, marker, what)
 
 
 # ------------------------------------------------------------------------------------------ the fit

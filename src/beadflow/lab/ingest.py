@@ -19,7 +19,7 @@ import pandas as pd
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import atomic_dir, sha256_file, write_bytes, write_json
 from beadflow.lab import steps as st
-from beadflow.lab.outputs import check_replaceable, jsonable
+from beadflow.lab.outputs import jsonable, prepare_out_dir
 from beadflow.lab.readers import OVERLOAD, STABLE, STATUS_NAMES, read_balance, read_pressure
 from beadflow.lab.scene import Scene
 
@@ -277,16 +277,7 @@ def _provenance(a: RunAnalysis) -> dict:
 
 
 def _check_out_dir(out_dir: Path, run_dirs) -> None:
-    out = out_dir.resolve()
-    parts = out.parts
-    if any(parts[i:i + 2] == ("data", "raw") for i in range(len(parts) - 1)):
-        raise InputError("refusing to write under data/raw/ (raw data are read-only); choose another --out",
-                         path=out_dir)
-    for r in run_dirs:
-        r = Path(r).resolve()
-        if out == r or r in out.parents or out in r.parents:
-            raise InputError(f"the output folder overlaps the run folder {r}; choose another --out", path=out_dir)
-    check_replaceable(out_dir, "ingest.json", "ingest output")
+    prepare_out_dir(out_dir, "ingest.json", "ingest output", run_dirs, input_kind="run")
 
 
 def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progress=None) -> list[Path]:

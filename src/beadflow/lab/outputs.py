@@ -38,3 +38,19 @@ def check_replaceable(out_dir, marker: str, what: str) -> None:
     if any(out.iterdir()) and not (out / marker).exists():
         raise InputError(f"exists, is not empty and is not an earlier {what} (no {marker}); it would be replaced, "
                          f"so choose a new or empty folder", path=out)
+
+
+def prepare_out_dir(out_dir, marker: str, what: str, inputs, input_kind: str = "input") -> None:
+    """Refuse an output folder under ``data/raw/``, inside or around an input folder, or holding other
+    content than an earlier output of the same kind (``marker``)."""
+    out = Path(out_dir).resolve()
+    parts = out.parts
+    if any(parts[i:i + 2] == ("data", "raw") for i in range(len(parts) - 1)):
+        raise InputError("refusing to write under data/raw/ (raw data are read-only); choose another --out",
+                         path=out_dir)
+    for folder in inputs:
+        f = Path(folder).resolve()
+        if out == f or f in out.parents or out in f.parents:
+            raise InputError(f"the output folder overlaps the {input_kind} folder {f}; choose another --out",
+                             path=out_dir)
+    check_replaceable(out_dir, marker, what)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from beadflow.fileio import write_bytes, write_json, write_text
+from beadflow.lab.outputs import jsonable
 from beadflow.provenance import VOLATILE_KEYS, strip_volatile
 
 VOLATILE = VOLATILE_KEYS
@@ -166,7 +167,7 @@ def write_report(out_dir, title, sections, data: dict, *, pdf: bool = True, subt
     out = Path(out_dir)
     paths = {"html": out / "report.html", "json": out / "report.json"}
     write_text(paths["html"], render_html(title, sections, subtitle))
-    data = _finite(dict(data))
+    data = jsonable(dict(data))
     data["figures"] = [f.key for f in figures_of(sections)]
     data["volatile_keys"] = list(VOLATILE)
     write_json(paths["json"], data, sort_keys=True)
@@ -174,24 +175,6 @@ def write_report(out_dir, title, sections, data: dict, *, pdf: bool = True, subt
         paths["pdf"] = out / "report.pdf"
         write_bytes(paths["pdf"], render_pdf(figures_of(sections), title))
     return paths
-
-
-def _finite(obj):
-    """JSON-ready copy: NaN and infinities become None (JSON has no such numbers)."""
-    import math
-
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        try:
-            return _finite(obj.item())
-        except (ValueError, AttributeError):
-            return obj
-    return obj
 
 
 def comparable(report_json_path) -> dict:
