@@ -6,7 +6,7 @@ scalar input). It can report itself, turn into a table, and save and reload itse
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -255,6 +255,3 @@ def _jsonable(v):
             np.where(np.isfinite(a), a, np.nan).tolist()
     return a.tolist()
 
-
-def result_fields():
-    return [f.name for f in fields(SteadyResult)]
