@@ -204,6 +204,15 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     kw = dict(L=L, Phi=Phi, rtol=rtol, errors="flag", profiles=False)
     limit = SAFETY * tolerance
     decisions = []
+    solved = {}
+
+    def probe(wall, **opts):
+        """The model at the probe pressures, each variant solved once (``S, T`` only for a deformable wall)."""
+        key = (wall, tuple(sorted(opts.items())))
+        if key not in solved:
+            wkw = dict(S=S, T=T) if wall != "rigid" else {}
+            solved[key] = solve(Pp, wall=wall, **wkw, **opts, **kw)
+        return solved[key]
 
     def decide(effect, influence, forced_reason=None):
         s = setting[effect]
@@ -233,10 +242,9 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     else:
         infl = None
         if setting["wall_compliance"] == "auto":
-            infl = _influence(solve(Pp, S=S, T=T, wall="membrane", **kw), solve(Pp, wall="rigid", **kw))
+            infl = _influence(probe("membrane"), probe("rigid"))
         compliant = decide("wall_compliance", infl)
     wall = "membrane" if compliant else "rigid"
-    wall_kw = dict(S=S, T=T) if compliant else {}
 
     # 2. gravity, with the wall decided
     if float(L) == 0.0:
@@ -244,8 +252,7 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     else:
         infl = None
         if setting["gravity"] == "auto":
-            ref = solve(Pp, wall=wall, **wall_kw, **kw)
-            infl = _influence(ref, solve(Pp, wall=wall, gravity="off", **wall_kw, **kw))
+            infl = _influence(probe(wall), probe(wall, gravity="off"))
         decide("gravity", infl)
 
     # 3./4. bending and chi-phi coupling only exist for a compliant wall
@@ -257,9 +264,8 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
             continue
         infl = None
         if setting[effect] == "auto":
-            ref = solve(Pp, wall="membrane", **wall_kw, **kw)
-            other = (solve(Pp, wall="membrane", bending="off", **wall_kw, **kw) if effect == "bending"
-                     else solve(Pp, wall="coupled", **wall_kw, **kw))
-            infl = _influence(other if effect == "coupling" else ref, ref if effect == "coupling" else other)
+            with_it, without = ((probe("membrane"), probe("membrane", bending="off")) if effect == "bending"
+                                else (probe("coupled"), probe("membrane")))
+            infl = _influence(with_it, without)
         decide(effect, infl)
     return Ledger(decisions)

@@ -275,7 +275,7 @@ class Closure:
     def d2c(self, phi, Phi):
         if self.analytic:
             return 8.0 * np.pi * phi * (3.0 - 3.0 * phi + phi**2) / (3.0 * (1.0 - phi) ** 3 * (1.0 - Phi))
-        k, dk, d2k = self.permeability.k(phi), self.permeability.dk(phi), self.permeability.d2k(phi)
+        dk, d2k = self.permeability.dk(phi), self.permeability.d2k(phi)
         return 4.0 * np.pi * self.G(Phi) * (d2k * (1.0 - phi) - 2.0 * dk) / (1.0 - Phi)
 
     def a(self, phi, Phi):
