@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from beadflow.cli import command
-from beadflow.model.effects import OPTIONS
+from beadflow.model.options import OPTIONS
 
 
 @command("solve", help="Solve the steady reduced model at one point (dimensionless groups P, L, S, T, Phi).")

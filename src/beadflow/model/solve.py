@@ -7,7 +7,7 @@ import numpy as np
 
 from beadflow.errors import OptionError, SolverError
 from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, kirchhoff, newton_fd
-from beadflow.model.effects import DEFAULT_RTOL, Options
+from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.groups import Groups, make_groups
 from beadflow.model.laws import make_closure
 from beadflow.model.result import SCALAR_FIELDS, SteadyResult
