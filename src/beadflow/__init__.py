@@ -7,20 +7,32 @@ cylinder with elastic boundaries", solved fast and to many digits, and a lab pip
 >>> r = beadflow.solve(890.0, S=1e4, T=1e-4, Phi=0.05)
 >>> r.regime
 'plateau'
+
+Importing beadflow changes nothing in the caller's process (no thread limits, no matplotlib
+backend); the public names load on first use, so ``import beadflow`` is cheap.
 """
 from __future__ import annotations
 
-import os as _os
+import importlib
 
-# The kernels work on many small matrices: threaded BLAS only adds contention (measured: a 129x129
-# complex LU takes 0.6 ms on one thread and 160 ms with two threads on a busy 2-core machine).
-# Effective when beadflow is imported before numpy (the CLI); the caller's environment wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
+from beadflow._version import __version__
+from beadflow.errors import BeadflowError, InputError, OptionError, SolverError
 
-__version__ = "0.1.0"
+#: public name -> module that defines it (loaded on first access, PEP 562)
+_LAZY = {
+    "solve": "beadflow.model.solve",
+}
 
-from beadflow.errors import BeadflowError, InputError, OptionError, SolverError  # noqa: E402
-from beadflow.model.solve import solve  # noqa: E402
+__all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__version__", *_LAZY]
 
-__all__ = ["solve", "BeadflowError", "InputError", "OptionError", "SolverError", "__version__"]
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'beadflow' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

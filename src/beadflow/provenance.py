@@ -22,7 +22,7 @@ VOLATILE_KEYS = ("when", "created_utc", "elapsed_s", "seconds", "git")
 
 
 def package_version() -> str:
-    from beadflow import __version__
+    from beadflow._version import __version__
 
     return __version__
 

@@ -217,7 +217,7 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,
                   transect_S=tS if tS.size else None, transects=both[:, n_S:] if tS.size else None)
-    from beadflow import __version__
+    from beadflow._version import __version__
 
     m.settings = {
         "kind": "beadflow regime map", "plane": plane, "vertical_axis": plane.split("-")[0], **m.fixed,

@@ -8,8 +8,18 @@ from __future__ import annotations
 
 import functools
 import importlib
+import os
 import pkgutil
 import sys
+
+# The CLI, not the library, sets the process-wide choices (the caller's environment wins):
+# - single-threaded BLAS: the kernels work on many small matrices, where threads only add contention
+#   (measured: a 129x129 complex LU takes 0.6 ms on one thread and 160 ms with two on a busy 2-core
+#   machine); set before numpy loads. A library caller can ask for the same with threadpoolctl.
+# - a non-interactive matplotlib backend for the commands that draw.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer
 
@@ -65,7 +75,7 @@ def _root(
     version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
 ):
     if version:
-        from beadflow import __version__
+        from beadflow._version import __version__
 
         typer.echo(f"beadflow {__version__}")
         raise typer.Exit(0)

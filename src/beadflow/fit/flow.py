@@ -147,14 +147,13 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
     rigid = ~np.isfinite(stiffness)
     if rigid.any():
         Q[rigid] = Q_rigid(p[rigid] / E_s[rigid], weight[rigid] / E_s[rigid], Phi[rigid])
-    import beadflow
-
+    from beadflow.model.solve import solve
     for soft, layers in ((~rigid & (bending > 0), "on"), (~rigid & (bending == 0), "off")):
         if not soft.any():
             continue
         E = E_s[soft]
         T = bending[soft] if layers == "on" else 1.0
-        r = beadflow.solve(p[soft] / E, L=weight[soft] / E, S=stiffness[soft] / E, T=T, Phi=Phi[soft],
+        r = solve(p[soft] / E, L=weight[soft] / E, S=stiffness[soft] / E, T=T, Phi=Phi[soft],
                            wall=wall, bending=layers, rtol=rtol, errors="flag", profiles=False)
         Q[soft] = r.Q
     return Q * conductance * E_s

@@ -300,8 +300,7 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     Phi = np.r_[np.full(p.size, fit.Phi), np.repeat(draws[:, 0], sampled.size)]
     E_s = np.r_[np.full(p.size, fit.E_s), np.repeat(draws[:, 1], sampled.size)]
     p_all = np.r_[p, np.tile(p[sampled], n_d)]
-    import beadflow
-
+    from beadflow.model.solve import solve
     done = [0]
 
     def tick(n):
@@ -309,7 +308,7 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
         progress(done[0], p_all.size)
 
     t1 = time.perf_counter()
-    r = beadflow.solve(**c.groups(p_all, Phi, E_s), rtol=settings.rtol, errors="flag", profiles=False,
+    r = solve(**c.groups(p_all, Phi, E_s), rtol=settings.rtol, errors="flag", profiles=False,
                        progress=tick if progress is not None else None)  # ONE batch: best fit and every draw
     solve_s = time.perf_counter() - t1
     q = np.asarray(r.Q, dtype=float) * c.conductance * E_s
@@ -319,7 +318,7 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     table = _table(run, fit, settings, p, q[:p.size], band, fields)
     if settings.compare_walls and c.wall != "rigid":
         other = "coupled" if c.wall == "membrane" else "membrane"
-        ro = beadflow.solve(**{**c.groups(p, fit.Phi, fit.E_s), "wall": other}, rtol=settings.rtol, errors="flag",
+        ro = solve(**{**c.groups(p, fit.Phi, fit.E_s), "wall": other}, rtol=settings.rtol, errors="flag",
                             profiles=False)
         table[f"q_{other}_m3_per_s"] = np.asarray(ro.Q, dtype=float) * c.conductance * fit.E_s
     table = table.sort_values(["p_inlet_Pa", "point"], kind="stable").reset_index(drop=True)

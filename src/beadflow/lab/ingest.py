@@ -250,7 +250,7 @@ def write_run(analysis: RunAnalysis, out_dir) -> Path:
 
 
 def _provenance(a: RunAnalysis) -> dict:
-    from beadflow import __version__
+    from beadflow._version import __version__
 
     s = a.scene
     return {

@@ -254,8 +254,7 @@ def _artefacts(r: _Reader) -> Artefacts:
 # ------------------------------------------------------------------------------------------ model
 def _solve(sim: Simulation, p_inlet, profiles=False):
     """``beadflow.solve`` at inlet pressures ``p_inlet`` (Pa) for the true ``Phi`` and ``E_s``."""
-    import beadflow
-
+    from beadflow.model.solve import solve
     scene = sim.scene
     kw = scene.model_inputs(sim.E_s, np.asarray(p_inlet, dtype=float))
     kw.update(model_effects(sim).solve_options())
@@ -264,7 +263,7 @@ def _solve(sim: Simulation, p_inlet, profiles=False):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            return beadflow.solve(Phi=sim.Phi, profiles=profiles, **kw)
+            return solve(Phi=sim.Phi, profiles=profiles, **kw)
     except SolverError:
         raise
     except (ValueError, FloatingPointError, ArithmeticError) as exc:

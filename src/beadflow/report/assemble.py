@@ -235,7 +235,7 @@ def _records(df) -> list:
 
 def _solver_check(pl, preds, fit) -> dict:
     """Re-solve each predicted run's best-fit curve: error estimates, newton-fd difference, time."""
-    import beadflow
+    from beadflow.model.solve import solve
     from beadflow.lab.scene import Scene
 
     errs, diffs, n, times = [], [], 0, []
@@ -253,13 +253,13 @@ def _solver_check(pl, preds, fit) -> dict:
         ts = []
         for _ in range(3):
             t0 = time.perf_counter()
-            r = beadflow.solve(rtol=pl.settings["solver"]["rtol"], **kw)
+            r = solve(rtol=pl.settings["solver"]["rtol"], **kw)
             ts.append(time.perf_counter() - t0)
         times.append(float(np.median(ts)))
         ok = np.asarray(r.status) == "ok"
         errs.append(float(np.nanmax(np.asarray(r.estimated_rel_error)[ok])) if ok.any() else float("nan"))
         if kw.get("bending", "on") == "on":
-            fd = beadflow.solve(method="newton-fd", **kw)
+            fd = solve(method="newton-fd", **kw)
             both = ok & (np.asarray(fd.status) == "ok")
             if both.any():
                 diffs.append(float(np.max(np.abs(np.asarray(fd.Q)[both] / np.asarray(r.Q)[both] - 1))))
