@@ -21,6 +21,7 @@ from beadflow.errors import BeadflowError, InputError, OptionError, SolverError
 #: public name -> module that defines it (loaded on first access, PEP 562)
 _LAZY = {
     "solve": "beadflow.model.solve",
+    "transient": "beadflow.model.transient",
 }
 
 __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__version__", *_LAZY]
@@ -28,7 +29,9 @@ __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__versi
 
 def __getattr__(name):
     if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
+        module = importlib.import_module(_LAZY[name])
+        # a name that is its module's own last component is the module (beadflow.transient.simulate(...))
+        value = module if _LAZY[name].rsplit(".", 1)[-1] == name else getattr(module, name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'beadflow' has no attribute {name!r}")

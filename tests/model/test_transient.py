@@ -1,0 +1,153 @@
+"""The time-dependent reduced model against independent truths: the steady solver, the linear
+consolidation series, the fluid balance, and hard cases that must stay bounded and physical."""
+import numpy as np
+import pytest
+
+from beadflow.errors import InputError, OptionError
+from beadflow.model.solve import solve
+from beadflow.model.transient import (
+    Protocol, TransientResult, consolidation_series, linear_diffusivity, simulate, step,
+)
+
+PHI = 0.12
+
+
+@pytest.mark.parametrize("wall,S,cells", [("rigid", None, 128), ("membrane", 100.0, 128), ("coupled", 100.0, 96)])
+def test_long_hold_returns_the_steady_flow(wall, S, cells):
+    r = step(0.5, 1.0, 2000.0, wall=wall, S=S, T=1e-4, Phi=PHI, cells=cells, error_estimate=False)
+    Q_ss = solve(1.0, S=S, T=1e-4, Phi=PHI, wall=wall, rtol=1e-10).Q
+    assert abs(r.Q_out[-1] / Q_ss - 1) < 1e-6
+    assert abs(r.Q_in[-1] / Q_ss - 1) < 1e-6
+    # the initial state is the steady state at P0: the inflow starts at the old steady flow
+    Q0 = solve(0.5, S=S, T=1e-4, Phi=PHI, wall=wall, rtol=1e-10).Q
+    r0 = step(0.5, 0.5, 10.0, wall=wall, S=S, T=1e-4, Phi=PHI, cells=cells, error_estimate=False)
+    assert np.max(np.abs(r0.Q_out / Q0 - 1)) < 1e-6
+    assert np.max(np.abs(r0.volume_change)) < 1e-9 * Q0
+
+
+def test_small_step_from_rest_follows_the_linear_consolidation_series():
+    D = linear_diffusivity(PHI)
+    assert D == pytest.approx(4 * PHI**2 / (9 * (1 - PHI) ** 2), rel=1e-14)
+    tD = np.geomspace(0.02, 2.0, 40)
+    r = step(0.0, 1e-6, 3.0 / D, wall="rigid", Phi=PHI, times=tD / D, cells=256, rtol=1e-8, error_estimate=False)
+    Q_ss = solve(1e-6, Phi=PHI, wall="rigid").Q
+    # relative to the step's steady flow: Q_in itself starts near 0 (the series is ~3e-5 at tD = 0.02)
+    out = (r.Q_out - Q_ss * consolidation_series(r.t, D)) / Q_ss
+    inl = (r.Q_in - Q_ss * consolidation_series(r.t, D, inlet=True)) / Q_ss
+    assert np.max(np.abs(out)) < 1e-4
+    assert np.max(np.abs(inl)) < 1e-4
+    # settling to 1%: 2 exp(-pi^2 D t) = 0.01 (the n >= 2 terms are 1e-9 there)
+    t1 = np.log(200.0) / (np.pi**2 * D)
+    assert r.settling_time["1%"] == pytest.approx(t1, rel=2e-3)
+    assert r.settling_time["0.1%"] == pytest.approx(np.log(2000.0) / (np.pi**2 * D), rel=2e-3)
+
+
+def test_consolidation_series_limits():
+    D = 0.3
+    assert consolidation_series(np.array([100.0]), D)[0] == pytest.approx(1.0, abs=1e-12)
+    # small times: Jacobi's imaginary transformation, 1 + 2 sum q^(n^2) = sqrt(1/(pi D t)) (1 + ...)
+    t = 1e-3 / D
+    assert consolidation_series(np.array([t]), D)[0] == pytest.approx(np.sqrt(1.0 / (np.pi * D * t)), rel=1e-10)
+
+
+def test_fluid_balance_closes():
+    from scipy.integrate import simpson
+
+    u = np.linspace(np.log(1e-14), np.log(300.0), 4001)
+    tt = np.concatenate([[0.0], np.exp(u)])
+    tt[-1] = 300.0
+    p = Protocol.step(0.5, 2.0, 300.0)
+    r = simulate(p, S=100.0, T=1e-4, Phi=PHI, times=tt, cells=128, rtol=1e-9, error_estimate=False)
+    # independent quadrature of the reported flows: Simpson in ln t (the flows vary over decades of t);
+    # before 1e-14 the outflow is bounded by its value on the finest cell: that interval adds < 1e-10
+    q = r.Q_out[1:] - r.Q_in[1:]
+    integral = simpson(q * tt[1:], x=u) + tt[1] * q[0]
+    total = abs(r.volume_change[-1])
+    assert abs(integral + r.volume_change[-1]) < 1e-6 * total
+    # and the integrator's own volumes close it to rounding
+    assert np.max(np.abs(r.volume_change - (r.fluid_in - r.fluid_expelled))) < 1e-12 * total
+    # volume change from the profiles themselves (the cells' J), independent of the fluxes
+    from beadflow.model.chebyshev import nodes
+
+    J = (1 - PHI) / (1 - r.phi[-1, 1:-1])
+    h = np.diff(nodes(r.cells))  # the cells' widths (faces at the Chebyshev nodes)
+    assert abs(np.pi * np.sum(h * (J - 1)) - np.pi * np.sum(h * ((1 - PHI) / (1 - r.phi[0, 1:-1]) - 1)) - r.volume_change[-1]) < 1e-9 * total
+
+
+HARD = {
+    "plateau 0 -> 100 (thin outlet layer)": dict(protocol=Protocol.step(0.0, 100.0, 400.0), wall="rigid"),
+    "plateau 0 -> 100, membrane S = 1e4": dict(protocol=Protocol.step(0.0, 100.0, 400.0), S=1e4),
+    "step down 3 -> 0.5": dict(protocol=Protocol.step(3.0, 0.5, 400.0), S=100.0),
+    "soft wall S = 0.5": dict(protocol=Protocol.step(0.0, 0.2, 400.0), S=0.5),
+    "S = 1e7": dict(protocol=Protocol.step(0.5, 2.0, 400.0), S=1e7),
+    "12 up, 12 down": dict(protocol=Protocol.from_steps([(p, 300.0) for p in np.r_[np.linspace(0.25, 3, 12), np.linspace(3, 0.25, 12)]]), S=100.0),
+}
+
+
+@pytest.mark.parametrize("name", list(HARD))
+def test_hard_cases_stay_bounded_and_physical(name):
+    kw = dict(HARD[name])
+    r = simulate(kw.pop("protocol"), T=1e-4, Phi=PHI, cells=96, **kw)
+    assert r.status == "ok"
+    assert 0.0 < r.diagnostics["phi_min"] and r.diagnostics["phi_max"] < 1.0
+    assert np.all((r.phi > 0) & (r.phi < 1))
+    assert r.diagnostics["steps"] < 400 * len(r.holds)  # bounded work per step
+    assert r.estimated_rel_error < 0.2  # dominated by the first output times after each step
+    for h in r.holds:  # every hold is long enough to end within 1e-3 of its steady flow
+        assert abs(h["bias"]) < 1e-3, h
+        assert h["settled"]["0.1%"] and 0 < h["settling_time"]["1%"] < h["settling_time"]["0.1%"] < h["t_end"] - h["t_start"]
+    assert np.max(np.abs(r.volume_change - (r.fluid_in - r.fluid_expelled))) <= 1e-11 * max(1.0, np.max(np.abs(r.fluid_expelled)))
+
+
+def test_step_down_decompacts_and_the_inflow_leads():
+    r = step(3.0, 0.5, 200.0, S=100.0, Phi=PHI, cells=96, error_estimate=False)
+    assert r.volume_change[-1] > 0  # the bed takes fluid up
+    early = r.t < 5.0
+    assert np.all(r.Q_in[early] >= r.Q_out[early] - 1e-12)
+
+
+def test_error_estimate_bounds_the_error_against_a_fine_run():
+    p = Protocol.step(0.5, 2.0, 100.0)
+    times = np.geomspace(0.05, 100.0, 30)
+    r = simulate(p, S=100.0, Phi=PHI, times=times, cells=64)
+    fine = simulate(p, S=100.0, Phi=PHI, times=times, cells=512, rtol=1e-8, error_estimate=False)
+    err = np.max(np.abs(r.Q_out - fine.Q_out) / fine.Q_out)
+    assert 0 < err <= r.estimated_rel_error
+
+
+def test_result_round_trips_through_a_dict():
+    r = step(0.0, 1.0, 50.0, S=100.0, Phi=PHI, cells=32)
+    d = r.to_dict()
+    import json
+
+    back = TransientResult.from_dict(json.loads(json.dumps(d, allow_nan=False)))
+    np.testing.assert_array_equal(back.Q_out, r.Q_out)
+    np.testing.assert_array_equal(back.phi, r.phi)
+    assert json.dumps(back.to_dict()) == json.dumps(d)
+    assert back.protocol.to_dict() == r.protocol.to_dict()
+
+
+def test_protocol_from_samples_keeps_steps_and_drops_noise():
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 90.0, 0.1)
+    P_true = np.where(t < 30, 0.5, np.where(t < 60, 1.0, 1.5))
+    P = P_true + 1e-5 * rng.standard_normal(t.size)
+    pr = Protocol.from_samples(t, P, tol=1e-3)
+    assert pr.t.size < 12
+    np.testing.assert_allclose(pr.pressure(t), P_true, atol=2e-3)
+    assert len(pr.holds()) >= 3
+
+
+def test_protocol_validation():
+    with pytest.raises(InputError):
+        Protocol([0.0, 1.0], [1.0], 0.0)
+    with pytest.raises(InputError):
+        Protocol([1.0, 0.0], [1.0, 1.0], 0.0)
+    with pytest.raises(InputError):
+        Protocol.from_steps([(1.0, -2.0)])
+    with pytest.raises(OptionError):
+        step(0.0, 1.0, 1.0, wall="membrane", S=None)
+    pr = Protocol.from_steps([(1.0, 2.0), (2.0, 3.0)])
+    assert pr.pressure(np.array([0.0, 1.99, 2.0, 4.9]))[2] == 2.0
+    assert [h[2] for h in pr.holds()] == [1.0, 2.0]
+    np.testing.assert_array_equal(pr.jump_times(), [0.0, 2.0])
