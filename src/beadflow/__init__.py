@@ -23,6 +23,8 @@ _LAZY = {
     "solve": "beadflow.model.solve",
     "transient": "beadflow.model.transient",
 }
+#: public names that are modules themselves: ``beadflow.transient.simulate(...)``, ``beadflow.transient.step(...)``
+_MODULES = {"transient"}
 
 __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__version__", *_LAZY]
 
@@ -30,8 +32,7 @@ __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__versi
 def __getattr__(name):
     if name in _LAZY:
         module = importlib.import_module(_LAZY[name])
-        # a name that is its module's own last component is the module (beadflow.transient.simulate(...))
-        value = module if _LAZY[name].rsplit(".", 1)[-1] == name else getattr(module, name)
+        value = module if name in _MODULES else getattr(module, name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'beadflow' has no attribute {name!r}")
