@@ -850,3 +850,12 @@ def linear_diffusivity(Phi, closure=None) -> float:
     """
     closure = closure or make_closure()
     return float(closure.a(Phi, Phi) * (1.0 - Phi) / np.pi)
+
+
+def relaxation_time(Phi, closure=None) -> float:
+    """``1/(pi^2 D)``: the slowest decay time of the linearised rigid column (dimensionless).
+
+    A small step settles to a fraction ``f`` of its flow in ``ln(2/f)`` of these; compaction lowers the
+    diffusivity near the outlet, so large steps take somewhat longer (measured: ~1.4x at P = 100).
+    """
+    return 1.0 / (np.pi**2 * linear_diffusivity(Phi, closure))
