@@ -51,3 +51,56 @@ def step_protocol(scene, E_s, p_inlet, hold, *, p0: float = 0.0):
     unit = time_scale(scene, E_s)
     return Protocol.from_steps([(float(scene.P(pi, E_s)), h / unit) for pi, h in zip(p, holds)],
                                P0=float(scene.P(p0, E_s)))
+
+
+#: Default inlet set points of a suggested protocol (mbar): 20 to 400 mbar in 18 geometric steps,
+#: the paper's protocol shape (increasing steps, each held).
+DEFAULT_SET_POINTS_MBAR = tuple(float(f"{20.0 * (400.0 / 20.0) ** (k / 17):.3g}") for k in range(18))
+
+
+def plan(scene, E_s, Phi, set_points_Pa=None, *, target: float = 1e-3, window=None, margin: float = 1.25,
+         cells: int = 96):
+    """Hold time each step needs for its flow to settle to ``target`` of the steady flow, and a step list.
+
+    The time-dependent model is run through the steps (from rest, each held long enough to settle:
+    ``3 ln(2/target)`` slowest relaxation times), with the scene's wall and groups at ``E_s`` (Pa) and
+    ``Phi``; the inlet pressure is the set point plus the reservoir head at its initial level.
+    Ingest drops the scene's ``[protocol] settle`` seconds after each step and averages the rest of the
+    hold (at least ``min_window``); so the suggested hold is ``max(margin * settling, settle)`` plus the
+    averaging ``window`` (default the scene's ``min_window``), rounded up to whole seconds, and
+    ``settle_ok`` says whether the scene's ``settle`` already covers the settling time.
+
+    Returns
+    -------
+    list of dict
+        ``set_point_Pa, P, settling_s, hold_s, settle_ok`` per step; ``settling_s`` is for ``target``.
+    """
+    from beadflow.model.transient import Protocol, _level_key, relaxation_time, simulate
+
+    if not (0 < target < 1):
+        raise InputError(f"the target steadiness must be a fraction in (0, 1), got {target:g}")
+    sp = np.asarray(DEFAULT_SET_POINTS_MBAR if set_points_Pa is None else set_points_Pa, dtype=float)
+    if set_points_Pa is None:
+        sp = sp * 100.0
+    if sp.size == 0 or np.any(sp < 0):
+        raise InputError("set points must be >= 0 Pa, at least one")
+    win = seconds(window) if window is not None else float(scene.min_window)
+    head = scene.head_pressure(scene.level0)
+    g = scene.groups(E_s)
+    wall = scene.model_wall
+    hold = 3.0 * np.log(2.0 / target) * relaxation_time(Phi)
+    proto = Protocol.from_steps([(float(scene.P(p + head, E_s)), hold) for p in sp], P0=float(scene.P(head, E_s)))
+    kw = dict(L=g["L"], Phi=Phi, wall=wall)
+    if wall != "rigid":
+        kw.update(S=g["S"], T=g["T"])
+    r = simulate(proto, cells=cells, settling_levels=(target,), error_estimate=False, **kw)
+    unit = time_scale(scene, E_s)
+    key = _level_key(target)
+    out = []
+    for p, h in zip(sp, r.holds):
+        st = h["settling_time"][key] * unit
+        need = max(margin * st, scene.settle) + win
+        out.append(dict(set_point_Pa=float(p), P=h["P"], settling_s=float(st),
+                        hold_s=float(np.ceil(need)) if np.isfinite(st) else float("nan"),
+                        settle_ok=bool(np.isfinite(st) and st <= scene.settle)))
+    return out

@@ -480,12 +480,12 @@ _GL8_W = 0.5 * _GL8_WW
 
 
 def _log1p_minus_x(x):
-    """``log1p(x) - x`` without cancellation for small ``|x|``."""
+    """``log1p(x) - x`` without cancellation for small ``|x|`` (series below 0.01: 9 terms, to ~1e-19)."""
     x = np.asarray(x, dtype=float)
-    small = np.abs(x) < 0.05
+    small = np.abs(x) < 0.01
     p = np.where(small, x, 0.0)
-    acc = np.zeros_like(p)
-    for n in range(18, 1, -1):
+    acc = np.full_like(p, 1.0 / 10)
+    for n in range(9, 1, -1):
         acc = acc * (-p) + 1.0 / n
     return np.where(small, -acc * p * p, np.log1p(np.where(small, 0.0, x)) - x)
 
@@ -645,7 +645,11 @@ def _histories(col: _Column, run, times, protocol):
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
 
 
-def _settling(col: _Column, run, protocol, Q_steady_of):
+def _level_key(level: float) -> str:
+    return f"{100.0 * level:g}%"
+
+
+def _settling(col: _Column, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
     """Per hold: steady flow, hold-end flow and the settling times to each level (on the solver's steps)."""
     N = col.N
     holds = []
@@ -666,7 +670,8 @@ def _settling(col: _Column, run, protocol, Q_steady_of):
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
         st, ok = {}, {}
-        for lev, key in zip(SETTLING_LEVELS, SETTLING_KEYS):
+        for lev in levels:
+            key = _level_key(lev)
             above = np.flatnonzero(dev > lev)
             if dev[-1] > lev:
                 st[key], ok[key] = float("nan"), False
@@ -711,6 +716,7 @@ def simulate(
     elastic_law=None,
     permeability_law=None,
     error_estimate: bool = True,
+    settling_levels=(),
     progress=None,
 ) -> TransientResult:
     """Integrate the time-dependent reduced model over a pressure history.
@@ -731,6 +737,8 @@ def simulate(
         Finite-volume cells (faces at the Chebyshev nodes of this order).
     error_estimate : bool
         Rerun at half the cells and ``10 rtol`` and report the largest relative difference of the flows.
+    settling_levels : sequence of float
+        Fractions of the steady flow, besides 1% and 0.1%, for the settling times (key ``f"{100 f:g}%"``).
 
     Returns
     -------
@@ -790,7 +798,10 @@ def simulate(
         raise SolverError(f"the porosity left (0, 1) (min {np.nanmin(phi):.3g}, max {np.nanmax(phi):.3g})",
                           regime="transient", hint="a stiffer wall or lower pressures (the reduced model needs small strains)")
     with np.errstate(divide="ignore", invalid="ignore"):
-        holds = _settling(col, run, protocol, Q_steady_of)
+        levels = tuple(SETTLING_LEVELS) + tuple(float(x) for x in settling_levels if float(x) not in SETTLING_LEVELS)
+        if any(not (0 < x < 1) for x in levels):
+            raise OptionError("settling_levels", settling_levels, message="settling levels must be fractions in (0, 1)")
+        holds = _settling(col, run, protocol, Q_steady_of, levels)
     est = float("nan")
     if error_estimate:
         _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05))
