@@ -22,7 +22,8 @@ import time
 
 import beadflow  # noqa: F401  (first: single-threaded BLAS in this process and its workers)
 from beadflow.fileio import write_json
-from beadflow.regime_map import compute_map, plot_map, save_figure, write_table
+from beadflow.maps import compute_map, plot_map, write_table
+from beadflow.plotting import save_figure
 
 TRANSECTS = (0.1, 10.0, 1e4, 1e6)
 

@@ -9,8 +9,7 @@ from typer.testing import CliRunner
 
 import beadflow
 from beadflow.cli import app
-from beadflow.gallery import GALLERY
-from beadflow.regime_map import read_table
+from beadflow.maps import GALLERY, read_table
 
 from tests.conftest import DATA_RAW
 

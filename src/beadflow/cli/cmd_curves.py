@@ -25,7 +25,7 @@ def curves_cmd(
     workers: int = WORKERS,
 ):
     """Compute the families and write the figures and the table."""
-    from beadflow import curves
+    from beadflow import maps as curves
     from beadflow.sweep import progress_bar
 
     if points < 10:

@@ -24,7 +24,7 @@ def figures_cmd(
     workers: int = WORKERS,
 ):
     """Build the gallery."""
-    from beadflow import gallery
+    from beadflow import maps as gallery
     from beadflow.sweep import progress_bar
 
     if resolution < 2:

@@ -85,7 +85,7 @@ def map_cmd(
     workers: int = WORKERS,
 ):
     """Compute the map, draw it with its overlays and write the figure and the table."""
-    from beadflow import regime_map as rm
+    from beadflow import maps as rm
     from beadflow.sweep import progress_bar
 
     rm.check_plane(plane, P, L)

@@ -69,6 +69,12 @@ class Options(dict):
         }
 
 
-#: The optional physical effects of a scene, in the order they are decided.
-EFFECTS = ("wall_compliance", "gravity", "bending", "coupling")
+#: The optional physical effects of a scene, in the order they are decided: name -> what it adds.
+#: Each is ``auto``, ``on`` or ``off`` (:data:`SETTINGS`); the pipeline's ``[effects]`` table is built from this.
+EFFECTS: dict[str, str] = {
+    "wall_compliance": "elastic sleeve vs rigid tube",
+    "gravity": "the bed's own weight",
+    "bending": "membrane bending at the collars",
+    "coupling": "chi-phi coupling (full membrane equation)",
+}
 SETTINGS = ("auto", "on", "off")

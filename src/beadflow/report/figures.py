@@ -54,7 +54,7 @@ def validity_figure(tables: dict):
 def regime_map_figure(pl, ingest_out: dict, fit: dict, resolution: int = 60):
     """The (P, S) regime map at the flexible run's groups (fitted Phi, E_s) with its steps marked."""
     from beadflow.lab.scene import Scene
-    from beadflow.regime_map import compute_map, plot_map, scene_mark
+    from beadflow.maps import compute_map, plot_map, scene_mark
 
     flex = [ingest_out[r.name] for r in pl.flexible_runs]
     if not flex:

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import beadflow
-from beadflow import curves, gallery
+from beadflow import maps as curves
+from beadflow import maps as gallery
 
 P = np.logspace(-3, 6, 37)
 

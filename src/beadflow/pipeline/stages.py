@@ -2,7 +2,7 @@
 
 They compose the library: :func:`beadflow.fit.fit_rigid`, :func:`beadflow.fit.predict`, the effects
 ledger (:func:`beadflow.model.effects.decide_effects`) and the report builder. The engine that caches
-and orders them is :mod:`beadflow.pipeline`.
+and orders them is :mod:`beadflow.pipeline.engine`.
 """
 from __future__ import annotations
 
@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from beadflow.fileio import write_json
-
-EFFECT_KEYS = ("wall_compliance", "gravity", "bending", "coupling")
+from beadflow.model.options import EFFECTS
 
 
 def _policy(settings) -> dict:
-    return {k: settings["effects"][k] for k in EFFECT_KEYS}
+    return {k: settings["effects"][k] for k in EFFECTS}
 
 
 def _scene_effects(out_dir: Path, Phi: float, E_s: float, settings):

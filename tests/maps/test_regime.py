@@ -6,8 +6,9 @@ import pytest
 import beadflow
 from beadflow.errors import InputError, OptionError
 from beadflow.model.asymptotics import DARCY_TOL, PLATEAU_TOL
-from beadflow.regime_map import (CLASS_COLORS, COLUMNS, Mark, check_plane, compute_map, plot_map, read_table,
-                                 scene_mark, write_map)
+from beadflow.maps.regime import CLASS_COLORS
+from beadflow.maps import (COLUMNS, Mark, check_plane, compute_map, plot_map, read_table,
+                           scene_mark, write_map)
 
 from tests.conftest import DATA_RAW
 
@@ -209,7 +210,7 @@ def test_scene_mark_of_the_flexible_example():
 
 
 def test_parquet_only_with_pyarrow(ps, tmp_path):
-    from beadflow.regime_map import write_parquet
+    from beadflow.maps import write_parquet
 
     path = write_parquet(ps, tmp_path / "map.parquet")
     try:

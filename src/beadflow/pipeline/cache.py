@@ -1,0 +1,125 @@
+"""The stage cache: a stage's key (content hashes of its inputs, its settings, the code), the lock file
+``<processed>/pipeline.lock.json`` and why a stage is stale.
+
+A stage is skipped when the content hash of its inputs (file bytes), its settings and the package
+version equal those recorded in the lock and its outputs are intact.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from beadflow.errors import InputError
+from beadflow.fileio import sha256_file, write_json
+from beadflow.provenance import package_version
+
+
+# ------------------------------------------------------------------------------------------- stages
+@dataclass
+class Stage:
+    """A unit of work: its inputs (files), settings, output folder, and the function that fills it."""
+
+    name: str
+    kind: str
+    inputs: list
+    params: dict
+    out: Path
+    body: Callable[[Path], None]
+    after: list = field(default_factory=list)
+
+    def key(self, input_hashes: dict) -> str:
+        blob = json.dumps({"stage": self.name, "inputs": input_hashes, "params": self.params,
+                           "version": package_version()}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _files_of(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith("."))
+
+
+class Lock:
+    """``pipeline.lock.json``: per stage, the key, input hashes, settings and output hashes last run."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.data = json.loads(path.read_text()) if path.exists() else {}
+        except (json.JSONDecodeError, OSError):
+            self.data = {}  # a damaged lock only costs a rerun
+
+    def get(self, name):
+        return self.data.get(name)
+
+    def set(self, name, entry):
+        self.data[name] = entry
+        write_json(self.path, self.data, sort_keys=True)
+
+
+def _hash_inputs(stage: Stage, base: Path) -> dict:
+    out = {}
+    for f in stage.inputs:
+        f = Path(f)
+        files = _files_of(f) if f.is_dir() else [f]
+        for p in files:
+            if not p.exists():
+                raise InputError(f"input of stage {stage.name} is missing (run the stages before it)", path=p)
+            out[_rel(p, base)] = sha256_file(p)
+    return out
+
+
+def _rel(p: Path, base: Path) -> str:
+    try:
+        return str(Path(p).resolve().relative_to(base))
+    except ValueError:
+        return str(Path(p).resolve())
+
+
+def staleness(stage: Stage, lock: Lock, base: Path) -> tuple[bool, list[str], dict]:
+    """Whether ``stage`` must run, the reasons, and its current input hashes."""
+    try:
+        inputs = _hash_inputs(stage, base)
+    except InputError:
+        return True, ["its inputs do not exist yet"], {}
+    entry = lock.get(stage.name)
+    if entry is None:
+        return True, ["never run"], inputs
+    reasons = []
+    if entry.get("version") != package_version():
+        reasons.append(f"package version changed ({entry.get('version')} -> {package_version()})")
+    old_in = entry.get("inputs", {})
+    changed = sorted(k for k in inputs if old_in.get(k) != inputs[k] and k in old_in)
+    added = sorted(set(inputs) - set(old_in))
+    removed = sorted(set(old_in) - set(inputs))
+    if changed:
+        reasons.append("input changed: " + ", ".join(changed[:5]) + (" ..." if len(changed) > 5 else ""))
+    if added:
+        reasons.append("new input: " + ", ".join(added[:5]))
+    if removed:
+        reasons.append("input gone: " + ", ".join(removed[:5]))
+    old_p = entry.get("params", {})
+    diff = sorted(_flat_diff(old_p, stage.params))
+    if diff:
+        reasons.append("settings changed: " + ", ".join(diff))
+    outs = entry.get("outputs", {})
+    if not stage.out.exists() or not outs:
+        reasons.append("outputs missing")
+    else:
+        now = {_rel(p, base): sha256_file(p) for p in _files_of(stage.out)}
+        if now != outs:
+            reasons.append("outputs modified or incomplete")
+    return bool(reasons), reasons, inputs
+
+
+def _flat_diff(a: dict, b: dict, prefix="") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _flat_diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}")
+    return out
+
