@@ -75,6 +75,7 @@ def test_bad_options_exit_2_with_one_line(tmp_path, args, message):
     assert not (tmp_path / "m").exists()
 
 
+@pytest.mark.slow
 def test_map_as_a_subprocess_with_local_worker_processes(tmp_path):
     # 45 x 45 points: two chunks, so two worker processes (a corner of the map without hard points, to be quick)
     grid = ["--resolution", "45", "--range", "1e-5,1e2", "--S-range", "1e3,1e7", "--workers", "2"]
@@ -90,6 +91,7 @@ def test_map_as_a_subprocess_with_local_worker_processes(tmp_path):
     pd.testing.assert_frame_equal(df, df2)
 
 
+@pytest.mark.slow
 def test_curves_command(tmp_path):
     res = runner.invoke(app, ["curves", "--out", str(tmp_path), "--points", "10", "--executor", "serial"])
     assert res.exit_code == 0, res.output
@@ -101,6 +103,7 @@ def test_curves_command(tmp_path):
     assert bad.exit_code == 2 and bad.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_figures_command_writes_every_figure_and_the_readme(tmp_path):
     res = runner.invoke(app, ["figures", "--out", str(tmp_path), "--resolution", "6", "--points", "10", "--quick",
                               "--executor", "serial"])
