@@ -11,7 +11,8 @@ from scipy.stats import binom
 from beadflow.errors import InputError
 from beadflow.fileio import sha256_file
 from beadflow.fit import FitSettings, RigidFit, fit_rigid, load_run
-from beadflow.fit.rigid_fit import Design, scan_chi_square
+from beadflow.fit.data import Design
+from beadflow.fit.scan import scan_chi_square
 from tests.fit.conftest import TRUE_E_S, TRUE_PHI, generated
 from tests.lab.samples import tables, toml_text
 
@@ -172,7 +173,7 @@ def test_save_and_load_round_trip(example_fit, example_fit_dir, example):
     # lmfit's own loader reads the file with nothing but the model function
     from lmfit.model import load_modelresult
 
-    from beadflow.fit.rigid_fit import rigid_flow_model
+    from beadflow.fit.model import rigid_flow_model
 
     mr = load_modelresult(str(example_fit_dir / "modelresult.json"), funcdefs={"rigid_flow_model": rigid_flow_model})
     assert mr.params["E_s"].value == pytest.approx(example_fit.E_s)

@@ -41,7 +41,7 @@ def fit_cmd(
     thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
 ):
-    from beadflow.fit.rigid_fit import FitSettings, fit_rigid
+    from beadflow.fit import FitSettings, fit_rigid
     from beadflow.units import to_si
 
     settings = FitSettings(

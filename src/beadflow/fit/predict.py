@@ -25,7 +25,9 @@ import pandas as pd
 
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import atomic_dir, write_json
-from beadflow.fit.rigid_fit import LOG10_E_S_BOUNDS, PHI_BOUNDS, RigidFit, RunData, load_run, pressure_grid
+from beadflow.fit.data import RunData, load_run, pressure_grid
+from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
+from beadflow.fit.result import RigidFit
 from beadflow.lab.outputs import jsonable, prepare_out_dir
 from beadflow.provenance import git_state, now, versions
 

@@ -1,0 +1,306 @@
+"""The result of a fit (:class:`RigidFit`): values, errors and correlation, its report, the fit folder it
+writes (``fit.json``, lmfit's ``modelresult.json``, tables, figure) and reads back."""
+from __future__ import annotations
+
+import json
+import math
+import warnings as _warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from beadflow.errors import InputError
+from beadflow.fileio import atomic_dir, sha256_file, write_json, write_text
+from beadflow.fit.data import Design, RunData, pressure_grid
+from beadflow.fit.flow import RunConstants, flow_rate
+from beadflow.fit.model import VARIED, rigid_flow_model
+from beadflow.fit.posterior import Posterior
+from beadflow.fit.scan import Scan
+from beadflow.fit.settings import FitSettings
+from beadflow.lab.outputs import jsonable, prepare_out_dir
+
+SCHEMA = "beadflow.fit/1"
+FILES = {"summary": "fit.json", "modelresult": "modelresult.json", "report": "fit_report.txt",
+         "steps": "fit_steps.csv", "curve": "fit_curve.csv", "scan": "scan.csv", "posterior": "posterior.csv",
+         "figure": "fit.png"}
+
+
+@dataclass
+class RigidFit:
+    """The result of :func:`fit_rigid`: lmfit's ModelResult plus the data, intervals and checks.
+
+    It reports itself (:meth:`report`), writes a folder (:meth:`save`) and reads it back (:meth:`load`).
+    """
+
+    result: object  # lmfit.model.ModelResult
+    runs: list
+    settings: FitSettings
+    intervals: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    scan: Scan | None = None
+    posterior: Posterior | None = None
+    created_utc: str = ""
+    versions: dict = field(default_factory=dict)
+    git: dict = field(default_factory=dict)
+
+    # ---------------------------------------------------------------- values
+    def _param(self, name):
+        return self.result.params[name]
+
+    @property
+    def Phi(self) -> float:
+        """Fitted reference porosity."""
+        return float(self._param("Phi").value)
+
+    @property
+    def E_s(self) -> float:
+        """Fitted skeleton Young's modulus, Pa."""
+        return float(self._param("E_s").value)
+
+    @property
+    def Phi_stderr(self) -> float | None:
+        return _stderr(self._param("Phi"))
+
+    @property
+    def E_s_stderr(self) -> float | None:
+        """Standard error of ``E_s`` (Pa), ``ln(10) E_s * stderr(log10_E_s)`` to first order."""
+        return _stderr(self._param("E_s"))
+
+    @property
+    def log10_E_s_stderr(self) -> float | None:
+        return _stderr(self._param("log10_E_s"))
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """Covariance of ``(Phi, log10_E_s)`` (the fitted parametrisation), or None."""
+        covar = getattr(self.result, "covar", None)
+        if covar is None:
+            return None
+        names = list(self.result.var_names)
+        idx = [names.index(n) for n in VARIED]
+        return np.asarray(covar, dtype=float)[np.ix_(idx, idx)]
+
+    @property
+    def correlation(self) -> float | None:
+        """Correlation of ``Phi`` and ``E_s`` (that of ``Phi`` and ``log10_E_s``; the map is monotonic)."""
+        c = self.covariance
+        if c is None or not np.all(np.diag(c) > 0):
+            return None
+        return float(c[0, 1] / math.sqrt(c[0, 0] * c[1, 1]))
+
+    @property
+    def best_values(self) -> np.ndarray:
+        """``(Phi, log10_E_s)`` at the optimum."""
+        return np.array([float(self._param(n).value) for n in VARIED])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.result.ndata)
+
+    @property
+    def design(self) -> Design:
+        return Design.stack(self.runs, self.settings.wall)
+
+    # ---------------------------------------------------------------- evaluation
+    def evaluate(self, p_inlet, constants: RunConstants, Phi=None, E_s=None):
+        """Model flow (m^3/s) at inlet pressures ``p_inlet`` (Pa) for a run's constants (default: the fit)."""
+        Phi = self.Phi if Phi is None else Phi
+        E_s = self.E_s if E_s is None else E_s
+        return flow_rate(p_inlet, Phi, E_s, constants.weight, constants.conductance, constants.stiffness,
+                         constants.bending, wall="coupled" if constants.wall == "coupled" else "membrane")
+
+    def steps_table(self) -> pd.DataFrame:
+        """The used steps of every run with the fitted flow and the normalised residual."""
+        rows = []
+        for r in self.runs:
+            q_fit = self.evaluate(r.steps["p_inlet_Pa"], r.constants)
+            t = r.steps.copy()
+            t.insert(0, "run", r.name)
+            t["q_fit_m3_per_s"] = q_fit
+            t["residual_sigma"] = (t["q_m3_per_s"] - q_fit) / t["q_stderr_m3_per_s"]
+            t["q_darcy_m3_per_s"] = r.constants.darcy_flow(t["p_inlet_Pa"], self.Phi)
+            rows.append(t)
+        return pd.concat(rows, ignore_index=True)
+
+    def curve(self, n: int = 200) -> pd.DataFrame:
+        """The fitted curve of each run on ``n`` log-spaced pressures spanning its steps, with lmfit's
+        ``eval_uncertainty`` (1 sigma) and the Darcy line and plateau level."""
+        design = self.design
+        out = []
+        for i, r in enumerate(self.runs):
+            p = pressure_grid(r.steps["p_inlet_Pa"], n)
+            kw = design.independent(p, i)
+            q = self.evaluate(p, r.constants)
+            try:
+                with _warnings.catch_warnings():
+                    _warnings.simplefilter("ignore")
+                    dq = self.result.eval_uncertainty(sigma=1, **kw)
+            except Exception:  # no covariance: no band
+                dq = np.full(p.shape, np.nan)
+            out.append(pd.DataFrame({"run": r.name, "p_inlet_Pa": p, "q_fit_m3_per_s": q,
+                                     "q_fit_stderr_m3_per_s": np.asarray(dq, dtype=float),
+                                     "q_darcy_m3_per_s": r.constants.darcy_flow(p, self.Phi),
+                                     "q_plateau_m3_per_s": r.constants.plateau_flow(self.Phi, self.E_s)}))
+        return pd.concat(out, ignore_index=True)
+
+    # ---------------------------------------------------------------- reporting
+    def summary(self) -> dict:
+        """The readable summary written as ``fit.json``."""
+        res = self.result
+        cov = self.covariance
+        nfree = int(res.nfree)
+        return jsonable({
+            "schema": SCHEMA,
+            "created_utc": self.created_utc,
+            "Phi": self.Phi, "Phi_stderr": self.Phi_stderr,
+            "E_s_Pa": self.E_s, "E_s_Pa_stderr": self.E_s_stderr,
+            "log10_E_s": float(self._param("log10_E_s").value), "log10_E_s_stderr": self.log10_E_s_stderr,
+            "correlation": self.correlation,
+            "covariance": {"parameters": list(VARIED), "matrix": None if cov is None else cov.tolist()},
+            "intervals": self.intervals,
+            "chi_square": float(res.chisqr), "reduced_chi_square": float(res.redchi), "dof": nfree,
+            "chi_square_p_value": _chi2_sf(float(res.chisqr), nfree),
+            "n_steps": self.n_steps, "n_runs": len(self.runs), "scale_covar": bool(self.settings.scale_covar),
+            "success": bool(res.success), "message": str(res.message), "nfev": int(res.nfev),
+            "method": "lmfit Model.fit, leastsq (Levenberg-Marquardt), weights 1/q_stderr",
+            "scan": None if self.scan is None else self.scan.describe(),
+            "diagnostics": self.diagnostics,
+            "warnings": list(self.warnings),
+            "posterior": None if self.posterior is None else self.posterior.describe(),
+            "runs": [r.describe() for r in self.runs],
+            "settings": asdict(self.settings),
+            "versions": self.versions, "git": self.git,
+            "files": {k: v for k, v in FILES.items() if k != "posterior" or self.posterior is not None},
+        })
+
+    def report(self) -> str:
+        """lmfit's ``fit_report``, the profile intervals, the posterior summary and the warnings, as text."""
+        lines = [self.result.fit_report(), ""]
+        if self.intervals.get("levels"):
+            lines.append("[[Profile-likelihood intervals]] (" + self.intervals["method"] + ")")
+            for name in ("Phi", "E_s_Pa"):
+                spans = ", ".join(f"{lvl}: [{lo:.6g}, {hi:.6g}]" if lo is not None and hi is not None else f"{lvl}: n/a"
+                                  for lvl, (lo, hi) in self.intervals[name].items())
+                lines.append(f"    {name:7s} {spans}")
+            lines.append("")
+        if self.posterior is not None:
+            d = self.posterior.describe()
+            lines.append(f"[[Posterior]] emcee, {d['n_samples']} samples, acceptance {d['acceptance_fraction']:.2f}")
+            for name in ("Phi", "E_s_Pa"):
+                pc = d[name]["percentiles"]
+                lines.append(f"    {name:7s} median {d[name]['median']:.6g}, 68% [{pc['16']:.6g}, {pc['84']:.6g}]")
+            lines.append("")
+        dg = self.diagnostics
+        lines.append("[[Checks]]")
+        lines.append(f"    largest shortfall of the fitted flow below the Darcy line: "
+                     f"{dg.get('darcy_departure', float('nan')):.1%} of it, or "
+                     f"{dg.get('darcy_departure_sigma', float('nan')):.3g} standard errors (E_s is identified by these)")
+        for w in self.warnings:
+            lines.append(f"    warning: {w}")
+        if not self.warnings:
+            lines.append("    no warnings")
+        return "\n".join(lines) + "\n"
+
+    def headline(self) -> str:
+        """One line: the values, errors, correlation and chi-square."""
+        def pm(v, e):
+            return f"{v:.5g} +/- {e:.2g}" if e is not None else f"{v:.5g} (no error estimate)"
+
+        corr = f"{self.correlation:.3f}" if self.correlation is not None else "n/a"
+        return (f"Phi = {pm(self.Phi, self.Phi_stderr)}, E_s = {pm(self.E_s, self.E_s_stderr)} Pa "
+                f"(correlation {corr}); chi-square {self.result.chisqr:.4g} on {self.result.nfree} dof, "
+                f"{self.n_steps} steps from {len(self.runs)} run(s)")
+
+    # ---------------------------------------------------------------- files
+    def save(self, out_dir, *, figure: bool = True) -> Path:
+        """Write the fit folder atomically (replacing an earlier fit folder, never other content).
+
+        Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit ``save_modelresult``), ``fit_report.txt``,
+        ``fit_steps.csv`` (data, fit, residuals), ``fit_curve.csv`` (dense curve with its 1-sigma band),
+        ``scan.csv``, ``posterior.csv`` (with a posterior) and ``fit.png``.
+        """
+        from lmfit.model import save_modelresult
+
+        out_dir = Path(out_dir)
+        prepare_out_dir(out_dir, FILES["summary"], "fit output", [r.folder for r in self.runs])
+        with atomic_dir(out_dir) as tmp:
+            save_modelresult(self.result, str(tmp / FILES["modelresult"]))
+            steps = self.steps_table()
+            steps.to_csv(tmp / FILES["steps"], index=False)
+            curve = self.curve()
+            curve.to_csv(tmp / FILES["curve"], index=False)
+            if self.scan is not None:
+                self.scan.table().to_csv(tmp / FILES["scan"], index=False)
+            if self.posterior is not None:
+                self.posterior.samples.to_csv(tmp / FILES["posterior"], index=False)
+            write_text(tmp / FILES["report"], self.report())
+            if figure:
+                from beadflow.fit.figures import fit_figure
+
+                fit_figure(self, steps, curve, tmp / FILES["figure"])
+            write_json(tmp / FILES["summary"], self.summary())
+        return out_dir
+
+    @classmethod
+    def load(cls, fit_dir) -> "RigidFit":
+        """Read a fit folder written by :meth:`save` (lmfit ``load_modelresult`` plus ``fit.json``)."""
+        from lmfit.model import load_modelresult
+
+        fit_dir = Path(fit_dir)
+        summary_path = fit_dir / FILES["summary"]
+        if not summary_path.exists():
+            raise InputError("no fit.json (not a beadflow fit output folder?)", path=fit_dir)
+        try:
+            s = json.loads(summary_path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise InputError(f"unreadable fit.json: {exc}", path=summary_path) from None
+        if s.get("schema") != SCHEMA:
+            raise InputError(f"schema {s.get('schema')!r}, expected {SCHEMA!r}", path=summary_path)
+        mr_path = fit_dir / FILES["modelresult"]
+        if not mr_path.exists():
+            raise InputError("no modelresult.json (the lmfit result of the fit)", path=fit_dir)
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")
+            result = load_modelresult(str(mr_path), funcdefs={"rigid_flow_model": rigid_flow_model})
+        steps = pd.read_csv(fit_dir / FILES["steps"])
+        runs = []
+        for d in s["runs"]:
+            c = d["constants"]
+            consts = RunConstants(weight=c["weight_Pa"], conductance=c["conductance_m3_per_s_Pa"],
+                                  stiffness=np.inf if c["stiffness_Pa"] is None else c["stiffness_Pa"],
+                                  bending=c["bending_T"], wall=c["wall"])
+            t = steps.loc[steps["run"].astype(str) == d["name"],
+                          ["step", "p_inlet_Pa", "q_m3_per_s", "q_stderr_m3_per_s"]].reset_index(drop=True)
+            runs.append(RunData(name=d["name"], folder=d["folder"], run_wall=d["run_wall"], constants=consts,
+                                steps=t, n_total=d["n_total"], excluded=d["excluded"], hashes=d["hashes"]))
+        settings = dict(s["settings"])
+        for k in ("scan_Phi", "scan_E_s", "scan_points", "sigmas"):
+            settings[k] = tuple(settings[k])
+        posterior = None
+        if s.get("posterior") and (fit_dir / FILES["posterior"]).exists():
+            p = s["posterior"]
+            posterior = Posterior(samples=pd.read_csv(fit_dir / FILES["posterior"]), acceptance=p["acceptance_fraction"],
+                                  autocorr=p["autocorrelation_time"], settings=p["settings"])
+        fit = cls(result=result, runs=runs, settings=FitSettings(**settings), intervals=s["intervals"],
+                  diagnostics=s["diagnostics"], warnings=s["warnings"], posterior=posterior,
+                  created_utc=s["created_utc"], versions=s["versions"], git=s.get("git") or {})
+        fit.source = fit_dir
+        fit.hashes = {name: sha256_file(fit_dir / name) for name in (FILES["summary"], FILES["modelresult"])}
+        return fit
+
+
+def _stderr(par) -> float | None:
+    e = par.stderr
+    return float(e) if e is not None and np.isfinite(e) else None
+
+
+def _chi2_sf(x: float, dof: int) -> float | None:
+    from scipy.stats import chi2
+
+    return float(chi2.sf(x, dof)) if dof > 0 else None
+
+
+__all__ = ["SCHEMA", "FILES", "RigidFit"]

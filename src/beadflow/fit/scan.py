@@ -1,0 +1,52 @@
+"""The coarse chi-square scan that starts the fit (rigid closed form, log-spaced ``Phi x E_s`` grid)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from beadflow.fit.data import Design
+from beadflow.fit.flow import flow_rate
+
+
+@dataclass
+class Scan:
+    """The coarse chi-square grid that starts the fit (rigid closed form for every run)."""
+
+    Phi: np.ndarray
+    E_s: np.ndarray
+    chi_square: np.ndarray  # (len(Phi), len(E_s))
+
+    @property
+    def best(self) -> tuple:
+        i, j = np.unravel_index(np.nanargmin(self.chi_square), self.chi_square.shape)
+        return float(self.Phi[i]), float(self.E_s[j])
+
+    @property
+    def on_edge(self) -> bool:
+        i, j = np.unravel_index(np.nanargmin(self.chi_square), self.chi_square.shape)
+        return i in (0, len(self.Phi) - 1) or j in (0, len(self.E_s) - 1)
+
+    def describe(self) -> dict:
+        Phi, E_s = self.best
+        return {"Phi_range": [float(self.Phi[0]), float(self.Phi[-1])], "E_s_Pa_range": [float(self.E_s[0]),
+                float(self.E_s[-1])], "shape": list(self.chi_square.shape), "best_Phi": Phi, "best_E_s_Pa": E_s,
+                "best_chi_square": float(np.nanmin(self.chi_square)), "on_edge": self.on_edge,
+                "model": "rigid closed form"}
+
+    def table(self) -> pd.DataFrame:
+        P, E = np.meshgrid(self.Phi, self.E_s, indexing="ij")
+        return pd.DataFrame({"Phi": P.ravel(), "E_s_Pa": E.ravel(), "chi_square": self.chi_square.ravel()})
+
+
+def scan_chi_square(design: Design, Phi_range=(0.01, 0.7), E_s_range=(1e2, 1e7), shape=(48, 51)) -> Scan:
+    """Chi-square of the rigid closed form on a log-spaced ``Phi x E_s`` grid (one vectorised evaluation)."""
+    Phi = np.geomspace(*Phi_range, shape[0])
+    E_s = np.geomspace(*E_s_range, shape[1])
+    q = flow_rate(design.p, Phi[:, None, None], E_s[None, :, None], design.weight, design.conductance)
+    chi2 = np.sum(((design.q - q) / design.sigma) ** 2, axis=-1)
+    return Scan(Phi=Phi, E_s=E_s, chi_square=np.where(np.isfinite(chi2), chi2, np.nan))
+
+
+__all__ = ["Scan", "scan_chi_square"]
