@@ -26,3 +26,4 @@ nav:
   - Regime maps, curves and figures: maps.md
   - Figure gallery: figures/README.md
   - Development: development.md
+  - Architecture: architecture.md
