@@ -105,6 +105,18 @@ def test_readme_is_the_front_door():
     assert ci.startswith(install_test), (ci, install_test)   # CI may add options (--slow)
 
 
+def test_no_page_restates_another():
+    # one copy of every fact: no sentence of the prose (code blocks aside) appears on two pages
+    where: dict[str, set[str]] = {}
+    for page in [*PAGES, DOCS / "figures" / "README.md"]:
+        prose = re.sub(r"\s+", " ", FENCE.sub("", page.read_text(encoding="utf-8")))
+        for sentence in re.split(r"(?<=[.;:])\s+", prose):
+            if len(sentence.strip()) >= 60:
+                where.setdefault(sentence.strip(), set()).add(_rel(page))
+    twice = {s[:80]: sorted(p) for s, p in where.items() if len(p) > 1}
+    assert not twice, f"sentences on two pages (keep one, link from the other): {twice}"
+
+
 # --- the examples -----------------------------------------------------------------------------------
 
 def _blocks():
