@@ -56,3 +56,10 @@ def test_library_figures_leave_the_backend_alone():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_clean_env())
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["svg", "Figure", "False"]
+
+
+def test_the_package_docstring_example():
+    import doctest
+
+    failed, tried = doctest.testmod(beadflow, raise_on_error=False, verbose=False)
+    assert tried >= 2 and failed == 0

@@ -4,7 +4,7 @@ The reduced model of Mcnair, Schirrmann, Juel & Chernyavsky, "Compaction in a de
 cylinder with elastic boundaries", solved fast and to many digits, and a lab pipeline around it.
 
 >>> import beadflow
->>> r = beadflow.solve(890.0, S=1e4, T=1e-4, Phi=0.05)
+>>> r = beadflow.solve(890.0, S=1e7, T=1e-4, Phi=0.05)
 >>> r.regime
 'plateau'
 
