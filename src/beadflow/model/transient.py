@@ -645,6 +645,30 @@ def _histories(col: _Column, run, times, protocol):
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
 
 
+def _outlet_flux(col: _Column, e0, P):
+    """``-F_0``, the outflow, for many states at once: ``e0`` the first cell's values, ``P`` the pressures.
+
+    The first interval's flux needs only the first cell and the outlet (not for the coupled wall, whose
+    ``chi`` depends on the whole profile: None then).
+    """
+    if col.coupled:
+        return None
+    cl, Phi = col.closure, col.Phi
+    e0, P = np.asarray(e0, dtype=float), np.asarray(P, dtype=float)
+    d0 = (1.0 - Phi) * e0 / (1.0 + e0)
+    gap = np.asarray(cl.outlet_gap(P + col.L, Phi), dtype=float)
+    varphi, phi0 = Phi - gap, Phi + d0
+    dW = col.delta_W(varphi, phi0, d0 + gap)
+    if not col.deformable:
+        return dW / col.d[0]
+    pq = varphi[:, None] + (phi0 - varphi)[:, None] * col.tau[None, :]
+    dchiq = P[:, None] * col.dchiP_q[0] + col.L * col.dchiL_q[0]
+    chiq = P[:, None] * col.chiP_q[0] + col.L * col.chiL_q[0]
+    V = np.sum(col.qw[0] * cl.c(pq, Phi) * dchiq, axis=1)
+    Ig = np.sum(col.qw[0] * (1.0 + chiq) ** -4, axis=1)
+    return -(V - dW) / Ig
+
+
 def _level_key(level: float) -> str:
     return f"{100.0 * level:g}%"
 
@@ -666,7 +690,9 @@ def _settling(col: _Column, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
         inside = (seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb)
         sel = np.flatnonzero(inside)
         tt = t_steps[sel]
-        Q = np.array([-col.fluxes(run["J_base"] + run["s"] * y_steps[i, :N], P_steps[i])[0][0] for i in sel])
+        Q = _outlet_flux(col, run["J_base"][0] + run["s"] * y_steps[sel, 0], P_steps[sel])
+        if Q is None:
+            Q = np.array([-col.fluxes(run["J_base"] + run["s"] * y_steps[i, :N], P_steps[i])[0][0] for i in sel])
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
         st, ok = {}, {}
