@@ -65,3 +65,13 @@ def test_transient_bad_protocol_names_the_line(tmp_path):
     bad.write_text("t,P\n0,1\n1,x\n")
     res = runner.invoke(app, ["transient", "--protocol", str(bad), "--wall", "rigid"])
     assert res.exit_code == 2 and "bad.csv:3" in res.stderr
+
+
+def test_transient_protocol_from_a_given_initial_state(tmp_path):
+    proto = tmp_path / "p.csv"
+    proto.write_text("t,P\n0,1.0\n30,1.0\n")
+    res = runner.invoke(app, ["transient", "--protocol", str(proto), "--P0", "0.5", "--wall", "rigid", "--Phi", "0.12",
+                              "--cells", "48", "--json", "--no-estimate"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    assert d["P0"] == 0.5 and d["holds"][0]["P_before"] == 0.5 and d["Q_out"][0] > d["Q_steady"]

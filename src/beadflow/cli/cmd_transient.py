@@ -56,7 +56,8 @@ def _parse_times(text: str):
 
 @command("transient", help="Time-dependent model: a step from the steady state at P0 to P at t = 0 (or a pressure history).")
 def transient_cmd(
-    P0: float = typer.Option(0.0, "--P0", help="Pressure of the initial steady state, P*/E_s."),
+    P0: float = typer.Option(None, "--P0", help="Pressure of the initial steady state, P*/E_s (default 0: rest; "
+                             "with --protocol, its first pressure)."),
     P: float = typer.Option(None, "--P", help="Pressure from t = 0 on (required unless --protocol)."),
     L: float = typer.Option(0.0, "--L", help="Gravity group rho g l0 / E_s."),
     S: float = typer.Option(None, "--S", help="Membrane/skeleton stiffness ratio; not needed for --wall rigid."),
@@ -89,12 +90,12 @@ def transient_cmd(
         if P is not None:
             raise InputError("give either --P (a step) or --protocol (a history), not both")
         t_s, P_s = read_protocol_csv(protocol)
-        proto = tr.Protocol.from_samples(t_s, P_s, P0=P0 if _given("--P0") else None)
+        proto = tr.Protocol.from_samples(t_s, P_s, P0=P0)
     else:
         if P is None:
             raise InputError("--P is required (the pressure after the step), or give --protocol")
         end = t_end if t_end is not None else (out_times[-1] if out_times else 3.0 * np.log(2000.0) * tr.relaxation_time(Phi))
-        proto = tr.Protocol.step(P0, P, end)
+        proto = tr.Protocol.step(0.0 if P0 is None else P0, P, end)
     if out_times is not None and out_times[-1] > proto.t_end * (1 + 1e-12):
         raise InputError(f"--times goes beyond the end of the run ({proto.t_end:g})")
 
@@ -131,12 +132,6 @@ def transient_cmd(
         typer.echo(r.summary())
         if out is not None:
             typer.echo(f"outputs written to {out}")
-
-
-def _given(flag: str) -> bool:
-    import sys
-
-    return any(a == flag or a.startswith(flag + "=") for a in sys.argv[1:])
 
 
 def _write_outputs(r, out: Path):
