@@ -43,6 +43,11 @@ class InputError(BeadflowError):
         super().__init__(f"{prefix}: {message}" if prefix else message)
 
 
+class OutputError(InputError):
+    """An output that may not or cannot be written: a folder beadflow did not create, a file it did
+    not write, raw data, or a folder without write permission or space (names the path)."""
+
+
 class SolverError(BeadflowError):
     """A solve that could not be done: says which regime failed and what to try."""
 

@@ -143,7 +143,7 @@ def test_compare_walls_adds_the_other_wall_curve(example, example_fit):
 
 def test_save_writes_the_tables_and_summary(flexible_prediction, tmp_path):
     out = flexible_prediction.save(tmp_path / "pred")
-    assert sorted(p.name for p in out.iterdir()) == ["prediction.csv", "prediction.json", "prediction.png"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["prediction.csv", "prediction.json", "prediction.png"]
     t = pd.read_csv(out / "prediction.csv")
     assert all(c in t.columns for c in REQUIRED)
     assert t.loc[t["point"] == "step", "q_meas_m3_per_s"].notna().all()

@@ -149,7 +149,7 @@ def test_a_reduced_chi_square_far_above_one_is_a_warning(example, tmp_path):
 
 
 def test_save_and_load_round_trip(example_fit, example_fit_dir, example):
-    names = sorted(p.name for p in example_fit_dir.iterdir())
+    names = sorted(p.name for p in example_fit_dir.iterdir() if not p.name.startswith("."))
     assert names == sorted(["fit.json", "modelresult.json", "fit_report.txt", "fit_steps.csv", "fit_curve.csv",
                             "scan.csv", "fit.png"])
     s = json.loads((example_fit_dir / "fit.json").read_text())

@@ -39,7 +39,7 @@ def test_ingest_writes_the_contract_outputs(raw, tmp_path):
     result = runner.invoke(app, ["ingest", str(raw), "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     assert "6 steps, 6 steady" in result.stdout
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["ingest.json", "qc.png", "run.toml", "steps.csv"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == ["ingest.json", "qc.png", "run.toml", "steps.csv"]
     table = pd.read_csv(tmp_path / "out" / "steps.csv")
     assert table["steady"].all() and (table["q_m3_per_s"] > 0).all()
     assert snapshot(raw.parent) == before
@@ -63,7 +63,7 @@ def test_several_runs_and_a_subprocess(raw, tmp_path):
     done = subprocess.run([sys.executable, "-m", "beadflow", "ingest", str(raw), str(second), "--out", str(out)],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["rigid-test", "rigid-test-2"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["rigid-test", "rigid-test-2"]
     bad = subprocess.run([sys.executable, "-m", "beadflow", "ingest", str(tmp_path / "nope"), "--out", str(out)],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
@@ -117,7 +117,7 @@ def test_bad_input_is_one_clear_line_and_exit_code_2(raw, tmp_path, case):
     assert err.startswith("beadflow: error: ") and err.count("\n") == 1 and "Traceback" not in err
     assert pd.Series([err]).str.contains(message, regex=True)[0], err
     assert snapshot(tmp_path / "data") == before  # nothing under data/raw was touched
-    assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))  # no half outputs
+    assert not out.exists() and (not out.parent.exists() or not [p for p in out.parent.iterdir() if not p.name.startswith(".")])  # no half outputs
 
 
 def test_refuses_to_write_under_data_raw_and_bad_options(raw, tmp_path):

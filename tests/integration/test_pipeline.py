@@ -50,7 +50,7 @@ def ran(path, *args):
 
 def test_the_main_command_leaves_the_report(campaign):
     out = campaign.parent / "reports" / "example"
-    assert {p.name for p in out.iterdir()} == {"report.html", "report.json", "report.pdf"}
+    assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {"report.html", "report.json", "report.pdf"}
     assert (out / "report.pdf").read_bytes()[:5] == b"%PDF-"
     data = json.loads((out / "report.json").read_text())
     assert data["fit"]["Phi"] == pytest.approx(0.15, rel=0.05) and data["fit"]["E_s_Pa"] == pytest.approx(2.5e4, rel=0.05)
