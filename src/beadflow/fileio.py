@@ -111,8 +111,9 @@ def adopt_legacy(folder) -> None:
     _legacy.add(_abs(folder))
 
 
-def _mkdirs(folder: Path) -> None:
+def make_dirs(folder) -> None:
     """Create ``folder`` and its missing parents, each with a manifest saying beadflow created it."""
+    folder = Path(folder)
     missing = []
     p = folder
     while not p.exists():
@@ -286,7 +287,7 @@ def _claim_file(path: Path) -> None:
     check_raw(path, folder=False)
     folder = path.parent
     if not folder.exists():
-        _mkdirs(folder)
+        make_dirs(folder)
         return
     if not folder.is_dir():
         raise OutputError("is not a folder", path=folder)
@@ -389,7 +390,7 @@ def atomic_dir(path):
     check_raw(path, convention=False)
     claim_dir(path)
     _clean_leftovers(path)
-    _mkdirs(path.parent)
+    make_dirs(path.parent)
     probe_writable(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())

@@ -6,6 +6,8 @@ reruns can be compared with it left out (:func:`strip_volatile`).
 from __future__ import annotations
 
 import datetime as _dt
+import functools
+import hashlib
 import platform
 import subprocess
 import sys
@@ -25,6 +27,21 @@ def package_version() -> str:
     from beadflow._version import __version__
 
     return __version__
+
+
+@functools.cache
+def code_hash() -> str:
+    """sha256 of the beadflow package's sources (every ``.py`` file, by relative path and bytes).
+
+    Part of every pipeline stage's cache key, so that a change to the code reruns the stages even
+    when the version string stays the same. Computed once per process (about 100 small files).
+    """
+    pkg = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(pkg.rglob("*.py")):
+        h.update(p.relative_to(pkg).as_posix().encode() + b"\0")
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
 
 
 def versions(extra=()) -> dict:

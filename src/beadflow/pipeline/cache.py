@@ -1,8 +1,9 @@
 """The stage cache: a stage's key (content hashes of its inputs, its settings, the code), the lock file
 ``<processed>/pipeline.lock.json`` and why a stage is stale.
 
-A stage is skipped when the content hash of its inputs (file bytes), its settings and the package
-version equal those recorded in the lock and its outputs are intact.
+A stage is skipped when the content hash of its inputs (file bytes), the settings that reach it, the
+package version and the hash of the package's sources (:func:`beadflow.provenance.code_hash`) equal
+those recorded in the lock, and its outputs (the files beadflow wrote there) are intact.
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from pathlib import Path
 from typing import Callable
 
 from beadflow.errors import InputError
-from beadflow.fileio import sha256_file, write_json
-from beadflow.provenance import package_version
+from beadflow.fileio import MANIFEST, read_manifest, sha256_file, write_json
+from beadflow.provenance import code_hash, package_version
 
 
 # ------------------------------------------------------------------------------------------- stages
@@ -32,12 +33,17 @@ class Stage:
 
     def key(self, input_hashes: dict) -> str:
         blob = json.dumps({"stage": self.name, "inputs": input_hashes, "params": self.params,
-                           "version": package_version()}, sort_keys=True)
+                           "version": package_version(), "code": code_hash()}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def _files_of(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith("."))
+    """The output files in ``folder``: those its manifest lists (files a user added are not outputs),
+    or, in a folder without one, every file not hidden."""
+    m = read_manifest(folder)
+    if m is not None:
+        return sorted(folder / f for f in m["files"] if (folder / f).is_file())
+    return sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".") and p.name != MANIFEST)
 
 
 class Lock:
@@ -89,6 +95,8 @@ def staleness(stage: Stage, lock: Lock, base: Path) -> tuple[bool, list[str], di
     reasons = []
     if entry.get("version") != package_version():
         reasons.append(f"package version changed ({entry.get('version')} -> {package_version()})")
+    elif entry.get("code") != code_hash():
+        reasons.append("code changed (the beadflow sources differ from the last run)")
     old_in = entry.get("inputs", {})
     changed = sorted(k for k in inputs if old_in.get(k) != inputs[k] and k in old_in)
     added = sorted(set(inputs) - set(old_in))

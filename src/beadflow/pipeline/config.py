@@ -20,7 +20,7 @@ STAGES = ("ingest", "fit", "predict", "report")
 #: table -> key -> (type, default, allowed or None, help). ``None`` default: required.
 SCHEMA: dict[str, dict[str, tuple]] = {
     "campaign": {
-        "name": (str, "campaign", None, "a name for the campaign (report title, output folder)"),
+        "name": (str, None, None, "a name for the campaign (report title, its folder under campaign.reports)"),
         "raw": (str, None, None, "folder holding the run folders, relative to pipeline.toml"),
         "processed": (str, "data/processed", None, "folder for stage outputs, relative to pipeline.toml"),
         "reports": (str, "reports", None, "folder for the report, relative to pipeline.toml"),
@@ -203,6 +203,37 @@ def _check(pl: Pipeline):
         from beadflow.units import to_si
 
         to_si(s["ingest"]["settle"], "[time]", key="ingest.settle", path=pl.path)
-    if pl.processed == pl.raw or pl.raw in pl.processed.parents:
-        raise InputError("outputs may not go under the raw data folder", path=pl.path, key="campaign.processed")
+    _check_paths(pl)
+
+
+def _check_paths(pl: Pipeline):
+    """Outputs stay inside the project (the folder of pipeline.toml), away from the raw data; the
+    campaign's name is one plain folder name."""
+    name = pl.settings["campaign"]["name"]
+    if (not name.strip() or name in (".", "..") or name.startswith(".") or any(c in name for c in "/\\")
+            or any(ord(c) < 32 for c in name)):
+        raise InputError(f"{name!r} must be a plain folder name (no '/', '\\', '..', leading dot or control "
+                         "characters): the report goes to <reports>/<name>/", path=pl.path, key="campaign.name")
+    root, raw = pl.root.resolve(), pl.raw
+    outs = {"campaign.processed": pl.processed, "campaign.reports": pl.reports,
+            "campaign.name": pl.reports / name}
+    for key, out in outs.items():
+        if out != root and root not in out.parents:
+            raise InputError(f"{out} is outside the project {root}; outputs stay inside the folder of "
+                             "pipeline.toml", path=pl.path, key=key)
+        if out == raw or raw in out.parents:
+            raise InputError(f"{out} is under the raw data folder {raw} (campaign.raw), which is never written",
+                             path=pl.path, key=key)
+        if out in raw.parents and key != "campaign.reports":
+            raise InputError(f"{out} contains the raw data folder {raw} (campaign.raw), which is never written",
+                             path=pl.path, key=key)
+    from beadflow.fileio import raw_root
+
+    for key, out in outs.items():
+        if key == "campaign.reports":
+            continue
+        r = raw_root(out, folder=True)
+        if r is not None:
+            raise InputError(f"{out} is under or contains the raw data at {r}, which is never written",
+                             path=pl.path, key=key)
 

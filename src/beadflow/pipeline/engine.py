@@ -1,28 +1,31 @@
 """The lab pipeline: ``pipeline.toml`` -> ingest -> fit -> predict -> report, each stage cached.
 
-Each stage writes its outputs into a temporary folder that replaces the old one only when complete, and
-the lock is updated after that, so an interrupted run loses at most the stage it was in.
+Each stage writes its outputs into a staging folder whose files move into place only when complete
+(:func:`beadflow.fileio.atomic_dir`: files a user added to an output folder stay), and the lock is
+updated after that, so an interrupted run loses at most the stage it was in. Before the first stage,
+every output folder is checked (not raw data, beadflow's own, writable); one ``run`` at a time holds
+``<processed>/.pipeline.run.lock`` (``fcntl.flock``, released by the kernel even on ``kill -9``).
 """
 from __future__ import annotations
 
+import contextlib
+import inspect
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from beadflow import fileio
+from beadflow.errors import InputError
 from beadflow.fileio import atomic_dir, sha256_file
 from beadflow.pipeline import stages as bodies
 from beadflow.pipeline.cache import Lock, Stage, _files_of, _hash_inputs, _rel, staleness
 from beadflow.pipeline.config import STAGE_TABLES, Pipeline, load
-from beadflow.provenance import package_version
+from beadflow.provenance import code_hash, package_version
 
-
-def _remove_leftovers(out: Path) -> None:
-    """Delete temporary folders an interrupted run of this stage left beside its output."""
-    import shutil
-
-    if out.parent.is_dir():
-        for p in out.parent.glob(f".{out.name}.*.tmp"):
-            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+#: seconds a second ``beadflow run`` waits for the first one by default
+WAIT = 600.0
+RUN_LOCK = ".pipeline.run.lock"
 
 
 @dataclass
@@ -31,34 +34,143 @@ class StageReport:
     ran: bool
     reasons: list
     seconds: float = 0.0
+    stale_inputs: list = field(default_factory=list)
 
 
-def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=None, say=print) -> list[StageReport]:
-    """Run the stages in order, skipping those that are up to date (or not selected by ``only``)."""
-    reports = []
+def _accepts(fn, name: str) -> bool:
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _downstream(stages: list[Stage], chosen: set[str]) -> set[str]:
+    """``chosen`` and every stage that reads, directly or not, the outputs of one of them."""
+    out = set(chosen)
+    produced = {}
     for st in stages:
-        if only is not None and st.kind != only and st.name != only:
-            continue
+        produced[st.out] = st.name
+        if any(produced.get(Path(i)) in out for i in st.inputs):
+            out.add(st.name)
+    return out
+
+
+def _upstream_stale(st: Stage, stale_outs: dict) -> list[str]:
+    return [stale_outs[Path(i)] for i in st.inputs if Path(i) in stale_outs]
+
+
+@contextlib.contextmanager
+def _no_progress(_name):
+    yield None
+
+
+def _adopt_earlier_outputs(st: Stage, lock: Lock, base: Path) -> None:
+    """Outputs of an older beadflow (no manifest): the files the lock lists become beadflow's."""
+    if not st.out.is_dir() or fileio.read_manifest(st.out) is not None:
+        return
+    entry = lock.get(st.name) or {}
+    files = []
+    for key in entry.get("outputs", {}):
+        p = (base / key).resolve()
+        if st.out.resolve() in p.parents and p.exists():
+            files.append(str(p.relative_to(st.out.resolve())))
+    if files:
+        fileio.adopt(st.out, files)
+
+
+def check_outputs(stages: list[Stage], lock: Lock, base: Path) -> None:
+    """Before any work: each stage's output folder is not raw data, is beadflow's (or new), and can
+    be written; each refusal names the folder."""
+    for st in stages:
+        _adopt_earlier_outputs(st, lock, base)
+        fileio.check_raw(st.out, convention=False)
+        fileio.claim_dir(st.out, f"output of stage {st.name}")
+        fileio.probe_writable(st.out)
+
+
+def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=None, say=print,
+            progress=None) -> list[StageReport]:
+    """Run the stages in order, skipping those that are up to date.
+
+    ``only`` (a stage kind or name) runs those stages (all of them with ``force``) and then every
+    stage that depends on them and is stale as a result; a selected stage built on stale stages
+    outside the selection is reported (``StageReport.stale_inputs`` and a warning through ``say``).
+    ``progress(stage_name)`` is a context manager yielding a ``callback(done, total)`` or None.
+    """
+    progress = progress or _no_progress
+    chosen = {st.name for st in stages if only is None or st.kind == only or st.name == only}
+    selected = _downstream(stages, chosen) if only is not None else chosen
+    reports = []
+    stale_outs: dict = {}
+    for st in stages:
         stale, reasons, _ = staleness(st, lock, base)
-        if force:
+        upstream = _upstream_stale(st, stale_outs)
+        if st.name not in selected:
+            if stale or upstream:
+                stale_outs[st.out] = st.name
+            continue
+        if force and st.name in chosen:
             stale, reasons = True, ["--force"]
+        if upstream:
+            say(f"warning: {st.name} is built on stale stages ({', '.join(upstream)}); "
+                "`beadflow run` brings every stage up to date")
         if not stale:
             say(f"{st.name}: up to date, skipped")
-            reports.append(StageReport(st.name, False, []))
+            reports.append(StageReport(st.name, False, [], stale_inputs=upstream))
+            if upstream:
+                stale_outs[st.out] = st.name
             continue
         say(f"{st.name}: running ({'; '.join(reasons)})")
         t0 = time.perf_counter()
-        _remove_leftovers(st.out)
         inputs = _hash_inputs(st, base)
-        with atomic_dir(st.out) as tmp:
-            st.body(tmp)
+        with atomic_dir(st.out) as tmp, progress(st.name) as tick:
+            if tick is not None and _accepts(st.body, "progress"):
+                st.body(tmp, progress=tick)
+            else:
+                st.body(tmp)
         outputs = {_rel(p, base): sha256_file(p) for p in _files_of(st.out)}
         lock.set(st.name, {"key": st.key(inputs), "inputs": inputs, "params": st.params,
-                           "version": package_version(), "outputs": outputs})
+                           "version": package_version(), "code": code_hash(), "outputs": outputs})
         dt = time.perf_counter() - t0
         say(f"{st.name}: done in {dt:.1f} s")
-        reports.append(StageReport(st.name, True, reasons, dt))
+        reports.append(StageReport(st.name, True, reasons, dt, stale_inputs=upstream))
+        if upstream:
+            stale_outs[st.out] = st.name
     return reports
+
+
+@contextlib.contextmanager
+def run_lock(processed: Path, *, wait: float = WAIT, say=print):
+    """Hold the project's run lock: one ``beadflow run`` at a time writes into ``processed``.
+
+    A second one says it waits, and gives up after ``wait`` seconds with an error.
+    """
+    import fcntl
+
+    path = processed / RUN_LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        t0 = time.monotonic()
+        told = False
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if not told:
+                    holder = os.pread(fd, 32, 0).decode(errors="replace").strip()
+                    say(f"waiting for the other beadflow run{f' (pid {holder})' if holder else ''} in {processed} "
+                        f"to finish (up to {wait:g} s) ...")
+                    told = True
+                if time.monotonic() - t0 >= wait:
+                    raise InputError(f"another beadflow run still holds the project's lock after {wait:g} s; "
+                                     "wait for it to finish, or give a longer --wait", path=path) from None
+                time.sleep(0.2)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 # ------------------------------------------------------------------------------------ the campaign
@@ -75,7 +187,7 @@ def _run_name(run_dir: Path) -> str:
 
 
 def _ingest_body(run_dir: Path, settings: dict):
-    def body(tmp: Path):
+    def body(tmp: Path, progress=None):
         from beadflow.lab.ingest import IngestSettings, analyse_run, write_run
         from beadflow.units import to_si
 
@@ -83,7 +195,8 @@ def _ingest_body(run_dir: Path, settings: dict):
                   drift_tolerance=settings["drift_tolerance"], skip_bad_lines=settings["skip_bad_lines"])
         if settings["settle"]:
             kw["settle"] = to_si(settings["settle"], "[time]", key="ingest.settle")
-        write_run(analyse_run(run_dir, IngestSettings(**kw)), tmp)
+        extra = {"progress": progress} if progress is not None and _accepts(analyse_run, "progress") else {}
+        write_run(analyse_run(run_dir, IngestSettings(**kw), **extra), tmp)
     return body
 
 
@@ -102,7 +215,7 @@ def build_stages(pl: Pipeline) -> list[Stage]:
     rigid = [ingest_out[_run_name(r)] for r in pl.rigid_runs]
     flexible = [ingest_out[_run_name(r)] for r in pl.flexible_runs]
     fit_out = proc / "fit"
-    params = {t: s[t] for t in STAGE_TABLES["fit"]}
+    params = {t: s[t] for t in STAGE_TABLES["fit"] if t != "solver" or bodies.fit_takes_rtol()}
     stages.append(Stage("fit", "fit", rigid, params, fit_out, bodies.fit_body(rigid, s)))
     predicted = []
     targets = [(d, "flexible") for d in flexible] + ([(d, "rigid") for d in rigid] if s["predict"]["rigid"] else [])
@@ -119,8 +232,13 @@ def build_stages(pl: Pipeline) -> list[Stage]:
     return stages
 
 
-def run(path=None, *, force=False, only=None, say=print) -> list[StageReport]:
-    """Run the campaign of ``pipeline.toml`` (the stages that are stale, or ``only`` one kind or stage)."""
+def run(path=None, *, force=False, only=None, say=print, progress=None, wait: float = WAIT) -> list[StageReport]:
+    """Run the campaign of ``pipeline.toml``: the stages that are stale, or ``only`` one kind or stage
+    and what depends on it.
+
+    Nothing under ``campaign.raw`` is written (for the whole run); every output folder is checked
+    before the first stage; a second run in the same project waits up to ``wait`` seconds.
+    """
     pl = load(path)
     stages = build_stages(pl)
     known = {st.kind for st in stages} | {st.name for st in stages}
@@ -128,9 +246,16 @@ def run(path=None, *, force=False, only=None, say=print) -> list[StageReport]:
         from beadflow.errors import OptionError
 
         raise OptionError("--only", only, sorted(known))
-    pl.processed.mkdir(parents=True, exist_ok=True)
-    lock = Lock(pl.processed / "pipeline.lock.json")
-    return execute(stages, lock, pl.root, force=force, only=only, say=say)
+    with fileio.protected(pl.raw, *pl.rigid_runs, *pl.flexible_runs):
+        fileio.check_raw(pl.processed, convention=False)
+        fileio.probe_writable(pl.processed)
+        fileio.make_dirs(pl.processed)
+        with run_lock(pl.processed, wait=wait, say=say):
+            lock = Lock(pl.processed / "pipeline.lock.json")
+            if lock.path.exists() and lock.path.name not in fileio.owned_files(pl.processed):
+                fileio.adopt(pl.processed, [lock.path.name])  # written by an older beadflow
+            check_outputs(stages, lock, pl.root)
+            return execute(stages, lock, pl.root, force=force, only=only, say=say, progress=progress)
 
 
 def status(path=None) -> list[tuple[str, bool, list]]:

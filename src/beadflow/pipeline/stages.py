@@ -40,16 +40,35 @@ def _ledger_json(name, ledger, Phi, E_s) -> dict:
     return d
 
 
+def fit_takes_rtol() -> bool:
+    """Whether the fit has a solver tolerance of its own (``FitSettings.rtol``): then ``[solver] rtol``
+    reaches it (and is part of its cache key)."""
+    import dataclasses
+
+    from beadflow.fit import FitSettings
+
+    return "rtol" in {f.name for f in dataclasses.fields(FitSettings)}
+
+
+def _with_progress(fn, progress) -> dict:
+    import inspect
+
+    return {"progress": progress} if progress is not None and "progress" in inspect.signature(fn).parameters else {}
+
+
 def fit_body(rigid_dirs, settings):
     """Fit Phi and E_s on the rigid runs, with the effects their scenes call for."""
 
-    def body(tmp: Path):
+    def body(tmp: Path, progress=None):
         from beadflow.fit import FitSettings, fit_rigid
 
         fs = settings["fit"]
         base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
+        if fit_takes_rtol():
+            base["rtol"] = settings["solver"]["rtol"]
+        extra = _with_progress(fit_rigid, progress)
         # 1. a first fit with every effect on gives the values at which the effects are judged
-        first = fit_rigid(rigid_dirs, FitSettings(**base))
+        first = fit_rigid(rigid_dirs, FitSettings(**base), **extra)
         ledgers = [_scene_effects(d, first.Phi, first.E_s, settings) for d in rigid_dirs]
         opts = [led.solve_options() for led in ledgers]
         gravity = any(o["gravity"] == "on" for o in opts)
@@ -58,7 +77,7 @@ def fit_body(rigid_dirs, settings):
         wall = ("coupled" if any(o["wall"] == "coupled" for o in opts) else "membrane") if compliant else "rigid"
         # 2. the fit with exactly those effects (the first one when nothing is left out)
         chosen = FitSettings(**base, wall=wall if compliant else "auto", gravity=gravity, bending=bending)
-        fit = first if (gravity and not compliant) else fit_rigid(rigid_dirs, chosen)
+        fit = first if (gravity and not compliant) else fit_rigid(rigid_dirs, chosen, **extra)
         fit.save(tmp)
         write_json(tmp / "effects.json", {
             "stage": "fit", "model": {"wall": wall, "gravity": gravity, "bending": bending},
@@ -70,7 +89,7 @@ def fit_body(rigid_dirs, settings):
 def predict_body(fit_dir: Path, run_out: Path, kind: str, settings):
     """Predict one run's curve from the fit, with the effects its scene calls for at the fitted values."""
 
-    def body(tmp: Path):
+    def body(tmp: Path, progress=None):
         from beadflow.fit import PredictSettings, RigidFit, predict
 
         fit = RigidFit.load(fit_dir)
@@ -83,7 +102,7 @@ def predict_body(fit_dir: Path, run_out: Path, kind: str, settings):
         pset = PredictSettings(kind=kind, wall=wall, gravity=o["gravity"] == "on", bending=o.get("bending", "on") == "on",
                                n_samples=ps["band_samples"], seed=ps["seed"], n_grid=ps["grid_points"],
                                rtol=settings["solver"]["rtol"])
-        pred = predict(fit_dir, run_out, pset)
+        pred = predict(fit_dir, run_out, pset, **_with_progress(predict, progress))
         pred.save(tmp)
         write_json(tmp / "effects.json", {"stage": "predict", "kind": kind,
                                           "ledgers": [_ledger_json(run_out.name, ledger, fit.Phi, fit.E_s)]})
