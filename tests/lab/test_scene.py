@@ -134,3 +134,36 @@ def test_e_s_must_be_positive():
     with pytest.raises(InputError, match="E_s"):
         scene().L(0.0)
     assert math.isfinite(scene().L(np.array([1e4, 1e5]))[0])
+
+
+# ------------------------------------------------------------------------------------------ issue 10
+@pytest.mark.parametrize("key", ["files.pressure", "files.balance"])
+@pytest.mark.parametrize("value", ["../../../../etc/passwd", "/etc/passwd", "sub/../../outside.txt", ""])
+def test_files_must_lie_inside_the_run_folder(tmp_path, key, value):
+    (tmp_path / "run.toml").write_text(toml_text(tables(**{key: value})))
+    with pytest.raises(InputError, match=rf"run.toml(:\d+)?, key '{key}': .*inside the run folder"):
+        Scene.load(tmp_path)
+
+
+def test_files_in_a_subfolder_of_the_run_are_fine(tmp_path):
+    (tmp_path / "run.toml").write_text(toml_text(tables(**{"files.pressure": "logs/./pressure.txt"})))
+    assert Scene.load(tmp_path).pressure_path == tmp_path / "logs" / "pressure.txt"
+
+
+@pytest.mark.parametrize("run_id", ["run\x1b[31m", "a\nb", "tab\there", "nul\x00", "del\x7f", "c1\x85"])
+def test_control_characters_in_a_run_id_are_refused(run_id):
+    with pytest.raises(InputError, match=r"key 'run.id': .*control character"):
+        scene(**{"run.id": run_id})
+
+
+@pytest.mark.parametrize("run_id", ["<script>alert(1)</script>", "A & B", "Lauf 3 – Stufe ü", "with spaces"])
+def test_other_run_ids_are_kept_as_data(run_id):
+    assert scene(**{"run.id": run_id}).run_id == run_id
+
+
+def test_reader_errors_carry_the_line_of_the_key(tmp_path):
+    (tmp_path / "run.toml").write_text(toml_text(tables(**{"bed.height": "91 mmm"})))
+    text = (tmp_path / "run.toml").read_text().splitlines()
+    line = next(i for i, s in enumerate(text, start=1) if s.startswith("height"))
+    with pytest.raises(InputError, match=rf"run.toml:{line}, key 'bed.height': unknown unit"):
+        Scene.load(tmp_path)

@@ -169,3 +169,63 @@ def test_output_folder_rules(tmp_path):
     simulate(make_simulation(artefacts={}), again)
     simulate(dataclasses.replace(make_simulation(artefacts={}), seed=2), again)  # an earlier run is replaced
     assert (mine / "x").read_text() == "keep"
+
+
+# ------------------------------------------------------------------------------------------ issue 10: checks up front
+def _no_physics(*args, **kwargs):
+    raise AssertionError("the physics ran although the problem was knowable before starting")
+
+
+def test_a_long_protocol_that_runs_dry_is_refused_before_any_work(tmp_path, monkeypatch):
+    """The issue's case: 1200 steps from a reservoir that cannot feed them."""
+    sim = make_simulation(artefacts={}, steps=1200, changes={"reservoir.inner_diameter": "40 mm",
+                                                             "reservoir.initial_level_above_bed_top": "150 mm"})
+    monkeypatch.setattr("beadflow.lab.simulate.run_physics", _no_physics)
+    with pytest.raises(InputError, match=r"reservoir runs dry at about t = \d+ s \(step \d+ of 1200\)"):
+        simulate(sim, tmp_path / "dry")
+    assert not (tmp_path / "dry").exists()
+
+
+def test_the_dry_time_predicted_up_front_matches_the_physics(tmp_path):
+    from beadflow.lab.simulate import plan
+
+    sim = make_simulation(artefacts={}, changes={"reservoir.initial_level_above_bed_top": "30 mm",
+                                                 "reservoir.inner_diameter": "30 mm"})
+    predicted = plan(sim).dry_at_s
+    assert predicted is not None
+    import re
+
+    with pytest.raises(InputError) as err:  # the physics itself (the late check) agrees
+        run_physics(sim, streams())
+    actual = float(re.search(r"t = (\d+) s", str(err.value)).group(1))
+    assert abs(predicted - actual) < 0.05 * actual + 2.0
+
+
+def test_a_run_that_fits_is_planned_and_not_refused(tmp_path):
+    from beadflow.lab.simulate import plan
+
+    sim = make_simulation(artefacts={}, steps=4)
+    p = plan(sim)
+    assert p.dry_at_s is None and p.duration_s == pytest.approx(120.0)
+    truth = simulate(sim, tmp_path / "run")
+    written = sum(f.stat().st_size for f in (tmp_path / "run").iterdir())
+    assert 0.7 * written < p.bytes < 1.5 * written
+    assert len(truth["steps"]) == 4
+
+
+def test_not_enough_disk_space_is_refused_up_front(tmp_path, monkeypatch):
+    import collections
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr("beadflow.lab.simulate.shutil.disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000))
+    monkeypatch.setattr("beadflow.lab.simulate.run_physics", _no_physics)
+    with pytest.raises(InputError, match=r"needs about .* MB .* free"):
+        simulate(make_simulation(artefacts={}, steps=4), tmp_path / "run")
+
+
+def test_a_run_too_long_for_memory_is_refused_up_front(tmp_path, monkeypatch):
+    monkeypatch.setattr("beadflow.lab.simulate.run_physics", _no_physics)
+    sim = dataclasses.replace(make_simulation(artefacts={}, steps=1200), pressure_rate=1000.0)
+    monkeypatch.setattr("beadflow.lab.simulate.MEMORY_LIMIT", 2 * 1024**3)
+    with pytest.raises(InputError, match=r"would need about \d+(\.\d+)? GB of memory.*pressure_rate"):
+        simulate(sim, tmp_path / "run")
