@@ -68,14 +68,14 @@ def test_quantities_go_through_the_given_converter():
     assert r.positive("a.x", "[length]") == 0.003 and seen == [("3 mm", "[length]", "a.x", "conf.toml", 3)]
     with pytest.raises(InputError, match=r"conf.toml:3, key 'a.x': unknown unit"):
         reader(TEXT.replace('"3 mm"', '"bad"'), units=to_si).quantity("a.x", "[length]")
-    with pytest.raises(InputError, match="no unit converter"):
+    with pytest.raises(TypeError, match="no unit converter"):
         reader().quantity("a.x", "[length]")
 
 
 def test_datetimes():
-    r = TomlReader({"a": {"when": dt.datetime(2025, 3, 14, 10, 0)}, "b": {"name": "n"}}, "c.toml", SCHEMA)
+    r = TomlReader({"a": {"when": dt.datetime(2025, 3, 14, 10, 0)}, "b": {"name": "n"}}, "c.toml", SCHEMA, optional=("a.sub",))
     assert r.datetime("a.when") == dt.datetime(2025, 3, 14, 10, 0)
-    r = TomlReader({"a": {"when": "2025-03-14 10:00:00"}, "b": {"name": "n"}}, "c.toml", SCHEMA)
+    r = TomlReader({"a": {"when": "2025-03-14 10:00:00"}, "b": {"name": "n"}}, "c.toml", SCHEMA, optional=("a.sub",))
     assert r.datetime("a.when") == dt.datetime(2025, 3, 14, 10, 0)
     with pytest.raises(InputError, match="ISO 8601"):
-        TomlReader({"a": {"when": "soon"}, "b": {"name": "n"}}, "c.toml", SCHEMA).datetime("a.when")
+        TomlReader({"a": {"when": "soon"}, "b": {"name": "n"}}, "c.toml", SCHEMA, optional=("a.sub",)).datetime("a.when")

@@ -119,7 +119,7 @@ def test_load_reads_a_folder_or_a_file_and_reports_toml_errors(tmp_path):
     assert Scene.load(tmp_path / "run.toml").run_dir == tmp_path
     bad = tmp_path / "bad.toml"
     bad.write_text("[bed\nheight = 1")
-    with pytest.raises(InputError, match="bad.toml: malformed TOML"):
+    with pytest.raises(InputError, match="bad.toml:1: malformed TOML"):
         Scene.load(bad)
     with pytest.raises(InputError, match="no such file or folder"):
         Scene.load(tmp_path / "missing")

@@ -17,8 +17,10 @@ Groups (paper, eq. nondimscheme and the definitions after it), for a skeleton mo
 from __future__ import annotations
 
 import datetime as dt
-import difflib
-import tomllib
+import hashlib
+import os
+import posixpath
+import unicodedata
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,6 +28,7 @@ import numpy as np
 
 from beadflow.errors import InputError
 from beadflow.lab.fluid import water_properties
+from beadflow.tomlread import TomlReader, parse
 from beadflow.units import to_si
 
 #: Standard gravity (m/s^2).
@@ -121,6 +124,8 @@ class Scene:
     source: Path | None = None
     extra_tables: tuple = ()
     g: float = G_STANDARD
+    source_sha256: str | None = field(default=None, compare=False)
+    source_bytes: bytes | None = field(default=None, compare=False, repr=False)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -138,28 +143,29 @@ class Scene:
         if not path.exists():
             where = path.parent if path.name == "run.toml" and not path.parent.exists() else path
             raise InputError("no such file or folder", path=where)
+        data = path.read_bytes()  # read once: the bytes parsed are the bytes hashed and copied
         try:
-            data = tomllib.loads(path.read_bytes().decode("utf-8"))
+            text = data.decode("utf-8")
         except UnicodeDecodeError:
             raise InputError("run.toml must be UTF-8 text", path=path) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"malformed TOML: {exc}", path=path) from None
-        return cls.from_dict(data, source=path)
+        scene = cls.from_dict(parse(text, path), source=path, text=text)
+        return _replace(scene, source_sha256=hashlib.sha256(data).hexdigest(), source_bytes=data)
 
     @classmethod
-    def from_dict(cls, data: dict, source=None) -> "Scene":
-        """Build a scene from the parsed TOML tables ``data``; ``source`` names the file in errors."""
-        r = _Reader(data, source)
+    def from_dict(cls, data: dict, source=None, *, text: str | None = None) -> "Scene":
+        """Build a scene from the parsed TOML tables ``data``; ``source`` (and its ``text``, for line
+        numbers) names the file in errors."""
+        r = reader(data, source, text=text)
         wall = r.text("run.wall")
         if wall not in WALLS:
-            raise InputError(f"wall = {wall!r}; allowed: {', '.join(WALLS)}", path=source, key="run.wall")
+            raise r.error(f"wall = {wall!r}; allowed: {', '.join(WALLS)}", "run.wall")
         kw = {}
         if "wall" in data:
             kw["E_b"] = r.positive("wall.youngs_modulus", "[pressure]")
             kw["t_w"] = r.positive("wall.thickness", "[length]")
             nu = r.quantity("wall.poisson_ratio", "[dimensionless]")
             if not (-1.0 < nu <= 0.5):
-                raise InputError(f"poisson_ratio = {nu:g}; need -1 < nu <= 0.5", path=source, key="wall.poisson_ratio")
+                raise r.error(f"poisson_ratio = {nu:g}; need -1 < nu <= 0.5", "wall.poisson_ratio")
             kw["nu_b"] = nu
         temperature = r.positive("fluid.temperature", "[temperature]")
         rho = r.positive("fluid.density", "[density]", required=False)
@@ -171,16 +177,16 @@ class Scene:
         diameter = r.positive("bed.diameter", "[length]")
         bead = r.positive("bed.bead_diameter", "[length]")
         if bead >= diameter:
-            raise InputError("bead_diameter is not smaller than the bed diameter", path=source, key="bed.bead_diameter")
+            raise r.error("bead_diameter is not smaller than the bed diameter", "bed.bead_diameter")
         kc = r.quantity("bed.kozeny_carman", "[dimensionless]", required=False)
         if kc is not None and not kc > 0:
-            raise InputError(f"kozeny_carman = {kc:g}; need > 0", path=source, key="bed.kozeny_carman")
+            raise r.error(f"kozeny_carman = {kc:g}; need > 0", "bed.kozeny_carman")
         level0 = r.quantity("reservoir.initial_level_above_bed_top", "[length]")
         dialect = {k: r.text(f"dialect.{k}") for k in KEYS["dialect"] if k in data.get("dialect", {})}
         return cls(
-            run_id=r.text("run.id"), wall=wall, date=r.text("run.date"),
+            run_id=run_id(r), wall=wall, date=r.text("run.date"),
             notes=r.text("run.notes", required=False),
-            pressure_file=r.text("files.pressure"), balance_file=r.text("files.balance"),
+            pressure_file=run_file(r, "files.pressure"), balance_file=run_file(r, "files.balance"),
             pressure_start=r.datetime("clock.pressure_start"),
             balance_offset=r.quantity("clock.balance_offset", "[time]"),
             balance_start=r.datetime("clock.balance_start", required=False),
@@ -190,7 +196,7 @@ class Scene:
             reservoir_diameter=r.positive("reservoir.inner_diameter", "[length]"), level0=level0,
             refilled=r.boolean("reservoir.refilled"),
             temperature=temperature, rho=rho, mu=mu,
-            settle=r.nonnegative("protocol.settle", "[time]"),
+            settle=r.nonnegative("protocol.settle", "[time]", required=True),
             min_step=r.positive("protocol.min_step", "[pressure]"),
             min_window=r.positive("protocol.min_window", "[time]"),
             dialect=dialect, source=Path(source) if source is not None else None,
@@ -309,6 +315,7 @@ class Scene:
     def describe(self) -> dict:
         """The scene as JSON-ready SI values (for provenance)."""
         d = asdict(self)
+        d.pop("source_bytes")
         d["pressure_start"] = self.pressure_start.isoformat()
         d["balance_start"] = self.balance_start.isoformat() if self.balance_start else None
         d["source"] = str(self.source) if self.source else None
@@ -329,90 +336,46 @@ def _out(x):
     return x.item() if x.ndim == 0 else x
 
 
-class _Reader:
-    """Reads dotted keys (``table.key``, tables may nest) of parsed TOML, checking presence, types and
-    unknown keys of the ``keys`` tables."""
+def reader(data: dict, source, *, keys=None, optional=OPTIONAL_TABLES, defaults=None, text=None) -> TomlReader:
+    """A :class:`~beadflow.tomlread.TomlReader` for ``run.toml``-style tables (pint units; the ``KEYS`` schema
+    and ``DEFAULTS`` unless given)."""
+    return TomlReader(data, source, KEYS if keys is None else keys, optional=optional,
+                      defaults=DEFAULTS if defaults is None else defaults, text=text, units=to_si)
 
-    def __init__(self, data: dict, source, keys=None, optional=OPTIONAL_TABLES, defaults=None):
-        self.data, self.source = data, source
-        self.defaults = DEFAULTS if defaults is None else defaults
-        keys = KEYS if keys is None else keys
-        if not isinstance(data, dict):
-            raise InputError("expected TOML tables", path=source)
-        for table, known in keys.items():
-            found = self.table(table)
-            if found is None:
-                if table not in optional:
-                    raise InputError(f"missing table [{table}]", path=source, key=table)
-                continue
-            if not isinstance(found, dict):
-                raise InputError(f"[{table}] must be a table", path=source, key=table)
-            for k, v in found.items():
-                if k not in known and not (isinstance(v, dict) and f"{table}.{k}" in keys):
-                    near = difflib.get_close_matches(k, known, n=1)
-                    hint = f"; did you mean '{near[0]}'?" if near else f"; known keys: {', '.join(known)}"
-                    raise InputError(f"unknown key{hint}", path=source, key=f"{table}.{k}")
 
-    def table(self, name: str):
-        node = self.data
-        for part in name.split("."):
-            if not isinstance(node, dict) or part not in node:
-                return None
-            node = node[part]
-        return node
+def _replace(scene: "Scene", **changes) -> "Scene":
+    import dataclasses
 
-    def raw(self, key: str, required: bool = True):
-        table, _, name = key.rpartition(".")
-        found = self.table(table)
-        value = found.get(name) if isinstance(found, dict) else None
-        if value is None and key in self.defaults:
-            value = self.defaults[key]
-        if value is None and required:
-            raise InputError("missing required key", path=self.source, key=key)
-        return value
+    return dataclasses.replace(scene, **changes)
 
-    def text(self, key: str, required: bool = True):
-        v = self.raw(key, required)
-        if v is None:
-            return None
-        if isinstance(v, (dt.date, dt.datetime)) and key == "run.date":
-            return v.isoformat()
-        if not isinstance(v, str) or not v.strip():
-            raise InputError(f"expected a non-empty string, got {v!r}", path=self.source, key=key)
-        return v
 
-    def quantity(self, key: str, dimension: str, required: bool = True):
-        v = self.raw(key, required)
-        return None if v is None else to_si(v, dimension, key=key, path=self.source)
+def control_characters(text: str) -> list:
+    """The control characters (Unicode category Cc: C0, DEL, C1) in ``text``, as ``U+XXXX`` strings."""
+    return [f"U+{ord(c):04X}" for c in text if unicodedata.category(c) == "Cc"]
 
-    def positive(self, key: str, dimension: str, required: bool = True):
-        v = self.quantity(key, dimension, required)
-        if v is not None and not v > 0:
-            raise InputError(f"must be positive, got {self.raw(key)!r}", path=self.source, key=key)
-        return v
 
-    def nonnegative(self, key: str, dimension: str):
-        v = self.quantity(key, dimension)
-        if v < 0:
-            raise InputError(f"must not be negative, got {self.raw(key)!r}", path=self.source, key=key)
-        return v
+def run_id(r: TomlReader, key: str = "run.id") -> str:
+    """``[run] id``: any text (kept as data), but no control characters, since run ids name folders."""
+    value = r.text(key)
+    bad = control_characters(value)
+    if bad:
+        raise r.error(f"contains the control character {bad[0]}; run ids name output folders, so they may hold "
+                      f"any text but control characters", key)
+    return value
 
-    def boolean(self, key: str) -> bool:
-        v = self.raw(key)
-        if not isinstance(v, bool):
-            raise InputError(f"expected true or false, got {v!r}", path=self.source, key=key)
-        return v
 
-    def datetime(self, key: str, required: bool = True):
-        v = self.raw(key, required)
-        if v is None:
-            return None
-        if isinstance(v, dt.datetime):
-            return v.replace(tzinfo=None)
-        if isinstance(v, str):
-            try:
-                return dt.datetime.fromisoformat(v.strip()).replace(tzinfo=None)
-            except ValueError:
-                pass
-        raise InputError(f"expected an ISO 8601 local time such as '2025-03-14T10:02:00', got {v!r}",
-                         path=self.source, key=key)
+def run_file(r: TomlReader, key: str) -> str:
+    """A ``[files]`` entry: a relative path that stays inside the run folder (``logs/p.txt``, not ``../x``
+    nor ``/etc/x``), as the data contract says."""
+    value = r.raw(key)
+    if not isinstance(value, str) or not value.strip():
+        raise r.error(f"expected a file name inside the run folder, got {value!r}", key)
+    if control_characters(value):
+        raise r.error(f"expected a file name inside the run folder, got {value!r} (control characters)", key)
+    posix = value.replace("\\", "/")
+    norm = posixpath.normpath(posix)
+    if posixpath.isabs(posix) or os.path.isabs(value) or (len(posix) > 1 and posix[1] == ":") or norm == ".." \
+            or norm.startswith("../") or norm == ".":
+        raise r.error(f"{value!r} is not inside the run folder; give a path relative to the folder of run.toml "
+                      f"(such as 'pressure.txt' or 'logs/pressure.txt')", key)
+    return norm

@@ -29,21 +29,23 @@ PC's clock runs ahead by this; ``run.toml`` records the correction), ``jitter`` 
 from __future__ import annotations
 
 import copy
-import datetime as dt
-import json
 import math
+import os
+import shutil
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 from scipy.signal import lfilter
 
 from beadflow.errors import InputError, OptionError, SolverError
 from beadflow.fileio import atomic_dir, write_bytes, write_json
 from beadflow.lab.outputs import check_replaceable, jsonable
 from beadflow.lab.readers.balance import DIALECTS as BALANCE_DIALECTS
-from beadflow.lab.scene import Scene, _Reader
+from beadflow.lab.scene import Scene, reader
+from beadflow.tomlread import TomlReader, parse, read_toml_text
 
 SIM_KEYS = {
     "simulate": {"seed": False, "Phi": True, "E_s": True, "pressures": False, "start": False, "stop": False,
@@ -133,25 +135,21 @@ class Simulation:
     @classmethod
     def load(cls, path) -> "Simulation":
         """Read a scene file (``run.toml`` keys plus ``[simulate]``)."""
-        import tomllib
-
         path = Path(path)
         if not path.is_file():
             raise InputError("no such scene file", path=path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"malformed TOML: {exc}", path=path) from None
-        return cls.from_dict(data, source=path)
+        text = read_toml_text(path)
+        return cls.from_dict(parse(text, path), source=path, text=text)
 
     @classmethod
-    def from_dict(cls, data: dict, source=None) -> "Simulation":
+    def from_dict(cls, data: dict, source=None, *, text: str | None = None) -> "Simulation":
         data = copy.deepcopy(data)
         sim = data.pop("simulate", None)
         if sim is None:
             raise InputError("missing table [simulate] (true Phi and E_s, the protocol, the artefacts)",
                              path=source, key="simulate")
-        r = _Reader({"simulate": sim}, source, keys=SIM_KEYS, optional=("simulate.artefacts",), defaults=SIM_DEFAULTS)
+        r = reader({"simulate": sim}, source, keys=SIM_KEYS, optional=("simulate.artefacts",), defaults=SIM_DEFAULTS,
+                   text=text)
         Phi = r.quantity("simulate.Phi", "[dimensionless]")
         if not 0 < Phi < 1:
             raise InputError(f"Phi = {Phi:g}; need 0 < Phi < 1", path=source, key="simulate.Phi")
@@ -164,7 +162,8 @@ class Simulation:
             raise InputError(f"seed must be a non-negative integer, got {seed!r}", path=source, key="simulate.seed")
         artefacts = _artefacts(r)
         channel = r.text("simulate.channel")
-        scene = Scene.from_dict(_run_tables(data, channel, dialect, artefacts.clock_offset or 0.0), source=source)
+        scene = Scene.from_dict(_run_tables(data, channel, dialect, artefacts.clock_offset or 0.0), source=source,
+                                text=text)
         return cls(scene=scene, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
                    pressures=_ladder(r, source), hold=r.positive("simulate.hold", "[time]"),
                    lead=r.nonnegative("simulate.lead", "[time]"),
@@ -203,7 +202,7 @@ def _run_tables(data: dict, channel: str, dialect: str, clock_offset: float) -> 
     return tables
 
 
-def _ladder(r: _Reader, source) -> tuple:
+def _ladder(r: TomlReader, source) -> tuple:
     explicit = r.raw("simulate.pressures", required=False)
     if explicit is not None:
         if not isinstance(explicit, list) or not explicit:
@@ -228,7 +227,7 @@ def _ladder(r: _Reader, source) -> tuple:
     return tuple(float(v) for v in values)
 
 
-def _artefacts(r: _Reader) -> Artefacts:
+def _artefacts(r: TomlReader) -> Artefacts:
     dims = {"drops": "[mass]", "unstable": "[time]", "resolution": "[mass]", "noise": "[mass]", "emptying": "[mass]",
             "emptying_duration": "[time]", "controller_noise": "[pressure]", "controller_noise_time": "[time]",
             "overshoot": "[dimensionless]", "overshoot_time": "[time]", "clock_offset": "[time]", "jitter": "[time]"}
@@ -568,19 +567,177 @@ def truth(sim: Simulation, tr: Trace, logs: Logs) -> dict:
     }
 
 
-# ------------------------------------------------------------------------------------------ files
-def simulate(sim: Simulation, out_dir, *, command: str | None = None) -> dict:
-    """Generate the run and write it to ``out_dir`` (a folder that appears whole); return the truth.
+# ------------------------------------------------------------------------------------------ plan
+#: Working memory of the generator per point of the physics grid (4 per pressure sample), bytes: peak RSS
+#: growth measured at 225 bytes per grid point (lines included) for 100 and 300 steps with every artefact
+#: on; with a margin.
+BYTES_PER_GRID_POINT = 300
+#: Working memory per line written (the text of both logs is built in memory), bytes.
+BYTES_PER_LINE = 100
+
+
+def _memory_limit() -> int:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") * 0.5)
+    except (ValueError, OSError, AttributeError):
+        return 8 * 1024**3
+
+
+#: Largest working memory :func:`check` lets a simulation plan for, bytes (half of the machine's RAM).
+MEMORY_LIMIT = _memory_limit()
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a simulation will do, known before it starts (:func:`plan`).
+
+    Attributes
+    ----------
+    duration_s : float
+        Length of the pressure log, s.
+    pressure_lines, balance_lines, grid_points : int
+        Lines of each log and points of the physics grid.
+    bytes : int
+        Estimated size of the files written.
+    memory_bytes : int
+        Estimated peak working memory.
+    dry_at_s : float or None
+        Time at which the reservoir level reaches the bed top (None: it does not).
+    dry_step : int or None
+        The step (1-based, of the pressures) running at ``dry_at_s``.
+    """
+
+    duration_s: float
+    pressure_lines: int
+    balance_lines: int
+    grid_points: int
+    bytes: int
+    memory_bytes: int
+    dry_at_s: float | None
+    dry_step: int | None
+
+
+def plan(sim: Simulation) -> Plan:
+    """Sizes of the run and the reservoir budget, from the protocol and a few model solves (no time series).
+
+    The reservoir level is marched step by step, ``dh/dt = -q(p_set + rho g h) / A``, with the steady
+    flow ``q`` interpolated in solves over the protocol's range of inlet pressures (the bed's water
+    exchange after each step, at most the bed's pore volume, is left out).
+    """
+    scene = sim.scene
+    n_p = int(math.floor(sim.duration * sim.pressure_rate + 1e-9)) + 1
+    n_b = int(math.floor((sim.duration + 2 * LEAD_IN) * sim.balance_rate)) + 1
+    grid = int(round((sim.duration + 2 * LEAD_IN + 2.0) * sim.pressure_rate * 4)) + 1
+    rho_g = scene.rho * scene.g
+    p_set = sim.p_set
+    top = float(np.max(p_set)) + rho_g * max(scene.level0, 0.0)
+    q_top = 0.0
+    dry_at = dry_step = None
+    if top > 0:
+        p_grid = np.linspace(0.0, top, 65)
+        q_grid = np.maximum(np.asarray(scene.dimensional_flow(_solve(sim, p_grid).Q, sim.E_s), dtype=float), 0.0)
+        q_top = float(q_grid[-1])
+        if not scene.refilled:
+            dry_at, dry_step = _dry_time(sim, p_grid, q_grid)
+    lines = _sample_lines(sim, q_top)
+    size = int(lines[0] * (n_p + 1) + lines[1] * (n_b + 1) + 4096)
+    memory = int(BYTES_PER_GRID_POINT * grid + BYTES_PER_LINE * (n_p + n_b))
+    return Plan(duration_s=sim.duration, pressure_lines=n_p, balance_lines=n_b, grid_points=grid, bytes=size,
+                memory_bytes=memory, dry_at_s=dry_at, dry_step=dry_step)
+
+
+def _dry_time(sim: Simulation, p_grid, q_grid):
+    scene = sim.scene
+    rho_g = scene.rho * scene.g
+    area = scene.reservoir_area
+    t_change = sim.t_change
+    t_stop = np.concatenate([t_change[1:], [sim.duration]])
+    level = scene.level0
+    first = 1 if sim.lead > 0 else 0  # the lead (state 0) is no step of the pressures
+
+    def rate(p, h):
+        return np.interp(p + rho_g * max(h, 0.0), p_grid, q_grid) / area
+
+    for k, (ta, tb, p) in enumerate(zip(t_change, t_stop, sim.p_set)):
+        n_sub = 8
+        dt_sub = (tb - ta) / n_sub
+        for j in range(n_sub):
+            mid = level - 0.5 * dt_sub * rate(p, level)
+            new = level - dt_sub * rate(p, mid)
+            if new < 0:
+                t = ta + j * dt_sub + dt_sub * level / (level - new)
+                return float(t), int(max(k - first, 0) + 1)
+            level = new
+    return None, None
+
+
+def _sample_lines(sim: Simulation, q_top: float):
+    """Bytes per line of each log, from formatting two lines at the run's largest values."""
+    big = np.array([sim.duration, sim.duration])
+    p = np.full(2, float(np.max(sim.p_set)) * 1.5)
+    mass = np.full(2, max(sim.capacity, sim.beaker_mass) + 1.0)
+    logs = Logs(t_pressure=big, target=p, read=p, flow_sensor=np.full(2, max(q_top, 0.0) * 1.5), t_balance=big,
+                reading=mass, status=np.array(["stable", "stable"], dtype=object), emptyings=[])
+    esi = esi_text(sim, logs).encode("latin-1")
+    bal = balance_text(sim, logs).encode("ascii")
+    header = esi.split(b"\r\n", 1)[0]
+    per_p = (len(esi) - len(header) - 2) / 2
+    per_b = len(bal) / 2 if sim.balance_dialect != "csv" else (len(bal) - len(bal.split(b"\r\n", 1)[0]) - 2) / 2
+    return per_p, per_b
+
+
+def check(sim: Simulation, out_dir=None) -> Plan:
+    """Refuse, before any work, a run that cannot finish: a reservoir that runs dry, more memory than
+    :data:`MEMORY_LIMIT`, or files larger than the free space where ``out_dir`` goes.
 
     Raises
     ------
     InputError
-        ``out_dir`` exists and is neither empty nor an earlier simulated run, or the reservoir runs dry.
+        One line saying what would fail and what to change.
+    """
+    p = plan(sim)
+    scene = sim.scene
+    steps = len(sim.pressures)
+    if p.memory_bytes > MEMORY_LIMIT:
+        raise InputError(f"the simulation would need about {p.memory_bytes / 1024**3:.1f} GB of memory (limit "
+                         f"{MEMORY_LIMIT / 1024**3:.1f} GB) for {p.duration_s:.0f} s of logs at pressure_rate "
+                         f"{sim.pressure_rate:g} Hz and balance_rate {sim.balance_rate:g} Hz; lower [simulate] "
+                         f"pressure_rate or balance_rate, or use fewer or shorter steps", path=scene.source,
+                         key="simulate.pressure_rate")
+    if p.dry_at_s is not None:
+        raise InputError(f"the reservoir runs dry at about t = {p.dry_at_s:.0f} s (step {p.dry_step} of {steps}) of "
+                         f"a {p.duration_s:.0f} s protocol; use a wider reservoir, a higher initial level, fewer or "
+                         f"lower steps, or refilled = true", path=scene.source, key="reservoir.inner_diameter")
+    if out_dir is not None:
+        where = Path(out_dir).absolute()
+        while not where.exists() and where != where.parent:
+            where = where.parent
+        free = shutil.disk_usage(where).free
+        if p.bytes * 1.1 + 16 * 1024**2 > free:
+            raise InputError(f"the run needs about {p.bytes / 1024**2:.0f} MB ({p.pressure_lines} pressure and "
+                             f"{p.balance_lines} balance lines) but only {free / 1024**2:.0f} MB are free there; "
+                             f"free some space or choose another --out", path=out_dir)
+    return p
+
+
+# ------------------------------------------------------------------------------------------ files
+def simulate(sim: Simulation, out_dir, *, command: str | None = None) -> dict:
+    """Generate the run and write it to ``out_dir`` (a folder that appears whole); return the truth.
+
+    Before any work, :func:`check` refuses a run whose reservoir would run dry, that would not fit in
+    memory, or whose files would not fit on the disk.
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` exists and is neither empty nor an earlier simulated run, the reservoir runs dry,
+        or the run is too large for this machine's memory or disk.
     SolverError
         The model has no solution at some step (e.g. a flexible wall at too high a pressure).
     """
     out_dir = Path(out_dir)
     check_replaceable(out_dir, "truth.json", "simulated run")
+    check(sim, out_dir)
     seeds = np.random.SeedSequence(sim.seed).spawn(len(STREAMS))
     streams = {name: np.random.default_rng(s) for name, s in zip(STREAMS, seeds)}
     tr = run_physics(sim, streams)
@@ -652,28 +809,10 @@ def run_toml(sim: Simulation) -> str:
     run["notes"] = f"{run['notes']} | {note}" if run.get("notes") else note
     order = ["run", "files", "clock", "pressure", "bed", "wall", "reservoir", "fluid", "protocol", "dialect"]
     names = [n for n in order if n in t] + [n for n in t if n not in order]
-    return "\n".join(_toml_table(n, t[n]) for n in names)
+    try:
+        return tomli_w.dumps({n: t[n] for n in names})
+    except TypeError as exc:
+        raise OptionError("run.toml value", None, message=f"cannot write run.toml: {exc}") from None
 
 
-def _toml_table(name: str, table: dict) -> str:
-    lines = [f"[{name}]"]
-    for k, v in table.items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, (dt.datetime, dt.date)):
-        return v.isoformat()
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise OptionError("run.toml value", v, message=f"cannot write {v!r} to run.toml")
-
-
-__all__ = ["Simulation", "Artefacts", "simulate", "run_physics", "record", "truth"]
+__all__ = ["Simulation", "Artefacts", "Plan", "plan", "check", "simulate", "run_physics", "record", "truth"]
