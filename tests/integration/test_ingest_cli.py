@@ -82,7 +82,7 @@ def _pressure_lines(path: Path, keep):
 
 BAD = {
     "unknown unit": (lambda r: _edit(r / "run.toml", 'height = "91 mm"', 'height = "91 mmm"'),
-                     r"run.toml, key 'bed.height': unknown unit"),
+                     r"run.toml:\d+, key 'bed.height': unknown unit"),
     "missing key": (lambda r: _edit(r / "run.toml", 'inner_diameter = "100 mm"\n', ""),
                     r"run.toml, key 'reservoir.inner_diameter': missing required key"),
     "no steps": (lambda r: _pressure_lines(r / "pressure.txt", lambda ls: [ls[0]] + [
@@ -141,3 +141,35 @@ def test_simulate_command_through_a_subprocess(tmp_path):
     assert (tmp_path / "run" / "balance.csv").exists()
     bad = runner.invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "r2"), "--E-s", "25 kPa/m"])
     assert bad.exit_code == 2 and "key '--E-s'" in bad.stderr and not (tmp_path / "r2").exists()
+
+
+def test_duplicated_balance_lines_are_warned_about_on_stderr(raw, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(raw, run)
+    lines = (run / "balance.txt").read_bytes().split(b"\r\n")
+    (run / "balance.txt").write_bytes(b"\r\n".join(lines[:50] + [lines[49]] + lines[50:]))
+    result = runner.invoke(app, ["ingest", str(run), "--out", str(tmp_path / "out"), "--no-figure"])
+    assert result.exit_code == 0, result.output
+    assert "6 steps, 6 steady" in result.stdout
+    (warning,) = [w for w in result.stderr.splitlines() if "duplicated" in w]
+    assert warning.startswith("beadflow: warning: ") and "balance.txt" in warning and "line 51" in warning
+
+
+@pytest.mark.parametrize("value", ["../../../../etc/passwd", "/etc/passwd"])
+def test_files_outside_the_run_folder_are_refused(raw, tmp_path, value):
+    run = tmp_path / "run"
+    shutil.copytree(raw, run)
+    _edit(run / "run.toml", 'pressure = "pressure.txt"', f'pressure = "{value}"')
+    result = runner.invoke(app, ["ingest", str(run), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1
+    assert "run.toml:" in result.stderr and "key 'files.pressure'" in result.stderr
+    assert "inside the run folder" in result.stderr and not (tmp_path / "out").exists()
+
+
+def test_simulate_refuses_a_reservoir_that_runs_dry_up_front(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(toml_text(scene_tables(artefacts={}, steps=1200, changes={"reservoir.inner_diameter": "40 mm"})))
+    result = runner.invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2 and result.stderr.count("\n") == 1, result.output
+    assert "reservoir runs dry at about t = " in result.stderr and "of 1200" in result.stderr
+    assert not (tmp_path / "run").exists()

@@ -28,13 +28,13 @@ def _shift_balance(folder, truth, t_shift, grams):
     offset = truth["clock_offset_s"]
     path = folder / "balance.txt"
     out = []
-    for line in path.read_text().split("\r\n"):
+    for line in path.read_bytes().decode("ascii").split("\r\n"):
         m = _KERN.match(line)
         if m and (pd.Timestamp(m["stamp"]) - start).total_seconds() - offset > t_shift:
             g = float(m["sign"] + m["value"]) + grams
             line = f"{m['stamp']} {'-' if g < 0 else '+':>4}{abs(g):>9.3f} {m['unit']}"
         out.append(line)
-    path.write_text("\r\n".join(out))
+    path.write_bytes("\r\n".join(out).encode("ascii"))
 
 
 # ------------------------------------------------------------------------------------------ read once
@@ -178,7 +178,7 @@ def test_duplicated_balance_lines_are_reported_with_their_line_numbers(tmp_path)
 def test_progress_reaches_the_caller_in_chunks(generated, tmp_path, monkeypatch):
     import beadflow.lab.readers.base as base
 
-    monkeypatch.setattr(base, "CHUNK", 1 << 16)
+    monkeypatch.setattr(base, "CHUNK", 1 << 14)
     folder, truth = generated("rigid-kern")
     events = []
     ingest(folder, tmp_path / "out", IngestSettings(), monitor=lambda task, done, total: events.append((task, done, total)))

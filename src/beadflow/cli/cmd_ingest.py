@@ -39,8 +39,6 @@ def ingest_cmd(
                                         "instead of stopping at the first."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw qc.png."),
 ):
-    from rich.progress import Progress
-
     from beadflow.lab.ingest import IngestSettings, ingest
     from beadflow.units import to_si
 
@@ -51,14 +49,51 @@ def ingest_cmd(
         empty_threshold=to_si(empty_threshold, "[mass]", key="--empty-threshold"), skip_bad_lines=skip_bad_lines,
         figure=not no_figure,
     )
-    with Progress(transient=True, disable=len(run_dirs) < 2, console=_stderr()) as bar:
-        task = bar.add_task("ingesting", total=len(run_dirs))
-        written = ingest(run_dirs, out, settings, progress=lambda _run: bar.advance(task))
+    console = _stderr()
+    with _bar(console) as bar:
+        runs = bar.add_task("runs", total=len(run_dirs), visible=len(run_dirs) > 1)
+        tasks = {}
+
+        def monitor(task, done, total):
+            if task not in tasks:
+                tasks[task] = bar.add_task(task, total=total)
+            bar.update(tasks[task], completed=done, total=total)
+
+        written = ingest(run_dirs, out, settings, progress=lambda _run: bar.advance(runs), monitor=monitor)
+    import json
+
     import pandas as pd
 
     for path in written:
         table = pd.read_csv(path / "steps.csv")
         typer.echo(f"{path}: {len(table)} steps, {int(table['steady'].sum())} steady")
+        for warning in json.loads((path / "ingest.json").read_text(encoding="utf-8")).get("warnings", []):
+            typer.echo(f"beadflow: warning: {' '.join(str(warning).split())}", err=True)
+
+
+def _bar(console):
+    """A live bar per task (reading a log, in bytes; steps; the figure) with rate and time left; it
+    shows only on a terminal and disappears when done."""
+    from rich.progress import (BarColumn, DownloadColumn, MofNCompleteColumn, Progress, TaskProgressColumn,
+                               TextColumn, TimeRemainingColumn, TransferSpeedColumn)
+
+    class _Amount(MofNCompleteColumn):
+        def render(self, task):  # bytes for reading tasks, counts otherwise
+            if "reading" in task.description:
+                return DownloadColumn().render(task)
+            return super().render(task)
+
+    class _Rate(TransferSpeedColumn):
+        def render(self, task):
+            if "reading" in task.description:
+                return super().render(task)
+            speed = task.finished_speed or task.speed
+            from rich.text import Text
+
+            return Text(f"{speed:.1f}/s" if speed else "", style="progress.data.speed")
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), _Amount(), _Rate(),
+                    TimeRemainingColumn(), console=console, transient=True, disable=not console.is_terminal)
 
 
 def _stderr():

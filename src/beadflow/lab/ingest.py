@@ -17,11 +17,11 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError, OptionError
-from beadflow.fileio import atomic_dir, sha256_file, write_bytes, write_json
+from beadflow.fileio import atomic_dir, write_bytes, write_json
 from beadflow.lab import steps as st
 from beadflow.lab.outputs import jsonable, prepare_out_dir
-from beadflow.lab.readers import OVERLOAD, STABLE, STATUS_NAMES, read_balance, read_pressure
-from beadflow.lab.scene import Scene
+from beadflow.lab.readers import OVERLOAD, STABLE, STATUS_NAMES, BalanceLog, read_balance, read_pressure
+from beadflow.lab.scene import Scene, control_characters
 
 #: Columns of ``steps.csv``; the first thirteen are the contract's.
 COLUMNS = ("step", "t_start_s", "t_end_s", "p_set_Pa", "p_controller_Pa", "p_hydrostatic_Pa", "p_inlet_Pa",
@@ -29,6 +29,10 @@ COLUMNS = ("step", "t_start_s", "t_end_s", "p_set_Pa", "p_controller_Pa", "p_hyd
            "t_change_s", "level_m", "q_drift", "n_excluded")
 SCHEMA = "beadflow.ingest/1"
 STEP_SOURCES = ("auto", "target", "read")
+#: Most level shifts split out of one window (more: the window is not steady).
+MAX_SHIFTS = 3
+#: Line numbers quoted in a warning before "and N more".
+QUOTED_LINES = 10
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,9 @@ class IngestSettings:
         Count unreadable balance lines as errors instead of stopping.
     figure : bool
         Write the QC figure.
+    shift_z : float
+        Level shifts inside a window larger than this many standard errors are split out (flag
+        ``level-shift``); ``math.inf`` switches the test off.
     """
 
     settle: float | None = None
@@ -68,6 +75,7 @@ class IngestSettings:
     min_samples: int = st.MIN_SAMPLES
     skip_bad_lines: bool = False
     figure: bool = True
+    shift_z: float = st.SHIFT_Z
 
     def __post_init__(self):
         if self.steps_from not in STEP_SOURCES:
@@ -79,13 +87,19 @@ class IngestSettings:
                               message=f"drift_tolerance must be in (0, 1), got {self.drift_tolerance!r}")
         if not self.empty_threshold > 0:
             raise OptionError("empty_threshold", self.empty_threshold, message="empty_threshold must be > 0 kg")
+        if not self.shift_z > 0:
+            raise OptionError("shift_z", self.shift_z, message=f"shift_z must be > 0 (inf: off), got {self.shift_z!r}")
         if self.min_samples < 3:
             raise OptionError("min_samples", self.min_samples, message="min_samples must be at least 3")
 
 
 @dataclass
 class RunAnalysis:
-    """Everything :func:`analyse_run` found for one run (inputs, intermediate arrays, the table)."""
+    """Everything :func:`analyse_run` found for one run (inputs, intermediate arrays, the table).
+
+    ``inputs`` maps ``"run.toml"``, ``"pressure"`` and ``"balance"`` to the sha256 of the bytes that were
+    parsed (each file is read once), for provenance and cache keys.
+    """
 
     scene: Scene
     settings: dict
@@ -99,10 +113,21 @@ class RunAnalysis:
     diagnostics: list
     fits: list
     warnings: list = field(default_factory=list)
+    inputs: dict = field(default_factory=dict)
 
 
-def analyse_run(run, settings: IngestSettings | None = None) -> RunAnalysis:
+def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) -> RunAnalysis:
     """Analyse one run folder (or a loaded :class:`Scene`) without writing anything.
+
+    Each raw file is read once; the hashes in :attr:`RunAnalysis.inputs` are of the bytes parsed.
+
+    Parameters
+    ----------
+    run : path-like or Scene
+    settings : IngestSettings, optional
+    monitor : callable, optional
+        Progress of long work, called as ``monitor(task, done, total)``: ``"<run id>: reading <file>"``
+        in bytes, ``"<run id>: steps"`` in steps.
 
     Raises
     ------
@@ -113,8 +138,12 @@ def analyse_run(run, settings: IngestSettings | None = None) -> RunAnalysis:
     scene = run if isinstance(run, Scene) else Scene.load(run)
     warnings = [f"unknown table [{t}] in run.toml ignored" for t in scene.extra_tables]
     settle = scene.settle if settings.settle is None else settings.settle
-    pressure = read_pressure(scene, settings.pressure_dialect)
-    balance = read_balance(scene, settings.balance_dialect, skip_bad_lines=settings.skip_bad_lines)
+    pressure = read_pressure(scene, settings.pressure_dialect, progress=_task(monitor, scene, scene.pressure_file))
+    balance = read_balance(scene, settings.balance_dialect, skip_bad_lines=settings.skip_bad_lines,
+                           progress=_task(monitor, scene, scene.balance_file))
+    balance, note = drop_duplicates(balance)
+    if note:
+        warnings.append(note)
     tb = align_balance(balance, scene)
     _check_overlap(pressure.t, tb, scene)
     back = np.flatnonzero(np.diff(tb) < 0)
@@ -138,17 +167,67 @@ def analyse_run(run, settings: IngestSettings | None = None) -> RunAnalysis:
         rows.append(row)
         diags.append(diag)
         fits.append(fit)
+        if monitor is not None:
+            monitor(f"{scene.run_id}: steps", k + 1, len(steps))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     if not np.isfinite(table["q_m3_per_s"]).any():
         raise InputError(f"no balance readings fall in any step window (windows start {settle:g} s after each "
                          f"change); check [clock] and [protocol] settle", path=scene.source, key="clock.pressure_start")
     if stitched.glitches:
         warnings.append(f"{stitched.glitches} isolated balance readings left out as glitches")
+    shifted = [d["step"] for d in diags if d["level_shifts"]]
+    if shifted:
+        warnings.append(f"{balance.path.name}: level shifts inside the window of step(s) "
+                        f"{', '.join(map(str, shifted))} split out (flag level-shift); see ingest.json steps")
     used = dict(asdict(settings), settle=settle, min_step_Pa=scene.min_step, min_window_s=scene.min_window,
                 steps_source=steps.source)
+    inputs = {"run.toml": scene.source_sha256, "pressure": pressure.sha256, "balance": balance.sha256}
     return RunAnalysis(scene=scene, settings=used, pressure=pressure, balance=balance, t_balance=tb,
                        stitched=stitched, level=level, steps=steps, table=table, diagnostics=diags, fits=fits,
-                       warnings=warnings)
+                       warnings=warnings, inputs=inputs)
+
+
+def _task(monitor, scene, name):
+    if monitor is None:
+        return None
+    task = f"{scene.run_id}: reading {name}"
+    return lambda done, total: monitor(task, done, total)
+
+
+def drop_duplicates(balance: BalanceLog) -> tuple[BalanceLog, str | None]:
+    """Leave out balance lines that repeat the line before (same time stamp, reading and status), as a
+    logger that sends a line twice writes them; returns the log and a warning naming the lines (None if
+    there were none). Lines with the time stamp of the line before but another reading are kept and
+    reported too."""
+    same_t = np.diff(balance.time) == 0
+    if not same_t.any():
+        return balance, None
+    m = balance.mass
+    same_m = (m[1:] == m[:-1]) | (np.isnan(m[1:]) & np.isnan(m[:-1]))
+    dup = same_t & same_m & (balance.status[1:] == balance.status[:-1])
+    clash = same_t & ~dup
+    notes = []
+    name = balance.path.name
+    if dup.any():
+        lines = balance.line[1:][dup]
+        notes.append(f"{name}: {len(lines)} duplicated line{'s' if len(lines) > 1 else ''} (the same time stamp and "
+                     f"reading as the line before) left out: line{'s' if len(lines) > 1 else ''} {_quote(lines)}")
+    if clash.any():
+        lines = balance.line[1:][clash]
+        notes.append(f"{name}: {len(lines)} line{'s' if len(lines) > 1 else ''} with the time stamp of the line before "
+                     f"but another reading (kept): {_quote(lines)}")
+    if not dup.any():
+        return balance, "; ".join(notes)
+    keep = np.concatenate([[True], ~dup])
+    kept = BalanceLog(path=balance.path, dialect=balance.dialect, encoding=balance.encoding, time=balance.time[keep],
+                      mass=balance.mass[keep], status=balance.status[keep], line=balance.line[keep],
+                      origin=balance.origin, sha256=balance.sha256, size=balance.size)
+    return kept, "; ".join(notes)
+
+
+def _quote(lines) -> str:
+    shown = ", ".join(str(int(x)) for x in lines[:QUOTED_LINES])
+    return shown + (f" and {len(lines) - QUOTED_LINES} more" if len(lines) > QUOTED_LINES else "")
 
 
 def align_balance(balance, scene: Scene) -> np.ndarray:
@@ -189,8 +268,18 @@ def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settl
     duration = t_end - t_start
     if duration < scene.min_window or n < settings.min_samples:
         flags.append("too-short")
+    shifts = []
     if n >= 3 and n > len(np.unique(ss)) + 1:
         fit = st.fit_rate(tt, mm, ss)
+        while len(shifts) <= MAX_SHIFTS:
+            found = st.level_shifts(tt, mm, fit, ss, z=settings.shift_z) if math.isfinite(settings.shift_z) else []
+            if not found:
+                break
+            shifts.append({k: v for k, v in found[0].items() if k != "labels"})
+            ss = found[0]["labels"]
+            fit = st.fit_rate(tt, mm, ss)
+        if shifts:
+            flags.append("level-shift")
         q, se = fit.slope / scene.rho, fit.stderr / scene.rho
         drift = _drift(tt, mm, ss, fit, settings)
         if np.isfinite(drift["drift"]) and drift["significant"] and abs(drift["drift"]) > settings.drift_tolerance:
@@ -198,12 +287,12 @@ def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settl
         drift = drift["drift"]
     else:
         flags.append("no-balance-data")
-    if len(np.unique(ss)) > 1 or any(t_start < e["t_end"] and e["t_start"] < t_end for e in stitched.events):
+    if len(np.unique(seg[use])) > 1 or any(t_start < e["t_end"] and e["t_start"] < t_end for e in stitched.events):
         flags.append("beaker-emptied")
     status = balance.status[i0:i1]
     if np.any(status == OVERLOAD):
         flags.append("overload")
-    steady = not ({"too-short", "no-balance-data", "drifting"} & set(flags))
+    steady = not ({"too-short", "no-balance-data", "drifting"} & set(flags)) and len(shifts) <= MAX_SHIFTS
     mean = (lambda x: float(np.mean(x)) if len(x) else np.nan)
     row = dict(step=k + 1, t_start_s=t_start, t_end_s=t_end, p_set_Pa=float(steps.p_set[k]),
                p_controller_Pa=mean(p_read), p_hydrostatic_Pa=mean(head), p_inlet_Pa=mean(inlet),
@@ -216,7 +305,9 @@ def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settl
                 balance_lines=counts, used=n, segments=int(len(np.unique(ss))),
                 mass_rate_kg_per_s=fit.slope if fit else None, mass_rate_stderr_kg_per_s=fit.stderr if fit else None,
                 residual_scale_kg=fit.scale if fit else None, residual_lag1=fit.rho if fit else None,
-                q_drift=drift, flags=flags)
+                q_drift=drift, level_shifts=[{"t_s": x["t_s"], "size_kg": x["size_kg"], "z": x["z"],
+                                              "line": int(balance.line[i0:i1][use][x["index"]])} for x in shifts],
+                flags=flags)
     return row, diag, fit
 
 
@@ -233,18 +324,26 @@ def _drift(t, m, seg, fit, settings):
 
 
 # ------------------------------------------------------------------------------------------ writing
-def write_run(analysis: RunAnalysis, out_dir) -> Path:
-    """Write the outputs of one analysed run into ``out_dir`` (replaced as a whole, atomically)."""
+def write_run(analysis: RunAnalysis, out_dir, *, monitor=None) -> Path:
+    """Write the outputs of one analysed run into ``out_dir`` (replaced as a whole, atomically).
+
+    The copied ``run.toml`` and the hashes in ``ingest.json`` are those of the bytes the analysis
+    parsed, whatever the raw files hold by now."""
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, [analysis.scene.run_dir])
     scene = analysis.scene
+    source = scene.source_bytes if scene.source_bytes is not None else scene.source.read_bytes()
     with atomic_dir(out_dir) as tmp:
         analysis.table.to_csv(tmp / "steps.csv", index=False)
-        write_bytes(tmp / "run.toml", scene.source.read_bytes())
+        write_bytes(tmp / "run.toml", source)  # the bytes parsed, not the file as it is now
         if analysis.settings["figure"]:
             from beadflow.lab.qc import qc_figure
 
+            if monitor is not None:
+                monitor(f"{scene.run_id}: figure", 0, 1)
             qc_figure(analysis, tmp / "qc.png")
+            if monitor is not None:
+                monitor(f"{scene.run_id}: figure", 1, 1)
         write_json(tmp / "ingest.json", jsonable(_provenance(analysis)))
     return out_dir
 
@@ -253,16 +352,19 @@ def _provenance(a: RunAnalysis) -> dict:
     from beadflow._version import __version__
 
     s = a.scene
+    sha = a.inputs or {}
     return {
         "schema": SCHEMA,
         "beadflow_version": __version__,
         "created_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "run": {"id": s.run_id, "wall": s.wall, "date": s.date, "source": str(s.run_dir)},
         "inputs": {
-            "run.toml": {"file": s.source.name, "sha256": sha256_file(s.source)},
-            "pressure": {"file": s.pressure_file, "sha256": sha256_file(a.pressure.path), "dialect": a.pressure.dialect,
+            "run.toml": {"file": s.source.name, "sha256": sha.get("run.toml") or s.source_sha256},
+            "pressure": {"file": s.pressure_file, "sha256": sha.get("pressure") or a.pressure.sha256,
+                         "bytes": a.pressure.size, "dialect": a.pressure.dialect,
                          "encoding": a.pressure.encoding, "columns": a.pressure.columns, "samples": len(a.pressure.t)},
-            "balance": {"file": s.balance_file, "sha256": sha256_file(a.balance.path), "dialect": a.balance.dialect,
+            "balance": {"file": s.balance_file, "sha256": sha.get("balance") or a.balance.sha256,
+                        "bytes": a.balance.size, "dialect": a.balance.dialect,
                         "encoding": a.balance.encoding, "lines": a.balance.counts()},
         },
         "settings": a.settings,
@@ -280,7 +382,7 @@ def _check_out_dir(out_dir: Path, run_dirs) -> None:
     prepare_out_dir(out_dir, "ingest.json", "ingest output", run_dirs, input_kind="run")
 
 
-def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progress=None) -> list[Path]:
+def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progress=None, monitor=None) -> list[Path]:
     """Ingest one or several runs.
 
     One run writes into ``out_dir`` itself; several write ``out_dir/<run id>/`` each. All
@@ -295,6 +397,9 @@ def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progres
     settings : IngestSettings, optional
     progress : callable, optional
         Called as ``progress(run_dir)`` after each run.
+    monitor : callable, optional
+        Progress inside a run, ``monitor(task, done, total)`` (see :func:`analyse_run`; also
+        ``"<run id>: figure"``).
 
     Returns
     -------
@@ -323,23 +428,38 @@ def ingest(run_dirs, out_dir, settings: IngestSettings | None = None, *, progres
         if dup:
             raise InputError(f"several runs have the id {dup[0]!r}; run ids must differ to share an --out folder",
                              key="run.id")
-        targets = [out_dir / _safe_name(i) for i in ids]
+        names = [folder_name(i) for i in ids]
+        for name in set(names):
+            same = [i for i, n in zip(ids, names) if n.casefold() == name.casefold()]
+            if len(same) > 1:
+                raise InputError(f"the run ids {', '.join(map(repr, same))} would share the output folder "
+                                 f"{name!r}; make them differ in letters or digits", key="run.id")
+        targets = [out_dir / n for n in names]
     for target in targets:
         _check_out_dir(target, run_dirs)
     written = []
     for scene, target in zip(scenes, targets):
-        analysis = analyse_run(scene, settings)
-        written.append(write_run(analysis, target))
+        analysis = analyse_run(scene, settings, monitor=monitor)
+        written.append(write_run(analysis, target, monitor=monitor))
         if progress is not None:
             progress(scene.run_dir)
     return written
 
 
-def _safe_name(run_id: str) -> str:
+def folder_name(run_id: str) -> str:
+    """The output folder name of a run id: letters, digits, ``-``, ``_`` and ``.`` kept, anything else ``_``
+    (the id itself stays as it is in every output). A run id with control characters is refused."""
+    bad = control_characters(run_id)
+    if bad:
+        raise InputError(f"run id {run_id!r} contains the control character {bad[0]}; it cannot name a folder",
+                         key="run.id")
     name = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_id).strip(".")
     if not name:
         raise InputError(f"run id {run_id!r} cannot be a folder name", key="run.id")
     return name
+
+
+_safe_name = folder_name
 
 
 def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
@@ -354,4 +474,4 @@ def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
 
 
 __all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "align_balance",
-           "COLUMNS"]
+           "drop_duplicates", "folder_name", "COLUMNS"]

@@ -15,6 +15,10 @@ from beadflow.errors import InputError
 HUBER_C = 1.345
 #: Fewest balance readings a window needs for a slope.
 MIN_SAMPLES = 10
+#: Level-shift threshold of :func:`level_shifts`, in standard errors of the shift (the largest of all
+#: split points: a scan statistic, so higher than a single test's 3); calibrated on clean generated runs
+#: (benchmarks/recovery_ingest.py reports the false-alarm rate).
+SHIFT_Z = 6.0
 
 
 # ------------------------------------------------------------------------------------------ clocks
@@ -371,6 +375,83 @@ def _lag1(e, seg) -> float:
     rho = float(a @ b) / denom
     rho += (1.0 + 4.0 * rho) / len(e)
     return float(min(max(rho, 0.0), 0.95))
+
+
+# ------------------------------------------------------------------------------------------ level shifts
+def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin: int = 5) -> list:
+    """The most significant level shift in ``y(t)`` about a rate fit, if any: a change-point test.
+
+    For every split point of every segment (``margin`` points kept on each side), the residuals of
+    ``fit`` (a common slope, one intercept per segment) are regressed on a step at that point with the
+    segment's own line projected out; the shift's size is ``-S_k / D_k`` with ``S_k`` the cumulative
+    residual and ``D_k`` the step's norm after projection, which is the least-squares estimate. At the
+    best split the window is refitted with one more intercept (:func:`fit_rate`: Huber weights, AR(1)
+    widening), and the shift counts when it exceeds ``z`` of its standard error
+    ``sigma_lr / sqrt(D_k)``, with the long-run residual scale ``sigma_lr`` of the refit (so the shift
+    does not inflate its own noise estimate).
+
+    Parameters
+    ----------
+    t, y : array_like
+        Times (s) and values (kg) of the window, in time order.
+    fit : RateFit
+        The window's fit, ``y ~ slope t + intercepts[segment]``.
+    segment : array_like of int, optional
+        Segment label per point (as given to :func:`fit_rate`).
+    z : float
+        Threshold in standard errors.
+
+    Returns
+    -------
+    list of dict
+        Empty, or one dict: ``index`` (first point after the shift), ``t_s`` (midway between the two
+        readings), ``size_kg``, ``z``, ``labels`` (segment labels with the split, for a refit).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    seg = np.zeros(len(t), dtype=int) if segment is None else np.asarray(segment, dtype=int)
+    labels, inv = np.unique(seg, return_inverse=True)
+    r = y - fit.slope * t - np.asarray(fit.intercepts)[inv]
+    best = None
+    for j in range(len(labels)):
+        idx = np.flatnonzero(inv == j)
+        n = len(idx)
+        if n < 2 * margin + 4:
+            continue
+        tc = t[idx] - t[idx].mean()
+        rs = r[idx] - r[idx].mean()
+        tt = float(tc @ tc)
+        if tt > 0:
+            rs = rs - tc * float(tc @ rs) / tt
+        S = np.cumsum(rs)[:-1]
+        m = n - 1 - np.arange(n - 1)  # points right of the split after k
+        ht = -np.cumsum(tc)[:-1]
+        D = m - m * m / n - (ht * ht / tt if tt > 0 else 0.0)
+        k = np.arange(n - 1)
+        ok = (k >= margin - 1) & (k <= n - 1 - margin - 1) & (D > 1e-12)
+        if not ok.any():
+            continue
+        stat = np.where(ok, np.abs(S) / np.sqrt(np.where(D > 1e-12, D, 1.0)), -1.0)
+        kk = int(np.argmax(stat))
+        if best is None or stat[kk] > best[0]:
+            best = (float(stat[kk]), idx, kk, float(D[kk]))
+    if best is None:
+        return []
+    _, idx, kk, D = best
+    split = seg.copy()
+    new = int(seg.max()) + 1
+    split[idx[kk + 1:]] = new
+    refit = fit_rate(t, y, split)
+    lab = list(np.unique(split))
+    size = float(refit.intercepts[lab.index(new)] - refit.intercepts[lab.index(int(seg[idx[kk]]))])
+    sigma = refit.scale * np.sqrt((1.0 + refit.rho) / (1.0 - refit.rho))
+    if not sigma > 0:
+        return []
+    score = abs(size) * np.sqrt(D) / sigma
+    if score < z:
+        return []
+    i = int(idx[kk + 1])
+    return [dict(index=i, t_s=float(0.5 * (t[i - 1] + t[i])), size_kg=size, z=float(score), labels=split)]
 
 
 # ------------------------------------------------------------------------------------------ head

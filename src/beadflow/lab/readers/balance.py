@@ -26,8 +26,8 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError
-from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog,
-                                       match_column, parse_stamps, read_text)
+from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog, RawFile,
+                                       match_column, parse_stamps, read_raw)
 from beadflow.units import unit_factor_to_si
 
 _LINE = re.compile(r"^\s*" + STAMP + r"[\s,;]+(?P<rest>.*?)\s*$")
@@ -75,9 +75,12 @@ def detect(text: str) -> str | None:
     return best if votes[best] and votes[best] >= 0.8 * len(lines) else None
 
 
-def read_balance(path, dialect: str | None = None, *, text: str | None = None, encoding: str | None = None,
-                 skip_bad_lines: bool = False, **csv_options) -> BalanceLog:
+def read_balance(path, dialect: str | None = None, *, raw: RawFile | None = None, skip_bad_lines: bool = False,
+                 progress=None, **csv_options) -> BalanceLog:
     """Read a balance log in ``dialect`` (detected when None).
+
+    The file is read once (``raw``, else here) and the kern and sics dialects are parsed in pieces,
+    so that memory holds the file's bytes and the arrays, not a list of its lines.
 
     Parameters
     ----------
@@ -85,8 +88,12 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         The log.
     dialect : {"kern", "sics", "csv"}, optional
         Overrides detection.
+    raw : RawFile, optional
+        The file's bytes, when already read.
     skip_bad_lines : bool
         Count unreadable lines as errors instead of stopping at the first one (kern and sics).
+    progress : callable, optional
+        ``progress(bytes_parsed, bytes_total)``.
     **csv_options
         ``delimiter``, ``decimal``, ``time_column``, ``mass_column`` for the csv dialect.
 
@@ -96,10 +103,10 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         Unknown dialect, an unreadable or truncated line, an unknown unit, no readings.
     """
     path = Path(path)
-    if text is None:
-        text, encoding = read_text(path)
+    if raw is None:
+        raw = read_raw(path)
     if dialect is None:
-        dialect = detect(text)
+        dialect = detect(raw.head())
         if dialect is None:
             raise InputError("cannot tell the balance log's dialect (kern, sics or csv); set [dialect] balance "
                              "in run.toml or --balance-dialect", path=path)
@@ -107,38 +114,52 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         raise InputError(f"unknown balance dialect {dialect!r}; allowed: {', '.join(DIALECTS)}", path=path,
                          key="dialect.balance")
     if dialect == "csv":
-        return _read_csv(path, text, encoding, **csv_options)
-    return _read_lines(path, text, encoding, dialect, skip_bad_lines)
+        log = _read_csv(path, raw.text(), raw.encoding, **csv_options)
+        if progress is not None:
+            progress(raw.size, raw.size)
+    else:
+        log = _read_lines(path, raw, dialect, skip_bad_lines, progress)
+    log.sha256, log.size = raw.sha256, raw.size
+    return log
 
 
-def _read_lines(path, text, encoding, dialect, skip_bad_lines) -> BalanceLog:
+def _read_lines(path, raw, dialect, skip_bad_lines, progress) -> BalanceLog:
     classify = _kern if dialect == "kern" else _sics
     units: dict = {}
-    stamps, mass, status, line_no = [], [], [], []
-    for n, raw in enumerate(text.splitlines(), start=1):
-        if not raw.strip():
+    times, masses, codes, numbers = [], [], [], []
+    first = origin = last = None
+    for start, lines in raw.chunks(progress):
+        stamps, mass, status, line_no = [], [], [], []
+        for n, text in enumerate(lines, start=start):
+            if not text.strip():
+                continue
+            m = _LINE.match(text)
+            got = classify(m["rest"], units, path, n) if m else None
+            if got is None:
+                if not (skip_bad_lines and (m or last is not None)):
+                    what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
+                    raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
+                got = (np.nan, ERROR)
+            last = m["stamp"] if m else last
+            stamps.append(last)
+            mass.append(got[0])
+            status.append(got[1])
+            line_no.append(n)
+        if not stamps:
             continue
-        m = _LINE.match(raw)
-        got = classify(m["rest"], units, path, n) if m else None
-        if got is None:
-            if not (skip_bad_lines and (m or stamps)):
-                what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
-                raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
-            got = (np.nan, ERROR)
-        stamps.append(m["stamp"] if m else stamps[-1])
-        mass.append(got[0])
-        status.append(got[1])
-        line_no.append(n)
-    return _log(path, dialect, encoding, stamps, mass, status, line_no)
-
-
-def _log(path, dialect, encoding, stamps, mass, status, line_no) -> BalanceLog:
-    if not stamps:
+        line_no = np.asarray(line_no, dtype=int)
+        first = stamps[0] if first is None else first
+        t, found = parse_stamps(stamps, line_no, path, first=first, origin=origin)
+        origin = found if origin is None else origin
+        times.append(t)
+        masses.append(np.asarray(mass, dtype=float))
+        codes.append(np.asarray(status, dtype=np.int8))
+        numbers.append(line_no)
+    if not times:
         raise InputError("no balance readings", path=path)
-    line_no = np.asarray(line_no, dtype=int)
-    time, origin = parse_stamps(stamps, line_no, path)
-    return BalanceLog(path=path, dialect=dialect, encoding=encoding, time=time, mass=np.asarray(mass, dtype=float),
-                      status=np.asarray(status, dtype=np.int8), line=line_no, origin=origin)
+    return BalanceLog(path=path, dialect=dialect, encoding=raw.encoding, time=np.concatenate(times),
+                      mass=np.concatenate(masses), status=np.concatenate(codes), line=np.concatenate(numbers),
+                      origin=origin)
 
 
 def _kern(rest, units, path, n):

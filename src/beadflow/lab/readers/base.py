@@ -6,7 +6,9 @@ overload, ...) so that only stable ones enter a fit while the others are counted
 """
 from __future__ import annotations
 
+import codecs
 import datetime as dt
+import hashlib
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +20,8 @@ from beadflow.errors import InputError
 #: Balance reading status codes.
 STABLE, UNSTABLE, OVERLOAD, UNDERLOAD, ERROR, BUSY = range(6)
 STATUS_NAMES = ("stable", "unstable", "overload", "underload", "error", "busy")
+#: Bytes parsed between two progress reports (and the size of the pieces long logs are parsed in).
+CHUNK = 8 << 20
 
 
 @dataclass
@@ -42,6 +46,8 @@ class PressureLog:
     target: np.ndarray | None
     columns: dict
     header: list = field(default_factory=list)
+    sha256: str | None = None
+    size: int | None = None
 
 
 @dataclass
@@ -70,6 +76,8 @@ class BalanceLog:
     status: np.ndarray
     line: np.ndarray
     origin: dt.datetime | None
+    sha256: str | None = None
+    size: int | None = None
 
     def counts(self) -> dict:
         """Number of lines of each status, by name."""
@@ -100,6 +108,95 @@ def read_text(path) -> tuple[str, str]:
         return data.decode("utf-8-sig"), "utf-8"
     except UnicodeDecodeError:
         return data.decode("latin-1"), "latin-1"
+
+
+@dataclass(frozen=True)
+class RawFile:
+    """A log file's bytes, read once: what is parsed is what :attr:`sha256` describes.
+
+    Attributes
+    ----------
+    path : Path
+    data : bytes
+        The whole file.
+    sha256 : str
+        Hex digest of ``data``.
+    encoding : str
+        ``"utf-8"`` when ``data`` is valid UTF-8 (a byte-order mark is skipped), else ``"latin-1"``.
+    start : int
+        Offset of the text in ``data`` (3 after a UTF-8 byte-order mark, else 0).
+    """
+
+    path: Path
+    data: bytes = field(repr=False)
+    sha256: str
+    encoding: str
+    start: int = 0
+
+    @property
+    def size(self) -> int:
+        return len(self.data)
+
+    def text(self) -> str:
+        """The whole file decoded (for short files and error reports)."""
+        return self.data[self.start:].decode(self.encoding)
+
+    def head(self, n: int = 1 << 16) -> str:
+        """The first ``n`` bytes decoded (a cut character at the end is dropped)."""
+        return self.data[self.start:self.start + n].decode(self.encoding, errors="ignore")
+
+    def chunks(self, progress=None, size: int | None = None):
+        """Yield ``(first_line_number, lines)`` over pieces of about ``size`` bytes (default :data:`CHUNK`),
+        cut after a line end, with line numbers as ``text().splitlines()`` counts them. ``progress(done,
+        total)`` is called with the bytes parsed after each piece."""
+        size = CHUNK if size is None else size
+        data, n, pos, line = self.data, len(self.data), self.start, 1
+        while pos < n:
+            end = data.find(b"\n", min(pos + size, n) - 1)
+            end = n if end < 0 else end + 1
+            lines = data[pos:end].decode(self.encoding).splitlines()
+            yield line, lines
+            line += len(lines)
+            pos = end
+            if progress is not None:
+                progress(pos, n)
+
+
+def read_raw(path) -> RawFile:
+    """Read a log file once: its bytes, their sha256 and the encoding (UTF-8 if valid, else latin-1).
+
+    Raises
+    ------
+    InputError
+        The file does not exist, is a folder, cannot be read, is empty, or looks binary.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path)
+    if path.is_dir():
+        raise InputError("is a folder, expected a log file", path=path)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except PermissionError:
+        raise InputError("cannot be read (permission denied)", path=path) from None
+    if not data[:1 << 16].strip() and not data.strip():
+        raise InputError("the file is empty", path=path)
+    head = data[:4096]
+    control = sum(1 for b in head if b < 32 and b not in (9, 10, 13))
+    if control > 0.1 * len(head):
+        raise InputError("looks like a binary file, expected a text log", path=path)
+    start = 3 if data.startswith(codecs.BOM_UTF8) else 0
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    encoding = "utf-8"
+    view = memoryview(data)
+    try:
+        for i in range(start, len(data), CHUNK):
+            decoder.decode(view[i:i + CHUNK])
+        decoder.decode(b"", final=True)
+    except UnicodeDecodeError:
+        encoding, start = "latin-1", 0
+    return RawFile(path=path, data=data, sha256=hashlib.sha256(data).hexdigest(), encoding=encoding, start=start)
 
 
 def normalise_name(name: str) -> str:
@@ -141,27 +238,29 @@ STAMP = (r"(?P<stamp>\d{4}-\d{2}-\d{2}[ T]\d{2}:\d{2}:\d{2}(?:[.,]\d+)?"
          r"|\d{2}\.\d{2}\.\d{4} \d{2}:\d{2}:\d{2}(?:[.,]\d+)?|\d+(?:\.\d+)?)")
 
 
-def parse_stamps(stamps, lines, path) -> tuple[np.ndarray, dt.datetime | None]:
+def parse_stamps(stamps, lines, path, first: str | None = None,
+                 origin: dt.datetime | None = None) -> tuple[np.ndarray, dt.datetime | None]:
     """Turn time-stamp strings into seconds.
 
     Date-times (``2025-03-14 10:02:11.250``, ``14.03.2025 10:02:11``) become seconds after the
     midnight before the first stamp, returned as ``origin``; plain numbers are seconds as logged
-    (``origin`` None). All stamps of a file must have the form of the first.
+    (``origin`` None). All stamps of a file must have the form of the first. A file parsed in
+    pieces passes the file's ``first`` stamp and the ``origin`` found for its first piece.
     """
     import pandas as pd
 
     stamps = list(stamps)
-    first = stamps[0]
+    first = stamps[0] if first is None else first
     rx = _ISO if _ISO.match(first) else _DOTTED if _DOTTED.match(first) else None
     if rx is None:
         try:
             return np.array(stamps, dtype=float), None
         except ValueError:
             bad = next(i for i, s in enumerate(stamps) if not _is_float(s))
-            _odd_stamp(stamps, lines, bad, path)
+            _odd_stamp(stamps, lines, bad, path, first)
     bad = next((i for i, s in enumerate(stamps) if not rx.match(s)), None)
     if bad is not None:
-        _odd_stamp(stamps, lines, bad, path)
+        _odd_stamp(stamps, lines, bad, path, first)
     if rx is _DOTTED:
         stamps = [f"{s[6:10]}-{s[3:5]}-{s[0:2]}{s[10:]}" for s in stamps]
     iso = pd.Series([s.replace("T", " ", 1).replace(",", ".") for s in stamps])
@@ -175,13 +274,14 @@ def parse_stamps(stamps, lines, path) -> tuple[np.ndarray, dt.datetime | None]:
                 raise InputError(f"time stamp {stamps[i]!r} is not a valid date and time",
                                  path=path, line=int(lines[i])) from None
         raise
-    origin = ts.iloc[0].to_pydatetime().replace(hour=0, minute=0, second=0, microsecond=0)
+    if origin is None:
+        origin = ts.iloc[0].to_pydatetime().replace(hour=0, minute=0, second=0, microsecond=0)
     secs = (ts - pd.Timestamp(origin)).dt.total_seconds().to_numpy(dtype=float)
     return secs, origin
 
 
-def _odd_stamp(stamps, lines, i, path):
-    raise InputError(f"time stamp {stamps[i]!r} is not in the form of the first line's ({stamps[0]!r})",
+def _odd_stamp(stamps, lines, i, path, first=None):
+    raise InputError(f"time stamp {stamps[i]!r} is not in the form of the first line's ({first or stamps[0]!r})",
                      path=path, line=int(lines[i]))
 
 

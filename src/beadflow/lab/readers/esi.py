@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError
-from beadflow.lab.readers.base import PressureLog, match_column, normalise_name, read_text
+from beadflow.lab.readers import base
+from beadflow.lab.readers.base import PressureLog, RawFile, match_column, normalise_name, read_raw
 from beadflow.units import unit_factor_to_si
 
 _TIME = re.compile(r"^\s*Time\s*\[(?P<unit>[^\]]*)\]\s*$", re.IGNORECASE)
@@ -31,9 +32,11 @@ def looks_like_esi(text: str) -> bool:
 
 
 def read_esi(path, *, read_column: str, target_column: str | None = None, delimiter: str = "\t",
-             decimal: str = ".", pair_target: bool = True, text: str | None = None,
-             encoding: str | None = None) -> PressureLog:
+             decimal: str = ".", pair_target: bool = True, raw: RawFile | None = None, progress=None) -> PressureLog:
     """Read one channel of an ESI export.
+
+    The file is read once (``raw``, else read here); the data lines are parsed in pieces by pandas' C
+    reader, only the columns used are kept, so that memory stays a few times the columns' size.
 
     Parameters
     ----------
@@ -47,13 +50,15 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
         Field separator (tab) and decimal mark (``.``).
     pair_target : bool
         Look for the read channel's ``(Target)`` column when ``target_column`` is not given.
-    text, encoding : str, optional
-        The file's decoded text, when already read.
+    raw : RawFile, optional
+        The file's bytes, when already read.
+    progress : callable, optional
+        ``progress(bytes_parsed, bytes_total)``.
 
     Returns
     -------
     PressureLog
-        Times in s, pressures in Pa.
+        Times in s, pressures in Pa; ``sha256`` of the bytes parsed.
 
     Raises
     ------
@@ -62,10 +67,13 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
         or out-of-order lines, or no data.
     """
     path = Path(path)
-    if text is None:
-        text, encoding = read_text(path)
-    lines = text.splitlines()
-    names = [h.strip() for h in lines[0].split(delimiter)]
+    if raw is None:
+        raw = read_raw(path)
+    data = raw.data
+    end = data.find(b"\n", raw.start)
+    end = len(data) if end < 0 else end + 1
+    first = data[raw.start:end].decode(raw.encoding).rstrip("\r\n")
+    names = [h.strip() for h in first.split(delimiter)]
     trailing = len(names) > 1 and names[-1] == ""
     if trailing:
         names = names[:-1]
@@ -90,58 +98,121 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
                                               key="pressure.target_column" if n == target else "pressure.read_column")
                             for n in used[1:]]
     idx = [names.index(n) for n in used]
-    if len(lines) < 2 or not any(ln.strip() for ln in lines[1:]):
+    if not _NONBLANK.search(data, end):
         raise InputError("no data lines after the header", path=path)
-    data, line_no = _parse(text, lines, names, idx, trailing, delimiter, decimal, path)
-    t = data[:, 0] * factors[0]
+    data_, line_no = _parse(raw, end, names, idx, trailing, delimiter, decimal, path, progress)
+    t = data_[:, 0] * factors[0]
     _check_time(t, line_no, path)
-    return PressureLog(path=path, dialect="esi", encoding=encoding, t=t, read=data[:, 1] * factors[1],
-                       target=data[:, 2] * factors[2] if target else None,
-                       columns={"time": names[0], "read": read, "target": target}, header=names)
+    return PressureLog(path=path, dialect="esi", encoding=raw.encoding, t=t, read=data_[:, 1] * factors[1],
+                       target=data_[:, 2] * factors[2] if target else None,
+                       columns={"time": names[0], "read": read, "target": target}, header=names, sha256=raw.sha256,
+                       size=raw.size)
 
 
-def _parse(text, lines, names, idx, trailing, delimiter, decimal, path):
+_NONBLANK = re.compile(rb"\S")
+
+
+def _parse(raw, body, names, idx, trailing, delimiter, decimal, path, progress):
     """The used columns as floats (rows = data lines) and the 1-based line number of each row."""
     width = len(names) + (1 if trailing else 0)
-    if any(ln.count(delimiter) >= width for ln in lines[1:]):
-        _scan(lines, names, idx, trailing, delimiter, decimal, path)
+    if _too_many_fields(raw.data, body, delimiter, width):
+        _scan(raw, names, idx, trailing, delimiter, decimal, path)
+    total = raw.size
+    line_bytes = max(8, (body - raw.start))  # the header is about as long as a data line, or longer
+    rows = max(100, base.CHUNK // line_bytes)
+    n_lines = max(1, raw.data.count(b"\n", body) + 1)
+    done = 0
+    handle = io.BytesIO(raw.data)
+    handle.seek(raw.start)
+    pieces = []
     try:
-        df = pd.read_csv(io.StringIO(text), sep=delimiter, header=0, usecols=idx, dtype=float, decimal=decimal,
-                         skip_blank_lines=False, engine="c", index_col=False)
+        reader = pd.read_csv(handle, sep=delimiter, header=0, usecols=idx, dtype=float, decimal=decimal,
+                             skip_blank_lines=False, engine="c", index_col=False, encoding=raw.encoding,
+                             chunksize=rows)
+        with reader:
+            for chunk in reader:
+                pieces.append(chunk[[chunk.columns[sorted(idx).index(i)] for i in idx]].to_numpy(dtype=float))
+                done += len(chunk)
+                if progress is not None:
+                    progress(min(total, int(total * done / n_lines)), total)
     except (ValueError, pd.errors.ParserError):
-        _scan(lines, names, idx, trailing, delimiter, decimal, path)
+        _scan(raw, names, idx, trailing, delimiter, decimal, path)
         raise InputError("unreadable export", path=path) from None
-    values = df[[df.columns[sorted(idx).index(i)] for i in idx]].to_numpy(dtype=float)
+    if progress is not None:
+        progress(total, total)
+    values = np.concatenate(pieces) if pieces else np.zeros((0, len(idx)))
+    del pieces
     line_no = np.arange(2, len(values) + 2)
-    blank = np.array([not lines[i - 1].strip() for i in line_no]) if len(values) else np.zeros(0, bool)
-    nan_rows = np.isnan(values).any(axis=1) & ~blank
-    if nan_rows.any():
-        _scan(lines, names, idx, trailing, delimiter, decimal, path)
-        i = int(np.flatnonzero(nan_rows)[0])
-        raise InputError("truncated line: a value is missing", path=path, line=int(line_no[i]))
+    nan_rows = np.flatnonzero(np.isnan(values).any(axis=1))
+    blank = np.zeros(len(values), dtype=bool)
+    if nan_rows.size:
+        texts = _lines(raw, line_no[nan_rows])
+        blank[nan_rows] = [not texts.get(int(n), "").strip() for n in line_no[nan_rows]]
+        bad = nan_rows[~blank[nan_rows]]
+        if bad.size:
+            _scan(raw, names, idx, trailing, delimiter, decimal, path)
+            raise InputError("truncated line: a value is missing", path=path, line=int(line_no[bad[0]]))
     keep = ~blank
     if not keep.any():
         raise InputError("no data lines after the header", path=path)
-    return values[keep], line_no[keep]
+    if blank.any():
+        return values[keep], line_no[keep]
+    return values, line_no
 
 
-def _scan(lines, names, idx, trailing, delimiter, decimal, path):
+def _too_many_fields(data, start, delimiter, width) -> bool:
+    """True when some line holds ``width`` or more delimiters (counted with numpy, piece by piece)."""
+    sep = delimiter.encode("latin-1")
+    if len(sep) != 1:
+        return True  # let the exact scan decide
+    n = len(data)
+    pos = start
+    code = sep[0]
+    while pos < n:
+        end = data.find(b"\n", min(pos + base.CHUNK, n) - 1)
+        end = n if end < 0 else end + 1
+        arr = np.frombuffer(data, dtype=np.uint8, count=end - pos, offset=pos)
+        breaks = np.flatnonzero(arr == 10)
+        seps = np.flatnonzero(arr == code)
+        bounds = np.concatenate([[0], breaks + 1, [len(arr)]])
+        counts = np.diff(np.searchsorted(seps, bounds))
+        if counts.size and counts.max() >= width:
+            return True
+        pos = end
+    return False
+
+
+def _lines(raw, wanted) -> dict:
+    """The text of the lines numbered ``wanted`` (1-based)."""
+    wanted = sorted(set(int(w) for w in wanted))
+    out, i = {}, 0
+    for first, lines in raw.chunks():
+        while i < len(wanted) and wanted[i] < first + len(lines):
+            out[wanted[i]] = lines[wanted[i] - first]
+            i += 1
+        if i == len(wanted):
+            break
+    return out
+
+
+def _scan(raw, names, idx, trailing, delimiter, decimal, path):
     """Find the first bad line and raise an InputError naming it (used when the fast reader fails)."""
     width = len(names) + (1 if trailing else 0)
-    for n, raw in enumerate(lines[1:], start=2):
-        if not raw.strip():
-            continue
-        fields = raw.split(delimiter)
-        if len(fields) > width and any(f.strip() for f in fields[width:]):
-            raise InputError(f"{len(fields)} fields but the header has {width}; corrupt line", path=path, line=n)
-        for i in idx:
-            if i >= len(fields) or not fields[i].strip():
-                raise InputError(f"truncated line: no value for {names[i]!r}", path=path, line=n)
-            try:
-                float(fields[i].strip().replace(decimal, "."))
-            except ValueError:
-                raise InputError(f"cannot read {fields[i].strip()!r} as a number in column {names[i]!r}",
-                                 path=path, line=n) from None
+    for first, lines in raw.chunks():
+        for n, text in enumerate(lines, start=first):
+            if n == 1 or not text.strip():
+                continue
+            fields = text.split(delimiter)
+            if len(fields) > width and any(f.strip() for f in fields[width:]):
+                raise InputError(f"{len(fields)} fields but the header has {width}; corrupt line", path=path, line=n)
+            for i in idx:
+                if i >= len(fields) or not fields[i].strip():
+                    raise InputError(f"truncated line: no value for {names[i]!r}", path=path, line=n)
+                try:
+                    float(fields[i].strip().replace(decimal, "."))
+                except ValueError:
+                    raise InputError(f"cannot read {fields[i].strip()!r} as a number in column {names[i]!r}",
+                                     path=path, line=n) from None
 
 
 def _check_time(t, line, path):
