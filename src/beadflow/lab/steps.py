@@ -332,15 +332,14 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 50) -> R
     if n <= p:
         raise ValueError("too few points for a slope")
     w = np.ones(n)
-    beta = np.linalg.lstsq(X, y, rcond=None)[0]
+    beta = _weighted_ls(X, y, w)
     r = y - X @ beta
     scale = _mad(r)
     for _ in range(max_iter):
         if scale <= 0:
             break
         w_new = np.minimum(1.0, c * scale / np.maximum(np.abs(r), 1e-300))
-        sw = np.sqrt(w_new)
-        beta = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
+        beta = _weighted_ls(X, y, w_new)
         r = y - X @ beta
         done = np.max(np.abs(w_new - w)) < 1e-10
         w = w_new
@@ -358,6 +357,17 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 50) -> R
     stderr = float(np.sqrt(max(s2 * cov[0, 0] * (1.0 + rho) / (1.0 - rho), 0.0)))
     intercepts = beta[1:] - beta[0] * t0
     return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, rho=rho)
+
+
+def _weighted_ls(X, y, w):
+    """Weighted least squares through the normal equations (a slope on centred time and one indicator per
+    segment: a small, well-conditioned system), falling back to ``lstsq`` if it is singular."""
+    Xw = X * w[:, None]
+    try:
+        return np.linalg.solve(X.T @ Xw, Xw.T @ y)
+    except np.linalg.LinAlgError:
+        sw = np.sqrt(w)
+        return np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
 
 
 def _mad(r) -> float:

@@ -175,3 +175,21 @@ def test_property_printed_readings_parse_back(tmp_path_factory, values, dialect,
     expected = [mg * 1e-6 if s != "overload" else np.nan for mg, s in values]
     assert log.mass == pytest.approx(expected, nan_ok=True, abs=1e-12)
     assert np.diff(log.time) == pytest.approx(np.full(len(values) - 1, 0.1), abs=1e-9)  # across midnight too
+
+
+@pytest.mark.parametrize("name", ["rigid-kern", "rigid-sics", "flexible-kern", "flexible-sics"])
+def test_the_fast_reader_gives_what_the_line_by_line_reader_gives(generated, name, monkeypatch):
+    """Issue 10, item 7: the vectorised path for plain reading lines against the line classifier."""
+    import beadflow.lab.readers.balance as balance_module
+
+    folder = generated(name)[0]
+    used = []
+    real = balance_module._fast_piece
+    monkeypatch.setattr(balance_module, "_fast_piece", lambda *a: used.append(real(*a)) or used[-1])
+    fast = read_balance(folder / "balance.txt")
+    monkeypatch.setattr(balance_module, "_fast_piece", lambda *a: None)
+    slow = read_balance(folder / "balance.txt")
+    assert used and all(u is not None for u in used) and fast.dialect == slow.dialect
+    for field in ("time", "mass", "status", "line"):
+        np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field))
+    assert fast.origin == slow.origin

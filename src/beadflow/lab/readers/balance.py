@@ -127,39 +127,168 @@ def _read_lines(path, raw, dialect, skip_bad_lines, progress) -> BalanceLog:
     classify = _kern if dialect == "kern" else _sics
     units: dict = {}
     times, masses, codes, numbers = [], [], [], []
-    first = origin = last = None
-    for start, lines in raw.chunks(progress):
-        stamps, mass, status, line_no = [], [], [], []
-        for n, text in enumerate(lines, start=start):
-            if not text.strip():
-                continue
-            m = _LINE.match(text)
-            got = classify(m["rest"], units, path, n) if m else None
-            if got is None:
-                if not (skip_bad_lines and (m or last is not None)):
-                    what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
-                    raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
-                got = (np.nan, ERROR)
-            last = m["stamp"] if m else last
-            stamps.append(last)
-            mass.append(got[0])
-            status.append(got[1])
-            line_no.append(n)
-        if not stamps:
+    state = {"first": None, "origin": None, "last": None}
+    start = 1
+    for text in raw.pieces(progress):
+        lines = text.splitlines()
+        got = _fast_piece(text, lines, start, dialect, units, path, state)
+        if got is None:
+            got = _slow_piece(lines, start, classify, dialect, units, path, skip_bad_lines, state)
+        start += len(lines)
+        if got is None:
             continue
-        line_no = np.asarray(line_no, dtype=int)
-        first = stamps[0] if first is None else first
-        t, found = parse_stamps(stamps, line_no, path, first=first, origin=origin)
-        origin = found if origin is None else origin
-        times.append(t)
-        masses.append(np.asarray(mass, dtype=float))
-        codes.append(np.asarray(status, dtype=np.int8))
-        numbers.append(line_no)
+        for store, value in zip((times, masses, codes, numbers), got):
+            store.append(value)
     if not times:
         raise InputError("no balance readings", path=path)
     return BalanceLog(path=path, dialect=dialect, encoding=raw.encoding, time=np.concatenate(times),
                       mass=np.concatenate(masses), status=np.concatenate(codes), line=np.concatenate(numbers),
-                      origin=origin)
+                      origin=state["origin"])
+
+
+def _slow_piece(lines, start, classify, dialect, units, path, skip_bad_lines, state):
+    """Line by line: every reading and status form of the dialect, and the exact message for a bad line."""
+    stamps, mass, status, line_no = [], [], [], []
+    last = state["last"]
+    for n, text in enumerate(lines, start=start):
+        if not text.strip():
+            continue
+        m = _LINE.match(text)
+        got = classify(m["rest"], units, path, n) if m else None
+        if got is None:
+            if not (skip_bad_lines and (m or last is not None)):
+                what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
+                raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
+            got = (np.nan, ERROR)
+        last = m["stamp"] if m else last
+        stamps.append(last)
+        mass.append(got[0])
+        status.append(got[1])
+        line_no.append(n)
+    state["last"] = last
+    if not stamps:
+        return None
+    line_no = np.asarray(line_no, dtype=int)
+    first = stamps[0] if state["first"] is None else state["first"]
+    fast = _fast_stamps(stamps, first, state["origin"])
+    t, found = fast if fast is not None else parse_stamps(stamps, line_no, path, first=first, origin=state["origin"])
+    state["first"] = first
+    state["origin"] = found if state["origin"] is None else state["origin"]
+    return t, np.asarray(mass, dtype=float), np.asarray(status, dtype=np.int8), line_no
+
+
+_ISO_MS = re.compile(r"^\d{4}-\d{2}-\d{2}[ T]\d{2}:\d{2}:\d{2}\.\d{1,6}$")
+_KERN_UNIT = re.compile(r"^[^\d\s.+-]\S*$")
+_DECIMAL = re.compile(r"^\d+(?:\.\d*)?$|^\.\d+$")
+
+
+def _fast_stamps(stamps, first, origin):
+    """Seconds for ISO stamps with a decimal fraction, all in the form of ``first``, parsed by pandas in C;
+    None (use :func:`parse_stamps`) for any other form or any stamp that does not parse."""
+    if not _ISO_MS.match(first):
+        return None
+    fmt = "%Y-%m-%dT%H:%M:%S.%f" if first[10] == "T" else "%Y-%m-%d %H:%M:%S.%f"
+    try:
+        ts = pd.to_datetime(pd.Series(stamps, dtype=object), format=fmt, errors="coerce")
+    except (ValueError, TypeError, OverflowError):
+        return None
+    if ts.isna().any():
+        return None
+    if origin is None:
+        origin = ts.iloc[0].to_pydatetime().replace(hour=0, minute=0, second=0, microsecond=0)
+    return (ts - pd.Timestamp(origin)).dt.total_seconds().to_numpy(dtype=float), origin
+
+
+def _matches(values, rx) -> np.ndarray:
+    """``rx.match`` over an object array, evaluated once per distinct value."""
+    uniq, inv = np.unique(values.astype(str), return_inverse=True)
+    return np.array([bool(rx.match(u)) for u in uniq], dtype=bool)[inv] if len(uniq) else np.zeros(0, bool)
+
+
+def _fast_piece(text, lines, start, dialect, units, path, state):
+    """A piece read by pandas' C tokenizer and numpy, for the plain reading lines of kern and sics
+    (``<stamp> [+|-] <value> [<unit>]``, ``<stamp> S S|D <value> <unit>``) with ISO stamps; status lines
+    (overload, busy, error) go to the line classifier one by one. None (read the piece line by line, which
+    gives the same result more slowly) when the piece holds anything else: another stamp form, a line the
+    tokenizer splits differently, a reading in another form, a bad line, or several units."""
+    import csv
+
+    first_line = next((ln for ln in lines if ln.strip()), None)
+    m = _LINE.match(first_line) if first_line is not None else None
+    if m is None or not _ISO_MS.match(m["stamp"]):
+        return None
+    k = len(m["stamp"].split())
+    width = k + 5
+    try:
+        df = pd.read_csv(io.StringIO(text), sep=r"\s+", header=None, names=list(range(width)), dtype=str,
+                         engine="c", index_col=False, skip_blank_lines=False, na_filter=False, quoting=csv.QUOTE_NONE)
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if len(df) != len(lines):
+        return None
+    cols = [df[i].to_numpy(dtype=object) for i in range(width)]
+    stamp = cols[0] if k == 1 else cols[0] + " " + cols[1]
+    a, b, c, d, e = (cols[k + i] for i in range(5))
+    blank = cols[0] == ""
+    if dialect == "kern":
+        signed = (a == "+") | (a == "-")
+        value = np.where(signed, b, a)
+        unit = np.where(signed, c, b)
+        extra = np.where(signed, d, c)
+        sign = np.where(a == "-", -1.0, 1.0)
+        unsigned = np.where(signed, value, pd.Series(value, dtype=object).str.lstrip("+-").to_numpy(dtype=object))
+        sign = np.where(~signed & (pd.Series(value, dtype=object).str[:1] == "-").to_numpy(), -1.0, sign)
+        plain = ~blank & (extra == "") & (e == "") & _matches(unsigned, _DECIMAL) & _matches(unit, re.compile(
+            r"^$|" + _KERN_UNIT.pattern))
+        number = pd.to_numeric(pd.Series(np.where(plain, unsigned, "0"), dtype=object)).to_numpy(dtype=float)
+    else:
+        value, unit = c, d
+        sign = np.ones(len(df))
+        plain = ~blank & (a == "S") & ((b == "S") | (b == "D")) & (unit != "") & (e == "") & \
+            (cols[width - 1] == "") & _matches(value, re.compile(r"^[+-]?(?:\d+(?:\.\d*)?|\.\d+)$"))
+        number = pd.to_numeric(pd.Series(np.where(plain, value, "0"), dtype=object)).to_numpy(dtype=float)
+    units_seen = sorted(set(unit[plain].tolist()) - {""})
+    if len(units_seen) > 1:
+        return None
+    classify = _kern if dialect == "kern" else _sics
+    mass = np.full(len(df), np.nan)
+    status = np.full(len(df), STABLE, dtype=np.int8)
+    for i in np.flatnonzero(~plain & ~blank):
+        mm = _LINE.match(lines[i])
+        got = classify(mm["rest"], {}, path, start + int(i)) if mm else None
+        if got is None or np.isfinite(got[0]):
+            return None
+        mass[i], status[i] = got
+        stamp[i] = mm["stamp"]
+    previous = units.get("_last", 1e-3)
+    factor = None
+    if units_seen:
+        at = int(np.flatnonzero(plain & (unit == units_seen[0]))[0])
+        factor = _factor(units_seen[0], units, path, start + at)
+    if dialect == "kern":
+        has_unit = unit != ""
+        f = np.full(len(df), previous)
+        stable_at = np.flatnonzero(plain & has_unit)
+        if stable_at.size:
+            f[stable_at[0]:] = factor
+        mass[plain] = (sign * number * f)[plain]
+        status[plain] = np.where(has_unit[plain], STABLE, UNSTABLE)
+    elif factor is not None:
+        mass[plain] = (number * factor)[plain]
+        status[plain] = np.where(b[plain] == "D", UNSTABLE, STABLE)
+    keep = ~blank
+    if not keep.any():
+        return None
+    stamps = stamp[keep]
+    first = stamps[0] if state["first"] is None else state["first"]
+    fast = _fast_stamps(stamps, first, state["origin"])
+    if fast is None:
+        if factor is not None:
+            units["_last"] = previous  # undo: the piece is read again line by line
+        return None
+    t, found = fast
+    state.update(first=first, origin=found if state["origin"] is None else state["origin"], last=stamps[-1])
+    return t, mass[keep], status[keep], np.arange(start, start + len(df))[keep]
 
 
 def _kern(rest, units, path, n):

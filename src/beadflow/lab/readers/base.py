@@ -149,15 +149,23 @@ class RawFile:
         """Yield ``(first_line_number, lines)`` over pieces of about ``size`` bytes (default :data:`CHUNK`),
         cut after a line end, with line numbers as ``text().splitlines()`` counts them. ``progress(done,
         total)`` is called with the bytes parsed after each piece."""
+        line = 1
+        for text in self.pieces(progress, size):
+            lines = text.splitlines()
+            yield line, lines
+            line += len(lines)
+
+    def pieces(self, progress=None, size: int | None = None):
+        """Yield the decoded text of consecutive pieces of about ``size`` bytes, each ending with a line end
+        (but the last), calling ``progress(done, total)`` after each."""
         size = CHUNK if size is None else size
-        data, n, pos, line = self.data, len(self.data), self.start, 1
+        data, n, pos = self.data, len(self.data), self.start
         while pos < n:
             end = data.find(b"\n", min(pos + size, n) - 1)
             end = n if end < 0 else end + 1
-            lines = data[pos:end].decode(self.encoding).splitlines()
-            yield line, lines
-            line += len(lines)
+            text = data[pos:end].decode(self.encoding)
             pos = end
+            yield text
             if progress is not None:
                 progress(pos, n)
 
