@@ -115,8 +115,9 @@ def make_large_run(folder: Path, pressure_mb: float, balance_mb: float, seed: in
     return n_p, n_b
 
 
-def run_cli(run: Path, out: Path, *extra: str) -> tuple[float, float, str]:
-    """Wall time (s), peak RSS (MB, of that process alone) and stdout of ``python -m beadflow ingest``."""
+def run_cli(run: Path, out: Path, *extra: str) -> tuple[float, float, float, str]:
+    """Wall time (s), CPU time (s), peak RSS (MB), of that process alone, and stdout of ``python -m beadflow
+    ingest``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "beadflow", "ingest", str(run), "--out", str(out), *extra],
@@ -127,7 +128,8 @@ def run_cli(run: Path, out: Path, *extra: str) -> tuple[float, float, str]:
     proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here, so Popen must not wait again
     if proc.returncode != 0:
         raise SystemExit(f"ingest failed: {(out.parent / 'stderr.txt').read_text()}")
-    return wall, usage.ru_maxrss / 1024.0, (out.parent / "stdout.txt").read_text().strip()
+    cpu = usage.ru_utime + usage.ru_stime
+    return wall, cpu, usage.ru_maxrss / 1024.0, (out.parent / "stdout.txt").read_text().strip()
 
 
 def large(args) -> None:
@@ -140,17 +142,19 @@ def large(args) -> None:
               f"({n_b} lines), {n_p / RATE / 3600:.0f} h, steps of {HOLD:g} s; written in "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
         for label, extra in (("with the QC figure", ()), ("without the figure (--no-figure)", ("--no-figure",))):
-            walls, peaks = [], []
+            walls, cpus, peaks = [], [], []
             for i in range(args.repeats):
                 out = tmp / f"o{i}{len(extra)}" / "out"
                 out.parent.mkdir()
-                wall, peak, said = run_cli(tmp / "run", out, *extra)
+                wall, cpu, peak, said = run_cli(tmp / "run", out, *extra)
                 walls.append(wall)
+                cpus.append(cpu)
                 peaks.append(peak)
-                print(f"  {label} #{i + 1}: {wall:.1f} s, peak RSS {peak:.0f} MB ({said})", flush=True)
-            print(f"ingest {label}: median {statistics.median(walls):.1f} s (min {min(walls):.1f}, max "
-                  f"{max(walls):.1f}), median peak RSS {statistics.median(peaks):.0f} MB over {args.repeats}; "
-                  f"load {os.getloadavg()[0]:.1f}", flush=True)
+                print(f"  {label} #{i + 1}: {wall:.1f} s wall, {cpu:.1f} s CPU, peak RSS {peak:.0f} MB ({said}); "
+                      f"load {os.getloadavg()[0]:.1f}", flush=True)
+            print(f"ingest {label}: median {statistics.median(walls):.1f} s wall (min {min(walls):.1f}, max "
+                  f"{max(walls):.1f}), median {statistics.median(cpus):.1f} s CPU, median peak RSS "
+                  f"{statistics.median(peaks):.0f} MB over {args.repeats}; load {os.getloadavg()[0]:.1f}", flush=True)
             if args.figure_only:
                 break
 

@@ -199,6 +199,13 @@ def _fast_stamps(stamps, first, origin):
     return (ts - pd.Timestamp(origin)).dt.total_seconds().to_numpy(dtype=float), origin
 
 
+def _decimal(values) -> np.ndarray:
+    """Which strings of an object array are plain decimals (digits with at most one point), in C loops."""
+    v = np.asarray(values, dtype=str)
+    digits = np.char.replace(v, ".", "", count=1)
+    return np.char.isdigit(digits) & (np.char.str_len(digits) > 0)
+
+
 def _matches(values, rx) -> np.ndarray:
     """``rx.match`` over an object array, evaluated once per distinct value."""
     uniq, inv = np.unique(values.astype(str), return_inverse=True)
@@ -236,16 +243,20 @@ def _fast_piece(text, lines, start, dialect, units, path, state):
         unit = np.where(signed, c, b)
         extra = np.where(signed, d, c)
         sign = np.where(a == "-", -1.0, 1.0)
-        unsigned = np.where(signed, value, pd.Series(value, dtype=object).str.lstrip("+-").to_numpy(dtype=object))
-        sign = np.where(~signed & (pd.Series(value, dtype=object).str[:1] == "-").to_numpy(), -1.0, sign)
-        plain = ~blank & (extra == "") & (e == "") & _matches(unsigned, _DECIMAL) & _matches(unit, re.compile(
+        unsigned = value
+        if not signed.all():  # a sign written onto the number ("+12.345 g")
+            lead = np.array([v[:1] for v in value[~signed]], dtype=object)
+            unsigned = value.copy()
+            unsigned[~signed] = [v.lstrip("+-") for v in value[~signed]]
+            sign[~signed] = np.where(lead == "-", -1.0, 1.0)
+        plain = ~blank & (extra == "") & (e == "") & _decimal(unsigned) & _matches(unit, re.compile(
             r"^$|" + _KERN_UNIT.pattern))
         number = pd.to_numeric(pd.Series(np.where(plain, unsigned, "0"), dtype=object)).to_numpy(dtype=float)
     else:
         value, unit = c, d
         sign = np.ones(len(df))
         plain = ~blank & (a == "S") & ((b == "S") | (b == "D")) & (unit != "") & (e == "") & \
-            (cols[width - 1] == "") & _matches(value, re.compile(r"^[+-]?(?:\d+(?:\.\d*)?|\.\d+)$"))
+            (cols[width - 1] == "") & _decimal(np.array([v[1:] if v[:1] in "+-" else v for v in value], dtype=object))
         number = pd.to_numeric(pd.Series(np.where(plain, value, "0"), dtype=object)).to_numpy(dtype=float)
     units_seen = sorted(set(unit[plain].tolist()) - {""})
     if len(units_seen) > 1:
