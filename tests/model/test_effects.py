@@ -45,6 +45,8 @@ def test_auto_keeps_every_effect_that_matters_and_drops_those_that_do_not(scene)
     ledger = decide_effects(P, L, S, T, Phi, tolerance=TOL)
     opts = ledger.solve_options()
     for effect in EFFECTS:
+        if effect == "transient":  # needs hold times: tests/model/test_effects_transient.py
+            continue
         d = ledger[effect]
         if effect != "wall_compliance" and not ledger.used("wall_compliance") and effect in ("bending", "coupling"):
             assert not d.used
@@ -60,10 +62,10 @@ def test_auto_keeps_every_effect_that_matters_and_drops_those_that_do_not(scene)
 
 
 def test_the_panel_exercises_both_decisions_for_every_effect():
-    seen = {e: set() for e in EFFECTS}
+    seen = {e: set() for e in EFFECTS if e != "transient"}
     for _, P, L, S, T, Phi in PANEL:
         led = decide_effects(P, L, S, T, Phi, tolerance=TOL)
-        for e in EFFECTS:
+        for e in seen:
             seen[e].add(led.used(e))
     assert all(v == {True, False} for v in seen.values()), seen
 

@@ -25,6 +25,9 @@ _RULES = {
                "|Q(T) - Q(T->0)|/Q exceeds the tolerance",
     "coupling": "chi-phi coupling (the full membrane equation, wall='coupled') instead of the simplified "
                 "membrane, where the O(Phi) forcing changes Q by more than the tolerance",
+    "transient": "the time-dependent model's flow averaged over each step's window instead of the steady flow, "
+                 "where a hold (or its settle window) is too short for the flow to settle: the window-mean flow "
+                 "differs from the steady flow by more than the tolerance; off without hold times",
 }
 
 
@@ -40,11 +43,84 @@ class EffectDecision:
     rule: str
     reason: str
     probes: list = field(default_factory=list)
+    holds: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {"effect": self.effect, "setting": self.setting, "used": self.used,
-                "influence": self.influence, "tolerance": self.tolerance, "rule": self.rule,
-                "reason": self.reason, "probes_P": list(self.probes)}
+        d = {"effect": self.effect, "setting": self.setting, "used": self.used,
+             "influence": self.influence, "tolerance": self.tolerance, "rule": self.rule,
+             "reason": self.reason, "probes_P": list(self.probes)}
+        if self.holds:
+            d["holds"] = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in h.items()}
+                          for h in self.holds]
+        return d
+
+
+@dataclass
+class Holds:
+    """A run's pressure steps in model time, for the ``transient`` rule.
+
+    Attributes
+    ----------
+    protocol : beadflow.model.transient.Protocol
+        The pressure history (``P*/E_s``; time in ``mu l0^2/(k_bar E_s)``), one hold per step.
+    window : ndarray, shape (n, 2)
+        Per hold, the start and end of the window over which the flow is averaged (model time; the
+        window opens ``settle`` after the step).
+    time_unit : float
+        Seconds per unit of model time (only for the ledger's numbers; 1 keeps them dimensionless).
+    """
+
+    protocol: object
+    window: np.ndarray
+    time_unit: float = 1.0
+
+    def __post_init__(self):
+        self.window = np.atleast_2d(np.asarray(self.window, dtype=float))
+
+    @classmethod
+    def from_steps(cls, P, hold, settle, *, P0: float = 0.0, time_unit: float = 1.0) -> "Holds":
+        """Steps at ``P`` (one after the other from the steady state at ``P0``), each ``hold`` long, averaged
+        from ``settle`` after the step to its end (model time; scalars or one per step)."""
+        from beadflow.model.transient import Protocol
+
+        P = np.atleast_1d(np.asarray(P, dtype=float))
+        hold = np.broadcast_to(np.asarray(hold, dtype=float), P.shape)
+        settle = np.broadcast_to(np.asarray(settle, dtype=float), P.shape)
+        if np.any(settle >= hold):
+            raise OptionError("settle", float(np.max(settle)), message="the settle time must be shorter than the hold")
+        start = np.concatenate([[0.0], np.cumsum(hold)[:-1]])
+        return cls(Protocol.from_steps(list(zip(P, hold)), P0=P0),
+                   np.column_stack([start + settle, start + hold]), time_unit)
+
+
+def hold_table(holds: Holds, L, S, T, Phi, *, wall="rigid", gravity="on", cells: int = 64, samples: int = 48) -> list:
+    """Per hold of ``holds``: the time-dependent model's settling times (1% and 0.1%), the window, the
+    window-mean flow and its bias from the steady flow ``Q_window/Q_steady - 1`` (times in ``holds.time_unit``).
+    """
+    from beadflow.model.transient import simulate
+
+    proto = holds.protocol
+    w = holds.window
+    if w.shape != (len(proto.holds()), 2):
+        raise OptionError("holds.window", w.shape, message=f"{w.shape[0]} windows for {len(proto.holds())} holds")
+    w1 = np.nextafter(w[:, 1], -np.inf)  # at a step's end the next pressure already acts
+    times = np.unique(np.concatenate([np.linspace(a, b, samples) for a, b in zip(w[:, 0], w1)]))
+    kw = dict(S=S, T=T) if wall != "rigid" else {}
+    r = simulate(proto, L=L, Phi=Phi, wall=wall, gravity=gravity, times=times, cells=cells,
+                 error_estimate=False, **kw)
+    u = holds.time_unit
+    rows = []
+    for k, h in enumerate(r.holds):
+        inside = (r.t >= w[k, 0]) & (r.t <= w1[k])
+        tw, qw = r.t[inside], r.Q_out[inside]
+        q_win = float(np.trapezoid(qw, tw) / (tw[-1] - tw[0])) if tw.size > 1 else float(qw[0])
+        rows.append(dict(step=k + 1, P=float(h["P"]), hold=float(h["t_end"] - h["t_start"]) * u,
+                         settle=float(w[k, 0] - h["t_start"]) * u,
+                         settling_1pct=float(h["settling_time"]["1%"]) * u,
+                         settling_01pct=float(h["settling_time"]["0.1%"]) * u,
+                         Q_steady=float(h["Q_steady"]), Q_window=q_win,
+                         window_bias=q_win / float(h["Q_steady"]) - 1.0 if h["Q_steady"] else float("nan")))
+    return rows
 
 
 @dataclass
@@ -100,7 +176,8 @@ def _influence(a, b):
     return float(np.max(np.abs(qa - qb) / np.abs(qa)))
 
 
-def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=1e-8, probes=5):
+def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=1e-8, probes=5,
+                   holds: Holds | None = None):
     """Decide which optional effects a scene needs, and record why.
 
     Parameters
@@ -116,6 +193,12 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
         Relative change of Q below which ``auto`` leaves an effect out.
     rtol : float
         Solver tolerance for the probes (far below ``tolerance``).
+    holds : Holds, optional
+        The run's steps in model time with their averaging windows. The ``transient`` rule runs the
+        time-dependent model through them (with the wall and gravity decided) and keeps the effect when
+        some window-mean flow differs from the steady flow by more than ``SAFETY * tolerance``: the hold
+        (or its settle window) is shorter than the few settling times the flow needs. Without holds
+        ``auto`` leaves it out (each step taken as steady).
 
     Returns
     -------
@@ -203,4 +286,26 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
                                 else (probe("coupled"), probe("membrane")))
             infl = _influence(with_it, without)
         decide(effect, infl)
+
+    # 5. the relaxation within each hold, with the steady model decided
+    s = setting["transient"]
+    if s != "auto":
+        decide("transient", None)
+    elif holds is None:
+        decide("transient", None, forced_reason="no hold times given: each step taken as steady")
+    else:
+        o = Ledger(decisions).solve_options()
+        rows = hold_table(holds, L, S, T, Phi, wall=o["wall"], gravity=o["gravity"])
+        bias = np.array([abs(r["window_bias"]) for r in rows])
+        k = int(np.nanargmax(bias))
+        worst = rows[k]
+        infl = float(bias[k])
+        used = infl > limit
+        unit = "s" if holds.time_unit != 1.0 else "(model time)"
+        st = worst["settling_01pct"]
+        st = f"{st:.3g} {unit}" if np.isfinite(st) else "longer than the hold"
+        reason = (f"{'keeps' if used else 'leaves out'}: window-mean flow off the steady flow by up to {infl:.2g} "
+                  f"{'>' if used else '<='} {limit:.2g} (step {worst['step']} at P = {worst['P']:.3g}: settling to 0.1% "
+                  f"takes {st}, window opens {worst['settle']:.3g} {unit} after the step, hold {worst['hold']:.3g} {unit})")
+        decisions.append(EffectDecision("transient", s, used, infl, tolerance, _RULES["transient"], reason, list(Pp), rows))
     return Ledger(decisions)

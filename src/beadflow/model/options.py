@@ -76,5 +76,6 @@ EFFECTS: dict[str, str] = {
     "gravity": "the bed's own weight",
     "bending": "membrane bending at the collars",
     "coupling": "chi-phi coupling (full membrane equation)",
+    "transient": "time-dependent relaxation within each held step",
 }
 SETTINGS = ("auto", "on", "off")
