@@ -51,7 +51,7 @@ SIM_KEYS = {
     "simulate": {"seed": False, "Phi": True, "E_s": True, "pressures": False, "start": False, "stop": False,
                  "steps": False, "spacing": False, "hold": False, "lead": False, "pressure_rate": False,
                  "balance_rate": False, "balance_dialect": False, "channel": False, "beaker_mass": False,
-                 "capacity": False},
+                 "capacity": False, "transient": False},
     "simulate.artefacts": {"settling": False, "drops": False, "unstable": False, "resolution": False,
                            "noise": False, "emptying": False, "emptying_duration": False, "controller_noise": False,
                            "controller_noise_time": False, "overshoot": False, "overshoot_time": False,
@@ -61,7 +61,7 @@ SIM_DEFAULTS = {"simulate.seed": 0, "simulate.hold": "30 s", "simulate.lead": "0
                 "simulate.pressure_rate": "10 Hz", "simulate.balance_rate": "10 Hz", "simulate.balance_dialect": "kern",
                 "simulate.channel": "Kenobi Ch.  1", "simulate.beaker_mass": "45 g", "simulate.capacity": "220 g",
                 "simulate.artefacts.emptying_duration": "8 s", "simulate.artefacts.controller_noise_time": "0.1 s",
-                "simulate.artefacts.overshoot_time": "0.3 s"}
+                "simulate.artefacts.overshoot_time": "0.3 s", "simulate.transient": "off"}
 #: ``[clock] pressure_start`` of a generated run when the scene gives none.
 DEFAULT_START = "2025-03-14T10:00:00"
 #: Independent random streams, one per artefact, so that switching one off leaves the others' draws alone.
@@ -129,6 +129,7 @@ class Simulation:
     capacity: float = 0.220
     seed: int = 0
     artefacts: Artefacts = field(default_factory=Artefacts)
+    transient: str = "off"
     tables: dict = field(default_factory=dict, compare=False, repr=False)
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -162,6 +163,9 @@ class Simulation:
             raise InputError(f"seed must be a non-negative integer, got {seed!r}", path=source, key="simulate.seed")
         artefacts = _artefacts(r)
         channel = r.text("simulate.channel")
+        transient = r.text("simulate.transient")
+        if transient not in ("auto", "on", "off"):
+            raise InputError(f"transient = {transient!r}; allowed: auto, on, off", path=source, key="simulate.transient")
         scene = Scene.from_dict(_run_tables(data, channel, dialect, artefacts.clock_offset or 0.0), source=source,
                                 text=text)
         return cls(scene=scene, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
@@ -170,7 +174,8 @@ class Simulation:
                    pressure_rate=r.positive("simulate.pressure_rate", "[frequency]"),
                    balance_rate=r.positive("simulate.balance_rate", "[frequency]"), balance_dialect=dialect,
                    channel=channel, beaker_mass=r.positive("simulate.beaker_mass", "[mass]"),
-                   capacity=r.positive("simulate.capacity", "[mass]"), seed=seed, artefacts=artefacts, tables=data)
+                   capacity=r.positive("simulate.capacity", "[mass]"), seed=seed, artefacts=artefacts,
+                   transient=transient, tables=data)
 
     @property
     def t_change(self) -> np.ndarray:
@@ -278,8 +283,40 @@ def model_effects(sim: Simulation):
 
         p = np.asarray(sim.pressures, dtype=float)
         g = sim.scene.groups(sim.E_s, p[p > 0])
-        sim.cache["effects"] = decide_effects(g["P"], g["L"], g.get("S"), g.get("T"), sim.Phi)
+        holds = _holds(sim) if sim.transient == "auto" and sim.artefacts.settling else None
+        sim.cache["effects"] = decide_effects(g["P"], g["L"], g.get("S"), g.get("T"), sim.Phi,
+                                              policy={"transient": sim.transient}, holds=holds)
     return sim.cache["effects"]
+
+
+def _holds(sim: Simulation):
+    """The protocol's steps in model time with ingest's windows (from ``settle`` after each step), for the
+    ``transient`` rule; inlet pressures at the reservoir's initial level."""
+    from beadflow.lab.protocol import time_scale
+    from beadflow.model.effects import Holds
+
+    scene = sim.scene
+    unit = time_scale(scene, sim.E_s)
+    head = float(scene.head_pressure(scene.level0))
+    hold = np.diff(np.append(sim.t_change, sim.duration))
+    return Holds.from_steps(scene.P(sim.p_set + head, sim.E_s), hold / unit, np.minimum(scene.settle, 0.9 * hold) / unit,
+                            P0=float(scene.P(head, sim.E_s)), time_unit=unit)
+
+
+def relaxation(sim: Simulation, p_hat, tau, water, t_end):
+    """The relaxation component of the run: :class:`~beadflow.lab.relaxation.Instant` without the
+    ``settling`` artefact, else the time-dependent model when the ``transient`` effect is used and the
+    first-order relaxation when it is not."""
+    from beadflow.lab import relaxation as rx
+
+    if not sim.artefacts.settling:
+        return rx.Instant()
+    led = model_effects(sim)
+    if not led.used("transient"):
+        return rx.FirstOrder(tau, water)
+    o = led.solve_options()
+    return rx.TimeDependent(sim.scene, sim.E_s, sim.Phi, sim.t_change, p_hat, t_end, wall=o["wall"],
+                            gravity=o["gravity"])
 
 
 def _step_model(sim: Simulation, p_hat):
@@ -349,13 +386,13 @@ def run_physics(sim: Simulation, streams) -> Trace:
     level = np.full(n, level0)
     for _outer in range(3):
         coeffs, tau, water = _step_model(sim, p_hat)
+        relax = relaxation(sim, p_hat, tau, water, t[-1])
         for _ in range(60):
             p_in = p_c + rho_g * level
             dp = p_in - p_hat[sidx]
             c = coeffs[sidx]
             q_ss = np.maximum(c[:, 0] + c[:, 1] * dp + c[:, 2] * dp * dp, 0.0)
-            q_in, expel, absorb = _relax(t, q_ss, sidx, tau, water, a.settling)
-            q_drawn = q_in + absorb
+            q_out, q_drawn = relax(t, q_ss, sidx)
             drawn = _cumulative(q_drawn, dt_f)
             drawn -= np.interp(0.0, t, drawn)
             new_level = np.full(n, level0) if scene.refilled else level0 - drawn / scene.reservoir_area
@@ -373,7 +410,6 @@ def run_physics(sim: Simulation, streams) -> Trace:
         if np.max(np.abs(means - p_hat) / np.maximum(p_hat, 1.0)) < 0.02:
             break
         p_hat = means
-    q_out = q_in + expel
     return Trace(t=t, step=step, p_target=p_target, p_controller=p_c, level=level, p_inlet=p_in, q_out=q_out,
                  q_drawn=q_drawn, outflow=_cumulative(q_out, dt_f), tau=tau, water=water, coeffs=coeffs, p_hat=p_hat)
 
@@ -401,34 +437,6 @@ def _controller(t, t_change, p_set, a: Artefacts, rng, dt_f):
         white = rng.standard_normal(len(t)) * a.controller_noise * math.sqrt(1 - phi**2)
         p += lfilter([1.0], [1.0, -phi], white, zi=[phi * rng.standard_normal() * a.controller_noise])[0]
     return p
-
-
-def _relax(t, q_ss, sidx, tau, water, settling):
-    """Flow through the bed relaxing to ``q_ss`` (time ``tau`` per step) and the water-content exchange."""
-    if not settling:
-        z = np.zeros_like(q_ss)
-        return q_ss, z, z
-    q_in = np.empty_like(q_ss)
-    expel = np.zeros_like(q_ss)
-    absorb = np.zeros_like(q_ss)
-    dt_f = t[1] - t[0]
-    bounds = np.flatnonzero(np.diff(sidx)) + 1
-    starts = np.concatenate([[0], bounds])
-    stops = np.concatenate([bounds, [len(t)]])
-    y_prev = q_ss[0]
-    for a_, b_ in zip(starts, stops):
-        j = sidx[a_]
-        decay = math.exp(-dt_f / tau[j])
-        y, _ = lfilter([1 - decay], [1.0, -decay], q_ss[a_:b_], zi=[decay * y_prev])
-        q_in[a_:b_] = y
-        y_prev = y[-1]
-        if j > 0:
-            dw = water[j - 1] - water[j]
-            end = min(len(t), a_ + int(60.0 * tau[j] / dt_f) + 1)  # e^-60: the rest is below rounding
-            s = t[a_:end] - t[a_]
-            pulse = abs(dw) * (1.0 - decay) / dt_f * np.exp(-s / tau[j])  # sums to |dw|
-            (expel if dw > 0 else absorb)[a_:end] += pulse
-    return q_in, expel, absorb
 
 
 def _cumulative(q, dt_f):
