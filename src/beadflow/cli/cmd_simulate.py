@@ -31,6 +31,8 @@ def simulate_cmd(
     hold: str = typer.Option(None, "--hold", help="Hold time of each step, e.g. '30 s'."),
     balance_dialect: str = typer.Option(None, "--balance-dialect", help="Balance log to write: kern, sics or csv."),
     ideal: bool = typer.Option(False, "--ideal", help="Switch every artefact off (ideal logs)."),
+    transient: str = typer.Option(None, "--transient", help="Relaxation after each step from the time-dependent "
+                                  "model: on, off (first-order relaxation) or auto (default: \\[simulate] transient, off)."),
 ):
     from beadflow.errors import InputError
     from beadflow.lab.readers.balance import DIALECTS
@@ -59,8 +61,14 @@ def simulate_cmd(
         changes["balance_dialect"] = balance_dialect
     if ideal:
         changes["artefacts"] = Artefacts()
+    if transient is not None:
+        if transient not in ("auto", "on", "off"):
+            raise InputError(f"--transient {transient!r}; allowed: auto, on, off")
+        changes["transient"] = transient
     sim = dataclasses.replace(sim, **changes)
     command_line = "beadflow " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else None
     truth = simulate(sim, out, command=command_line)
     steps = truth["steps"]
-    typer.echo(f"{out}: {len(steps)} steps, artefacts: {', '.join(truth['artefacts_on']) or 'none'}")
+    used = [e for e in truth["effects"]["effects"] if e["effect"] == "transient" and e["used"]]
+    typer.echo(f"{out}: {len(steps)} steps, artefacts: {', '.join(truth['artefacts_on']) or 'none'}"
+               + ("; relaxation: time-dependent model" if used and sim.artefacts.settling else ""))
