@@ -45,6 +45,7 @@ class RigidFit:
     created_utc: str = ""
     versions: dict = field(default_factory=dict)
     git: dict = field(default_factory=dict)
+    holds: dict | None = None  # the hold check (beadflow.fit.transient_fit): effect row, per-step table
 
     # ---------------------------------------------------------------- values
     def _param(self, name):
@@ -173,6 +174,7 @@ class RigidFit:
             "runs": [r.describe() for r in self.runs],
             "settings": asdict(self.settings),
             "versions": self.versions, "git": self.git,
+            **({"holds": self.holds} if self.holds is not None else {}),
             "files": {k: v for k, v in FILES.items() if k != "posterior" or self.posterior is not None},
         })
 
@@ -236,6 +238,8 @@ class RigidFit:
                 self.scan.table().to_csv(tmp / FILES["scan"], index=False)
             if self.posterior is not None:
                 self.posterior.samples.to_csv(tmp / FILES["posterior"], index=False)
+            if self.holds is not None:
+                pd.DataFrame(self.holds["steps"]).to_csv(tmp / "holds.csv", index=False)
             write_text(tmp / FILES["report"], self.report())
             if figure:
                 from beadflow.fit.figures import fit_figure

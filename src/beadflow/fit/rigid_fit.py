@@ -40,9 +40,12 @@ The parts have modules of their own: :mod:`~beadflow.fit.settings` (:class:`FitS
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings as _warnings
 from pathlib import Path
+
+import numpy as np
 
 from beadflow.errors import InputError
 from beadflow.fit.checks import check_fit, diagnostics, identifiability
@@ -57,7 +60,7 @@ from beadflow.fit.settings import FitSettings
 from beadflow.provenance import git_state, now, versions
 
 
-def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
+def fit_rigid(out_dirs, settings: FitSettings | None = None, *, factors=None) -> RigidFit:
     """Fit ``Phi`` and ``E_s`` on one or several rigid-wall ingest outputs.
 
     Parameters
@@ -65,6 +68,9 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
     out_dirs : path-like or sequence of path-like
         ``beadflow ingest`` output folders of rigid runs (each with ``steps.csv`` and ``run.toml``).
     settings : FitSettings, optional
+    factors : array_like, optional
+        Per stacked step, the model's flow over the steady flow (the window-mean of the time-dependent
+        model, :func:`beadflow.fit.transient_fit.fit_with_holds`): the model is ``factors * Q*``.
 
     Returns
     -------
@@ -94,6 +100,9 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
         for i, r in enumerate(runs):
             r.name = f"{r.name}#{i + 1}"
     design = Design.stack(runs, settings.wall)
+    if factors is not None:  # model f*q vs data q  ==  model q vs data q/f with errors sigma/f
+        f = np.asarray(factors, dtype=float)
+        design = dataclasses.replace(design, q=design.q / f, sigma=design.sigma / f)
     n = design.p.size
     if n < N_PARAMS:
         where = ", ".join(f"{r.name}: {len(r.steps)}" for r in runs)

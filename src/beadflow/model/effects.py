@@ -176,6 +176,33 @@ def _influence(a, b):
     return float(np.max(np.abs(qa - qb) / np.abs(qa)))
 
 
+def transient_decision(rows, setting="auto", tolerance=1e-3, *, unit="s", probes=()) -> EffectDecision:
+    """The ``transient`` ledger row from per-step numbers (the rows of :func:`hold_table`, or the fit's
+    hold check): ``auto`` keeps the effect when some step's window-mean flow differs from its steady flow by
+    more than ``SAFETY * tolerance``; the reason names the worst step's bias, settling time, settle and hold."""
+    if setting not in SETTINGS:
+        raise OptionError("effects.transient", setting, SETTINGS)
+    limit = SAFETY * tolerance
+    bias = np.array([abs(r["window_bias"]) for r in rows], dtype=float)
+    if bias.size == 0 or not np.any(np.isfinite(bias)):
+        used = setting == "on"
+        reason = {"on": "on in the scene's policy", "off": "off in the scene's policy"}.get(
+            setting, "no hold times given: each step taken as steady")
+        return EffectDecision("transient", setting, used, None, tolerance, _RULES["transient"], reason, list(probes))
+    k = int(np.nanargmax(bias))
+    worst, infl = rows[k], float(bias[k])
+    used = {"auto": infl > limit, "on": True, "off": False}[setting]
+    st = worst["settling_01pct"]
+    st = f"{st:.3g} {unit}" if np.isfinite(st) else "longer than the hold"
+    head = {"auto": "keeps" if used else "leaves out", "on": "on in the scene's policy",
+            "off": "off in the scene's policy"}[setting]
+    reason = (f"{head}: window-mean flow off the steady flow by up to {infl:.2g} {'>' if infl > limit else '<='} "
+              f"{limit:.2g} (step {worst['step']} at P = {worst['P']:.3g}: settling to 0.1% takes {st}, window opens "
+              f"{worst['settle']:.3g} {unit} after the step, hold {worst['hold']:.3g} {unit})")
+    return EffectDecision("transient", setting, used, infl, tolerance, _RULES["transient"], reason, list(probes),
+                          [dict(r) for r in rows])
+
+
 def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=1e-8, probes=5,
                    holds: Holds | None = None):
     """Decide which optional effects a scene needs, and record why.
@@ -296,16 +323,6 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     else:
         o = Ledger(decisions).solve_options()
         rows = hold_table(holds, L, S, T, Phi, wall=o["wall"], gravity=o["gravity"])
-        bias = np.array([abs(r["window_bias"]) for r in rows])
-        k = int(np.nanargmax(bias))
-        worst = rows[k]
-        infl = float(bias[k])
-        used = infl > limit
-        unit = "s" if holds.time_unit != 1.0 else "(model time)"
-        st = worst["settling_01pct"]
-        st = f"{st:.3g} {unit}" if np.isfinite(st) else "longer than the hold"
-        reason = (f"{'keeps' if used else 'leaves out'}: window-mean flow off the steady flow by up to {infl:.2g} "
-                  f"{'>' if used else '<='} {limit:.2g} (step {worst['step']} at P = {worst['P']:.3g}: settling to 0.1% "
-                  f"takes {st}, window opens {worst['settle']:.3g} {unit} after the step, hold {worst['hold']:.3g} {unit})")
-        decisions.append(EffectDecision("transient", s, used, infl, tolerance, _RULES["transient"], reason, list(Pp), rows))
+        decisions.append(transient_decision(rows, s, tolerance, unit="s" if holds.time_unit != 1.0 else "(model time)",
+                                            probes=Pp))
     return Ledger(decisions)

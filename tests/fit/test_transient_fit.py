@@ -1,0 +1,48 @@
+"""The fit with holds checked: short holds named with the effect off, recovered with the effect on."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from beadflow.fit import FitSettings, fit_rigid
+from beadflow.fit.transient_fit import fit_with_holds
+from tests.fit.conftest import TRUE_E_S, TRUE_PHI, generated
+
+# 0.5 mm beads: relaxation times of 7-13 s against 20 s holds and ingest's 10 s settle
+SLOW = dict(changes={"bed.bead_diameter": "0.5 mm"}, hold="20 s", transient="on")
+FAST = FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17))
+
+
+def test_long_holds_leave_the_effect_off_and_the_fit_unchanged(tmp_path):
+    out, _ = generated(tmp_path, seed=2, pressures=["20 mbar", "200 mbar", "800 mbar", "2000 mbar"])
+    fit = fit_with_holds(out, FAST)
+    assert not fit.holds["effect"]["used"] and fit.holds["iterations"] == 0
+    assert "leaves out" in fit.holds["effect"]["reason"]
+    plain = fit_rigid(out, FAST)
+    assert fit.Phi == plain.Phi and fit.E_s == plain.E_s
+    assert all(s["settled"] for s in fit.holds["steps"])
+    fit.save(tmp_path / "fit", figure=False)
+    assert len(pd.read_csv(tmp_path / "fit" / "holds.csv")) == 4
+    assert json.loads((tmp_path / "fit" / "fit.json").read_text())["holds"]["effect"]["effect"] == "transient"
+
+
+@pytest.mark.slow
+def test_short_holds_are_reported_with_the_effect_off_and_recovered_with_it_on(tmp_path):
+    z_on, z_off = [], []
+    for seed in (1, 2, 3):
+        out, truth = generated(tmp_path / f"s{seed}", seed=seed, **SLOW)
+        off = fit_with_holds(out, FAST, transient="off")
+        assert any("the holds were short" in w for w in off.warnings)
+        assert "the holds were short" in off.report()
+        on = fit_with_holds(out, FAST, transient="auto")
+        assert on.holds["effect"]["used"] and on.holds["max_factor_change"] <= 1e-5
+        assert 1 <= on.holds["iterations"] <= 6
+        for fit, z in ((on, z_on), (off, z_off)):
+            z.append(((fit.Phi - TRUE_PHI) / fit.Phi_stderr, (fit.E_s - TRUE_E_S) / fit.E_s_stderr))
+    z_on, z_off = np.array(z_on), np.array(z_off)
+    assert np.all(np.abs(z_on) < 2.0), z_on
+    # the steady fit of the same data is biased (up in Phi, down in E_s: the expelled water adds to each
+    # window's flow): the window-mean model moves every seed by over half a standard error, towards the truth
+    assert np.all(z_off[:, 0] - z_on[:, 0] > 0.5) and np.all(z_on[:, 1] - z_off[:, 1] > 0.5), (z_on, z_off)
+    assert np.all(np.abs(z_on.mean(axis=0)) < 0.6 * np.abs(z_off.mean(axis=0))), (z_on, z_off)
