@@ -40,10 +40,17 @@ def fit_cmd(
     burn: int = typer.Option(300, "--burn", help="emcee steps discarded per walker."),
     thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
+    holds: str = typer.Option("auto", "--holds", help="The transient effect: check every hold against the "
+                              "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
+                              "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
+                              "window-mean flow; off: steady fit, short holds reported; none: no check."),
 ):
     from beadflow.fit import FitSettings, fit_rigid
+    from beadflow.errors import InputError
     from beadflow.units import to_si
 
+    if holds not in ("auto", "on", "off", "none"):
+        raise InputError(f"--holds {holds!r}; allowed: auto, on, off, none")
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
         guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
@@ -54,7 +61,12 @@ def fit_cmd(
     )
     console = _stderr()
     with console.status("sampling the posterior (emcee)" if posterior else "fitting", spinner="dots"):
-        fit = fit_rigid(out_dirs, settings)
+        if holds == "none":
+            fit = fit_rigid(out_dirs, settings)
+        else:
+            from beadflow.fit.transient_fit import fit_with_holds
+
+            fit = fit_with_holds(out_dirs, settings, transient=holds)
         target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:
