@@ -5,6 +5,11 @@ outflow across beaker emptyings, finds the pressure steps, and fits each step's 
 after the settle time; :func:`write_run` writes ``steps.csv``, ``ingest.json``, a copy of
 ``run.toml`` and the QC figure ``qc.png`` into a folder that appears whole or not at all.
 :func:`ingest` does this for several runs. Nothing under the run folders is ever written.
+
+Numbers a lab can trust: each raw file is read once, and the sha256 recorded (and the ``run.toml``
+copied) is of the bytes parsed; a level shift of the balance inside a window (any size the noise lets
+a change-point test see, :func:`beadflow.lab.steps.level_shifts`) is split out of the fit and flagged
+``level-shift``; balance lines logged twice are left out and named in a warning.
 """
 from __future__ import annotations
 

@@ -25,9 +25,9 @@ def qc_figure(analysis, path) -> None:
     fig = plotting.new_figure((10, 9.5), layout="constrained", dpi=100)
     ax_m, ax_p, ax_q = fig.subplots(3, 1, height_ratios=[1, 1, 0.9])
     ax_p.sharex(ax_m)
-    tb, cum = a.t_balance, a.stitched.cumulative
-    ok = np.isfinite(cum)
-    ax_m.plot(*envelope(tb[ok], cum[ok] * 1e3), lw=0.8, color="0.3", label="collected (stitched)")
+    ok = np.isfinite(a.stitched.cumulative)
+    tb, cum = a.t_balance[ok], a.stitched.cumulative[ok]
+    ax_m.plot(*envelope(tb, cum * 1e3), lw=0.8, color="0.3", label="collected (stitched)")
     for e in a.stitched.events:
         ax_m.axvspan(e["t_start"], e["t_end"], color="0.85", lw=0)
     table = a.table
@@ -40,18 +40,18 @@ def qc_figure(analysis, path) -> None:
                 ax.add_collection(PolyCollection(boxes, facecolors=colour, alpha=0.08, linewidths=0,
                                                  transform=ax.get_xaxis_transform()))
     segments = {True: [], False: []}
+    m0 = np.interp(t0, tb, cum) if len(tb) else np.zeros(len(t0))
     for k, fit in enumerate(a.fits):
-        if fit is None or not ok.any():
+        if fit is None or not len(tb):
             continue
         tt = np.array([t0[k], t1[k]])
-        m0 = np.interp(t0[k], tb[ok], cum[ok])
-        segments[bool(steady[k])].append(np.column_stack([tt, (m0 + fit.slope * (tt - tt[0])) * 1e3]))
+        segments[bool(steady[k])].append(np.column_stack([tt, (m0[k] + fit.slope * (tt - tt[0])) * 1e3]))
     for flag, colour in ((True, "tab:green"), (False, "tab:red")):
         if segments[flag]:
             ax_m.add_collection(LineCollection(segments[flag], colors=colour, linewidths=1.6))
     shifts = [s["t_s"] for d in a.diagnostics for s in d.get("level_shifts", [])]
     if shifts:
-        ax_m.plot(shifts, np.interp(shifts, tb[ok], cum[ok] * 1e3), "k|", ms=12, label="level shift (split)")
+        ax_m.plot(shifts, np.interp(shifts, tb, cum * 1e3), "k|", ms=12, label="level shift (split)")
     ax_m.set_ylabel("collected mass [g]")
     ax_m.set_title(f"{a.scene.run_id} ({a.scene.wall}): windows start {a.settings['settle']:g} s after each change")
     p = a.pressure
