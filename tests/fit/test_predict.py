@@ -166,6 +166,26 @@ W = 890.0
 P = np.geomspace(3e3, 2e5, 15)
 
 
+def test_predict_reports_progress_in_slices_that_do_not_change_the_result(example_fit, example, monkeypatch):
+    """issue 10: predict reported once per 8192 solver points (a bar still for most of a prediction); now
+    after every slice of SOLVE_SLICE points, and the slicing changes the prediction only within the solver's
+    accuracy."""
+    import importlib
+
+    predict_module = importlib.import_module("beadflow.fit.predict")  # the name beadflow.fit.predict is the function
+    kw = dict(kind="flexible", n_samples=6, seed=1, n_grid=12, band_grid=6)
+    whole = predict(example_fit, example[0]["flexible"], **kw)
+    monkeypatch.setattr(predict_module, "SOLVE_SLICE", 16)
+    seen = []
+    sliced = predict(example_fit, example[0]["flexible"], progress=lambda done, total: seen.append((done, total)),
+                     **kw)
+    total = seen[-1][1]
+    assert [d for d, _ in seen] == list(range(16, total, 16)) + [total] and len(seen) >= 5
+    for col in ("q_pred_m3_per_s", "q_lo_m3_per_s", "q_hi_m3_per_s"):
+        np.testing.assert_allclose(sliced.table[col], whole.table[col], rtol=1e-9)
+    assert (sliced.table["status"] == whole.table["status"]).all()
+
+
 def test_verdict_rule_on_shapes():
     assert plateau_verdict(P, 1e-7 * (P + W), W)["verdict"] == "darcy"
     assert plateau_verdict(P, 1e-7 * (1 - np.exp(-P / 2e4)), W)["verdict"] == "plateau"

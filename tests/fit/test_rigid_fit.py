@@ -117,11 +117,16 @@ def test_a_joint_fit_of_two_runs(example, tmp_path):
     assert list(joint.steps_table()["run"].unique()) == ["rigid-syringe", "rigid-test"]
 
 
-def test_a_stiff_syringe_uses_the_membrane_model(example, tmp_path):
+def _stiff_syringe(example, tmp_path):
     out = tmp_path / "stiff"
     shutil.copytree(example[0]["rigid"], out)
     with open(out / "run.toml", "a") as fh:
         fh.write('\n[wall]\nyoungs_modulus = "1.5 GPa"\nthickness = "1.5 mm"\npoisson_ratio = 0.4\n')
+    return out
+
+
+def test_a_stiff_syringe_uses_the_membrane_model(example, tmp_path):
+    out = _stiff_syringe(example, tmp_path)
     rigid = fit_rigid(example[0]["rigid"], NO_INTERVALS)
     stiff = fit_rigid(out, NO_INTERVALS)
     assert stiff.runs[0].constants.wall == "membrane" and rigid.runs[0].constants.wall == "rigid"
@@ -129,6 +134,61 @@ def test_a_stiff_syringe_uses_the_membrane_model(example, tmp_path):
     assert abs(stiff.E_s / rigid.E_s - 1) < 0.02 and abs(stiff.Phi / rigid.Phi - 1) < 0.02
     forced = fit_rigid(out, FitSettings(wall="rigid", sigmas=()))
     assert (forced.Phi, forced.E_s) == (rigid.Phi, rigid.E_s)
+
+
+def test_every_solve_of_the_fit_uses_the_rtol_it_is_given(example, tmp_path, monkeypatch):
+    """issue 10: the fit fixed rtol = 1e-8 whatever [solver] rtol said; now FitSettings.rtol reaches the fit,
+    its checks, its curve with the band, and the saved settings."""
+    import beadflow.model.solve as solve_module
+
+    out = _stiff_syringe(example, tmp_path)
+    seen = []
+    real = solve_module.solve
+
+    def spy(*args, **kw):
+        seen.append(kw.get("rtol"))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(solve_module, "solve", spy)
+    fit = fit_rigid(out, FitSettings(sigmas=(), rtol=1e-5))
+    n_fit = len(seen)
+    folder = fit.save(tmp_path / "fit", figure=False)
+    assert n_fit > 0 and len(seen) > n_fit and set(seen) == {1e-5}
+    back = RigidFit.load(folder)
+    assert back.settings.rtol == 1e-5
+    seen.clear()
+    back.curve(n=5)
+    assert seen and set(seen) == {1e-5}
+    monkeypatch.setattr(solve_module, "solve", real)
+    tight = fit_rigid(out, FitSettings(sigmas=()))
+    assert tight.settings.rtol == 1e-8
+    # a looser solve moves the values by far less than their errors
+    assert abs(fit.E_s - tight.E_s) < 0.05 * tight.E_s_stderr and abs(fit.Phi - tight.Phi) < 0.05 * tight.Phi_stderr
+
+
+def test_the_fit_reports_its_progress_and_is_unchanged_by_it(example, example_fit):
+    """issue 10: fit_rigid showed nothing while it ran; now the scan rows and every model evaluation of the
+    fit and its intervals reach progress(done, total), done steadily up to total, and the fit is the same."""
+    from beadflow.fit.result import modelresult_json
+
+    seen = []
+    fit = fit_rigid(example[0]["rigid"], progress=lambda done, total: seen.append((done, total)))
+    done = [d for d, _ in seen]
+    rows = fit.settings.scan_points[0]
+    assert done[:rows] == list(range(1, rows + 1))  # one report per scan row
+    assert all(b - a in (0, 1) for a, b in zip(done, done[1:])) and all(d <= t for d, t in seen)
+    assert seen[-1][0] == seen[-1][1] > rows + fit.result.nfev  # the intervals' evaluations were counted
+    assert (fit.Phi, fit.E_s, fit.Phi_stderr, fit.E_s_stderr) == (
+        example_fit.Phi, example_fit.E_s, example_fit.Phi_stderr, example_fit.E_s_stderr)
+    assert fit.intervals == example_fit.intervals and fit.result.iter_cb is None
+    assert modelresult_json(fit.result) == modelresult_json(example_fit.result)
+
+
+def test_the_posterior_reports_its_progress(example):
+    seen = []
+    kw = dict(posterior=True, seed=5, walkers=8, steps=60, burn=10, thin=5, sigmas=())
+    fit_rigid(example[0]["rigid"], FitSettings(**kw), progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1][0] == seen[-1][1] >= 8 * 60  # every walker's every step
 
 
 def test_scale_covar_rescales_by_the_reduced_chi_square(example_fit, example):
@@ -278,6 +338,9 @@ def test_settings_are_checked():
         FitSettings(wall="soft")
     with pytest.raises(OptionError):
         FitSettings(burn=2000)
+    for bad in (0.0, -1e-6, 1.0, float("nan")):
+        with pytest.raises(OptionError, match="rtol"):
+            FitSettings(rtol=bad)
 
 
 def test_design_independent_variables(example_fit):

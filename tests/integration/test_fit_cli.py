@@ -1,6 +1,9 @@
 """beadflow fit and beadflow predict end to end: outputs, defaults, and one clear line (exit 2) for bad input."""
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -51,6 +54,24 @@ def test_fit_writes_the_summary(fit_dir):
     assert s["chi_square"] > 0 and s["intervals"]["E_s_Pa"]["1sigma"][0] < s["E_s_Pa"]
     for name in ("modelresult.json", "fit_report.txt", "fit_steps.csv", "fit_curve.csv", "scan.csv", "fit.png"):
         assert (fit_dir / name).exists(), name
+
+
+def test_a_rerun_writes_the_same_bytes(ingested, tmp_path):
+    """Two fits of the same data in two processes (different string hashing) write identical files, so a
+    forced refit does not make what depends on it stale (issue 10: modelresult.json's key order and the
+    timestamp in fit.json changed on every rerun)."""
+    outs = []
+    for seed in ("1", "2"):
+        out = tmp_path / f"fit{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        done = subprocess.run([sys.executable, "-m", "beadflow", "fit", str(ingested[0]), "--out", str(out)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert done.returncode == 0, done.stderr
+        outs.append(out)
+    names = sorted(p.name for p in outs[0].iterdir())
+    assert names == sorted(p.name for p in outs[1].iterdir()) and "modelresult.json" in names
+    for name in names:
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
 
 
 def test_predict_flexible_and_rigid(fit_dir, ingested, tmp_path):

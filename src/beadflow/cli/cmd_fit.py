@@ -1,6 +1,7 @@
 """``beadflow fit``: Phi and E_s from rigid-wall ingest outputs (fit.json, modelresult.json, report, plots)."""
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
@@ -52,10 +53,11 @@ def fit_cmd(
         sigmas=_floats(sigmas, "--sigmas"), posterior=posterior, seed=seed, walkers=walkers, steps=mcmc_steps,
         burn=burn, thin=thin,
     )
-    console = _stderr()
-    with console.status("sampling the posterior (emcee)" if posterior else "fitting", spinner="dots"):
-        fit = fit_rigid(out_dirs, settings)
-        target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+    what = "fitting, then sampling the posterior" if posterior else "fitting"
+    with live_bar(what, "evaluations") as progress:
+        fit = fit_rigid(out_dirs, settings, progress=progress)
+    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+    with _stderr().status("writing the fit folder", spinner="dots"):
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:
         typer.echo(f"beadflow: warning: {w}", err=True)
@@ -85,6 +87,31 @@ def _floats(text: str, key: str) -> tuple:
         return tuple(float(p) for p in text.split(",") if p.strip())
     except ValueError:
         raise InputError(f"{key} takes numbers separated by commas, got {text!r}") from None
+
+
+@contextmanager
+def live_bar(description: str, unit: str = "points"):
+    """A live rich bar on stderr with rate and time left; yields a ``progress(done, total)`` callback.
+
+    Nothing is drawn when stderr is not a terminal; the bar disappears when the work is done.
+    """
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+    from rich.text import Text
+
+    class Rate(ProgressColumn):
+        def render(self, task):
+            return Text(f"{task.speed:,.0f} {unit}/s" if task.speed else "", style="progress.data.speed")
+
+    console = _stderr()
+    if not console.is_terminal:
+        yield lambda done, total: None
+        return
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeElapsedColumn(),
+               TextColumn("left"), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task(description, total=None)
+        yield lambda done, total: bar.update(task, completed=done, total=total)
 
 
 def _stderr():

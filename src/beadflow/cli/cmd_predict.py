@@ -42,9 +42,7 @@ def predict_cmd(
                                        "(coupled/membrane) at the best fit."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw prediction.png."),
 ):
-    from rich.progress import Progress
-
-    from beadflow.cli.cmd_fit import _stderr, default_out
+    from beadflow.cli.cmd_fit import default_out, live_bar
     from beadflow.errors import InputError
     from beadflow.fit.predict import PredictSettings, predict
 
@@ -52,10 +50,8 @@ def predict_cmd(
         raise InputError("say which run this is: --flexible or --rigid (one of them)")
     settings = PredictSettings(kind="flexible" if flexible else "rigid", wall=wall, n_samples=samples, seed=seed,
                                level=level, n_grid=grid, band_grid=band_grid, band=band, all_steps=all_steps, compare_walls=compare_walls)
-    with Progress(transient=True, console=_stderr()) as bar:
-        task = bar.add_task("solving", total=None)
-        pred = predict(fit_dir, out_dir, settings,
-                       progress=lambda done, total: bar.update(task, completed=done, total=total))
+    with live_bar(f"predicting {'the flexible' if flexible else 'a rigid'} run", "solves") as progress:
+        pred = predict(fit_dir, out_dir, settings, progress=progress)
     target = out if out is not None else default_out("predict", f"{pred.run.name}-{pred.kind}")
     pred.save(target, figure=not no_figure)
     for w in pred.warnings:

@@ -191,9 +191,10 @@ class Design:
     stiffness: np.ndarray
     bending: np.ndarray
     wall: str = "membrane"
+    rtol: float = 1e-8
 
     @classmethod
-    def stack(cls, runs, wall: str = "auto") -> "Design":
+    def stack(cls, runs, wall: str = "auto", rtol: float = 1e-8) -> "Design":
         parts = {k: [] for k in ("run", "p", "q", "sigma", "weight", "conductance", "stiffness", "bending")}
         for i, r in enumerate(runs):
             n = len(r.steps)
@@ -205,17 +206,18 @@ class Design:
             for k in ("weight", "conductance", "stiffness", "bending"):
                 parts[k].append(np.full(n, getattr(c, k)))
         return cls(**{k: np.concatenate(v) for k, v in parts.items()},
-                   wall="coupled" if wall == "coupled" else "membrane")
+                   wall="coupled" if wall == "coupled" else "membrane", rtol=rtol)
 
     def independent(self, p=None, run=None) -> dict:
         """Keyword arguments of the model for the stacked steps (or pressures ``p`` of run index ``run``)."""
         if p is None:
             return dict(p_inlet=self.p, weight=self.weight, conductance=self.conductance, stiffness=self.stiffness,
-                        bending=self.bending, wall=self.wall)
+                        bending=self.bending, wall=self.wall, rtol=self.rtol)
         p = np.asarray(p, dtype=float)
         first = int(np.flatnonzero(self.run == run)[0])
         return dict(p_inlet=p, **{k: np.full(p.shape, getattr(self, k)[first])
-                                  for k in ("weight", "conductance", "stiffness", "bending")}, wall=self.wall)
+                                  for k in ("weight", "conductance", "stiffness", "bending")}, wall=self.wall,
+                    rtol=self.rtol)
 
 
 def pressure_grid(p, n: int) -> np.ndarray:

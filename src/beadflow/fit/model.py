@@ -12,18 +12,20 @@ N_PARAMS = len(VARIED)
 #: Bounds of the parameters: Phi in the open interval (0, 1); E_s from 10 Pa to 1 GPa.
 PHI_BOUNDS = (1e-6, 1.0 - 1e-6)
 LOG10_E_S_BOUNDS = (1.0, 9.0)
-#: Independent variables of the lmfit model (arrays over the stacked steps, and the deformable wall).
-INDEPENDENT = ("p_inlet", "weight", "conductance", "stiffness", "bending", "wall")
+#: Independent variables of the lmfit model (arrays over the stacked steps; the deformable wall and the relative
+#: accuracy of its solves).
+INDEPENDENT = ("p_inlet", "weight", "conductance", "stiffness", "bending", "wall", "rtol")
 
 
-def rigid_flow_model(p_inlet, Phi, E_s, weight, conductance, stiffness, bending, wall="membrane"):
+def rigid_flow_model(p_inlet, Phi, E_s, weight, conductance, stiffness, bending, wall="membrane", rtol=1e-8):
     """The fit's model: :func:`~beadflow.fit.flow.flow_rate` (m^3/s), with no flow where no steady state exists.
 
     lmfit introspects the arguments: ``Phi`` and ``E_s`` are the parameters, the others independent
-    variables (Pa, m^3 s^-1 Pa^-1, Pa, -, wall name). A deformable step without a steady state counts as
-    zero flow, so that region of parameters is penalised rather than left undefined.
+    variables (Pa, m^3 s^-1 Pa^-1, Pa, -, wall name, relative accuracy of the deformable solves). A
+    deformable step without a steady state counts as zero flow, so that region of parameters is penalised
+    rather than left undefined.
     """
-    q = flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness, bending, wall=wall)
+    q = flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness, bending, wall=wall, rtol=rtol)
     return np.where(np.isfinite(q), q, 0.0)
 
 

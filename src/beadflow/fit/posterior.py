@@ -41,9 +41,11 @@ class Posterior:
         return out
 
 
-def sample_posterior(model, design: Design, result, settings: FitSettings, warnings: list) -> Posterior:
+def sample_posterior(model, design: Design, result, settings: FitSettings, warnings: list, *,
+                     iter_cb=None) -> Posterior:
     """Sample the posterior of ``(Phi, log10_E_s)`` with lmfit's ``emcee`` method (uniform priors within
-    the bounds, seeded); sampler problems are appended to ``warnings``."""
+    the bounds, seeded); sampler problems are appended to ``warnings``; ``iter_cb`` is lmfit's, called
+    at each evaluation of the model."""
     try:
         import emcee  # noqa: F401
     except ImportError:
@@ -55,7 +57,7 @@ def sample_posterior(model, design: Design, result, settings: FitSettings, warni
     with _warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(printed):
         _warnings.simplefilter("always")
         mc = model.fit(design.q, params, weights=1.0 / design.sigma, method="emcee", fit_kws=kws,
-                       scale_covar=False, **design.independent())
+                       scale_covar=False, iter_cb=iter_cb, **design.independent())
     chain = mc.flatchain[list(VARIED)].reset_index(drop=True)
     chain["E_s_Pa"] = 10.0 ** chain["log10_E_s"]
     acc = float(np.mean(mc.acceptance_fraction))

@@ -5,8 +5,8 @@ l0``, hence ``S = E_b t_w/(E_s r0)`` and ``T``) the membrane model (or the coupl
 run's measured inlet pressures and on a log-spaced grid, with no further fitting (the paper's
 "Experimental comparison"). The band comes from the fit's covariance: ``n_samples`` seeded
 multivariate-normal draws of ``(Phi, log10_E_s)`` (the fitted parametrisation, truncated to the bounds),
-or draws from the fit's emcee posterior, all solved with the best fit in ONE batch call of
-:func:`beadflow.solve`. Samples without a steady state are counted per pressure (``n_band_failed``) and
+or draws from the fit's emcee posterior, all solved with the best fit by :func:`beadflow.model.solve.solve`
+in vectorised slices of :data:`SOLVE_SLICE` points (each reported to ``progress``). Samples without a steady state are counted per pressure (``n_band_failed``) and
 left out of that pressure's percentiles; a best-fit point without one has no ``q_pred`` and says why
 in ``status``.
 
@@ -261,6 +261,30 @@ class Prediction:
 
 
 # ------------------------------------------------------------------------------------------ predict
+#: Points per solve call of a prediction: the progress callback hears after each (the solver's own chunks
+#: are 8192 points, which left a bar still for most of a prediction).
+SOLVE_SLICE = 512
+_SOLVED = ("Q", "status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")
+
+
+def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
+    """:func:`beadflow.model.solve.solve` of the ``n`` points of ``groups`` in slices of :data:`SOLVE_SLICE`,
+    calling ``progress(done, n)`` after each; the fields a prediction reads, as flat arrays."""
+    from beadflow.model.solve import solve
+
+    parts = []
+    for start in range(0, n, SOLVE_SLICE):
+        sl = slice(start, min(start + SOLVE_SLICE, n))
+        part = {k: v[sl] if isinstance(v, np.ndarray) and v.shape == (n,) else v for k, v in groups.items()}
+        r = solve(**part, rtol=rtol, errors="flag", profiles=False)
+        parts.append({name: np.asarray(getattr(r, name)) for name in _SOLVED})
+        if progress is not None:
+            progress(sl.stop, n)
+    out = {name: np.concatenate([np.atleast_1d(d[name]) for d in parts]) for name in _SOLVED}
+    out["Q"] = out["Q"].astype(float)
+    return out
+
+
 def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=None, **overrides) -> Prediction:
     """Predict the flow curve of an ingested run from a rigid-wall fit, with a band, and compare.
 
@@ -273,7 +297,7 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     settings : PredictSettings, optional
         ``overrides`` replace its fields (``predict(fit, d, kind="rigid", n_samples=100)``).
     progress : callable, optional
-        Called as ``progress(points_done, points_total)`` while the batch solve runs.
+        Called as ``progress(points_done, points_total)`` after each slice of :data:`SOLVE_SLICE` points.
 
     Returns
     -------
@@ -302,23 +326,17 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     Phi = np.r_[np.full(p.size, fit.Phi), np.repeat(draws[:, 0], sampled.size)]
     E_s = np.r_[np.full(p.size, fit.E_s), np.repeat(draws[:, 1], sampled.size)]
     p_all = np.r_[p, np.tile(p[sampled], n_d)]
-    from beadflow.model.solve import solve
-    done = [0]
-
-    def tick(n):
-        done[0] += n
-        progress(done[0], p_all.size)
-
     t1 = time.perf_counter()
-    r = solve(**c.groups(p_all, Phi, E_s), rtol=settings.rtol, errors="flag", profiles=False,
-                       progress=tick if progress is not None else None)  # ONE batch: best fit and every draw
+    r = _solve_in_slices(c.groups(p_all, Phi, E_s), p_all.size, settings.rtol, progress)  # best fit and every draw
     solve_s = time.perf_counter() - t1
-    q = np.asarray(r.Q, dtype=float) * c.conductance * E_s
+    q = r["Q"] * c.conductance * E_s
     band = _band(p, q[:p.size], q[p.size:].reshape(n_d, sampled.size), sampled, settings.level)
-    fields = {name: np.asarray(getattr(r, name))[:p.size] for name in
+    fields = {name: r[name][:p.size] for name in
               ("status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")}
     table = _table(run, fit, settings, p, q[:p.size], band, fields)
     if settings.compare_walls and c.wall != "rigid":
+        from beadflow.model.solve import solve
+
         other = "coupled" if c.wall == "membrane" else "membrane"
         ro = solve(**{**c.groups(p, fit.Phi, fit.E_s), "wall": other}, rtol=settings.rtol, errors="flag",
                             profiles=False)

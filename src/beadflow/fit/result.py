@@ -102,7 +102,7 @@ class RigidFit:
 
     @property
     def design(self) -> Design:
-        return Design.stack(self.runs, self.settings.wall)
+        return Design.stack(self.runs, self.settings.wall, self.settings.rtol)
 
     # ---------------------------------------------------------------- evaluation
     def evaluate(self, p_inlet, constants: RunConstants, Phi=None, E_s=None):
@@ -110,7 +110,8 @@ class RigidFit:
         Phi = self.Phi if Phi is None else Phi
         E_s = self.E_s if E_s is None else E_s
         return flow_rate(p_inlet, Phi, E_s, constants.weight, constants.conductance, constants.stiffness,
-                         constants.bending, wall="coupled" if constants.wall == "coupled" else "membrane")
+                         constants.bending, wall="coupled" if constants.wall == "coupled" else "membrane",
+                         rtol=self.settings.rtol)
 
     def steps_table(self) -> pd.DataFrame:
         """The used steps of every run with the fitted flow and the normalised residual."""
@@ -148,13 +149,16 @@ class RigidFit:
 
     # ---------------------------------------------------------------- reporting
     def summary(self) -> dict:
-        """The readable summary written as ``fit.json``."""
+        """The readable summary written as ``fit.json``.
+
+        It holds no timestamp (the time of the fit is :attr:`created_utc`, the file's own date): a rerun on
+        the same inputs writes the same bytes, so what depends on the fit is not made stale by it.
+        """
         res = self.result
         cov = self.covariance
         nfree = int(res.nfree)
         return jsonable({
             "schema": SCHEMA,
-            "created_utc": self.created_utc,
             "Phi": self.Phi, "Phi_stderr": self.Phi_stderr,
             "E_s_Pa": self.E_s, "E_s_Pa_stderr": self.E_s_stderr,
             "log10_E_s": float(self._param("log10_E_s").value), "log10_E_s_stderr": self.log10_E_s_stderr,
@@ -218,16 +222,15 @@ class RigidFit:
     def save(self, out_dir, *, figure: bool = True) -> Path:
         """Write the fit folder atomically (replacing an earlier fit folder, never other content).
 
-        Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit ``save_modelresult``), ``fit_report.txt``,
+        Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit's ``ModelResult.dumps``, see
+        :func:`modelresult_json`), ``fit_report.txt``,
         ``fit_steps.csv`` (data, fit, residuals), ``fit_curve.csv`` (dense curve with its 1-sigma band),
         ``scan.csv``, ``posterior.csv`` (with a posterior) and ``fit.png``.
         """
-        from lmfit.model import save_modelresult
-
         out_dir = Path(out_dir)
         prepare_out_dir(out_dir, FILES["summary"], "fit output", [r.folder for r in self.runs])
         with atomic_dir(out_dir) as tmp:
-            save_modelresult(self.result, str(tmp / FILES["modelresult"]))
+            write_text(tmp / FILES["modelresult"], modelresult_json(self.result))
             steps = self.steps_table()
             steps.to_csv(tmp / FILES["steps"], index=False)
             curve = self.curve()
@@ -286,10 +289,27 @@ class RigidFit:
                                   autocorr=p["autocorrelation_time"], settings=p["settings"])
         fit = cls(result=result, runs=runs, settings=FitSettings(**settings), intervals=s["intervals"],
                   diagnostics=s["diagnostics"], warnings=s["warnings"], posterior=posterior,
-                  created_utc=s["created_utc"], versions=s["versions"], git=s.get("git") or {})
+                  created_utc=s.get("created_utc", ""), versions=s["versions"], git=s.get("git") or {})
         fit.source = fit_dir
         fit.hashes = {name: sha256_file(fit_dir / name) for name in (FILES["summary"], FILES["modelresult"])}
         return fit
+
+
+def modelresult_json(result) -> str:
+    """lmfit's ``ModelResult.dumps()`` with the asteval symbols of its parameters in sorted order.
+
+    lmfit writes ``Parameters.unique_symbols`` in the order of a set of names, which changes with the
+    interpreter's string hashing: the same fit gave different bytes in every process. Sorted, the file
+    depends on the fit alone; :func:`lmfit.model.load_modelresult` reads it as before.
+    """
+    state = json.loads(result.dumps())
+    for key in ("params", "init_params"):
+        if isinstance(state.get(key), str):
+            params = json.loads(state[key])
+            if isinstance(params.get("unique_symbols"), dict):
+                params["unique_symbols"] = dict(sorted(params["unique_symbols"].items()))
+            state[key] = json.dumps(params)
+    return json.dumps(state)
 
 
 def _stderr(par) -> float | None:
@@ -303,4 +323,4 @@ def _chi2_sf(x: float, dof: int) -> float | None:
     return float(chi2.sf(x, dof)) if dof > 0 else None
 
 
-__all__ = ["SCHEMA", "FILES", "RigidFit"]
+__all__ = ["SCHEMA", "FILES", "RigidFit", "modelresult_json"]

@@ -51,13 +51,14 @@ from beadflow.fit.intervals import profile_intervals
 from beadflow.fit.model import (INDEPENDENT, LOG10_E_S_BOUNDS, N_PARAMS, PHI_BOUNDS, VARIED, make_model,
                                 rigid_flow_model)
 from beadflow.fit.posterior import Posterior, sample_posterior
+from beadflow.fit.progress import PLAN_FIT, PLAN_PROFILE, FitProgress
 from beadflow.fit.result import FILES, SCHEMA, RigidFit
 from beadflow.fit.scan import Scan, scan_chi_square
 from beadflow.fit.settings import FitSettings
 from beadflow.provenance import git_state, now, versions
 
 
-def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
+def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None) -> RigidFit:
     """Fit ``Phi`` and ``E_s`` on one or several rigid-wall ingest outputs.
 
     Parameters
@@ -65,6 +66,10 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
     out_dirs : path-like or sequence of path-like
         ``beadflow ingest`` output folders of rigid runs (each with ``steps.csv`` and ``run.toml``).
     settings : FitSettings, optional
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each model evaluation of the scan, the least-squares fit,
+        the profile intervals and the sampler (see :mod:`beadflow.fit.progress`: ``total`` is the work
+        known so far, and it can grow while a phase iterates).
 
     Returns
     -------
@@ -93,16 +98,23 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
     if len(set(names)) < len(names):
         for i, r in enumerate(runs):
             r.name = f"{r.name}#{i + 1}"
-    design = Design.stack(runs, settings.wall)
+    design = Design.stack(runs, settings.wall, settings.rtol)
     n = design.p.size
     if n < N_PARAMS:
         where = ", ".join(f"{r.name}: {len(r.steps)}" for r in runs)
         raise InputError(f"{n} usable step(s) ({where}) is fewer than the {N_PARAMS} fitted parameters (Phi, E_s); "
                          f"a fit needs at least {N_PARAMS} (and a pressure ladder reaching beyond the Darcy regime)")
+    plan = {"scan": settings.scan_points[0] if settings.scan else 0, "fit": PLAN_FIT,
+            "intervals": PLAN_PROFILE * 2 * N_PARAMS * len(settings.sigmas),
+            "posterior": settings.walkers * (settings.steps + 1) if settings.posterior else 0}
+    track = FitProgress(progress, plan)
+    iter_cb = track.tick if progress is not None else None
     warnings = []
     scan = None
     if settings.scan:
-        scan = scan_chi_square(design, settings.scan_Phi, settings.scan_E_s, settings.scan_points)
+        with track.phase("scan"):
+            scan = scan_chi_square(design, settings.scan_Phi, settings.scan_E_s, settings.scan_points,
+                                   progress=iter_cb)
         start = scan.best
         if scan.on_edge:
             warnings.append(f"the chi-square scan's best cell (Phi = {start[0]:.3g}, E_s = {start[1]:.3g} Pa) lies on "
@@ -111,18 +123,21 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None) -> RigidFit:
         start = (settings.guess_Phi, settings.guess_E_s)
     model = make_model()
     params = model.make_params(Phi=dict(value=start[0]), log10_E_s=dict(value=math.log10(start[1])))
-    with _warnings.catch_warnings():
+    with _warnings.catch_warnings(), track.phase("fit"):
         _warnings.simplefilter("ignore", RuntimeWarning)
         result = model.fit(design.q, params, weights=1.0 / design.sigma, scale_covar=settings.scale_covar,
-                           **design.independent())
+                           iter_cb=iter_cb, **design.independent())
     fit = RigidFit(result=result, runs=runs, settings=settings, scan=scan, created_utc=now(), git=git_state(),
                    versions=versions())
     warnings += check_fit(fit, design)
-    fit.intervals = profile_intervals(result, settings, warnings)
+    with track.phase("intervals"):
+        fit.intervals = profile_intervals(result, settings, warnings)  # its evaluations reach result.iter_cb
+    result.iter_cb = None
     fit.diagnostics = diagnostics(fit, design)
     warnings += identifiability(fit)
     if settings.posterior:
-        fit.posterior = sample_posterior(model, design, result, settings, warnings)
+        with track.phase("posterior"):
+            fit.posterior = sample_posterior(model, design, result, settings, warnings, iter_cb=iter_cb)
     fit.warnings = warnings
     return fit
 

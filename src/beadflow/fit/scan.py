@@ -40,12 +40,21 @@ class Scan:
         return pd.DataFrame({"Phi": P.ravel(), "E_s_Pa": E.ravel(), "chi_square": self.chi_square.ravel()})
 
 
-def scan_chi_square(design: Design, Phi_range=(0.01, 0.7), E_s_range=(1e2, 1e7), shape=(48, 51)) -> Scan:
-    """Chi-square of the rigid closed form on a log-spaced ``Phi x E_s`` grid (one vectorised evaluation)."""
+def scan_chi_square(design: Design, Phi_range=(0.01, 0.7), E_s_range=(1e2, 1e7), shape=(48, 51), *,
+                    progress=None) -> Scan:
+    """Chi-square of the rigid closed form on a log-spaced ``Phi x E_s`` grid.
+
+    One vectorised evaluation per ``Phi`` row (over every ``E_s`` and step); ``progress()``, if given, is
+    called after each row.
+    """
     Phi = np.geomspace(*Phi_range, shape[0])
     E_s = np.geomspace(*E_s_range, shape[1])
-    q = flow_rate(design.p, Phi[:, None, None], E_s[None, :, None], design.weight, design.conductance)
-    chi2 = np.sum(((design.q - q) / design.sigma) ** 2, axis=-1)
+    chi2 = np.empty((Phi.size, E_s.size))
+    for i, phi in enumerate(Phi):
+        q = flow_rate(design.p, phi, E_s[:, None], design.weight, design.conductance)
+        chi2[i] = np.sum(((design.q - q) / design.sigma) ** 2, axis=-1)
+        if progress is not None:
+            progress()
     return Scan(Phi=Phi, E_s=E_s, chi_square=np.where(np.isfinite(chi2), chi2, np.nan))
 
 

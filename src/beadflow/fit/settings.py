@@ -39,6 +39,9 @@ class FitSettings:
         Seed of the sampler (the fit itself is deterministic).
     walkers, steps, burn, thin : int
         emcee settings.
+    rtol : float
+        Relative accuracy of every deformable-wall solve in the fit, its curve and band (the rigid closed
+        form is exact); the pipeline passes ``[solver] rtol``.
     """
 
     all_steps: bool = False
@@ -59,6 +62,7 @@ class FitSettings:
     steps: int = 2000
     burn: int = 300
     thin: int = 10
+    rtol: float = 1e-8
 
     def __post_init__(self):
         from beadflow.fit.flow import WALLS
@@ -76,6 +80,8 @@ class FitSettings:
         lo, hi = self.scan_E_s
         if not 10.0 ** LOG10_E_S_BOUNDS[0] <= lo < hi <= 10.0 ** LOG10_E_S_BOUNDS[1]:
             raise OptionError("scan_E_s", self.scan_E_s, message=f"the E_s scan range must lie in 10 Pa-1 GPa, got {self.scan_E_s}")
+        if not 0.0 < self.rtol < 1.0:
+            raise OptionError("rtol", self.rtol, message=f"rtol must be in (0, 1), got {self.rtol!r}")
         if min(self.scan_points) < 3:
             raise OptionError("scan_points", self.scan_points, message="the scan needs at least 3 cells a side")
         if any(not s > 0 for s in self.sigmas):
