@@ -11,6 +11,9 @@ import pint
 from beadflow.errors import InputError
 
 ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+#: The two dimensions beadflow names that pint's default registry does not (the others are pint's own).
+ureg.define("[flow] = [length] ** 3 / [time]")
+ureg.define("[mass_flow] = [mass] / [time]")
 Q_ = ureg.Quantity
 pint.set_application_registry(ureg)
 
@@ -31,21 +34,11 @@ SI_UNITS = {
     "[frequency]": "Hz",
 }
 
-_DIMENSIONS = {
-    "[length]": "[length]",
-    "[pressure]": "[mass] / [length] / [time] ** 2",
-    "[mass]": "[mass]",
-    "[time]": "[time]",
-    "[temperature]": "[temperature]",
-    "[density]": "[mass] / [length] ** 3",
-    "[viscosity]": "[mass] / [length] / [time]",
-    "[volume]": "[length] ** 3",
-    "[flow]": "[length] ** 3 / [time]",
-    "[mass_flow]": "[mass] / [time]",
-    "[dimensionless]": "",
-    "[acceleration]": "[length] / [time] ** 2",
-    "[frequency]": "1 / [time]",
-}
+
+
+def _check(q, dimension: str) -> bool:
+    """Whether quantity ``q`` has ``dimension`` (pint's dimensionality; ``[dimensionless]`` is pint's ``[]``)."""
+    return q.check("[]" if dimension == "[dimensionless]" else dimension)
 
 
 def parse_quantity(value, dimension: str, *, key: str | None = None, path=None, line: int | None = None):
@@ -65,7 +58,7 @@ def parse_quantity(value, dimension: str, *, key: str | None = None, path=None, 
     InputError
         If the text is not a quantity, the unit is unknown, or the dimension is wrong.
     """
-    if dimension not in _DIMENSIONS:
+    if dimension not in SI_UNITS:
         raise ValueError(f"unknown dimension {dimension}")
     where = dict(key=key, path=path, line=line)
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
@@ -90,7 +83,7 @@ def parse_quantity(value, dimension: str, *, key: str | None = None, path=None, 
         q = Q_(float(q), "")
     if dimension != "[dimensionless]" and q.dimensionless:
         raise InputError(f"{value!r} has no unit; expected a {dimension.strip('[]')} such as '{_example(dimension)}'", **where)
-    if not q.check(_DIMENSIONS[dimension] or "[]"):
+    if not _check(q, dimension):
         raise InputError(
             f"{value!r} is a {_describe(q)}, expected a {dimension.strip('[]')} such as '{_example(dimension)}'",
             **where,
@@ -113,15 +106,15 @@ def unit_factor_to_si(unit_text: str, dimension: str, **where) -> float:
     except Exception:
         raise InputError(f"unknown unit {unit_text!r}", **where) from None
     q = Q_(1.0, u)
-    if not q.check(_DIMENSIONS[dimension] or "[]"):
+    if not _check(q, dimension):
         raise InputError(f"unit {unit_text!r} is not a {dimension.strip('[]')}", **where)
     return float(q.to(SI_UNITS[dimension]).magnitude)
 
 
 def _describe(q) -> str:
     dims = str(q.dimensionality)
-    for name, d in _DIMENSIONS.items():
-        if d and q.check(d):
+    for name in SI_UNITS:
+        if name != "[dimensionless]" and _check(q, name):
             return name.strip("[]")
     return dims
 

@@ -140,6 +140,15 @@ def test_negative_or_zero_flow(ingested, tmp_path, value, shown):
     one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "steps.csv:3", "step 2", shown, "must be positive")
 
 
+@pytest.mark.parametrize("option, value, shown", [
+    ("--sigmas", "1,x", "--sigmas='1,x'; expected comma-separated numbers"),
+    ("--scan-phi", "0.01", "--scan-phi='0.01'; expected LOW,HIGH"),
+    ("--scan-E-s", "1 kPa, 2 kPa, 3 kPa", "--scan-E-s='1 kPa, 2 kPa, 3 kPa'; expected LOW,HIGH"),
+])
+def test_list_options_name_themselves(ingested, tmp_path, option, value, shown):
+    one_line_error(invoke("fit", ingested[0], "--out", tmp_path / "f", option, value), shown)
+
+
 def test_inconsistent_units(ingested, tmp_path):
     out = edited(ingested[0], tmp_path / "o", lambda t: t.rename(columns={"q_m3_per_s": "q_uL_per_min"}))
     one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "q_uL_per_min", "q_m3_per_s")

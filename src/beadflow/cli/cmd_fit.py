@@ -42,16 +42,19 @@ def fit_cmd(
     thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
 ):
+    from beadflow.cli.parsing import parse_floats, parse_pair
     from beadflow.fit import FitSettings, fit_rigid
     from beadflow.units import to_si
 
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
         guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
-        scan_E_s=_pair(scan_e_s, "--scan-E-s", lambda v: to_si(v, "[pressure]", key="--scan-E-s")),
-        scan_Phi=_pair(scan_phi, "--scan-phi", lambda v: to_si(v, "[dimensionless]", key="--scan-phi")),
-        sigmas=_floats(sigmas, "--sigmas"), posterior=posterior, seed=seed, walkers=walkers, steps=mcmc_steps,
-        burn=burn, thin=thin,
+        scan_E_s=parse_pair(scan_e_s, "--scan-E-s", convert=lambda v: to_si(v, "[pressure]", key="--scan-E-s"),
+                            example="'100 Pa, 10 MPa'"),
+        scan_Phi=parse_pair(scan_phi, "--scan-phi", convert=lambda v: to_si(v, "[dimensionless]", key="--scan-phi"),
+                            example="'0.01, 0.7'"),
+        sigmas=parse_floats(sigmas, "--sigmas", example="'1, 2'"), posterior=posterior, seed=seed, walkers=walkers,
+        steps=mcmc_steps, burn=burn, thin=thin,
     )
     what = "fitting, then sampling the posterior" if posterior else "fitting"
     with live_bar(what, "evaluations") as progress:
@@ -69,24 +72,6 @@ def default_out(stage: str, name: str) -> Path:
     """``data/processed/<stage>/<name>`` below the working directory."""
     safe = "".join(c if c.isalnum() or c in "-_.+" else "_" for c in name).strip(".") or stage
     return Path("data") / "processed" / stage / safe
-
-
-def _pair(text: str, key: str, convert) -> tuple:
-    from beadflow.errors import InputError
-
-    parts = [p for p in text.split(",") if p.strip()]
-    if len(parts) != 2:
-        raise InputError(f"{key} takes two values separated by a comma, got {text!r}")
-    return tuple(convert(p.strip()) for p in parts)
-
-
-def _floats(text: str, key: str) -> tuple:
-    from beadflow.errors import InputError
-
-    try:
-        return tuple(float(p) for p in text.split(",") if p.strip())
-    except ValueError:
-        raise InputError(f"{key} takes numbers separated by commas, got {text!r}") from None
 
 
 @contextmanager

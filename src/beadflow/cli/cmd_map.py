@@ -10,6 +10,7 @@ from pathlib import Path
 import typer
 
 from beadflow.cli import command
+from beadflow.cli.parsing import parse_floats, parse_pair
 from beadflow.errors import OptionError
 
 EXECUTOR = typer.Option("process", "--executor",
@@ -19,26 +20,6 @@ SCHEDULER = typer.Option(None, "--scheduler", metavar="ADDRESS",
                          help="Dask scheduler address for --executor dask, e.g. tcp://10.0.0.5:8786.")
 WORKERS = typer.Option(None, "--workers", help="Local worker processes (default: all cores); with dask, the "
                                                "number of chunks to plan for (default: the cluster's threads).")
-
-
-def parse_pair(text: str | None, name: str):
-    """``"LOW,HIGH"`` to two floats (None stays None)."""
-    if text is None:
-        return None
-    values = parse_list(text, name)
-    if len(values) != 2:
-        raise OptionError(name, text, message=f"{name}={text!r}; expected LOW,HIGH such as 1e-5,1e6")
-    return values
-
-
-def parse_list(text: str | None, name: str) -> list:
-    """``"0.1,10,1e4"`` to floats."""
-    if text is None or not text.strip():
-        return []
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise OptionError(name, text, message=f"{name}={text!r}; expected comma-separated numbers") from None
 
 
 def parse_pressure(text: str, name: str) -> float:
@@ -103,7 +84,7 @@ def map_cmd(
         marks.append(rm.scene_mark(mark_scene, parse_pressure(E_s, "--E-s"), plane))
     elif E_s is not None:
         raise OptionError("--E-s", E_s, message="--E-s is only used with --mark-scene")
-    cuts = parse_list(transects, "--transects")
+    cuts = parse_floats(transects, "--transects")
     with progress_bar(resolution * (resolution + len(cuts)), f"map {plane}") as progress:
         m = rm.compute_map(plane, P=P, L=L, T=T, Phi=Phi, resolution=resolution, wall=wall, rtol=rtol,
                            max_nodes=max_nodes, transects=cuts, executor=executor, workers=workers,

@@ -1,24 +1,26 @@
-"""Figures of a fit and of a prediction (matplotlib, Agg): flow against inlet pressure, linear and log-log.
+"""Figures of a fit and of a prediction: flow against inlet pressure, linear and log-log.
 
-Units on the axes are the lab's: pressure in mbar, flow in mL/min (the tables stay in SI).
+Built on :func:`beadflow.plotting.subplots` (a free-standing figure, whatever the caller's backend) and
+written with :func:`beadflow.plotting.save_figure` (atomic, byte-reproducible). Units on the axes are the
+lab's: pressure in mbar, flow in mL/min (the tables stay in SI).
 """
 from __future__ import annotations
 
 import numpy as np
+
+from beadflow.plotting import save_figure, subplots
 
 MBAR = 100.0  # Pa
 ML_PER_MIN = 1e-6 / 60.0  # m^3/s
 RIGID_COLOUR, FLEX_COLOUR, REF_COLOUR = "tab:blue", "tab:red", "0.45"
 
 
+DPI = 130
+
+
 def _axes(ncols=2, height=4.2):
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, ncols, figsize=(5.6 * ncols, height), constrained_layout=True)
-    return plt, fig, np.atleast_1d(axes)
+    fig, axes = subplots(1, ncols, figsize=(5.6 * ncols, height), layout="constrained")
+    return fig, np.atleast_1d(axes)
 
 
 def _data(ax, p, q, dq, colour, label):
@@ -52,7 +54,7 @@ def _finish(axes, title, q_max, q_min):
 
 def fit_figure(fit, steps, curve, path) -> None:
     """Data with 2-sigma error bars, the fitted curve with its band, the Darcy line and the plateau level."""
-    plt, fig, axes = _axes()
+    fig, axes = _axes()
     colours = [RIGID_COLOUR, "tab:green", "tab:purple", "tab:orange", "tab:brown"]
     for ax in axes:
         for k, run in enumerate(curve["run"].unique()):
@@ -70,14 +72,13 @@ def fit_figure(fit, steps, curve, path) -> None:
     title = f"rigid fit: Phi = {fit.Phi:.5g}, E_s = {fit.E_s:.5g} Pa"
     q = np.r_[steps["q_m3_per_s"].to_numpy(float), curve["q_fit_m3_per_s"].to_numpy(float)]
     _finish(axes, title, np.nanmax(q), np.nanmin(q))
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=DPI)
 
 
 def prediction_figure(pred, path) -> None:
     """The fitted rigid data and curve, the predicted run's data, its prediction with the band, the Darcy
     line and the plateau level of the predicted run's scene; linear and log-log."""
-    plt, fig, axes = _axes()
+    fig, axes = _axes()
     steps = pred.table[pred.table["point"] == "step"]
     grid = pred.table[pred.table["point"] == "grid"]
     colour = FLEX_COLOUR if pred.kind == "flexible" else RIGID_COLOUR
@@ -104,5 +105,4 @@ def prediction_figure(pred, path) -> None:
     v = pred.verdicts
     title = (f"{pred.kind} prediction: data '{v['data']['verdict']}', model '{v['model']['verdict']}'")
     _finish(axes, title, np.nanmax(q), np.nanmin(q[q > 0]))
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=DPI)
