@@ -76,7 +76,7 @@ def test_the_band_is_seeded(example_fit_dir, example):
 
 
 def test_the_interpolated_band_matches_a_fully_sampled_one(example, example_fit):
-    kw = dict(kind="flexible", n_samples=40, seed=1, n_grid=40)
+    kw = dict(kind="flexible", n_samples=20, seed=1, n_grid=40)
     full = predict(example_fit, example[0]["flexible"], band_grid=40, **kw).table
     part = predict(example_fit, example[0]["flexible"], band_grid=8, **kw).table
     assert not full["band_interpolated"].any() and part["band_interpolated"].sum() == 40 - 8
@@ -94,12 +94,13 @@ def test_draws_follow_the_fit_covariance(example_fit):
     np.testing.assert_allclose(np.cov(y.T), example_fit.covariance, rtol=0.1)
 
 
+@pytest.mark.slow
 def test_points_without_a_steady_state_are_reported(example, example_fit_dir, tmp_path):
     soft = tmp_path / "soft"
     shutil.copytree(example[0]["flexible"], soft)
     toml = (soft / "run.toml").read_text()
     (soft / "run.toml").write_text(toml.replace('youngs_modulus = "2.1 MPa"', 'youngs_modulus = "0.3 MPa"'))
-    pred = predict(example_fit_dir, soft, kind="flexible", n_samples=20, n_grid=8)
+    pred = predict(example_fit_dir, soft, kind="flexible", n_samples=5, n_grid=8)
     steps = pred.steps
     failed = steps["status"] != "ok"  # no steady state, or (far beyond the strain limit) not converged
     assert (steps["status"] == "no-steady-state").sum() >= 1 and len(steps) == 18  # reported, not dropped

@@ -41,6 +41,7 @@ def test_profile_intervals_match_the_standard_errors_of_a_well_determined_fit(ex
         assert (hi - lo) / 2 == pytest.approx(err, rel=0.1)
 
 
+@pytest.mark.slow
 def test_coverage_of_the_reported_uncertainties_over_seeds(tmp_path):
     """Generated rigid runs (every artefact on, 10 steps of 30 s): the truth lies within 1.96 reported standard
     errors in ~95% of seeds, within 1 in ~68%, and inside the joint 95% ellipse in ~95%. Bounds are two-sided

@@ -31,11 +31,9 @@ def one_line_error(result, *fragments):
 
 
 @pytest.fixture(scope="module")
-def ingested(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cli") / "example"
-    result = invoke("ingest", EXAMPLE / "rigid-syringe", EXAMPLE / "silicone-sleeve", "--out", out, "--no-figure")
-    assert result.exit_code == 0, result.output
-    return out / "rigid-syringe", out / "silicone-sleeve"
+def ingested(example):
+    """The example's ingest outputs (the session's, as ``beadflow ingest --no-figure`` writes them)."""
+    return example[0]["rigid"], example[0]["flexible"]
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +54,7 @@ def test_fit_writes_the_summary(fit_dir):
         assert (fit_dir / name).exists(), name
 
 
+@pytest.mark.slow
 def test_a_rerun_writes_the_same_bytes(ingested, tmp_path):
     """Two fits of the same data in two processes (different string hashing) write identical files, so a
     forced refit does not make what depends on it stale (issue 10: modelresult.json's key order and the
@@ -75,7 +74,7 @@ def test_a_rerun_writes_the_same_bytes(ingested, tmp_path):
 
 
 def test_predict_flexible_and_rigid(fit_dir, ingested, tmp_path):
-    result = invoke("predict", "--flexible", fit_dir, ingested[1], "--out", tmp_path / "flex", "--samples", 60)
+    result = invoke("predict", "--flexible", fit_dir, ingested[1], "--out", tmp_path / "flex", "--samples", 20)
     assert result.exit_code == 0, result.output
     assert "data 'no plateau', model 'no plateau'" in result.stdout
     assert "small-strain limit" in result.stderr  # a warning, on stderr

@@ -263,7 +263,7 @@ class Prediction:
 # ------------------------------------------------------------------------------------------ predict
 #: Points per solve call of a prediction: the progress callback hears after each (the solver's own chunks
 #: are 8192 points, which left a bar still for most of a prediction).
-SOLVE_SLICE = 512
+SOLVE_SLICE = 1024
 _SOLVED = ("Q", "status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")
 
 
