@@ -224,16 +224,21 @@ class Prediction:
         return self.table[self.table["point"] == "step"].reset_index(drop=True)
 
     def summary(self) -> dict:
-        """The readable summary written as ``prediction.json``."""
+        """The readable summary written as ``prediction.json``.
+
+        No timestamp and no timings (they stay on the object: :attr:`created_utc`, :attr:`elapsed_s`,
+        :attr:`solve_s`): a rerun on the same inputs writes the same bytes, so the report built on it is
+        not made stale.
+        """
         return jsonable({
-            "schema": SCHEMA, "created_utc": self.created_utc, "kind": self.kind, "wall": self.wall,
+            "schema": SCHEMA, "kind": self.kind, "wall": self.wall,
             "run": self.run.describe(), "fit": self.fit_info,
             "band": {"source": self.settings.band, "n_samples": self.n_samples, "level": self.settings.level,
                      "seed": self.settings.seed, "parametrisation": "Phi, log10_E_s",
                      "n_solves": self.n_solves},
             "verdicts": self.verdicts, "residuals": self.residuals, "validity": self.validity,
             "warnings": self.warnings, "settings": asdict(self.settings),
-            "elapsed_s": {"total": self.elapsed_s, "solve": self.solve_s}, "versions": self.versions, "git": self.git,
+            "versions": self.versions, "git": self.git,
             "files": dict(FILES),
         })
 
