@@ -7,7 +7,8 @@
 Modules: :mod:`~beadflow.fit.flow` (the dimensional flow ``Q*(P*; Phi, E_s)`` of a run),
 :mod:`~beadflow.fit.rigid_fit` (the fit, :func:`fit_rigid`, composed of :mod:`~beadflow.fit.settings`,
 :mod:`~beadflow.fit.data`, :mod:`~beadflow.fit.model`, :mod:`~beadflow.fit.scan`, :mod:`~beadflow.fit.checks`,
-:mod:`~beadflow.fit.intervals`, :mod:`~beadflow.fit.posterior`; its result :mod:`~beadflow.fit.result`),
+:mod:`~beadflow.fit.intervals`, :mod:`~beadflow.fit.posterior`, :mod:`~beadflow.fit.progress`; its result
+:mod:`~beadflow.fit.result`),
 :mod:`~beadflow.fit.predict` (prediction with a sampled band, residuals, verdicts, validity flags),
 :mod:`~beadflow.fit.figures` (plots).
 """

@@ -36,7 +36,8 @@ How the fit is done (all with lmfit's own machinery):
 The parts have modules of their own: :mod:`~beadflow.fit.settings` (:class:`FitSettings`),
 :mod:`~beadflow.fit.data` (:class:`RunData`, :func:`load_run`, :class:`Design`), :mod:`~beadflow.fit.model`
 (the lmfit model), :mod:`~beadflow.fit.scan`, :mod:`~beadflow.fit.checks`, :mod:`~beadflow.fit.intervals`,
-:mod:`~beadflow.fit.posterior` and :mod:`~beadflow.fit.result` (:class:`RigidFit`); this one runs them.
+:mod:`~beadflow.fit.posterior`, :mod:`~beadflow.fit.progress` and :mod:`~beadflow.fit.result`
+(:class:`RigidFit`); this one runs them.
 """
 from __future__ import annotations
 
