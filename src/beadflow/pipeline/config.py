@@ -12,6 +12,7 @@ from pathlib import Path
 from beadflow.errors import InputError
 from beadflow.fileio import sha256_bytes
 from beadflow.model.options import EFFECTS, SETTINGS
+from beadflow.report.format import unit_schema
 
 
 STAGES = ("ingest", "fit", "predict", "report")
@@ -56,8 +57,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "report": {
         "title": (str, "", None, "report title ('' = the campaign name)"),
-        "pdf": (bool, True, None, "also write a PDF of the figures"),
+        "pdf": (bool, True, None, "also write a PDF of the report (same text, tables and figures as the HTML)"),
         "map_resolution": (int, 60, None, "points per axis of the regime map in the report"),
+        **unit_schema(),  # flow_unit, pressure_unit, modulus_unit (checked with pint)
     },
 }
 

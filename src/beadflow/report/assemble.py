@@ -1,226 +1,411 @@
-"""What goes into the reproducibility report, read from the stage outputs of a pipeline run."""
+"""What goes into the reproducibility report, read from the stage outputs of a pipeline run.
+
+:func:`assemble` reads the stage outputs once into a :class:`Campaign`, then calls each builder of
+:data:`SECTIONS` in turn. A builder takes the campaign, returns a
+:class:`~beadflow.report.build.Section` (or None to leave it out) and may add its numbers to
+``campaign.data`` (what becomes ``report.json``, in SI units). A new section is one more builder in
+the list (or passed to :func:`assemble` as ``sections``).
+"""
 from __future__ import annotations
 
 import json
+import subprocess
 import time
+import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import urlsplit, urlunsplit
 
 import numpy as np
 import pandas as pd
 
-from beadflow import provenance
+from beadflow.provenance import record, strip_volatile
+from beadflow.model.result import STRAIN_LIMIT
 from beadflow.report import figures
-from beadflow.report.build import Section, esc, figure_from_file, table_html, write_report
+from beadflow.report.build import Heading, Pre, Section, Text, figure_from_file, table, write_report
+from beadflow.report.format import DisplayUnits, interval, number, percent, round_to_uncertainty, value_pm
 
 
 def _json(path) -> dict:
     return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
-def _pre(text) -> str:
-    return f"<pre>{esc(text)}</pre>"
+@dataclass
+class Prediction:
+    """One predict stage's outputs."""
+
+    dir: Path
+    summary: dict  # prediction.json
+    table: pd.DataFrame  # prediction.csv
+    effects: dict  # effects.json
 
 
-def _p(text) -> str:
-    return f"<p>{text}</p>"
+@dataclass
+class Ingest:
+    """One ingest stage's outputs, and the run's own words from its run.toml."""
+
+    dir: Path
+    summary: dict  # ingest.json
+    steps: pd.DataFrame  # steps.csv
+    run: dict  # run.toml [run]
 
 
-def _fmt_pm(v, e, digits=4) -> str:
-    return f"{v:.{digits}g} &plusmn; {e:.2g}"
+@dataclass
+class Campaign:
+    """Everything a section builder may read: the pipeline, its display units and the stage outputs."""
+
+    pl: object
+    units: DisplayUnits
+    fit_out: Path
+    fit: dict
+    fit_effects: dict
+    fit_steps: pd.DataFrame | None
+    fit_curve: pd.DataFrame | None
+    preds: dict  # run name -> Prediction, in stage order
+    ingests: dict  # run name -> Ingest
+    data: dict = field(default_factory=dict)  # report.json
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def settings(self) -> dict:
+        return self.pl.settings
+
+    @property
+    def flexible(self) -> list:
+        return [n for n, p in self.preds.items() if p.summary["kind"] == "flexible"]
 
 
-def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path) -> dict:
-    """Build the report of campaign ``pl`` into ``out`` (report.html, report.json, report.pdf)."""
-    s = pl.settings
-    fit = _json(fit_out / "fit.json")
-    fit_effects = _json(fit_out / "effects.json")
-    preds = {d.name: (_json(d / "prediction.json"), pd.read_csv(d / "prediction.csv"), _json(d / "effects.json"))
-             for d in predicted}
-    ingests = {name: (_json(d / "ingest.json"), pd.read_csv(d / "steps.csv")) for name, d in ingest_out.items()}
-    data = {"campaign": s["campaign"]["name"], "fit": _fit_numbers(fit), "predictions": {}, "ingest": {},
-            "effects": {"fit": fit_effects}}
-    sections = []
+def read_campaign(pl, ingest_out: dict, fit_out: Path, predicted: list) -> Campaign:
+    """Read the stage outputs of campaign ``pl`` (each file once)."""
+    fit_out = Path(fit_out)
 
-    # --------------------------------------------------------------------------------------- summary
-    summ = Section("Summary", anchor="summary")
-    rows = [{"quantity": "porosity Phi", "value": _fmt_pm(fit["Phi"], fit["Phi_stderr"]),
-             "95% interval": _interval(fit, "Phi")},
-            {"quantity": "skeleton modulus E_s (Pa)", "value": _fmt_pm(fit["E_s_Pa"], fit["E_s_Pa_stderr"]),
-             "95% interval": _interval(fit, "E_s_Pa")},
-            {"quantity": "correlation(Phi, E_s)", "value": f"{fit['correlation']:.3f}", "95% interval": ""},
-            {"quantity": "chi-square / dof", "value": f"{fit['chi_square']:.4g} / {fit['dof']}", "95% interval": ""}]
-    summ.add(_p(f"Fitted on {fit['n_steps']} steps of {fit['n_runs']} rigid run(s) "
-                f"({', '.join(r['name'] for r in fit['runs'])}); the flexible runs are predicted with no further fitting."))
-    summ.add(table_html(rows, left=("quantity", "value", "95% interval"),
-                        fmt={"value": lambda v: v, "95% interval": lambda v: v}))
-    vrows = []
-    for name, (pj, table, _eff) in preds.items():
-        v = pj["verdicts"]
-        r = pj["residuals"]
-        vrows.append({"run": name, "kind": pj["kind"], "model wall": pj["wall"], "data": v["data"]["verdict"],
-                      "model": v["model"]["verdict"], "rms rel. residual": r["rms_rel_residual"],
-                      "steps inside band": f"{r['inside_band']} of {r['n_compared']}"})
-        data["predictions"][name] = {"kind": pj["kind"], "wall": pj["wall"], "verdicts": v, "residuals": r,
-                                     "validity": pj["validity"], "band": pj["band"],
-                                     "table": _records(table)}
-    summ.add(_p("Plateau verdicts (from the curve's shape) and the comparison of each prediction with its data:"))
-    summ.add(table_html(vrows, left=("run", "kind", "model wall", "data", "model")))
-    flex = [n for n, (pj, _, _) in preds.items() if pj["kind"] == "flexible"]
-    if flex:
-        summ.add(figure_from_file(Path([d for d in predicted if d.name == flex[0]][0]) / "prediction.png",
-                                  f"prediction-{flex[0]}", f"Flexible-sleeve prediction for {flex[0]} from the rigid fit, "
-                                  "with its band, against the data."))
-    sections.append(summ)
+    def csv(path):
+        return pd.read_csv(path) if path.exists() else None
 
-    # --------------------------------------------------------------------------------------- prediction
-    sec = Section("Flexible prediction", anchor="prediction")
-    for d in predicted:
-        pj, table, _eff = preds[d.name]
-        sec.add(f"<h3>{esc(d.name)} ({esc(pj['kind'])}, {esc(pj['wall'])} wall)</h3>")
-        if not (flex and d.name == flex[0]):
-            sec.add(figure_from_file(d / "prediction.png", f"prediction-{d.name}",
-                                     f"Prediction for {d.name} ({pj['kind']}), band from {pj['band']['n_samples']} "
-                                     f"samples of the fitted parameters."))
-        steps = table[table["point"] == "step"]
-        cols = [c for c in ("step", "p_inlet_Pa", "q_meas_m3_per_s", "q_pred_m3_per_s", "q_lo_m3_per_s",
-                            "q_hi_m3_per_s", "residual_sigma", "max_strain", "regime") if c in steps]
-        sec.add(table_html(steps[cols], left=("regime",)))
+    preds = {Path(d).name: Prediction(Path(d), _json(Path(d) / "prediction.json"), pd.read_csv(Path(d) / "prediction.csv"),
+                                      _json(Path(d) / "effects.json")) for d in predicted}
+    ingests = {}
+    for name, d in ingest_out.items():
+        d = Path(d)
+        run = tomllib.loads((d / "run.toml").read_text(encoding="utf-8")).get("run", {})
+        ingests[name] = Ingest(d, _json(d / "ingest.json"), pd.read_csv(d / "steps.csv"), run)
+    units = DisplayUnits.from_settings(pl.settings.get("report", {}), path=pl.path)
+    c = Campaign(pl, units, fit_out, _json(fit_out / "fit.json"), _json(fit_out / "effects.json"),
+                 csv(fit_out / "fit_steps.csv"), csv(fit_out / "fit_curve.csv"), preds, ingests)
+    c.data = {"campaign": pl.settings["campaign"]["name"], "fit": _fit_numbers(c.fit), "predictions": {},
+              "ingest": {}, "effects": {"fit": c.fit_effects}, "units": units.to_dict()}
+    c.provenance = record(pl.root)
+    return c
+
+
+# ------------------------------------------------------------------------------------------- sections
+def summary_section(c: Campaign) -> Section:
+    """The fitted parameters, and each prediction's verdicts against its data."""
+    fit, u = c.fit, c.units
+    sec = Section("Summary", anchor="summary")
+    runs = ", ".join(r["name"] for r in fit["runs"])
+    sec.add(Text(f"Fitted on {fit['n_steps']} steps of {fit['n_runs']} rigid run(s) ({runs}); the flexible runs are "
+                 "predicted with no further fitting."))
+    sec.add(table(_fit_rows(fit, u), left=("quantity",)))
+    rows = []
+    for name, p in c.preds.items():
+        pj = p.summary
+        v, r = pj["verdicts"], pj["residuals"]
+        rows.append({"run": name, "kind": pj["kind"], "model wall": pj["wall"], "plateau in the data": v["data"]["verdict"],
+                     "plateau in the model": v["model"]["verdict"],
+                     "rms relative residual": percent(r["rms_rel_residual"]),
+                     "largest relative residual": percent(r["max_abs_rel_residual"]),
+                     "steps inside the band": f"{r['inside_band']} of {r['n_compared']}"})
+        c.data["predictions"][name] = {"kind": pj["kind"], "wall": pj["wall"], "verdicts": v, "residuals": r,
+                                       "validity": pj["validity"], "band": pj["band"], "table": _records(p.table)}
+    sec.add(Text("Plateau verdicts (from the curve's shape) and the comparison of each prediction with its data:"))
+    sec.add(table(rows, left=("run", "kind", "model wall", "plateau in the data", "plateau in the model")))
+    if c.flexible:
+        sec.add(_prediction_figure(c, c.flexible[0]))
+    return sec
+
+
+def runs_section(c: Campaign) -> Section:
+    """The runs as their run.toml describes them."""
+    sec = Section("Runs", anchor="runs")
+    rows = []
+    for name, ing in c.ingests.items():
+        group = "rigid (fitted)" if name in c.settings["runs"]["rigid"] else "flexible (predicted)"
+        rows.append({"run folder": name, "run id": ing.run.get("id", ""), "role": group,
+                     "wall": ing.summary["run"]["wall"], "date": ing.run.get("date", ""),
+                     "notes": ing.run.get("notes", "")})
+    sec.add(table(rows, left=("run folder", "run id", "role", "wall", "date", "notes")))
+    return sec
+
+
+def prediction_section(c: Campaign) -> Section:
+    """Each predicted run: its figure (the first flexible one is in the summary) and its step table."""
+    u = c.units
+    sec = Section("Predictions", anchor="prediction")
+    for name, p in c.preds.items():
+        pj = p.summary
+        sec.add(Heading(f"{name} ({pj['kind']}, {pj['wall']} wall)"))
+        if not (c.flexible and name == c.flexible[0]):
+            sec.add(_prediction_figure(c, name))
+        sec.add(_prediction_table(p.table[p.table["point"] == "step"], u, pj["band"].get("level", 0.95)))
         for w in pj.get("warnings", []):
-            sec.add(_p(f"<span class='flag'>warning:</span> {esc(w)}"))
-    sections.append(sec)
+            sec.add(Text(w, flag="warning:"))
+    return sec
 
-    # --------------------------------------------------------------------------------------- fit
-    sec = Section("Fit of Phi and E_s (rigid runs)", anchor="fit")
-    sec.add(figure_from_file(fit_out / "fit.png", "fit", "Rigid-wall data with error bars, the fitted model and "
-                             "its residuals; the Darcy line and the plateau level for reference."))
-    sec.add(_p(f"Method: {esc(fit['method'])}; {fit['nfev']} model evaluations; scan start "
-               f"Phi = {fit['scan']['best_Phi']:.4g}, E_s = {fit['scan']['best_E_s_Pa']:.4g} Pa "
-               f"({esc(fit['scan']['model'])}). Intervals: {esc(fit['intervals']['method'])}."))
+
+def fit_section(c: Campaign) -> Section:
+    """The rigid fit: figure (data, model, residuals), method and the lmfit report."""
+    fit, u = c.fit, c.units
+    sec = Section("Fit of the porosity and the skeleton modulus (rigid runs)", anchor="fit")
+    if c.fit_steps is not None and c.fit_curve is not None:
+        sec.add(figures.fit_figure(c.fit_steps, c.fit_curve, u))
+    else:  # an older fit stage without its tables: its own figure, whose caption promises no residual panel
+        sec.add(figure_from_file(c.fit_out / "fit.png", "fit", "Rigid-wall data with error bars, the fitted model, "
+                                 "the Darcy line and the plateau level (the fit stage's own figure, mbar and mL/min)."))
+    sc = fit["scan"]
+    sec.add(Text(f"Method: {fit['method']}; {fit['nfev']} model evaluations, started from the best point of a "
+                 f"{sc['shape'][0]} x {sc['shape'][1]} grid scan (porosity {number(sc['best_Phi'], 4)}, skeleton modulus "
+                 f"{number(float(u.modulus(sc['best_E_s_Pa'])), 4)} {u.modulus_unit}; {sc['model']}). "
+                 f"Intervals: {fit['intervals']['method']}."))
     for w in fit.get("warnings", []):
-        sec.add(_p(f"<span class='flag'>warning:</span> {esc(w)}"))
-    sec.add("<details><summary>lmfit fit report</summary>" + _pre((fit_out / "fit_report.txt").read_text()) + "</details>")
-    sections.append(sec)
+        sec.add(Text(w, flag="warning:"))
+    report = c.fit_out / "fit_report.txt"
+    if report.exists():
+        sec.add(Pre(report.read_text(encoding="utf-8"), summary="lmfit fit report (SI units: E_s in Pa)"))
+    return sec
 
-    # --------------------------------------------------------------------------------------- validity
+
+def validity_section(c: Campaign) -> Section:
+    """Small strain, wall contact and compaction along each predicted curve."""
     sec = Section("Validity along each curve", anchor="validity")
-    sec.add(_p("Small strain (max |eps_zz| <= 0.2), wall contact (eq. contcondnond) and global compaction "
-               "(phi <= Phi, needed for granular beds) along each predicted curve."))
-    sec.add(figures.validity_figure({n: t for n, (_, t, _) in preds.items()}))
-    vrows = []
-    for name, (pj, _, _) in preds.items():
-        for where in ("step", "grid"):
-            v = pj["validity"][where]
-            vrows.append({"run": name, "points": where, "n": v["n"], "strain > 0.2": v["strain_above_limit"],
-                          "contact lost": v["contact_lost"], "not compacted": v["not_compacted"],
-                          "no steady state": v["no_steady_state"], "max strain": v["max_strain"]})
-    sec.add(table_html(vrows, left=("run", "points")))
-    sections.append(sec)
+    sec.add(Text(f"Three conditions of the model are checked along each predicted curve: small strain (the largest "
+                 f"strain |eps_zz| at most {STRAIN_LIMIT:g}), contact between the bed and the sleeve wall (the bed "
+                 "pushes on the wall everywhere along it) and global compaction (the porosity stays at or below "
+                 "its undeformed value, phi <= Phi, as a granular bed needs)."))
+    sec.add(figures.validity_figure({n: p.table for n, p in c.preds.items()}, c.units))
+    rows = []
+    for name, p in c.preds.items():
+        for where, label in (("step", "measured steps"), ("grid", "dense curve")):
+            v = p.summary["validity"][where]
+            rows.append({"run": name, "points": label, "n": v["n"], f"strain above {STRAIN_LIMIT:g}": v["strain_above_limit"],
+                         "wall contact lost": v["contact_lost"], "not compacted": v["not_compacted"],
+                         "no steady state": v["no_steady_state"], "largest strain": number(v["max_strain"], 2)})
+    sec.add(table(rows, left=("run", "points")))
+    return sec
 
-    # --------------------------------------------------------------------------------------- regime map
+
+def regime_map_section(c: Campaign) -> Section:
+    """The campaign's flexible run on the (P, S) regime map."""
     sec = Section("Where the experiment sits on the regime map", anchor="regime-map")
-    fig, map_data = figures.regime_map_figure(pl, ingest_out, fit, resolution=s["report"]["map_resolution"])
-    sec.add(fig if fig is not None else _p(esc(map_data.get("note", ""))))
-    data["regime_map"] = map_data
-    sections.append(sec)
+    fig, map_data = figures.regime_map_figure(c.pl, {n: i.dir for n, i in c.ingests.items()}, c.fit, c.units,
+                                              resolution=c.settings["report"]["map_resolution"])
+    sec.add(fig if fig is not None else Text(map_data.get("note", "")))
+    c.data["regime_map"] = map_data
+    return sec
 
-    # --------------------------------------------------------------------------------------- effects
+
+EFFECT_WORDS = {"wall_compliance": "wall compliance", "gravity": "bed weight (gravity)", "bending": "sleeve bending",
+                "coupling": "strain-porosity coupling"}
+
+
+def effects_section(c: Campaign) -> Section:
+    """Which optional effects each stage's model includes, and why."""
+    tol = c.settings["effects"]["tolerance"]
     sec = Section("Effects ledger", anchor="effects")
-    sec.add(_p(f"Every optional effect is auto, on or off per scene (pipeline.toml [effects]); auto keeps an effect "
-               f"that changes Q by more than {s['effects']['tolerance']:g} (relative) at the scene's pressures, judged "
-               "with the full model at probe pressures (with a safety factor of 2)."))
-    ledgers = [("fit", led) for led in fit_effects["ledgers"]]
-    for name, (_, _, eff) in preds.items():
-        data["effects"][name] = eff
-        ledgers += [(f"predict {name}", led) for led in eff["ledgers"]]
+    sec.add(Text(f"Every optional effect is auto, on or off per run (pipeline.toml [effects]); auto keeps an effect "
+                 f"that changes the flow rate by more than {percent(tol)} at the run's pressures, judged with the full "
+                 "model at probe pressures (with a safety factor of 2)."))
+    ledgers = [("fit", led) for led in c.fit_effects["ledgers"]]
+    for name, p in c.preds.items():
+        c.data["effects"][name] = p.effects
+        ledgers += [(f"predict {name}", led) for led in p.effects["ledgers"]]
     rows = []
     for stage, led in ledgers:
         for e in led["effects"]:
-            rows.append({"stage": stage, "run": led["run"], "effect": e["effect"], "setting": e["setting"],
-                         "used": e["used"], "influence on Q": e["influence"] if e["influence"] is not None else "n/a",
+            rows.append({"stage": stage, "run": led["run"], "effect": EFFECT_WORDS.get(e["effect"], e["effect"]),
+                         "setting": e["setting"], "used": bool(e["used"]),
+                         "change of the flow rate": percent(e["influence"]) if e["influence"] is not None else "n/a",
                          "why": e["reason"]})
-    sec.add(table_html(rows, left=("stage", "run", "effect", "setting", "why")))
-    sec.add(_p("Models run: fit " + esc(json.dumps(fit_effects["model"])) + "; " + "; ".join(
-        f"{esc(n)} {esc(json.dumps(e['ledgers'][0]['solve_options']))}" for n, (_, _, e) in preds.items())))
-    sections.append(sec)
+    sec.add(table(rows, left=("stage", "run", "effect", "setting", "why")))
+    sec.add(Text("The model each stage ran with:"))
+    models = [{"stage": "fit", "run": ", ".join(led["run"] for led in c.fit_effects["ledgers"]), **c.fit_effects["model"]}]
+    models += [{"stage": "predict", "run": name, **p.effects["ledgers"][0]["solve_options"]} for name, p in c.preds.items()]
+    keys = list(dict.fromkeys(k for m in models for k in m))
+    sec.add(table([{("wall model" if k == "wall" else k): _word(m.get(k, "")) for k in keys} for m in models],
+                  left=("stage", "run", "wall model")))
+    return sec
 
-    # --------------------------------------------------------------------------------------- ingest QC
+
+def ingest_section(c: Campaign) -> Section:
+    """Each run's QC figure and step table."""
+    u = c.units
     sec = Section("Ingest quality control", anchor="ingest")
-    for name, (ij, steps) in ingests.items():
-        sec.add(f"<h3>{esc(name)} ({esc(ij['run']['wall'])})</h3>")
-        qc = ingest_out[name] / "qc.png"
-        if qc.exists():
-            sec.add(figure_from_file(qc, f"qc-{name}", f"{name}: raw mass and pressure against time, with the "
-                                                       "windows used for each step."))
-        cols = [c for c in ("step", "p_set_Pa", "p_inlet_Pa", "p_hydrostatic_Pa", "q_m3_per_s", "q_stderr_m3_per_s",
-                            "n_samples", "steady", "flags") if c in steps]
-        sec.add(table_html(steps[cols].fillna(""), left=("flags",)))
+    default_units = (u.flow_unit, u.pressure_unit) == ("mL/min", "mbar")
+    for name, ing in c.ingests.items():
+        ij, steps = ing.summary, ing.steps
+        sec.add(Heading(f"{name} ({ij['run']['wall']})"))
+        qc = ing.dir / "qc.png"
+        if qc.exists() and default_units:
+            sec.add(figure_from_file(qc, f"qc-{name}", f"{name}: collected mass, and the controller, target and inlet "
+                                     "pressures, against time, with the window used for each step (green: steady, red: "
+                                     "not steady); below, each step's flow rate against its inlet pressure."))
+        elif qc.exists():
+            sec.add(Text(f"The ingest QC figure of {name} ({qc.name} in its ingest folder) is drawn in mbar and "
+                         f"mL/min; the table below is in this report's units."))
+        sec.add(_ingest_table(steps, u))
         lines = ij["inputs"]["balance"]["lines"]
-        sec.add(_p("Balance lines: " + ", ".join(f"{esc(k)} {v}" for k, v in lines.items())
-                   + f"; beaker emptyings stitched: {len(ij.get('emptyings', []))}."))
-        data["ingest"][name] = {"steps": _records(steps), "balance_lines": lines,
-                                "raw_sha256": {k: v["sha256"] for k, v in ij["inputs"].items()}}
-    sections.append(sec)
+        sec.add(Text("Balance lines: " + ", ".join(f"{k} {v}" for k, v in lines.items())
+                     + f"; beaker emptyings stitched: {len(ij.get('emptyings', []))}."))
+        for w in ij.get("warnings", []):
+            sec.add(Text(w, flag="warning:"))
+        c.data["ingest"][name] = {"steps": _records(steps), "balance_lines": lines,
+                                  "raw_sha256": {k: v["sha256"] for k, v in ij["inputs"].items()}}
+    return sec
 
-    # --------------------------------------------------------------------------------------- solver
+
+def solver_section(c: Campaign) -> Section:
+    """Accuracy and time of the solver at these settings, on the predicted runs' best-fit curves."""
     sec = Section("Solver accuracy and time for these settings", anchor="solver")
-    solver = _solver_check(pl, preds, fit)
-    data["solver"] = provenance.strip_volatile(solver)
-    sec.add(_p(f"Every flow rate was solved with the kirchhoff method at rtol = {s['solver']['rtol']:g}. Re-solving "
-               f"the best-fit curve of each predicted run: largest estimated relative error "
-               f"{solver['max_estimated_rel_error']:.2g}, largest difference from the paper's finite-difference "
-               f"scheme (newton-fd, its own tolerance 1e-4) {solver['max_diff_newton_fd']:.2g}; "
-               f"{solver['elapsed_s']['per_point_ms']:.3g} ms a point ({solver['n_points']} points, median of 3)."))
-    sections.append(sec)
+    solver = solver_check(c)
+    c.data["solver"] = strip_volatile(solver)
+    sec.add(Text(f"The predicted curves were solved with the kirchhoff method at a requested relative accuracy of "
+                 f"{number(c.settings['solver']['rtol'], 2)} ([solver] rtol). Re-solving the best-fit curve of each "
+                 f"predicted run: largest estimated relative error {number(solver['max_estimated_rel_error'], 2)}, "
+                 f"largest difference from the paper's finite-difference scheme (newton-fd, its own tolerance 1e-4) "
+                 f"{number(solver['max_diff_newton_fd'], 2)}; {number(solver['elapsed_s']['per_point_ms'], 3)} ms a "
+                 f"point ({solver['n_points']} points, median of 3)."))
+    return sec
 
-    # --------------------------------------------------------------------------------------- provenance
-    rec = provenance.record(pl.root)
-    raw = {}
-    for name, (ij, _) in ingests.items():
-        for k, v in ij["inputs"].items():
-            raw[f"{name}/{v['file']}"] = v["sha256"]
+
+def provenance_section(c: Campaign) -> Section:
+    """Code, machine, inputs and seeds."""
+    s, rec = c.settings, c.provenance
+    raw = {f"{name}/{v['file']}": v["sha256"] for name, ing in c.ingests.items() for v in ing.summary["inputs"].values()}
     seeds = {"fit.seed (posterior)": s["fit"]["seed"], "predict.seed (band)": s["predict"]["seed"]}
-    sec = Section("Provenance", anchor="provenance")
     git = rec.get("git") or {}
-    sec.add(table_html([{"item": "git commit", "value": git.get("commit", "not a git work tree")},
-                        {"item": "uncommitted changes", "value": str(git.get("dirty", "n/a"))},
-                        {"item": "report built (UTC)", "value": rec["when"]},
-                        {"item": "pipeline.toml sha256", "value": pl.sha256},
-                        {"item": "platform", "value": rec["machine"]["platform"]}], left=("item", "value")))
-    sec.add("<h3>Versions</h3>" + table_html([{"package": k, "version": v} for k, v in rec["versions"].items()],
-                                              left=("package", "version")))
-    sec.add("<h3>Raw files (sha256)</h3>" + table_html([{"file": k, "sha256": v} for k, v in raw.items()],
-                                                        left=("file", "sha256")))
-    sec.add("<h3>Seeds</h3>" + table_html([{"seed": k, "value": v} for k, v in seeds.items()], left=("seed",)))
-    sec.add("<h3>pipeline.toml as used</h3>" + _pre(pl.text.decode("utf-8")))
-    sections.append(sec)
-    data["provenance"] = {"versions": rec["versions"], "machine": rec["machine"], "git": git, "when": rec["when"],
-                          "pipeline_sha256": pl.sha256, "raw_sha256": raw, "seeds": seeds}
+    sec = Section("Provenance", anchor="provenance")
+    sec.add(table([{"item": "git commit", "value": git.get("commit", "not a git work tree")},
+                   {"item": "uncommitted changes", "value": _word(git.get("dirty", "n/a"))},
+                   {"item": "report built (UTC)", "value": rec["when"]},
+                   {"item": "pipeline.toml sha256", "value": c.pl.sha256},
+                   {"item": "platform", "value": rec["machine"]["platform"]}], left=("item", "value")))
+    sec.add(Heading("Versions"))
+    sec.add(table([{"package": k, "version": v} for k, v in rec["versions"].items()], left=("package", "version")))
+    sec.add(Heading("Raw files (sha256)"))
+    sec.add(table([{"file": k, "sha256": v} for k, v in raw.items()], left=("file", "sha256")))
+    sec.add(Heading("Seeds"))
+    sec.add(table([{"seed": k, "value": str(v)} for k, v in seeds.items()], left=("seed",)))
+    sec.add(Heading("pipeline.toml as used"))
+    sec.add(Pre(c.pl.text.decode("utf-8")))
+    c.data["provenance"] = {"versions": rec["versions"], "machine": rec["machine"], "git": git, "when": rec["when"],
+                            "pipeline_sha256": c.pl.sha256, "raw_sha256": raw, "seeds": seeds}
+    return sec
 
-    # --------------------------------------------------------------------------------------- reproduce
+
+def reproduce_section(c: Campaign) -> Section:
+    """The commands that rebuild this report from the raw files."""
+    git = c.provenance.get("git") or {}
     sec = Section("How to reproduce", anchor="reproduce")
-    commit = git.get("commit", "<commit>")
-    cmds = (f"git clone <this repository> beadflow && cd beadflow && git checkout {commit}\n"
-            "python3 -m venv .venv && . .venv/bin/activate && pip install -e .\n"
-            f"beadflow run {pl.path.name} --force        # every stage, from the raw files\n"
-            f"beadflow status {pl.path.name}             # what is stale and why")
-    sec.add(_pre(cmds))
-    sec.add(_p("Identical reruns give identical numbers in every table: <code>report.json</code> holds them all. "
-               "Only these entries differ between reruns: timestamps (<code>when</code>, <code>created_utc</code>), "
-               "timings (<code>elapsed_s</code>, <code>seconds</code>) and the git state (<code>git</code>) if the work "
-               "tree changed; they are listed in <code>report.json</code> under <code>volatile_keys</code>."
-               + (" <span class='flag'>This report was built from a work tree with uncommitted changes.</span>"
-                  if git.get("dirty") else "")))
-    sections.append(sec)
+    sec.add(Pre(reproduce_commands(c.pl, git)))
+    sec.add(Text("Identical reruns give identical numbers in every table: report.json holds them all, in SI units "
+                 "(m^3/s, Pa). Only these entries differ between reruns: timestamps (when, created_utc), timings "
+                 "(elapsed_s, seconds) and the git state (git) if the work tree changed; they are listed in "
+                 "report.json under volatile_keys."))
+    if git.get("dirty"):
+        sec.add(Text("this report was built from a work tree with uncommitted changes.", flag="Note:"))
+    return sec
 
+
+#: The report's sections, in order: each takes the :class:`Campaign` and returns a Section or None.
+SECTIONS = [summary_section, runs_section, prediction_section, fit_section, validity_section, regime_map_section,
+            effects_section, ingest_section, solver_section, provenance_section, reproduce_section]
+
+
+def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *, sections=None) -> dict:
+    """Build the report of campaign ``pl`` into ``out`` (report.html, report.json, report.pdf).
+
+    ``sections`` (default :data:`SECTIONS`) are the builders called in order; returns the written paths.
+    """
+    c = read_campaign(pl, ingest_out, fit_out, predicted)
+    built = [b(c) for b in (SECTIONS if sections is None else sections)]
+    s, rec = pl.settings, c.provenance
     title = s["report"]["title"] or f"beadflow report: {s['campaign']['name']}"
-    subtitle = (f"campaign <code>{esc(s['campaign']['name'])}</code> &middot; beadflow {esc(rec['versions']['beadflow'])}"
-                f" &middot; {esc(rec['when'])}")
-    return write_report(out, title, sections, data, pdf=s["report"]["pdf"], subtitle=subtitle)
+    subtitle = f"campaign {s['campaign']['name']} · beadflow {rec['versions']['beadflow']} · {rec['when']}"
+    return write_report(out, title, [b for b in built if b is not None], c.data, pdf=s["report"]["pdf"],
+                        subtitle=subtitle)
 
 
-def _interval(fit, name) -> str:
+# ------------------------------------------------------------------------------------------- parts
+def _fit_rows(fit, u: DisplayUnits) -> list:
+    m = float(u.modulus(1.0))
+    rows = [{"quantity": "porosity Phi", "value": value_pm(fit["Phi"], fit["Phi_stderr"]),
+             "95% interval": _interval(fit, "Phi", 1.0)},
+            {"quantity": f"skeleton modulus E_s ({u.modulus_unit})",
+             "value": value_pm(fit["E_s_Pa"] * m, fit["E_s_Pa_stderr"] * m), "95% interval": _interval(fit, "E_s_Pa", m)},
+            {"quantity": "correlation of Phi and E_s", "value": number(fit["correlation"], 3), "95% interval": ""},
+            {"quantity": "chi-square / degrees of freedom", "value": f"{number(fit['chi_square'], 4)} / {fit['dof']}",
+             "95% interval": ""}]
+    if "chi_square_p_value" in fit:
+        rows.append({"quantity": "p-value of the chi-square", "value": number(fit["chi_square_p_value"], 2),
+                     "95% interval": ""})
+    return rows
+
+
+def _interval(fit, name, scale) -> str:
     iv = fit.get("intervals", {}).get(name, {}).get("2sigma")
-    return f"[{iv[0]:.5g}, {iv[1]:.5g}]" if iv else "n/a"
+    err = fit.get(f"{name}_stderr")
+    if not iv or err is None:
+        return "n/a"
+    return interval(iv[0] * scale, iv[1] * scale, err * scale)
+
+
+def _prediction_figure(c: Campaign, name):
+    p = c.preds[name]
+    return figures.prediction_figure(name, p.table, p.summary, c.units, c.fit_steps, c.fit_curve)
+
+
+def _prediction_table(steps, u: DisplayUnits, level):
+    rows = []
+    for r in steps.itertuples():
+        lo, hi, q = (float(u.flow(getattr(r, k))) for k in ("q_lo_m3_per_s", "q_hi_m3_per_s", "q_pred_m3_per_s"))
+        sd = (hi - lo) / 4 if np.isfinite(hi - lo) and hi > lo else abs(q) * 1e-4
+        qv, _, k = round_to_uncertainty(q, sd)
+        rows.append({"step": _int(r.step), f"inlet pressure ({u.pressure_unit})": number(float(u.pressure(r.p_inlet_Pa))),
+                     f"measured flow ({u.flow_unit})": value_pm(float(u.flow(r.q_meas_m3_per_s)),
+                                                                float(u.flow(r.q_meas_stderr_m3_per_s))),
+                     f"predicted flow ({u.flow_unit})": qv if k == 0 else number(q, 5),
+                     f"{level:.0%} band ({u.flow_unit})": interval(lo, hi, sd),
+                     "residual (standard errors)": number(r.residual_sigma, 2),
+                     "largest strain": number(r.max_strain, 2), "regime": r.regime})
+    return table(rows, left=("regime",))
+
+
+def _ingest_table(steps, u: DisplayUnits):
+    rows = []
+    for r in steps.itertuples():
+        row = {"step": _int(r.step), f"set pressure ({u.pressure_unit})": number(float(u.pressure(r.p_set_Pa)))}
+        if hasattr(r, "p_inlet_std_Pa"):
+            row[f"inlet pressure ({u.pressure_unit}, ± s.d.)"] = value_pm(float(u.pressure(r.p_inlet_Pa)),
+                                                                           float(u.pressure(r.p_inlet_std_Pa)))
+        else:
+            row[f"inlet pressure ({u.pressure_unit})"] = number(float(u.pressure(r.p_inlet_Pa)))
+        row[f"reservoir head ({u.pressure_unit})"] = number(float(u.pressure(r.p_hydrostatic_Pa)))
+        row[f"flow ({u.flow_unit}, ± s.e.)"] = value_pm(float(u.flow(r.q_m3_per_s)), float(u.flow(r.q_stderr_m3_per_s)))
+        row["samples"] = _int(r.n_samples)
+        row["steady"] = bool(r.steady)
+        row["flags"] = "" if pd.isna(r.flags) else str(r.flags)
+        rows.append(row)
+    return table(rows, left=("flags",))
+
+
+def _int(x) -> str:
+    return "" if pd.isna(x) else str(int(x))
+
+
+def _word(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return str(v)
 
 
 def _fit_numbers(fit) -> dict:
@@ -233,18 +418,73 @@ def _records(df) -> list:
     return json.loads(df.to_json(orient="records", double_precision=15))
 
 
-def _solver_check(pl, preds, fit) -> dict:
-    """Re-solve each predicted run's best-fit curve: error estimates, newton-fd difference, time."""
-    from beadflow.model.solve import solve
-    from beadflow.lab.scene import Scene
+def _public_url(url: str) -> str:
+    """A remote URL without any user name or token in it."""
+    try:
+        parts = urlsplit(url)
+    except ValueError:
+        return url
+    if parts.scheme and "@" in parts.netloc:
+        return urlunsplit(parts._replace(netloc=parts.netloc.rsplit("@", 1)[1]))
+    return url
 
+
+def git_remote(root) -> str | None:
+    """``git remote get-url origin`` in ``root`` (credentials removed), or None without git or a remote."""
+    try:
+        r = subprocess.run(["git", "-C", str(root), "remote", "get-url", "origin"], capture_output=True, text=True,
+                           timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    url = r.stdout.strip()
+    return _public_url(url) if r.returncode == 0 and url else None
+
+
+def _git_toplevel(root) -> Path | None:
+    try:
+        r = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+                           timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return Path(r.stdout.strip()) if r.returncode == 0 and r.stdout.strip() else None
+
+
+def reproduce_commands(pl, git: dict) -> str:
+    """Shell commands that rebuild the report: clone the real remote (or go to the project) at the commit."""
+    commit = git.get("commit")
+    top = _git_toplevel(pl.root) if commit else None
+    remote = git_remote(pl.root) if commit else None
+    toml = pl.path.name
+    if top is not None:
+        try:
+            toml = str(pl.path.relative_to(top.resolve()))
+        except ValueError:
+            pass
+    lines = []
+    if remote:
+        lines.append(f"git clone {remote} beadflow && cd beadflow && git checkout {commit}")
+    elif commit:
+        lines.append(f"cd {top or pl.root} && git checkout {commit}    # no git remote: the project's own folder")
+    else:
+        lines.append(f"cd {pl.root}    # not a git work tree: no commit to check out")
+    lines += ["python3 -m venv .venv && . .venv/bin/activate && pip install -e .",
+              f"beadflow run {toml} --force        # every stage, from the raw files",
+              f"beadflow status {toml}             # what is stale and why"]
+    return "\n".join(lines)
+
+
+def solver_check(c: Campaign) -> dict:
+    """Re-solve each predicted run's best-fit curve: error estimates, newton-fd difference, time."""
+    from beadflow.lab.scene import Scene
+    from beadflow.model.solve import solve
+
+    fit, rtol = c.fit, c.settings["solver"]["rtol"]
     errs, diffs, n, times = [], [], 0, []
-    for name, (pj, table, eff) in preds.items():
-        run_toml = Path(pj["run"]["folder"]) / "run.toml"
-        scene = Scene.load(run_toml)
-        p = table.loc[table["point"] == "step", "p_inlet_Pa"].to_numpy(float)
-        opts = eff["ledgers"][0]["solve_options"]
-        kw = scene.model_inputs(fit["E_s_Pa"], p)
+    for p in c.preds.values():
+        scene = Scene.load(Path(p.summary["run"]["folder"]) / "run.toml")
+        pr = p.table.loc[p.table["point"] == "step", "p_inlet_Pa"].to_numpy(float)
+        opts = p.effects["ledgers"][0]["solve_options"]
+        kw = scene.model_inputs(fit["E_s_Pa"], pr)
         kw.update(Phi=fit["Phi"], profiles=False, errors="flag", wall=opts["wall"], gravity=opts["gravity"])
         if opts["wall"] != "rigid":
             kw["bending"] = opts.get("bending", "on")
@@ -253,7 +493,7 @@ def _solver_check(pl, preds, fit) -> dict:
         ts = []
         for _ in range(3):
             t0 = time.perf_counter()
-            r = solve(rtol=pl.settings["solver"]["rtol"], **kw)
+            r = solve(rtol=rtol, **kw)
             ts.append(time.perf_counter() - t0)
         times.append(float(np.median(ts)))
         ok = np.asarray(r.status) == "ok"
@@ -263,8 +503,8 @@ def _solver_check(pl, preds, fit) -> dict:
             both = ok & (np.asarray(fd.status) == "ok")
             if both.any():
                 diffs.append(float(np.max(np.abs(np.asarray(fd.Q)[both] / np.asarray(r.Q)[both] - 1))))
-        n += int(np.size(p))
+        n += int(np.size(pr))
     total = float(np.sum(times))
-    return {"rtol": pl.settings["solver"]["rtol"], "max_estimated_rel_error": float(np.nanmax(errs)),
+    return {"rtol": rtol, "max_estimated_rel_error": float(np.nanmax(errs)),
             "max_diff_newton_fd": float(np.max(diffs)) if diffs else float("nan"), "n_points": n,
             "elapsed_s": {"total": total, "per_point_ms": 1e3 * total / max(n, 1)}}

@@ -1,8 +1,11 @@
-"""The reproducibility report: one self-contained HTML file (figures embedded) and a PDF of the figures.
+"""The reproducibility report's document model and its two renderings: self-contained HTML and PDF.
 
-The report is assembled from the stage outputs of a pipeline run; everything in it that is a
-number also goes into ``report.json``, so two runs can be compared without reading HTML. The only
-entries that differ between identical reruns are listed in :data:`VOLATILE` (timestamps and timings).
+A report is a list of :class:`Section`; a section holds blocks (:class:`Text`, :class:`Table`,
+:class:`Pre`, :class:`Heading`, :class:`Figure`). Both renderings walk the same blocks, so the PDF
+carries the same text and tables as the HTML. Blocks hold plain text: the HTML renderer escapes all of
+it (run names, run.toml text, notes and warnings come from user files), so nothing in a block can add
+markup. Everything that is a number also goes into ``report.json``; the entries that differ between
+identical reruns are listed in :data:`VOLATILE` (timestamps and timings).
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from pathlib import Path
 
 from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.lab.outputs import jsonable
+from beadflow.plotting import new_figure
 from beadflow.provenance import VOLATILE_KEYS, strip_volatile
 
 VOLATILE = VOLATILE_KEYS
@@ -24,7 +28,7 @@ body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:110
 color:#1d232a;line-height:1.45}
 h1{font-size:1.7em;border-bottom:2px solid #2a6f97;padding-bottom:.2em}h2{color:#2a6f97;margin-top:2em}
 h3{margin-top:1.4em}table{border-collapse:collapse;margin:.6em 0;font-size:.86em}
-th,td{border:1px solid #cfd6dd;padding:.25em .55em;text-align:right}th{background:#eef3f7}
+th,td{border:1px solid #cfd6dd;padding:.25em .55em;text-align:right;vertical-align:top}th{background:#eef3f7}
 td.l,th.l{text-align:left}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #e3e8ec}
 figcaption{font-size:.88em;color:#51606d}pre{background:#f5f7f9;padding:.8em;overflow-x:auto;font-size:.8em}
 .flag{color:#b23a48;font-weight:600}.ok{color:#2d6a4f;font-weight:600}.muted{color:#6b7a86;font-size:.9em}
@@ -34,7 +38,7 @@ nav ol{columns:2;font-size:.92em}code{background:#f1f3f5;padding:0 .2em}
 
 @dataclass
 class Figure:
-    """A figure for the report: PNG bytes and a caption."""
+    """A figure for the report: PNG bytes and a caption (plain text)."""
 
     key: str
     png: bytes
@@ -42,9 +46,41 @@ class Figure:
 
 
 @dataclass
+class Text:
+    """A paragraph of plain text; ``flag`` starts it with a highlighted word (e.g. ``"warning:"``)."""
+
+    text: str
+    flag: str = ""
+
+
+@dataclass
+class Heading:
+    """A sub-heading inside a section."""
+
+    text: str
+
+
+@dataclass
+class Pre:
+    """Preformatted text (commands, files as used); ``summary`` folds it away in the HTML."""
+
+    text: str
+    summary: str = ""
+
+
+@dataclass
+class Table:
+    """A table of plain-text cells; ``left`` names the left-aligned (text) columns."""
+
+    columns: list
+    rows: list  # list of lists of str
+    left: tuple = ()
+
+
+@dataclass
 class Section:
     title: str
-    parts: list = field(default_factory=list)  # html strings or Figure objects
+    parts: list = field(default_factory=list)
     anchor: str = ""
 
     def add(self, part):
@@ -52,114 +88,326 @@ class Section:
         return self
 
 
-def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return Figure(key, buf.getvalue(), caption)
+def esc(text) -> str:
+    return html.escape(str(text), quote=True)
 
 
 def figure_from_file(path, key, caption) -> Figure:
     return Figure(key, Path(path).read_bytes(), caption)
 
 
-def esc(text) -> str:
-    return html.escape(str(text))
+def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
+    """A :class:`Figure` from a matplotlib figure (rendered reproducibly, tight bounding box)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": "beadflow (matplotlib)"})
+    return Figure(key, buf.getvalue(), caption)
 
 
-def table_html(rows, columns=None, left=(), fmt=None) -> str:
-    """A small HTML table from a list of dicts (or a DataFrame); ``left`` columns are left-aligned."""
+def table(rows, columns=None, left=(), fmt=None) -> Table:
+    """A :class:`Table` from a list of dicts (or a DataFrame); ``fmt`` maps a column to a cell formatter."""
     import pandas as pd
 
     df = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
     if columns is not None:
         df = df[list(columns)]
     fmt = fmt or {}
-    head = "".join(f'<th class="{"l" if c in left else ""}">{esc(c)}</th>' for c in df.columns)
-    body = []
-    for _, r in df.iterrows():
-        cells = []
-        for c in df.columns:
-            v = r[c]
-            text = fmt[c](v) if c in fmt else _cell(v)
-            cells.append(f'<td class="{"l" if c in left else ""}">{text}</td>')
-        body.append("<tr>" + "".join(cells) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    out = [[fmt[c](r[c]) if c in fmt else cell(r[c]) for c in df.columns] for _, r in df.iterrows()]
+    return Table([str(c) for c in df.columns], out, tuple(left))
 
 
-def _cell(v) -> str:
-    if isinstance(v, bool):
-        return '<span class="ok">yes</span>' if v else '<span class="flag">no</span>'
+def cell(v) -> str:
+    """The text of a table cell: yes/no for booleans, 4 significant digits for floats."""
+    from beadflow.report.format import number
+
+    if isinstance(v, (bool,)) or type(v).__name__ == "bool_":
+        return "yes" if v else "no"
     if isinstance(v, float):
-        return esc(f"{v:.6g}")
+        return number(v)
+    if v is None:
+        return ""
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------------- HTML
+def _html_part(p) -> str:
+    if isinstance(p, Figure):
+        b64 = base64.b64encode(p.png).decode("ascii")
+        return (f"<figure data-key='{esc(p.key)}'><img alt='{esc(p.key)}' src='data:image/png;base64,{b64}'>"
+                f"<figcaption>{esc(p.caption)}</figcaption></figure>")
+    if isinstance(p, Text):
+        flag = f"<span class='flag'>{esc(p.flag)}</span> " if p.flag else ""
+        return f"<p>{flag}{esc(p.text)}</p>"
+    if isinstance(p, Heading):
+        return f"<h3>{esc(p.text)}</h3>"
+    if isinstance(p, Pre):
+        pre = f"<pre>{esc(p.text)}</pre>"
+        return f"<details><summary>{esc(p.summary)}</summary>{pre}</details>" if p.summary else pre
+    if isinstance(p, Table):
+        def cls(c):
+            return ' class="l"' if c in p.left else ""
+        head = "".join(f"<th{cls(c)}>{esc(c)}</th>" for c in p.columns)
+        body = "".join("<tr>" + "".join(f"<td{cls(c)}>{_html_cell(v)}</td>" for c, v in zip(p.columns, r)) + "</tr>"
+                       for r in p.rows)
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    raise TypeError(f"not a report block: {type(p).__name__}")
+
+
+def _html_cell(v) -> str:
+    if v == "yes":
+        return '<span class="ok">yes</span>'
+    if v == "no":
+        return '<span class="flag">no</span>'
     return esc(v)
 
 
 def render_html(title: str, sections: list, subtitle: str = "") -> str:
-    """A complete HTML document: inline CSS, images as data URIs, no external resources."""
-    nav = "".join(f'<li><a href="#{s.anchor or _anchor(s.title)}">{esc(s.title)}</a></li>' for s in sections)
+    """A complete HTML document: inline CSS, images as data URIs, no external resources; all text escaped."""
+    nav = "".join(f'<li><a href="#{_anchor(s)}">{esc(s.title)}</a></li>' for s in sections)
     out = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{esc(title)}</title>",
            f"<meta name='viewport' content='width=device-width,initial-scale=1'><style>{CSS}</style></head><body>",
            f"<h1>{esc(title)}</h1>"]
     if subtitle:
-        out.append(f"<p class='muted'>{subtitle}</p>")
+        out.append(f"<p class='muted'>{esc(subtitle)}</p>")
     out.append(f"<nav><ol>{nav}</ol></nav>")
     for s in sections:
-        out.append(f"<h2 id='{s.anchor or _anchor(s.title)}'>{esc(s.title)}</h2>")
-        for p in s.parts:
-            if isinstance(p, Figure):
-                b64 = base64.b64encode(p.png).decode("ascii")
-                out.append(f"<figure data-key='{esc(p.key)}'><img alt='{esc(p.key)}' src='data:image/png;base64,{b64}'>"
-                           f"<figcaption>{esc(p.caption)}</figcaption></figure>")
-            else:
-                out.append(p)
+        out.append(f"<h2 id='{_anchor(s)}'>{esc(s.title)}</h2>")
+        out.extend(_html_part(p) for p in s.parts)
     out.append("</body></html>")
     return "\n".join(out)
 
 
-def _anchor(title: str) -> str:
-    return "".join(ch.lower() if ch.isalnum() else "-" for ch in title).strip("-")
+def _anchor(s: Section) -> str:
+    text = s.anchor or s.title
+    return "".join(ch.lower() if ch.isascii() and ch.isalnum() else "-" for ch in text).strip("-")
 
 
 def figures_of(sections) -> list:
     return [p for s in sections for p in s.parts if isinstance(p, Figure)]
 
 
-def render_pdf(figures, title: str) -> bytes:
-    """A PDF with a title page and one page per figure (the PNGs as rendered in the HTML)."""
-    import matplotlib
+# ------------------------------------------------------------------------------------------- PDF
+A4 = (8.27, 11.69)  # inches
+MARGIN = 0.6  # inches, every side
+PT = 1 / 72  # inch
 
-    matplotlib.use("Agg")
-    import matplotlib.image as mpimg
-    import matplotlib.pyplot as plt
+
+class _Pages:
+    """Flows blocks down A4 pages (matplotlib figures): wraps text to measured widths, breaks pages."""
+
+    def __init__(self):
+        from matplotlib.backends.backend_agg import RendererAgg
+
+        self.pages = []
+        self._renderer = RendererAgg(int(A4[0] * 72), int(A4[1] * 72), 72)
+        self.width = A4[0] - 2 * MARGIN
+        self._widths = {}
+        self._new_page()
+
+    def _new_page(self):
+        self.fig = new_figure(A4)
+        self.pages.append(self.fig)
+        self.y = A4[1] - MARGIN  # inches from the bottom
+
+    def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
+        """Width in inches of ``text`` set at ``size`` points (sum of measured word widths, cached)."""
+        words = str(text).split(" ")
+        base = sum(self._word_width(w, family, weight) for w in words)
+        base += (len(words) - 1) * self._word_width(" ", family, weight)
+        return 1.02 * base * size / 10.0  # measured at 10 pt; 2% for kerning and hinting
+
+    def _word_width(self, word: str, family, weight) -> float:
+        key = (word, family, weight)
+        if key not in self._widths:
+            from matplotlib.font_manager import FontProperties
+
+            prop = FontProperties(family=family, size=10.0, weight=weight)
+            w, _, _ = self._renderer.get_text_width_height_descent(word or " ", prop, ismath=False)
+            self._widths[key] = w / 72
+        return self._widths[key]
+
+    def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
+        """Greedy word wrap to ``width`` inches (measured); over-long words are broken by characters."""
+        lines = []
+        for para in str(text).split("\n"):
+            line = ""
+            for word in para.split(" "):
+                trial = f"{line} {word}" if line else word
+                if self.text_width(trial, size, family, weight) <= width:
+                    line = trial
+                    continue
+                if line:
+                    lines.append(line)
+                while self.text_width(word, size, family, weight) > width and len(word) > 1:
+                    cut = len(word) - 1
+                    while cut > 1 and self.text_width(word[:cut], size, family, weight) > width:
+                        cut -= 1
+                    lines.append(word[:cut])
+                    word = word[cut:]
+                line = word
+            lines.append(line)
+        return lines
+
+    def need(self, height: float):
+        if self.y - height < MARGIN:
+            self._new_page()
+
+    def put(self, x: float, text: str, size: float, **kw):
+        """One line of text with its top at the cursor, ``x`` inches from the left edge."""
+        self.fig.text(x / A4[0], self.y / A4[1], text, fontsize=size, va="top", ha=kw.pop("ha", "left"),
+                      parse_math=False, **kw)
+
+    def lines(self, lines, size, x=MARGIN, gap=0.3, **kw):
+        h = 1.3 * size * PT
+        for ln in lines:
+            self.need(h)
+            self.put(x, ln, size, **kw)
+            self.y -= h
+        self.y -= gap * size * PT
+
+    def paragraph(self, text, size=9.0, x=MARGIN, **kw):
+        self.lines(self.wrap(text, self.width - (x - MARGIN), size, kw.get("family", "sans-serif"),
+                             kw.get("weight", "normal")), size, x=x, **kw)
+
+    def table(self, t: Table, size=7.5):
+        pad = 0.06
+        size, widths = self._fit_columns(t, size, pad)
+        h = 1.25 * size * PT
+
+        def cells_lines(row, weight="normal"):
+            return [self.wrap(v, w - 2 * pad, size, weight=weight) for v, w in zip(row, widths)]
+
+        head = cells_lines(t.columns, "bold")
+
+        def draw_row(cl, weight="normal", shade=False):
+            rows_h = max(len(c) for c in cl) * h + 2 * pad
+            self.need(rows_h)
+            x0 = MARGIN
+            top = self.y
+            if shade:
+                self.fig.patches.append(_rect(MARGIN, top - rows_h, sum(widths), rows_h, self.fig))
+            for c, lines, w in zip(t.columns, cl, widths):
+                right = c not in t.left
+                for k, ln in enumerate(lines):
+                    xx = x0 + w - pad if right else x0 + pad
+                    self.fig.text(xx / A4[0], (top - pad - k * h) / A4[1], ln, fontsize=size, va="top",
+                                  ha="right" if right else "left", weight=weight, parse_math=False)
+                x0 += w
+            self.fig.add_artist(_hline(MARGIN, MARGIN + sum(widths), top - rows_h, self.fig))
+            self.y = top - rows_h
+
+        self.need(3 * h + 4 * pad)
+        draw_row(head, "bold", shade=True)
+        for r in t.rows:
+            cl = cells_lines(r)
+            if self.y - (max(len(c) for c in cl) * h + 2 * pad) < MARGIN:
+                self._new_page()
+                draw_row(head, "bold", shade=True)
+            draw_row(cl)
+        self.y -= 0.5 * size * PT
+
+    def _fit_columns(self, t: Table, size, pad):
+        """Font size and column widths (inches) so that the table fits the page width: the natural widths
+        if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared."""
+        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
+            nat = [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
+                   + 2 * pad for j in range(len(t.columns))]
+            if sum(nat) <= self.width:
+                return s, nat
+        s = 5.0
+        words = [max(self.text_width(w, s, weight="bold") for w in t.columns[j].split(" ")) for j in range(len(nat))]
+        words = [max([w] + [self.text_width(x, s) for r in t.rows for x in str(r[j]).split(" ")]) + 2 * pad
+                 for j, w in enumerate(words)]
+        spare = self.width - sum(words)
+        if spare <= 0:  # even the longest words do not fit: scale (long words are then broken)
+            return s, [w * self.width / sum(words) for w in words]
+        extra = [n - m for n, m in zip(nat, words)]
+        return s, [m + spare * e / sum(extra) for m, e in zip(words, extra)]
+
+    def figure(self, f: Figure, size=8.0):
+        import matplotlib.image as mpimg
+
+        img = mpimg.imread(io.BytesIO(f.png), format="png")
+        h_px, w_px = img.shape[:2]
+        cap = self.wrap(f.caption, self.width, size)
+        cap_h = len(cap) * 1.3 * size * PT + 0.1
+        w = self.width
+        h = w * h_px / w_px
+        max_h = A4[1] - 2 * MARGIN - cap_h
+        if h > max_h:
+            h, w = max_h, max_h * w_px / h_px
+        if self.y - h - cap_h < MARGIN:
+            if self.y - 0.45 * h - cap_h >= MARGIN and self.y - MARGIN - cap_h > 0.6 * h:
+                h2 = self.y - MARGIN - cap_h  # shrink a little rather than leave half a page empty
+                w, h = w * h2 / h, h2
+            else:
+                self._new_page()
+        ax = self.fig.add_axes([(MARGIN + (self.width - w) / 2) / A4[0], (self.y - h) / A4[1], w / A4[0], h / A4[1]])
+        ax.imshow(img, interpolation="none")
+        ax.set_axis_off()
+        self.y -= h + 0.08
+        self.lines(cap, size, color="#51606d")
+        self.y -= 0.1
+
+
+def _rect(x, y, w, h, fig):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((x / A4[0], y / A4[1]), w / A4[0], h / A4[1], transform=fig.transFigure, color="#eef3f7", lw=0,
+                     zorder=-1)
+
+
+def _hline(x0, x1, y, fig):
+    from matplotlib.lines import Line2D
+
+    return Line2D([x0 / A4[0], x1 / A4[0]], [y / A4[1]] * 2, transform=fig.transFigure, color="#cfd6dd", lw=0.5)
+
+
+def layout_pdf(title: str, sections: list, subtitle: str = "") -> list:
+    """The report's pages as matplotlib figures (A4): title, contents, then every section's blocks."""
+    pg = _Pages()
+    pg.lines(pg.wrap(title, pg.width, 16, weight="bold"), 16, weight="bold", color="#1d232a")
+    if subtitle:
+        pg.paragraph(subtitle, 8.5, color="#6b7a86")
+    pg.y -= 0.1
+    for k, s in enumerate(sections, 1):
+        pg.paragraph(f"{k}. {s.title}", 9)
+    for k, s in enumerate(sections, 1):
+        pg.y -= 0.15
+        pg.need(0.9)
+        pg.lines(pg.wrap(f"{k}. {s.title}", pg.width, 13, weight="bold"), 13, weight="bold", color="#2a6f97")
+        for p in s.parts:
+            if isinstance(p, Text):
+                pg.paragraph(f"{p.flag} {p.text}" if p.flag else p.text, 9)
+            elif isinstance(p, Heading):
+                pg.y -= 0.05
+                pg.need(0.6)
+                pg.lines(pg.wrap(p.text, pg.width, 10.5, weight="bold"), 10.5, weight="bold")
+            elif isinstance(p, Pre):
+                if p.summary:
+                    pg.paragraph(p.summary, 9, weight="bold")
+                pg.lines(pg.wrap(p.text.expandtabs(4), pg.width, 7, family="monospace"), 7, family="monospace")
+            elif isinstance(p, Table):
+                pg.table(p)
+            elif isinstance(p, Figure):
+                pg.figure(p)
+            else:
+                raise TypeError(f"not a report block: {type(p).__name__}")
+    n = len(pg.pages)
+    for k, fig in enumerate(pg.pages, 1):
+        fig.text(0.5, 0.35 * MARGIN / A4[1], f"{k} / {n}", fontsize=7, ha="center", va="center", color="#6b7a86",
+                 parse_math=False)
+    return pg.pages
+
+
+def render_pdf(title: str, sections: list, subtitle: str = "") -> bytes:
+    """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     buf = io.BytesIO()
     with PdfPages(buf, metadata={"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}) as pdf:
-        fig = plt.figure(figsize=(8.27, 11.69))
-        fig.text(0.5, 0.6, title, ha="center", fontsize=18)
-        fig.text(0.5, 0.55, "figures of the beadflow reproducibility report", ha="center", fontsize=11)
-        pdf.savefig(fig)
-        plt.close(fig)
-        for f in figures:
-            img = mpimg.imread(io.BytesIO(f.png), format="png")
-            h, w = img.shape[:2]
-            fig = plt.figure(figsize=(8.27, 8.27 * h / w + 1.2))
-            ax = fig.add_axes([0.03, 1.0 / (8.27 * h / w + 1.2), 0.94, 1 - 1.3 / (8.27 * h / w + 1.2)])
-            ax.imshow(img)
-            ax.axis("off")
-            fig.text(0.03, 0.02, "\n".join(_wrap(f.caption, 110)), fontsize=8, va="bottom")
+        for fig in layout_pdf(title, sections, subtitle):
             pdf.savefig(fig)
-            plt.close(fig)
     return buf.getvalue()
-
-
-def _wrap(text, width):
-    import textwrap
-
-    return textwrap.wrap(text, width)[:6]
 
 
 def write_report(out_dir, title, sections, data: dict, *, pdf: bool = True, subtitle: str = "") -> dict:
@@ -173,10 +421,14 @@ def write_report(out_dir, title, sections, data: dict, *, pdf: bool = True, subt
     write_json(paths["json"], data, sort_keys=True)
     if pdf:
         paths["pdf"] = out / "report.pdf"
-        write_bytes(paths["pdf"], render_pdf(figures_of(sections), title))
+        write_bytes(paths["pdf"], render_pdf(title, sections, subtitle))
     return paths
 
 
 def comparable(report_json_path) -> dict:
     """The machine-readable part of a report with the volatile keys removed (for rerun comparisons)."""
     return strip_volatile(json.loads(Path(report_json_path).read_text()))
+
+
+__all__ = ["Figure", "Text", "Heading", "Pre", "Table", "Section", "table", "cell", "esc", "figure_from_file",
+           "figure_from_matplotlib", "render_html", "layout_pdf", "render_pdf", "write_report", "comparable"]
