@@ -19,8 +19,8 @@ from urllib.parse import urlsplit, urlunsplit
 import numpy as np
 import pandas as pd
 
-from beadflow.provenance import record, strip_volatile
 from beadflow.model.result import STRAIN_LIMIT
+from beadflow.provenance import record, strip_volatile
 from beadflow.report import figures
 from beadflow.report.build import Heading, Pre, Section, Text, figure_from_file, table, write_report
 from beadflow.report.format import DisplayUnits, interval, number, percent, round_to_uncertainty, value_pm
@@ -223,7 +223,7 @@ def effects_section(c: Campaign) -> Section:
     for stage, led in ledgers:
         for e in led["effects"]:
             rows.append({"stage": stage, "run": led["run"], "effect": EFFECT_WORDS.get(e["effect"], e["effect"]),
-                         "setting": e["setting"], "used": bool(e["used"]),
+                         "setting": f"{e['effect']} = {e['setting']}", "used": bool(e["used"]),
                          "change of the flow rate": percent(e["influence"]) if e["influence"] is not None else "n/a",
                          "why": e["reason"]})
     sec.add(table(rows, left=("stage", "run", "effect", "setting", "why")))
@@ -432,7 +432,7 @@ def _public_url(url: str) -> str:
 def git_remote(root) -> str | None:
     """``git remote get-url origin`` in ``root`` (credentials removed), or None without git or a remote."""
     try:
-        r = subprocess.run(["git", "-C", str(root), "remote", "get-url", "origin"], capture_output=True, text=True,
+        r = subprocess.run(["git", "-C", str(root), "remote", "get-url", "origin"], capture_output=True, text=True, check=False,
                            timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
@@ -442,7 +442,7 @@ def git_remote(root) -> str | None:
 
 def _git_toplevel(root) -> Path | None:
     try:
-        r = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+        r = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True, text=True, check=False,
                            timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None

@@ -16,6 +16,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.lab.outputs import jsonable
 from beadflow.plotting import new_figure
@@ -198,7 +200,7 @@ class _Pages:
         from matplotlib.backends.backend_agg import RendererAgg
 
         self.pages = []
-        self._renderer = RendererAgg(int(A4[0] * 72), int(A4[1] * 72), 72)
+        self._renderers = [RendererAgg(10, 10, 100), RendererAgg(10, 10, 1200)]
         self.width = A4[0] - 2 * MARGIN
         self._widths = {}
         self._new_page()
@@ -209,20 +211,20 @@ class _Pages:
         self.y = A4[1] - MARGIN  # inches from the bottom
 
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
-        """Width in inches of ``text`` set at ``size`` points (sum of measured word widths, cached)."""
+        """Width in inches of ``text`` at ``size`` points: the sum of its words' widths (cached), each the
+        larger of the hinted width at 100 dpi (as Agg draws it) and the exact one (as the PDF draws it)."""
         words = str(text).split(" ")
-        base = sum(self._word_width(w, family, weight) for w in words)
-        base += (len(words) - 1) * self._word_width(" ", family, weight)
-        return 1.02 * base * size / 10.0  # measured at 10 pt; 2% for kerning and hinting
+        return (sum(self._word_width(w, size, family, weight) for w in words)
+                + (len(words) - 1) * self._word_width(" ", size, family, weight))
 
-    def _word_width(self, word: str, family, weight) -> float:
-        key = (word, family, weight)
+    def _word_width(self, word: str, size, family, weight) -> float:
+        key = (word, size, family, weight)
         if key not in self._widths:
             from matplotlib.font_manager import FontProperties
 
-            prop = FontProperties(family=family, size=10.0, weight=weight)
-            w, _, _ = self._renderer.get_text_width_height_descent(word or " ", prop, ismath=False)
-            self._widths[key] = w / 72
+            prop = FontProperties(family=family, size=size, weight=weight)
+            w = [r.get_text_width_height_descent(word or " ", prop, ismath=False)[0] / r.dpi for r in self._renderers]
+            self._widths[key] = 1.01 * max(w)
         return self._widths[key]
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
@@ -327,6 +329,8 @@ class _Pages:
         import matplotlib.image as mpimg
 
         img = mpimg.imread(io.BytesIO(f.png), format="png")
+        if img.dtype != np.uint8:  # 8-bit RGB embeds several times faster than float RGBA, same pixels
+            img = np.round(img[..., :3] * 255).astype(np.uint8)
         h_px, w_px = img.shape[:2]
         cap = self.wrap(f.caption, self.width, size)
         cap_h = len(cap) * 1.3 * size * PT + 0.1
@@ -429,6 +433,3 @@ def comparable(report_json_path) -> dict:
     """The machine-readable part of a report with the volatile keys removed (for rerun comparisons)."""
     return strip_volatile(json.loads(Path(report_json_path).read_text()))
 
-
-__all__ = ["Figure", "Text", "Heading", "Pre", "Table", "Section", "table", "cell", "esc", "figure_from_file",
-           "figure_from_matplotlib", "render_html", "layout_pdf", "render_pdf", "write_report", "comparable"]

@@ -16,6 +16,11 @@ RIGID_COLOUR, FLEX_COLOUR, REF_COLOUR, LIMIT_COLOUR = "tab:blue", "tab:red", "0.
 RUN_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 
 
+def _plain(text) -> str:
+    """Text from a run file as matplotlib shows it literally (a ``$`` would start mathtext)."""
+    return str(text).replace("$", r"\$")
+
+
 def _errorbars(ax, u, p, q, dq, colour, label):
     ax.errorbar(u.pressure(np.asarray(p, float)), u.flow(np.asarray(q, float)), yerr=2.0 * u.flow(np.asarray(dq, float)),
                 fmt="o", ms=3.5, color=colour, ecolor=colour, elinewidth=1, capsize=2, label=label, zorder=3)
@@ -44,8 +49,17 @@ def _flow_axes(axes, u, q_min, q_max):
 
 
 def fit_figure(steps, curve, units: DisplayUnits):
+    """The rigid fit (:func:`draw_fit`) with its caption."""
+    return figure_from_matplotlib(draw_fit(steps, curve, units), "fit", "Rigid-wall data with two-standard-error "
+                                  "bars, the fitted model with its band, the Darcy line and the plateau level (left "
+                                  "linear, right log-log); below, each step's residual in standard errors (dashed: "
+                                  "+/- 2).")
+
+
+def draw_fit(steps, curve, units: DisplayUnits):
     """The rigid fit: data with two-standard-error bars, fitted curve with its band, the Darcy line and
-    the plateau level (linear and log-log), and the residuals in standard errors below."""
+    the plateau level (linear and log-log), and the residuals in standard errors below (``fit_steps.csv``,
+    ``fit_curve.csv``); a :class:`matplotlib.figure.Figure`."""
     u = units
     fig, axes = subplots(2, 2, figsize=(11.2, 6.6), layout="constrained", height_ratios=[1, 0.45])
     top, res = axes[0], axes[1]
@@ -58,15 +72,15 @@ def fit_figure(steps, curve, units: DisplayUnits):
         q = u.flow(cv["q_fit_m3_per_s"].to_numpy(float))
         dq = u.flow(cv["q_fit_stderr_m3_per_s"].to_numpy(float))
         for ax in top:
-            _errorbars(ax, u, s["p_inlet_Pa"], s["q_m3_per_s"], s["q_stderr_m3_per_s"], c, f"{run} (data, 2 s.e.)")
-            ax.plot(p, q, color=c, label=f"{run} fit")
+            _errorbars(ax, u, s["p_inlet_Pa"], s["q_m3_per_s"], s["q_stderr_m3_per_s"], c, f"{_plain(run)} (data, 2 s.e.)")
+            ax.plot(p, q, color=c, label=f"{_plain(run)} fit")
             if np.isfinite(dq).any():
                 ax.fill_between(p, q - 2 * dq, q + 2 * dq, color=c, alpha=0.2, lw=0)
             if k == 0:
                 _references(ax, u, cv["p_inlet_Pa"], cv["q_darcy_m3_per_s"], cv["q_plateau_m3_per_s"])
         for ax in res:
             ax.plot(u.pressure(s["p_inlet_Pa"].to_numpy(float)), s["residual_sigma"].to_numpy(float), "o", ms=3.5,
-                    color=c, label=run)
+                    color=c, label=_plain(run))
     q_all = np.r_[steps["q_m3_per_s"].to_numpy(float), curve["q_fit_m3_per_s"].to_numpy(float)]
     _flow_axes(top, u, np.nanmin(q_all[q_all > 0]), np.nanmax(q_all))
     top[0].set_title("rigid fit", fontsize=10)
@@ -82,9 +96,7 @@ def fit_figure(steps, curve, units: DisplayUnits):
             ax.set_xscale("log")
         else:
             ax.set_xlim(left=0)
-    return figure_from_matplotlib(fig, "fit", "Rigid-wall data with two-standard-error bars, the fitted model with "
-                                  "its band, the Darcy line and the plateau level (left linear, right log-log); below, "
-                                  "each step's residual in standard errors (dashed: +/- 2).")
+    return fig
 
 
 def strain_limit_pressure(grid) -> float | None:
@@ -103,9 +115,35 @@ def strain_limit_pressure(grid) -> float | None:
 
 
 def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_curve=None):
-    """A predicted run: its data, the prediction with its band, the Darcy line and the plateau level
-    (linear and log-log); the rigid data and fit for a flexible run; the small-strain limit marked."""
+    """A predicted run (:func:`draw_prediction`) with a caption that says where small strain ends."""
     u = units
+    fig = draw_prediction(name, table, pj, units, fit_steps, fit_curve)
+    grid = table[table["point"] == "grid"]
+    p_lim = strain_limit_pressure(grid)
+    band = pj.get("band", {})
+    max_e = float(np.nanmax(grid["max_strain"].to_numpy(float))) if len(grid) else float("nan")
+    if p_lim is None:
+        where = (f"The model stays within small strain (max strain {number(max_e, 2)} <= {STRAIN_LIMIT:g}) over the "
+                 "whole curve.")
+    else:
+        where = (f"The purple line marks where the largest strain reaches {STRAIN_LIMIT:g} "
+                 f"({number(float(u.pressure(p_lim)), 3)} {u.pressure_unit}): beyond it (shaded) the small-strain "
+                 "model is used outside its range.")
+    rigid = (" The rigid run's data and fit are drawn for comparison."
+             if pj["kind"] == "flexible" and fit_steps is not None and fit_curve is not None else "")
+    caption = (f"Prediction for {name} ({pj['kind']}, {pj['wall']} wall) from the rigid fit, with its "
+               f"{band.get('level', 0.95):.0%} band from {band.get('n_samples', '?')} samples of the fitted "
+               f"parameters, against the data (two-standard-error bars); the Darcy line and the plateau level for "
+               f"reference; left linear, right log-log.{rigid} {where}")
+    return figure_from_matplotlib(fig, f"prediction-{name}", caption)
+
+
+def draw_prediction(name, table, pj, units: DisplayUnits, fit_steps=None, fit_curve=None):
+    """A predicted run (``prediction.csv`` and ``prediction.json``): its data, the prediction with its
+    band, the Darcy line and the plateau level (linear and log-log); the rigid data and fit for a
+    flexible run; the small-strain limit (:func:`strain_limit_pressure`) as a vertical line with the
+    region beyond it shaded. A :class:`matplotlib.figure.Figure`."""
+    u, name = units, _plain(name)
     fig, axes = subplots(1, 2, figsize=(11.2, 4.4), layout="constrained")
     steps = table[table["point"] == "step"]
     grid = table[table["point"] == "grid"].sort_values("p_inlet_Pa")
@@ -125,7 +163,7 @@ def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_
             for run in fit_curve["run"].unique():
                 cv = fit_curve[fit_curve["run"] == run]
                 ax.plot(u.pressure(cv["p_inlet_Pa"].to_numpy(float)), u.flow(cv["q_fit_m3_per_s"].to_numpy(float)),
-                        color=RIGID_COLOUR, label=f"rigid fit ({run})")
+                        color=RIGID_COLOUR, label=f"rigid fit ({_plain(run)})")
         _errorbars(ax, u, steps["p_inlet_Pa"], steps["q_meas_m3_per_s"], steps["q_meas_stderr_m3_per_s"], colour,
                    f"{name} (data, 2 s.e.)")
         ax.plot(p, u.flow(grid["q_pred_m3_per_s"].to_numpy(float)), ls="--" if flexible else "-", color=colour,
@@ -149,18 +187,7 @@ def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_
     if p_lim is None:
         axes[1].text(0.98, 0.03, f"small strain holds over the whole curve (max strain {number(max_e, 2)})",
                      transform=axes[1].transAxes, ha="right", va="bottom", fontsize=7.5, color=LIMIT_COLOUR)
-        where = (f"The model stays within small strain (max strain {number(max_e, 2)} <= {STRAIN_LIMIT:g}) over the "
-                 "whole curve.")
-    else:
-        where = (f"The purple line marks where the largest strain reaches {STRAIN_LIMIT:g} "
-                 f"({number(float(u.pressure(p_lim)), 3)} {u.pressure_unit}): beyond it (shaded) the small-strain "
-                 "model is used outside its range.")
-    rigid = " The rigid run's data and fit are drawn for comparison." if show_rigid else ""
-    caption = (f"Prediction for {name} ({pj['kind']}, {pj['wall']} wall) from the rigid fit, with its "
-               f"{band.get('level', 0.95):.0%} band from {band.get('n_samples', '?')} samples of the fitted "
-               f"parameters, against the data (two-standard-error bars); the Darcy line and the plateau level for "
-               f"reference; left linear, right log-log.{rigid} {where}")
-    return figure_from_matplotlib(fig, f"prediction-{name}", caption)
+    return fig
 
 
 def validity_figure(tables: dict, units: DisplayUnits):
@@ -169,6 +196,7 @@ def validity_figure(tables: dict, units: DisplayUnits):
     fig, (ax, ax2) = subplots(1, 2, figsize=(11.2, 3.9), layout="constrained")
     labels = []
     for y, (name, t) in enumerate(tables.items()):
+        name = _plain(name)
         g = t[t["point"] == "grid"].sort_values("p_inlet_Pa")
         p = u.pressure(g["p_inlet_Pa"].to_numpy(float))
         (line,) = ax.semilogx(p, g["max_strain"].to_numpy(float), label=name)
@@ -220,8 +248,8 @@ def regime_map_figure(pl, ingest_out: dict, fit: dict, units: DisplayUnits, reso
             "note": (f"Regime map in (P, S) at the sleeve run's L = {g['L']:.3g}, T = {g['T']:.3g} and the fitted "
                      f"Phi = {Phi:.4g}; the dots are {run.name}'s pressure steps at S = {g['S']:.3g} "
                      f"(E_s = {E_s:.4g} Pa).")}
-    caption = (f"Regime map in the dimensionless load P and sleeve softness S at {run.name}'s bed weight "
-               f"L = {number(g['L'], 3)}, bending stiffness T = {number(g['T'], 3)} and the fitted porosity "
+    caption = (f"Regime map in the dimensionless load P and the sleeve-to-skeleton stiffness ratio S at {run.name}'s bed weight "
+               f"L = {number(g['L'], 3)}, bending group T = {number(g['T'], 3)} and the fitted porosity "
                f"Phi = {number(Phi, 4)}; the dots are {run.name}'s pressure steps at S = {number(g['S'], 3)} "
                f"(E_s = {number(float(units.modulus(E_s)), 4)} {units.modulus_unit}).")
     return figure_from_matplotlib(fig, "regime-map", caption), data

@@ -28,7 +28,7 @@ def _sig_digits_of_uncertainty(err: float) -> tuple[int, float]:
     """(significant digits to keep, the uncertainty rounded to them): 2 if its three leading digits are
     100-354, 1 if 355-949, 2 of the next decade if 950-999 (PDG rounding rule)."""
     exp = math.floor(math.log10(err))
-    lead = int(round(err / 10 ** (exp - 2)))  # three leading digits, 100..1000
+    lead = round(err / 10 ** (exp - 2))  # three leading digits, 100..1000
     if lead >= 1000:
         exp, lead = exp + 1, lead // 10
     if lead <= 354:
@@ -163,7 +163,7 @@ class DisplayUnits:
     modulus_unit: str = "kPa"
 
     @classmethod
-    def from_settings(cls, report: dict, path=None) -> "DisplayUnits":
+    def from_settings(cls, report: dict, path=None) -> DisplayUnits:
         """From the ``[report]`` table; an unknown unit or a wrong dimension raises InputError naming the key."""
         kw = {}
         for key, (dim, default, _, _) in UNIT_SETTINGS.items():

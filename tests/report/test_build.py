@@ -1,0 +1,135 @@
+"""The report's renderings on small hand-made documents: escaping, no external resources, the PDF's text
+and that nothing in it is clipped. (The whole campaign's report is checked in test_report.py.)"""
+import html.parser
+import io
+import shutil
+import subprocess
+
+import pytest
+
+from beadflow.plotting import subplots
+from beadflow.report.build import (A4, MARGIN, Figure, Heading, Pre, Section, Table, Text, figure_from_matplotlib, layout_pdf,
+                                   render_html, render_pdf)
+from tests.report.conftest import HOSTILE
+
+LONG_TITLE = ("Flow through a packed bed of hydrogel beads: rigid syringe and silicone sleeve (synthetic example), "
+              "a title far wider than an A4 page")
+
+
+def _figure() -> Figure:
+    fig, ax = subplots(figsize=(6, 3))
+    ax.plot([0, 1], [0, 1])
+    return figure_from_matplotlib(fig, f"fig-{HOSTILE}", f"caption of {HOSTILE}")
+
+
+def document():
+    wide = Table(["run", "effect", "setting", "used", "change of the flow rate", "why", "sha256"],
+                 [[HOSTILE, "bed weight (gravity)", "gravity = auto", "yes", "14 %",
+                   "changes Q by up to 0.14 > 0.0005 at the probes, and a long reason that needs wrapping " * 2,
+                   "ab" * 32]] * 3, left=("run", "effect", "setting", "why", "sha256"))
+    s1 = Section("Summary", anchor="summary")
+    s1.add(Text(f"Fitted on the run {HOSTILE}; " + "a long sentence " * 40)).add(wide)
+    s1.add(Text(f"{HOSTILE} went wrong", flag="warning:")).add(_figure())
+    s2 = Section(f"Runs {HOSTILE}", anchor="runs")
+    s2.add(Heading(HOSTILE)).add(Pre(f"[run]\nid = \"{HOSTILE}\"\n" + "x" * 300, summary=f"run.toml of {HOSTILE}"))
+    s2.add(Table(["quantity", "value"], [["porosity Phi", "0.149983 ± 0.000024"]], left=("quantity",)))
+    return LONG_TITLE, [s1, s2], f"campaign {HOSTILE}"
+
+
+class _Page(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags, self.external, self.text = [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        for key, v in attrs:
+            v = v or ""
+            if key in ("src", "href", "srcset", "data", "action", "poster") and not v.startswith(("data:", "#")):
+                self.external.append((tag, key, v))
+            if key.startswith("on"):
+                self.external.append((tag, key, v))
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def test_html_escapes_everything_from_the_run_files_and_loads_nothing():
+    title, sections, subtitle = document()
+    page_html = render_html(title, sections, subtitle)
+    page = _Page()
+    page.feed(page_html)
+    assert "script" not in page.tags and "b" not in page.tags  # no tag from the text became markup
+    assert "<script>" not in page_html and "<b>" not in page_html.replace("<body>", "")
+    assert page.external == []
+    assert "link" not in page.tags and "iframe" not in page.tags and "@import" not in page_html
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; ü x" in page_html
+    text = "".join(page.text)  # what the reader sees is the text itself
+    assert text.count(HOSTILE) >= 8
+    assert "0.149983 ± 0.000024" in text
+
+
+def _text_boxes(fig):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    for t in fig.texts + [t for ax in fig.axes for t in ax.texts]:
+        if t.get_text().strip():
+            yield t.get_text(), t.get_window_extent(renderer)
+
+
+def test_pdf_pages_keep_every_text_inside_the_page():
+    pages = layout_pdf(*document())
+    assert len(pages) >= 2
+    n = 0
+    for fig in pages:
+        assert tuple(fig.get_size_inches()) == pytest.approx(A4)
+        box = fig.bbox
+        dpi, tol = fig.dpi, 2 / 72 * fig.dpi  # two points
+        for text, bb in _text_boxes(fig):  # inside the side margins, and on the page
+            n += 1
+            assert bb.x0 >= MARGIN * dpi - tol and bb.x1 <= box.x1 - MARGIN * dpi + tol, (text, bb, box)
+            assert bb.y0 >= box.y0 and bb.y1 <= box.y1, (text, bb, box)
+        for ax in fig.axes:  # the figures too
+            bb = ax.get_window_extent()
+            assert box.x0 - 0.5 <= bb.x0 and bb.x1 <= box.x1 + 0.5 and box.y0 - 0.5 <= bb.y0 and bb.y1 <= box.y1 + 0.5
+    assert n > 30
+
+
+def _pdf_text(pdf: bytes) -> str:
+    pypdf = pytest.importorskip("pypdf", reason="pypdf (a test dependency) reads the PDF's text in pure Python")
+    reader = pypdf.PdfReader(io.BytesIO(pdf))
+    return "\n".join(p.extract_text() for p in reader.pages)
+
+
+def _flat(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_pdf_carries_the_text_and_tables_not_only_the_figures():
+    title, sections, subtitle = document()
+    pdf = render_pdf(title, sections, subtitle)
+    text = _flat(_pdf_text(pdf))
+    assert _flat(LONG_TITLE) in text  # wrapped, not clipped: every word is there
+    for needle in ("porosity Phi", "0.149983 ± 0.000024", "change of the", "gravity = auto", "warning:", HOSTILE,
+                   "[run]"):
+        assert needle in text, needle
+
+
+@pytest.mark.skipif(shutil.which("pdftotext") is None, reason="pdftotext (poppler-utils) is not installed")
+def test_pdftotext_reads_the_title_and_finds_no_word_off_the_page(tmp_path):
+    title, sections, subtitle = document()
+    path = tmp_path / "r.pdf"
+    path.write_bytes(render_pdf(title, sections, subtitle))
+    out = subprocess.run(["pdftotext", str(path), "-"], capture_output=True, text=True, check=True).stdout
+    assert _flat(LONG_TITLE) in _flat(out) and "0.149983 ± 0.000024" in _flat(out)
+    boxes = subprocess.run(["pdftotext", "-bbox", str(path), "-"], capture_output=True, text=True, check=True).stdout
+    page = html.parser.HTMLParser()
+    pages, words = [], []
+    page.handle_starttag = lambda tag, attrs: (pages.append(dict(attrs)) if tag == "page" else
+                                               words.append((dict(attrs), pages[-1])) if tag == "word" else None)
+    page.feed(boxes)
+    assert len(words) > 100
+    for w, pg in words:
+        W, H = float(pg["width"]), float(pg["height"])
+        assert 0 <= float(w["xmin"]) and float(w["xmax"]) <= W and 0 <= float(w["ymin"]) and float(w["ymax"]) <= H, w
