@@ -25,8 +25,9 @@ from beadflow.report.format import DisplayUnits, UnitOf, interval, number, perce
     (3.14159, 0.5, "3.1 ± 0.5"),
     # a flow in m^3/s: a common power of ten, 1.5377e-10 -> 154 -> two digits at 1e-11
     (1.732277684392055e-07, 1.5376947887266802e-10, "(1.7323 ± 0.0015)e-07"),
-    # large: 123456.7 +- 89: 890 -> one digit, 9e1; written against 1e5
-    (123456.7, 89.0, "(1.2346 ± 0.0009)e+05"),
+    # large: 123456.7 +- 89: 890 -> one digit, 9e1, the value to the ten; from 1e6 against a power of ten
+    (123456.7, 89.0, "123460 ± 90"),
+    (1234567.8, 89.0, "(1.23457 ± 0.00009)e+06"),
     # an uncertainty larger than the value
     (0.012, 0.25, "0.01 ± 0.25"),
     (-2.5, 0.31, "-2.50 ± 0.31"),
@@ -45,7 +46,8 @@ def test_rounding_keeps_one_or_two_digits_and_stays_within_half_a_last_digit():
         assert 1 <= len(digits) <= 2, (value, err, e)
         decimals = len(v.split(".")[1]) if "." in v else 0
         assert decimals == (len(e.split(".")[1]) if "." in e else 0)
-        half_ulp = 0.5 * 10 ** (k - decimals)
+        place = -decimals if "." in e else len(e) - len(e.rstrip("0"))  # of the last kept digit
+        half_ulp = 0.5 * 10 ** (k + place)
         assert abs(float(v) * 10 ** k - value) <= half_ulp * (1 + 1e-9)
         # the printed uncertainty is the true one rounded (up to the next decade at most)
         assert 0.5 * err <= float(e) * 10 ** k <= 1.2 * err

@@ -250,8 +250,8 @@ def ingest_section(c: Campaign) -> Section:
                                      "pressures, against time, with the window used for each step (green: steady, red: "
                                      "not steady); below, each step's flow rate against its inlet pressure."))
         elif qc.exists():
-            sec.add(Text(f"The ingest QC figure of {name} ({qc.name} in its ingest folder) is drawn in mbar and "
-                         f"mL/min; the table below is in this report's units."))
+            sec.add(Text(f"The ingest QC figure of {name} ({qc.name} in its ingest folder) is drawn in the lab's "
+                         "default units, not in this report's, and is left out here."))
         sec.add(_ingest_table(steps, u))
         lines = ij["inputs"]["balance"]["lines"]
         sec.add(Text("Balance lines: " + ", ".join(f"{k} {v}" for k, v in lines.items())

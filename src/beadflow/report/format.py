@@ -42,7 +42,7 @@ def round_to_uncertainty(value: float, err: float) -> tuple[str, str, int]:
     """``value`` and ``err`` as decimal strings with the same last digit, and the power of ten used.
 
     The uncertainty keeps one or two significant digits (PDG rule), the value is rounded to the same
-    decimal place. Numbers whose magnitude is outside [1e-3, 1e5] are written against a common power
+    decimal place. Numbers whose magnitude is outside [1e-3, 1e6) are written against a common power
     of ten ``k`` (the returned third element; 0 otherwise): ``value = mantissa * 10**k``.
 
     Examples
@@ -61,13 +61,13 @@ def round_to_uncertainty(value: float, err: float) -> tuple[str, str, int]:
     last = math.floor(math.log10(e_rounded)) - (n - 1)  # decimal place of the last kept digit
     big = max(abs(value), e_rounded)
     k = 0
-    if big >= 1e5 or big < 1e-3:
+    if big >= 1e6 or big < 1e-3:
         k = math.floor(math.log10(big))
     scale = 10.0 ** k
-    decimals = max(0, k - last)
-    v = round(value / scale, decimals)
-    e = round(e_rounded / scale, decimals)
-    return _fixed(v, decimals), _fixed(e, decimals), k
+    places = k - last  # decimal places of the mantissa; negative: rounded to tens, hundreds, ...
+    v = round(value / scale, places)
+    e = round(e_rounded / scale, places)
+    return _fixed(v, max(0, places)), _fixed(e, max(0, places)), k
 
 
 def _fixed(x: float, decimals: int) -> str:

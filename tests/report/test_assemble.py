@@ -1,0 +1,49 @@
+"""Parts of the report's assembly that need no campaign: the reproduce block, the section list."""
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from beadflow.report import assemble as asm
+
+
+def _git(*args, cwd):
+    subprocess.run(["git", *args], cwd=cwd, check=True, capture_output=True,
+                   env={"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@x", "GIT_COMMITTER_NAME": "t",
+                        "GIT_COMMITTER_EMAIL": "t@x", "HOME": str(cwd), "PATH": "/usr/bin:/bin"})
+
+
+@pytest.fixture
+def project(tmp_path):
+    (tmp_path / "lab").mkdir()
+    (tmp_path / "lab" / "pipeline.toml").write_text("[campaign]\n")
+    return tmp_path
+
+
+def test_reproduce_clones_the_real_remote_without_credentials(project):
+    _git("init", "-q", cwd=project)
+    _git("add", ".", cwd=project)
+    _git("commit", "-qm", "x", cwd=project)
+    _git("remote", "add", "origin", "https://alice:s3cret@git.example.org/lab/beads.git", cwd=project)
+    pl = SimpleNamespace(path=project / "lab" / "pipeline.toml", root=project / "lab")
+    text = asm.reproduce_commands(pl, {"commit": "abc123"})
+    first = text.splitlines()[0]
+    assert first == "git clone https://git.example.org/lab/beads.git beadflow && cd beadflow && git checkout abc123"
+    assert "s3cret" not in text and "<this repository>" not in text
+    assert "beadflow run lab/pipeline.toml --force" in text  # the file's path inside the clone
+
+
+def test_reproduce_without_a_remote_goes_to_the_project(project):
+    _git("init", "-q", cwd=project)
+    pl = SimpleNamespace(path=project / "lab" / "pipeline.toml", root=project / "lab")
+    first = asm.reproduce_commands(pl, {"commit": "abc123"}).splitlines()[0]
+    assert first.startswith(f"cd {Path(project).resolve()} && git checkout abc123")
+    first = asm.reproduce_commands(pl, {}).splitlines()[0]
+    assert first.startswith(f"cd {project / 'lab'}") and "not a git work tree" in first
+
+
+def test_sections_are_a_list_of_named_builders():
+    names = [b.__name__ for b in asm.SECTIONS]
+    assert names[0] == "summary_section" and names[-1] == "reproduce_section"
+    assert all(callable(b) and b.__doc__ for b in asm.SECTIONS)
