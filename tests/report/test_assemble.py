@@ -47,3 +47,14 @@ def test_sections_are_a_list_of_named_builders():
     names = [b.__name__ for b in asm.SECTIONS]
     assert names[0] == "summary_section" and names[-1] == "reproduce_section"
     assert all(callable(b) and b.__doc__ for b in asm.SECTIONS)
+
+
+def test_stage_warnings_are_put_in_the_display_units():
+    from beadflow.report.format import DisplayUnits
+
+    text = ("the model's strain exceeds the small-strain limit at 6 of the 18 measured pressures (from 1.841e+04 Pa): "
+            "outside the model's validity; q = 1.7e-07 m^3/s, step 3, 0.2 strain")
+    got = asm.in_units(text, DisplayUnits())
+    assert got == ("the model's strain exceeds the small-strain limit at 6 of the 18 measured pressures (from 184.1 "
+                   "mbar): outside the model's validity; q = 10.20 mL/min, step 3, 0.2 strain")
+    assert asm.in_units(text, DisplayUnits(pressure_unit="kPa")).count("18.41 kPa") == 1

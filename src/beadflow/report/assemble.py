@@ -9,6 +9,7 @@ the list (or passed to :func:`assemble` as ``sections``).
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import time
 import tomllib
@@ -149,7 +150,7 @@ def prediction_section(c: Campaign) -> Section:
             sec.add(_prediction_figure(c, name))
         sec.add(_prediction_table(p.table[p.table["point"] == "step"], u, pj["band"].get("level", 0.95)))
         for w in pj.get("warnings", []):
-            sec.add(Text(w, flag="warning:"))
+            sec.add(Text(in_units(w, c.units), flag="warning:"))
     return sec
 
 
@@ -168,7 +169,7 @@ def fit_section(c: Campaign) -> Section:
                  f"{number(float(u.modulus(sc['best_E_s_Pa'])), 4)} {u.modulus_unit}; {sc['model']}). "
                  f"Intervals: {fit['intervals']['method']}."))
     for w in fit.get("warnings", []):
-        sec.add(Text(w, flag="warning:"))
+        sec.add(Text(in_units(w, c.units), flag="warning:"))
     report = c.fit_out / "fit_report.txt"
     if report.exists():
         sec.add(Pre(report.read_text(encoding="utf-8"), summary="lmfit fit report (SI units: E_s in Pa)"))
@@ -257,7 +258,7 @@ def ingest_section(c: Campaign) -> Section:
         sec.add(Text("Balance lines: " + ", ".join(f"{k} {v}" for k, v in lines.items())
                      + f"; beaker emptyings stitched: {len(ij.get('emptyings', []))}."))
         for w in ij.get("warnings", []):
-            sec.add(Text(w, flag="warning:"))
+            sec.add(Text(in_units(w, c.units), flag="warning:"))
         c.data["ingest"][name] = {"steps": _records(steps), "balance_lines": lines,
                                   "raw_sha256": {k: v["sha256"] for k, v in ij["inputs"].items()}}
     return sec
@@ -396,6 +397,19 @@ def _ingest_table(steps, u: DisplayUnits):
         row["flags"] = "" if pd.isna(r.flags) else str(r.flags)
         rows.append(row)
     return table(rows, left=("flags",))
+
+
+_SI_QUANTITY = re.compile(r"(?<![\w.])(-?\d+(?:\.\d+)?(?:e[+-]?\d+)?) (Pa|m\^3/s)\b")
+
+
+def in_units(text: str, u: DisplayUnits) -> str:
+    """``text`` (a stage's warning) with every ``<number> Pa`` or ``<number> m^3/s`` in the display units."""
+    def convert(m):
+        x = float(m.group(1))
+        if m.group(2) == "Pa":
+            return f"{number(float(u.pressure(x)), 4)} {u.pressure_unit}"
+        return f"{number(float(u.flow(x)), 4)} {u.flow_unit}"
+    return _SI_QUANTITY.sub(convert, str(text))
 
 
 def _int(x) -> str:

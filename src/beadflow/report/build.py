@@ -234,14 +234,14 @@ class _Pages:
             line = ""
             for word in para.split(" "):
                 trial = f"{line} {word}" if line else word
-                if self.text_width(trial, size, family, weight) <= width:
+                if self.text_width(trial, size, family, weight) <= width + 1e-9:
                     line = trial
                     continue
                 if line:
                     lines.append(line)
-                while self.text_width(word, size, family, weight) > width and len(word) > 1:
+                while self.text_width(word, size, family, weight) > width + 1e-9 and len(word) > 1:
                     cut = len(word) - 1
-                    while cut > 1 and self.text_width(word[:cut], size, family, weight) > width:
+                    while cut > 1 and self.text_width(word[:cut], size, family, weight) > width + 1e-9:
                         cut -= 1
                     lines.append(word[:cut])
                     word = word[cut:]

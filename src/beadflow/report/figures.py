@@ -45,7 +45,20 @@ def _flow_axes(axes, u, q_min, q_max):
             ax.set_xlim(left=0)
             ax.set_ylim(0, 1.15 * u.flow(q_max))
         ax.grid(alpha=0.3, which="both" if log else "major")
-    axes[0].legend(fontsize=7, loc="upper left")
+        if log:
+            _plain_log_ticks(ax)
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[0].figure.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=7.5,
+                          frameon=False)
+
+
+def _plain_log_ticks(ax):
+    """Log axes labelled 20, 30, 100 rather than 2 x 10^1."""
+    from matplotlib.ticker import LogFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+        axis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.5, 0.6)))
 
 
 def fit_figure(steps, curve, units: DisplayUnits):
@@ -94,6 +107,7 @@ def draw_fit(steps, curve, units: DisplayUnits):
         ax.grid(alpha=0.3)
         if log:
             ax.set_xscale("log")
+            _plain_log_ticks(ax)
         else:
             ax.set_xlim(left=0)
     return fig
