@@ -8,8 +8,20 @@ import subprocess
 import pytest
 
 from beadflow.plotting import subplots
-from beadflow.report.build import (A4, MARGIN, Figure, Heading, Pre, Section, Table, Text, figure_from_matplotlib, layout_pdf,
-                                   render_html, render_pdf)
+from beadflow.report.build import (
+    A4,
+    MARGIN,
+    Figure,
+    Heading,
+    Pre,
+    Section,
+    Table,
+    Text,
+    figure_from_matplotlib,
+    layout_pdf,
+    render_html,
+    render_pdf,
+)
 from tests.report.conftest import HOSTILE
 
 LONG_TITLE = ("Flow through a packed bed of hydrogel beads: rigid syringe and silicone sleeve (synthetic example), "

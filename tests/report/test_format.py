@@ -88,9 +88,8 @@ def test_a_wrong_unit_names_the_key(key, value, words):
 
 
 def test_the_pipeline_schema_refuses_a_unit_of_the_wrong_kind(tmp_path):
-    from tests.report.conftest import prepare_campaign
-
     from beadflow.pipeline.config import load
+    from tests.report.conftest import prepare_campaign
 
     path = prepare_campaign(tmp_path)
     load(path)  # the defaults are fine

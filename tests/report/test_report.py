@@ -117,7 +117,7 @@ def test_tables_are_converted_with_the_right_factors(campaign, doc):
     t = _table(doc, "step", "rigid-syringe (rigid)")
     assert len(t) == len(steps)
     for cell, q, p in zip(t["flow (mL/min, ± s.e.)"], steps["q_m3_per_s"], steps["p_inlet_Pa"]):
-        v, e, dec = _pm(cell)
+        v, _e, dec = _pm(cell)
         assert abs(v - ureg.Quantity(q, "m^3/s").to("mL/min").magnitude) <= 0.5 * 10.0 ** -dec * (1 + 1e-9)
     for cell, p in zip(t["inlet pressure (mbar, ± s.d.)"], steps["p_inlet_Pa"]):
         v, _, dec = _pm(cell)
@@ -209,7 +209,7 @@ def _pdf_text(pdf: bytes) -> str:
 def test_pdf_carries_the_same_text_and_tables(campaign, doc):
     _, out = campaign
     text = " ".join(_pdf_text((out / "report.pdf").read_bytes()).split())
-    title = [t for t in doc.text if t.startswith(HOSTILE)][0]
+    title = next(t for t in doc.text if t.startswith(HOSTILE))
     assert " ".join(title.split()) in text
     phi = _table(doc, "quantity", "Summary").set_index("quantity").loc["porosity Phi", "value"]
     for needle in (phi, "porosity Phi", "Effects ledger", "bed weight (gravity)", "gravity = auto",
