@@ -121,7 +121,7 @@ def cell(v) -> str:
     """The text of a table cell: yes/no for booleans, 4 significant digits for floats."""
     from beadflow.report.format import number
 
-    if isinstance(v, (bool,)) or type(v).__name__ == "bool_":
+    if isinstance(v, (bool, np.bool_)):
         return "yes" if v else "no"
     if isinstance(v, float):
         return number(v)
