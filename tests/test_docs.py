@@ -102,7 +102,7 @@ def test_readme_is_the_front_door():
     install_run, install_test = blocks[0].strip(), blocks[1].strip()
     assert install_run.endswith("pip install -e . && beadflow run")
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1].strip()
-    assert ci.startswith(install_test), (ci, install_test)   # CI may add options (--slow)
+    assert ci == install_test, (ci, install_test)   # CI runs the README's test command verbatim
 
 
 def test_no_page_restates_another():
