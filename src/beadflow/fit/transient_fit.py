@@ -53,7 +53,7 @@ def _factors(fit, checked):
 
 
 def fit_with_holds(out_dirs, settings: FitSettings | None = None, *, transient: str = "auto", tolerance: float = 1e-3,
-                   cells: int = 96, factor_tol: float = FACTOR_TOL, max_iter: int = MAX_ITER):
+                   cells: int = 96, factor_tol: float = FACTOR_TOL, max_iter: int = MAX_ITER, progress=None):
     """Fit ``Phi`` and ``E_s`` with every hold checked against the time-dependent model.
 
     Parameters
@@ -66,6 +66,8 @@ def fit_with_holds(out_dirs, settings: FitSettings | None = None, *, transient: 
         steady flow by more than ``SAFETY * tolerance`` at the fitted values.
     tolerance : float
         The effects' tolerance on Q.
+    progress : callable, optional
+        Passed to every :func:`fit_rigid` (its total grows with each refit).
 
     Returns
     -------
@@ -79,7 +81,7 @@ def fit_with_holds(out_dirs, settings: FitSettings | None = None, *, transient: 
     if transient not in ("auto", "on", "off"):
         raise OptionError("transient", transient, ("auto", "on", "off"))
     settings = settings or FitSettings()
-    fit = fit_rigid(out_dirs, settings)
+    fit = fit_rigid(out_dirs, settings, progress=progress)
     checked = check_holds(fit, cells=cells)
     rows = [row for r, scene, table in checked for row in _rows(table, scene, fit.E_s)]
     decision = transient_decision(rows, transient, tolerance, unit="s")
@@ -88,7 +90,7 @@ def fit_with_holds(out_dirs, settings: FitSettings | None = None, *, transient: 
     if decision.used:
         prev = _factors(fit, checked)
         for iterations in range(1, max_iter + 1):
-            fit = fit_rigid(out_dirs, settings, factors=prev)
+            fit = fit_rigid(out_dirs, settings, factors=prev, progress=progress)
             checked = check_holds(fit, cells=cells)
             f = _factors(fit, checked)
             change = float(np.max(np.abs(f - prev)))
