@@ -67,3 +67,93 @@ def figure(r, *, time_label: str = "t  [mu l0^2 / (k_bar E_s)]", flow_label: str
     ax2.legend(loc="best", fontsize=7)
     fig.suptitle(f"transient, wall {r.wall}, est. rel. error {r.estimated_rel_error:.1e}", fontsize=9)
     return fig
+
+
+# ---------------------------------------------------------------------------------------------- report section
+def model_flow(scene, steps, E_s, Phi, *, wall=None, cells: int = 64):
+    """The time-dependent model's outflow through an ingested run's steps (as :func:`beadflow.fit.transient.hold_check`
+    holds them: each from its ``t_change_s`` to the next, at its inlet pressure, from rest at the first).
+
+    Returns ``(t, q)``: seconds on the pressure clock and m^3/s.
+    """
+    from beadflow.lab.protocol import time_scale
+    from beadflow.model.transient import Protocol, simulate
+
+    st = steps.sort_values("t_change_s").reset_index(drop=True)
+    unit = time_scale(scene, E_s)
+    t0 = float(st["t_change_s"].iloc[0])
+    starts = (st["t_change_s"].to_numpy(float) - t0) / unit
+    ends = np.append(starts[1:], (float(st["t_end_s"].iloc[-1]) - t0) / unit)
+    P = np.asarray(scene.P(st["p_inlet_Pa"].to_numpy(float), E_s), dtype=float)
+    proto = Protocol(np.column_stack([starts, ends]).ravel(), np.repeat(P, 2), 0.0)
+    g = scene.groups(E_s)
+    wall = wall or scene.model_wall
+    kw = dict(S=g["S"], T=g["T"]) if wall != "rigid" else {}
+    r = simulate(proto, L=g["L"], Phi=Phi, wall=wall, cells=cells, error_estimate=False, **kw)
+    return t0 + r.t * unit, np.asarray(scene.dimensional_flow(r.Q_out, E_s), dtype=float)
+
+
+def draw_run(name, steps, t, q, units):
+    """Measured step flows (over their windows, two standard errors) and the model's outflow against time."""
+    u = units
+    fig, ax = subplots(1, 1, figsize=(10.0, 3.8), layout="constrained")
+    ax.plot(t, u.flow(q), color="C0", lw=1.0, label="model outflow (fitted Phi, E_s)")
+    qm = u.flow(steps["q_m3_per_s"].to_numpy(float))
+    dq = 2.0 * u.flow(steps["q_stderr_m3_per_s"].to_numpy(float))
+    mid = 0.5 * (steps["t_start_s"].to_numpy(float) + steps["t_end_s"].to_numpy(float))
+    half = 0.5 * (steps["t_end_s"].to_numpy(float) - steps["t_start_s"].to_numpy(float))
+    ax.errorbar(mid, qm, xerr=half, yerr=dq, fmt="none", ecolor="C3", lw=1.2, label="measured window flow (2 s.e.)")
+    top = np.nanmax(qm) if np.any(np.isfinite(qm)) else float(np.nanmax(u.flow(q)))
+    ax.set_ylim(0, 1.5 * top)  # the model's outflow is unbounded at the instant of each step
+    ax.set_xlabel("time on the pressure clock  [s]")
+    ax.set_ylabel(f"flow rate  [{u.flow_unit}]")
+    ax.set_title(name, fontsize=9)
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def transient_section(c):
+    """Flow against time for each run with the model's transient at the fitted values, and per step the
+    settling time against the hold and the settle window (:func:`beadflow.fit.transient.hold_check`)."""
+    from beadflow.errors import BeadflowError
+    from beadflow.fit.transient import hold_check
+    from beadflow.lab.scene import Scene
+    from beadflow.report.build import Heading, Section, Text, figure_from_matplotlib, table
+
+    E_s, Phi = float(c.fit["E_s_Pa"]), float(c.fit["Phi"])
+    u = c.units
+    sec = Section("Transients within each hold", anchor="transient")
+    sec.add(Text("The time-dependent model (docs/transient.md) at the fitted porosity and skeleton modulus, through "
+                 "each run's measured steps: its outflow against time with the measured window flows, and per step "
+                 "the time the flow takes to settle to 1% and 0.1% of its new steady value against the hold and the "
+                 "time after the step at which ingest's averaging window opens. A step whose window-mean flow is off "
+                 "the steady flow by more than 0.1% is flagged 'short hold'."))
+    data = {}
+    for name, ing in c.ingests.items():
+        try:
+            scene = Scene.load(ing.dir / "run.toml")
+            steps = ing.steps[np.isfinite(ing.steps["p_inlet_Pa"].to_numpy(float))]
+            held = hold_check(scene, steps, E_s, Phi, cells=64)
+            t, q = model_flow(scene, steps, E_s, Phi)
+        except BeadflowError as exc:
+            sec.add(Text(f"{name}: no transient ({exc})", flag="warning:"))
+            continue
+        sec.add(Heading(name))
+        fig = draw_run(name, steps, t, q, u)
+        sec.add(figure_from_matplotlib(fig, f"transient-{name}", f"{name}: the model's outflow against time (blue) "
+                                       "and each step's measured flow over its averaging window (red, two standard "
+                                       "errors)."))
+        fmt_s = lambda v: "not within the hold" if not np.isfinite(v) else f"{v:.3g}"
+        rows = [{"step": int(r.step), f"inlet pressure [{u.pressure_unit}]": f"{float(u.pressure(r.p_inlet_Pa)):.4g}",
+                 "hold [s]": f"{r.hold_s:.3g}", "window opens [s]": f"{r.settle_s:.3g}",
+                 "settling 1% [s]": fmt_s(r.settling_1pct_s), "settling 0.1% [s]": fmt_s(r.settling_01pct_s),
+                 "window-mean bias": f"{r.window_bias:+.1e}", "settled": "yes" if r.settled else "no",
+                 "flag": r.flag} for r in held.itertuples()]
+        sec.add(table(rows, left=("flag",)))
+        short = int((held["flag"] == "short hold").sum())
+        sec.add(Text(f"{short} of {len(held)} steps had a short hold." if short else
+                     f"Every step settled within its hold (largest window-mean bias {np.max(np.abs(held['window_bias'])):.1e})."
+                     , flag="warning:" if short else ""))
+        data[name] = held.replace({np.nan: None}).to_dict("records")
+    c.data["transient"] = {"Phi": Phi, "E_s_Pa": E_s, "runs": data}
+    return sec
