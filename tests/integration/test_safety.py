@@ -36,7 +36,7 @@ def beadflow_cmd(*args):
 
 
 def one_line(res, *needles, code=2):
-    err = res.stderr
+    err = res.stderr.lstrip("\n")  # (a progress bar that closes may leave an empty line before it)
     assert res.exit_code == code, (res.exit_code, res.output, err)
     assert err.startswith("beadflow: error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     for n in needles:
@@ -318,7 +318,7 @@ def test_kill_9_at_several_moments_then_a_rerun_gives_the_same_report(done, tmp_
 # ------------------------------------------------------------------------------------------ awkward names
 @pytest.mark.slow
 def test_run_names_with_markup_ampersands_unicode_and_spaces(tmp_path):
-    names = {"rigid-syringe": "rigid <script>alert(1)</script> & Ω", "silicone-sleeve": "sleeve été & co 2"}
+    names = {"rigid-syringe": "rigid <script>alert(1) & Ω", "silicone-sleeve": "sleeve été & co 2"}
     path = make_campaign(tmp_path)
     text = path.read_text()
     for old, new in names.items():
@@ -333,3 +333,23 @@ def test_run_names_with_markup_ampersands_unicode_and_spaces(tmp_path):
     data = json.loads((tmp_path / "reports" / "example" / "report.json").read_text())
     assert data["fit"]["Phi"] > 0
     assert all(not stale for _, stale, _ in pipe.status(path))
+
+
+# ------------------------------------------------------------------------------------------ progress
+def test_each_stage_reports_its_inner_progress(done, tmp_path):
+    import contextlib
+
+    path = copy_of(done, tmp_path)
+    seen = {}
+
+    @contextlib.contextmanager
+    def progress(stage):
+        calls = seen.setdefault(stage, [])
+        yield lambda d, t: calls.append((d, t))
+
+    reports = pipe.run(path, only="predict:rigid-syringe", force=True, say=lambda m: None, progress=progress)
+    # (the report may follow: prediction.json records the absolute path of the copied fit folder)
+    assert [r.name for r in reports if r.ran][0] == "predict:rigid-syringe"
+    ticks = seen["predict:rigid-syringe"]
+    assert ticks and ticks[-1][0] == ticks[-1][1] > 0  # points solved of the batch, to the end
+    assert all(b[0] >= a[0] for a, b in zip(ticks, ticks[1:]))

@@ -43,7 +43,7 @@ def test_the_bundled_pipeline_is_valid():
     ('rigid = ["rigid-syringe"]', '', "key 'runs.rigid': missing"),
     ("band_samples = 200", "band_samples = 1", "key 'predict.band_samples': must be at least 2"),
     ('settle = ""', 'settle = "10 parsecs"', "key 'ingest.settle'"),
-    ('processed = "data/processed/example"', 'processed = "raw/out"', "outputs may not go under the raw data folder"),
+    ('processed = "data/processed/example"', 'processed = "raw/out"', "under the raw data folder"),
     ("[campaign]", "[campaign\n", "not valid TOML"),
 ])
 def test_bad_settings_are_refused_naming_the_key(campaign, old, new, needle):

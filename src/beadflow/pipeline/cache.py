@@ -15,7 +15,7 @@ from typing import Callable
 
 from beadflow.errors import InputError
 from beadflow.fileio import MANIFEST, read_manifest, sha256_file, write_json
-from beadflow.provenance import code_hash, package_version
+from beadflow.provenance import code_hash, package_version, strip_volatile
 
 
 # ------------------------------------------------------------------------------------------- stages
@@ -72,8 +72,22 @@ def _hash_inputs(stage: Stage, base: Path) -> dict:
         for p in files:
             if not p.exists():
                 raise InputError(f"input of stage {stage.name} is missing (run the stages before it)", path=p)
-            out[_rel(p, base)] = sha256_file(p)
+            out[_rel(p, base)] = content_hash(p)
     return out
+
+
+def content_hash(path: Path) -> str:
+    """sha256 of what a file says: its bytes, or for a JSON file its data without the keys that change
+    between identical reruns (timestamps, git state: ``provenance.VOLATILE_KEYS``) and in sorted key order,
+    so that a rerun that only refreshed a timestamp does not make the stages after it stale."""
+    if path.suffix == ".json":
+        try:
+            data = json.loads(path.read_bytes())
+        except (ValueError, UnicodeDecodeError):
+            return sha256_file(path)
+        text = json.dumps(strip_volatile(data), sort_keys=True, separators=(",", ":"), allow_nan=True)
+        return "json:" + hashlib.sha256(text.encode()).hexdigest()
+    return sha256_file(path)
 
 
 def _rel(p: Path, base: Path) -> str:

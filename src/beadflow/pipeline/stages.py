@@ -56,6 +56,30 @@ def _with_progress(fn, progress) -> dict:
     return {"progress": progress} if progress is not None and "progress" in inspect.signature(fn).parameters else {}
 
 
+def _canonical_modelresult(path: Path) -> None:
+    """Rewrite lmfit's ``modelresult.json`` with every JSON object in sorted key order (also the
+    parameters, which lmfit stores as a JSON string whose symbol table follows set order, so changes
+    between processes): the same fit gives the same bytes. ``load_modelresult`` reads it unchanged."""
+    import json
+
+    from beadflow.fileio import write_text
+
+    def canon(x):
+        if isinstance(x, dict):
+            return {k: canon(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [canon(v) for v in x]
+        if isinstance(x, str) and x[:1] in "{[":
+            try:
+                return json.dumps(canon(json.loads(x)), sort_keys=True)
+            except ValueError:
+                return x
+        return x
+
+    if path.exists():
+        write_text(path, json.dumps(canon(json.loads(path.read_text())), sort_keys=True))
+
+
 def fit_body(rigid_dirs, settings):
     """Fit Phi and E_s on the rigid runs, with the effects their scenes call for."""
 
@@ -79,6 +103,7 @@ def fit_body(rigid_dirs, settings):
         chosen = FitSettings(**base, wall=wall if compliant else "auto", gravity=gravity, bending=bending)
         fit = first if (gravity and not compliant) else fit_rigid(rigid_dirs, chosen, **extra)
         fit.save(tmp)
+        _canonical_modelresult(tmp / "modelresult.json")
         write_json(tmp / "effects.json", {
             "stage": "fit", "model": {"wall": wall, "gravity": gravity, "bending": bending},
             "ledgers": [_ledger_json(d.name, led, first.Phi, first.E_s) for d, led in zip(rigid_dirs, ledgers)],
