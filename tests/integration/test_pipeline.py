@@ -63,9 +63,9 @@ def test_a_second_run_skips_every_stage(campaign):
     assert all(not stale for _, stale, _ in pipe.status(campaign))
 
 
-def test_changing_one_raw_file_reruns_only_what_depends_on_it(tmp_path):
-    path = make_campaign(tmp_path)
-    assert runner.invoke(app, ["run", str(path)]).exit_code == 0
+def test_changing_one_raw_file_reruns_only_what_depends_on_it(campaign, tmp_path):
+    shutil.copytree(campaign.parent, tmp_path, dirs_exist_ok=True)  # the finished campaign, moved
+    path = tmp_path / "pipeline.toml"
     log = tmp_path / "raw" / "silicone-sleeve" / "balance.txt"
     before = pipe.status(path)
     log.write_bytes(log.read_bytes())  # touched, same bytes: content-addressed, nothing is stale
@@ -122,6 +122,7 @@ def test_the_html_report_is_self_contained_and_has_every_figure(campaign):
         assert needle in text
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_leaves_no_corrupt_outputs_and_recovers(tmp_path):
     path = make_campaign(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "beadflow", "run", str(path)], stderr=subprocess.PIPE, text=True,
