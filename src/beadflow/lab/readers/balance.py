@@ -26,8 +26,8 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError
-from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog,
-                                       match_column, parse_stamps, read_text)
+from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog, RawFile,
+                                       match_column, parse_stamps, read_raw)
 from beadflow.units import unit_factor_to_si
 
 _LINE = re.compile(r"^\s*" + STAMP + r"[\s,;]+(?P<rest>.*?)\s*$")
@@ -75,9 +75,12 @@ def detect(text: str) -> str | None:
     return best if votes[best] and votes[best] >= 0.8 * len(lines) else None
 
 
-def read_balance(path, dialect: str | None = None, *, text: str | None = None, encoding: str | None = None,
-                 skip_bad_lines: bool = False, **csv_options) -> BalanceLog:
+def read_balance(path, dialect: str | None = None, *, raw: RawFile | None = None, skip_bad_lines: bool = False,
+                 progress=None, **csv_options) -> BalanceLog:
     """Read a balance log in ``dialect`` (detected when None).
+
+    The file is read once (``raw``, else here) and the kern and sics dialects are parsed in pieces,
+    so that memory holds the file's bytes and the arrays, not a list of its lines.
 
     Parameters
     ----------
@@ -85,8 +88,12 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         The log.
     dialect : {"kern", "sics", "csv"}, optional
         Overrides detection.
+    raw : RawFile, optional
+        The file's bytes, when already read.
     skip_bad_lines : bool
         Count unreadable lines as errors instead of stopping at the first one (kern and sics).
+    progress : callable, optional
+        ``progress(bytes_parsed, bytes_total)``.
     **csv_options
         ``delimiter``, ``decimal``, ``time_column``, ``mass_column`` for the csv dialect.
 
@@ -96,10 +103,10 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         Unknown dialect, an unreadable or truncated line, an unknown unit, no readings.
     """
     path = Path(path)
-    if text is None:
-        text, encoding = read_text(path)
+    if raw is None:
+        raw = read_raw(path)
     if dialect is None:
-        dialect = detect(text)
+        dialect = detect(raw.head())
         if dialect is None:
             raise InputError("cannot tell the balance log's dialect (kern, sics or csv); set [dialect] balance "
                              "in run.toml or --balance-dialect", path=path)
@@ -107,38 +114,192 @@ def read_balance(path, dialect: str | None = None, *, text: str | None = None, e
         raise InputError(f"unknown balance dialect {dialect!r}; allowed: {', '.join(DIALECTS)}", path=path,
                          key="dialect.balance")
     if dialect == "csv":
-        return _read_csv(path, text, encoding, **csv_options)
-    return _read_lines(path, text, encoding, dialect, skip_bad_lines)
+        log = _read_csv(path, raw.text(), raw.encoding, **csv_options)
+        if progress is not None:
+            progress(raw.size, raw.size)
+    else:
+        log = _read_lines(path, raw, dialect, skip_bad_lines, progress)
+    log.sha256, log.size = raw.sha256, raw.size
+    return log
 
 
-def _read_lines(path, text, encoding, dialect, skip_bad_lines) -> BalanceLog:
+def _read_lines(path, raw, dialect, skip_bad_lines, progress) -> BalanceLog:
     classify = _kern if dialect == "kern" else _sics
     units: dict = {}
-    stamps, mass, status, line_no = [], [], [], []
-    for n, raw in enumerate(text.splitlines(), start=1):
-        if not raw.strip():
+    times, masses, codes, numbers = [], [], [], []
+    state = {"first": None, "origin": None, "last": None}
+    start = 1
+    for text in raw.pieces(progress):
+        lines = text.splitlines()
+        got = _fast_piece(text, lines, start, dialect, units, path, state)
+        if got is None:
+            got = _slow_piece(lines, start, classify, dialect, units, path, skip_bad_lines, state)
+        start += len(lines)
+        if got is None:
             continue
-        m = _LINE.match(raw)
+        for store, value in zip((times, masses, codes, numbers), got):
+            store.append(value)
+    if not times:
+        raise InputError("no balance readings", path=path)
+    return BalanceLog(path=path, dialect=dialect, encoding=raw.encoding, time=np.concatenate(times),
+                      mass=np.concatenate(masses), status=np.concatenate(codes), line=np.concatenate(numbers),
+                      origin=state["origin"])
+
+
+def _slow_piece(lines, start, classify, dialect, units, path, skip_bad_lines, state):
+    """Line by line: every reading and status form of the dialect, and the exact message for a bad line."""
+    stamps, mass, status, line_no = [], [], [], []
+    last = state["last"]
+    for n, text in enumerate(lines, start=start):
+        if not text.strip():
+            continue
+        m = _LINE.match(text)
         got = classify(m["rest"], units, path, n) if m else None
         if got is None:
-            if not (skip_bad_lines and (m or stamps)):
+            if not (skip_bad_lines and (m or last is not None)):
                 what = "no time stamp" if not m else f"not a {dialect} reading: {m['rest']!r}"
                 raise InputError(f"unreadable line ({what}); truncated or corrupt?", path=path, line=n)
             got = (np.nan, ERROR)
-        stamps.append(m["stamp"] if m else stamps[-1])
+        last = m["stamp"] if m else last
+        stamps.append(last)
         mass.append(got[0])
         status.append(got[1])
         line_no.append(n)
-    return _log(path, dialect, encoding, stamps, mass, status, line_no)
-
-
-def _log(path, dialect, encoding, stamps, mass, status, line_no) -> BalanceLog:
+    state["last"] = last
     if not stamps:
-        raise InputError("no balance readings", path=path)
+        return None
     line_no = np.asarray(line_no, dtype=int)
-    time, origin = parse_stamps(stamps, line_no, path)
-    return BalanceLog(path=path, dialect=dialect, encoding=encoding, time=time, mass=np.asarray(mass, dtype=float),
-                      status=np.asarray(status, dtype=np.int8), line=line_no, origin=origin)
+    first = stamps[0] if state["first"] is None else state["first"]
+    fast = _fast_stamps(stamps, first, state["origin"])
+    t, found = fast if fast is not None else parse_stamps(stamps, line_no, path, first=first, origin=state["origin"])
+    state["first"] = first
+    state["origin"] = found if state["origin"] is None else state["origin"]
+    return t, np.asarray(mass, dtype=float), np.asarray(status, dtype=np.int8), line_no
+
+
+_ISO_MS = re.compile(r"^\d{4}-\d{2}-\d{2}[ T]\d{2}:\d{2}:\d{2}\.\d{1,6}$")
+_KERN_UNIT = re.compile(r"^[^\d\s.+-]\S*$")
+_DECIMAL = re.compile(r"^\d+(?:\.\d*)?$|^\.\d+$")
+
+
+def _fast_stamps(stamps, first, origin):
+    """Seconds for ISO stamps with a decimal fraction, all in the form of ``first``, parsed by pandas in C;
+    None (use :func:`parse_stamps`) for any other form or any stamp that does not parse."""
+    if not _ISO_MS.match(first):
+        return None
+    fmt = "%Y-%m-%dT%H:%M:%S.%f" if first[10] == "T" else "%Y-%m-%d %H:%M:%S.%f"
+    try:
+        ts = pd.to_datetime(pd.Series(stamps, dtype=object), format=fmt, errors="coerce")
+    except (ValueError, TypeError, OverflowError):
+        return None
+    if ts.isna().any():
+        return None
+    if origin is None:
+        origin = ts.iloc[0].to_pydatetime().replace(hour=0, minute=0, second=0, microsecond=0)
+    return (ts - pd.Timestamp(origin)).dt.total_seconds().to_numpy(dtype=float), origin
+
+
+def _decimal(values) -> np.ndarray:
+    """Which strings of an object array are plain decimals (digits with at most one point), in C loops."""
+    v = np.asarray(values, dtype=str)
+    digits = np.char.replace(v, ".", "", count=1)
+    return np.char.isdigit(digits) & (np.char.str_len(digits) > 0)
+
+
+def _matches(values, rx) -> np.ndarray:
+    """``rx.match`` over an object array, evaluated once per distinct value."""
+    uniq, inv = np.unique(values.astype(str), return_inverse=True)
+    return np.array([bool(rx.match(u)) for u in uniq], dtype=bool)[inv] if len(uniq) else np.zeros(0, bool)
+
+
+def _fast_piece(text, lines, start, dialect, units, path, state):
+    """A piece read by pandas' C tokenizer and numpy, for the plain reading lines of kern and sics
+    (``<stamp> [+|-] <value> [<unit>]``, ``<stamp> S S|D <value> <unit>``) with ISO stamps; status lines
+    (overload, busy, error) go to the line classifier one by one. None (read the piece line by line, which
+    gives the same result more slowly) when the piece holds anything else: another stamp form, a line the
+    tokenizer splits differently, a reading in another form, a bad line, or several units."""
+    import csv
+
+    first_line = next((ln for ln in lines if ln.strip()), None)
+    m = _LINE.match(first_line) if first_line is not None else None
+    if m is None or not _ISO_MS.match(m["stamp"]):
+        return None
+    k = len(m["stamp"].split())
+    width = k + 5
+    try:
+        df = pd.read_csv(io.StringIO(text), sep=r"\s+", header=None, names=list(range(width)), dtype=str,
+                         engine="c", index_col=False, skip_blank_lines=False, na_filter=False, quoting=csv.QUOTE_NONE)
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if len(df) != len(lines):
+        return None
+    cols = [df[i].to_numpy(dtype=object) for i in range(width)]
+    stamp = cols[0] if k == 1 else cols[0] + " " + cols[1]
+    a, b, c, d, e = (cols[k + i] for i in range(5))
+    blank = cols[0] == ""
+    if dialect == "kern":
+        signed = (a == "+") | (a == "-")
+        value = np.where(signed, b, a)
+        unit = np.where(signed, c, b)
+        extra = np.where(signed, d, c)
+        sign = np.where(a == "-", -1.0, 1.0)
+        unsigned = value
+        if not signed.all():  # a sign written onto the number ("+12.345 g")
+            lead = np.array([v[:1] for v in value[~signed]], dtype=object)
+            unsigned = value.copy()
+            unsigned[~signed] = [v.lstrip("+-") for v in value[~signed]]
+            sign[~signed] = np.where(lead == "-", -1.0, 1.0)
+        plain = ~blank & (extra == "") & (e == "") & _decimal(unsigned) & _matches(unit, re.compile(
+            r"^$|" + _KERN_UNIT.pattern))
+        number = pd.to_numeric(pd.Series(np.where(plain, unsigned, "0"), dtype=object)).to_numpy(dtype=float)
+    else:
+        value, unit = c, d
+        sign = np.ones(len(df))
+        plain = ~blank & (a == "S") & ((b == "S") | (b == "D")) & (unit != "") & (e == "") & \
+            (cols[width - 1] == "") & _decimal(np.array([v[1:] if v[:1] in "+-" else v for v in value], dtype=object))
+        number = pd.to_numeric(pd.Series(np.where(plain, value, "0"), dtype=object)).to_numpy(dtype=float)
+    units_seen = sorted(set(unit[plain].tolist()) - {""})
+    if len(units_seen) > 1:
+        return None
+    classify = _kern if dialect == "kern" else _sics
+    mass = np.full(len(df), np.nan)
+    status = np.full(len(df), STABLE, dtype=np.int8)
+    for i in np.flatnonzero(~plain & ~blank):
+        mm = _LINE.match(lines[i])
+        got = classify(mm["rest"], {}, path, start + int(i)) if mm else None
+        if got is None or np.isfinite(got[0]):
+            return None
+        mass[i], status[i] = got
+        stamp[i] = mm["stamp"]
+    previous = units.get("_last", 1e-3)
+    factor = None
+    if units_seen:
+        at = int(np.flatnonzero(plain & (unit == units_seen[0]))[0])
+        factor = _factor(units_seen[0], units, path, start + at)
+    if dialect == "kern":
+        has_unit = unit != ""
+        f = np.full(len(df), previous)
+        stable_at = np.flatnonzero(plain & has_unit)
+        if stable_at.size:
+            f[stable_at[0]:] = factor
+        mass[plain] = (sign * number * f)[plain]
+        status[plain] = np.where(has_unit[plain], STABLE, UNSTABLE)
+    elif factor is not None:
+        mass[plain] = (number * factor)[plain]
+        status[plain] = np.where(b[plain] == "D", UNSTABLE, STABLE)
+    keep = ~blank
+    if not keep.any():
+        return None
+    stamps = stamp[keep]
+    first = stamps[0] if state["first"] is None else state["first"]
+    fast = _fast_stamps(stamps, first, state["origin"])
+    if fast is None:
+        if factor is not None:
+            units["_last"] = previous  # undo: the piece is read again line by line
+        return None
+    t, found = fast
+    state.update(first=first, origin=found if state["origin"] is None else state["origin"], last=stamps[-1])
+    return t, mass[keep], status[keep], np.arange(start, start + len(df))[keep]
 
 
 def _kern(rest, units, path, n):
