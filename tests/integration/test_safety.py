@@ -340,16 +340,19 @@ def test_each_stage_reports_its_inner_progress(done, tmp_path):
     import contextlib
 
     path = copy_of(done, tmp_path)
+    pl = pipe.load(path)
+    stages = {st.name: st for st in pipe.build_stages(pl)}
+    lock = pipe.Lock(pl.processed / "pipeline.lock.json")
     seen = {}
 
     @contextlib.contextmanager
     def progress(stage):
         calls = seen.setdefault(stage, [])
-        yield lambda d, t: calls.append((d, t))
+        yield lambda d, t, what=None: calls.append((d, t, what))
 
-    reports = pipe.run(path, only="predict:rigid-syringe", force=True, say=lambda m: None, progress=progress)
-    # (the report may follow: prediction.json records the absolute path of the copied fit folder)
-    assert [r.name for r in reports if r.ran][0] == "predict:rigid-syringe"
-    ticks = seen["predict:rigid-syringe"]
-    assert ticks and ticks[-1][0] == ticks[-1][1] > 0  # points solved of the batch, to the end
-    assert all(b[0] >= a[0] for a, b in zip(ticks, ticks[1:]))
+    for name in ("ingest:rigid-syringe", "predict:rigid-syringe"):  # one stage each, not what follows
+        reports = pipe.execute([stages[name]], lock, pl.root, force=True, say=lambda m: None, progress=progress)
+        assert [r.name for r in reports if r.ran] == [name]
+        ticks = seen[name]
+        assert ticks and ticks[-1][0] == ticks[-1][1] > 0, ticks  # to the end
+    assert any("reading" in (w or "") for _, _, w in seen["ingest:rigid-syringe"])  # the logs, in bytes

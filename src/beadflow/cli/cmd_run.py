@@ -43,8 +43,9 @@ def _stage_progress():
         task = bar.add_task(stage, total=None, visible=False)
         t0 = time.monotonic()
 
-        def tick(done, total):
-            bar.update(task, completed=done, total=total, visible=time.monotonic() - t0 > 1.0)
+        def tick(done, total, what=None):
+            bar.update(task, completed=done, total=total, visible=time.monotonic() - t0 > 1.0,
+                       description=f"{stage}: {what}" if what else stage)
 
         with bar:
             yield tick

@@ -95,7 +95,7 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
     ``only`` (a stage kind or name) runs those stages (all of them with ``force``) and then every
     stage that depends on them and is stale as a result; a selected stage built on stale stages
     outside the selection is reported (``StageReport.stale_inputs`` and a warning through ``say``).
-    ``progress(stage_name)`` is a context manager yielding a ``callback(done, total)`` or None.
+    ``progress(stage_name)`` is a context manager yielding ``callback(done, total, what=None)`` or None.
     """
     progress = progress or _no_progress
     chosen = {st.name for st in stages if only is None or st.kind == only or st.name == only}
@@ -195,7 +195,9 @@ def _ingest_body(run_dir: Path, settings: dict):
                   drift_tolerance=settings["drift_tolerance"], skip_bad_lines=settings["skip_bad_lines"])
         if settings["settle"]:
             kw["settle"] = to_si(settings["settle"], "[time]", key="ingest.settle")
-        extra = {"progress": progress} if progress is not None and _accepts(analyse_run, "progress") else {}
+        extra = {}
+        if progress is not None and _accepts(analyse_run, "monitor"):  # reading each log (bytes), then the steps
+            extra["monitor"] = lambda task, done, total: progress(done, total, task)
         write_run(analyse_run(run_dir, IngestSettings(**kw), **extra), tmp)
     return body
 
