@@ -25,5 +25,6 @@ nav:
   - The pipeline and the report: pipeline.md
   - Regime maps, curves and figures: maps.md
   - Figure gallery: figures/README.md
+  - What beadflow writes: safety.md
   - Development: development.md
   - Architecture: architecture.md
