@@ -190,7 +190,7 @@ def check_raw(path, *, folder: bool = True, convention: bool = True) -> None:
     p = _abs(path)
     if p == r or r in p.parents:
         if r.name == "raw" and r.parent.name == "data" and r not in _protected:
-            msg = "refusing to write under data/raw/ (raw data are read-only); choose another output folder"
+            msg = "refusing to write under data/raw/ (raw data are read-only); choose another --out"
         else:
             msg = f"refusing to write into the raw data at {r} (raw data are read-only); choose another output folder"
     else:
