@@ -19,10 +19,12 @@ validation:
 nav:
   - Contents: index.md
   - The model and its solver: solver.md
+  - The time-dependent model: transient.md
   - The data contract: data-contract.md
   - "Lab runs: ingest and simulate": lab.md
   - Fit and predict: fit.md
   - The pipeline and the report: pipeline.md
+  - "Files, safety and caching": safety.md
   - Regime maps, curves and figures: maps.md
   - Figure gallery: figures/README.md
   - What beadflow writes: safety.md

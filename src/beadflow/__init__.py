@@ -21,14 +21,18 @@ from beadflow.errors import BeadflowError, InputError, OptionError, SolverError
 #: public name -> module that defines it (loaded on first access, PEP 562)
 _LAZY = {
     "solve": "beadflow.model.solve",
+    "transient": "beadflow.model.transient",
 }
+#: public names that are modules themselves: ``beadflow.transient.simulate(...)``, ``beadflow.transient.step(...)``
+_MODULES = {"transient"}
 
 __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__version__", *_LAZY]
 
 
 def __getattr__(name):
     if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
+        module = importlib.import_module(_LAZY[name])
+        value = module if name in _MODULES else getattr(module, name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'beadflow' has no attribute {name!r}")

@@ -1,6 +1,9 @@
 """beadflow fit and beadflow predict end to end: outputs, defaults, and one clear line (exit 2) for bad input."""
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -28,11 +31,9 @@ def one_line_error(result, *fragments):
 
 
 @pytest.fixture(scope="module")
-def ingested(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cli") / "example"
-    result = invoke("ingest", EXAMPLE / "rigid-syringe", EXAMPLE / "silicone-sleeve", "--out", out, "--no-figure")
-    assert result.exit_code == 0, result.output
-    return out / "rigid-syringe", out / "silicone-sleeve"
+def ingested(example):
+    """The example's ingest outputs (the session's, as ``beadflow ingest --no-figure`` writes them)."""
+    return example[0]["rigid"], example[0]["flexible"]
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +54,27 @@ def test_fit_writes_the_summary(fit_dir):
         assert (fit_dir / name).exists(), name
 
 
+@pytest.mark.slow
+def test_a_rerun_writes_the_same_bytes(ingested, tmp_path):
+    """Two fits of the same data in two processes (different string hashing) write identical files, so a
+    forced refit does not make what depends on it stale (issue 10: modelresult.json's key order and the
+    timestamp in fit.json changed on every rerun)."""
+    outs = []
+    for seed in ("1", "2"):
+        out = tmp_path / f"fit{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        done = subprocess.run([sys.executable, "-m", "beadflow", "fit", str(ingested[0]), "--out", str(out)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert done.returncode == 0, done.stderr
+        outs.append(out)
+    names = sorted(p.name for p in outs[0].iterdir())
+    assert names == sorted(p.name for p in outs[1].iterdir()) and "modelresult.json" in names
+    for name in names:
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
 def test_predict_flexible_and_rigid(fit_dir, ingested, tmp_path):
-    result = invoke("predict", "--flexible", fit_dir, ingested[1], "--out", tmp_path / "flex", "--samples", 60)
+    result = invoke("predict", "--flexible", fit_dir, ingested[1], "--out", tmp_path / "flex", "--samples", 20)
     assert result.exit_code == 0, result.output
     assert "data 'no plateau', model 'no plateau'" in result.stdout
     assert "small-strain limit" in result.stderr  # a warning, on stderr
@@ -117,6 +137,15 @@ def test_all_steps_flagged(ingested, tmp_path):
 def test_negative_or_zero_flow(ingested, tmp_path, value, shown):
     out = edited(ingested[0], tmp_path / "o", lambda t: t.assign(q_m3_per_s=t["q_m3_per_s"].where(t["step"] != 2, value)))
     one_line_error(invoke("fit", out, "--out", tmp_path / "f"), "steps.csv:3", "step 2", shown, "must be positive")
+
+
+@pytest.mark.parametrize("option, value, shown", [
+    ("--sigmas", "1,x", "--sigmas='1,x'; expected comma-separated numbers"),
+    ("--scan-phi", "0.01", "--scan-phi='0.01'; expected LOW,HIGH"),
+    ("--scan-E-s", "1 kPa, 2 kPa, 3 kPa", "--scan-E-s='1 kPa, 2 kPa, 3 kPa'; expected LOW,HIGH"),
+])
+def test_list_options_name_themselves(ingested, tmp_path, option, value, shown):
+    one_line_error(invoke("fit", ingested[0], "--out", tmp_path / "f", option, value), shown)
 
 
 def test_inconsistent_units(ingested, tmp_path):

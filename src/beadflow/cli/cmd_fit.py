@@ -1,6 +1,7 @@
 """``beadflow fit``: Phi and E_s from rigid-wall ingest outputs (fit.json, modelresult.json, report, plots)."""
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
@@ -41,21 +42,25 @@ def fit_cmd(
     thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
 ):
+    from beadflow.cli.parsing import parse_floats, parse_pair
     from beadflow.fit import FitSettings, fit_rigid
     from beadflow.units import to_si
 
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
         guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
-        scan_E_s=_pair(scan_e_s, "--scan-E-s", lambda v: to_si(v, "[pressure]", key="--scan-E-s")),
-        scan_Phi=_pair(scan_phi, "--scan-phi", lambda v: to_si(v, "[dimensionless]", key="--scan-phi")),
-        sigmas=_floats(sigmas, "--sigmas"), posterior=posterior, seed=seed, walkers=walkers, steps=mcmc_steps,
-        burn=burn, thin=thin,
+        scan_E_s=parse_pair(scan_e_s, "--scan-E-s", convert=lambda v: to_si(v, "[pressure]", key="--scan-E-s"),
+                            example="'100 Pa, 10 MPa'"),
+        scan_Phi=parse_pair(scan_phi, "--scan-phi", convert=lambda v: to_si(v, "[dimensionless]", key="--scan-phi"),
+                            example="'0.01, 0.7'"),
+        sigmas=parse_floats(sigmas, "--sigmas", example="'1, 2'"), posterior=posterior, seed=seed, walkers=walkers,
+        steps=mcmc_steps, burn=burn, thin=thin,
     )
-    console = _stderr()
-    with console.status("sampling the posterior (emcee)" if posterior else "fitting", spinner="dots"):
-        fit = fit_rigid(out_dirs, settings)
-        target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+    what = "fitting, then sampling the posterior" if posterior else "fitting"
+    with live_bar(what, "evaluations") as progress:
+        fit = fit_rigid(out_dirs, settings, progress=progress)
+    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+    with _stderr().status("writing the fit folder", spinner="dots"):
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:
         typer.echo(f"beadflow: warning: {w}", err=True)
@@ -69,22 +74,29 @@ def default_out(stage: str, name: str) -> Path:
     return Path("data") / "processed" / stage / safe
 
 
-def _pair(text: str, key: str, convert) -> tuple:
-    from beadflow.errors import InputError
+@contextmanager
+def live_bar(description: str, unit: str = "points"):
+    """A live rich bar on stderr with rate and time left; yields a ``progress(done, total)`` callback.
 
-    parts = [p for p in text.split(",") if p.strip()]
-    if len(parts) != 2:
-        raise InputError(f"{key} takes two values separated by a comma, got {text!r}")
-    return tuple(convert(p.strip()) for p in parts)
+    Nothing is drawn when stderr is not a terminal; the bar disappears when the work is done.
+    """
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+    from rich.text import Text
 
+    class Rate(ProgressColumn):
+        def render(self, task):
+            return Text(f"{task.speed:,.0f} {unit}/s" if task.speed else "", style="progress.data.speed")
 
-def _floats(text: str, key: str) -> tuple:
-    from beadflow.errors import InputError
-
-    try:
-        return tuple(float(p) for p in text.split(",") if p.strip())
-    except ValueError:
-        raise InputError(f"{key} takes numbers separated by commas, got {text!r}") from None
+    console = _stderr()
+    if not console.is_terminal:
+        yield lambda done, total: None
+        return
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeElapsedColumn(),
+               TextColumn("left"), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task(description, total=None)
+        yield lambda done, total: bar.update(task, completed=done, total=total)
 
 
 def _stderr():
