@@ -27,6 +27,5 @@ nav:
   - "Files, safety and caching": safety.md
   - Regime maps, curves and figures: maps.md
   - Figure gallery: figures/README.md
-  - What beadflow writes: safety.md
   - Development: development.md
   - Architecture: architecture.md
