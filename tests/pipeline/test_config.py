@@ -44,7 +44,7 @@ def test_the_bundled_pipeline_is_valid():
     ("band_samples = 200", "band_samples = 1", "key 'predict.band_samples': must be at least 2"),
     ('settle = ""', 'settle = "10 parsecs"', "key 'ingest.settle'"),
     ('processed = "data/processed/example"', 'processed = "raw/out"', "under the raw data folder"),
-    ("[campaign]", "[campaign\n", "not valid TOML"),
+    ("[campaign]", "[campaign\n", "malformed TOML"),
 ])
 def test_bad_settings_are_refused_naming_the_key(campaign, old, new, needle):
     p = write(campaign, old, new)
@@ -58,3 +58,11 @@ def test_missing_file_and_folder(campaign):
     with pytest.raises(InputError, match="no such file"):
         pipe.load(campaign / "nope.toml")
     assert pipe.load(campaign).path == (campaign / "pipeline.toml").resolve()  # a folder means its pipeline.toml
+
+
+def test_errors_name_the_line_of_the_key(campaign):
+    p = write(campaign, 'gravity = "auto"', 'gravity = "sometimes"')
+    line = next(i for i, t in enumerate(p.read_text().splitlines(), 1) if t.startswith("gravity"))
+    with pytest.raises(InputError) as exc:
+        pipe.load(p)
+    assert f"pipeline.toml:{line}" in str(exc.value)

@@ -5,12 +5,12 @@ file (``dvc.yaml`` can list ``params: [fit.seed, solver.rtol]`` and ``deps: [dat
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from beadflow.errors import InputError
 from beadflow.fileio import sha256_bytes
+from beadflow.tomlread import TomlReader, parse, read_toml_text
 from beadflow.model.options import EFFECTS, SETTINGS
 from beadflow.report.format import unit_schema
 
@@ -132,43 +132,41 @@ def load(path=None) -> Pipeline:
     path = Path(path) if path is not None else default_pipeline_path()
     if path.is_dir():
         path = path / "pipeline.toml"
-    if not path.exists():
-        raise InputError("no such file", path=path)
-    text = path.read_bytes()
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid TOML ({exc})", path=path) from None
+    text = read_toml_text(path)
+    reader = TomlReader(parse(text, path), path, {t: list(keys) for t, keys in SCHEMA.items()}, text=text,
+                        check_tables=False)
+    data = reader.data
     settings = {}
     for table in data:
         if table not in SCHEMA:
-            raise InputError(f"unknown table [{table}]; allowed: {', '.join(SCHEMA)}", path=path, key=table)
+            raise reader.error(f"unknown table [{table}]; allowed: {', '.join(SCHEMA)}", table)
     for table, keys in SCHEMA.items():
         given = data.get(table, {})
         if not isinstance(given, dict):
-            raise InputError(f"[{table}] must be a table", path=path, key=table)
+            raise reader.error(f"[{table}] must be a table", table)
         for key in given:
             if key not in keys:
-                raise InputError(f"unknown key; allowed in [{table}]: {', '.join(keys)}", path=path, key=f"{table}.{key}")
+                raise reader.error(f"unknown key; allowed in [{table}]: {', '.join(keys)}", f"{table}.{key}")
         out = {}
         for key, (typ, default, allowed, _help) in keys.items():
+            where = f"{table}.{key}"
             if key not in given:
                 if default is None:
-                    raise InputError(f"missing; {keys[key][3]}", path=path, key=f"{table}.{key}")
+                    raise reader.error(f"missing; {keys[key][3]}", where)
                 out[key] = default
                 continue
             value = given[key]
             if typ is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
             if not isinstance(value, typ) or (typ is int and isinstance(value, bool)):
-                raise InputError(f"must be {_type_name(typ)}, got {value!r}", path=path, key=f"{table}.{key}")
+                raise reader.error(f"must be {_type_name(typ)}, got {value!r}", where)
             if allowed is not None and value not in allowed:
-                raise InputError(f"{value!r} is not allowed; allowed: {', '.join(allowed)}", path=path, key=f"{table}.{key}")
+                raise reader.error(f"{value!r} is not allowed; allowed: {', '.join(allowed)}", where)
             if typ is list and not all(isinstance(v, str) and v for v in value):
-                raise InputError("must be a list of run folder names", path=path, key=f"{table}.{key}")
+                raise reader.error("must be a list of run folder names", where)
             out[key] = value
         settings[table] = out
-    pl = Pipeline(path.resolve(), settings, text)
+    pl = Pipeline(path.resolve(), settings, text.encode("utf-8"))
     _check(pl)
     return pl
 
