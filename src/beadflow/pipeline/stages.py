@@ -85,6 +85,7 @@ def fit_body(rigid_dirs, settings):
 
     def body(tmp: Path, progress=None):
         from beadflow.fit import FitSettings, fit_rigid
+        from beadflow.fit.transient_fit import fit_with_holds
 
         fs = settings["fit"]
         base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
@@ -101,7 +102,9 @@ def fit_body(rigid_dirs, settings):
         wall = ("coupled" if any(o["wall"] == "coupled" for o in opts) else "membrane") if compliant else "rigid"
         # 2. the fit with exactly those effects (the first one when nothing is left out)
         chosen = FitSettings(**base, wall=wall if compliant else "auto", gravity=gravity, bending=bending)
-        fit = first if (gravity and not compliant) else fit_rigid(rigid_dirs, chosen, **extra)
+        # 3. every hold checked against the time-dependent model (the transient effect)
+        fit = fit_with_holds(rigid_dirs, chosen, transient=settings["effects"]["transient"],
+                             tolerance=settings["effects"]["tolerance"], **extra)
         fit.save(tmp)
         _canonical_modelresult(tmp / "modelresult.json")
         write_json(tmp / "effects.json", {
