@@ -185,3 +185,24 @@ def test_outputs_never_under_data_raw_or_over_other_content(ingested, tmp_path):
     (other / "notes.txt").write_text("keep me")
     one_line_error(invoke("fit", ingested[0], "--out", other), "not an earlier fit output")
     assert (other / "notes.txt").read_text() == "keep me"
+
+
+def test_a_refused_output_folder_is_found_before_any_work(fit_dir, ingested, tmp_path, monkeypatch):
+    import importlib
+
+    import beadflow.fit
+
+    def never(*a, **k):
+        raise AssertionError("the fit or prediction ran although its output folder would be refused")
+
+    monkeypatch.setattr(beadflow.fit, "fit_rigid", never)
+    monkeypatch.setattr(importlib.import_module("beadflow.fit.transient_fit"), "fit_with_holds", never)
+    monkeypatch.setattr(importlib.import_module("beadflow.fit.predict"), "predict", never)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.md").write_text("a user's folder")
+    r = invoke("fit", str(ingested[0]), "--out", str(mine))
+    one_line_error(r, str(mine))
+    r = invoke("predict", "--flexible", str(fit_dir), str(ingested[1]), "--out", str(mine))
+    one_line_error(r, str(mine))
+    assert (mine / "notes.md").read_text() == "a user's folder" and sorted(p.name for p in mine.iterdir()) == ["notes.md"]

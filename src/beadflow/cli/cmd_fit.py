@@ -53,6 +53,7 @@ def fit_cmd(
 
     if holds not in ("auto", "on", "off", "none"):
         raise InputError(f"--holds {holds!r}; allowed: auto, on, off, none")
+    preflight(out, "fit.json", "fit", "fit")
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
         guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
@@ -78,6 +79,18 @@ def fit_cmd(
         typer.echo(f"beadflow: warning: {w}", err=True)
     typer.echo(fit.headline())
     typer.echo(f"wrote {target}")
+
+
+def preflight(out, marker: str, what: str, stage: str) -> None:
+    """Before any long work: refuse an output folder that would be refused at the end (raw data, a folder
+    beadflow did not create, no permission, no space); without ``--out``, check the default's parent."""
+    from beadflow import fileio
+    from beadflow.lab.outputs import check_replaceable
+
+    if out is not None:
+        check_replaceable(out, marker, what)
+    else:
+        fileio.probe_writable(Path("data") / "processed" / stage / "x")
 
 
 def default_out(stage: str, name: str) -> Path:

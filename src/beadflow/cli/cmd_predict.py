@@ -42,12 +42,13 @@ def predict_cmd(
                                        "(coupled/membrane) at the best fit."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw prediction.png."),
 ):
-    from beadflow.cli.cmd_fit import default_out, live_bar
+    from beadflow.cli.cmd_fit import default_out, live_bar, preflight
     from beadflow.errors import InputError
     from beadflow.fit.predict import PredictSettings, predict
 
     if flexible == rigid:
         raise InputError("say which run this is: --flexible or --rigid (one of them)")
+    preflight(out, "prediction.json", "prediction", "predict")
     settings = PredictSettings(kind="flexible" if flexible else "rigid", wall=wall, n_samples=samples, seed=seed,
                                level=level, n_grid=grid, band_grid=band_grid, band=band, all_steps=all_steps, compare_walls=compare_walls)
     with live_bar(f"predicting {'the flexible' if flexible else 'a rigid'} run", "solves") as progress:
