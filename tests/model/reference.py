@@ -63,3 +63,58 @@ def shooting_Q(P, L, S, T, Phi, closure=None, rtol=1e-13):
             break
         lo *= 2.0
     return -brentq(end, lo, hi, xtol=1e-25, rtol=4e-15)
+
+
+def _porosity_march(P, L, S, T, Phi, closure=None, rtol=1e-12):
+    """``q -> phi(z)`` (dense) of the outlet initial-value problem in the porosity form, continued past 1.
+
+    ``phi' = (c/a) chi' + q (1+chi)^-4 / a``; for the paper's closure ``c/a = 3 (1-Phi) phi^2/Phi`` and
+    ``1/a = (1 - phi)/(kappa phi)``, both regular through ``phi = 1``.
+    """
+    cl = closure or Closure()
+    chi = membrane_chi_function(P, L, S, T, cl.G(Phi))
+    kap = float(cl.kappa(Phi))
+    al = 3.0 * (1.0 - Phi) / Phi
+    vphi = float(cl.outlet_porosity(P + L, Phi))
+
+    def rhs(z, y, q):
+        c, dc = chi(z)
+        p = y[0]
+        return [al * p * p * dc + q * (1.0 - p) * (1.0 + c) ** -4 / (kap * p)]
+
+    def run(q):
+        ev = lambda z, y, q: y[0] - 50.0  # blown up: far beyond any edge
+        ev.terminal = True
+        return solve_ivp(rhs, (0.0, 1.0), [vphi], args=(q,), method="DOP853", rtol=rtol, atol=1e-16,
+                         dense_output=True, events=ev)
+
+    return run, float(cl.delta_W(P + L, Phi))
+
+
+def shooting_max_porosity(P, L, S, T, Phi):
+    """Largest porosity of the solution found by shooting over Q (Brent), or inf if it blows up."""
+    from scipy.optimize import minimize_scalar
+
+    run, qr = _porosity_march(P, L, S, T, Phi)
+
+    def end(q):
+        s = run(q)
+        return s.y[0, -1] - Phi if s.status == 0 else np.inf
+
+    hi = qr
+    while end(hi) < 0:
+        hi *= 2.0
+    q = brentq(end, 0.0, hi, xtol=1e-30, rtol=1e-15)
+    sol = run(q).sol
+    zz = np.linspace(0.0, 1.0, 2001)
+    ph = sol(zz)[0]
+    j = int(np.argmax(ph))
+    best = minimize_scalar(lambda z: -sol(z)[0], bounds=(zz[max(j - 1, 0)], zz[min(j + 1, 2000)]),
+                           method="bounded", options={"xatol": 1e-12})
+    return max(-best.fun, ph[j])
+
+
+def shooting_edge(S, T, Phi, L=0.0, P_lo=None, P_hi=None, rtol=1e-9):
+    """The edge load (largest porosity 1) by Brent's method on P over :func:`shooting_max_porosity`."""
+    g = lambda P: shooting_max_porosity(P, L, S, T, Phi) - 1.0
+    return brentq(g, P_lo, P_hi, rtol=rtol, xtol=1e-300)

@@ -1,0 +1,406 @@
+"""The edge of existence of steady states, and a formulation that stays well-posed up to it.
+
+For the paper's closure (Mackenzie moduli, Kozeny-Carman permeability) the flux equation
+``a(phi) phi' = c(phi) chi' + q (1 + chi)^-4`` (``q = |Q|``) is written for the potential
+
+    u(phi) = phi^2/2 + phi^3/3,     u' = alpha phi^3 (1 + phi) chi' + (q/kappa) (1 - phi^2) (1 + chi)^-4,
+
+with ``alpha = 3 (1 - Phi)/Phi`` and ``kappa = 4 pi Phi / (9 (1 - Phi)^2)`` (``du/dphi = (1 - phi^2) a/kappa``).
+Unlike the Kirchhoff potential ``W``, which is infinite at ``phi = 1``, ``u`` and the right-hand side are
+smooth through ``phi = 1`` and, like ``W``, smooth where ``phi`` has its outlet square-root layer
+(``du/dphi -> 0`` as ``phi -> 0`` with ``u ~ phi^2/2``). The problem ``u = u(varphi) + J[u']``,
+``u(1) = u(Phi)`` is solved by Newton on Chebyshev nodes (``J`` the spectral integral): it has a
+solution on both sides of the edge, and the physical one is that with ``phi < 1`` everywhere.
+
+At ``phi = 1``, ``u' = 2 alpha chi'``: the porosity can first reach 1 only where ``chi`` has a local
+maximum. The *edge* ``P*(S, T, Phi, L)`` is the load at which the largest porosity of the solution
+equals 1; beyond it the porosity would exceed 1 (the wall bulges more than the skeleton can follow),
+and there is no steady state. It is found by Newton on the augmented system (profile, ``q`` and ``P``
+with the extra condition ``max phi = 1``), resolution doubling until ``P*`` agrees to ``rtol``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from beadflow.model import chebyshev as cheb
+from beadflow.model.wall import MembraneWall
+
+G_SHEAR = 1.0 / 3.0
+U_TOUCH = 0.5 + 1.0 / 3.0  # u(1)
+N_EDGE = (32, 64, 128, 256)
+ROUNDING = 64 * np.finfo(float).eps  # a residual this small (relative to max u) is rounding noise
+FINE = 2048  # points of the fine grid on which the largest porosity is located
+
+
+def u_of_phi(phi):
+    """``phi^2/2 + phi^3/3``."""
+    return phi * phi * (0.5 + phi / 3.0)
+
+
+def phi_of_u(u, guess=None):
+    """Inverse of :func:`u_of_phi` for ``u >= 0`` (Newton from ``sqrt(2u)/(1 + sqrt(2u)/3)``, a few ulp)."""
+    u = np.maximum(u, 0.0)
+    if guess is None:
+        r = np.sqrt(2.0 * u)
+        p = r / (1.0 + r / 3.0)
+    else:
+        p = np.maximum(guess, 0.0)
+    for _ in range(8):
+        d = p * (1.0 + p)
+        step = np.where(d > 0, (u_of_phi(p) - u) / np.where(d > 0, d, 1.0), 0.0)
+        p = np.abs(p - step)
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(p, 1e-300)):
+            break
+    return p
+
+
+@lru_cache(maxsize=16)
+def _fine_matrix(N: int) -> np.ndarray:
+    z = np.linspace(0.0, 1.0, FINE + 1)
+    M = cheb.interpolate(np.eye(N + 1), z).T.copy()  # (FINE + 1, N + 1)
+    M.setflags(write=False)
+    return M
+
+
+class _Membrane:
+    """``chi = P chi_P(z) + L chi_L(z)`` of the membrane (linear in the loads) on the nodes of order N."""
+
+    def __init__(self, N, S, T, wall):
+        self.N = N
+        z = cheb.nodes(N)
+        one, zero = np.ones_like(S), np.zeros_like(S)
+        sP = wall.shape(z, one, zero, S, T, G_SHEAR, rtol=1e-14)
+        sL = wall.shape(z, zero, one, S, T, G_SHEAR, rtol=1e-14)
+        self.cP, self.dcP, self.cL, self.dcL = sP.chi, sP.dchi, sL.chi, sL.dchi
+
+    def take(self, rows):
+        sub = object.__new__(_Membrane)
+        sub.N = self.N
+        sub.cP, sub.dcP, sub.cL, sub.dcL = self.cP[rows], self.dcP[rows], self.cL[rows], self.dcL[rows]
+        return sub
+
+
+def _outlet(P, L, Phi):
+    """``u(varphi)`` and its derivative in the load (Mackenzie: ``varphi = Phi/(1 + 9 load (1-Phi)/4)``)."""
+    b = 9.0 * (1.0 - Phi) / 4.0
+    vphi = Phi / (1.0 + b * (P + L))
+    dvphi = -Phi * b / (1.0 + b * (P + L)) ** 2
+    return u_of_phi(vphi), vphi * (1.0 + vphi) * dvphi
+
+
+def _rhs(u, phi, q, P, L, Phi, mem):
+    """``u'`` at the nodes and its derivatives in ``u`` (diagonal), ``q`` and ``P``."""
+    al = (3.0 * (1.0 - Phi) / Phi)[:, None]
+    kap = (4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2))[:, None]
+    Pc, Lc, qc = P[:, None], L[:, None], q[:, None]
+    chi = Pc * mem.cP + Lc * mem.cL
+    dchi = Pc * mem.dcP + Lc * mem.dcL
+    g = (1.0 + chi) ** -4
+    p3 = phi**3 * (1.0 + phi)
+    f = al * p3 * dchi + qc / kap * (1.0 - phi * phi) * g
+    # d/du = d/dphi / (phi (1 + phi)), in a form finite at phi = 0
+    f_u = (al * phi * (3.0 + 4.0 * phi) * dchi - 2.0 * qc / kap * g) / (1.0 + phi)
+    f_q = (1.0 - phi * phi) * g / kap
+    f_P = al * p3 * mem.dcP - 4.0 * qc / kap * (1.0 - phi * phi) * g / (1.0 + chi) * mem.cP
+    return f, f_u, f_q, f_P, chi
+
+
+def _largest(u, N):
+    """Largest ``u`` of the interpolant (fine grid, parabola through the best three): value and row."""
+    M = _fine_matrix(N)
+    uf = u @ M.T
+    j = np.clip(np.argmax(uf, axis=1), 1, FINE - 1)
+    r = np.arange(u.shape[0])
+    y0, y1, y2 = uf[r, j - 1], uf[r, j], uf[r, j + 1]
+    den = y0 - 2.0 * y1 + y2
+    t = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+    t = np.clip(t, -1.0, 1.0)
+    z = (j + t) / FINE
+    row = cheb.interpolate(np.eye(N + 1), z).T  # (n, N + 1): rows e(z*)
+    return np.einsum("nk,nk->n", row, u), z, row
+
+
+def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=40):
+    """Newton (damped) on ``u - u0 - J u' = 0``, ``u(1) = u(Phi)`` [and ``max u = u(1)`` for the edge].
+
+    ``x = (u_0..u_N, q)`` for a solve at given ``P``; with ``edge`` also ``P`` is unknown (last column)
+    and ``P`` is the starting value. Returns ``u, q, P, converged``.
+    """
+    N = mem.N
+    J = cheb.cumint_matrix(N)
+    n = x.shape[0]
+    u, q = x[:, : N + 1].copy(), x[:, N + 1].copy()
+    P = P.copy()
+    u1 = u_of_phi(Phi)
+    phi = phi_of_u(u)
+    ok = np.zeros(n, dtype=bool)
+    eye = np.eye(N + 1)
+
+    def residual(u, phi, q, P):
+        u0, du0 = _outlet(P, L, Phi)
+        f, f_u, f_q, f_P, _ = _rhs(u, phi, q, P, L, Phi, mem)
+        R = u - u0[:, None] - f @ J.T
+        parts = [R, (u[:, -1] - u1)[:, None]]
+        extra = None
+        if edge:
+            top, zt, row = _largest(u, N)
+            parts.append((top - U_TOUCH)[:, None])
+            extra = (du0, f_P, row)
+        return np.concatenate(parts, axis=1), (f_u, f_q, extra)
+
+    res, parts = residual(u, phi, q, P)
+    for _ in range(max_iter):
+        act = np.flatnonzero(~ok & np.all(np.isfinite(res), axis=1))
+        if act.size == 0:
+            break
+        f_u, f_q, extra = (p[act] if isinstance(p, np.ndarray) else p for p in parts)
+        m = N + 2 + int(edge)
+        A = np.zeros((act.size, m, m))
+        A[:, : N + 1, : N + 1] = eye - J[None] * f_u[:, None, :]
+        A[:, : N + 1, N + 1] = -(f_q @ J.T)
+        A[:, N + 1, N] = 1.0
+        if edge:
+            du0, f_P, row = extra[0][act], extra[1][act], extra[2][act]
+            A[:, : N + 1, N + 2] = -du0[:, None] - f_P @ J.T
+            A[:, N + 2, : N + 1] = row
+        try:
+            dx = np.linalg.solve(A, -res[act][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            dx = np.stack([np.linalg.lstsq(a, -r, rcond=None)[0] for a, r in zip(A, res[act])])
+        r0 = np.max(np.abs(res[act]), axis=1)
+        lam = np.ones(act.size)
+        pending = np.ones(act.size, dtype=bool)
+        ua, qa, Pa = u[act].copy(), q[act].copy(), P[act].copy()
+        for _bt in range(12):
+            rows = np.flatnonzero(pending)
+            ut = ua[rows] + lam[rows, None] * dx[rows, : N + 1]
+            qt = qa[rows] + lam[rows] * dx[rows, N + 1]
+            Pt = Pa[rows] + lam[rows] * dx[rows, N + 2] if edge else Pa[rows]
+            good = np.all(ut >= 0, axis=1) & (qt >= 0) & (Pt > 0)
+            ut = np.maximum(ut, 0.0)
+            sub = lambda a: a[act[rows]]
+            memr = mem.take(act[rows])
+            phit = phi_of_u(ut)
+            rt, _ = _residual_only(ut, phit, qt, Pt, sub(L), sub(Phi), memr, edge, N, J)
+            rn = np.max(np.abs(rt), axis=1)
+            noise = ROUNDING * np.max(ut, axis=1)
+            accept = good & np.isfinite(rn) & ((rn <= (1.0 - 1e-4 * lam[rows]) * r0[rows]) | (rn <= noise))
+            acc = rows[accept]
+            u[act[acc]], q[act[acc]] = ut[accept], qt[accept]
+            if edge:
+                P[act[acc]] = Pt[accept]
+            pending[acc] = False
+            if not pending.any():
+                break
+            lam[pending] *= 0.5
+        size = np.max(np.abs(dx[:, : N + 1]), axis=1) / np.maximum(np.max(u[act], axis=1), 1e-300)
+        small = (size <= tol) | (r0 <= ROUNDING * np.max(u[act], axis=1))
+        if edge:
+            small &= (np.abs(dx[:, N + 2]) <= tol * P[act]) | (r0 <= ROUNDING * np.max(u[act], axis=1))
+        ok[act] = small & ~pending
+        ok[act[pending]] = False
+        stuck = act[pending]
+        phi = phi_of_u(u)
+        res, parts = residual(u, phi, q, P)
+        res[stuck] = np.nan  # a step that cannot decrease the residual: give up on the point
+    return u, q, P, ok
+
+
+def _residual_only(u, phi, q, P, L, Phi, mem, edge, N, J):
+    u0, _ = _outlet(P, L, Phi)
+    f = _rhs(u, phi, q, P, L, Phi, mem)[0]
+    R = u - u0[:, None] - f @ J.T
+    parts = [R, (u[:, -1] - u_of_phi(Phi))[:, None]]
+    if edge:
+        parts.append((_largest(u, N)[0] - U_TOUCH)[:, None])
+    return np.concatenate(parts, axis=1), None
+
+
+def _start(P, L, Phi, N):
+    """A starting iterate: the rigid-wall flow and ``u`` linear between its end values."""
+    z = cheb.nodes(N)
+    u0, _ = _outlet(P, L, Phi)
+    u1 = u_of_phi(Phi)
+    kap = 4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2)
+    q = kap * (u1 - u0)
+    return np.concatenate([u0[:, None] + (u1 - u0)[:, None] * z, q[:, None]], axis=1)
+
+
+def solve_u(P, L, S, T, Phi, *, N=64, x0=None, wall=None, tol=1e-11):
+    """Steady solution in the ``u`` form at fixed ``P`` (membrane wall, paper's closure), on nodes of order N.
+
+    Returns ``phi`` at the nodes, ``q`` (flow-rate magnitude), and ``converged``. The solution may have
+    ``phi >= 1`` somewhere (the problem is well-posed there): the caller decides existence.
+    """
+    P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
+    mem = _Membrane(N, S, T, wall or MembraneWall("exact"))
+    x = _start(P, L, Phi, N) if x0 is None else x0
+    u, q, _, ok = _newton(x, P, L, Phi, mem, edge=False, tol=tol)
+    return phi_of_u(u), q, ok
+
+
+@dataclass
+class ExistenceLimit:
+    """The edge of existence of steady states (arrays of the broadcast shape of the inputs).
+
+    Attributes
+    ----------
+    P : ndarray
+        Largest pressure group with a steady state at the given ``L`` (``inf``: every P has one).
+    z_touch : ndarray
+        Where the porosity reaches 1 at the edge (a local maximum of the wall displacement ``chi``).
+    Q : ndarray
+        Flow-rate magnitude of the limiting solution.
+    bracket : (ndarray, ndarray)
+        ``P (1 -+ est)``: below the lower end a solution with ``max phi < 1`` exists; above the upper one
+        the only solution of the flux equation has ``max phi > 1`` at ``z_touch``.
+    est : ndarray
+        Estimated relative error of ``P`` (difference of the last two resolutions).
+    nodes : ndarray
+        Chebyshev order of the final resolution.
+    converged : ndarray
+        ``False`` where the edge could not be located (``P`` is NaN there).
+    """
+
+    P: np.ndarray
+    z_touch: np.ndarray
+    Q: np.ndarray
+    est: np.ndarray
+    nodes: np.ndarray
+    converged: np.ndarray
+    S: np.ndarray = None
+    T: np.ndarray = None
+    Phi: np.ndarray = None
+    L: np.ndarray = None
+    reason: str = "the porosity reaches 1 at z_touch (the wall bulges more than the skeleton can follow)"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def bracket(self):
+        return self.P * (1.0 - self.est), self.P * (1.0 + self.est)
+
+    def certificate(self, i=None) -> str:
+        """One line: the bracket and what fails beyond it, for point ``i`` (flat index) or a scalar result."""
+        P = np.ravel(self.P)[0 if i is None else i]
+        if not np.isfinite(P):
+            return "no edge: a steady state exists for every P (rigid wall)" if np.isinf(P) else "edge not located"
+        zt = np.ravel(self.z_touch)[0 if i is None else i]
+        e = np.ravel(self.est)[0 if i is None else i]
+        return (f"steady states exist for P < {P * (1 - e):.10g}; beyond P = {P * (1 + e):.10g} the porosity "
+                f"exceeds 1 near z = {zt:.4f}")
+
+
+def _initial_edge(mem, L, Phi):
+    """Load at which ``max chi = 1/3`` (the edge without the flow term, a lower estimate)."""
+    cmax = np.max(mem.cP, axis=1)
+    lmax = np.max(mem.cL, axis=1)
+    return np.maximum((1.0 / 3.0 - L * lmax) / np.maximum(cmax, 1e-300), 1e-6)
+
+
+def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, rtol: float = 1e-10) -> ExistenceLimit:
+    """Largest pressure group ``P*`` with a steady state, for the paper's closure.
+
+    Parameters
+    ----------
+    S, T, Phi, L : float or array_like
+        Stiffness ratio, bending parameter, reference porosity and gravity group (broadcast).
+    wall : {"membrane", "rigid"}
+        ``rigid``: every ``P`` has a steady state (``P* = inf``). The coupled wall is not covered.
+    rtol : float
+        Requested relative accuracy of ``P*`` (resolution doubles from N = 32 to 256 until met).
+
+    Returns
+    -------
+    ExistenceLimit
+        ``.P`` has the broadcast shape (a float for scalar input) and ``inf`` where every P has one.
+    """
+    from beadflow.errors import OptionError
+
+    S, T, Phi, L = (np.asarray(a, dtype=float) for a in (S, T, Phi, L))
+    shape = np.broadcast_shapes(S.shape, T.shape, Phi.shape, L.shape)
+    S, T, Phi, L = (np.broadcast_to(a, shape).reshape(-1).copy() for a in (S, T, Phi, L))
+    for name, v, good in (("S", S, (S > 0)), ("T", T, (T > 0)), ("Phi", Phi, (Phi > 0) & (Phi < 1)),
+                          ("L", L, L >= 0)):
+        bad = ~(np.isfinite(v) & good)
+        if wall == "rigid" and name in ("S", "T"):
+            continue
+        if np.any(bad):
+            raise OptionError(name, float(v[bad][0]), message=f"{name}={float(v[bad][0]):g} is out of range for "
+                              "existence_limit")
+    n = S.size
+    shaped = lambda a: a.reshape(shape) if shape else a.item() if isinstance(a, np.ndarray) else a
+    if wall == "rigid":
+        inf = np.full(n, np.inf)
+        return ExistenceLimit(shaped(inf), shaped(np.full(n, np.nan)), shaped(inf), shaped(np.zeros(n)),
+                              shaped(np.zeros(n, int)), shaped(np.ones(n, bool)), S=S, T=T, Phi=Phi, L=L)
+    if wall != "membrane":
+        raise OptionError("wall", wall, ("membrane", "rigid"),
+                          message=f"existence_limit covers the membrane and rigid walls, not wall={wall!r}")
+    with np.errstate(all="ignore"):
+        Pe, zt, Qe, est, Ns, ok = _edge(S, T, Phi, L, rtol)
+    return ExistenceLimit(shaped(Pe), shaped(zt), shaped(Qe), shaped(est), shaped(Ns), shaped(ok),
+                          S=S, T=T, Phi=Phi, L=L)
+
+
+def _below_edge(mem, L, Phi, N):
+    """A solution below the edge to start the edge's Newton from: ``iterate, P``.
+
+    The flow term lowers the porosity, so the load at ``max chi = 1/3`` is below the edge; where the
+    solution there still has ``max phi >= 1`` (or Newton fails) the load is lowered.
+    """
+    P = _initial_edge(mem, L, Phi)
+    x = _start(P, L, Phi, N)
+    for _ in range(10):
+        u, q, _, ok = _newton(x, P, L, Phi, mem, edge=False)
+        low = ok & (np.max(u, axis=1) < U_TOUCH)
+        if np.all(low):
+            break
+        P = np.where(low, P, 0.7 * P)
+        x = np.where(low[:, None], np.concatenate([u, q[:, None]], axis=1), _start(P, L, Phi, N))
+    return np.concatenate([u, q[:, None]], axis=1), P
+
+
+def _edge(S, T, Phi, L, rtol, ladder=N_EDGE):
+    n = S.size
+    wall = MembraneWall("exact")
+    P_out, z_out, Q_out = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    est, N_out, done = np.full(n, np.inf), np.zeros(n, int), np.zeros(n, bool)
+    prev = np.full(n, np.nan)
+    active = np.arange(n)
+    carried = None  # (rows of `active` with a state from the coarser level, iterate, P)
+    for N in ladder:
+        mem = _Membrane(N, S[active], T[active], wall)
+        La, Phia = L[active], Phi[active]
+        x = np.zeros((active.size, N + 2))
+        P = np.zeros(active.size)
+        fresh = np.ones(active.size, dtype=bool)
+        if carried is not None:
+            rows, xc, Pc = carried
+            x[rows], P[rows], fresh[rows] = xc, Pc, False
+        if fresh.any():
+            f = np.flatnonzero(fresh)
+            x[f], P[f] = _below_edge(mem.take(f), La[f], Phia[f], N)
+        u, q, Pn, okN = _newton(x, P, La, Phia, mem, edge=True)
+        _, zt, _ = _largest(u, N)
+        e = np.abs(Pn - prev[active]) / Pn
+        fin = okN & ((e <= rtol) | (N == ladder[-1]))
+        good = active[okN]
+        P_out[good], z_out[good], Q_out[good], N_out[good] = Pn[okN], zt[okN], q[okN], N
+        est[good] = np.maximum(np.where(np.isfinite(e[okN]), e[okN], np.inf), 1e-15)
+        done[active[fin]] = True
+        prev[active] = np.where(okN, Pn, np.nan)
+        keep = ~fin
+        if N == ladder[-1] or not keep.any():
+            break
+        # the next level starts from this one where it converged (the nodes nest)
+        Nn = 2 * N
+        kept_ok = okN[keep]
+        xs = np.concatenate([cheb.resample(u[keep][kept_ok], Nn), q[keep][kept_ok, None]], axis=1)
+        carried = (np.flatnonzero(kept_ok), xs, Pn[keep][kept_ok])
+        active = active[keep]
+    conv = done & np.isfinite(P_out)
+    P_out[~conv] = np.nan
+    return P_out, z_out, Q_out, est, N_out, conv
