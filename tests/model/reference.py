@@ -118,3 +118,17 @@ def shooting_edge(S, T, Phi, L=0.0, P_lo=None, P_hi=None, rtol=1e-9):
     """The edge load (largest porosity 1) by Brent's method on P over :func:`shooting_max_porosity`."""
     g = lambda P: shooting_max_porosity(P, L, S, T, Phi) - 1.0
     return brentq(g, P_lo, P_hi, rtol=rtol, xtol=1e-300)
+
+
+def shooting_Q_porosity(P, L, S, T, Phi, rtol=1e-13):
+    """Flow-rate magnitude by shooting over Q in the porosity form (no cap: valid right up to phi = 1)."""
+    run, qr = _porosity_march(P, L, S, T, Phi, rtol=rtol)
+
+    def end(q):
+        s = run(q)
+        return s.y[0, -1] - Phi if s.status == 0 else np.inf
+
+    hi = qr
+    while end(hi) < 0:
+        hi *= 2.0
+    return brentq(end, 0.0, hi, xtol=1e-30, rtol=4e-15)

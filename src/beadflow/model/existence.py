@@ -123,7 +123,7 @@ def _largest(u, N):
     return np.einsum("nk,nk->n", row, u), z, row
 
 
-def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=40):
+def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
     """Newton (damped) on ``u - u0 - J u' = 0``, ``u(1) = u(Phi)`` [and ``max u = u(1)`` for the edge].
 
     ``x = (u_0..u_N, q)`` for a solve at given ``P``; with ``edge`` also ``P`` is unknown (last column)
@@ -174,7 +174,7 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=40):
         lam = np.ones(act.size)
         pending = np.ones(act.size, dtype=bool)
         ua, qa, Pa = u[act].copy(), q[act].copy(), P[act].copy()
-        for _bt in range(12):
+        for _bt in range(max_halvings + 1):
             rows = np.flatnonzero(pending)
             ut = ua[rows] + lam[rows, None] * dx[rows, : N + 1]
             qt = qa[rows] + lam[rows] * dx[rows, N + 1]
@@ -363,7 +363,8 @@ def _below_edge(mem, L, Phi, N):
     return np.concatenate([u, q[:, None]], axis=1), P
 
 
-def _edge(S, T, Phi, L, rtol, ladder=N_EDGE):
+def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
+    """Edge loads by resolution doubling; ``states`` (a dict) receives ``i -> (u, q)`` at the final level."""
     n = S.size
     wall = MembraneWall("exact")
     P_out, z_out, Q_out = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
@@ -389,6 +390,9 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE):
         fin = okN & ((e <= rtol) | (N == ladder[-1]))
         good = active[okN]
         P_out[good], z_out[good], Q_out[good], N_out[good] = Pn[okN], zt[okN], q[okN], N
+        if states is not None:
+            for j in np.flatnonzero(okN):
+                states[int(active[j])] = (u[j], q[j])
         est[good] = np.maximum(np.where(np.isfinite(e[okN]), e[okN], np.inf), 1e-15)
         done[active[fin]] = True
         prev[active] = np.where(okN, Pn, np.nan)
@@ -404,3 +408,99 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE):
     conv = done & np.isfinite(P_out)
     P_out[~conv] = np.nan
     return P_out, z_out, Q_out, est, N_out, conv
+
+
+def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
+    """Points the Kirchhoff iteration could not converge, in the ``u`` form (membrane wall, paper's closure).
+
+    Resolution doubles from ``n_start`` until two flow rates agree to ``rtol``. A point whose Newton
+    does not converge from the rigid start is compared with the edge (computed at that resolution): beyond
+    it there is no steady state; below it Newton is continued from the edge's solution down to its load.
+    A converged solution with ``max phi >= 1`` is no steady state either.
+
+    Returns a dict of arrays: ``Q, N, est, status`` ("ok", "no-steady-state", "not-converged"),
+    ``edge`` (``P*`` where it was computed, else NaN), ``phi_max`` and ``profiles`` ``{N: (idx, phi, chi)}``.
+    """
+    P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
+    n = P.size
+    wall = MembraneWall("exact")
+    out_Q, out_N, out_est = np.full(n, np.nan), np.zeros(n, int), np.full(n, np.inf)
+    status = np.full(n, "not-converged", dtype=object)
+    edge, phi_max = np.full(n, np.nan), np.full(n, np.nan)
+    profiles = {}
+    edge_state = {}
+    prev_q = np.full(n, np.nan)
+    active = np.arange(n)
+    x = None
+    N = n_start
+    while active.size and N <= n_max:
+        mem = _Membrane(N, S[active], T[active], wall)
+        Pa, La, Phia = P[active], L[active], Phi[active]
+        if x is None:
+            x = _start(Pa, La, Phia, N)
+            carried = np.zeros(active.size, dtype=bool)
+        try_direct = carried | ~np.isfinite(edge[active])
+        u, q = x[:, : N + 1].copy(), x[:, N + 1].copy()
+        ok = np.zeros(active.size, dtype=bool)
+        d = np.flatnonzero(try_direct)
+        if d.size:
+            u[d], q[d], _, ok[d] = _newton(x[d], Pa[d], La[d], Phia[d], mem.take(d), edge=False)
+        fail = np.flatnonzero(~ok & ~np.isfinite(edge[active]))
+        if fail.size:
+            # the edge of the failing points (once per point), to classify and to continue from
+            states = {}
+            ids = active[fail]
+            Pe, _, _, est_e, _, oke = _edge(S[ids], T[ids], Phi[ids], L[ids], 1e-7, states=states)
+            edge[ids] = np.where(oke, Pe, np.inf)
+            beyond = oke & (P[ids] > Pe * (1.0 + est_e))
+            status[ids[beyond]] = "no-steady-state"
+            for j in np.flatnonzero(oke & ~beyond):
+                edge_state[int(ids[j])] = states[j]
+        fail = np.flatnonzero(~ok & np.array([int(i) in edge_state for i in active], dtype=bool))
+        if fail.size:
+            # continuation in the load from the edge's solution down to the point
+            rows = fail
+            ids = active[rows]
+            xs = np.stack([np.concatenate([cheb.resample(edge_state[int(i)][0], N), [edge_state[int(i)][1]]])
+                           for i in ids])
+            Ps = edge[ids]
+            for frac in (0.0, 0.5, 0.75, 0.9, 1.0):
+                Pt = Ps + frac * (Pa[rows] - Ps)
+                ut, qt, _, okt = _newton(xs, Pt, La[rows], Phia[rows], mem.take(rows), edge=False)
+                xs = np.where(okt[:, None], np.concatenate([ut, qt[:, None]], axis=1), xs)
+            u[rows[okt]], q[rows[okt]], ok[rows[okt]] = ut[okt], qt[okt], True
+        ok &= status[active] != "no-steady-state"
+        top = np.max(u @ _fine_matrix(N).T, axis=1)
+        pmax = phi_of_u(top)
+        over = ok & (pmax >= 1.0)
+        status[active[over]] = "no-steady-state"
+        good = ok & ~over
+        e = np.abs(q - prev_q[active]) / np.maximum(q, 1e-300)
+        e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
+        idx = active[good]
+        out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
+        if idx.size:
+            chi = P[idx, None] * mem.cP[good] + L[idx, None] * mem.cL[good]
+            profiles[N] = (idx, phi_of_u(u[good]), chi)
+        fin = good & (e <= rtol)
+        status[active[fin]] = "ok"
+        prev_q[active] = np.where(good, q, np.nan)
+        keep = ~fin & (status[active] != "no-steady-state")
+        if 2 * N > n_max:
+            break
+        # converged points start the next level from their solution (the nodes nest), the others afresh
+        x = _start(Pa[keep], La[keep], Phia[keep], 2 * N)
+        gk = good[keep]
+        carried = gk
+        if gk.any():
+            x[gk] = np.concatenate([cheb.resample(u[keep][gk], 2 * N), q[keep][gk, None]], axis=1)
+        active = active[keep]
+        N *= 2
+    status[(status == "not-converged") & np.isfinite(out_Q)] = "not-converged"
+    # each point's profile at its final level only
+    final = {}
+    for Nk, (idx, phi, chi) in profiles.items():
+        sel = out_N[idx] == Nk
+        if np.any(sel):
+            final[Nk] = (idx[sel], phi[sel], chi[sel])
+    return dict(Q=out_Q, N=out_N, est=out_est, status=status, edge=edge, phi_max=phi_max, profiles=final)

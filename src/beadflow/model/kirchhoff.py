@@ -22,8 +22,8 @@ import copy
 
 import numpy as np
 
-from beadflow.model import chebyshev as cheb
-from beadflow.model.wall import BendingOperator, CoupledWall
+from beadflow.model import chebyshev as cheb, existence
+from beadflow.model.wall import BendingOperator, CoupledWall, MembraneWall
 
 PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
@@ -488,6 +488,9 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         layers = (pb0.W0_layer, pb0.W1_layer)
     active = np.arange(n)
     hard_tries = np.zeros(n, dtype=int)
+    # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
+    u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
+    handed = []
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise
@@ -521,6 +524,14 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         last = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
         hard = ~ok & ~blown & (resolved | last)
+        if u_form and np.any(hard):
+            # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u form
+            handed.append(active[hard])
+            hard_tries[active[hard]] = 99
+            ok_none = hard
+            hard = np.zeros_like(hard)
+        else:
+            ok_none = np.zeros_like(hard)
         hard_tries[active[hard]] += 1
         if np.any(hard):
             bad = np.flatnonzero(hard)
@@ -550,7 +561,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         status[active[nosol]] = "no-steady-state"
         none_yet = active[nosol & (prof_level[active] == 0)]
         out_N[none_yet] = N
-        keep = ~final & ~nosol & ~stuck
+        keep = ~final & ~nosol & ~stuck & ~ok_none
         if last:
             break
         active = active[keep]
@@ -562,7 +573,32 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         sel = prof_level[idx] == N
         if np.any(sel):
             profiles[N] = (idx[sel], phi[sel], chi[sel])
-    return dict(Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, treatment=treatment,
+    edge = np.full(n, np.nan)
+    if handed:
+        idx = np.concatenate(handed)
+        h = g.take(idx)
+        r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(n_max, 512), 64))
+        for N, (j, phi, chi) in r["profiles"].items():
+            rows = idx[j]
+            if N in profiles:
+                old_idx, old_phi, old_chi = profiles.pop(N)
+                keep = ~np.isin(old_idx, rows)
+                rows = np.concatenate([old_idx[keep], rows])
+                phi, chi = np.concatenate([old_phi[keep], phi]), np.concatenate([old_chi[keep], chi])
+            else:
+                for M in list(profiles):  # a point keeps one profile: its final one
+                    o_idx, o_phi, o_chi = profiles[M]
+                    keep = ~np.isin(o_idx, rows)
+                    profiles[M] = (o_idx[keep], o_phi[keep], o_chi[keep])
+            profiles[N] = (rows, phi, chi)
+        got = np.isfinite(r["Q"])
+        out_Q[idx[got]], out_N[idx[got]], out_est[idx[got]] = r["Q"][got], r["N"][got], r["est"][got]
+        out_N[idx[~got]] = np.maximum(out_N[idx[~got]], 1)
+        status[idx] = r["status"]
+        treatment[idx] = "exact"
+        edge[idx] = r["edge"]
+    profiles = {N: v for N, v in profiles.items() if len(v[0])}
+    return dict(edge=edge, Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, treatment=treatment,
                 warnings=warnings, profiles=profiles)
 
 
