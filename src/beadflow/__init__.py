@@ -21,6 +21,7 @@ from beadflow.errors import BeadflowError, InputError, OptionError, SolverError
 #: public name -> module that defines it (loaded on first access, PEP 562)
 _LAZY = {
     "solve": "beadflow.model.solve",
+    "existence_limit": "beadflow.model.existence",
 }
 
 __all__ = ["BeadflowError", "InputError", "OptionError", "SolverError", "__version__", *_LAZY]

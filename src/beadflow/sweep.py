@@ -36,7 +36,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from beadflow.errors import BeadflowError, OptionError
-from beadflow.model.result import SCALAR_FIELDS, SteadyResult
+from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, SteadyResult
 from beadflow.model.solve import solve
 
 EXECUTORS = ("process", "serial", "dask")
@@ -44,9 +44,6 @@ EXECUTORS = ("process", "serial", "dask")
 CHUNK_MAX = 8192
 #: Smallest default chunk: a chunk with hard points costs a fixed ~0.3-1 s, so small sweeps stay whole.
 CHUNK_MIN = 1000
-_STRINGS = ("regime", "status", "chi_treatment")
-_BOOLS = ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid")
-_INTS = ("nodes", "iterations")
 GROUPS = ("P", "L", "S", "T", "Phi")
 
 
@@ -274,8 +271,7 @@ def _tick(progress, task):
 def _assemble(results, chunks, n, shape, solve_kw, elapsed) -> SteadyResult:
     out = {}
     for name in SCALAR_FIELDS:
-        dtype = object if name in _STRINGS else bool if name in _BOOLS else int if name in _INTS else float
-        arr = np.empty(n, dtype=dtype)
+        arr = np.empty(n, dtype=FIELD_DTYPES[name])
         for idx, res in zip(chunks, results):
             arr[idx] = res["fields"][name]
         arr = arr.reshape(shape)

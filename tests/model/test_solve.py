@@ -53,8 +53,6 @@ def test_profiles_are_consistent():
     uz = (1 + p["eps_zz"]) * (1 - p["phi"]) / 0.95 * r.Q / np.pi
     np.testing.assert_allclose(p["u_z"], uz)
     assert r.max_strain == pytest.approx(np.max(np.abs(p["eps_zz"])))
-    frame = r.profile_frame()
-    assert list(frame.columns) == ["z", "phi", "chi", "p", "D_z", "u_z", "eps_zz"]
 
 
 def test_gravity_and_bending_effects_can_be_switched_off():
@@ -95,18 +93,22 @@ def test_rigid_needs_no_S_and_newton_fd_refuses_zero_width_layers():
         beadflow.solve(5.0, S=10.0, method="newton-fd", bending="off")
 
 
-def test_result_round_trips_through_save_and_json(tmp_path):
+def test_result_round_trips_through_a_dictionary_and_json():
     r = beadflow.solve(np.array([1.0, 890.0]), S=1e4)
-    path = r.save(tmp_path / "r.npz")
-    back = type(r).load(path)
+    back = type(r).from_dict(json.loads(r.to_json(profiles=True)))
     np.testing.assert_array_equal(back.Q, r.Q)
     assert list(back.regime) == list(r.regime) and back.effects == r.effects
+    assert back.nodes.dtype.kind == "i" and back.compacted.dtype == bool
     np.testing.assert_array_equal(back.profiles["phi"], r.profiles["phi"])
     d = json.loads(r[1].to_json())
     for key in ("Q", "Q_darcy", "Q_plateau", "max_strain", "contact_margin", "compacted", "valid_small_strain",
                 "regime", "wall", "method", "nodes", "iterations", "estimated_rel_error", "elapsed_s"):
         assert key in d
-    assert r.to_frame().shape[0] == 2
+
+
+def test_profiles_of_one_point():
+    r = beadflow.solve(890.0, S=1e4, profiles=True)
+    assert r.profile("phi", 1.0) == pytest.approx(0.05, rel=1e-10)
 
 
 def test_reruns_reproduce_numbers_exactly():

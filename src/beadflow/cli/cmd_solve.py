@@ -28,15 +28,32 @@ def solve_cmd(
 ):
     """Solve, print the flow rate and its diagnostics, and optionally save the profiles."""
     from beadflow.model.solve import solve
-    from beadflow.fileio import write_text
 
     r = solve(P, L=L, S=S, T=T, Phi=Phi, wall=wall, method=method, rtol=rtol, gravity=gravity, bending=bending,
               chi_form=chi_form, profiles=True)
+    edge = _edge(r, S, T, Phi, L, wall, gravity, bending)
     if profile is not None:
-        write_text(profile, r.profile_frame().to_csv(index=False, float_format="%.17g"))
+        from beadflow.fileio import write_text
+        from beadflow.results_io import profile_table
+
+        write_text(profile, profile_table(r).to_csv(index=False, float_format="%.17g"))
     if as_json:
-        typer.echo(json.dumps(r.to_dict(), allow_nan=False))
+        typer.echo(json.dumps({**r.to_dict(), **edge}, allow_nan=False))
     else:
         typer.echo(r.summary())
+        if edge:
+            typer.echo(f"edge of existence: P* = {edge['P_edge']:.10g} at this L; P/P* = {edge['P_over_edge']:.6g}")
         if profile is not None:
             typer.echo(f"profiles written to {profile}")
+
+
+def _edge(r, S, T, Phi, L, wall, gravity, bending) -> dict:
+    """Distance to the edge of existence (membrane wall with bending): ``P_edge``, ``P_over_edge``."""
+    if wall != "membrane" or bending != "on" or S is None:
+        return {}
+    from beadflow.model.existence import existence_limit
+
+    e = existence_limit(S, T, Phi, L=0.0 if gravity == "off" else L, rtol=1e-8)
+    if not e.converged:
+        return {}
+    return {"P_edge": float(e.P), "P_over_edge": float(r.P / e.P) if e.P > 0 else None}

@@ -13,12 +13,6 @@ from beadflow.model import chebyshev as cheb
 from beadflow.model.result import STRAIN_LIMIT
 
 
-def trapezoid_cumint(f, z):
-    out = np.zeros_like(f)
-    out[..., 1:] = np.cumsum(0.5 * (f[..., 1:] + f[..., :-1]) * np.diff(z), axis=-1)
-    return out
-
-
 def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
     """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``."""
     col = lambda x: np.asarray(x, dtype=float)[:, None]
@@ -26,10 +20,41 @@ def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
     G = closure.G(Phi)
     eps = (phi - Phic) / (1.0 - Phic) - 2.0 * chi
     p = Pc + Lc * (1.0 - z) + closure.sigma(np.maximum(phi, 1e-300), Phic) - 4.0 * G * chi
-    Dz = cheb.cumint(eps) if spectral else trapezoid_cumint(eps, z)
+    if spectral:
+        Dz = cheb.cumint(eps)
+    else:
+        from scipy.integrate import cumulative_trapezoid
+
+        Dz = cumulative_trapezoid(eps, z, axis=-1, initial=0.0)
     u = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
     margin = Pc + Lc * (1.0 - z) + 2.0 * G * (phi - Phic) / (1.0 - Phic) - 6.0 * G * chi
     return dict(phi=phi, chi=chi, p=p, D_z=Dz, u_z=u, eps_zz=eps), margin
+
+
+def self_check(prof, P, L):
+    """Which solutions are unphysical: ``(bad, reasons)``, per point.
+
+    A steady solution has ``0 < phi < 1``; its pore pressure runs from ``p(0) = 0`` to ``p(1) = P`` and
+    stays in ``[0, P + L]`` (slack ``1e-3 (P + L)`` for the discretisation); and ``|eps_zz| < 1`` (a
+    strain of -1 is zero height). A solver's answer that breaks
+    any of these is not a solution, whatever its iterations said.
+    """
+    P = np.asarray(P, dtype=float)
+    load = P + np.asarray(L, dtype=float)
+    slack = 1e-3 * load + 1e-300
+    phi, p, eps = prof["phi"], prof["p"], prof["eps_zz"]
+    checks = (
+        (~np.all((phi > 0) & (phi < 1), axis=-1), "porosity outside (0, 1)"),
+        ((np.min(p, axis=-1) < -slack) | (np.max(p, axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
+        (np.max(np.abs(eps), axis=-1) >= 1.0, "axial strain |eps_zz| >= 1"),
+        (~np.all(np.isfinite(p) & np.isfinite(eps), axis=-1), "non-finite profile"),
+    )
+    bad = np.zeros(np.shape(P), dtype=bool)
+    reasons = np.full(np.shape(P), "", dtype=object)
+    for fail, text in checks:
+        reasons = np.where(fail & ~bad, text, reasons)
+        bad |= fail
+    return bad, reasons
 
 
 def summarise(prof, margin, P, L, Phi, rtol):

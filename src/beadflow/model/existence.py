@@ -20,6 +20,7 @@ with the extra condition ``max phi = 1``), resolution doubling until ``P*`` agre
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -353,14 +354,16 @@ def _below_edge(mem, L, Phi, N):
     """
     P = _initial_edge(mem, L, Phi)
     x = _start(P, L, Phi, N)
-    for _ in range(10):
+    for k in range(11):
         u, q, _, ok = _newton(x, P, L, Phi, mem, edge=False)
         low = ok & (np.max(u, axis=1) < U_TOUCH)
-        if np.all(low):
+        if np.all(low) or k == 10:
             break
-        P = np.where(low, P, 0.7 * P)
+        P = np.where(low, P, 0.0 if k == 9 else 0.5 * P)
         x = np.where(low[:, None], np.concatenate([u, q[:, None]], axis=1), _start(P, L, Phi, N))
-    return np.concatenate([u, q[:, None]], axis=1), P
+    # the bed's weight alone bulges the wall too far: no P >= 0 has a steady state
+    none = ok & (P == 0.0) & (np.max(u, axis=1) >= U_TOUCH)
+    return np.concatenate([u, q[:, None]], axis=1), P, none
 
 
 def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
@@ -381,12 +384,15 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
         if carried is not None:
             rows, xc, Pc = carried
             x[rows], P[rows], fresh[rows] = xc, Pc, False
+        none = np.zeros(active.size, dtype=bool)
         if fresh.any():
             f = np.flatnonzero(fresh)
-            x[f], P[f] = _below_edge(mem.take(f), La[f], Phia[f], N)
+            x[f], P[f], none[f] = _below_edge(mem.take(f), La[f], Phia[f], N)
         u, q, Pn, okN = _newton(x, P, La, Phia, mem, edge=True)
+        u[none], q[none], Pn[none], okN[none] = x[none, : N + 1], x[none, N + 1], 0.0, True
+        prev[active[none]] = 0.0
         _, zt, _ = _largest(u, N)
-        e = np.abs(Pn - prev[active]) / Pn
+        e = np.where(Pn > 0, np.abs(Pn - prev[active]) / np.where(Pn > 0, Pn, 1.0), 0.0)
         fin = okN & ((e <= rtol) | (N == ladder[-1]))
         good = active[okN]
         P_out[good], z_out[good], Q_out[good], N_out[good] = Pn[okN], zt[okN], q[okN], N
@@ -408,6 +414,36 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     conv = done & np.isfinite(P_out)
     P_out[~conv] = np.nan
     return P_out, z_out, Q_out, est, N_out, conv
+
+
+#: Edges already located, by (S, T, Phi, L): loops of single calls along a curve pay for an edge once.
+_EDGE_CACHE: OrderedDict = OrderedDict()
+EDGE_CACHE_SIZE = 4096
+EDGE_RTOL = 1e-7  # accuracy of the edge used to classify points (and to continue from)
+
+
+def _cached_edges(S, T, Phi, L):
+    """``P*``, its estimated error and ``{row: (u, q)}`` for each row, from the cache or computed (batched)."""
+    keys = [(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(S, T, Phi, L)]
+    missing = sorted({k for k in keys if k not in _EDGE_CACHE})
+    if missing:
+        Sm, Tm, Phim, Lm = (np.array(v) for v in zip(*missing))
+        states = {}
+        Pe, _, _, est, _, ok = _edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
+        for j, k in enumerate(missing):
+            _EDGE_CACHE[k] = (Pe[j], est[j], states.get(j)) if ok[j] else (np.nan, np.inf, None)
+        while len(_EDGE_CACHE) > EDGE_CACHE_SIZE:
+            _EDGE_CACHE.popitem(last=False)
+    got = [_EDGE_CACHE[k] for k in keys]
+    return (np.array([v[0] for v in got]), np.array([v[1] for v in got]),
+            {j: v[2] for j, v in enumerate(got) if v[2] is not None})
+
+
+def known_edge(S, T, Phi, L):
+    """``P*`` and its estimated error where the edge is already in the cache (NaN elsewhere)."""
+    keys = [(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(S, T, Phi, L)]
+    got = [_EDGE_CACHE.get(k, (np.nan, np.inf, None)) for k in keys]
+    return np.array([v[0] for v in got]), np.array([v[1] for v in got])
 
 
 def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
@@ -447,10 +483,10 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
             u[d], q[d], _, ok[d] = _newton(x[d], Pa[d], La[d], Phia[d], mem.take(d), edge=False)
         fail = np.flatnonzero(~ok & ~np.isfinite(edge[active]))
         if fail.size:
-            # the edge of the failing points (once per point), to classify and to continue from
-            states = {}
+            # the edge of the failing points (once per (S, T, Phi, L)), to classify and to continue from
             ids = active[fail]
-            Pe, _, _, est_e, _, oke = _edge(S[ids], T[ids], Phi[ids], L[ids], 1e-7, states=states)
+            Pe, est_e, states = _cached_edges(S[ids], T[ids], Phi[ids], L[ids])
+            oke = np.isfinite(Pe)
             edge[ids] = np.where(oke, Pe, np.inf)
             beyond = oke & (P[ids] > Pe * (1.0 + est_e))
             status[ids[beyond]] = "no-steady-state"

@@ -491,6 +491,14 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
     u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
     handed = []
+    if u_form:
+        # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve
+        Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L)
+        beyond = np.isfinite(Pe) & (g.P > Pe * (1.0 + est_e))
+        if np.any(beyond):
+            status[beyond] = "no-steady-state"
+            out_N[beyond] = 1
+            active = active[~beyond]
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise
@@ -524,14 +532,18 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         last = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
         hard = ~ok & ~blown & (resolved | last)
+        ok_none = np.zeros_like(hard)
         if u_form and np.any(hard):
-            # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u form
-            handed.append(active[hard])
-            hard_tries[active[hard]] = 99
-            ok_none = hard
-            hard = np.zeros_like(hard)
-        else:
-            ok_none = np.zeros_like(hard)
+            # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u
+            # form; what it cannot decide goes on to the march and bracketing below
+            ids = active[hard]
+            h = g.take(ids)
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(n_max, 512), 64))
+            decided = r["status"] != "not-converged"
+            handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
+                           np.flatnonzero(decided)))
+            ok_none[np.flatnonzero(hard)[decided]] = True
+            hard = hard & ~ok_none
         hard_tries[active[hard]] += 1
         if np.any(hard):
             bad = np.flatnonzero(hard)
@@ -574,22 +586,19 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         if np.any(sel):
             profiles[N] = (idx[sel], phi[sel], chi[sel])
     edge = np.full(n, np.nan)
-    if handed:
-        idx = np.concatenate(handed)
-        h = g.take(idx)
-        r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(n_max, 512), 64))
+    for idx, r, sel in handed:
         for N, (j, phi, chi) in r["profiles"].items():
-            rows = idx[j]
+            pos = np.flatnonzero(np.isin(sel, j))  # rows of this handed batch with a profile at N
+            keep_j = np.isin(j, sel)
+            rows = idx[pos]
+            phi, chi = phi[keep_j], chi[keep_j]
+            for M in list(profiles):  # a point keeps one profile: its final one
+                o_idx, o_phi, o_chi = profiles[M]
+                k = ~np.isin(o_idx, rows)
+                profiles[M] = (o_idx[k], o_phi[k], o_chi[k])
             if N in profiles:
-                old_idx, old_phi, old_chi = profiles.pop(N)
-                keep = ~np.isin(old_idx, rows)
-                rows = np.concatenate([old_idx[keep], rows])
-                phi, chi = np.concatenate([old_phi[keep], phi]), np.concatenate([old_chi[keep], chi])
-            else:
-                for M in list(profiles):  # a point keeps one profile: its final one
-                    o_idx, o_phi, o_chi = profiles[M]
-                    keep = ~np.isin(o_idx, rows)
-                    profiles[M] = (o_idx[keep], o_phi[keep], o_chi[keep])
+                o_idx, o_phi, o_chi = profiles[N]
+                rows, phi, chi = np.concatenate([o_idx, rows]), np.concatenate([o_phi, phi]), np.concatenate([o_chi, chi])
             profiles[N] = (rows, phi, chi)
         got = np.isfinite(r["Q"])
         out_Q[idx[got]], out_N[idx[got]], out_est[idx[got]] = r["Q"][got], r["N"][got], r["est"][got]

@@ -27,6 +27,10 @@ M_MAX = 625 * 2**8
 TOL_IT = 1e-6
 TOL_CHI = 1e-9
 MAX_NEWTON = 60
+#: Newton's iterates are clipped to this range; a converged porosity on a clip is rejected.
+PHI_CLIP = (1e-12, 0.999)
+#: The flux vector's central half must be constant to this (the scheme is first order at the outlet layer).
+FLUX_TOL = 1e-2
 
 
 def _coefficients(closure, v, Phi):
@@ -67,7 +71,7 @@ def newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v0, tol_it=TOL_IT, max
         if not np.all(np.isfinite(step)):
             return v, it, False
         new = v - step
-        new = np.clip(new, 1e-12, 0.999)
+        new = np.clip(new, *PHI_CLIP)
         rel = np.max(np.abs(new - v)) / np.max(np.abs(new))
         v = new
         if np.max(np.abs(q)) < tol_it and rel < tol_it:
@@ -81,6 +85,19 @@ def flux(z, v, chi, dchi, Phi, closure):
     d1 = (v[2:] - v[:-2]) / (2 * h)
     vi = v[1:-1]
     return (1.0 + chi[1:-1]) ** 4 * (-closure.a(vi, Phi) * d1 + closure.c(vi, Phi) * dchi[1:-1])
+
+
+def on_clip(v) -> bool:
+    """Whether Newton's porosity sits on one of its clips (``1e-12``, ``0.999``): then it is no solution."""
+    return bool(np.min(v[1:-1]) <= PHI_CLIP[0] or np.max(v) >= PHI_CLIP[1])
+
+
+def flux_constant(qv, tol=FLUX_TOL) -> bool:
+    """Whether the flux vector's central half is constant to ``tol`` (relative) -- eq. flowrate holds."""
+    n = qv.size
+    mid = qv[n // 4: n - n // 4]
+    Q = np.mean(mid)
+    return bool(np.isfinite(Q) and Q != 0 and np.max(np.abs(mid - Q)) <= tol * abs(Q))
 
 
 def central_mean(qv):
@@ -162,7 +179,9 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
             last_change = change
     else:
         v, total, ok = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v_guess)
-    Q = -central_mean(flux(z, v, chi, dchi, Phi, closure))
+    qv = flux(z, v, chi, dchi, Phi, closure)
+    Q = -central_mean(qv)
+    ok = ok and not on_clip(v) and flux_constant(qv)
     return z, v, chi, Q, total, ok, shp.treatment[0]
 
 

@@ -1,27 +1,36 @@
 """Results of a steady solve: flow rate, profiles, validity diagnostics, and how they were computed.
 
 A :class:`SteadyResult` holds arrays of the broadcast shape of the inputs (plain Python scalars for
-scalar input). It can report itself, turn into a table, and save and reload itself.
+scalar input). It reports itself and turns into a plain dictionary and back; files and tables are
+:mod:`beadflow.results_io` (the model writes no files).
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-
-from beadflow.fileio import write_bytes, write_json
 
 #: Small-strain validity bound used by the paper (max |eps_zz|).
 STRAIN_LIMIT = 0.2
 
-SCALAR_FIELDS = (
-    "P", "L", "S", "T", "Phi",
-    "Q", "Q_darcy", "Q_plateau", "Q_asymptotic", "asymptotic_valid", "varphi",
-    "max_strain", "contact_margin", "contact_ok", "compacted", "valid_small_strain", "regime",
-    "length_change", "nodes", "iterations", "estimated_rel_error", "status", "chi_treatment",
-)
+#: Every per-point field and its dtype, in order (the one place they are declared).
+FIELD_DTYPES = {
+    "P": float, "L": float, "S": float, "T": float, "Phi": float,
+    "Q": float, "Q_darcy": float, "Q_plateau": float, "Q_asymptotic": float, "asymptotic_valid": bool,
+    "varphi": float, "max_strain": float, "contact_margin": float, "contact_ok": bool, "compacted": bool,
+    "valid_small_strain": bool, "regime": object, "length_change": float, "nodes": int, "iterations": int,
+    "estimated_rel_error": float, "status": object, "chi_treatment": object,
+}
+SCALAR_FIELDS = tuple(FIELD_DTYPES)
+STRING_FIELDS = tuple(k for k, v in FIELD_DTYPES.items() if v is object)
+BOOL_FIELDS = tuple(k for k, v in FIELD_DTYPES.items() if v is bool)
+INT_FIELDS = tuple(k for k, v in FIELD_DTYPES.items() if v is int)
+
+
+def field_array(name: str, values) -> np.ndarray:
+    """``values`` as an array of the declared dtype of field ``name``."""
+    return np.asarray(values).astype(FIELD_DTYPES[name])
 PROFILE_FIELDS = ("phi", "chi", "p", "D_z", "u_z", "eps_zz")
 
 
@@ -142,27 +151,22 @@ class SteadyResult:
     def to_json(self, **kw) -> str:
         return json.dumps(self.to_dict(**kw), allow_nan=False)
 
-    def to_frame(self):
-        """One row per point: inputs, flow rates and diagnostics (pandas)."""
-        import pandas as pd
-
-        cols = {name: np.ravel(np.asarray(getattr(self, name))) for name in SCALAR_FIELDS}
-        df = pd.DataFrame(cols)
-        df["wall"] = self.wall
-        df["method"] = self.method
-        return df
-
-    def profile_frame(self):
-        """Profiles of a single point as a table ``z, phi, chi, p, D_z, u_z, eps_zz`` (pandas)."""
-        import pandas as pd
-
-        if np.ndim(self.Q):
-            raise TypeError("profile_frame() needs a single point: index the batch result first")
-        if not self.profiles:
-            raise ValueError("this result kept no profiles (solve(..., profiles=True) keeps them)")
-        data = {"z": np.asarray(self.z)}
-        data.update({k: np.asarray(self.profiles[k]) for k in PROFILE_FIELDS})
-        return pd.DataFrame(data)
+    @classmethod
+    def from_dict(cls, d: dict) -> "SteadyResult":
+        """Inverse of :meth:`to_dict` (``None`` back to NaN; lists back to arrays of the declared dtypes)."""
+        scalar = not isinstance(d["Q"], list)
+        kw = {}
+        for name in SCALAR_FIELDS:
+            v = d[name]
+            if FIELD_DTYPES[name] is float:
+                v = np.where(np.equal(np.asarray(v, dtype=object), None), np.nan, np.asarray(v, dtype=object))
+            a = field_array(name, v)
+            kw[name] = a.item() if scalar else a
+        prof = {k: np.asarray(np.where(np.equal(np.asarray(v, dtype=object), None), np.nan, v), dtype=float)
+                for k, v in d.get("profiles", {}).items()}
+        z = np.asarray(d["z"], dtype=float) if d.get("z") is not None else None
+        return cls(**kw, wall=d["wall"], method=d["method"], effects=d["effects"], options=d["options"],
+                   rtol=d["rtol"], elapsed_s=d["elapsed_s"], warnings=list(d["warnings"]), z=z, profiles=prof)
 
     def profile(self, name: str, z):
         """A profile evaluated anywhere in [0, 1] by Chebyshev interpolation (single point)."""
@@ -198,45 +202,6 @@ class SteadyResult:
         for w in self.warnings:
             lines.append("warning: " + w)
         return "\n".join(lines)
-
-    # ------------------------------------------------------------------ persistence
-    def save(self, path) -> Path:
-        """Save to ``.npz`` (arrays) with the metadata as JSON inside; :meth:`load` reads it back."""
-        import io
-
-        path = Path(path)
-        arrays = {name: np.asarray(getattr(self, name)) for name in SCALAR_FIELDS}
-        arrays = {k: (v.astype(str) if v.dtype == object else v) for k, v in arrays.items()}
-        for k, v in self.profiles.items():
-            arrays[f"profile_{k}"] = np.asarray(v)
-        if self.z is not None:
-            arrays["z"] = np.asarray(self.z)
-        meta = dict(wall=self.wall, method=self.method, effects=self.effects, options=self.options,
-                    rtol=self.rtol, elapsed_s=self.elapsed_s, warnings=self.warnings,
-                    scalar=not np.ndim(self.Q), kind="beadflow.SteadyResult", version=1)
-        arrays["__meta__"] = np.array(json.dumps(meta))
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
-        write_bytes(path, buf.getvalue())
-        return path
-
-    @classmethod
-    def load(cls, path) -> "SteadyResult":
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["__meta__"]))
-            kw = {}
-            for name in SCALAR_FIELDS:
-                v = data[name]
-                if v.dtype.kind == "U":
-                    v = v.astype(object)
-                kw[name] = v.item() if meta["scalar"] else v
-            profiles = {k[len("profile_"):]: data[k] for k in data.files if k.startswith("profile_")}
-            z = data["z"] if "z" in data.files else None
-        return cls(**kw, wall=meta["wall"], method=meta["method"], effects=meta["effects"], options=meta["options"],
-                   rtol=meta["rtol"], elapsed_s=meta["elapsed_s"], warnings=meta["warnings"], z=z, profiles=profiles)
-
-    def save_json(self, path, profiles: bool = False) -> Path:
-        return write_json(path, self.to_dict(profiles=profiles))
 
 
 def _jsonable(v):

@@ -10,7 +10,7 @@ from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, kirchhof
 from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.groups import Groups, make_groups
 from beadflow.model.laws import make_closure
-from beadflow.model.result import SCALAR_FIELDS, SteadyResult
+from beadflow.model.result import SCALAR_FIELDS, STRING_FIELDS, SteadyResult, field_array
 from beadflow.model.wall import make_wall
 
 #: Profiles of batch results are resampled onto the Chebyshev nodes of this order.
@@ -131,11 +131,11 @@ def solve(
     keep = (n <= PROFILES_AUTO_MAX) if profiles is None else bool(profiles)
     native = keep and n == 1
 
-    out = {name: np.empty(n, dtype=object if name in ("regime", "status", "chi_treatment") else float)
-           for name in SCALAR_FIELDS}
+    out = {name: np.empty(n, dtype=object if name in STRING_FIELDS else float) for name in SCALAR_FIELDS}
     prof_out = {}
     z_out = None
     warnings: list[str] = []
+    edge = np.full(n, np.nan)
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
@@ -146,6 +146,7 @@ def solve(
                 warnings.append(w)
         for k, v in res["scalars"].items():
             out[k][sl] = v
+        edge[sl] = res["edge"]
         for z, idx, prof in res["profiles"]:
             if native:
                 z_out = z
@@ -161,20 +162,14 @@ def solve(
     out["P"], out["L"], out["S"], out["T"], out["Phi"] = flat.P, flat.L, flat.S, flat.T, flat.Phi
     bad = out["status"] != "ok"
     if np.any(bad) and errors == "raise":
-        raise _failure(flat, out, bad, opts)
+        raise _failure(flat, out, bad, opts, edge)
     for name in ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error"):
         out[name] = np.where(bad, np.nan, out[name].astype(float))
     for name in ("contact_ok", "compacted", "valid_small_strain"):
         out[name] = np.where(bad, False, out[name].astype(bool))
 
     def shaped(name, v):
-        if name in ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid"):
-            v = v.astype(bool)
-        elif name in ("nodes", "iterations"):
-            v = v.astype(int)
-        elif v.dtype == object and name not in ("regime", "status", "chi_treatment"):
-            v = v.astype(float)
-        v = v.reshape(shape)
+        v = field_array(name, v).reshape(shape)
         return v.item() if v.ndim == 0 else v
 
     fields = {name: shaped(name, out[name]) for name in SCALAR_FIELDS}
@@ -213,6 +208,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
                             n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
+        status = status.copy()
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
     else:
@@ -220,6 +216,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
                             m_max=max_nodes or newton_fd.M_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["M"], r["iterations"], r["est"], r["status"], r["treatment"]
+        status = status.copy()
         groups = [(r["z"][i], np.array([i]), r["phi"][i][None, :], r["chi"][i][None, :])
                   for i in range(n) if r["z"][i] is not None]
         spectral = False
@@ -228,6 +225,14 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
     out_profiles = []
     for z, idx, phi, chi in groups:
         prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure, spectral=spectral)
+        bad, why = diagnostics.self_check(prof, g.P[idx], g.L[idx])
+        bad &= status[idx] == "ok"
+        if np.any(bad):
+            status[idx[bad]] = "not-converged"
+            j = int(np.flatnonzero(bad)[0])
+            text = f"self-check ({meth}): {why[j]} at P={g.P[idx[j]]:g}; the answer was discarded"
+            if text not in warnings:
+                warnings.append(text)
         summ = diagnostics.summarise(prof, margin, g.P[idx], g.L[idx], g.Phi[idx], rtol)
         for k in scal:
             scal[k][idx] = summ[k]
@@ -247,10 +252,11 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         nodes=N_arr, iterations=it, estimated_rel_error=est, status=status, chi_treatment=treatment,
         **scal, **flags,
     )
-    return dict(scalars=scalars, profiles=out_profiles, warnings=warnings)
+    edge = r["edge"] if meth == "kirchhoff" and wall.deformable else np.full(n, np.nan)
+    return dict(scalars=scalars, profiles=out_profiles, warnings=warnings, edge=edge)
 
 
-def _failure(g, out, bad, opts):
+def _failure(g, out, bad, opts, edge):
     i = int(np.flatnonzero(bad)[0])
     nbad = int(np.sum(bad))
     where = f"P={g.P[i]:g}, L={g.L[i]:g}, S={g.S[i]:g}, T={g.T[i]:g}, Phi={g.Phi[i]:g}"
@@ -260,10 +266,12 @@ def _failure(g, out, bad, opts):
         return SolverError(
             f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) that the porosity "
             f"would have to exceed {kirchhoff.PHI_MAX} somewhere; the reduced model does not apply here "
-            f"(strains far above 0.2)",
+            f"(strains far above 0.2)" + (f"; steady states end at P* = {edge[i]:.6g} for these S, T, Phi, L"
+                                           if np.isfinite(edge[i]) else ""),
             regime="wall-driven dilation", hint="a stiffer sleeve (larger S) or a lower P",
         )
+    other = "the kirchhoff method" if opts["method"] != "kirchhoff" else "method='newton-fd' as a cross-check"
     return SolverError(
         f"did not converge at {where}{more} (method {opts['method']}, status {out['status'][i]})",
-        regime="solver", hint="a looser rtol, or the kirchhoff method",
+        regime="solver", hint=f"a looser rtol, or {other}",
     )
