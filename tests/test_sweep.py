@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import beadflow
-from beadflow.errors import OptionError
+from beadflow.errors import OptionError, SolverError
 from beadflow.model.result import SCALAR_FIELDS
 from beadflow.sweep import CHUNK_MAX, CHUNK_MIN, chunk_indices, n_chunks, sweep
 
@@ -118,3 +118,23 @@ def test_dask_executor_on_a_local_cluster_is_identical(serial):
     assert_identical(by_address, serial)
     assert_identical(by_client, serial)
     assert sum(ticks) == P.size * S.size
+
+
+@pytest.mark.parametrize("executor", ["serial", "process"])
+def test_bad_group_values_raise_before_any_work(executor):
+    P = np.logspace(-3, 2, 60)[:, None]
+    with pytest.raises(OptionError, match=r"^Phi=2 is out of range"):
+        sweep(P, S=np.logspace(-1, 4, 60), Phi=2.0, executor=executor, workers=2)
+    with pytest.raises(OptionError, match=r"^S=-1 is out of range"):
+        sweep(P, S=-1.0, executor=executor, workers=2)
+
+
+def test_a_workers_error_is_the_serial_one_line_message():
+    kw = dict(S=1.0, T=1e-4, Phi=0.05, errors="raise", chunk_size=2)
+    P = np.array([0.5, 0.6, 2.0, 0.7])  # P = 2 is beyond the edge of existence at S = 1
+    with pytest.raises(SolverError) as serial:
+        sweep(P, executor="serial", workers=2, **kw)
+    with pytest.raises(SolverError) as processes:
+        sweep(P, executor="process", workers=2, **kw)
+    assert str(processes.value) == str(serial.value)
+    assert str(serial.value).startswith("wall-driven dilation: no steady state at P=2")

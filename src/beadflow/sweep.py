@@ -37,6 +37,7 @@ import numpy as np
 
 from beadflow.errors import BeadflowError, OptionError
 from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, SteadyResult
+from beadflow.model.groups import make_groups
 from beadflow.model.solve import solve
 
 EXECUTORS = ("process", "serial", "dask")
@@ -71,9 +72,16 @@ def chunk_indices(n: int, m: int) -> list[np.ndarray]:
 
 
 def solve_chunk(groups: dict, solve_kw: dict) -> dict:
-    """Solve one chunk (runs in a worker): scalar fields as flat arrays plus the result's metadata."""
-    r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
-              **solve_kw)
+    """Solve one chunk (runs in a worker): scalar fields as flat arrays plus the result's metadata.
+
+    A :class:`~beadflow.errors.BeadflowError` comes back as ``{"error": (class name, message)}`` (the
+    error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
+    """
+    try:
+        r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
+                  **solve_kw)
+    except BeadflowError as exc:
+        return {"error": (type(exc).__name__, str(exc))}
     fields = {name: np.atleast_1d(np.asarray(getattr(r, name))) for name in SCALAR_FIELDS}
     meta = dict(wall=r.wall, method=r.method, effects=r.effects, options=r.options, rtol=r.rtol,
                 warnings=list(r.warnings))
@@ -131,10 +139,13 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         raise OptionError("workers", workers, message=f"workers={workers!r}; need at least 1")
     if solve_kw.get("wall") == "rigid" and S is None:
         S = np.inf
-    # Validate every option on an empty batch before starting any worker.
+    # Validate every option on an empty batch, and every group value, before starting any worker.
     empty = np.empty(0)
     solve(empty, L=empty, S=None if S is None else empty, T=empty, Phi=empty, profiles=False, **solve_kw)
-    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (P, L, S, T, Phi)))
+    deformable = solve_kw.get("wall", "membrane") != "rigid"
+    bending_on = solve_kw.get("bending", "on") in ("on", True)
+    g = make_groups(P, L, np.inf if S is None else S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    arrays = (g.P, g.L, g.S, g.T, g.Phi)
     shape = arrays[0].shape
     flat = [a.ravel() for a in arrays]
     n = flat[0].size
@@ -161,6 +172,8 @@ def _run_serial(tasks, solve_kw, progress):
     out = []
     for task in tasks:
         out.append(solve_chunk(task, solve_kw))
+        if "error" in out[-1]:
+            break
         _tick(progress, task)
     return out
 
@@ -268,7 +281,23 @@ def _tick(progress, task):
         progress(int(task["P"].size))
 
 
+def _raise_remote(res):
+    """Re-raise a worker's BeadflowError as the same class with the same one-line message."""
+    from beadflow import errors
+
+    name, message = res["error"]
+    cls = getattr(errors, name, BeadflowError)
+    if not (isinstance(cls, type) and issubclass(cls, BeadflowError)):
+        cls = BeadflowError
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, message)
+    raise exc
+
+
 def _assemble(results, chunks, n, shape, solve_kw, elapsed) -> SteadyResult:
+    for res in results:  # the first failing chunk, in chunk order (as the serial path would meet it)
+        if "error" in res:
+            _raise_remote(res)
     out = {}
     for name in SCALAR_FIELDS:
         arr = np.empty(n, dtype=FIELD_DTYPES[name])

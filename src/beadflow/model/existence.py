@@ -49,11 +49,13 @@ def phi_of_u(u, guess=None):
         p = r / (1.0 + r / 3.0)
     else:
         p = np.maximum(guess, 0.0)
-    for _ in range(8):
+    done = np.zeros(p.shape, dtype=bool)
+    for _ in range(10):  # converged entries are frozen: each entry's value does not depend on the others
         d = p * (1.0 + p)
         step = np.where(d > 0, (u_of_phi(p) - u) / np.where(d > 0, d, 1.0), 0.0)
-        p = np.abs(p - step)
-        if np.all(np.abs(step) <= 1e-15 * np.maximum(p, 1e-300)):
+        p = np.where(done, p, np.abs(p - step))
+        done |= np.abs(step) <= 1e-15 * np.maximum(p, 1e-300)
+        if np.all(done):
             break
     return p
 
@@ -354,16 +356,22 @@ def _below_edge(mem, L, Phi, N):
     """
     P = _initial_edge(mem, L, Phi)
     x = _start(P, L, Phi, N)
+    low = np.zeros(P.size, dtype=bool)
+    ok = np.zeros(P.size, dtype=bool)
     for k in range(11):
-        u, q, _, ok = _newton(x, P, L, Phi, mem, edge=False)
-        low = ok & (np.max(u, axis=1) < U_TOUCH)
+        r = np.flatnonzero(~low)  # points already below the edge keep their solution (row-independent)
+        u, q, _, okr = _newton(x[r], P[r], L[r], Phi[r], mem.take(r), edge=False)
+        x[r] = np.concatenate([u, q[:, None]], axis=1)
+        ok[r] = okr
+        low[r] = okr & (np.max(u, axis=1) < U_TOUCH)
         if np.all(low) or k == 10:
             break
-        P = np.where(low, P, 0.0 if k == 9 else 0.5 * P)
-        x = np.where(low[:, None], np.concatenate([u, q[:, None]], axis=1), _start(P, L, Phi, N))
+        r = np.flatnonzero(~low)
+        P[r] = 0.0 if k == 9 else 0.5 * P[r]
+        x[r] = _start(P[r], L[r], Phi[r], N)
     # the bed's weight alone bulges the wall too far: no P >= 0 has a steady state
-    none = ok & (P == 0.0) & (np.max(u, axis=1) >= U_TOUCH)
-    return np.concatenate([u, q[:, None]], axis=1), P, none
+    none = ok & (P == 0.0) & (np.max(x[:, :-1], axis=1) >= U_TOUCH)
+    return x, P, none
 
 
 def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):

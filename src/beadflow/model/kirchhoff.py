@@ -491,8 +491,9 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
     u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
     handed = []
-    if u_form:
-        # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve
+    if u_form and n == 1:
+        # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve.
+        # Single points only: in a batch, dropping points would change the others' iterations (rounding)
         Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L)
         beyond = np.isfinite(Pe) & (g.P > Pe * (1.0 + est_e))
         if np.any(beyond):
