@@ -9,7 +9,15 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import scipy.fft as sfft
+
+
+def _dct1(f: np.ndarray) -> np.ndarray:
+    """Unnormalised DCT-I along the last axis (``scipy.fft.dct(type=1)``) as the FFT of the even extension.
+
+    numpy's FFT keeps scipy.fft (about 1 s to import on a loaded machine) off the default solve path.
+    """
+    ext = np.concatenate([f, f[..., -2:0:-1]], axis=-1)
+    return np.fft.rfft(ext, axis=-1).real
 
 
 @lru_cache(maxsize=32)
@@ -24,7 +32,7 @@ def nodes(N: int) -> np.ndarray:
 def coefficients(f: np.ndarray) -> np.ndarray:
     """Chebyshev coefficients ``c_k`` with ``f(x) = sum_k c_k T_k(x)``, ``x = 1 - 2 z``, along the last axis."""
     N = f.shape[-1] - 1
-    c = sfft.dct(f, type=1, axis=-1) / N
+    c = _dct1(f) / N
     c[..., 0] *= 0.5
     c[..., -1] *= 0.5
     return c
@@ -34,7 +42,7 @@ def values(c: np.ndarray) -> np.ndarray:
     """Inverse of :func:`coefficients`: values at the nodes."""
     b = c.copy()
     b[..., 1:-1] *= 0.5
-    return sfft.dct(b, type=1, axis=-1)
+    return _dct1(b)
 
 
 @lru_cache(maxsize=32)

@@ -34,14 +34,16 @@ def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
 def self_check(prof, P, L):
     """Which solutions are unphysical: ``(bad, reasons)``, per point.
 
-    A steady solution has ``0 < phi < 1``; its pore pressure runs from ``p(0) = 0`` to ``p(1) = P`` and
-    stays in ``[0, P + L]`` (slack ``1e-3 (P + L)`` for the discretisation); and ``|eps_zz| < 1`` (a
-    strain of -1 is zero height). A solver's answer that breaks
+    A steady solution has ``0 < phi < 1``; its pore pressure runs from ``p(0) = 0`` to ``p(1) = P``
+    (``p' = -Q / (pi lam (1 + chi)^4)`` has one sign) and stays in ``[0, P + L]``, here with a slack of
+    ``0.1 (P + L)``: both methods resolve ``W ~ phi^2`` to an absolute accuracy, so where the outlet is
+    compacted to ``phi ~ 1e-8`` its relative error is large, and ``p = P + sigma(phi)`` multiplies it by
+    ``P`` (``Q`` is not affected). And ``|eps_zz| < 1`` (-1 is zero height). A solver's answer that breaks
     any of these is not a solution, whatever its iterations said.
     """
     P = np.asarray(P, dtype=float)
     load = P + np.asarray(L, dtype=float)
-    slack = 1e-3 * load + 1e-300
+    slack = 0.1 * load + 1e-300
     phi, p, eps = prof["phi"], prof["p"], prof["eps_zz"]
     checks = (
         (~np.all((phi > 0) & (phi < 1), axis=-1), "porosity outside (0, 1)"),

@@ -235,7 +235,9 @@ class Closure:
         Phi = np.asarray(Phi, dtype=float)
         if type(self.elastic) is Mackenzie:
             return Phi / (1.0 + 9.0 * load * (1.0 - Phi) / 4.0)
-        # monotone in phi: bisection in log(phi) then Newton polish
+        # monotone in phi: bisection in log(phi). scipy.optimize.elementwise.find_root (Chandrupatla) was
+        # measured 25-40x slower here for the same residual (1000 loads: 36 ms vs 1.4 ms; one load: 24 ms
+        # vs 0.6 ms, scipy 1.17), its per-iteration overhead dominating a residual this cheap
         lo = np.full(np.broadcast(load, Phi).shape, 1e-300)
         hi = np.broadcast_to(np.where(load >= 0, Phi, 1.0 - 1e-12), lo.shape).copy()
         lo = np.where(load >= 0, lo, np.broadcast_to(Phi, lo.shape))

@@ -9,7 +9,10 @@ with ``A = a(phi) s``, ``B = c(phi) s``, ``s = 9 (1 - Phi)/(4 pi)`` (for the pap
 with the tridiagonal Jacobian from ``sqrt((Phi^2 - varphi^2) z + varphi^2)`` until ``||q||_inf`` and the
 relative step are below ``tol_it = 1e-6``; grid doubling from ``M = 625`` until the relative L1 change of
 ``phi`` (previous grid interpolated cubically) is below ``tol_grid`` (1e-4); ``Q`` is the mean of the
-central half of the flux vector. The coupled wall alternates this with a pentadiagonal solve of eq. nonDFvk2.
+central half of the flux vector. The coupled wall alternates this with a solve of eq. nonDFvk2 written as the
+second-order pair ``chi'' = m``, ``T S m'' + (S + 6G) chi = rhs`` (:func:`fd_bending`, a sparse solve).
+A converged porosity on one of Newton's clips (:data:`PHI_CLIP`) or a flux vector that is not constant
+on its central half (:data:`FLUX_TOL`) is rejected: such a grid is reported not converged, never ``ok``.
 
 The flow rate converges only like ``1/M`` once the outlet layer forms (the paper's convergence figure),
 which is why it is the reference, not the default.
@@ -17,8 +20,6 @@ which is why it is the reference, not the default.
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.linalg import solve_banded
 
 from beadflow.model.wall import CoupledWall
 
@@ -41,6 +42,8 @@ def _coefficients(closure, v, Phi):
 
 def newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v0, tol_it=TOL_IT, max_iter=MAX_NEWTON):
     """Newton iterations for ``phi`` on the grid ``z``; returns ``phi, iterations, converged``."""
+    from scipy.linalg import solve_banded
+
     M = z.size
     h = z[1] - z[0]
     v = v0.copy()
@@ -157,8 +160,8 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
     chi, dchi, d2chi = shp.chi[0], shp.dchi[0], shp.d2chi[0]
     total = 0
     if isinstance(wall, CoupledWall):
-        # Picard between phi (Newton) and chi (pentadiagonal solve); the 4th-order differences carry rounding
-        # noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
+        # Picard between phi (Newton) and chi (the split second-order bending solve); its differences carry
+        # rounding noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
         base = P + L * (1.0 - z)
         v = v_guess
         ok = False
@@ -187,6 +190,8 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
 
 def solve(g, wall, closure, *, tol_grid=1e-4, fixed_M=None, m_start=M_START, m_max=M_MAX):
     """Solve each point of the flattened groups ``g`` with the paper's scheme (a loop over points)."""
+    from scipy.interpolate import CubicSpline
+
     n = g.size
     out = dict(Q=np.zeros(n), M=np.zeros(n, dtype=int), iterations=np.zeros(n, dtype=int), est=np.full(n, np.inf),
                status=np.full(n, "not-converged", dtype=object), treatment=np.full(n, "", dtype=object),

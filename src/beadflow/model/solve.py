@@ -6,7 +6,7 @@ import time
 import numpy as np
 
 from beadflow.errors import OptionError, SolverError
-from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, kirchhoff, newton_fd
+from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, existence, kirchhoff, newton_fd
 from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.groups import Groups, make_groups
 from beadflow.model.laws import make_closure
@@ -191,6 +191,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
+    edge = np.full(n, np.nan)
     varphi = closure.outlet_porosity(g.P + g.L, g.Phi)
     if not wall.deformable and meth == "kirchhoff":
         N = resolution or RIGID_N
@@ -211,6 +212,8 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         status = status.copy()
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
+        edge = r["edge"].copy()
+        Q, status, treatment = Q.copy(), status.copy(), treatment.copy()
     else:
         r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution,
                             m_max=max_nodes or newton_fd.M_MAX)
@@ -223,16 +226,29 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
     scal = {k: np.full(n, np.nan) for k in ("max_strain", "contact_margin", "length_change")}
     flags = {k: np.zeros(n, dtype=bool) for k in ("contact_ok", "compacted", "valid_small_strain")}
     out_profiles = []
-    for z, idx, phi, chi in groups:
-        prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure, spectral=spectral)
+    retry = []  # points whose answer failed the self-check and that the u form can solve
+    u_form = (meth == "kirchhoff" and closure.analytic and bending_on and wall.deformable
+              and not getattr(wall, "coupled", False))
+
+    def diagnose(z, idx, phi, chi, final):
+        prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure,
+                                            spectral=spectral)
         bad, why = diagnostics.self_check(prof, g.P[idx], g.L[idx])
         bad &= status[idx] == "ok"
+        if np.any(bad) and not final and u_form:
+            retry.append(idx[bad])
+            keep_rows = ~bad
+            idx, phi, chi = idx[keep_rows], phi[keep_rows], chi[keep_rows]
+            prof = {k: v[keep_rows] for k, v in prof.items()}
+            margin, bad = margin[keep_rows], bad[keep_rows]
         if np.any(bad):
             status[idx[bad]] = "not-converged"
             j = int(np.flatnonzero(bad)[0])
             text = f"self-check ({meth}): {why[j]} at P={g.P[idx[j]]:g}; the answer was discarded"
             if text not in warnings:
                 warnings.append(text)
+        if idx.size == 0:
+            return
         summ = diagnostics.summarise(prof, margin, g.P[idx], g.L[idx], g.Phi[idx], rtol)
         for k in scal:
             scal[k][idx] = summ[k]
@@ -240,6 +256,19 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
             flags[k][idx] = summ[k]
         if keep:
             out_profiles.append((z, idx, prof))
+
+    for z, idx, phi, chi in groups:
+        diagnose(z, idx, phi, chi, final=False)
+    if retry:
+        # the Kirchhoff answer broke a physical bound: solve those points again in the u form
+        idx = np.concatenate(retry)
+        h = g.take(idx)
+        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(max_nodes or 512, 512), 64))
+        Q[idx], N_arr[idx], est[idx], status[idx] = r2["Q"], r2["N"], r2["est"], r2["status"]
+        treatment[idx] = "exact"
+        edge[idx] = np.where(np.isfinite(r2["edge"]), r2["edge"], edge[idx])
+        for N, (j, phi, chi) in sorted(r2["profiles"].items()):
+            diagnose(cheb.nodes(N), idx[j], phi, chi, final=True)
     Q_D = asymptotics.Q_darcy(g.P, g.L, g.Phi, closure)
     Q_p = asymptotics.Q_plateau(g.Phi, closure)
     regime = asymptotics.classify(Q, Q_D, Q_p)
@@ -252,7 +281,6 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         nodes=N_arr, iterations=it, estimated_rel_error=est, status=status, chi_treatment=treatment,
         **scal, **flags,
     )
-    edge = r["edge"] if meth == "kirchhoff" and wall.deformable else np.full(n, np.nan)
     return dict(scalars=scalars, profiles=out_profiles, warnings=warnings, edge=edge)
 
 

@@ -1,0 +1,88 @@
+"""Time the solver where issue 12 asks: single calls, a batch, beyond the edge, the CLI start.
+
+    .venv/bin/python benchmarks/bench_solver.py                  # this checkout (PYTHONPATH decides)
+    PYTHONPATH=/tmp/before/src .venv/bin/python benchmarks/bench_solver.py   # an older tree, same script
+
+Prints one JSON object: medians (ms) of
+
+- ``scalar_panel``: single ``solve`` calls at rtol 1e-8 over the membrane cases of ``beadflow.bench.PANEL``
+  (median over cases of each case's median over repeats);
+- ``batch_1000``: one call with 1000 points (P log-spaced 1e-3..1e3 at S = 1e4), per point;
+- ``beyond_edge_first`` / ``beyond_edge_again``: a point with no steady state (S = 1, P = 1.5), the first
+  call in a fresh process and the same call repeated (loops of single calls along a curve);
+- ``near_edge``: S = 1, P = 1.3 (just below the edge; "not-converged" before issue 12);
+- ``help_wall`` and ``import_wall``: ``beadflow --help`` and ``python -c "import beadflow"`` wall time,
+  fresh processes;
+and the load average (the machine is shared: quote it with any figure).
+"""
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def median_ms(fn, repeats):
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(ts)
+
+
+def fresh(code, repeats=5):
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(code, check=False, capture_output=True)
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(ts)
+
+
+def first_call(code):
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip())
+
+
+def main():
+    import numpy as np
+
+    from beadflow.bench import PANEL
+    from beadflow.model.solve import solve
+
+    res = {"load_before": os.getloadavg()[0]}
+    cases = [c for c in PANEL if c.wall == "membrane"]
+    per_case = []
+    for c in cases:
+        kw = dict(L=c.L, S=c.S, T=c.T, Phi=c.Phi, rtol=1e-8, profiles=False)
+        solve(c.P, **kw)
+        per_case.append(median_ms(lambda: solve(c.P, **kw), 21))
+    res["scalar_panel"] = statistics.median(per_case)
+    res["scalar_per_case"] = dict(zip([c.name for c in cases], per_case))
+    P = np.logspace(-3, 3, 1000)
+    solve(P[:10], S=1e4, rtol=1e-8, profiles=False)
+    res["batch_1000_per_point"] = median_ms(lambda: solve(P, S=1e4, rtol=1e-8, profiles=False), 5) / 1000
+    code = ("import time; from beadflow.model.solve import solve; solve(0.5, S=2.0);"
+            "t=time.perf_counter(); solve({P}, S=1.0, errors='flag'); print(time.perf_counter()-t)")
+    res["beyond_edge_first"] = statistics.median(1e3 * first_call(code.format(P=1.5)) for _ in range(3))
+    solve(1.5, S=1.0, errors="flag")
+    res["beyond_edge_again"] = median_ms(lambda: solve(1.5, S=1.0, errors="flag"), 11)
+    res["near_edge_first"] = statistics.median(1e3 * first_call(code.format(P=1.3)) for _ in range(3))
+    res["near_edge_status"] = str(solve(1.3, S=1.0, errors="flag").status)
+    exe = os.path.join(os.path.dirname(sys.executable), "beadflow")
+    res["help_wall"] = fresh([exe, "--help"])
+    res["import_wall"] = fresh([sys.executable, "-c", "import beadflow"])
+    res["python_wall"] = fresh([sys.executable, "-c", "pass"])
+    res["load_after"] = os.getloadavg()[0]
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
