@@ -31,6 +31,10 @@ def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
     return dict(phi=phi, chi=chi, p=p, D_z=Dz, u_z=u, eps_zz=eps), margin
 
 
+#: A strain this large is no solution of any kind (the issue-12 garbage had 1675).
+STRAIN_FAILURE = 10.0
+
+
 def self_check(prof, P, L):
     """Which solutions are unphysical: ``(bad, reasons)``, per point.
 
@@ -38,8 +42,9 @@ def self_check(prof, P, L):
     (``p' = -Q / (pi lam (1 + chi)^4)`` has one sign) and stays in ``[0, P + L]``, here with a slack of
     ``0.1 (P + L)``: both methods resolve ``W ~ phi^2`` to an absolute accuracy, so where the outlet is
     compacted to ``phi ~ 1e-8`` its relative error is large, and ``p = P + sigma(phi)`` multiplies it by
-    ``P`` (``Q`` is not affected). And ``|eps_zz| < 1`` (-1 is zero height). A solver's answer that breaks
-    any of these is not a solution, whatever its iterations said.
+    ``P`` (``Q`` is not affected). And ``|eps_zz| <= 10``: strains of order one are the model used beyond
+    small strain (flagged by ``valid_small_strain``), ten times more is a numerical failure. A solver's
+    answer that breaks any of these is not a solution, whatever its iterations said.
     """
     P = np.asarray(P, dtype=float)
     load = P + np.asarray(L, dtype=float)
@@ -48,7 +53,7 @@ def self_check(prof, P, L):
     checks = (
         (~np.all((phi > 0) & (phi < 1), axis=-1), "porosity outside (0, 1)"),
         ((np.min(p, axis=-1) < -slack) | (np.max(p, axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
-        (np.max(np.abs(eps), axis=-1) >= 1.0, "axial strain |eps_zz| >= 1"),
+        (np.max(np.abs(eps), axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
         (~np.all(np.isfinite(p) & np.isfinite(eps), axis=-1), "non-finite profile"),
     )
     bad = np.zeros(np.shape(P), dtype=bool)
