@@ -5,8 +5,8 @@
 
 Prints one JSON object: medians (ms) of
 
-- ``scalar_panel``: single ``solve`` calls at rtol 1e-8 over the membrane cases of ``beadflow.bench.PANEL``
-  (median over cases of each case's median over repeats);
+- ``scalar_panel``: single ``solve`` calls at rtol 1e-8 over the membrane cases of the bench panel as it
+  was before issue 12 (:data:`CASES`; median over cases of each case's median over repeats);
 - ``batch_1000``: one call with 1000 points (P log-spaced 1e-3..1e3 at S = 1e4), per point;
 - ``beyond_edge_first`` / ``beyond_edge_again``: a point with no steady state (S = 1, P = 1.5), the first
   call in a fresh process and the same call repeated (loops of single calls along a curve);
@@ -26,6 +26,11 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+#: (name, P, L, S): the membrane cases of beadflow.bench.PANEL before issue 12 (T = 1e-4, Phi = 0.05).
+CASES = (("rigid-like", 10.0, 0.0, 1e7), ("plateau", 890.0, 0.0, 1e7), ("breakthrough", 890.0, 0.0, 1e4),
+         ("soft-wall super-Darcy", 0.1, 0.0, 0.2), ("gravity-driven", 0.0, 1350.0, 1e4))
 
 
 def median_ms(fn, repeats):
@@ -54,18 +59,16 @@ def first_call(code):
 def main():
     import numpy as np
 
-    from beadflow.bench import PANEL
     from beadflow.model.solve import solve
 
     res = {"load_before": os.getloadavg()[0]}
-    cases = [c for c in PANEL if c.wall == "membrane"]
     per_case = []
-    for c in cases:
-        kw = dict(L=c.L, S=c.S, T=c.T, Phi=c.Phi, rtol=1e-8, profiles=False)
-        solve(c.P, **kw)
-        per_case.append(median_ms(lambda: solve(c.P, **kw), 21))
+    for _, P, L, S in CASES:
+        kw = dict(L=L, S=S, T=1e-4, Phi=0.05, rtol=1e-8, profiles=False)
+        solve(P, **kw)
+        per_case.append(median_ms(lambda: solve(P, **kw), 21))
     res["scalar_panel"] = statistics.median(per_case)
-    res["scalar_per_case"] = dict(zip([c.name for c in cases], per_case))
+    res["scalar_per_case"] = dict(zip([c[0] for c in CASES], per_case))
     P = np.logspace(-3, 3, 1000)
     solve(P[:10], S=1e4, rtol=1e-8, profiles=False)
     res["batch_1000_per_point"] = median_ms(lambda: solve(P, S=1e4, rtol=1e-8, profiles=False), 5) / 1000

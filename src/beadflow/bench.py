@@ -1,5 +1,9 @@
 """What accuracy costs in time: both methods over a ladder of tolerances/resolutions on a fixed panel.
 
+The panel includes a point just below the edge of existence (0.995 of P*) and one beyond it (where only
+the time to prove there is no steady state is measured); kirchhoff rows also give the time per point
+when the point is solved in a batch of :data:`BATCH` nearby loads.
+
 For each case of :data:`PANEL` the reference is a kirchhoff solve at ``rtol = 1e-12`` (its error
 estimate is reported beside it). ``kirchhoff`` runs over a ladder of requested tolerances, ``newton-fd``
 over a ladder of grid sizes M (one grid each, the paper's scheme); each point is timed as the median of
@@ -15,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beadflow.fileio import write_bytes, write_text
+from beadflow.fileio import write_text
 from beadflow.model.solve import solve
 
 
@@ -28,6 +32,7 @@ class Case:
     T: float = 1e-4
     Phi: float = 0.05
     wall: str = "membrane"
+    exists: bool = True  # False: a point beyond the edge of existence (only the time to say so is measured)
 
 
 #: The fixed panel: one case per regime the solver must handle.
@@ -38,7 +43,11 @@ PANEL = (
     Case("soft-wall super-Darcy", P=0.1, L=0.0, S=0.2),
     Case("gravity-driven", P=0.0, L=1350.0, S=1e4),
     Case("coupled", P=0.1, L=0.0, S=0.2, wall="coupled"),
+    Case("edge (P = 0.995 P*)", P=1.3, L=0.0, S=1.0),
+    Case("beyond the edge", P=1.5, L=0.0, S=1.0, exists=False),
 )
+#: Points per batch of the batch column (loads spread over 1% below the case's P).
+BATCH = 64
 
 KIRCHHOFF_RTOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
 NEWTON_FD_M = (625, 1250, 2500, 5000, 10000, 20000)
@@ -64,14 +73,16 @@ def run(repeats: int = 5, quick: bool = False, cases=PANEL, progress=None):
     rtols = QUICK_RTOLS if quick else KIRCHHOFF_RTOLS
     Ms = QUICK_M if quick else NEWTON_FD_M
     for case in cases:
-        kw = dict(L=case.L, S=case.S, T=case.T, Phi=case.Phi, wall=case.wall, profiles=False)
+        kw = dict(L=case.L, S=case.S, T=case.T, Phi=case.Phi, wall=case.wall, profiles=False, errors="flag")
         ref = solve(case.P, rtol=1e-12, **kw)
+        batch = case.P * np.linspace(0.99, 1.0, BATCH)
         for rtol in rtols:
             t, r = _time(lambda: solve(case.P, rtol=rtol, **kw), repeats)
-            rows.append(_row(case, "kirchhoff", "rtol", rtol, t, r, ref))
+            tb, _ = _time(lambda: solve(batch, rtol=rtol, **kw), max(1, repeats // 2))
+            rows.append(_row(case, "kirchhoff", "rtol", rtol, t, r, ref, tb / BATCH))
             if progress:
                 progress()
-        for M in Ms:
+        for M in Ms if case.exists else ():
             t, r = _time(lambda: solve(case.P, method="newton-fd", resolution=M, **kw), max(1, repeats if M <= 5000 else min(repeats, 3)))
             rows.append(_row(case, "newton-fd", "M", M, t, r, ref))
             if progress:
@@ -79,10 +90,10 @@ def run(repeats: int = 5, quick: bool = False, cases=PANEL, progress=None):
     return pd.DataFrame(rows)
 
 
-def _row(case, method, knob, value, t, r, ref):
+def _row(case, method, knob, value, t, r, ref, batch_t=np.nan):
     return dict(case=case.name, P=case.P, L=case.L, S=case.S, T=case.T, Phi=case.Phi, wall=case.wall,
-                method=method, knob=knob, value=value, time_s=t, Q=r.Q, Q_ref=ref.Q,
-                rel_error=abs(r.Q - ref.Q) / abs(ref.Q), estimated_rel_error=r.estimated_rel_error,
+                method=method, knob=knob, value=value, time_s=t, batch_time_per_point_s=batch_t, status=r.status,
+                Q=r.Q, Q_ref=ref.Q, rel_error=abs(r.Q - ref.Q) / abs(ref.Q), estimated_rel_error=r.estimated_rel_error,
                 ref_estimated_rel_error=ref.estimated_rel_error, nodes=r.nodes, iterations=r.iterations)
 
 
@@ -97,6 +108,8 @@ def accuracy_gain(df):
     for case, d in df.groupby("case", sort=False):
         k = d[d.method == "kirchhoff"].sort_values("time_s")
         f = d[d.method == "newton-fd"].sort_values("time_s")
+        if f.empty:
+            continue
         kt = k.time_s.to_numpy()
         ke = np.maximum(np.minimum.accumulate(k.rel_error.to_numpy()), 1e-16)
         ratios = []
@@ -123,18 +136,21 @@ def summary_markdown(df) -> str:
                 return "n/a"
             r = r.iloc[0]
             return f"{r.time_s * 1e3:.3g} ms / {r.rel_error:.1e}"
+        gain = f"{gains[case][0]:.2g}" if case in gains else "n/a (no steady state)"
         lines.append(f"| {case} | {cell('kirchhoff', 1e-8)} | {cell('newton-fd', 2500)} | {cell('newton-fd', 20000)} | "
-                     f"{gains[case][0]:.2g} |")
+                     f"{gain} |")
     return "\n".join(lines) + "\n"
 
 
 def markdown(df) -> str:
-    lines = ["| case | method | setting | time (median) | rel. error vs reference | estimated error | nodes |",
-             "|---|---|---|---:|---:|---:|---:|"]
+    lines = ["| case | method | setting | time (median) | in a batch, per point | status | rel. error vs reference "
+             "| estimated error | nodes |",
+             "|---|---|---|---:|---:|---|---:|---:|---:|"]
     for _, r in df.iterrows():
         setting = f"rtol={r.value:.0e}" if r.knob == "rtol" else f"M={int(r.value)}"
-        lines.append(f"| {r.case} | {r.method} | {setting} | {r.time_s * 1e3:.3g} ms | {r.rel_error:.2e} | "
-                     f"{r.estimated_rel_error:.1e} | {int(r.nodes)} |")
+        batch = f"{r.batch_time_per_point_s * 1e3:.3g} ms" if np.isfinite(r.batch_time_per_point_s) else ""
+        lines.append(f"| {r.case} | {r.method} | {setting} | {r.time_s * 1e3:.3g} ms | {batch} | {r.status} | "
+                     f"{r.rel_error:.2e} | {r.estimated_rel_error:.1e} | {int(r.nodes)} |")
     gains = accuracy_gain(df)
     lines = ["## Summary", "", summary_markdown(df), "## All rungs", ""] + lines
     lines += ["", "| case | accuracy gain of kirchhoff over newton-fd at equal time (median, min) |", "|---|---:|"]
@@ -144,15 +160,13 @@ def markdown(df) -> str:
 
 
 def plot(df, path):
-    import io
+    """Error against time, log-log, one line per method and case (saved atomically)."""
+    import matplotlib as mpl
 
-    import matplotlib
+    from beadflow.plotting import save_figure, subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = subplots(figsize=(7.5, 5.2), layout="tight")
+    colors = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (case, d) in enumerate(df.groupby("case", sort=False)):
         for method, style in (("kirchhoff", "-o"), ("newton-fd", "--s")):
             m = d[d.method == method].sort_values("time_s")
@@ -163,11 +177,7 @@ def plot(df, path):
     ax.set_title("beadflow: accuracy against time (solid: kirchhoff, dashed: newton-fd)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=6.5, ncol=2)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130)
-    plt.close(fig)
-    write_bytes(path, buf.getvalue())
+    return save_figure(fig, path, dpi=130)
 
 
 def write(df, out_dir) -> dict:

@@ -59,8 +59,16 @@ def test_bench_quick_writes_its_three_outputs(tmp_path):
     res = runner.invoke(app, ["bench", "--quick", "--repeats", "1", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     df = pd.read_csv(tmp_path / "bench.csv")
-    assert set(df.method) == {"kirchhoff", "newton-fd"} and df.case.nunique() == 6
-    assert (df.rel_error >= 0).all() and (df.time_s > 0).all()
+    assert set(df.method) == {"kirchhoff", "newton-fd"} and df.case.nunique() == 8
+    assert (df.time_s > 0).all()
+    beyond = df[df.case == "beyond the edge"]
+    assert set(beyond.method) == {"kirchhoff"} and set(beyond.status) == {"no-steady-state"}
+    edge = df[(df.case == "edge (P = 0.995 P*)") & (df.method == "kirchhoff")]
+    assert set(edge.status) == {"ok"} and (edge.rel_error <= 10 * edge.estimated_rel_error + 1e-13).all()
+    k_rows = df[df.method == "kirchhoff"]
+    assert (k_rows.batch_time_per_point_s > 0).all()
+    df = df[~df.case.isin(["beyond the edge", "edge (P = 0.995 P*)"])]
+    assert (df.rel_error >= 0).all()
     assert (tmp_path / "bench.png").stat().st_size > 10_000
     md = (tmp_path / "bench.md").read_text()
     assert "accuracy gain" in md and "| breakthrough |" in md

@@ -19,8 +19,8 @@ def bench_cmd(
 
     from beadflow import bench
 
-    n = len(bench.PANEL) * ((len(bench.QUICK_RTOLS) + len(bench.QUICK_M)) if quick else
-                            (len(bench.KIRCHHOFF_RTOLS) + len(bench.NEWTON_FD_M)))
+    rtols, Ms = (bench.QUICK_RTOLS, bench.QUICK_M) if quick else (bench.KIRCHHOFF_RTOLS, bench.NEWTON_FD_M)
+    n = sum(len(rtols) + (len(Ms) if case.exists else 0) for case in bench.PANEL)
     with Progress(transient=True) as prog:
         task = prog.add_task("benchmarking", total=n)
         df = bench.run(repeats=repeats, quick=quick, progress=lambda: prog.advance(task))
