@@ -79,7 +79,7 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
     """
     try:
         r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
-                  **solve_kw)
+                  P_edge=groups.get("P_edge"), **solve_kw)
     except BeadflowError as exc:
         return {"error": (type(exc).__name__, str(exc))}
     fields = {name: np.atleast_1d(np.asarray(getattr(r, name))) for name in SCALAR_FIELDS}
@@ -139,6 +139,7 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         raise OptionError("workers", workers, message=f"workers={workers!r}; need at least 1")
     if solve_kw.get("wall") == "rigid" and S is None:
         S = np.inf
+    P_edge = solve_kw.pop("P_edge", None)
     # Validate every option on an empty batch, and every group value, before starting any worker.
     empty = np.empty(0)
     solve(empty, L=empty, S=None if S is None else empty, T=empty, Phi=empty, profiles=False, **solve_kw)
@@ -146,6 +147,8 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
     bending_on = solve_kw.get("bending", "on") in ("on", True)
     g = make_groups(P, L, np.inf if S is None else S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
     arrays = (g.P, g.L, g.S, g.T, g.Phi)
+    if P_edge is not None:  # chunked with the groups
+        arrays = arrays + (np.broadcast_to(np.asarray(P_edge, dtype=float), g.shape),)
     shape = arrays[0].shape
     flat = [a.ravel() for a in arrays]
     n = flat[0].size
@@ -155,7 +158,7 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         if workers is None:
             workers = _dask_threads(client) if client is not None else (os.cpu_count() or 1)
         chunks = chunk_indices(n, n_chunks(n, workers, chunk_size))
-        tasks = [{g: f[idx] for g, f in zip(GROUPS, flat)} for idx in chunks]
+        tasks = [{g: f[idx] for g, f in zip(GROUPS + ("P_edge",), flat)} for idx in chunks]
         if client is not None:
             results = _run_dask(tasks, solve_kw, client, progress)
         elif executor == "process" and len(tasks) > 1 and int(workers) > 1:

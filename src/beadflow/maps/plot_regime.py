@@ -99,6 +99,10 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
             ax.contour(X, Y, comp, levels=[0.5], colors="k", linestyles="-.", linewidths=1.3)
             handles.append(Line2D([], [], color="k", ls="-.", lw=1.3, label=r"edge of $\phi_0 \leq \Phi$ everywhere"))
 
+    if m.edge is not None and np.any(np.isfinite(m.edge)):
+        ax.plot(m.S, m.edge, color="k", lw=1.6, zorder=4)
+        handles.append(Line2D([], [], color="k", lw=1.6, label="edge of existence $P^*(S)$"))
+
     if m.transects is not None and overlays:
         _transects(m, ax, handles)
     for mk in marks:

@@ -89,6 +89,9 @@ class RegimeMap:
     transect_S, transects : ndarray, SteadyResult or None
         S values of the flow-rate transects and their results (shape ``(len(load), len(transect_S))``),
         solved in the same sweep as the map.
+    edge : ndarray or None
+        ``P-S`` plane, membrane wall: the edge of existence ``P*(S)`` per column
+        (:func:`beadflow.existence_limit`); points above it are not solved, and the map draws it as a line.
     """
 
     plane: str
@@ -99,6 +102,7 @@ class RegimeMap:
     settings: dict = field(default_factory=dict)
     transect_S: np.ndarray | None = None
     transects: SteadyResult | None = None
+    edge: np.ndarray | None = None
 
     @property
     def load_name(self) -> str:
@@ -225,12 +229,22 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
         raise OptionError("transects", list(tS), message="transect S values must be positive and finite")
     groups = dict(fixed)
     groups[plane.split("-")[0]] = load[:, None]
-    both = sweep(groups["P"], L=groups["L"], S=np.concatenate([S, tS])[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
-                 max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress)
+    S_all = np.concatenate([S, tS])
+    edge = None
+    if plane == "P-S" and wall == "membrane":
+        # the edge once per column: the solver skips the points above it (no steady state)
+        from beadflow.model.existence import existence_limit
+
+        e = existence_limit(S_all, T, Phi, L=fixed["L"], rtol=1e-8)
+        edge = np.where(e.converged, e.P, np.nan)
+    both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
+                 max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
+                 P_edge=None if edge is None else edge[None, :])
     r = both[:, :n_S]
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,
-                  transect_S=tS if tS.size else None, transects=both[:, n_S:] if tS.size else None)
+                  transect_S=tS if tS.size else None, transects=both[:, n_S:] if tS.size else None,
+                  edge=None if edge is None else edge[:n_S])
     from beadflow._version import __version__
 
     m.settings = {
@@ -242,6 +256,7 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
         "regime_values": list(asymptotics.REGIMES) + ["none"],
         "regime_none": "no converged solution; see status (no-steady-state or not-converged)",
         "transect_S": tS.tolist(), "counts": m.counts(), "elapsed_s": round(r.elapsed_s, 3),
+        "edge_P": None if edge is None else [None if not np.isfinite(v) else float(v) for v in edge[:n_S]],
         "beadflow_version": __version__,
     }
     return m

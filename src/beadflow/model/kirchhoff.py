@@ -445,7 +445,7 @@ def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
     return V_ok, Q_ok, phi_ok, iters, reached
 
 
-def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None):
+def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None, P_edge=None):
     """Solve the flattened groups ``g`` (a :class:`~beadflow.model.groups.Groups` of 1-D arrays).
 
     Parameters
@@ -491,7 +491,13 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
     u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
     handed = []
-    if u_form and n == 1:
+    if P_edge is not None:
+        # the caller knows the edge (a map computes it once per column): beyond it, no solve
+        beyond = np.isfinite(P_edge) & (g.P > P_edge * (1.0 + 1e-6))
+        status[beyond] = "no-steady-state"
+        out_N[beyond] = 1
+        active = active[~beyond[active]]
+    if u_form and n == 1 and P_edge is None:
         # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve.
         # Single points only: in a batch, dropping points would change the others' iterations (rounding)
         Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L)
@@ -499,7 +505,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         if np.any(beyond):
             status[beyond] = "no-steady-state"
             out_N[beyond] = 1
-            active = active[~beyond]
+            active = active[~beyond[active]]
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise

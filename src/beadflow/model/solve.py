@@ -39,6 +39,7 @@ def solve(
     errors: str = "raise",
     resolution: int | None = None,
     max_nodes: int | None = None,
+    P_edge=None,
     progress=None,
 ) -> SteadyResult:
     """Solve the steady reduced model for one point or a broadcast batch of points.
@@ -82,6 +83,10 @@ def solve(
         Cap on the adaptive resolution (default 2048 Chebyshev nodes, 160000 grid points): a point that
         needs more is reported ``not-converged``. Maps use a lower cap to bound the cost of the few
         points on the edge of existence.
+    P_edge : float or array_like, optional
+        The edge of existence of each point if already known (:func:`beadflow.existence_limit` ``.P``,
+        broadcast with the groups): points with ``P > P_edge (1 + 1e-6)`` are reported ``no-steady-state``
+        without being solved (maps compute the edge once per column).
     progress : callable, optional
         Called with the number of points finished after each chunk (for progress bars).
 
@@ -127,6 +132,9 @@ def solve(
         g = Groups(g.P, np.zeros_like(g.L), g.S, g.T, g.Phi)
     shape = g.shape
     flat = g.flat()
+    edge_in = None
+    if P_edge is not None:
+        edge_in = np.broadcast_to(np.asarray(P_edge, dtype=float), shape).ravel()
     n = flat.size
     keep = (n <= PROFILES_AUTO_MAX) if profiles is None else bool(profiles)
     native = keep and n == 1
@@ -140,7 +148,8 @@ def solve(
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes)
+            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes,
+                               None if edge_in is None else edge_in[sl])
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
@@ -187,7 +196,7 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None):
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
@@ -205,7 +214,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         status, treatment = np.full(n, "ok", dtype=object), np.full(n, "none", dtype=object)
         spectral = True
     elif meth == "kirchhoff":
-        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution,
+        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution, P_edge=P_edge,
                             n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
