@@ -47,6 +47,10 @@ MAP_MAX_NODES = 256
 
 
 STRAIN_LEVELS = (0.01, 0.05, 0.10)
+#: The edge of existence per column, to this accuracy (the drawn line; far finer than the grid) ...
+EDGE_RTOL = 1e-4
+#: ... and points up to this far above it are still solved (the solver itself then decides).
+EDGE_BAND = 1e-2
 
 
 #: Long-form table columns, in order (one row per grid point, load-major).
@@ -235,11 +239,11 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
         # the edge once per column: the solver skips the points above it (no steady state)
         from beadflow.model.existence import existence_limit
 
-        e = existence_limit(S_all, T, Phi, L=fixed["L"], rtol=1e-8)
+        e = existence_limit(S_all, T, Phi, L=fixed["L"], rtol=EDGE_RTOL)
         edge = np.where(e.converged, e.P, np.nan)
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
-                 P_edge=None if edge is None else edge[None, :])
+                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND))
     r = both[:, :n_S]
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,
