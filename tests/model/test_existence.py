@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from beadflow.model.existence import existence_limit, phi_of_u, u_of_phi
-from tests.model.reference import shooting_edge, shooting_max_porosity, shooting_Q
+from tests.model.reference import shooting_edge, shooting_max_porosity, shooting_Q_porosity
 
 EDGE_S = (0.2, 1.0, 10.0, 100.0, 1e4)
 
@@ -43,3 +43,16 @@ def test_rigid_wall_has_no_edge():
 def test_u_potential_inverse():
     phi = np.array([0.0, 1e-9, 1e-3, 0.3, 0.99, 1.0, 1.7])
     assert np.allclose(phi_of_u(u_of_phi(phi)), phi, rtol=1e-14, atol=1e-300)
+
+
+@pytest.mark.parametrize("S", [0.2, 1.0, 100.0, 1e4])
+@pytest.mark.parametrize("frac", [0.999, 0.9999])
+def test_points_just_below_the_edge_solve_to_their_estimate(S, frac):
+    from beadflow.model.solve import solve
+
+    P = frac * existence_limit(S, 1e-4, 0.05).P
+    ref = shooting_Q_porosity(P, 0.0, S, 1e-4, 0.05)
+    for rtol in (1e-8, 1e-10):
+        r = solve(P, S=S, T=1e-4, Phi=0.05, rtol=rtol)
+        assert r.status == "ok" and r.estimated_rel_error <= rtol
+        assert abs(r.Q - ref) <= 10 * r.estimated_rel_error * ref + 1e-13 * ref  # the reference: rtol 1e-13

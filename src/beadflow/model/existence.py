@@ -516,11 +516,13 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
         ok &= status[active] != "no-steady-state"
         top = np.max(u @ _fine_matrix(N).T, axis=1)
         pmax = phi_of_u(top)
-        over = ok & (pmax >= 1.0)
-        status[active[over]] = "no-steady-state"
-        good = ok & ~over
         e = np.abs(q - prev_q[active]) / np.maximum(q, 1e-300)
         e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
+        # max phi >= 1 proves no steady state only once resolved (two levels agree); else refine
+        over = ok & (pmax >= 1.0)
+        status[active[over & (e <= 1e-6)]] = "no-steady-state"
+        good = ok & ~over
+        prev_q[active[over]] = q[over]
         idx = active[good]
         out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
         if idx.size:
@@ -528,13 +530,13 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
             profiles[N] = (idx, phi_of_u(u[good]), chi)
         fin = good & (e <= rtol)
         status[active[fin]] = "ok"
-        prev_q[active] = np.where(good, q, np.nan)
+        prev_q[active] = np.where(good | over, q, np.nan)
         keep = ~fin & (status[active] != "no-steady-state")
         if 2 * N > n_max:
             break
         # converged points start the next level from their solution (the nodes nest), the others afresh
         x = _start(Pa[keep], La[keep], Phia[keep], 2 * N)
-        gk = good[keep]
+        gk = (good | over)[keep]
         carried = gk
         if gk.any():
             x[gk] = np.concatenate([cheb.resample(u[keep][gk], 2 * N), q[keep][gk, None]], axis=1)
