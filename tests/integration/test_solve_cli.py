@@ -76,3 +76,11 @@ def test_bench_quick_writes_its_three_outputs(tmp_path):
     k = df[(df.method == "kirchhoff") & (df.value == 1e-8)].set_index("case").rel_error
     f = df[(df.method == "newton-fd") & (df.value == 2500)].set_index("case").rel_error
     assert (f / k.clip(lower=1e-16) > 100).all()
+
+
+def test_map_with_a_bad_group_value_is_the_one_line_message_not_a_broken_pool(tmp_path):
+    # at resolution >= 60 the map runs on worker processes: the error must still be the solver's own
+    proc = subprocess.run([sys.executable, "-m", "beadflow", "map", "--Phi", "2", "--resolution", "60",
+                           "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "beadflow: error: Phi=2 is out of range; need 0 < Phi < 1 (the reference porosity)"

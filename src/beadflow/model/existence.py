@@ -321,18 +321,13 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, rtol:
         ``.P`` has the broadcast shape (a float for scalar input) and ``inf`` where every P has one.
     """
     from beadflow.errors import OptionError
+    from beadflow.model.groups import make_groups
 
     S, T, Phi, L = (np.asarray(a, dtype=float) for a in (S, T, Phi, L))
     shape = np.broadcast_shapes(S.shape, T.shape, Phi.shape, L.shape)
     S, T, Phi, L = (np.broadcast_to(a, shape).reshape(-1).copy() for a in (S, T, Phi, L))
-    for name, v, good in (("S", S, (S > 0)), ("T", T, (T > 0)), ("Phi", Phi, (Phi > 0) & (Phi < 1)),
-                          ("L", L, L >= 0)):
-        bad = ~(np.isfinite(v) & good)
-        if wall == "rigid" and name in ("S", "T"):
-            continue
-        if np.any(bad):
-            raise OptionError(name, float(v[bad][0]), message=f"{name}={float(v[bad][0]):g} is out of range for "
-                              "existence_limit")
+    deformable = wall != "rigid"
+    make_groups(np.zeros(S.shape), L, S if deformable else np.inf, T, Phi, need_S=deformable, need_T=deformable)
     n = S.size
     shaped = lambda a: a.reshape(shape) if shape else a.item() if isinstance(a, np.ndarray) else a
     if wall == "rigid":
