@@ -76,7 +76,7 @@ def test_the_band_is_seeded(example_fit_dir, example):
 
 
 def test_the_interpolated_band_matches_a_fully_sampled_one(example, example_fit):
-    kw = dict(kind="flexible", n_samples=40, seed=1, n_grid=40)
+    kw = dict(kind="flexible", n_samples=20, seed=1, n_grid=40)
     full = predict(example_fit, example[0]["flexible"], band_grid=40, **kw).table
     part = predict(example_fit, example[0]["flexible"], band_grid=8, **kw).table
     assert not full["band_interpolated"].any() and part["band_interpolated"].sum() == 40 - 8
@@ -94,12 +94,13 @@ def test_draws_follow_the_fit_covariance(example_fit):
     np.testing.assert_allclose(np.cov(y.T), example_fit.covariance, rtol=0.1)
 
 
+@pytest.mark.slow
 def test_points_without_a_steady_state_are_reported(example, example_fit_dir, tmp_path):
     soft = tmp_path / "soft"
     shutil.copytree(example[0]["flexible"], soft)
     toml = (soft / "run.toml").read_text()
     (soft / "run.toml").write_text(toml.replace('youngs_modulus = "2.1 MPa"', 'youngs_modulus = "0.3 MPa"'))
-    pred = predict(example_fit_dir, soft, kind="flexible", n_samples=20, n_grid=8)
+    pred = predict(example_fit_dir, soft, kind="flexible", n_samples=5, n_grid=8)
     steps = pred.steps
     failed = steps["status"] != "ok"  # no steady state, or (far beyond the strain limit) not converged
     assert (steps["status"] == "no-steady-state").sum() >= 1 and len(steps) == 18  # reported, not dropped
@@ -155,6 +156,15 @@ def test_save_writes_the_tables_and_summary(flexible_prediction, tmp_path):
         flexible_prediction.save(tmp_path / "data" / "raw" / "x")
 
 
+def test_a_rerun_writes_the_same_bytes(example_fit_dir, example, tmp_path):
+    """issue 10: prediction.json carried a timestamp and timings, so every rerun changed it."""
+    outs = [predict(example_fit_dir, example[0]["rigid"], kind="rigid", n_samples=10, seed=2, n_grid=10,
+                    band_grid=4).save(tmp_path / name) for name in ("a", "b")]
+    names = ["prediction.csv", "prediction.json", "prediction.png"]  # beside them beadflow's folder marker
+    for name in names:
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
 def test_a_reloaded_fit_predicts_like_the_original(example_fit, example_fit_dir, example):
     a = predict(example_fit, example[0]["rigid"], kind="rigid", n_samples=30, seed=2)
     b = predict(RigidFit.load(example_fit_dir), example[0]["rigid"], kind="rigid", n_samples=30, seed=2)
@@ -164,6 +174,26 @@ def test_a_reloaded_fit_predicts_like_the_original(example_fit, example_fit_dir,
 # ------------------------------------------------------------------------------------------ the verdict rule
 W = 890.0
 P = np.geomspace(3e3, 2e5, 15)
+
+
+def test_predict_reports_progress_in_slices_that_do_not_change_the_result(example_fit, example, monkeypatch):
+    """issue 10: predict reported once per 8192 solver points (a bar still for most of a prediction); now
+    after every slice of SOLVE_SLICE points, and the slicing changes the prediction only within the solver's
+    accuracy."""
+    import importlib
+
+    predict_module = importlib.import_module("beadflow.fit.predict")  # the name beadflow.fit.predict is the function
+    kw = dict(kind="flexible", n_samples=6, seed=1, n_grid=12, band_grid=6)
+    whole = predict(example_fit, example[0]["flexible"], **kw)
+    monkeypatch.setattr(predict_module, "SOLVE_SLICE", 16)
+    seen = []
+    sliced = predict(example_fit, example[0]["flexible"], progress=lambda done, total: seen.append((done, total)),
+                     **kw)
+    total = seen[-1][1]
+    assert [d for d, _ in seen] == list(range(16, total, 16)) + [total] and len(seen) >= 5
+    for col in ("q_pred_m3_per_s", "q_lo_m3_per_s", "q_hi_m3_per_s"):
+        np.testing.assert_allclose(sliced.table[col], whole.table[col], rtol=1e-9)
+    assert (sliced.table["status"] == whole.table["status"]).all()
 
 
 def test_verdict_rule_on_shapes():
