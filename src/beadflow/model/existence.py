@@ -545,3 +545,12 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
         if np.any(sel):
             final[Nk] = (idx[sel], phi[sel], chi[sel])
     return dict(Q=out_Q, N=out_N, est=out_est, status=status, edge=edge, phi_max=phi_max, profiles=final)
+
+
+def u_form_cap(n_max: int) -> int:
+    """Resolution cap of the u form for a solve capped at ``n_max`` Chebyshev nodes: twice it, within [64, 512].
+
+    Its points are the hard ones next to the edge, where the porosity's peak is steep; a map's cap of
+    256 (which bounds the cost of the old march) left some of them unresolved at small S.
+    """
+    return int(min(max(2 * int(n_max), 64), 512))

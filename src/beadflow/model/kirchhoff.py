@@ -545,7 +545,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             # form; what it cannot decide goes on to the march and bracketing below
             ids = active[hard]
             h = g.take(ids)
-            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(n_max, 512), 64))
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
             decided = r["status"] != "not-converged"
             handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
                            np.flatnonzero(decided)))

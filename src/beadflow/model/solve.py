@@ -272,7 +272,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         # the Kirchhoff answer broke a physical bound: solve those points again in the u form
         idx = np.concatenate(retry)
         h = g.take(idx)
-        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=max(min(max_nodes or 512, 512), 64))
+        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(max_nodes or kirchhoff.N_MAX))
         Q[idx], N_arr[idx], est[idx], status[idx] = r2["Q"], r2["N"], r2["est"], r2["status"]
         treatment[idx] = "exact"
         edge[idx] = np.where(np.isfinite(r2["edge"]), r2["edge"], edge[idx])
