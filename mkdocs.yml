@@ -19,6 +19,7 @@ validation:
 nav:
   - Contents: index.md
   - The model and its solver: solver.md
+  - The edge of existence: existence.md
   - The time-dependent model: transient.md
   - The data contract: data-contract.md
   - "Lab runs: ingest and simulate": lab.md
