@@ -36,7 +36,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from beadflow.errors import BeadflowError, OptionError
-from beadflow.model.result import SCALAR_FIELDS, SteadyResult
+from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, SteadyResult
+from beadflow.model.groups import make_groups
 from beadflow.model.solve import solve
 
 EXECUTORS = ("process", "serial", "dask")
@@ -44,9 +45,6 @@ EXECUTORS = ("process", "serial", "dask")
 CHUNK_MAX = 8192
 #: Smallest default chunk: a chunk with hard points costs a fixed ~0.3-1 s, so small sweeps stay whole.
 CHUNK_MIN = 1000
-_STRINGS = ("regime", "status", "chi_treatment")
-_BOOLS = ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid")
-_INTS = ("nodes", "iterations")
 GROUPS = ("P", "L", "S", "T", "Phi")
 
 
@@ -74,9 +72,16 @@ def chunk_indices(n: int, m: int) -> list[np.ndarray]:
 
 
 def solve_chunk(groups: dict, solve_kw: dict) -> dict:
-    """Solve one chunk (runs in a worker): scalar fields as flat arrays plus the result's metadata."""
-    r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
-              **solve_kw)
+    """Solve one chunk (runs in a worker): scalar fields as flat arrays plus the result's metadata.
+
+    A :class:`~beadflow.errors.BeadflowError` comes back as ``{"error": (class name, message)}`` (the
+    error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
+    """
+    try:
+        r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
+                  P_edge=groups.get("P_edge"), **solve_kw)
+    except BeadflowError as exc:
+        return {"error": (type(exc).__name__, str(exc))}
     fields = {name: np.atleast_1d(np.asarray(getattr(r, name))) for name in SCALAR_FIELDS}
     meta = dict(wall=r.wall, method=r.method, effects=r.effects, options=r.options, rtol=r.rtol,
                 warnings=list(r.warnings))
@@ -134,10 +139,16 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         raise OptionError("workers", workers, message=f"workers={workers!r}; need at least 1")
     if solve_kw.get("wall") == "rigid" and S is None:
         S = np.inf
-    # Validate every option on an empty batch before starting any worker.
+    P_edge = solve_kw.pop("P_edge", None)
+    # Validate every option on an empty batch, and every group value, before starting any worker.
     empty = np.empty(0)
     solve(empty, L=empty, S=None if S is None else empty, T=empty, Phi=empty, profiles=False, **solve_kw)
-    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (P, L, S, T, Phi)))
+    deformable = solve_kw.get("wall", "membrane") != "rigid"
+    bending_on = solve_kw.get("bending", "on") in ("on", True)
+    g = make_groups(P, L, np.inf if S is None else S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    arrays = (g.P, g.L, g.S, g.T, g.Phi)
+    if P_edge is not None:  # chunked with the groups
+        arrays = arrays + (np.broadcast_to(np.asarray(P_edge, dtype=float), g.shape),)
     shape = arrays[0].shape
     flat = [a.ravel() for a in arrays]
     n = flat[0].size
@@ -147,7 +158,7 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         if workers is None:
             workers = _dask_threads(client) if client is not None else (os.cpu_count() or 1)
         chunks = chunk_indices(n, n_chunks(n, workers, chunk_size))
-        tasks = [{g: f[idx] for g, f in zip(GROUPS, flat)} for idx in chunks]
+        tasks = [{g: f[idx] for g, f in zip(GROUPS + ("P_edge",), flat)} for idx in chunks]
         if client is not None:
             results = _run_dask(tasks, solve_kw, client, progress)
         elif executor == "process" and len(tasks) > 1 and int(workers) > 1:
@@ -164,6 +175,8 @@ def _run_serial(tasks, solve_kw, progress):
     out = []
     for task in tasks:
         out.append(solve_chunk(task, solve_kw))
+        if "error" in out[-1]:
+            break
         _tick(progress, task)
     return out
 
@@ -271,11 +284,26 @@ def _tick(progress, task):
         progress(int(task["P"].size))
 
 
+def _raise_remote(res):
+    """Re-raise a worker's BeadflowError as the same class with the same one-line message."""
+    from beadflow import errors
+
+    name, message = res["error"]
+    cls = getattr(errors, name, BeadflowError)
+    if not (isinstance(cls, type) and issubclass(cls, BeadflowError)):
+        cls = BeadflowError
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, message)
+    raise exc
+
+
 def _assemble(results, chunks, n, shape, solve_kw, elapsed) -> SteadyResult:
+    for res in results:  # the first failing chunk, in chunk order (as the serial path would meet it)
+        if "error" in res:
+            _raise_remote(res)
     out = {}
     for name in SCALAR_FIELDS:
-        dtype = object if name in _STRINGS else bool if name in _BOOLS else int if name in _INTS else float
-        arr = np.empty(n, dtype=dtype)
+        arr = np.empty(n, dtype=FIELD_DTYPES[name])
         for idx, res in zip(chunks, results):
             arr[idx] = res["fields"][name]
         arr = arr.reshape(shape)

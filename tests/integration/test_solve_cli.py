@@ -59,8 +59,16 @@ def test_bench_quick_writes_its_three_outputs(tmp_path):
     res = runner.invoke(app, ["bench", "--quick", "--repeats", "1", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     df = pd.read_csv(tmp_path / "bench.csv")
-    assert set(df.method) == {"kirchhoff", "newton-fd"} and df.case.nunique() == 6
-    assert (df.rel_error >= 0).all() and (df.time_s > 0).all()
+    assert set(df.method) == {"kirchhoff", "newton-fd"} and df.case.nunique() == 8
+    assert (df.time_s > 0).all()
+    beyond = df[df.case == "beyond the edge"]
+    assert set(beyond.method) == {"kirchhoff"} and set(beyond.status) == {"no-steady-state"}
+    edge = df[(df.case == "edge (P = 0.995 P*)") & (df.method == "kirchhoff")]
+    assert set(edge.status) == {"ok"} and (edge.rel_error <= 10 * edge.estimated_rel_error + 1e-13).all()
+    k_rows = df[df.method == "kirchhoff"]
+    assert (k_rows.batch_time_per_point_s > 0).all()
+    df = df[~df.case.isin(["beyond the edge", "edge (P = 0.995 P*)"])]
+    assert (df.rel_error >= 0).all()
     assert (tmp_path / "bench.png").stat().st_size > 10_000
     md = (tmp_path / "bench.md").read_text()
     assert "accuracy gain" in md and "| breakthrough |" in md
@@ -68,3 +76,11 @@ def test_bench_quick_writes_its_three_outputs(tmp_path):
     k = df[(df.method == "kirchhoff") & (df.value == 1e-8)].set_index("case").rel_error
     f = df[(df.method == "newton-fd") & (df.value == 2500)].set_index("case").rel_error
     assert (f / k.clip(lower=1e-16) > 100).all()
+
+
+def test_map_with_a_bad_group_value_is_the_one_line_message_not_a_broken_pool(tmp_path):
+    # at resolution >= 60 the map runs on worker processes: the error must still be the solver's own
+    proc = subprocess.run([sys.executable, "-m", "beadflow", "map", "--Phi", "2", "--resolution", "60",
+                           "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "beadflow: error: Phi=2 is out of range; need 0 < Phi < 1 (the reference porosity)"

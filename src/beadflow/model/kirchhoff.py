@@ -22,8 +22,8 @@ import copy
 
 import numpy as np
 
-from beadflow.model import chebyshev as cheb
-from beadflow.model.wall import BendingOperator, CoupledWall
+from beadflow.model import chebyshev as cheb, existence
+from beadflow.model.wall import BendingOperator, CoupledWall, MembraneWall
 
 PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
@@ -445,7 +445,7 @@ def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
     return V_ok, Q_ok, phi_ok, iters, reached
 
 
-def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None):
+def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None, P_edge=None):
     """Solve the flattened groups ``g`` (a :class:`~beadflow.model.groups.Groups` of 1-D arrays).
 
     Parameters
@@ -488,6 +488,24 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         layers = (pb0.W0_layer, pb0.W1_layer)
     active = np.arange(n)
     hard_tries = np.zeros(n, dtype=int)
+    # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
+    u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
+    handed = []
+    if P_edge is not None:
+        # the caller knows the edge (a map computes it once per column): beyond it, no solve
+        beyond = np.isfinite(P_edge) & (g.P > P_edge * (1.0 + 1e-6))
+        status[beyond] = "no-steady-state"
+        out_N[beyond] = 1
+        active = active[~beyond[active]]
+    if u_form and n == 1 and P_edge is None:
+        # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve.
+        # Single points only: in a batch, dropping points would change the others' iterations (rounding)
+        Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L)
+        beyond = np.isfinite(Pe) & (g.P > Pe * (1.0 + est_e))
+        if np.any(beyond):
+            status[beyond] = "no-steady-state"
+            out_N[beyond] = 1
+            active = active[~beyond[active]]
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise
@@ -521,6 +539,18 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         last = N == ladder[-1]
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
         hard = ~ok & ~blown & (resolved | last)
+        ok_none = np.zeros_like(hard)
+        if u_form and np.any(hard):
+            # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u
+            # form; what it cannot decide goes on to the march and bracketing below
+            ids = active[hard]
+            h = g.take(ids)
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
+            decided = r["status"] != "not-converged"
+            handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
+                           np.flatnonzero(decided)))
+            ok_none[np.flatnonzero(hard)[decided]] = True
+            hard = hard & ~ok_none
         hard_tries[active[hard]] += 1
         if np.any(hard):
             bad = np.flatnonzero(hard)
@@ -550,7 +580,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         status[active[nosol]] = "no-steady-state"
         none_yet = active[nosol & (prof_level[active] == 0)]
         out_N[none_yet] = N
-        keep = ~final & ~nosol & ~stuck
+        keep = ~final & ~nosol & ~stuck & ~ok_none
         if last:
             break
         active = active[keep]
@@ -562,7 +592,29 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         sel = prof_level[idx] == N
         if np.any(sel):
             profiles[N] = (idx[sel], phi[sel], chi[sel])
-    return dict(Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, treatment=treatment,
+    edge = np.full(n, np.nan)
+    for idx, r, sel in handed:
+        for N, (j, phi, chi) in r["profiles"].items():
+            pos = np.flatnonzero(np.isin(sel, j))  # rows of this handed batch with a profile at N
+            keep_j = np.isin(j, sel)
+            rows = idx[pos]
+            phi, chi = phi[keep_j], chi[keep_j]
+            for M in list(profiles):  # a point keeps one profile: its final one
+                o_idx, o_phi, o_chi = profiles[M]
+                k = ~np.isin(o_idx, rows)
+                profiles[M] = (o_idx[k], o_phi[k], o_chi[k])
+            if N in profiles:
+                o_idx, o_phi, o_chi = profiles[N]
+                rows, phi, chi = np.concatenate([o_idx, rows]), np.concatenate([o_phi, phi]), np.concatenate([o_chi, chi])
+            profiles[N] = (rows, phi, chi)
+        got = np.isfinite(r["Q"])
+        out_Q[idx[got]], out_N[idx[got]], out_est[idx[got]] = r["Q"][got], r["N"][got], r["est"][got]
+        out_N[idx[~got]] = np.maximum(out_N[idx[~got]], 1)
+        status[idx] = r["status"]
+        treatment[idx] = "exact"
+        edge[idx] = r["edge"]
+    profiles = {N: v for N, v in profiles.items() if len(v[0])}
+    return dict(edge=edge, Q=out_Q, N=out_N, iterations=out_it, est=out_est, status=status, treatment=treatment,
                 warnings=warnings, profiles=profiles)
 
 

@@ -9,7 +9,10 @@ with ``A = a(phi) s``, ``B = c(phi) s``, ``s = 9 (1 - Phi)/(4 pi)`` (for the pap
 with the tridiagonal Jacobian from ``sqrt((Phi^2 - varphi^2) z + varphi^2)`` until ``||q||_inf`` and the
 relative step are below ``tol_it = 1e-6``; grid doubling from ``M = 625`` until the relative L1 change of
 ``phi`` (previous grid interpolated cubically) is below ``tol_grid`` (1e-4); ``Q`` is the mean of the
-central half of the flux vector. The coupled wall alternates this with a pentadiagonal solve of eq. nonDFvk2.
+central half of the flux vector. The coupled wall alternates this with a solve of eq. nonDFvk2 written as the
+second-order pair ``chi'' = m``, ``T S m'' + (S + 6G) chi = rhs`` (:func:`fd_bending`, a sparse solve).
+A converged porosity on one of Newton's clips (:data:`PHI_CLIP`) or a flux vector that is not constant
+on its central half (:data:`FLUX_TOL`) is rejected: such a grid is reported not converged, never ``ok``.
 
 The flow rate converges only like ``1/M`` once the outlet layer forms (the paper's convergence figure),
 which is why it is the reference, not the default.
@@ -17,8 +20,6 @@ which is why it is the reference, not the default.
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.linalg import solve_banded
 
 from beadflow.model.wall import CoupledWall
 
@@ -27,6 +28,10 @@ M_MAX = 625 * 2**8
 TOL_IT = 1e-6
 TOL_CHI = 1e-9
 MAX_NEWTON = 60
+#: Newton's iterates are clipped to this range; a converged porosity on a clip is rejected.
+PHI_CLIP = (1e-12, 0.999)
+#: The flux vector's central half must be constant to this (the scheme is first order at the outlet layer).
+FLUX_TOL = 1e-2
 
 
 def _coefficients(closure, v, Phi):
@@ -37,6 +42,8 @@ def _coefficients(closure, v, Phi):
 
 def newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v0, tol_it=TOL_IT, max_iter=MAX_NEWTON):
     """Newton iterations for ``phi`` on the grid ``z``; returns ``phi, iterations, converged``."""
+    from scipy.linalg import solve_banded
+
     M = z.size
     h = z[1] - z[0]
     v = v0.copy()
@@ -67,7 +74,7 @@ def newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v0, tol_it=TOL_IT, max
         if not np.all(np.isfinite(step)):
             return v, it, False
         new = v - step
-        new = np.clip(new, 1e-12, 0.999)
+        new = np.clip(new, *PHI_CLIP)
         rel = np.max(np.abs(new - v)) / np.max(np.abs(new))
         v = new
         if np.max(np.abs(q)) < tol_it and rel < tol_it:
@@ -81,6 +88,19 @@ def flux(z, v, chi, dchi, Phi, closure):
     d1 = (v[2:] - v[:-2]) / (2 * h)
     vi = v[1:-1]
     return (1.0 + chi[1:-1]) ** 4 * (-closure.a(vi, Phi) * d1 + closure.c(vi, Phi) * dchi[1:-1])
+
+
+def on_clip(v) -> bool:
+    """Whether Newton's porosity sits on one of its clips (``1e-12``, ``0.999``): then it is no solution."""
+    return bool(np.min(v[1:-1]) <= PHI_CLIP[0] or np.max(v) >= PHI_CLIP[1])
+
+
+def flux_constant(qv, tol=FLUX_TOL) -> bool:
+    """Whether the flux vector's central half is constant to ``tol`` (relative) -- eq. flowrate holds."""
+    n = qv.size
+    mid = qv[n // 4: n - n // 4]
+    Q = np.mean(mid)
+    return bool(np.isfinite(Q) and Q != 0 and np.max(np.abs(mid - Q)) <= tol * abs(Q))
 
 
 def central_mean(qv):
@@ -140,8 +160,8 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
     chi, dchi, d2chi = shp.chi[0], shp.dchi[0], shp.d2chi[0]
     total = 0
     if isinstance(wall, CoupledWall):
-        # Picard between phi (Newton) and chi (pentadiagonal solve); the 4th-order differences carry rounding
-        # noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
+        # Picard between phi (Newton) and chi (the split second-order bending solve); its differences carry
+        # rounding noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
         base = P + L * (1.0 - z)
         v = v_guess
         ok = False
@@ -162,12 +182,16 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
             last_change = change
     else:
         v, total, ok = newton_phi(z, chi, dchi, d2chi, varphi, Phi, closure, v_guess)
-    Q = -central_mean(flux(z, v, chi, dchi, Phi, closure))
+    qv = flux(z, v, chi, dchi, Phi, closure)
+    Q = -central_mean(qv)
+    ok = ok and not on_clip(v) and flux_constant(qv)
     return z, v, chi, Q, total, ok, shp.treatment[0]
 
 
 def solve(g, wall, closure, *, tol_grid=1e-4, fixed_M=None, m_start=M_START, m_max=M_MAX):
     """Solve each point of the flattened groups ``g`` with the paper's scheme (a loop over points)."""
+    from scipy.interpolate import CubicSpline
+
     n = g.size
     out = dict(Q=np.zeros(n), M=np.zeros(n, dtype=int), iterations=np.zeros(n, dtype=int), est=np.full(n, np.inf),
                status=np.full(n, "not-converged", dtype=object), treatment=np.full(n, "", dtype=object),

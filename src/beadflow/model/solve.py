@@ -6,11 +6,11 @@ import time
 import numpy as np
 
 from beadflow.errors import OptionError, SolverError
-from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, kirchhoff, newton_fd
+from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, existence, kirchhoff, newton_fd
 from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.groups import Groups, make_groups
 from beadflow.model.laws import make_closure
-from beadflow.model.result import SCALAR_FIELDS, SteadyResult
+from beadflow.model.result import SCALAR_FIELDS, STRING_FIELDS, SteadyResult, field_array
 from beadflow.model.wall import make_wall
 
 #: Profiles of batch results are resampled onto the Chebyshev nodes of this order.
@@ -39,6 +39,7 @@ def solve(
     errors: str = "raise",
     resolution: int | None = None,
     max_nodes: int | None = None,
+    P_edge=None,
     progress=None,
 ) -> SteadyResult:
     """Solve the steady reduced model for one point or a broadcast batch of points.
@@ -82,6 +83,10 @@ def solve(
         Cap on the adaptive resolution (default 2048 Chebyshev nodes, 160000 grid points): a point that
         needs more is reported ``not-converged``. Maps use a lower cap to bound the cost of the few
         points on the edge of existence.
+    P_edge : float or array_like, optional
+        The edge of existence of each point if already known (:func:`beadflow.existence_limit` ``.P``,
+        broadcast with the groups): points with ``P > P_edge (1 + 1e-6)`` are reported ``no-steady-state``
+        without being solved (maps compute the edge once per column).
     progress : callable, optional
         Called with the number of points finished after each chunk (for progress bars).
 
@@ -127,25 +132,30 @@ def solve(
         g = Groups(g.P, np.zeros_like(g.L), g.S, g.T, g.Phi)
     shape = g.shape
     flat = g.flat()
+    edge_in = None
+    if P_edge is not None:
+        edge_in = np.broadcast_to(np.asarray(P_edge, dtype=float), shape).ravel()
     n = flat.size
     keep = (n <= PROFILES_AUTO_MAX) if profiles is None else bool(profiles)
     native = keep and n == 1
 
-    out = {name: np.empty(n, dtype=object if name in ("regime", "status", "chi_treatment") else float)
-           for name in SCALAR_FIELDS}
+    out = {name: np.empty(n, dtype=object if name in STRING_FIELDS else float) for name in SCALAR_FIELDS}
     prof_out = {}
     z_out = None
     warnings: list[str] = []
+    edge = np.full(n, np.nan)
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         sub = flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes)
+            res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes,
+                               None if edge_in is None else edge_in[sl])
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
         for k, v in res["scalars"].items():
             out[k][sl] = v
+        edge[sl] = res["edge"]
         for z, idx, prof in res["profiles"]:
             if native:
                 z_out = z
@@ -161,20 +171,14 @@ def solve(
     out["P"], out["L"], out["S"], out["T"], out["Phi"] = flat.P, flat.L, flat.S, flat.T, flat.Phi
     bad = out["status"] != "ok"
     if np.any(bad) and errors == "raise":
-        raise _failure(flat, out, bad, opts)
+        raise _failure(flat, out, bad, opts, edge)
     for name in ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error"):
         out[name] = np.where(bad, np.nan, out[name].astype(float))
     for name in ("contact_ok", "compacted", "valid_small_strain"):
         out[name] = np.where(bad, False, out[name].astype(bool))
 
     def shaped(name, v):
-        if name in ("contact_ok", "compacted", "valid_small_strain", "asymptotic_valid"):
-            v = v.astype(bool)
-        elif name in ("nodes", "iterations"):
-            v = v.astype(int)
-        elif v.dtype == object and name not in ("regime", "status", "chi_treatment"):
-            v = v.astype(float)
-        v = v.reshape(shape)
+        v = field_array(name, v).reshape(shape)
         return v.item() if v.ndim == 0 else v
 
     fields = {name: shaped(name, out[name]) for name in SCALAR_FIELDS}
@@ -192,10 +196,11 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None):
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
+    edge = np.full(n, np.nan)
     varphi = closure.outlet_porosity(g.P + g.L, g.Phi)
     if not wall.deformable and meth == "kirchhoff":
         N = resolution or RIGID_N
@@ -209,25 +214,50 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         status, treatment = np.full(n, "ok", dtype=object), np.full(n, "none", dtype=object)
         spectral = True
     elif meth == "kirchhoff":
-        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution,
+        r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution, P_edge=P_edge,
                             n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
+        status = status.copy()
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
+        edge = r["edge"].copy()
+        Q, status, treatment = Q.copy(), status.copy(), treatment.copy()
     else:
         r = newton_fd.solve(g, wall, closure, tol_grid=rtol, fixed_M=resolution,
                             m_max=max_nodes or newton_fd.M_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["M"], r["iterations"], r["est"], r["status"], r["treatment"]
+        status = status.copy()
         groups = [(r["z"][i], np.array([i]), r["phi"][i][None, :], r["chi"][i][None, :])
                   for i in range(n) if r["z"][i] is not None]
         spectral = False
     scal = {k: np.full(n, np.nan) for k in ("max_strain", "contact_margin", "length_change")}
     flags = {k: np.zeros(n, dtype=bool) for k in ("contact_ok", "compacted", "valid_small_strain")}
     out_profiles = []
-    for z, idx, phi, chi in groups:
-        prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure, spectral=spectral)
+    retry = []  # points whose answer failed the self-check and that the u form can solve
+    u_form = (meth == "kirchhoff" and closure.analytic and bending_on and wall.deformable
+              and not getattr(wall, "coupled", False))
+
+    def diagnose(z, idx, phi, chi, final):
+        prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure,
+                                            spectral=spectral)
+        bad, why = diagnostics.self_check(prof, g.P[idx], g.L[idx])
+        bad &= status[idx] == "ok"
+        if np.any(bad) and not final and u_form:
+            retry.append(idx[bad])
+            keep_rows = ~bad
+            idx, phi, chi = idx[keep_rows], phi[keep_rows], chi[keep_rows]
+            prof = {k: v[keep_rows] for k, v in prof.items()}
+            margin, bad = margin[keep_rows], bad[keep_rows]
+        if np.any(bad):
+            status[idx[bad]] = "not-converged"
+            j = int(np.flatnonzero(bad)[0])
+            text = f"self-check ({meth}): {why[j]} at P={g.P[idx[j]]:g}; the answer was discarded"
+            if text not in warnings:
+                warnings.append(text)
+        if idx.size == 0:
+            return
         summ = diagnostics.summarise(prof, margin, g.P[idx], g.L[idx], g.Phi[idx], rtol)
         for k in scal:
             scal[k][idx] = summ[k]
@@ -235,6 +265,19 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
             flags[k][idx] = summ[k]
         if keep:
             out_profiles.append((z, idx, prof))
+
+    for z, idx, phi, chi in groups:
+        diagnose(z, idx, phi, chi, final=False)
+    if retry:
+        # the Kirchhoff answer broke a physical bound: solve those points again in the u form
+        idx = np.concatenate(retry)
+        h = g.take(idx)
+        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(max_nodes or kirchhoff.N_MAX))
+        Q[idx], N_arr[idx], est[idx], status[idx] = r2["Q"], r2["N"], r2["est"], r2["status"]
+        treatment[idx] = "exact"
+        edge[idx] = np.where(np.isfinite(r2["edge"]), r2["edge"], edge[idx])
+        for N, (j, phi, chi) in sorted(r2["profiles"].items()):
+            diagnose(cheb.nodes(N), idx[j], phi, chi, final=True)
     Q_D = asymptotics.Q_darcy(g.P, g.L, g.Phi, closure)
     Q_p = asymptotics.Q_plateau(g.Phi, closure)
     regime = asymptotics.classify(Q, Q_D, Q_p)
@@ -247,10 +290,10 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         nodes=N_arr, iterations=it, estimated_rel_error=est, status=status, chi_treatment=treatment,
         **scal, **flags,
     )
-    return dict(scalars=scalars, profiles=out_profiles, warnings=warnings)
+    return dict(scalars=scalars, profiles=out_profiles, warnings=warnings, edge=edge)
 
 
-def _failure(g, out, bad, opts):
+def _failure(g, out, bad, opts, edge):
     i = int(np.flatnonzero(bad)[0])
     nbad = int(np.sum(bad))
     where = f"P={g.P[i]:g}, L={g.L[i]:g}, S={g.S[i]:g}, T={g.T[i]:g}, Phi={g.Phi[i]:g}"
@@ -260,10 +303,12 @@ def _failure(g, out, bad, opts):
         return SolverError(
             f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) that the porosity "
             f"would have to exceed {kirchhoff.PHI_MAX} somewhere; the reduced model does not apply here "
-            f"(strains far above 0.2)",
+            f"(strains far above 0.2)" + (f"; steady states end at P* = {edge[i]:.6g} for these S, T, Phi, L"
+                                           if np.isfinite(edge[i]) else ""),
             regime="wall-driven dilation", hint="a stiffer sleeve (larger S) or a lower P",
         )
+    other = "the kirchhoff method" if opts["method"] != "kirchhoff" else "method='newton-fd' as a cross-check"
     return SolverError(
         f"did not converge at {where}{more} (method {opts['method']}, status {out['status'][i]})",
-        regime="solver", hint="a looser rtol, or the kirchhoff method",
+        regime="solver", hint=f"a looser rtol, or {other}",
     )
