@@ -183,7 +183,7 @@ def test_outputs_never_under_data_raw_or_over_other_content(ingested, tmp_path):
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("keep me")
-    one_line_error(invoke("fit", ingested[0], "--out", other), "not an earlier fit output")
+    one_line_error(invoke("fit", ingested[0], "--out", other), "did not create it")
     assert (other / "notes.txt").read_text() == "keep me"
 
 
