@@ -540,16 +540,19 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
         hard = ~ok & ~blown & (resolved | last)
         ok_none = np.zeros_like(hard)
-        if u_form and np.any(hard):
-            # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u
-            # form; what it cannot decide goes on to the march and bracketing below
-            ids = active[hard]
+        # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u
+        # form; what it cannot decide goes on to the march and bracketing below. Points driven by the
+        # bed's weight alone (P much below L) have no edge in P to lean on: there the march decides.
+        to_u = hard & (sub.P > 1e-3 * sub.L)
+        if u_form and np.any(to_u):
+            hard_u = to_u
+            ids = active[hard_u]
             h = g.take(ids)
             r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
             decided = r["status"] != "not-converged"
             handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
                            np.flatnonzero(decided)))
-            ok_none[np.flatnonzero(hard)[decided]] = True
+            ok_none[np.flatnonzero(hard_u)[decided]] = True
             hard = hard & ~ok_none
         hard_tries[active[hard]] += 1
         if np.any(hard):
