@@ -84,3 +84,11 @@ def test_map_with_a_bad_group_value_is_the_one_line_message_not_a_broken_pool(tm
                            "--out", str(tmp_path / "m")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "beadflow: error: Phi=2 is out of range; need 0 < Phi < 1 (the reference porosity)"
+
+
+def test_no_pressure_gives_no_flow_without_a_sign():
+    r = runner.invoke(app, ["solve", "--P", "0", "--S", "1e4"])
+    assert r.exit_code == 0, r.output
+    assert "Q = 0 " in r.stdout and "-0" not in r.stdout
+    r = runner.invoke(app, ["solve", "--P", "0", "--S", "1e4", "--json"])
+    assert json.loads(r.stdout)["Q"] == 0.0 and '"Q": -0' not in r.stdout

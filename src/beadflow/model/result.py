@@ -191,7 +191,7 @@ class SteadyResult:
             flags.append("dilated somewhere (phi > Phi)")
         lines = [
             f"P={self.P:g} L={self.L:g} S={self.S:g} T={self.T:g} Phi={self.Phi:g}  wall={self.wall} method={self.method}",
-            f"Q = {self.Q:.10g}   (Darcy {self.Q_darcy:.6g}, plateau {self.Q_plateau:.6g}; regime {self.regime})",
+            f"Q = {self.Q + 0.0:.10g}   (Darcy {self.Q_darcy + 0.0:.6g}, plateau {self.Q_plateau:.6g}; regime {self.regime})",
             f"max |eps_zz| = {self.max_strain:.4g}, contact margin = {self.contact_margin:.4g}, "
             f"outlet porosity = {self.varphi:.4g}",
             f"nodes {self.nodes}, iterations {self.iterations}, estimated rel. error {self.estimated_rel_error:.2g}, "
@@ -214,9 +214,9 @@ def _jsonable(v):
         return a.tolist()
     if a.dtype.kind == "f":
         if a.ndim == 0:
-            x = float(a)
+            x = float(a) + 0.0  # no negative zero (a flow of -0 reads as a sign error)
             return x if np.isfinite(x) else None
-        return [None if not np.isfinite(x) else float(x) for x in a.ravel()] if a.ndim == 1 else \
+        return [None if not np.isfinite(x) else float(x) + 0.0 for x in a.ravel()] if a.ndim == 1 else \
             np.where(np.isfinite(a), a, np.nan).tolist()
     return a.tolist()
 
