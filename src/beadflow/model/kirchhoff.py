@@ -18,7 +18,7 @@ porosity reaching 1 there is no steady state, and the point is reported as such.
 """
 from __future__ import annotations
 
-import copy
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -34,48 +34,99 @@ EST_FLOOR = 5e-14
 ROUNDING = 1e-14
 
 
-class _Problem:
-    """Arrays of one resolution level for the active points."""
+def _rows(chi_state: bool = False):
+    """A per-point field of :class:`_Problem` (one row per active point), sliced by ``take``;
+    ``chi_state`` fields are also what a coupled sub-problem hands back to its parent."""
+    return field(default=None, metadata={"rows": True, "chi_state": chi_state})
 
-    def __init__(self, N, g, wall, closure, rtol, bending, layers=None):
-        self.N = N
-        self.z = cheb.nodes(N)
-        self.closure = closure
+
+@dataclass(eq=False, slots=True)
+class _Problem:
+    """Arrays of one resolution level for the active points.
+
+    Every attribute is a field: the per-point ones are declared with :func:`_rows`, so :meth:`take` and
+    :meth:`put_chi_state` are derived from the fields and a new per-point array is declared once, here;
+    an undeclared attribute cannot be set (``slots``).
+    """
+
+    N: int
+    z: np.ndarray = None
+    closure: object = None
+    wall: object = None
+    coupled: bool = False
+    shape: object = None
+    G: object = None
+    P: np.ndarray = _rows()
+    L: np.ndarray = _rows()
+    S: np.ndarray = _rows()
+    T: np.ndarray = _rows()
+    Phi: np.ndarray = _rows()
+    Phic: np.ndarray = _rows()
+    chi_m: np.ndarray = _rows()
+    dchi_m: np.ndarray = _rows()
+    chi: np.ndarray = _rows(chi_state=True)
+    dchi: np.ndarray = _rows(chi_state=True)
+    gfun: np.ndarray = _rows(chi_state=True)
+    Gc: np.ndarray = _rows(chi_state=True)
+    G1: np.ndarray = _rows(chi_state=True)
+    W0: np.ndarray = _rows()
+    W1: np.ndarray = _rows()
+    dW: np.ndarray = _rows()
+    Wcap: np.ndarray = _rows()
+    W0_layer: np.ndarray = _rows()  # zero-width bending layers only
+    W1_layer: np.ndarray = _rows()
+    coupling_scale: np.ndarray = _rows()  # coupled wall: continuation in the coupling strength
+    chi_c: np.ndarray = _rows(chi_state=True)  # coupled wall: the porosity-driven part of chi
+    dchi_c: np.ndarray = _rows(chi_state=True)
+    bending_op: object = None  # coupled wall: sliced by its own take()
+
+    @classmethod
+    def level(cls, N, g, wall, closure, rtol, bending, layers=None) -> "_Problem":
+        """The problem at ``N`` nodes for the points of groups ``g``."""
+        z = cheb.nodes(N)
         P, L, S, T, Phi = g.P, g.L, g.S, g.T, g.Phi
-        self.P, self.L, self.S, self.T, self.Phi = P, L, S, T, Phi
-        self.G = closure.G(Phi)
-        self.Phic = Phi[:, None]
-        self.wall = wall
-        self.coupled = isinstance(wall, CoupledWall)
-        shape = wall.shape(self.z, P, L, S, T, self.G, bending=bending, rtol=rtol)
-        self.shape = shape
-        self.chi_m, self.dchi_m = shape.chi, shape.dchi
-        self.set_chi(self.chi_m, self.dchi_m)
+        G = closure.G(Phi)
+        shape = wall.shape(z, P, L, S, T, G, bending=bending, rtol=rtol)
+        pb = cls(N=N, z=z, closure=closure, wall=wall, coupled=isinstance(wall, CoupledWall), shape=shape, G=G,
+                 P=P, L=L, S=S, T=T, Phi=Phi, Phic=Phi[:, None], chi_m=shape.chi, dchi_m=shape.dchi)
+        pb.set_chi(pb.chi_m, pb.dchi_m)
         load = P + L
-        self.W0 = closure.W(closure.outlet_porosity(load, Phi), Phi)
-        self.W1 = closure.W(Phi, Phi)
-        self.dW = closure.delta_W(load, Phi)
+        pb.W0 = closure.W(closure.outlet_porosity(load, Phi), Phi)
+        pb.W1 = closure.W(Phi, Phi)
+        pb.dW = closure.delta_W(load, Phi)
         if shape.chi_outlet is not None:  # zero-width bending layers: jumps of W at the collars
             if layers is None:
-                layers = (layer_map(self.W0, shape.chi_outlet, Phi, closure, rtol),
-                          layer_map(self.W1, shape.chi_inlet, Phi, closure, rtol))
-            self.W0_layer, self.W1_layer = layers
-            self.dW = self.dW + (self.W1_layer - self.W1) - (self.W0_layer - self.W0)
-            self.W0 = self.W0_layer
-        self.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
+                layers = (layer_map(pb.W0, shape.chi_outlet, Phi, closure, rtol),
+                          layer_map(pb.W1, shape.chi_inlet, Phi, closure, rtol))
+            pb.W0_layer, pb.W1_layer = layers
+            pb.dW = pb.dW + (pb.W1_layer - pb.W1) - (pb.W0_layer - pb.W0)
+            pb.W0 = pb.W0_layer
+        pb.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
+        return pb
 
-    _ROWS = ("P", "L", "S", "T", "Phi", "Phic", "chi_m", "dchi_m", "chi", "dchi", "gfun", "Gc", "G1",
-             "W0", "W1", "dW", "Wcap", "W0_layer", "W1_layer", "coupling_scale", "chi_c", "dchi_c")
-
-    def take(self, rows):
+    def take(self, rows) -> "_Problem":
         """The same level for a subset of its points (arrays sliced, nothing recomputed)."""
-        sub = copy.copy(self)
-        for name in self._ROWS:
-            if hasattr(self, name):
-                setattr(sub, name, getattr(self, name)[rows])
-        if getattr(self, "bending_op", None) is not None:
-            sub.bending_op = self.bending_op.take(rows)
-        return sub
+        sliced = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None and f.metadata.get("rows"):
+                sliced[f.name] = v[rows]
+        if self.bending_op is not None:
+            sliced["bending_op"] = self.bending_op.take(rows)
+        return replace(self, **sliced)
+
+    def put_chi_state(self, rows, sub: "_Problem") -> None:
+        """Copy the wall state (chi and what derives from it) of ``sub``, solved for ``rows``, back."""
+        n = self.P.shape[0]
+        for f in fields(self):
+            if not f.metadata.get("chi_state"):
+                continue
+            v = getattr(sub, f.name)
+            if v is None:
+                continue
+            if getattr(self, f.name) is None:
+                setattr(self, f.name, np.zeros((n,) + v.shape[1:]))
+            getattr(self, f.name)[rows] = v
 
     def set_chi(self, chi, dchi):
         self.chi, self.dchi = chi, dchi
@@ -99,10 +150,10 @@ class _Problem:
 
     def update_coupled_chi(self, phi):
         """chi = chi_membrane + B[2G (phi - Phi)/(1 - Phi)] (one step of the fixed point on chi)."""
-        if getattr(self, "bending_op", None) is None:
+        if self.bending_op is None:
             self.bending_op = BendingOperator(self.N, self.S, self.T, self.G)
         h = 2.0 * self.G * (phi - self.Phic) / (1.0 - self.Phic)
-        scale = getattr(self, "coupling_scale", None)
+        scale = self.coupling_scale
         self.chi_c, self.dchi_c = self.bending_op(h if scale is None else scale[:, None] * h)
         self.set_chi(self.chi_m + self.chi_c, self.dchi_m + self.dchi_c)
 
@@ -227,11 +278,7 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
             rna = np.max(np.abs(Ra), axis=1)
             newly_done &= rna <= np.maximum(tola, floor)
             if not whole:
-                for name in ("chi", "dchi", "gfun", "Gc", "G1", "chi_c", "dchi_c"):
-                    if getattr(sp, name, None) is not None:
-                        if getattr(pb, name, None) is None:
-                            setattr(pb, name, np.zeros((n,) + getattr(sp, name).shape[1:]))
-                        getattr(pb, name)[act] = getattr(sp, name)
+                pb.put_chi_state(act, sp)
         V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
         done[act] |= newly_done
         failed[act] |= pending
@@ -484,7 +531,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     tol_rel = min(1e-3 * rtol, 1e-6)
     layers = None
     if not bending:  # zero-width layers: the same for every resolution
-        pb0 = _Problem(2, g, wall, closure, rtol, bending)
+        pb0 = _Problem.level(2, g, wall, closure, rtol, bending)
         layers = (pb0.W0_layer, pb0.W1_layer)
     active = np.arange(n)
     hard_tries = np.zeros(n, dtype=int)
@@ -515,7 +562,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             break
         sub = g.take(active)
         sub_layers = None if layers is None else (layers[0][active], layers[1][active])
-        pb = _Problem(N, sub, wall, closure, rtol, bending, sub_layers)
+        pb = _Problem.level(N, sub, wall, closure, rtol, bending, sub_layers)
         for w in pb.shape.warnings or []:
             if w not in warnings:
                 warnings.append(w)
@@ -558,7 +605,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         if np.any(hard):
             bad = np.flatnonzero(hard)
             V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
-                pb_factory=lambda idx: _Problem(N, sub.take(idx), wall, closure, rtol, bending,
+                pb_factory=lambda idx: _Problem.level(N, sub.take(idx), wall, closure, rtol, bending,
                                                 None if sub_layers is None else (sub_layers[0][idx], sub_layers[1][idx])),
                 bad=bad, Q=Q[bad], tol=tol[bad], Q_prev=-prev_Q[active[bad]])
             it[bad] += itb
@@ -589,7 +636,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         active = active[keep]
         prev_V = V[keep]
         has_prev = ok[keep]
-        prev_chi = (pb.chi_c[keep], pb.dchi_c[keep]) if pb.coupled and getattr(pb, "chi_c", None) is not None else None
+        prev_chi = (pb.chi_c[keep], pb.dchi_c[keep]) if pb.coupled and pb.chi_c is not None else None
     profiles = {}
     for N, (idx, phi, chi) in store.items():
         sel = prof_level[idx] == N
