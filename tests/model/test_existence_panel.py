@@ -1,5 +1,6 @@
 """newton-fd and kirchhoff agree on existence over a random panel of the whole parameter space."""
 import numpy as np
+import pytest
 
 import beadflow
 
@@ -13,6 +14,7 @@ def panel(n, seed=12):
     return logu(1e-9, 1e9), L, logu(1e-3, 1e8), logu(1e-12, 1.0), logu(1e-4, 0.6)
 
 
+@pytest.mark.slow
 def test_methods_never_contradict_each_other_on_existence():
     P, L, S, T, Phi = panel(N_POINTS)
     k = beadflow.solve(P, L=L, S=S, T=T, Phi=Phi, rtol=1e-6, errors="flag", profiles=False)
