@@ -113,3 +113,20 @@ def test_figures_command_writes_every_figure_and_the_readme(tmp_path):
         assert (tmp_path / entry.name).read_bytes()[:4] == b"\x89PNG"
         assert f"]({entry.name})" in readme and entry.caption in readme
     assert "beadflow figures --out" in readme and "--resolution 6" in readme
+
+
+@pytest.mark.parametrize("argv", [["map", "--resolution", "4"], ["curves", "--points", "10"],
+                                  ["figures", "--quick", "--resolution", "4", "--points", "10"], ["bench", "--quick"]])
+def test_raw_data_outputs_are_refused_before_any_work(argv, tmp_path, monkeypatch):
+    import beadflow.bench
+    import beadflow.sweep
+
+    def never(*a, **k):
+        raise AssertionError("work started although the output folder is refused")
+
+    monkeypatch.setattr(beadflow.sweep, "sweep", never)
+    monkeypatch.setattr(beadflow.bench, "run", never)
+    out = tmp_path / "data" / "raw" / "maps"
+    r = runner.invoke(app, [*argv, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "raw data are read-only" in r.stderr and "Traceback" not in r.output and not out.exists()

@@ -18,6 +18,10 @@ def bench_cmd(
     from rich.progress import Progress
 
     from beadflow import bench
+    from beadflow.fileio import check_raw, probe_writable
+
+    check_raw(out)  # before any work: raw data and permissions
+    probe_writable(out)
 
     rtols, Ms = (bench.QUICK_RTOLS, bench.QUICK_M) if quick else (bench.KIRCHHOFF_RTOLS, bench.NEWTON_FD_M)
     n = sum(len(rtols) + (len(Ms) if case.exists else 0) for case in bench.PANEL)

@@ -140,9 +140,9 @@ def predict_body(fit_dir: Path, run_out: Path, kind: str, settings):
 def report_body(pl, ingest_out: dict, fit_out: Path, predicted: list):
     """Build the reproducibility report from the stage outputs."""
 
-    def body(tmp: Path):
+    def body(tmp: Path, progress=None):
         from beadflow.report.assemble import assemble
 
-        assemble(pl, ingest_out, fit_out, predicted, tmp)
+        assemble(pl, ingest_out, fit_out, predicted, tmp, progress=progress)
     return body
 

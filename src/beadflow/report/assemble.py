@@ -323,18 +323,28 @@ SECTIONS = [summary_section, runs_section, prediction_section, fit_section, vali
             effects_section, ingest_section, transient_section, solver_section, provenance_section, reproduce_section]
 
 
-def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *, sections=None) -> dict:
+def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *, sections=None,
+             progress=None) -> dict:
     """Build the report of campaign ``pl`` into ``out`` (report.html, report.json, report.pdf).
 
     ``sections`` (default :data:`SECTIONS`) are the builders called in order; returns the written paths.
+    ``progress(done, total, what)``, if given, is called after each section and after the files are written.
     """
+    builders = SECTIONS if sections is None else sections
+    total = len(builders) + 1
+    tick = progress or (lambda done, total, what=None: None)
     c = read_campaign(pl, ingest_out, fit_out, predicted)
-    built = [b(c) for b in (SECTIONS if sections is None else sections)]
+    built = []
+    for k, b in enumerate(builders):
+        built.append(b(c))
+        tick(k + 1, total, getattr(b, "__name__", "section").removesuffix("_section").replace("_", " "))
     s, rec = pl.settings, c.provenance
     title = s["report"]["title"] or f"beadflow report: {s['campaign']['name']}"
     subtitle = f"campaign {s['campaign']['name']} · beadflow {rec['versions']['beadflow']} · {rec['when']}"
-    return write_report(out, title, [b for b in built if b is not None], c.data, pdf=s["report"]["pdf"],
-                        subtitle=subtitle)
+    paths = write_report(out, title, [b for b in built if b is not None], c.data, pdf=s["report"]["pdf"],
+                         subtitle=subtitle)
+    tick(total, total, "HTML, JSON and PDF written")
+    return paths
 
 
 # ------------------------------------------------------------------------------------------- parts
