@@ -266,14 +266,20 @@ def progress_bar(total: int, description: str = "solving"):
     forked cheaply while it is shown. When stderr is not a terminal nothing is drawn.
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+    from rich.text import Text
+
+    class Rate(ProgressColumn):
+        def render(self, task):
+            return Text("" if not task.speed else f"{task.speed:,.0f} points/s")
 
     console = Console(stderr=True)
     if not console.is_terminal:
         yield lambda k: None
         return
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, transient=True, auto_refresh=False) as prog:
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeElapsedColumn(),
+                  TextColumn("eta"), TimeRemainingColumn(), console=console, transient=True, auto_refresh=False) as prog:
         task = prog.add_task(description, total=total)
         prog.refresh()
         yield lambda k: prog.update(task, advance=k, refresh=True)

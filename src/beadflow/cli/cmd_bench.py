@@ -18,10 +18,9 @@ def bench_cmd(
     from rich.progress import Progress
 
     from beadflow import bench
-    from beadflow.fileio import check_raw, probe_writable
+    from beadflow.cli.parsing import check_out
 
-    check_raw(out)  # before any work: raw data and permissions
-    probe_writable(out)
+    check_out(out)
 
     rtols, Ms = (bench.QUICK_RTOLS, bench.QUICK_M) if quick else (bench.KIRCHHOFF_RTOLS, bench.NEWTON_FD_M)
     n = sum(len(rtols) + (len(Ms) if case.exists else 0) for case in bench.PANEL)

@@ -26,11 +26,10 @@ def curves_cmd(
 ):
     """Compute the families and write the figures and the table."""
     from beadflow import maps as curves
-    from beadflow.fileio import check_raw, probe_writable
+    from beadflow.cli.parsing import check_out
     from beadflow.sweep import progress_bar
 
-    check_raw(out)  # before any work: raw data and permissions
-    probe_writable(out)
+    check_out(out)
 
     if points < 10:
         raise OptionError("points", points, message=f"--points {points}; need at least 10")

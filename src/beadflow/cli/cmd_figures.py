@@ -25,11 +25,10 @@ def figures_cmd(
 ):
     """Build the gallery."""
     from beadflow import maps as gallery
-    from beadflow.fileio import check_raw, probe_writable
+    from beadflow.cli.parsing import check_out
     from beadflow.sweep import progress_bar
 
-    check_raw(out)  # before any work: raw data and permissions
-    probe_writable(out)
+    check_out(out)
 
     if resolution < 2:
         raise OptionError("resolution", resolution, message=f"--resolution {resolution}; need at least 2")

@@ -67,11 +67,10 @@ def map_cmd(
 ):
     """Compute the map, draw it with its overlays and write the figure and the table."""
     from beadflow import maps as rm
-    from beadflow.fileio import check_raw, probe_writable
+    from beadflow.cli.parsing import check_out
     from beadflow.sweep import progress_bar
 
-    check_raw(out)  # before any work: raw data and permissions
-    probe_writable(out)
+    check_out(out)
 
     rm.check_plane(plane, P, L)
     if resolution < 2:

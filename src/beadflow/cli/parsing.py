@@ -58,3 +58,13 @@ def parse_pair(text: str | None, name: str, *, convert=float, example: str = "1e
 
 
 __all__ = ["parse_floats", "parse_pair"]
+
+
+def check_out(out) -> None:
+    """Before any work: refuse an output folder under or around raw data, or one that cannot be written
+    (one line naming it, exit 2), so that a long computation never ends in an unwritable folder."""
+    from beadflow.fileio import check_raw, probe_writable
+
+    check_raw(out)
+    probe_writable(out)
+
