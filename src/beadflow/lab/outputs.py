@@ -1,32 +1,12 @@
 """Shared by the lab's writers: JSON-ready values and the rule for replacing an output folder."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-import numpy as np
 
 from beadflow import fileio
 from beadflow.errors import OutputError
-
-
-def jsonable(x):
-    """``x`` with numpy scalars and arrays made plain, paths made strings, NaN and infinity made None."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, Path):
-        return str(x)
-    return x
+from beadflow.serialize import jsonable  # noqa: F401 (re-exported for the lab's writers)
 
 
 def check_replaceable(out_dir, marker: str, what: str) -> None:

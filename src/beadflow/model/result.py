@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from beadflow.serialize import jsonable
+
 #: Small-strain validity bound used by the paper (max |eps_zz|).
 STRAIN_LIMIT = 0.2
 
@@ -135,7 +137,7 @@ class SteadyResult:
         """JSON-ready dictionary (lists for batch results)."""
         out = {}
         for name in SCALAR_FIELDS:
-            out[name] = _jsonable(getattr(self, name))
+            out[name] = jsonable(getattr(self, name))
         out["wall"] = self.wall
         out["method"] = self.method
         out["effects"] = self.effects
@@ -144,8 +146,8 @@ class SteadyResult:
         out["elapsed_s"] = self.elapsed_s
         out["warnings"] = list(self.warnings)
         if profiles and self.profiles:
-            out["z"] = _jsonable(self.z)
-            out["profiles"] = {k: _jsonable(v) for k, v in self.profiles.items()}
+            out["z"] = jsonable(self.z)
+            out["profiles"] = {k: jsonable(v) for k, v in self.profiles.items()}
         return out
 
     def to_json(self, **kw) -> str:
@@ -203,20 +205,4 @@ class SteadyResult:
             lines.append("warning: " + w)
         return "\n".join(lines)
 
-
-def _jsonable(v):
-    a = np.asarray(v)
-    if a.dtype == object:
-        return a.tolist()
-    if a.dtype.kind == "b":
-        return a.tolist()
-    if a.dtype.kind in "iu":
-        return a.tolist()
-    if a.dtype.kind == "f":
-        if a.ndim == 0:
-            x = float(a) + 0.0  # no negative zero (a flow of -0 reads as a sign error)
-            return x if np.isfinite(x) else None
-        return [None if not np.isfinite(x) else float(x) + 0.0 for x in a.ravel()] if a.ndim == 1 else \
-            np.where(np.isfinite(a), a, np.nan).tolist()
-    return a.tolist()
 

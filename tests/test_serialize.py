@@ -1,0 +1,28 @@
+"""The one JSON encoder: NaN and infinity to None, numpy to plain, no negative zero; results round-trip."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.model.result import SteadyResult
+from beadflow.model.solve import solve
+from beadflow.serialize import jsonable
+
+
+def test_values_become_plain_json():
+    got = jsonable({"a": np.array([[1.5, np.nan], [np.inf, -0.0]]), 2: (np.int64(3), np.bool_(True)),
+                    "p": Path("x/y"), "s": np.array(["u", "v"], dtype=object), "z": np.float64(-0.0),
+                    "n": np.array(np.nan)})
+    assert got == {"a": [[1.5, None], [None, 0.0]], "2": [3, True], "p": "x/y", "s": ["u", "v"], "z": 0.0,
+                   "n": None}
+    text = json.dumps(got, allow_nan=False)
+    assert "-0" not in text and "NaN" not in text
+
+
+def test_a_batch_with_a_failed_point_round_trips_through_json():
+    r = solve(np.array([1.0, 100.0]), S=100.0, T=1e-4, Phi=0.05, errors="flag", profiles=True)
+    assert r.status[1] == "no-steady-state" and np.isnan(r.Q[1])
+    d = json.loads(json.dumps(r.to_dict(profiles=True), allow_nan=False))
+    back = SteadyResult.from_dict(d)
+    assert back.Q[0] == r.Q[0] and np.isnan(back.Q[1])
+    assert np.array_equal(np.asarray(back.profiles["phi"]), np.asarray(r.profiles["phi"]), equal_nan=True)
