@@ -221,6 +221,43 @@ def _newton_step(pb: _Problem, phi, R):
     return np.where(np.isfinite(dV), dV, 0.0), wild | ~np.all(np.isfinite(dV), axis=1)
 
 
+def _line_search(sp: _Problem, state, dV, step_max, tol, max_halvings):
+    """Halve each point's Newton step ``dV`` until it keeps the porosity below ``PHI_MAX`` and lowers
+    the residual by a quarter of the step length (or the step is below ``tol``).
+
+    ``state = (V, phi, R, Q, rn)`` of the points is updated in place where a step is accepted. Returns
+    ``lam`` (the step length taken) and ``pending`` (points where no step was accepted).
+    """
+    Va, phia, Ra, Qa, rna = state
+    lam = np.ones(Va.shape[0])
+    pending = np.ones(Va.shape[0], dtype=bool)
+    for _bt in range(max_halvings + 1):
+        rows = np.flatnonzero(pending)
+        spr = sp if rows.size == Va.shape[0] else sp.take(rows)
+        Vt = Va[rows] + lam[rows, None] * dV[rows]
+        Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[rows])
+        rnt = np.max(np.abs(Rt), axis=1)
+        small = lam[rows] * step_max[rows] <= tol[rows]
+        accept = ~badt & ((rnt <= (1.0 - 0.25 * lam[rows]) * rna[rows]) | small)
+        acc = rows[accept]
+        Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
+        pending[acc] = False
+        if not pending.any():
+            break
+        lam[pending] *= 0.5
+    return lam, pending
+
+
+def _coupled_update(pb: _Problem, sp: _Problem, act, V, phi, whole: bool):
+    """The coupled wall's fixed-point step: chi from the new porosity, then ``Q, phi, R, rn`` again;
+    the sub-problem ``sp`` of points ``act`` hands its wall state back to ``pb``."""
+    sp.update_coupled_chi(phi)
+    Q, phi, R, _ = _evaluate(sp, V, phi)
+    if not whole:
+        pb.put_chi_state(act, sp)
+    return Q, phi, R, np.max(np.abs(R), axis=1)
+
+
 def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     """Damped Newton on the Volterra system with ``Q`` eliminated.
 
@@ -254,31 +291,12 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
         Va, phia, Ra, Qa, rna, tola = V[act], phi[act], R[act], Q[act], rn[act], tol[act]
         dV, _ = _newton_step(sp, phia, Ra)
         step_max = np.max(np.abs(dV), axis=1)
-        lam = np.ones(act.size)
-        pending = np.ones(act.size, dtype=bool)
-        for _bt in range(max_halvings + 1):
-            rows = np.flatnonzero(pending)
-            spr = sp if rows.size == act.size else sp.take(rows)
-            Vt = Va[rows] + lam[rows, None] * dV[rows]
-            Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[rows])
-            rnt = np.max(np.abs(Rt), axis=1)
-            small = lam[rows] * step_max[rows] <= tola[rows]
-            accept = ~badt & ((rnt <= (1.0 - 0.25 * lam[rows]) * rna[rows]) | small)
-            acc = rows[accept]
-            Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
-            pending[acc] = False
-            if not pending.any():
-                break
-            lam[pending] *= 0.5
+        lam, pending = _line_search(sp, (Va, phia, Ra, Qa, rna), dV, step_max, tola, max_halvings)
         floor = ROUNDING * np.max(np.abs(Va), axis=1)  # below it a step is rounding noise
         newly_done = ~pending & (lam == 1.0) & (step_max <= np.maximum(tola, floor))
         if pb.coupled:
-            sp.update_coupled_chi(phia)
-            Qa, phia, Ra, _ = _evaluate(sp, Va, phia)
-            rna = np.max(np.abs(Ra), axis=1)
+            Qa, phia, Ra, rna = _coupled_update(pb, sp, act, Va, phia, whole)
             newly_done &= rna <= np.maximum(tola, floor)
-            if not whole:
-                pb.put_chi_state(act, sp)
         V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
         done[act] |= newly_done
         failed[act] |= pending
