@@ -93,3 +93,24 @@ def make_run(folder, kind="rigid", artefacts=REALISTIC, seed=1, **simulate_keys)
     """Simulate a run into ``folder``; return ``(folder, truth)``."""
     sim = make_simulation(kind, artefacts, seed, **simulate_keys)
     return folder, simulate(sim, folder)
+
+
+def write_hand_logs(folder, *, rate=2e-4, duplicate=()):
+    """Logs of two 40 s steps (20 and 40 mbar, ESI dialect) and a Kern balance collecting ``rate`` kg/s
+    exactly, written into the new folder ``folder``; the balance lines at indices ``duplicate`` are
+    logged twice."""
+    import numpy as np
+    import pandas as pd
+
+    folder.mkdir(parents=True)
+    t = np.arange(800) / 10.0
+    target = np.where(t < 40, 20.0, 40.0)
+    lines = ["Time [s]\tP(Target)[mbar]\tP(Read)[mbar]\t"] + [f"{a:.4f}\t{b:.4f}\t{b:.4f}\t" for a, b in zip(t, target)]
+    (folder / "pressure.txt").write_text("\r\n".join(lines) + "\r\n", encoding="latin-1")
+    stamps = pd.Timestamp("2025-03-14 10:00:00") + pd.to_timedelta(t, unit="s")
+    bal = [f"{s.isoformat(sep=' ', timespec='milliseconds')}     + {rate * x * 1e3:9.4f} g" for s, x in zip(stamps, t)]
+    for i in sorted(duplicate, reverse=True):
+        bal.insert(i + 1, bal[i])
+    (folder / "balance.txt").write_text("\n".join(bal) + "\n")
+    return folder
+

@@ -12,7 +12,7 @@ import beadflow.lab.ingest as ingest_module
 from beadflow.lab.ingest import IngestSettings, analyse_run, ingest, load_steps
 from beadflow.lab.scene import Scene
 from tests.lab.conftest import RUNS
-from tests.lab.samples import make_run, tables, toml_text
+from tests.lab.samples import make_run, tables, toml_text, write_hand_logs
 
 QUICK = IngestSettings(figure=False)
 
@@ -48,14 +48,7 @@ def test_stitching_keeps_windows_with_an_emptying_usable(generated):
 
 def _hand_run(folder, level="150 mm", refilled=False, rate=2e-4):
     """Two 40 s steps (20 and 40 mbar) and a balance collecting ``rate`` kg/s exactly; water of 1000 kg/m^3."""
-    folder.mkdir(parents=True)
-    t = np.arange(800) / 10.0
-    target = np.where(t < 40, 20.0, 40.0)
-    lines = ["Time [s]\tP(Target)[mbar]\tP(Read)[mbar]\t"] + [f"{a:.4f}\t{b:.4f}\t{b:.4f}\t" for a, b in zip(t, target)]
-    (folder / "pressure.txt").write_text("\r\n".join(lines) + "\r\n", encoding="latin-1")
-    stamps = pd.Timestamp("2025-03-14 10:00:00") + pd.to_timedelta(t, unit="s")
-    bal = [f"{s.isoformat(sep=' ', timespec='milliseconds')}     + {rate * x * 1e3:9.4f} g" for s, x in zip(stamps, t)]
-    (folder / "balance.txt").write_text("\n".join(bal) + "\n")
+    write_hand_logs(folder, rate=rate)
     tab = tables(**{"pressure.read_column": "P(Read)", "fluid.density": "1000 kg/m^3",
                     "reservoir.initial_level_above_bed_top": level, "reservoir.refilled": refilled})
     (folder / "run.toml").write_text(toml_text(tab))

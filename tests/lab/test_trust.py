@@ -12,7 +12,7 @@ import pytest
 from beadflow.lab import steps as st
 from beadflow.lab.ingest import IngestSettings, analyse_run, ingest
 from tests.lab.conftest import RUNS
-from tests.lab.samples import tables, toml_text
+from tests.lab.samples import tables, toml_text, write_hand_logs
 
 QUICK = IngestSettings(figure=False)
 _KERN = re.compile(r"^(?P<stamp>\S+ \S+) +(?P<sign>[+-]) *(?P<value>\d+\.\d+) (?P<unit>[g ])$")
@@ -146,16 +146,7 @@ def test_no_level_shift_flags_on_the_clean_generated_runs(generated, name):
 
 # ------------------------------------------------------------------------------------------ duplicates
 def _hand_run(folder, rate=2e-4, duplicate=()):
-    folder.mkdir(parents=True)
-    t = np.arange(800) / 10.0
-    target = np.where(t < 40, 20.0, 40.0)
-    lines = ["Time [s]\tP(Target)[mbar]\tP(Read)[mbar]\t"] + [f"{a:.4f}\t{b:.4f}\t{b:.4f}\t" for a, b in zip(t, target)]
-    (folder / "pressure.txt").write_text("\r\n".join(lines) + "\r\n", encoding="latin-1")
-    stamps = pd.Timestamp("2025-03-14 10:00:00") + pd.to_timedelta(t, unit="s")
-    bal = [f"{s.isoformat(sep=' ', timespec='milliseconds')}     + {rate * x * 1e3:9.4f} g" for s, x in zip(stamps, t)]
-    for i in sorted(duplicate, reverse=True):
-        bal.insert(i + 1, bal[i])
-    (folder / "balance.txt").write_text("\n".join(bal) + "\n")
+    write_hand_logs(folder, rate=rate, duplicate=duplicate)
     tab = tables(**{"pressure.read_column": "P(Read)", "fluid.density": "1000 kg/m^3"})
     (folder / "run.toml").write_text(toml_text(tab))
     return folder

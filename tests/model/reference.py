@@ -96,15 +96,7 @@ def shooting_max_porosity(P, L, S, T, Phi):
     from scipy.optimize import minimize_scalar
 
     run, qr = _porosity_march(P, L, S, T, Phi)
-
-    def end(q):
-        s = run(q)
-        return s.y[0, -1] - Phi if s.status == 0 else np.inf
-
-    hi = qr
-    while end(hi) < 0:
-        hi *= 2.0
-    q = brentq(end, 0.0, hi, xtol=1e-30, rtol=1e-15)
+    q = _shoot_q(run, qr, Phi, rtol=1e-15)
     sol = run(q).sol
     zz = np.linspace(0.0, 1.0, 2001)
     ph = sol(zz)[0]
@@ -123,6 +115,11 @@ def shooting_edge(S, T, Phi, L=0.0, P_lo=None, P_hi=None, rtol=1e-9):
 def shooting_Q_porosity(P, L, S, T, Phi, rtol=1e-13):
     """Flow-rate magnitude by shooting over Q in the porosity form (no cap: valid right up to phi = 1)."""
     run, qr = _porosity_march(P, L, S, T, Phi, rtol=rtol)
+    return _shoot_q(run, qr, Phi, rtol=4e-15)
+
+
+def _shoot_q(run, qr, Phi, rtol):
+    """The Q whose march from the outlet ends at ``phi(1) = Phi``: a bracket doubled from ``qr``, then Brent."""
 
     def end(q):
         s = run(q)
@@ -131,4 +128,4 @@ def shooting_Q_porosity(P, L, S, T, Phi, rtol=1e-13):
     hi = qr
     while end(hi) < 0:
         hi *= 2.0
-    return brentq(end, 0.0, hi, xtol=1e-30, rtol=4e-15)
+    return brentq(end, 0.0, hi, xtol=1e-30, rtol=rtol)
