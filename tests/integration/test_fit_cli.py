@@ -206,3 +206,41 @@ def test_a_refused_output_folder_is_found_before_any_work(fit_dir, ingested, tmp
     r = invoke("predict", "--flexible", str(fit_dir), str(ingested[1]), "--out", str(mine))
     one_line_error(r, str(mine))
     assert (mine / "notes.md").read_text() == "a user's folder" and sorted(p.name for p in mine.iterdir()) == ["notes.md"]
+
+
+@pytest.fixture(scope="module")
+def slow_bed(tmp_path_factory):
+    """A generated three-step run of 0.5 mm beads (relaxations of seconds in 20 s holds), ingested."""
+    from tests.fit.conftest import generated
+
+    return generated(tmp_path_factory.mktemp("slowbed"), seed=2, artefacts={"settling": True, "noise": "2 mg"},
+                     changes={"bed.bead_diameter": "0.5 mm"}, hold="20 s", transient="on", permeability_factor=1.5,
+                     pressures=["50 mbar", "400 mbar", "2000 mbar"])[0]
+
+
+def test_fit_transient_writes_the_factor_and_its_verdict(slow_bed, tmp_path):
+    from beadflow.fit.result import RigidFit
+
+    target = tmp_path / "fit"
+    result = invoke("fit", slow_bed, "--all-steps", "--sigmas", "", "--out", target, "--transient")
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[1].startswith("transient fit: Phi = ") and "k_bar factor = " in lines[1]
+    assert lines[2].startswith("k_bar factor ") and "consistent with 1" in lines[2]
+    s = json.loads((target / "fit.json").read_text())
+    p = json.loads((target / "permeability.json").read_text())
+    assert s["permeability"]["k_factor"] == p["values"]["k_factor"] and s["permeability"]["verdict"] == p["verdict"]
+    assert p["n_bins"] == len(pd.read_csv(target / "permeability_bins.csv")) and p["dof"] == p["n_bins"] - 3
+    assert (target / "permeability.png").read_bytes()[:4] == b"\x89PNG"
+    assert "[[Transient fit]]" in (target / "fit_report.txt").read_text()
+    back = RigidFit.load(target)
+    assert back.permeability.k_factor == p["values"]["k_factor"] and back.permeability.verdict() == p["verdict"]
+    assert back.holds["effect"]["effect"] == "transient"
+
+
+def test_fit_transient_without_relaxation_rates_is_one_line(slow_bed, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(slow_bed, old)
+    (old / "relaxation.csv").unlink()
+    one_line_error(invoke("fit", old, "--all-steps", "--sigmas", "", "--out", tmp_path / "fit", "--transient"),
+                   "relaxation.csv", "ingest the run again")

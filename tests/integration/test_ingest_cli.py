@@ -39,7 +39,8 @@ def test_ingest_writes_the_contract_outputs(raw, tmp_path):
     result = runner.invoke(app, ["ingest", str(raw), "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     assert "6 steps, 6 steady" in result.stdout
-    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == ["ingest.json", "qc.png", "run.toml", "steps.csv"]
+    names = ["ingest.json", "qc.png", "relaxation.csv", "run.toml", "steps.csv"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == names
     table = pd.read_csv(tmp_path / "out" / "steps.csv")
     assert table["steady"].all() and (table["q_m3_per_s"] > 0).all()
     assert snapshot(raw.parent) == before

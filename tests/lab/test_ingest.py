@@ -147,8 +147,10 @@ def test_outputs_are_complete_deterministic_and_leave_the_run_alone(generated, t
     out1, out2 = tmp_path / "a", tmp_path / "b"
     ingest(folder, out1)
     ingest(folder, out2)
-    assert sorted(p.name for p in out1.iterdir() if not p.name.startswith(".")) == ["ingest.json", "qc.png", "run.toml", "steps.csv"]
-    assert (out1 / "steps.csv").read_bytes() == (out2 / "steps.csv").read_bytes()
+    names = ["ingest.json", "qc.png", "relaxation.csv", "run.toml", "steps.csv"]
+    assert sorted(p.name for p in out1.iterdir() if not p.name.startswith(".")) == names
+    for name in ("steps.csv", "relaxation.csv"):
+        assert (out1 / name).read_bytes() == (out2 / name).read_bytes()
     assert (out1 / "run.toml").read_bytes() == (folder / "run.toml").read_bytes()
     assert (out1 / "qc.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     j1, j2 = (json.loads((o / "ingest.json").read_text()) for o in (out1, out2))

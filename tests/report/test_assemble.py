@@ -58,3 +58,10 @@ def test_stage_warnings_are_put_in_the_display_units():
     assert got == ("the model's strain exceeds the small-strain limit at 6 of the 18 measured pressures (from 184.1 "
                    "mbar): outside the model's validity; q = 10.20 mL/min, step 3, 0.2 strain")
     assert asm.in_units(text, DisplayUnits(pressure_unit="kPa")).count("18.41 kPa") == 1
+
+
+def test_every_effect_has_words_in_the_ledger():
+    from beadflow.model.options import EFFECTS
+    from beadflow.report.assemble import EFFECT_WORDS
+
+    assert set(EFFECT_WORDS) == set(EFFECTS)

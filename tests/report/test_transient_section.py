@@ -1,5 +1,4 @@
 """The report's transient section: the model's outflow against time with the measured flows, settling per step."""
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np

@@ -14,7 +14,8 @@ HELP = (
     "the rigid closed form (or the membrane model with the syringe's stiffness when run.toml has a \\[wall]), "
     "weighted by the per-step standard errors, started from a coarse chi-square scan. FIT_DIR gets fit.json "
     "(values, standard errors, correlation, intervals, chi-square, data hashes), modelresult.json (lmfit's "
-    "save_modelresult), fit_report.txt, fit_steps.csv, fit_curve.csv, scan.csv and fit.png.\n\n"
+    "save_modelresult), fit_report.txt, fit_steps.csv, fit_curve.csv, scan.csv and fit.png; with --transient also "
+    "the factor on the permeability prefactor from the within-step relaxations.\n\n"
     "Example: beadflow fit out/example/rigid-syringe --out data/processed/fit/rigid-syringe"
 )
 
@@ -45,6 +46,13 @@ def fit_cmd(
                               "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
                               "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
                               "window-mean flow; off: steady fit, short holds reported; none: no check."),
+    transient: bool = typer.Option(False, "--transient", help="Then fit a factor on the Kozeny-Carman permeability "
+                                   "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
+                                   "relaxation.csv) with the time-dependent model, and say whether the factor is "
+                                   "consistent with 1 (permeability.json, permeability_bins.csv, permeability.png). "
+                                   "Slow: some 20-60 runs of the model through every run's protocol."),
+    transient_cells: int = typer.Option(32, "--transient-cells", help="Cells of the time-dependent model in the "
+                                        "transient fit."),
 ):
     from beadflow.cli.parsing import parse_floats, parse_pair
     from beadflow.fit import FitSettings, fit_rigid
@@ -72,12 +80,22 @@ def fit_cmd(
             from beadflow.fit.transient_fit import fit_with_holds
 
             fit = fit_with_holds(out_dirs, settings, transient=holds, progress=progress)
+    if transient:
+        from beadflow.fit.permeability import fit_permeability
+
+        with live_bar("transient fit", "model runs") as progress:
+            fit.permeability = fit_permeability(fit, cells=transient_cells, progress=progress)
     target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
     with _stderr().status("writing the fit folder", spinner="dots"):
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:
         typer.echo(f"beadflow: warning: {w}", err=True)
     typer.echo(fit.headline())
+    if fit.permeability is not None:
+        for w in fit.permeability.warnings:
+            typer.echo(f"beadflow: warning: transient fit: {w}", err=True)
+        typer.echo(fit.permeability.headline())
+        typer.echo(fit.permeability.verdict())
     typer.echo(f"wrote {target}")
 
 

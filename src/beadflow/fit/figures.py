@@ -106,3 +106,43 @@ def prediction_figure(pred, path) -> None:
     title = (f"{pred.kind} prediction: data '{v['data']['verdict']}', model '{v['model']['verdict']}'")
     _finish(axes, title, np.nanmax(q), np.nanmin(q[q > 0]))
     save_figure(fig, path, dpi=DPI)
+
+
+def permeability_figure(pf, path) -> None:
+    """The transient fit: within-step rates (2-s.e. bars, bin widths) with the model's outflow and bin
+    rates against time, and the residuals in standard errors."""
+    fig, axes = _axes(height=4.0)
+    colours = [RIGID_COLOUR, "tab:green", "tab:purple", "tab:orange", "tab:brown"]
+    bins, curve = pf.bins, pf.curve
+    for k, run in enumerate(bins["run"].unique()):
+        c = colours[k % len(colours)]
+        b = bins[bins["run"] == run]
+        mid = 0.5 * (b["t_start_s"] + b["t_end_s"]).to_numpy()
+        half = 0.5 * (b["t_end_s"] - b["t_start_s"]).to_numpy()
+        axes[0].errorbar(mid, b["q_m3_per_s"] / ML_PER_MIN, xerr=half, yerr=2.0 * b["q_stderr_m3_per_s"] / ML_PER_MIN,
+                         fmt="o", ms=3, color=c, elinewidth=0.8, capsize=1.5, label=f"{run} (bins, 2 s.e.)", zorder=3)
+        axes[0].plot(mid, b["q_model_m3_per_s"] / ML_PER_MIN, "x", ms=4, color="k", zorder=4,
+                     label="model bin rate" if k == 0 else None)
+        if curve is not None and len(curve):
+            cv = curve[curve["run"] == run]
+            axes[0].plot(cv["t_s"], cv["q_out_m3_per_s"] / ML_PER_MIN, lw=0.9, color=c, alpha=0.8,
+                         label=f"{run} model outflow")
+        axes[1].plot(mid, b["residual"], "o", ms=3, color=c, label=run)
+    axes[0].set_xlabel("time from the first change (s)")
+    axes[0].set_ylabel("flow rate (mL/min)")
+    q = bins["q_m3_per_s"].to_numpy(float)
+    axes[0].set_ylim(0, 1.3 * np.nanmax(q) / ML_PER_MIN)
+    e = pf.stderr.get("k_factor")
+    kf = f"{pf.k_factor:.4g}" + (f" +/- {e:.2g}" if e is not None else "")
+    axes[0].set_title(f"transient fit: Phi = {pf.values['Phi']:.4g}, E_s = {pf.values['E_s_Pa']:.4g} Pa, "
+                      f"k_bar factor {kf}", fontsize=9)
+    axes[0].legend(fontsize=7, loc="lower right")
+    axes[1].axhline(0.0, color=REF_COLOUR, lw=0.8)
+    for s in (-2.0, 2.0):
+        axes[1].axhline(s, color=REF_COLOUR, lw=0.6, ls=":")
+    axes[1].set_xlabel("time from the first change (s)")
+    axes[1].set_ylabel("residual (standard errors)")
+    axes[1].set_title(f"chi-square {pf.chi_square:.4g} on {pf.dof} dof", fontsize=9)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    save_figure(fig, path, dpi=DPI)

@@ -46,6 +46,7 @@ class RigidFit:
     versions: dict = field(default_factory=dict)
     git: dict = field(default_factory=dict)
     holds: dict | None = None  # the hold check (beadflow.fit.transient_fit): effect row, per-step table
+    permeability: object = None  # the transient fit (beadflow.fit.permeability.PermeabilityFit)
 
     # ---------------------------------------------------------------- values
     def _param(self, name):
@@ -179,8 +180,17 @@ class RigidFit:
             "settings": asdict(self.settings),
             "versions": self.versions, "git": self.git,
             **({"holds": self.holds} if self.holds is not None else {}),
+            **({"permeability": self._permeability_summary()} if self.permeability is not None else {}),
             "files": {k: v for k, v in FILES.items() if k != "posterior" or self.posterior is not None},
         })
+
+    def _permeability_summary(self) -> dict:
+        from beadflow.fit.permeability import FILES as PERMEABILITY_FILES
+
+        pf = self.permeability
+        return {"k_factor": pf.k_factor, "k_factor_stderr": pf.stderr.get("k_factor"), "Phi": pf.values["Phi"],
+                "E_s_Pa": pf.values["E_s_Pa"], "consistent_with_1": pf.consistent, "z": pf.z,
+                "verdict": pf.verdict(), "file": PERMEABILITY_FILES["summary"]}
 
     def report(self) -> str:
         """lmfit's ``fit_report``, the profile intervals, the posterior summary and the warnings, as text."""
@@ -208,6 +218,8 @@ class RigidFit:
             lines.append(f"    warning: {w}")
         if not self.warnings:
             lines.append("    no warnings")
+        if self.permeability is not None:
+            lines += ["", self.permeability.report().rstrip("\n")]
         return "\n".join(lines) + "\n"
 
     def headline(self) -> str:
@@ -243,6 +255,8 @@ class RigidFit:
                 self.posterior.samples.to_csv(tmp / FILES["posterior"], index=False)
             if self.holds is not None:
                 pd.DataFrame(self.holds["steps"]).to_csv(tmp / "holds.csv", index=False)
+            if self.permeability is not None:
+                self.permeability.write(tmp, figure=figure)
             write_text(tmp / FILES["report"], self.report())
             if figure:
                 from beadflow.fit.figures import fit_figure
@@ -294,6 +308,11 @@ class RigidFit:
         fit = cls(result=result, runs=runs, settings=FitSettings(**settings), intervals=s["intervals"],
                   diagnostics=s["diagnostics"], warnings=s["warnings"], posterior=posterior,
                   created_utc=s.get("created_utc", ""), versions=s["versions"], git=s.get("git") or {})
+        fit.holds = s.get("holds")
+        if s.get("permeability") is not None:
+            from beadflow.fit.permeability import PermeabilityFit
+
+            fit.permeability = PermeabilityFit.load(fit_dir)
         fit.source = fit_dir
         fit.hashes = {name: sha256_file(fit_dir / name) for name in (FILES["summary"], FILES["modelresult"])}
         return fit

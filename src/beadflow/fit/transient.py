@@ -18,7 +18,51 @@ BIAS_LIMIT = 1e-3
 NEEDED = ("t_change_s", "t_start_s", "t_end_s", "p_inlet_Pa")
 
 
-def hold_check(scene, steps, E_s, Phi, *, wall=None, cells: int = 96, samples: int = 64, bias_limit: float = BIAS_LIMIT):
+def run_protocol(scene, steps, E_s, k_factor: float = 1.0):
+    """The run's measured steps as a model :class:`~beadflow.model.transient.Protocol`.
+
+    Each step holds its mean inlet pressure ``p_inlet_Pa`` from its ``t_change_s`` to the next step's (the
+    last to its ``t_end_s``); the run starts from the steady state at the first step's hydrostatic head
+    (``p_hydrostatic_Pa``, zero when the column is absent or empty). Time is in the model's unit
+    ``mu l0^2 / (k_factor k_bar E_s)`` from the first change.
+
+    Returns
+    -------
+    tuple
+        ``(steps sorted by t_change_s, time unit in s, step starts, step ends, protocol)``.
+    """
+    from beadflow.lab.protocol import time_scale
+    from beadflow.model.transient import Protocol
+
+    missing = [c for c in NEEDED if c not in steps.columns]
+    if missing:
+        raise InputError(f"the steps table lacks the column(s) {', '.join(missing)} (ingest's steps.csv has them)")
+    if len(steps) == 0:
+        raise InputError("the steps table is empty")
+    st = steps.sort_values("t_change_s").reset_index(drop=True)
+    unit = time_scale(scene, E_s) / k_factor
+    t0 = float(st["t_change_s"].iloc[0])
+    starts = (st["t_change_s"].to_numpy(float) - t0) / unit
+    ends = np.append(starts[1:], (float(st["t_end_s"].iloc[-1]) - t0) / unit)
+    if np.any(ends <= starts):
+        raise InputError("step changes must be increasing in time (t_change_s)")
+    P = np.array([float(scene.P(p, E_s)) for p in st["p_inlet_Pa"]])
+    head = float(st["p_hydrostatic_Pa"].iloc[0]) if "p_hydrostatic_Pa" in st else 0.0
+    P0 = float(scene.P(head, E_s)) if np.isfinite(head) else 0.0
+    return st, unit, starts, ends, Protocol(np.column_stack([starts, ends]).ravel(), np.repeat(P, 2), P0)
+
+
+def model_groups(scene, E_s, Phi, wall, gravity: bool = True) -> dict:
+    """Keyword arguments of :func:`beadflow.model.transient.simulate` for a scene at ``E_s`` and ``Phi``."""
+    g = scene.groups(E_s)
+    kw = dict(L=g["L"], Phi=Phi, wall=wall, gravity="on" if gravity else "off")
+    if wall != "rigid":
+        kw.update(S=g["S"], T=g["T"])
+    return kw
+
+
+def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96, samples: int = 64,
+               bias_limit: float = BIAS_LIMIT):
     """Settling time, settle window and window-mean bias of every step of an ingested run.
 
     Parameters
@@ -32,6 +76,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, cells: int = 96, samples: i
         Skeleton modulus (Pa) and reference porosity at which to run the model.
     wall : str, optional
         Model wall; default the scene's (``rigid`` or ``membrane``).
+    gravity : bool
+        Gravity in the model (the fit's ``gravity`` setting).
     samples : int
         Output times per window for the window mean (trapezoid).
 
@@ -45,38 +91,17 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, cells: int = 96, samples: i
     """
     import pandas as pd
 
-    from beadflow.lab.protocol import time_scale
-    from beadflow.model.transient import Protocol, simulate
+    from beadflow.model.transient import simulate
 
-    missing = [c for c in NEEDED if c not in steps.columns]
-    if missing:
-        raise InputError(f"the steps table lacks the column(s) {', '.join(missing)} (ingest's steps.csv has them)")
-    if len(steps) == 0:
-        raise InputError("the steps table is empty")
-    st = steps.sort_values("t_change_s").reset_index(drop=True)
-    unit = time_scale(scene, E_s)
+    st, unit, starts, ends, proto = run_protocol(scene, steps, E_s)
     t0 = float(st["t_change_s"].iloc[0])
-    starts = (st["t_change_s"].to_numpy(float) - t0) / unit
-    ends = np.append(starts[1:], (float(st["t_end_s"].iloc[-1]) - t0) / unit)
-    if np.any(ends <= starts):
-        raise InputError("step changes must be increasing in time (t_change_s)")
-    P = np.array([float(scene.P(p, E_s)) for p in st["p_inlet_Pa"]])
-    t, Pk = [], []
-    for a, b, p in zip(starts, ends, P):
-        t += [a, b]
-        Pk += [p, p]
-    proto = Protocol(t, Pk, 0.0)
     w0 = (st["t_start_s"].to_numpy(float) - t0) / unit
     # a window ends before the next change (at that instant the pressure, and the outflow, jump)
     w1 = np.minimum((st["t_end_s"].to_numpy(float) - t0) / unit, np.nextafter(ends, -np.inf))
     if np.any(w1 <= w0):
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
     times = np.unique(np.concatenate([np.linspace(a, b, samples) for a, b in zip(w0, w1)]))
-    g = scene.groups(E_s)
-    wall = wall or scene.model_wall
-    kw = dict(L=g["L"], Phi=Phi, wall=wall)
-    if wall != "rigid":
-        kw.update(S=g["S"], T=g["T"])
+    kw = model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity)
     r = simulate(proto, times=times, cells=cells, error_estimate=False, **kw)
     rows = []
     for k, h in enumerate(r.holds):

@@ -39,7 +39,8 @@ def check_holds(fit, *, cells: int = 96):
     out = []
     for r in fit.runs:
         scene, steps = load_steps(r.folder)
-        table = hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall, cells=cells)
+        table = hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall, gravity=fit.settings.gravity,
+                           cells=cells)
         out.append((r, scene, table))
     return out
 

@@ -24,6 +24,8 @@ import pandas as pd
 from beadflow.errors import InputError, OptionError
 from beadflow.fileio import atomic_dir, write_bytes, write_json
 from beadflow.lab import steps as st
+from beadflow.lab.bins import COLUMNS as BIN_COLUMNS
+from beadflow.lab.bins import bin_rates
 from beadflow.lab.outputs import jsonable, prepare_out_dir
 from beadflow.lab.readers import OVERLOAD, STABLE, STATUS_NAMES, BalanceLog, read_balance, read_pressure
 from beadflow.lab.scene import Scene, control_characters
@@ -68,6 +70,9 @@ class IngestSettings:
     shift_z : float
         Level shifts inside a window larger than this many standard errors are split out (flag
         ``level-shift``); ``math.inf`` switches the test off.
+    bin_first, bin_ratio : float
+        Bins of ``relaxation.csv`` (:mod:`beadflow.lab.bins`): edges ``bin_first * bin_ratio**k`` seconds
+        after each change.
     """
 
     settle: float | None = None
@@ -81,6 +86,8 @@ class IngestSettings:
     skip_bad_lines: bool = False
     figure: bool = True
     shift_z: float = st.SHIFT_Z
+    bin_first: float = 1.0
+    bin_ratio: float = 2.0
 
     def __post_init__(self):
         if self.steps_from not in STEP_SOURCES:
@@ -92,6 +99,10 @@ class IngestSettings:
                               message=f"drift_tolerance must be in (0, 1), got {self.drift_tolerance!r}")
         if not self.empty_threshold > 0:
             raise OptionError("empty_threshold", self.empty_threshold, message="empty_threshold must be > 0 kg")
+        if not (self.bin_first > 0 and math.isfinite(self.bin_first)):
+            raise OptionError("bin_first", self.bin_first, message=f"bin_first must be > 0 s, got {self.bin_first!r}")
+        if not (self.bin_ratio > 1 and math.isfinite(self.bin_ratio)):
+            raise OptionError("bin_ratio", self.bin_ratio, message=f"bin_ratio must be > 1, got {self.bin_ratio!r}")
         if not self.shift_z > 0:
             raise OptionError("shift_z", self.shift_z, message=f"shift_z must be > 0 (inf: off), got {self.shift_z!r}")
         if self.min_samples < 3:
@@ -119,6 +130,7 @@ class RunAnalysis:
     fits: list
     warnings: list = field(default_factory=list)
     inputs: dict = field(default_factory=dict)
+    bins: pd.DataFrame | None = None
 
 
 def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) -> RunAnalysis:
@@ -175,6 +187,9 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
         if monitor is not None:
             monitor(f"{scene.run_id}: steps", k + 1, len(steps))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
+    bins = pd.DataFrame(bin_rates(steps, tb, balance.mass, stitched.segment, balance.status == OVERLOAD,
+                                  stitched.events, scene.rho, first=settings.bin_first, ratio=settings.bin_ratio,
+                                  ), columns=list(BIN_COLUMNS))
     if not np.isfinite(table["q_m3_per_s"]).any():
         raise InputError(f"no balance readings fall in any step window (windows start {settle:g} s after each "
                          f"change); check [clock] and [protocol] settle", path=scene.source, key="clock.pressure_start")
@@ -189,7 +204,7 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
     inputs = {"run.toml": scene.source_sha256, "pressure": pressure.sha256, "balance": balance.sha256}
     return RunAnalysis(scene=scene, settings=used, pressure=pressure, balance=balance, t_balance=tb,
                        stitched=stitched, level=level, steps=steps, table=table, diagnostics=diags, fits=fits,
-                       warnings=warnings, inputs=inputs)
+                       warnings=warnings, inputs=inputs, bins=bins)
 
 
 def _task(monitor, scene, name):
@@ -340,6 +355,8 @@ def write_run(analysis: RunAnalysis, out_dir, *, monitor=None) -> Path:
     source = scene.source_bytes if scene.source_bytes is not None else scene.source.read_bytes()
     with atomic_dir(out_dir) as tmp:
         analysis.table.to_csv(tmp / "steps.csv", index=False)
+        if analysis.bins is not None:
+            analysis.bins.to_csv(tmp / "relaxation.csv", index=False)
         write_bytes(tmp / "run.toml", source)  # the bytes parsed, not the file as it is now
         if analysis.settings["figure"]:
             from beadflow.lab.qc import qc_figure
@@ -379,7 +396,8 @@ def _provenance(a: RunAnalysis) -> dict:
         "emptyings": a.stitched.events,
         "steps": a.diagnostics,
         "warnings": a.warnings,
-        "outputs": ["steps.csv", "ingest.json", "run.toml"] + (["qc.png"] if a.settings["figure"] else []),
+        "outputs": ["steps.csv", "ingest.json", "run.toml"] + (["relaxation.csv"] if a.bins is not None else [])
+        + (["qc.png"] if a.settings["figure"] else []),
     }
 
 
@@ -478,5 +496,19 @@ def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
     return Scene.load(out_dir / "run.toml"), table
 
 
-__all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "align_balance",
+def load_bins(out_dir) -> pd.DataFrame:
+    """An ingest output folder's ``relaxation.csv`` (the within-step flow rates of :mod:`beadflow.lab.bins`)."""
+    path = Path(out_dir) / "relaxation.csv"
+    if not path.exists():
+        raise InputError("no relaxation.csv (an ingest output from before within-step rates were written? "
+                         "ingest the run again)", path=Path(out_dir))
+    table = pd.read_csv(path, keep_default_na=True, dtype={"flags": str})
+    missing = [c for c in BIN_COLUMNS if c not in table.columns]
+    if missing:
+        raise InputError(f"missing column(s) {', '.join(missing)}", path=path)
+    table["flags"] = table["flags"].fillna("")
+    return table
+
+
+__all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "load_bins", "align_balance",
            "drop_duplicates", "folder_name", "COLUMNS"]

@@ -29,6 +29,7 @@ PC's clock runs ahead by this; ``run.toml`` records the correction), ``jitter`` 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import shutil
@@ -51,7 +52,7 @@ SIM_KEYS = {
     "simulate": {"seed": False, "Phi": True, "E_s": True, "pressures": False, "start": False, "stop": False,
                  "steps": False, "spacing": False, "hold": False, "lead": False, "pressure_rate": False,
                  "balance_rate": False, "balance_dialect": False, "channel": False, "beaker_mass": False,
-                 "capacity": False, "transient": False},
+                 "capacity": False, "transient": False, "permeability_factor": False},
     "simulate.artefacts": {"settling": False, "drops": False, "unstable": False, "resolution": False,
                            "noise": False, "emptying": False, "emptying_duration": False, "controller_noise": False,
                            "controller_noise_time": False, "overshoot": False, "overshoot_time": False,
@@ -113,6 +114,10 @@ class Simulation:
         ``kern``, ``sics`` or ``csv``.
     seed : int
         Seed of the random streams.
+    permeability_factor : float
+        The bed's true ``k_bar`` over the Kozeny-Carman value of ``run.toml`` (``[simulate]
+        permeability_factor``; the physics runs with it, the written ``run.toml`` keeps the nominal
+        constant), for testing ``beadflow fit --transient``.
     """
 
     scene: Scene
@@ -130,6 +135,7 @@ class Simulation:
     seed: int = 0
     artefacts: Artefacts = field(default_factory=Artefacts)
     transient: str = "off"
+    permeability_factor: float = 1.0
     tables: dict = field(default_factory=dict, compare=False, repr=False)
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -168,7 +174,12 @@ class Simulation:
             raise InputError(f"transient = {transient!r}; allowed: auto, on, off", path=source, key="simulate.transient")
         scene = Scene.from_dict(_run_tables(data, channel, dialect, artefacts.clock_offset or 0.0), source=source,
                                 text=text)
-        return cls(scene=scene, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
+        factor = r.quantity("simulate.permeability_factor", "[dimensionless]", required=False)
+        if factor is not None and not 0 < factor < math.inf:
+            raise InputError(f"permeability_factor = {factor:g}; need > 0", path=source, key="simulate.permeability_factor")
+        if factor is not None:  # the bed's true k_bar; run.toml (written from the tables) keeps the nominal one
+            scene = dataclasses.replace(scene, kozeny_carman=scene.kozeny_carman / factor)
+        return cls(scene=scene, permeability_factor=1.0 if factor is None else factor, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
                    pressures=_ladder(r, source), hold=r.positive("simulate.hold", "[time]"),
                    lead=r.nonnegative("simulate.lead", "[time]"),
                    pressure_rate=r.positive("simulate.pressure_rate", "[frequency]"),
@@ -564,7 +575,8 @@ def truth(sim: Simulation, tr: Trace, logs: Logs) -> dict:
         "Phi": sim.Phi, "E_s_Pa": sim.E_s, "seed": sim.seed,
         "model": {**model_effects(sim).solve_options(), **{k: float(v) for k, v in groups.items()}},
         "effects": model_effects(sim).to_dict(),
-        "k_bar_m2": scene.k_bar, "flow_scale_m3_per_s": float(scene.flow_scale(sim.E_s)),
+        "k_bar_m2": scene.k_bar, "permeability_factor": sim.permeability_factor,
+        "flow_scale_m3_per_s": float(scene.flow_scale(sim.E_s)),
         "settle_s": settle, "hold_s": sim.hold, "lead_s": sim.lead,
         "pressure_rate_Hz": sim.pressure_rate, "balance_rate_Hz": sim.balance_rate,
         "balance_dialect": sim.balance_dialect,

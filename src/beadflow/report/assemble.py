@@ -207,7 +207,7 @@ def regime_map_section(c: Campaign) -> Section:
 
 
 EFFECT_WORDS = {"wall_compliance": "wall compliance", "gravity": "bed weight (gravity)", "bending": "sleeve bending",
-                "coupling": "strain-porosity coupling"}
+                "coupling": "strain-porosity coupling", "transient": "transients within each hold"}
 
 
 def effects_section(c: Campaign) -> Section:

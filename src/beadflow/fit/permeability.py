@@ -1,0 +1,368 @@
+"""``beadflow fit --transient``: the permeability prefactor from the relaxations within each hold.
+
+The steady fit assumes the Kozeny-Carman prefactor ``k_bar = r_b^2 / C_KC`` of ``run.toml``. The
+relaxation of the flow after each pressure change runs on the time scale ``mu l0^2 / (k_bar E_s)``, so
+the within-step flow rates of ingest (``relaxation.csv``, :mod:`beadflow.lab.bins`) measure ``k_bar``
+itself. :func:`fit_permeability` fits a factor ``k_factor`` on the prefactor (``k_bar = k_factor r_b^2 /
+C_KC``) together with ``Phi`` and ``E_s``:
+
+* **Model**: the time-dependent model (:func:`beadflow.model.transient.simulate`) through the run's
+  measured steps (:func:`~beadflow.fit.transient.run_protocol`: each step at its mean inlet pressure,
+  from the steady state at the reservoir head), time unit ``mu l0^2 / (k_factor k_bar E_s)``, flow
+  ``Q* = k_factor (k_bar E_s r0^2 / (mu l0)) Q``. Each bin's model rate is the least-squares slope of
+  the model's collected volume over the bin (:func:`~beadflow.lab.bins.ls_slope`), the same estimator as
+  the data's.
+* **Data**: every usable bin of every run (no excluding flag, a positive standard error), weights
+  ``1/sigma``. The bins cover each hold from ``bin_first`` after the change to its end, so the late bins
+  carry the steady flow and the early ones its relaxation; the steady steps are not used again.
+* **Parameters**: ``Phi``, ``log10_E_s`` and ``log10_k_factor`` (``E_s`` and ``k_factor`` are lmfit
+  expressions, their errors from the covariance), started from the steady fit and ``k_factor = 1``;
+  lmfit ``leastsq`` with a finite-difference step above the integrator's tolerance (``epsfcn``).
+* **Verdict**: the factor is *consistent with 1* when ``|k_factor - 1| <= 2`` standard errors.
+
+The result (:class:`PermeabilityFit`) reports itself, is saved in the fit folder (``permeability.json``,
+``permeability_bins.csv``, ``permeability.png``) and read back with :meth:`PermeabilityFit.load`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from beadflow.errors import InputError, SolverError
+from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
+
+#: Bounds of ``log10 k_factor``: the prefactor within a factor 30 of Kozeny-Carman's.
+LOG10_K_BOUNDS = (-1.5, 1.5)
+#: Samples of the model's collected volume per bin for its least-squares slope.
+SAMPLES = 12
+#: Standard errors within which the factor is called consistent with 1.
+CONSISTENT_SIGMAS = 2.0
+FILES = {"summary": "permeability.json", "bins": "permeability_bins.csv", "curve": "permeability_curve.csv",
+         "figure": "permeability.png"}
+SCHEMA = "beadflow.permeability/1"
+
+
+@dataclass
+class _Run:
+    name: str
+    scene: object
+    steps: object
+    bins: object  # usable bins only
+    wall: str
+
+
+def load_runs(fit) -> list:
+    """The runs of a steady fit with their ``relaxation.csv`` (usable bins only)."""
+    from beadflow.lab.bins import usable
+    from beadflow.lab.ingest import load_bins, load_steps
+
+    runs = []
+    for r in fit.runs:
+        scene, steps = load_steps(r.folder)
+        bins = load_bins(r.folder)
+        ok = usable(bins)
+        runs.append(_Run(r.name, scene, steps, bins.loc[ok].reset_index(drop=True), r.constants.wall))
+    n = sum(len(r.bins) for r in runs)
+    if n < 4:
+        raise InputError(f"{n} usable within-step bin(s) in relaxation.csv; the transient fit of Phi, E_s and the "
+                         f"permeability factor needs at least 4 (longer holds or a higher balance rate)",
+                         path=Path(fit.runs[0].folder) / "relaxation.csv")
+    return runs
+
+
+def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=True, samples=SAMPLES):
+    """Model rate of every bin of ``run`` (m^3/s): the least-squares slope of the collected volume.
+
+    Parameters
+    ----------
+    run : _Run
+    Phi, E_s, k_factor : float
+        Reference porosity, skeleton modulus (Pa) and factor on ``k_bar``.
+    cells, rtol : int, float
+        Resolution and time tolerance of :func:`beadflow.model.transient.simulate`.
+    gravity : bool
+
+    Returns
+    -------
+    (ndarray, TransientResult)
+    """
+    from beadflow.fit.transient import model_groups, run_protocol
+    from beadflow.lab.bins import ls_slope
+    from beadflow.model.transient import simulate
+
+    _, unit, _, _, proto = run_protocol(run.scene, run.steps, E_s, k_factor)
+    t0 = float(run.steps["t_change_s"].min())
+    a = (run.bins["t_start_s"].to_numpy(float) - t0) / unit
+    b = (run.bins["t_end_s"].to_numpy(float) - t0) / unit
+    b = np.minimum(b, proto.t_end)
+    grid = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, samples)[None, :]
+    times, where = np.unique(grid.ravel(), return_inverse=True)
+    r = simulate(proto, times=times, cells=cells, rtol=rtol, error_estimate=False,
+                 **model_groups(run.scene, E_s, Phi, run.wall, gravity))
+    V = r.fluid_expelled[where]
+    slope = ls_slope(grid.ravel(), V, len(a))
+    return k_factor * float(run.scene.flow_scale(E_s)) * slope, r
+
+
+@dataclass
+class PermeabilityFit:
+    """The transient fit: ``Phi``, ``E_s`` and the factor on ``k_bar``, their errors, the verdict on 1.
+
+    Attributes
+    ----------
+    values, stderr : dict
+        ``Phi``, ``E_s_Pa``, ``k_factor`` (and the fitted ``log10_E_s``, ``log10_k_factor``); stderr None
+        where lmfit could not estimate it.
+    correlation : list of list
+        Correlation of (``Phi``, ``log10_E_s``, ``log10_k_factor``).
+    chi_square, reduced_chi_square : float
+    n_bins, dof, nfev : int
+    consistent : bool or None
+        ``|k_factor - 1| <= 2`` standard errors (None without an error).
+    z : float or None
+        ``(k_factor - 1) / stderr``.
+    bins : pandas.DataFrame
+        Per bin: ``run, step, bin, t_change_s, t_start_s, t_end_s, q_m3_per_s, q_stderr_m3_per_s, q_model_m3_per_s,
+        residual`` (in standard errors).
+    curve : pandas.DataFrame
+        The model's outflow at the fitted values: ``run, t_s`` (from the first change), ``q_out_m3_per_s``.
+    start : dict
+        The steady fit's values the fit started from.
+    """
+
+    values: dict
+    stderr: dict
+    correlation: list
+    chi_square: float
+    reduced_chi_square: float
+    n_bins: int
+    dof: int
+    nfev: int
+    success: bool
+    message: str
+    consistent: bool | None
+    z: float | None
+    bins: object
+    start: dict
+    curve: object = None
+    settings: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    elapsed_s: float = 0.0
+
+    @property
+    def k_factor(self) -> float:
+        return self.values["k_factor"]
+
+    def verdict(self) -> str:
+        """One sentence on the factor: consistent with 1 or not, with the z-score."""
+        e = self.stderr.get("k_factor")
+        if e is None:
+            return f"k_bar factor {self.k_factor:.4g} (no error estimate: consistency with 1 cannot be judged)"
+        word = "consistent with 1" if self.consistent else "NOT consistent with 1"
+        return (f"k_bar factor {self.k_factor:.4g} +/- {e:.2g}: {word} ({abs(self.z):.2g} standard errors from 1; "
+                f"Kozeny-Carman's prefactor {'holds' if self.consistent else 'does not hold'} for this bed)")
+
+    def headline(self) -> str:
+        def pm(name):
+            e = self.stderr.get(name)
+            return f"{self.values[name]:.5g} +/- {e:.2g}" if e is not None else f"{self.values[name]:.5g}"
+
+        return (f"transient fit: Phi = {pm('Phi')}, E_s = {pm('E_s_Pa')} Pa, k_bar factor = {pm('k_factor')}; "
+                f"chi-square {self.chi_square:.4g} on {self.dof} dof, {self.n_bins} bins")
+
+    def to_dict(self) -> dict:
+        from beadflow.serialize import jsonable
+
+        return jsonable({
+            "schema": SCHEMA, "values": self.values, "stderr": self.stderr,
+            "correlation": {"parameters": ["Phi", "log10_E_s", "log10_k_factor"], "matrix": self.correlation},
+            "chi_square": self.chi_square, "reduced_chi_square": self.reduced_chi_square, "n_bins": self.n_bins,
+            "dof": self.dof, "nfev": self.nfev, "success": self.success, "message": self.message,
+            "consistent_with_1": self.consistent, "z": self.z, "verdict": self.verdict(),
+            "consistency_rule": f"|k_factor - 1| <= {CONSISTENT_SIGMAS:g} standard errors",
+            "start": self.start, "settings": self.settings, "warnings": self.warnings,
+            "method": "lmfit minimize, leastsq; model: beadflow.model.transient through the measured steps, "
+                      "least-squares slope of the collected volume per bin",
+            "files": FILES,
+        })
+
+    def report(self) -> str:
+        lines = ["[[Transient fit]] within-step relaxations (relaxation.csv)", f"    {self.headline()}",
+                 f"    {self.verdict()}",
+                 f"    started from the steady fit: Phi = {self.start['Phi']:.5g}, E_s = {self.start['E_s_Pa']:.5g} Pa"]
+        for w in self.warnings:
+            lines.append(f"    warning: {w}")
+        return "\n".join(lines) + "\n"
+
+    def write(self, folder, *, figure: bool = True) -> None:
+        """Write the files of :data:`FILES` into ``folder`` (inside the fit folder's atomic write)."""
+        from beadflow.fileio import write_json
+
+        folder = Path(folder)
+        self.bins.to_csv(folder / FILES["bins"], index=False)
+        if self.curve is not None:
+            self.curve.to_csv(folder / FILES["curve"], index=False)
+        write_json(folder / FILES["summary"], self.to_dict())
+        if figure:
+            from beadflow.fit.figures import permeability_figure
+
+            permeability_figure(self, folder / FILES["figure"])
+
+    @classmethod
+    def load(cls, fit_dir) -> "PermeabilityFit":
+        """Read the transient fit saved in a fit folder."""
+        import pandas as pd
+
+        fit_dir = Path(fit_dir)
+        path = fit_dir / FILES["summary"]
+        if not path.exists():
+            raise InputError("no permeability.json (the fit was run without --transient)", path=fit_dir)
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise InputError(f"unreadable permeability.json: {exc}", path=path) from None
+        if d.get("schema") != SCHEMA:
+            raise InputError(f"schema {d.get('schema')!r}, expected {SCHEMA!r}", path=path)
+        bins = pd.read_csv(fit_dir / FILES["bins"])
+        curve = pd.read_csv(fit_dir / FILES["curve"]) if (fit_dir / FILES["curve"]).exists() else None
+        return cls(values=d["values"], stderr=d["stderr"], correlation=d["correlation"]["matrix"],
+                   chi_square=d["chi_square"], reduced_chi_square=d["reduced_chi_square"], n_bins=d["n_bins"],
+                   dof=d["dof"], nfev=d["nfev"], success=d["success"], message=d["message"],
+                   consistent=d["consistent_with_1"], z=d["z"], bins=bins, start=d["start"], curve=curve,
+                   settings=d.get("settings", {}), warnings=d.get("warnings", []))
+
+
+def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
+                     progress=None) -> PermeabilityFit:
+    """Fit ``Phi``, ``E_s`` and the factor on ``k_bar`` to the within-step flow rates of ``fit``'s runs.
+
+    Parameters
+    ----------
+    fit : beadflow.fit.result.RigidFit
+        The steady fit (its runs' ingest folders must hold ``relaxation.csv``); its values start the fit.
+    cells, rtol : int, float
+        Resolution and time tolerance of the time-dependent model at each evaluation.
+    epsfcn : float
+        lmfit/MINPACK's finite-difference variable: relative steps of about ``sqrt(epsfcn)`` in the
+        (internal) parameters, well above the integrator's noise ``rtol``.
+    max_nfev : int
+        Most model evaluations.
+    progress : callable, optional
+        ``progress(done, total)`` after each evaluation (``total`` an estimate that can grow).
+
+    Returns
+    -------
+    PermeabilityFit
+
+    Raises
+    ------
+    InputError
+        No ``relaxation.csv`` or too few usable bins.
+    SolverError
+        The time-dependent model failed at the start values, or the fit did not converge.
+    """
+    import lmfit
+    import pandas as pd
+
+    from beadflow.fit.transient import run_protocol
+
+    t_start = _time.perf_counter()
+    runs = load_runs(fit)
+    gravity = bool(fit.settings.gravity)
+    q = np.concatenate([r.bins["q_m3_per_s"].to_numpy(float) for r in runs])
+    sigma = np.concatenate([r.bins["q_stderr_m3_per_s"].to_numpy(float) for r in runs])
+    params = lmfit.Parameters()
+    params.add("Phi", value=float(np.clip(fit.Phi, 0.02, 0.9)), min=PHI_BOUNDS[0], max=PHI_BOUNDS[1])
+    params.add("log10_E_s", value=math.log10(fit.E_s), min=LOG10_E_S_BOUNDS[0], max=LOG10_E_S_BOUNDS[1])
+    params.add("log10_k_factor", value=0.0, min=LOG10_K_BOUNDS[0], max=LOG10_K_BOUNDS[1])
+    params.add("E_s", expr="10**log10_E_s")
+    params.add("k_factor", expr="10**log10_k_factor")
+    count = [0]
+
+    def model(p, curves=None):
+        Phi, E_s, k = p["Phi"].value, 10.0 ** p["log10_E_s"].value, 10.0 ** p["log10_k_factor"].value
+        out = []
+        for r in runs:
+            qb, tr = bin_model(r, Phi, E_s, k, cells=cells, rtol=rtol, gravity=gravity)
+            out.append(qb)
+            if curves is not None:
+                unit = run_protocol(r.scene, r.steps, E_s, k)[1]
+                curves.append(pd.DataFrame({"run": r.name, "t_s": tr.t * unit,
+                                            "q_out_m3_per_s": tr.Q_out * k * float(r.scene.flow_scale(E_s))}))
+        return np.concatenate(out)
+
+    def residual(p):
+        count[0] += 1
+        try:
+            m = model(p)
+        except SolverError:
+            m = np.zeros_like(q)  # a region of parameters where the model fails is penalised, not undefined
+        if progress is not None:
+            progress(count[0], max(count[0] + 4, 40))
+        return (q - m) / sigma
+
+    try:
+        model(params)
+    except SolverError as exc:
+        raise SolverError(f"the time-dependent model failed at the steady fit's values (Phi = {fit.Phi:.4g}, E_s = "
+                          f"{fit.E_s:.4g} Pa): {exc}", regime="transient fit",
+                          hint="check the steady fit first, or fit without --transient") from None
+    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev)
+    names = ("Phi", "E_s", "k_factor")
+    values = {"Phi": res.params["Phi"].value, "E_s_Pa": res.params["E_s"].value,
+              "k_factor": res.params["k_factor"].value, "log10_E_s": res.params["log10_E_s"].value,
+              "log10_k_factor": res.params["log10_k_factor"].value}
+    stderr = {}
+    for key, name in zip(("Phi", "E_s_Pa", "k_factor"), names):
+        e = res.params[name].stderr
+        stderr[key] = float(e) if e is not None and np.isfinite(e) and e > 0 else None
+    for name in ("log10_E_s", "log10_k_factor"):
+        e = res.params[name].stderr
+        stderr[name] = float(e) if e is not None and np.isfinite(e) and e > 0 else None
+    corr = None
+    if res.covar is not None:
+        c = np.asarray(res.covar, dtype=float)
+        d = np.sqrt(np.diag(c))
+        corr = (c / np.outer(d, d)).tolist()
+    warnings = []
+    if not res.success:
+        warnings.append(f"lmfit did not report success: {res.message}")
+    if stderr["k_factor"] is None:
+        warnings.append("the covariance could not be estimated: the relaxations do not constrain the three "
+                        "parameters (holds much longer than the relaxation, or too few bins)")
+    for name, (lo, hi) in (("log10_k_factor", LOG10_K_BOUNDS), ("log10_E_s", LOG10_E_S_BOUNDS)):
+        v = res.params[name].value
+        if min(v - lo, hi - v) < 1e-3 * (hi - lo):
+            warnings.append(f"{name} = {v:.4g} sits on its bound [{lo:g}, {hi:g}]")
+    if res.nfree > 0:
+        from scipy.stats import chi2
+
+        p_value = float(chi2.sf(res.chisqr, res.nfree))
+        if p_value < 1e-3:
+            warnings.append(f"reduced chi-square {res.redchi:.3g} (p = {p_value:.2g}): the within-step rates scatter "
+                            f"more than their standard errors say, or the model misses something within the holds "
+                            f"(an overshoot of the controller, drops); the errors are not rescaled")
+    z = consistent = None
+    if stderr["k_factor"] is not None:
+        z = (values["k_factor"] - 1.0) / stderr["k_factor"]
+        consistent = bool(abs(z) <= CONSISTENT_SIGMAS)
+    curves = []
+    final = model(res.params, curves)
+    table = pd.concat([r.bins.assign(run=r.name) for r in runs], ignore_index=True)
+    table = table[["run", "step", "bin", "t_change_s", "t_start_s", "t_end_s", "q_m3_per_s", "q_stderr_m3_per_s"]]
+    table = table.assign(q_model_m3_per_s=final, residual=(q - final) / sigma)
+    return PermeabilityFit(
+        values={k: float(v) for k, v in values.items()}, stderr=stderr, correlation=corr,
+        chi_square=float(res.chisqr), reduced_chi_square=float(res.redchi), n_bins=int(q.size), dof=int(res.nfree),
+        nfev=int(res.nfev), success=bool(res.success), message=str(res.message), consistent=consistent, z=z,
+        bins=table, start={"Phi": fit.Phi, "E_s_Pa": fit.E_s}, curve=pd.concat(curves, ignore_index=True),
+        settings={"cells": cells, "rtol": rtol, "epsfcn": epsfcn, "samples_per_bin": SAMPLES, "gravity": gravity},
+        warnings=warnings, elapsed_s=_time.perf_counter() - t_start)
+
+
+__all__ = ["fit_permeability", "PermeabilityFit", "bin_model", "load_runs", "FILES", "CONSISTENT_SIGMAS"]

@@ -1,0 +1,83 @@
+"""The transient fit: its model against the steady closed form and its own time scaling; recovery of a
+known permeability factor from generated runs; the verdict on 1."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from beadflow.fit import FitSettings
+from beadflow.fit.flow import RunConstants, flow_rate
+from beadflow.fit.permeability import PermeabilityFit, _Run, bin_model, fit_permeability
+from beadflow.fit.transient_fit import fit_with_holds
+from beadflow.lab.bins import step_bins
+from beadflow.lab.scene import Scene
+from tests.fit.conftest import EXAMPLE, TRUE_E_S, TRUE_PHI, generated
+
+CLEAN = {"settling": True, "resolution": "1 mg", "noise": "2 mg"}
+# 0.5 mm beads: relaxations of several seconds against 20 s holds, six steps into the plateau
+SLOW_BED = dict(artefacts=CLEAN, changes={"bed.bead_diameter": "0.5 mm"}, hold="20 s", transient="on",
+                pressures=["20 mbar", "60 mbar", "150 mbar", "400 mbar", "1000 mbar", "2000 mbar"])
+FAST = FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17))
+
+
+def _run(scene, p_inlet, hold, bins):
+    t = np.arange(len(p_inlet)) * hold
+    steps = pd.DataFrame(dict(step=np.arange(1, len(p_inlet) + 1), t_change_s=t, t_start_s=t + 10.0, t_end_s=t + hold,
+                              p_inlet_Pa=p_inlet, p_hydrostatic_Pa=0.0))
+    b = pd.DataFrame(bins, columns=["t_start_s", "t_end_s"])
+    return _Run("r", scene, steps, b, "rigid")
+
+
+def test_late_bins_carry_k_times_the_steady_closed_form():
+    scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
+    p = np.array([3000.0, 9000.0])
+    edges = [step_bins(k * 200.0, (k + 1) * 200.0) for k in range(2)]
+    late = [(e[-2], e[-1]) for e in edges]  # 100-200 s after each change: hundreds of relaxation times
+    c = RunConstants.from_scene(scene, "rigid")
+    q_ss = flow_rate(p, TRUE_PHI, TRUE_E_S, c.weight, c.conductance, wall="rigid")
+    for k in (1.0, 2.5):
+        q, _ = bin_model(_run(scene, p, 200.0, late), TRUE_PHI, TRUE_E_S, k, cells=48, rtol=1e-8)
+        assert q == pytest.approx(k * q_ss, rel=1e-6)
+
+
+def test_the_factor_scales_time_and_flow_together():
+    # q_k(t) = k q_1(k t): the bins [a, b] at k = 2 are half the bins [2a, 2b] at k = 1
+    scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
+    p = np.array([20000.0])
+    fast = [(0.05, 0.1), (0.1, 0.2), (0.2, 0.4)]
+    slow = [(2 * a, 2 * b) for a, b in fast]
+    q2, _ = bin_model(_run(scene, p, 40.0, fast), 0.15, 4e3, 2.0, cells=64, rtol=1e-9)
+    q1, _ = bin_model(_run(scene, p, 80.0, slow), 0.15, 4e3, 1.0, cells=64, rtol=1e-9)
+    assert q2 / 2.0 == pytest.approx(q1, rel=1e-5)
+    assert q1[0] > 1.05 * q1[-1]  # the bins do see the relaxation
+
+
+def test_the_verdict_follows_the_standard_error():
+    base = dict(values={"Phi": 0.15, "E_s_Pa": 2.5e4, "k_factor": 1.3}, correlation=None, chi_square=1.0,
+                reduced_chi_square=1.0, n_bins=10, dof=7, nfev=10, success=True, message="", bins=pd.DataFrame(),
+                start={"Phi": 0.15, "E_s_Pa": 2.5e4})
+    near = PermeabilityFit(stderr={"k_factor": 0.2}, consistent=True, z=1.5, **base)
+    far = PermeabilityFit(stderr={"k_factor": 0.1}, consistent=False, z=3.0, **base)
+    none = PermeabilityFit(stderr={"k_factor": None}, consistent=None, z=None, **base)
+    assert "consistent with 1" in near.verdict() and "NOT" not in near.verdict()
+    assert "NOT consistent with 1" in far.verdict() and "3 standard errors" in far.verdict()
+    assert "cannot be judged" in none.verdict()
+
+
+@pytest.mark.slow
+def test_a_known_permeability_factor_is_recovered_and_judged_not_one(tmp_path):
+    true_k = 1.5
+    z = []
+    for seed in (1, 2, 3):
+        out, truth = generated(tmp_path / f"s{seed}", seed=seed, permeability_factor=true_k, **SLOW_BED)
+        assert truth["permeability_factor"] == true_k
+        steady = fit_with_holds(out, FAST, transient="auto")
+        pf = fit_permeability(steady)
+        e = pf.stderr
+        z.append(((pf.values["Phi"] - TRUE_PHI) / e["Phi"], (pf.values["E_s_Pa"] - TRUE_E_S) / e["E_s_Pa"],
+                  (pf.k_factor - true_k) / e["k_factor"]))
+        assert pf.consistent is False and pf.z > 2.0, pf.verdict()
+        assert pf.success and pf.dof == pf.n_bins - 3
+    z = np.array(z)
+    # three seeds, three parameters: each within 3 standard errors, and no parameter biased across seeds
+    assert np.all(np.abs(z) < 3.0), z
+    assert np.all(np.abs(z.mean(axis=0)) < 2.0), z
