@@ -244,3 +244,11 @@ def test_fit_transient_without_relaxation_rates_is_one_line(slow_bed, tmp_path):
     (old / "relaxation.csv").unlink()
     one_line_error(invoke("fit", old, "--all-steps", "--sigmas", "", "--out", tmp_path / "fit", "--transient"),
                    "relaxation.csv", "ingest the run again")
+
+
+def test_fit_transient_on_relaxations_too_fast_to_see_keeps_the_steady_fit(ingested, tmp_path):
+    # the example's 1.5 mm beads relax in about 0.6 s, before the first bin opens (1 s after each change)
+    target = tmp_path / "fit"
+    result = invoke("fit", ingested[0], "--sigmas", "", "--out", target, "--transient")
+    one_line_error(result, "do not resolve the relaxation", "not identified", f"steady fit was written to {target}")
+    assert json.loads((target / "fit.json").read_text())["Phi"] > 0 and not (target / "permeability.json").exists()

@@ -80,12 +80,16 @@ def fit_cmd(
             from beadflow.fit.transient_fit import fit_with_holds
 
             fit = fit_with_holds(out_dirs, settings, transient=holds, progress=progress)
+    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
     if transient:
         from beadflow.fit.permeability import fit_permeability
 
-        with live_bar("transient fit", "model runs") as progress:
-            fit.permeability = fit_permeability(fit, cells=transient_cells, progress=progress)
-    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
+        try:
+            with live_bar("transient fit", "model runs") as progress:
+                fit.permeability = fit_permeability(fit, cells=transient_cells, progress=progress)
+        except InputError as exc:  # the steady fit is kept: the data cannot tell the factor
+            fit.save(target, figure=not no_figure)
+            raise InputError(f"{exc} (the steady fit was written to {target})") from None
     with _stderr().status("writing the fit folder", spinner="dots"):
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:

@@ -38,6 +38,8 @@ def ingest_cmd(
     skip_bad_lines: bool = typer.Option(False, "--skip-bad-lines", help="Count unreadable balance lines as errors "
                                         "instead of stopping at the first."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw qc.png."),
+    bin_first: str = typer.Option("1 s", "--bin-first", help="Start of the first within-step bin of relaxation.csv "
+                                  "after each change; the bins double in length from there."),
 ):
     from beadflow.lab.ingest import IngestSettings, ingest
     from beadflow.units import to_si
@@ -47,7 +49,7 @@ def ingest_cmd(
         hydrostatic=not no_hydrostatic, steps_from=steps_from, pressure_dialect=pressure_dialect,
         balance_dialect=balance_dialect, drift_tolerance=drift_tolerance,
         empty_threshold=to_si(empty_threshold, "[mass]", key="--empty-threshold"), skip_bad_lines=skip_bad_lines,
-        figure=not no_figure,
+        figure=not no_figure, bin_first=to_si(bin_first, "[time]", key="--bin-first"),
     )
     console = _stderr()
     with _bar(console) as bar:

@@ -42,6 +42,9 @@ LOG10_K_BOUNDS = (-1.5, 1.5)
 SAMPLES = 12
 #: Standard errors within which the factor is called consistent with 1.
 CONSISTENT_SIGMAS = 2.0
+#: Fewest standard errors (root sum of squares over the bins) by which the relaxation must lift the bins
+#: above the steady flow for the factor to be identified at all.
+MIN_SIGNAL = 3.0
 FILES = {"summary": "permeability.json", "bins": "permeability_bins.csv", "curve": "permeability_curve.csv",
          "figure": "permeability.png"}
 SCHEMA = "beadflow.permeability/1"
@@ -107,6 +110,22 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
     V = r.fluid_expelled[where]
     slope = ls_slope(grid.ravel(), V, len(a))
     return k_factor * float(run.scene.flow_scale(E_s)) * slope, r
+
+
+def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> float:
+    """How visible the relaxation is in the bins: ``sqrt(sum(((q_model - q_steady) / sigma)^2))`` at ``k_factor = 1``.
+
+    ``q_steady`` is each bin's step's steady flow (the model's, at the step's pressure): the bins as they
+    would be if the bed settled at once. Below :data:`MIN_SIGNAL` the data cannot tell the factor.
+    """
+    total = 0.0
+    for r in runs:
+        q, tr = bin_model(r, Phi, E_s, 1.0, cells=cells, rtol=rtol, gravity=gravity)
+        steps = r.steps.sort_values("t_change_s")["step"].astype(int).tolist()
+        q_ss = np.array([tr.holds[steps.index(int(s))]["Q_steady"] for s in r.bins["step"]])
+        q_ss = q_ss * float(r.scene.flow_scale(E_s))
+        total += float(np.sum(((q - q_ss) / r.bins["q_stderr_m3_per_s"].to_numpy(float)) ** 2))
+    return math.sqrt(total)
 
 
 @dataclass
@@ -262,7 +281,8 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     Raises
     ------
     InputError
-        No ``relaxation.csv`` or too few usable bins.
+        No ``relaxation.csv``, too few usable bins, or bins that do not resolve the relaxation
+        (:func:`relaxation_signal` below :data:`MIN_SIGNAL`).
     SolverError
         The time-dependent model failed at the start values, or the fit did not converge.
     """
@@ -307,11 +327,18 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
         return (q - m) / sigma
 
     try:
-        model(params)
+        signal = relaxation_signal(runs, fit.Phi, fit.E_s, cells=cells, rtol=rtol, gravity=gravity)
     except SolverError as exc:
         raise SolverError(f"the time-dependent model failed at the steady fit's values (Phi = {fit.Phi:.4g}, E_s = "
                           f"{fit.E_s:.4g} Pa): {exc}", regime="transient fit",
                           hint="check the steady fit first, or fit without --transient") from None
+    if signal < MIN_SIGNAL:
+        raise InputError(f"the within-step rates do not resolve the relaxation: at the steady fit's values it lifts "
+                         f"the bins above the steady flow by {signal:.2g} standard errors in all (root sum of squares; "
+                         f"at least {MIN_SIGNAL:g} needed), so the permeability factor is not identified; the relaxation "
+                         f"is over before the first bin ({runs[0].bins['t_start_s'].iloc[0] - runs[0].bins['t_change_s'].iloc[0]:g} s "
+                         f"after each change) or drowned in the balance noise. Ingest with a smaller --bin-first, or run "
+                         f"slower beds or a faster, quieter balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
     res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev)
     names = ("Phi", "E_s", "k_factor")
     values = {"Phi": res.params["Phi"].value, "E_s_Pa": res.params["E_s"].value,
@@ -365,4 +392,5 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
         warnings=warnings, elapsed_s=_time.perf_counter() - t_start)
 
 
-__all__ = ["fit_permeability", "PermeabilityFit", "bin_model", "load_runs", "FILES", "CONSISTENT_SIGMAS"]
+__all__ = ["fit_permeability", "PermeabilityFit", "bin_model", "load_runs", "relaxation_signal", "FILES",
+           "CONSISTENT_SIGMAS", "MIN_SIGNAL"]

@@ -41,6 +41,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "all_steps": (bool, False, None, "use steps flagged not steady too"),
         "posterior": (bool, False, None, "also sample the posterior with emcee (slow)"),
         "seed": (int, 1, None, "seed of the posterior sampler"),
+        "permeability": (bool, False, None, "also fit a factor on the permeability prefactor k_bar to the "
+                         "within-step relaxations (beadflow fit --transient; slow)"),
     },
     "predict": {
         "band_samples": (int, 200, None, "parameter samples for the prediction band"),

@@ -105,6 +105,10 @@ def fit_body(rigid_dirs, settings):
         # 3. every hold checked against the time-dependent model (the transient effect)
         fit = fit_with_holds(rigid_dirs, chosen, transient=settings["effects"]["transient"],
                              tolerance=settings["effects"]["tolerance"], **extra)
+        if fs["permeability"]:
+            from beadflow.fit.permeability import fit_permeability
+
+            fit.permeability = fit_permeability(fit, **_with_progress(fit_permeability, progress))
         fit.save(tmp)
         _canonical_modelresult(tmp / "modelresult.json")
         write_json(tmp / "effects.json", {

@@ -171,6 +171,13 @@ def fit_section(c: Campaign) -> Section:
                  f"Intervals: {fit['intervals']['method']}."))
     for w in fit.get("warnings", []):
         sec.add(Text(in_units(w, c.units), flag="warning:"))
+    perm = fit.get("permeability")
+    if perm is not None:
+        sec.add(Text(f"Permeability prefactor from the within-step relaxations (transient fit): {perm['verdict']}."))
+        if (c.fit_out / "permeability.png").exists():
+            sec.add(figure_from_file(c.fit_out / "permeability.png", "permeability", "Within-step flow rates (two "
+                                     "standard errors, bin widths) with the time-dependent model's outflow and bin "
+                                     "rates at the transient fit's values; residuals in standard errors."))
     report = c.fit_out / "fit_report.txt"
     if report.exists():
         sec.add(Pre(report.read_text(encoding="utf-8"), summary="lmfit fit report (SI units: E_s in Pa)"))
