@@ -350,6 +350,29 @@ def write_text(path, text: str, encoding: str = "utf-8") -> Path:
     return write_bytes(path, text.encode(encoding))
 
 
+def read_json(path, schema: str, missing: str) -> dict:
+    """Read a JSON file beadflow wrote and check its ``schema``; ``missing`` is the message when it is absent.
+
+    Raises
+    ------
+    InputError
+        No such file (``missing``), not JSON, or another schema (all naming the file).
+    """
+    from beadflow.errors import InputError
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(missing, path=path.parent)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise InputError(f"unreadable {path.name}: {exc}", path=path) from None
+    if not isinstance(d, dict) or d.get("schema") != schema:
+        found = d.get("schema") if isinstance(d, dict) else None
+        raise InputError(f"schema {found!r}, expected {schema!r}", path=path)
+    return d
+
+
 def write_json(path, obj, **kwargs) -> Path:
     """Write ``obj`` as indented JSON, atomically; NaN and infinity are refused."""
     kwargs.setdefault("indent", 2)

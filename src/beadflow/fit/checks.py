@@ -23,6 +23,16 @@ MAX_REL_STDERR = 0.25
 CHI2_ALPHA = 1e-3
 
 
+def on_bounds(params, bounds: dict, rel: float = 1e-6) -> list:
+    """A warning for every parameter within ``rel`` of the width of its bounds ``{name: (lo, hi)}``."""
+    out = []
+    for name, (lo, hi) in bounds.items():
+        v = params[name].value
+        if min(v - lo, hi - v) < rel * (hi - lo):
+            out.append(f"{name} = {v:.6g} sits on its bound [{lo:g}, {hi:g}]")
+    return out
+
+
 def check_fit(fit: RigidFit, design: Design) -> list:
     """Convergence, covariance, bounds and the chi-square against its distribution, as warnings."""
     res = fit.result
@@ -32,10 +42,7 @@ def check_fit(fit: RigidFit, design: Design) -> list:
     if not res.errorbars or fit.covariance is None:
         out.append("lmfit could not estimate the covariance (singular Jacobian): the data do not determine both "
                    "Phi and E_s; no standard errors")
-    for name, (lo, hi) in (("Phi", PHI_BOUNDS), ("log10_E_s", LOG10_E_S_BOUNDS)):
-        v = res.params[name].value
-        if min(v - lo, hi - v) < 1e-6 * (hi - lo):
-            out.append(f"{name} = {v:.6g} sits on its bound [{lo:g}, {hi:g}]")
+    out += on_bounds(res.params, {"Phi": PHI_BOUNDS, "log10_E_s": LOG10_E_S_BOUNDS})
     nfree = int(res.nfree)
     if nfree <= 0:
         out.append(f"as many steps as parameters ({fit.n_steps}): no degrees of freedom to check the fit; no "

@@ -25,7 +25,6 @@ The result (:class:`PermeabilityFit`) reports itself, is saved in the fit folder
 """
 from __future__ import annotations
 
-import json
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -237,16 +236,10 @@ class PermeabilityFit:
         """Read the transient fit saved in a fit folder."""
         import pandas as pd
 
+        from beadflow.fileio import read_json
+
         fit_dir = Path(fit_dir)
-        path = fit_dir / FILES["summary"]
-        if not path.exists():
-            raise InputError("no permeability.json (the fit was run without --transient)", path=fit_dir)
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise InputError(f"unreadable permeability.json: {exc}", path=path) from None
-        if d.get("schema") != SCHEMA:
-            raise InputError(f"schema {d.get('schema')!r}, expected {SCHEMA!r}", path=path)
+        d = read_json(fit_dir / FILES["summary"], SCHEMA, "no permeability.json (the fit was run without --transient)")
         bins = pd.read_csv(fit_dir / FILES["bins"])
         curve = pd.read_csv(fit_dir / FILES["curve"]) if (fit_dir / FILES["curve"]).exists() else None
         return cls(values=d["values"], stderr=d["stderr"], correlation=d["correlation"]["matrix"],
@@ -289,6 +282,7 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     import lmfit
     import pandas as pd
 
+    from beadflow.fit.checks import on_bounds
     from beadflow.fit.transient import run_protocol
 
     t_start = _time.perf_counter()
@@ -362,10 +356,7 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     if stderr["k_factor"] is None:
         warnings.append("the covariance could not be estimated: the relaxations do not constrain the three "
                         "parameters (holds much longer than the relaxation, or too few bins)")
-    for name, (lo, hi) in (("log10_k_factor", LOG10_K_BOUNDS), ("log10_E_s", LOG10_E_S_BOUNDS)):
-        v = res.params[name].value
-        if min(v - lo, hi - v) < 1e-3 * (hi - lo):
-            warnings.append(f"{name} = {v:.4g} sits on its bound [{lo:g}, {hi:g}]")
+    warnings += on_bounds(res.params, {"log10_k_factor": LOG10_K_BOUNDS, "log10_E_s": LOG10_E_S_BOUNDS}, rel=1e-3)
     if res.nfree > 0:
         from scipy.stats import chi2
 

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError
-from beadflow.fileio import atomic_dir, sha256_file, write_json, write_text
+from beadflow.fileio import atomic_dir, read_json, sha256_file, write_json, write_text
 from beadflow.fit.data import Design, RunData, pressure_grid
 from beadflow.fit.flow import RunConstants, flow_rate
 from beadflow.fit.model import VARIED, rigid_flow_model
@@ -271,15 +271,7 @@ class RigidFit:
         from lmfit.model import load_modelresult
 
         fit_dir = Path(fit_dir)
-        summary_path = fit_dir / FILES["summary"]
-        if not summary_path.exists():
-            raise InputError("no fit.json (not a beadflow fit output folder?)", path=fit_dir)
-        try:
-            s = json.loads(summary_path.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise InputError(f"unreadable fit.json: {exc}", path=summary_path) from None
-        if s.get("schema") != SCHEMA:
-            raise InputError(f"schema {s.get('schema')!r}, expected {SCHEMA!r}", path=summary_path)
+        s = read_json(fit_dir / FILES["summary"], SCHEMA, "no fit.json (not a beadflow fit output folder?)")
         mr_path = fit_dir / FILES["modelresult"]
         if not mr_path.exists():
             raise InputError("no modelresult.json (the lmfit result of the fit)", path=fit_dir)
