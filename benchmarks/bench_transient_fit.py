@@ -1,0 +1,67 @@
+"""Time ``beadflow fit --transient`` (the permeability factor from the within-step relaxations) and what
+its resolution buys.
+
+    .venv/bin/python benchmarks/bench_transient_fit.py [--repeats 3] [--cells 24,32,48] [--reference 96]
+
+Generates one SYNTHETIC run (the tests' paper set-up with 0.5 mm beads, six steps of 20 s from 20 to
+2000 mbar, a true permeability factor of 1.5, balance noise 2 mg; seed 2), ingests it and fits ``Phi``
+and ``E_s`` with the holds checked, once. Then, for each number of cells of the time-dependent model,
+the median wall time of :func:`beadflow.fit.permeability.fit_permeability` over ``--repeats`` runs, its
+model evaluations, the time per evaluation, and the fitted values' differences from a fit at
+``--reference`` cells (in units of their standard errors: what the resolution costs in accuracy). Quote
+the machine load (printed) with the numbers.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "src"))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from beadflow.fit import FitSettings  # noqa: E402
+from beadflow.fit.permeability import fit_permeability  # noqa: E402
+from beadflow.fit.transient_fit import fit_with_holds  # noqa: E402
+from tests.fit.conftest import generated  # noqa: E402
+
+RUN = dict(seed=2, artefacts={"settling": True, "resolution": "1 mg", "noise": "2 mg"},
+           changes={"bed.bead_diameter": "0.5 mm"}, hold="20 s", transient="on", permeability_factor=1.5,
+           pressures=["20 mbar", "60 mbar", "150 mbar", "400 mbar", "1000 mbar", "2000 mbar"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--cells", default="24,32,48")
+    ap.add_argument("--reference", type=int, default=96)
+    args = ap.parse_args(argv)
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        out, truth = generated(Path(tmp), **RUN)
+        steady = fit_with_holds(out, FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17)))
+        print(f"steady fit: {steady.headline()}")
+        ref = fit_permeability(steady, cells=args.reference, rtol=1e-7)
+        print(f"reference ({args.reference} cells, rtol 1e-7): {ref.headline()} [{ref.elapsed_s:.1f} s, {ref.nfev} evaluations]")
+        print("cells  median_s  nfev  s/eval  dPhi/se  dE_s/se  dk/se   k_factor")
+        for cells in (int(c) for c in args.cells.split(",")):
+            times, pf = [], None
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                pf = fit_permeability(steady, cells=cells)
+                times.append(time.perf_counter() - t0)
+            med = statistics.median(times)
+            d = [(pf.values[k] - ref.values[k]) / ref.stderr[k] for k in ("Phi", "E_s_Pa", "k_factor")]
+            print(f"{cells:5d}  {med:8.2f}  {pf.nfev:4d}  {med / pf.nfev:6.3f}  {d[0]:+7.3f}  {d[1]:+7.3f}  {d[2]:+6.3f}"
+                  f"  {pf.k_factor:.4f} +/- {pf.stderr['k_factor']:.3f}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
