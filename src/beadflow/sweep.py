@@ -78,6 +78,10 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
     error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
     """
     try:
+        if groups.get("edges"):
+            from beadflow.model.existence import import_edges
+
+            import_edges(groups["edges"])
         r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
                   P_edge=groups.get("P_edge"), **solve_kw)
     except BeadflowError as exc:
@@ -113,7 +117,8 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
     **solve_kw
         Passed to :func:`beadflow.solve` (``wall``, ``method``, ``rtol``, ``max_nodes``, ``gravity``, ...);
         ``errors`` defaults to ``"flag"`` here. Profiles are never kept (solve the few points you want
-        to look at directly).
+        to look at directly). ``edges``, a dict from :func:`beadflow.model.existence.export_edges`, is
+        not passed on but put into each worker's cache of edges (a map locates its edges once).
 
     Returns
     -------
@@ -140,6 +145,7 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
     if solve_kw.get("wall") == "rigid" and S is None:
         S = np.inf
     P_edge = solve_kw.pop("P_edge", None)
+    edges = solve_kw.pop("edges", None)
     # Validate every option on an empty batch, and every group value, before starting any worker.
     empty = np.empty(0)
     solve(empty, L=empty, S=None if S is None else empty, T=empty, Phi=empty, profiles=False, **solve_kw)
@@ -159,6 +165,9 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
             workers = _dask_threads(client) if client is not None else (os.cpu_count() or 1)
         chunks = chunk_indices(n, n_chunks(n, workers, chunk_size))
         tasks = [{g: f[idx] for g, f in zip(GROUPS + ("P_edge",), flat)} for idx in chunks]
+        if edges:
+            for task in tasks:
+                task["edges"] = edges
         if client is not None:
             results = _run_dask(tasks, solve_kw, client, progress)
         elif executor == "process" and len(tasks) > 1 and int(workers) > 1:

@@ -47,7 +47,8 @@ MAP_MAX_NODES = 256
 
 
 STRAIN_LEVELS = (0.01, 0.05, 0.10)
-#: The edge of existence per column, to this accuracy (the drawn line; far finer than the grid) ...
+#: The edge of existence per column, to this accuracy (the drawn line; far finer than the grid; the
+#: solver's own, :data:`beadflow.model.existence.EDGE_RTOL`, so that its workers reuse them) ...
 EDGE_RTOL = 1e-4
 #: ... and points up to this far above it are still solved (the solver itself then decides).
 EDGE_BAND = 1e-2
@@ -237,13 +238,17 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     edge = None
     if plane == "P-S" and wall == "membrane":
         # the edge once per column: the solver skips the points above it (no steady state)
-        from beadflow.model.existence import existence_limit
+        from beadflow.model import existence
 
-        e = existence_limit(S_all, T, Phi, L=fixed["L"], rtol=EDGE_RTOL)
+        e = existence.existence_limit(S_all, T, Phi, L=fixed["L"], rtol=EDGE_RTOL)
         edge = np.where(e.converged, e.P, np.nan)
+        # the workers' u form starts the points next to the edge from these edges' solutions
+        known = existence.export_edges(S_all, np.full_like(S_all, T), np.full_like(S_all, Phi),
+                                       np.full_like(S_all, fixed["L"]))
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
-                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND))
+                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND),
+                 **({} if edge is None else {"edges": known}))
     r = both[:, :n_S]
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,

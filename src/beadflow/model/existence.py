@@ -31,9 +31,9 @@ from beadflow.model.wall import MembraneWall
 
 G_SHEAR = 1.0 / 3.0
 U_TOUCH = 0.5 + 1.0 / 3.0  # u(1)
-N_EDGE = (32, 64, 128, 256)
-ROUNDING = 64 * np.finfo(float).eps  # a residual this small (relative to max u) is rounding noise
+N_EDGE = (64, 128, 256)
 FINE = 2048  # points of the fine grid on which the largest porosity is located
+ROUNDING = 64 * np.finfo(float).eps  # a residual this small (relative to max u) is rounding noise
 
 
 def u_of_phi(phi):
@@ -41,22 +41,19 @@ def u_of_phi(phi):
     return phi * phi * (0.5 + phi / 3.0)
 
 
-def phi_of_u(u, guess=None):
-    """Inverse of :func:`u_of_phi` for ``u >= 0`` (Newton from ``sqrt(2u)/(1 + sqrt(2u)/3)``, a few ulp)."""
+def phi_of_u(u):
+    """Inverse of :func:`u_of_phi` for ``u >= 0`` (a few ulp).
+
+    Three Halley steps from ``r/(1 + r/3)``, ``r = sqrt(2u)`` (``(3u)^(1/3) - 1/2`` for ``u >= 2``), a start
+    within 20 % everywhere: the error falls like its cube, to rounding after three steps.
+    """
     u = np.maximum(u, 0.0)
-    if guess is None:
-        r = np.sqrt(2.0 * u)
-        p = r / (1.0 + r / 3.0)
-    else:
-        p = np.maximum(guess, 0.0)
-    done = np.zeros(p.shape, dtype=bool)
-    for _ in range(10):  # converged entries are frozen: each entry's value does not depend on the others
+    r = np.sqrt(2.0 * u)
+    p = np.where(u < 2.0, r / (1.0 + r / 3.0), np.cbrt(3.0 * u) - 0.5)
+    for _ in range(3):
         d = p * (1.0 + p)
-        step = np.where(d > 0, (u_of_phi(p) - u) / np.where(d > 0, d, 1.0), 0.0)
-        p = np.where(done, p, np.abs(p - step))
-        done |= np.abs(step) <= 1e-15 * np.maximum(p, 1e-300)
-        if np.all(done):
-            break
+        f = p * p * (0.5 + p / 3.0) - u
+        p = p - f * d / (d * d - 0.5 * f * (1.0 + 2.0 * p) + 1e-300)
     return p
 
 
@@ -85,13 +82,16 @@ class _Membrane:
         sub.cP, sub.dcP, sub.cL, sub.dcL = self.cP[rows], self.dcP[rows], self.cL[rows], self.dcL[rows]
         return sub
 
+    @staticmethod
+    def ends(P, L, Phi):
+        """``u`` at the outlet and the inlet and their derivatives in ``P``: ``u0, du0, u1, du1``.
 
-def _outlet(P, L, Phi):
-    """``u(varphi)`` and its derivative in the load (Mackenzie: ``varphi = Phi/(1 + 9 load (1-Phi)/4)``)."""
-    b = 9.0 * (1.0 - Phi) / 4.0
-    vphi = Phi / (1.0 + b * (P + L))
-    dvphi = -Phi * b / (1.0 + b * (P + L)) ** 2
-    return u_of_phi(vphi), vphi * (1.0 + vphi) * dvphi
+        Outlet ``u(varphi)`` (Mackenzie: ``varphi = Phi/(1 + 9 load (1-Phi)/4)``), inlet ``u(Phi)``.
+        """
+        b = 9.0 * (1.0 - Phi) / 4.0
+        vphi = Phi / (1.0 + b * (P + L))
+        dvphi = -Phi * b / (1.0 + b * (P + L)) ** 2
+        return u_of_phi(vphi), vphi * (1.0 + vphi) * dvphi, np.broadcast_to(u_of_phi(Phi), P.shape), np.zeros_like(P)
 
 
 def _rhs(u, phi, q, P, L, Phi, mem):
@@ -103,12 +103,12 @@ def _rhs(u, phi, q, P, L, Phi, mem):
     dchi = Pc * mem.dcP + Lc * mem.dcL
     g = (1.0 + chi) ** -4
     p3 = phi**3 * (1.0 + phi)
-    f = al * p3 * dchi + qc / kap * (1.0 - phi * phi) * g
+    h = (1.0 - phi * phi) * g / kap
+    f = al * p3 * dchi + qc * h
     # d/du = d/dphi / (phi (1 + phi)), in a form finite at phi = 0
     f_u = (al * phi * (3.0 + 4.0 * phi) * dchi - 2.0 * qc / kap * g) / (1.0 + phi)
-    f_q = (1.0 - phi * phi) * g / kap
-    f_P = al * p3 * mem.dcP - 4.0 * qc / kap * (1.0 - phi * phi) * g / (1.0 + chi) * mem.cP
-    return f, f_u, f_q, f_P, chi
+    f_P = al * p3 * mem.dcP - 4.0 * qc * h / (1.0 + chi) * mem.cP
+    return f, f_u, h, f_P
 
 
 def _largest(u, N):
@@ -126,109 +126,95 @@ def _largest(u, N):
     return np.einsum("nk,nk->n", row, u), z, row
 
 
+def _system(u, q, P, L, Phi, mem, J, edge):
+    """Residual of ``u - u0 - J u' = 0``, ``u(1) = u1`` [and ``max u = u(1)``], and its Jacobian's parts."""
+    phi = phi_of_u(u)
+    u0, du0, u1, du1 = mem.ends(P, L, Phi)
+    f, f_u, f_q, f_P = _rhs(u, phi, q, P, L, Phi, mem)
+    cols = [u - u0[:, None] - f @ J.T, (u[:, -1] - u1)[:, None]]
+    row = None
+    if edge:
+        top, _, row = _largest(u, mem.N)
+        cols.append((top - U_TOUCH)[:, None])
+    return np.concatenate(cols, axis=1), [f_u, f_q, du0, du1, f_P, row]
+
+
 def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
-    """Newton (damped) on ``u - u0 - J u' = 0``, ``u(1) = u(Phi)`` [and ``max u = u(1)`` for the edge].
+    """Newton (damped) on ``u - u0 - J u' = 0``, ``u(1) = u1`` [and ``max u = u(1)`` for the edge].
 
     ``x = (u_0..u_N, q)`` for a solve at given ``P``; with ``edge`` also ``P`` is unknown (last column)
-    and ``P`` is the starting value. Returns ``u, q, P, converged``.
+    and ``P`` is the starting value. A trial step's residual and derivatives are kept when it is
+    accepted (each accepted step costs one evaluation). Returns ``u, q, P, converged``.
     """
     N = mem.N
     J = cheb.cumint_matrix(N)
     n = x.shape[0]
-    u, q = x[:, : N + 1].copy(), x[:, N + 1].copy()
-    P = P.copy()
-    u1 = u_of_phi(Phi)
-    phi = phi_of_u(u)
+    u, q, P = x[:, : N + 1].copy(), x[:, N + 1].copy(), np.array(P, dtype=float, copy=True)
+    res, parts = _system(u, q, P, L, Phi, mem, J, edge)
     ok = np.zeros(n, dtype=bool)
-    eye = np.eye(N + 1)
-
-    def residual(u, phi, q, P):
-        u0, du0 = _outlet(P, L, Phi)
-        f, f_u, f_q, f_P, _ = _rhs(u, phi, q, P, L, Phi, mem)
-        R = u - u0[:, None] - f @ J.T
-        parts = [R, (u[:, -1] - u1)[:, None]]
-        extra = None
-        if edge:
-            top, zt, row = _largest(u, N)
-            parts.append((top - U_TOUCH)[:, None])
-            extra = (du0, f_P, row)
-        return np.concatenate(parts, axis=1), (f_u, f_q, extra)
-
-    res, parts = residual(u, phi, q, P)
+    alive = np.all(np.isfinite(res), axis=1)
+    m = N + 2 + int(edge)
+    diag = np.arange(N + 1)
     for _ in range(max_iter):
-        act = np.flatnonzero(~ok & np.all(np.isfinite(res), axis=1))
+        act = np.flatnonzero(~ok & alive)
         if act.size == 0:
             break
-        f_u, f_q, extra = (p[act] if isinstance(p, np.ndarray) else p for p in parts)
-        m = N + 2 + int(edge)
+        f_u, f_q, du0, du1, f_P, row = (None if p is None else p[act] for p in parts)
         A = np.zeros((act.size, m, m))
-        A[:, : N + 1, : N + 1] = eye - J[None] * f_u[:, None, :]
+        np.multiply(J[None], -f_u[:, None, :], out=A[:, : N + 1, : N + 1])
+        A[:, diag, diag] += 1.0
         A[:, : N + 1, N + 1] = -(f_q @ J.T)
         A[:, N + 1, N] = 1.0
         if edge:
-            du0, f_P, row = extra[0][act], extra[1][act], extra[2][act]
             A[:, : N + 1, N + 2] = -du0[:, None] - f_P @ J.T
+            A[:, N + 1, N + 2] = -du1
             A[:, N + 2, : N + 1] = row
         try:
             dx = np.linalg.solve(A, -res[act][..., None])[..., 0]
         except np.linalg.LinAlgError:
-            dx = np.stack([np.linalg.lstsq(a, -r, rcond=None)[0] for a, r in zip(A, res[act])])
+            dx = np.stack([np.linalg.lstsq(a_, -r_, rcond=None)[0] for a_, r_ in zip(A, res[act])])
         r0 = np.max(np.abs(res[act]), axis=1)
+        scale = np.max(u[act], axis=1)
         lam = np.ones(act.size)
         pending = np.ones(act.size, dtype=bool)
-        ua, qa, Pa = u[act].copy(), q[act].copy(), P[act].copy()
         for _bt in range(max_halvings + 1):
             rows = np.flatnonzero(pending)
-            ut = ua[rows] + lam[rows, None] * dx[rows, : N + 1]
-            qt = qa[rows] + lam[rows] * dx[rows, N + 1]
-            Pt = Pa[rows] + lam[rows] * dx[rows, N + 2] if edge else Pa[rows]
+            ia = act[rows]
+            ut = u[ia] + lam[rows, None] * dx[rows, : N + 1]
+            qt = q[ia] + lam[rows] * dx[rows, N + 1]
+            Pt = P[ia] + lam[rows] * dx[rows, N + 2] if edge else P[ia]
             good = np.all(ut >= 0, axis=1) & (qt >= 0) & (Pt > 0)
             ut = np.maximum(ut, 0.0)
-            sub = lambda a: a[act[rows]]
-            memr = mem.take(act[rows])
-            phit = phi_of_u(ut)
-            rt, _ = _residual_only(ut, phit, qt, Pt, sub(L), sub(Phi), memr, edge, N, J)
+            rt, pt = _system(ut, qt, Pt, L[ia], Phi[ia], mem.take(ia), J, edge)
             rn = np.max(np.abs(rt), axis=1)
             noise = ROUNDING * np.max(ut, axis=1)
             accept = good & np.isfinite(rn) & ((rn <= (1.0 - 1e-4 * lam[rows]) * r0[rows]) | (rn <= noise))
-            acc = rows[accept]
-            u[act[acc]], q[act[acc]] = ut[accept], qt[accept]
-            if edge:
-                P[act[acc]] = Pt[accept]
-            pending[acc] = False
+            ib = ia[accept]
+            u[ib], q[ib], P[ib], res[ib] = ut[accept], qt[accept], Pt[accept], rt[accept]
+            for k, p in enumerate(pt):
+                if p is not None:
+                    parts[k][ib] = p[accept]
+            pending[rows[accept]] = False
             if not pending.any():
                 break
             lam[pending] *= 0.5
-        size = np.max(np.abs(dx[:, : N + 1]), axis=1) / np.maximum(np.max(u[act], axis=1), 1e-300)
-        small = (size <= tol) | (r0 <= ROUNDING * np.max(u[act], axis=1))
+        size = np.max(np.abs(dx[:, : N + 1]), axis=1) / np.maximum(scale, 1e-300)
+        quiet = r0 <= ROUNDING * scale
+        small = (size <= tol) | quiet
         if edge:
-            small &= (np.abs(dx[:, N + 2]) <= tol * P[act]) | (r0 <= ROUNDING * np.max(u[act], axis=1))
+            small &= (np.abs(dx[:, N + 2]) <= tol * P[act]) | quiet
         ok[act] = small & ~pending
-        ok[act[pending]] = False
-        stuck = act[pending]
-        phi = phi_of_u(u)
-        res, parts = residual(u, phi, q, P)
-        res[stuck] = np.nan  # a step that cannot decrease the residual: give up on the point
+        alive[act[pending]] = False  # a step that cannot decrease the residual: give up on the point
     return u, q, P, ok
 
 
-def _residual_only(u, phi, q, P, L, Phi, mem, edge, N, J):
-    u0, _ = _outlet(P, L, Phi)
-    f = _rhs(u, phi, q, P, L, Phi, mem)[0]
-    R = u - u0[:, None] - f @ J.T
-    parts = [R, (u[:, -1] - u_of_phi(Phi))[:, None]]
-    if edge:
-        parts.append((_largest(u, N)[0] - U_TOUCH)[:, None])
-    return np.concatenate(parts, axis=1), None
-
-
-def _start(P, L, Phi, N):
+def _start(P, L, Phi, mem):
     """A starting iterate: the rigid-wall flow and ``u`` linear between its end values."""
-    z = cheb.nodes(N)
-    u0, _ = _outlet(P, L, Phi)
-    u1 = u_of_phi(Phi)
+    z = cheb.nodes(mem.N)
+    u0, _, u1, _ = mem.ends(P, L, Phi)
+    u0, u1 = np.minimum(u0, U_TOUCH), np.minimum(u1, U_TOUCH)
     kap = 4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2)
-    q = kap * (u1 - u0)
+    q = kap * np.abs(u1 - u0)
     return np.concatenate([u0[:, None] + (u1 - u0)[:, None] * z, q[:, None]], axis=1)
 
 
@@ -240,7 +226,7 @@ def solve_u(P, L, S, T, Phi, *, N=64, x0=None, wall=None, tol=1e-11):
     """
     P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
     mem = _Membrane(N, S, T, wall or MembraneWall("exact"))
-    x = _start(P, L, Phi, N) if x0 is None else x0
+    x = _start(P, L, Phi, mem) if x0 is None else x0
     u, q, _, ok = _newton(x, P, L, Phi, mem, edge=False, tol=tol)
     return phi_of_u(u), q, ok
 
@@ -296,6 +282,7 @@ class ExistenceLimit:
                 f"exceeds 1 near z = {zt:.4f}")
 
 
+
 def _initial_edge(mem, L, Phi):
     """Load at which ``max chi = 1/3`` (the edge without the flow term, a lower estimate)."""
     cmax = np.max(mem.cP, axis=1)
@@ -303,7 +290,8 @@ def _initial_edge(mem, L, Phi):
     return np.maximum((1.0 / 3.0 - L * lmax) / np.maximum(cmax, 1e-300), 1e-6)
 
 
-def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, rtol: float = 1e-10) -> ExistenceLimit:
+def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bending: str = "on",
+                    rtol: float = 1e-10) -> ExistenceLimit:
     """Largest pressure group ``P*`` with a steady state, for the paper's closure.
 
     Parameters
@@ -311,46 +299,108 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, rtol:
     S, T, Phi, L : float or array_like
         Stiffness ratio, bending parameter, reference porosity and gravity group (broadcast).
     wall : {"membrane", "rigid"}
-        ``rigid``: every ``P`` has a steady state (``P* = inf``). The coupled wall is not covered.
+        ``rigid``: every ``P`` has a steady state (``P* = inf``). The coupled wall is not covered
+        (:class:`~beadflow.errors.OptionError`).
+    bending : {"on", "off"}
+        ``off``: the membrane's clamping layers have zero width (``T`` is not used), and the edge has a
+        closed form, ``P* = (S + 6G)/3 = (S + 2)/3`` for every ``L`` (see :func:`edge_without_bending`).
     rtol : float
-        Requested relative accuracy of ``P*`` (resolution doubles from N = 32 to 256 until met).
+        Requested relative accuracy of ``P*`` (resolution doubles from N = 64 to 256 until met).
 
     Returns
     -------
     ExistenceLimit
         ``.P`` has the broadcast shape (a float for scalar input) and ``inf`` where every P has one.
+
+    Raises
+    ------
+    OptionError
+        ``wall="coupled"`` or an unknown wall or ``bending`` value.
     """
     from beadflow.errors import OptionError
     from beadflow.model.groups import make_groups
 
+    if bending not in ("on", "off"):
+        raise OptionError("bending", bending, ("on", "off"))
+    if wall == "coupled":
+        raise OptionError("wall", wall, ("membrane", "rigid"), message=(
+            "existence_limit does not cover wall='coupled' (its chi depends on the porosity through the "
+            "bending operator, which the edge's Newton does not include); the solver still decides each "
+            "point of the coupled wall (no-steady-state beyond its edge), and wall='membrane' gives the "
+            "edge of the paper's simplified model"))
+    if wall not in ("membrane", "rigid"):
+        raise OptionError("wall", wall, ("membrane", "rigid"),
+                          message=f"existence_limit covers the membrane and rigid walls, not wall={wall!r}")
     S, T, Phi, L = (np.asarray(a, dtype=float) for a in (S, T, Phi, L))
     shape = np.broadcast_shapes(S.shape, T.shape, Phi.shape, L.shape)
     S, T, Phi, L = (np.broadcast_to(a, shape).reshape(-1).copy() for a in (S, T, Phi, L))
     deformable = wall != "rigid"
-    make_groups(np.zeros(S.shape), L, S if deformable else np.inf, T, Phi, need_S=deformable, need_T=deformable)
+    on = bending == "on"
+    if not on:
+        T = np.ones_like(S)
+    make_groups(np.zeros(S.shape), L, S if deformable else np.inf, T, Phi, need_S=deformable,
+                need_T=deformable and on)
     n = S.size
     shaped = lambda a: a.reshape(shape) if shape else a.item() if isinstance(a, np.ndarray) else a
     if wall == "rigid":
         inf = np.full(n, np.inf)
         return ExistenceLimit(shaped(inf), shaped(np.full(n, np.nan)), shaped(inf), shaped(np.zeros(n)),
                               shaped(np.zeros(n, int)), shaped(np.ones(n, bool)), S=S, T=T, Phi=Phi, L=L)
-    if wall != "membrane":
-        raise OptionError("wall", wall, ("membrane", "rigid"),
-                          message=f"existence_limit covers the membrane and rigid walls, not wall={wall!r}")
+    if not on:
+        Pe = edge_without_bending(S)
+        return ExistenceLimit(shaped(Pe), shaped(np.ones(n)), shaped(np.full(n, np.inf)), shaped(np.zeros(n)),
+                              shaped(np.zeros(n, int)), shaped(np.ones(n, bool)), S=S, T=T, Phi=Phi, L=L,
+                              reason="the porosity just inside the inlet's zero-width layer reaches 1 (the flow "
+                                     "rate grows without bound as it does)")
+    states = {} if rtol <= EDGE_RTOL else None
     with np.errstate(all="ignore"):
-        Pe, zt, Qe, est, Ns, ok = _edge(S, T, Phi, L, rtol)
+        Pe, zt, Qe, est, Ns, ok = _edge(S, T, Phi, L, rtol, states=states)
+    if states is not None:  # accurate enough to classify points: the solver reuses them
+        _remember(S, T, Phi, L, Pe, est, ok, states)
     return ExistenceLimit(shaped(Pe), shaped(zt), shaped(Qe), shaped(est), shaped(Ns), shaped(ok),
                           S=S, T=T, Phi=Phi, L=L)
 
 
-def _below_edge(mem, L, Phi, N):
+#: Ratio of the edge to the no-flow estimate :func:`_initial_edge` (1.33..1.40 at Phi = 0.05 for S in
+#: 1e-2..1e7): the flow compacts the bed, so it takes more load to bulge the porosity up to 1.
+FLOW_RATIO = 1.36
+
+
+def _touching(mem, L, Phi):
+    """A start on the edge: ``1/phi = 1 + alpha (max chi - chi)`` (no flow, touching 1 at the top of chi)
+    at ``FLOW_RATIO`` times the no-flow edge, with the rigid-wall flow rate: ``iterate, P``."""
+    P = FLOW_RATIO * _initial_edge(mem, L, Phi)
+    chi = P[:, None] * mem.cP + L[:, None] * mem.cL
+    al = 3.0 * (1.0 - Phi) / Phi
+    phi = 1.0 / (1.0 + al[:, None] * (np.max(chi, axis=1, keepdims=True) - chi))
+    x = _start(P, L, Phi, mem)
+    x[:, :-1] = u_of_phi(phi)
+    return x, P
+
+
+def edge_without_bending(S):
+    """The edge with zero-width clamping layers (bending off): ``P* = (S + 6G)/3``, whatever ``L``.
+
+    Across a layer of vanishing width the flow term integrates to nothing, and ``u' = alpha phi^3 (1 + phi)
+    chi'`` is ``(1/phi)' = -alpha chi'``: ``1/phi`` falls by ``alpha = 3 (1 - Phi)/Phi`` times the jump
+    of ``chi``. At the inlet ``chi`` falls from ``P/(S + 6G)`` to 0 and ``phi(1) = Phi``, so just inside
+    ``1/phi = 1/Phi - alpha P/(S + 6G)``, which is 1 at ``P = (S + 6G)/3``. Inside, ``chi`` is linear and
+    not increasing (``chi' = -L/(S + 6G)``), so the porosity cannot reach 1 there first (at ``phi = 1``,
+    ``u' = 2 alpha chi'`` needs a local maximum of ``chi``), nor inside the outlet layer (``phi(0+) < Phi``).
+    Below ``P*`` a solution exists; as ``P -> P*`` the inlet porosity tends to 1 and the flow rate grows
+    without bound (the permeability of Kozeny-Carman diverges).
+    """
+    return (np.asarray(S, dtype=float) + 6.0 * G_SHEAR) / 3.0
+
+
+def _below_edge(mem, L, Phi):
     """A solution below the edge to start the edge's Newton from: ``iterate, P``.
 
     The flow term lowers the porosity, so the load at ``max chi = 1/3`` is below the edge; where the
     solution there still has ``max phi >= 1`` (or Newton fails) the load is lowered.
     """
     P = _initial_edge(mem, L, Phi)
-    x = _start(P, L, Phi, N)
+    x = _start(P, L, Phi, mem)
     low = np.zeros(P.size, dtype=bool)
     ok = np.zeros(P.size, dtype=bool)
     for k in range(11):
@@ -363,14 +413,19 @@ def _below_edge(mem, L, Phi, N):
             break
         r = np.flatnonzero(~low)
         P[r] = 0.0 if k == 9 else 0.5 * P[r]
-        x[r] = _start(P[r], L[r], Phi[r], N)
+        x[r] = _start(P[r], L[r], Phi[r], mem.take(r))
     # the bed's weight alone bulges the wall too far: no P >= 0 has a steady state
     none = ok & (P == 0.0) & (np.max(x[:, :-1], axis=1) >= U_TOUCH)
     return x, P, none
 
 
 def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
-    """Edge loads by resolution doubling; ``states`` (a dict) receives ``i -> (u, q)`` at the final level."""
+    """Edge loads by resolution doubling; ``states`` (a dict) receives ``i -> (u, q)`` at the final level.
+
+    A point without a coarser state starts from the static profile that touches 1 (:func:`_touching`),
+    and where Newton fails from there, from a solution below the edge (:func:`_below_edge`); each further
+    level starts from the one before.
+    """
     n = S.size
     wall = MembraneWall("exact")
     P_out, z_out, Q_out = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
@@ -378,7 +433,8 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     prev = np.full(n, np.nan)
     active = np.arange(n)
     carried = None  # (rows of `active` with a state from the coarser level, iterate, P)
-    for N in ladder:
+    tol = min(max(1e-3 * rtol, 1e-11), 1e-7)  # Newton's own accuracy: far below the levels' difference
+    for level, N in enumerate(ladder):
         mem = _Membrane(N, S[active], T[active], wall)
         La, Phia = L[active], Phi[active]
         x = np.zeros((active.size, N + 2))
@@ -388,10 +444,14 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
             rows, xc, Pc = carried
             x[rows], P[rows], fresh[rows] = xc, Pc, False
         none = np.zeros(active.size, dtype=bool)
-        if fresh.any():
+        if fresh.any():  # the static profile touching 1, and where Newton fails from it, from below the edge
             f = np.flatnonzero(fresh)
-            x[f], P[f], none[f] = _below_edge(mem.take(f), La[f], Phia[f], N)
-        u, q, Pn, okN = _newton(x, P, La, Phia, mem, edge=True)
+            x[f], P[f] = _touching(mem.take(f), La[f], Phia[f])
+        u, q, Pn, okN = _newton(x, P, La, Phia, mem, edge=True, tol=tol)
+        f = np.flatnonzero(~okN & fresh)
+        if f.size:
+            x[f], P[f], none[f] = _below_edge(mem.take(f), La[f], Phia[f])
+            u[f], q[f], Pn[f], okN[f] = _newton(x[f], P[f], La[f], Phia[f], mem.take(f), edge=True, tol=tol)
         u[none], q[none], Pn[none], okN[none] = x[none, : N + 1], x[none, N + 1], 0.0, True
         prev[active[none]] = 0.0
         _, zt, _ = _largest(u, N)
@@ -401,15 +461,15 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
         P_out[good], z_out[good], Q_out[good], N_out[good] = Pn[okN], zt[okN], q[okN], N
         if states is not None:
             for j in np.flatnonzero(okN):
-                states[int(active[j])] = (u[j], q[j])
+                states[int(active[j])] = (u[j].copy(), float(q[j]))
         est[good] = np.maximum(np.where(np.isfinite(e[okN]), e[okN], np.inf), 1e-15)
         done[active[fin]] = True
         prev[active] = np.where(okN, Pn, np.nan)
         keep = ~fin
-        if N == ladder[-1] or not keep.any():
+        if level == len(ladder) - 1 or not keep.any():
             break
         # the next level starts from this one where it converged (the nodes nest)
-        Nn = 2 * N
+        Nn = ladder[level + 1]
         kept_ok = okN[keep]
         xs = np.concatenate([cheb.resample(u[keep][kept_ok], Nn), q[keep][kept_ok, None]], axis=1)
         carried = (np.flatnonzero(kept_ok), xs, Pn[keep][kept_ok])
@@ -422,21 +482,33 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
 #: Edges already located, by (S, T, Phi, L): loops of single calls along a curve pay for an edge once.
 _EDGE_CACHE: OrderedDict = OrderedDict()
 EDGE_CACHE_SIZE = 4096
-EDGE_RTOL = 1e-7  # accuracy of the edge used to classify points (and to continue from)
+#: Accuracy of the edge used to classify points (and to continue from). Points within its estimated
+#: error of the edge are solved, and decided by their own largest porosity.
+EDGE_RTOL = 1e-4
+
+
+def _key(S, T, Phi, L):
+    return (float(S), float(T), float(Phi), float(L))
+
+
+def _remember(S, T, Phi, L, Pe, est, ok, states):
+    for j, k in enumerate(map(_key, S, T, Phi, L)):
+        _EDGE_CACHE[k] = (float(Pe[j]), float(est[j]), states.get(j)) if ok[j] else (np.nan, np.inf, None)
+        _EDGE_CACHE.move_to_end(k)
+    while len(_EDGE_CACHE) > EDGE_CACHE_SIZE:
+        _EDGE_CACHE.popitem(last=False)
 
 
 def _cached_edges(S, T, Phi, L):
     """``P*``, its estimated error and ``{row: (u, q)}`` for each row, from the cache or computed (batched)."""
-    keys = [(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(S, T, Phi, L)]
+    keys = [_key(*v) for v in zip(S, T, Phi, L)]
     missing = sorted({k for k in keys if k not in _EDGE_CACHE})
     if missing:
         Sm, Tm, Phim, Lm = (np.array(v) for v in zip(*missing))
         states = {}
-        Pe, _, _, est, _, ok = _edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
-        for j, k in enumerate(missing):
-            _EDGE_CACHE[k] = (Pe[j], est[j], states.get(j)) if ok[j] else (np.nan, np.inf, None)
-        while len(_EDGE_CACHE) > EDGE_CACHE_SIZE:
-            _EDGE_CACHE.popitem(last=False)
+        with np.errstate(all="ignore"):
+            Pe, _, _, est, _, ok = _edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
+        _remember(Sm, Tm, Phim, Lm, Pe, est, ok, states)
     got = [_EDGE_CACHE[k] for k in keys]
     return (np.array([v[0] for v in got]), np.array([v[1] for v in got]),
             {j: v[2] for j, v in enumerate(got) if v[2] is not None})
@@ -444,18 +516,55 @@ def _cached_edges(S, T, Phi, L):
 
 def known_edge(S, T, Phi, L):
     """``P*`` and its estimated error where the edge is already in the cache (NaN elsewhere)."""
-    keys = [(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(S, T, Phi, L)]
-    got = [_EDGE_CACHE.get(k, (np.nan, np.inf, None)) for k in keys]
+    got = [_EDGE_CACHE.get(_key(*v), (np.nan, np.inf, None)) for v in zip(S, T, Phi, L)]
     return np.array([v[0] for v in got]), np.array([v[1] for v in got])
 
 
-def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
+def export_edges(S, T, Phi, L) -> dict:
+    """The cached edges of these points, ``{(S, T, Phi, L): (P*, est, state)}``, for :func:`import_edges`.
+
+    A map computes its edges once (one per column) and hands them to the processes solving its chunks.
+    """
+    keys = {_key(*v) for v in zip(np.ravel(S), np.ravel(T), np.ravel(Phi), np.ravel(L))}
+    return {k: _EDGE_CACHE[k] for k in keys if k in _EDGE_CACHE}
+
+
+def import_edges(edges: dict) -> None:
+    """Put edges from :func:`export_edges` (another process's) into this process's cache."""
+    for k, v in edges.items():
+        _EDGE_CACHE[k] = v
+        _EDGE_CACHE.move_to_end(k)
+    while len(_EDGE_CACHE) > EDGE_CACHE_SIZE:
+        _EDGE_CACHE.popitem(last=False)
+
+
+def _from_edge(states, ids, N):
+    return np.stack([np.concatenate([cheb.resample(states[int(i)][0], N), [states[int(i)][1]]]) for i in ids])
+
+
+def _continue(xs, Ps, P, L, Phi, mem, fracs=(0.5, 0.75, 0.9, 1.0)):
+    """Newton continued in the load from the edge's solutions ``xs`` (at ``Ps``) down to ``P``."""
+    N = mem.N
+    ok = np.zeros(P.size, dtype=bool)
+    u, q = xs[:, : N + 1].copy(), xs[:, N + 1].copy()
+    for frac in fracs:
+        Pt = Ps + frac * (P - Ps)
+        ut, qt, _, okt = _newton(xs, Pt, L, Phi, mem, edge=False)
+        xs = np.where(okt[:, None], np.concatenate([ut, qt[:, None]], axis=1), xs)
+        ok = okt
+    u[ok], q[ok] = ut[ok], qt[ok]
+    return u, q, ok
+
+
+def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
     """Points the Kirchhoff iteration could not converge, in the ``u`` form (membrane wall, paper's closure).
 
-    Resolution doubles from ``n_start`` until two flow rates agree to ``rtol``. A point whose Newton
-    does not converge from the rigid start is compared with the edge (computed at that resolution): beyond
-    it there is no steady state; below it Newton is continued from the edge's solution down to its load.
-    A converged solution with ``max phi >= 1`` is no steady state either.
+    The points handed here sit next to the edge of existence, so the edge comes first (once per
+    ``(S, T, Phi, L)``, cached): beyond it there is no steady state; below it Newton starts from the
+    edge's own solution (and is continued in the load from it where that fails). Points below the
+    no-flow estimate of the edge (:func:`_initial_edge`) try the rigid start first and need the edge
+    only if that fails. Resolution doubles from ``n_start`` until two flow rates agree to ``rtol``.
+    A converged solution with ``max phi >= 1`` is no steady state either (once two levels agree).
 
     Returns a dict of arrays: ``Q, N, est, status`` ("ok", "no-steady-state", "not-converged"),
     ``edge`` (``P*`` where it was computed, else NaN), ``phi_max`` and ``profiles`` ``{N: (idx, phi, chi)}``.
@@ -468,48 +577,51 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
     edge, phi_max = np.full(n, np.nan), np.full(n, np.nan)
     profiles = {}
     edge_state = {}
-    prev_q = np.full(n, np.nan)
-    active = np.arange(n)
-    x = None
+    asked = np.zeros(n, dtype=bool)  # the edge was looked up (cache or computed)
+
+    def lookup(ids):
+        """Edges of the points ``ids``: classify those beyond, keep the state of the others."""
+        Pe, est_e, states = _cached_edges(S[ids], T[ids], Phi[ids], L[ids])
+        asked[ids] = True
+        oke = np.isfinite(Pe)
+        edge[ids] = np.where(oke, Pe, np.inf)
+        beyond = oke & (P[ids] > Pe * (1.0 + est_e))
+        status[ids[beyond]] = "no-steady-state"
+        for j in np.flatnonzero(oke & ~beyond):
+            edge_state[int(ids[j])] = states[j]
+
     N = n_start
+    mem = _Membrane(N, S, T, wall)
+    near = P >= _initial_edge(mem, L, Phi)
+    known = np.isfinite(known_edge(S, T, Phi, L)[0])
+    if np.any(near | known):
+        lookup(np.flatnonzero(near | known))
+    prev_q = np.full(n, np.nan)
+    active = np.flatnonzero(status != "no-steady-state")
+    carried, x_carried = np.zeros(active.size, dtype=bool), None  # rows of `active` with a coarser solution
     while active.size and N <= n_max:
         mem = _Membrane(N, S[active], T[active], wall)
         Pa, La, Phia = P[active], L[active], Phi[active]
-        if x is None:
-            x = _start(Pa, La, Phia, N)
-            carried = np.zeros(active.size, dtype=bool)
-        try_direct = carried | ~np.isfinite(edge[active])
-        u, q = x[:, : N + 1].copy(), x[:, N + 1].copy()
-        ok = np.zeros(active.size, dtype=bool)
-        d = np.flatnonzero(try_direct)
-        if d.size:
-            u[d], q[d], _, ok[d] = _newton(x[d], Pa[d], La[d], Phia[d], mem.take(d), edge=False)
-        fail = np.flatnonzero(~ok & ~np.isfinite(edge[active]))
-        if fail.size:
-            # the edge of the failing points (once per (S, T, Phi, L)), to classify and to continue from
-            ids = active[fail]
-            Pe, est_e, states = _cached_edges(S[ids], T[ids], Phi[ids], L[ids])
-            oke = np.isfinite(Pe)
-            edge[ids] = np.where(oke, Pe, np.inf)
-            beyond = oke & (P[ids] > Pe * (1.0 + est_e))
-            status[ids[beyond]] = "no-steady-state"
-            for j in np.flatnonzero(oke & ~beyond):
-                edge_state[int(ids[j])] = states[j]
-        fail = np.flatnonzero(~ok & np.array([int(i) in edge_state for i in active], dtype=bool))
-        if fail.size:
-            # continuation in the load from the edge's solution down to the point
-            rows = fail
-            ids = active[rows]
-            xs = np.stack([np.concatenate([cheb.resample(edge_state[int(i)][0], N), [edge_state[int(i)][1]]])
-                           for i in ids])
-            Ps = edge[ids]
-            for frac in (0.0, 0.5, 0.75, 0.9, 1.0):
-                Pt = Ps + frac * (Pa[rows] - Ps)
-                ut, qt, _, okt = _newton(xs, Pt, La[rows], Phia[rows], mem.take(rows), edge=False)
-                xs = np.where(okt[:, None], np.concatenate([ut, qt[:, None]], axis=1), xs)
-            u[rows[okt]], q[rows[okt]], ok[rows[okt]] = ut[okt], qt[okt], True
+        x = _start(Pa, La, Phia, mem)
+        if carried.any():
+            x[carried] = x_carried
+        has = np.array([int(i) in edge_state for i in active], dtype=bool)
+        from_edge = has & ~carried
+        if from_edge.any():
+            x[from_edge] = _from_edge(edge_state, active[from_edge], N)
+        u, q, _, ok = _newton(x, Pa, La, Phia, mem, edge=False)
+        fresh = np.flatnonzero(~ok & ~from_edge & ~asked[active])
+        if fresh.size:  # the rigid start failed: now the edge, to classify and to continue from
+            lookup(active[fresh])
+        retry = np.flatnonzero(~ok & (status[active] != "no-steady-state")
+                               & np.array([int(i) in edge_state for i in active], dtype=bool))
+        if retry.size:
+            ids = active[retry]
+            ur, qr, okr = _continue(_from_edge(edge_state, ids, N), edge[ids], Pa[retry], La[retry], Phia[retry],
+                                    mem.take(retry))
+            u[retry[okr]], q[retry[okr]], ok[retry[okr]] = ur[okr], qr[okr], True
         ok &= status[active] != "no-steady-state"
-        top = np.max(u @ _fine_matrix(N).T, axis=1)
+        top = _largest(u, N)[0]
         pmax = phi_of_u(top)
         e = np.abs(q - prev_q[active]) / np.maximum(q, 1e-300)
         e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
@@ -517,7 +629,6 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
         over = ok & (pmax >= 1.0)
         status[active[over & (e <= 1e-6)]] = "no-steady-state"
         good = ok & ~over
-        prev_q[active[over]] = q[over]
         idx = active[good]
         out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
         if idx.size:
@@ -530,20 +641,18 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=32, n_max=512):
         if 2 * N > n_max:
             break
         # converged points start the next level from their solution (the nodes nest), the others afresh
-        x = _start(Pa[keep], La[keep], Phia[keep], 2 * N)
         gk = (good | over)[keep]
+        x_carried = np.concatenate([cheb.resample(u[keep][gk], 2 * N), q[keep][gk, None]], axis=1)
         carried = gk
-        if gk.any():
-            x[gk] = np.concatenate([cheb.resample(u[keep][gk], 2 * N), q[keep][gk, None]], axis=1)
         active = active[keep]
         N *= 2
-    status[(status == "not-converged") & np.isfinite(out_Q)] = "not-converged"
     # each point's profile at its final level only
     final = {}
     for Nk, (idx, phi, chi) in profiles.items():
         sel = out_N[idx] == Nk
         if np.any(sel):
             final[Nk] = (idx[sel], phi[sel], chi[sel])
+    edge[~np.isfinite(edge)] = np.nan
     return dict(Q=out_Q, N=out_N, est=out_est, status=status, edge=edge, phi_max=phi_max, profiles=final)
 
 
