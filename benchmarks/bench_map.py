@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/bench_map.py                 # 100 x 100 (median of 5) and 400 x 400 (once)
     .venv/bin/python benchmarks/bench_map.py --sizes 100 --repeats 3 --workers 2
 
-Targets on the 2-core development machine: 100 x 100 under 5 s, 400 x 400 under 60 s, memory under 2 GB.
+Targets on the 2-core development machine (issue 12): 100 x 100 under 1.5 s, 400 x 400 under 15 s, memory
+under 2 GB. BLAS runs single-threaded here and in the workers (as ``beadflow map`` does: two workers on two
+cores, each with a multi-threaded BLAS, fight over the cores in the edge's dense solves).
 The map is the paper's: (P, S) plane at L = 0, T = 1e-4, Phi = 0.05, P in [1e-5, 1e6], S in [1e-2, 1e7],
 with four flow-rate transects and every overlay (strain contours, strain > 20 %, contact failure,
 phi <= Phi edge). Memory is the peak resident set of this process and of the largest worker process
@@ -20,10 +22,13 @@ import statistics
 import tempfile
 import time
 
-import beadflow  # noqa: F401  (first: single-threaded BLAS in this process and its workers)
-from beadflow.fileio import write_json
-from beadflow.maps import compute_map, plot_map, write_table
-from beadflow.plotting import save_figure
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy loads, here and in the workers
+
+import beadflow  # noqa: E402,F401
+from beadflow.fileio import write_json  # noqa: E402
+from beadflow.maps import compute_map, plot_map, write_table  # noqa: E402
+from beadflow.plotting import save_figure  # noqa: E402
 
 TRANSECTS = (0.1, 10.0, 1e4, 1e6)
 

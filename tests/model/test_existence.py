@@ -56,3 +56,72 @@ def test_points_just_below_the_edge_solve_to_their_estimate(S, frac):
         r = solve(P, S=S, T=1e-4, Phi=0.05, rtol=rtol)
         assert r.status == "ok" and r.estimated_rel_error <= rtol
         assert abs(r.Q - ref) <= 10 * r.estimated_rel_error * ref + 1e-13 * ref  # the reference: rtol 1e-13
+
+
+def test_edge_without_bending_is_where_the_inlet_layer_reaches_one():
+    from beadflow.model.kirchhoff import layer_map
+    from beadflow.model.laws import make_closure
+
+    S, Phi = np.array([0.01, 1.0, 1e4]), 0.05
+    e = existence_limit(S, Phi=Phi, L=0.5, bending="off")
+    assert np.all(e.converged) and np.all(e.z_touch == 1.0)
+    np.testing.assert_allclose(e.P, (S + 2.0) / 3.0, rtol=1e-15)
+    # at a fraction of the edge the inlet layer's jump of chi is frac/3 whatever S: the Kirchhoff solver's
+    # own layer map (RK4 on dW/dchi = c(phi)) against the closed form jump of 1/phi
+    cl = make_closure()
+    Phis = np.array([Phi])
+    for frac in (0.5, 0.9):
+        jump = np.array([frac * e.P[1] / 3.0])
+        W = layer_map(cl.W(Phis, Phis), jump, Phis, cl, rtol=1e-6)
+        expected = 1.0 / (1.0 / Phi - 3.0 * (1.0 - Phi) / Phi * jump[0])
+        assert cl.W_inverse(W, Phis)[0] == pytest.approx(expected, rel=1e-7)
+    assert 1.0 / (1.0 / Phi - 3.0 * (1.0 - Phi) / Phi / 3.0) == pytest.approx(1.0, rel=1e-14)  # at the edge
+
+
+def test_beyond_the_edge_without_bending_there_is_no_steady_state():
+    from beadflow.model.solve import solve
+
+    e = existence_limit(1.0, Phi=0.05, bending="off")
+    assert solve(1.01 * e.P, S=1.0, Phi=0.05, bending="off", errors="flag").status == "no-steady-state"
+
+
+def test_coupled_wall_is_refused_with_a_reason():
+    from beadflow.errors import OptionError
+
+    with pytest.raises(OptionError, match="coupled"):
+        existence_limit(1.0, wall="coupled")
+    with pytest.raises(OptionError):
+        existence_limit(1.0, bending="sometimes")
+
+
+def test_edges_handed_to_another_cache_classify_without_recomputing(monkeypatch):
+    from beadflow.model import existence
+    from beadflow.model.solve import solve
+
+    S = np.array([1.0, 100.0])
+    e = existence_limit(S, 1e-4, 0.05, rtol=existence.EDGE_RTOL)
+    handed = existence.export_edges(S, np.full(2, 1e-4), np.full(2, 0.05), np.zeros(2))
+    assert len(handed) == 2 and all(v[2] is not None for v in handed.values())
+    monkeypatch.setattr(existence, "_EDGE_CACHE", existence.OrderedDict())
+    existence.import_edges(handed)
+
+    def no_edge(*a, **k):
+        raise AssertionError("the edge was located again")
+
+    monkeypatch.setattr(existence, "_edge", no_edge)
+    r = solve(1.2 * e.P, S=S, T=1e-4, Phi=0.05, errors="flag")
+    assert list(r.status) == ["no-steady-state", "no-steady-state"]
+    # below the edge the u form starts from the handed edge's solution
+    r = solve(0.999 * e.P[0], S=1.0, T=1e-4, Phi=0.05, rtol=1e-8)
+    assert r.status == "ok" and abs(r.Q - shooting_Q_porosity(0.999 * e.P[0], 0.0, 1.0, 1e-4, 0.05)) <= 1e-7 * r.Q
+
+
+@pytest.mark.parametrize("L", [0.0, 0.5])
+def test_near_edge_flags_every_point_beyond_the_edge(L):
+    from beadflow.model.existence import near_edge
+
+    S = np.array([0.01, 0.2, 1.0, 10.0, 100.0, 1e4, 1e7])
+    e = existence_limit(S, 1e-4, 0.05, L=L, rtol=1e-6)
+    assert np.all(e.converged)
+    assert np.all(near_edge(e.P * (1 - 1e-9), L, S, 1e-4, 0.05))
+    assert not np.any(near_edge(0.3 * e.P, L, S, 1e-4, 0.05))

@@ -520,6 +520,19 @@ def known_edge(S, T, Phi, L):
     return np.array([v[0] for v in got]), np.array([v[1] for v in got])
 
 
+def near_edge(P, L, S, T, Phi) -> np.ndarray:
+    """Points at or above 0.95 of the no-flow estimate of their edge (membrane wall with bending).
+
+    The estimate, the load at which ``max chi = 1/3`` (:func:`_initial_edge`), is below the edge (the
+    flow compacts the bed: 0.71..0.75 of ``P*`` at Phi = 0.05), so every point beyond the edge is
+    flagged, and so are those just below it where the Kirchhoff iteration fails (from about 0.96 ``P*``
+    at S = 1). :func:`solve_hard` decides flagged points directly. Costs the membrane shape on 65 nodes.
+    """
+    P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
+    mem = _Membrane(64, S, T, MembraneWall("exact"))
+    return P >= 0.95 * _initial_edge(mem, L, Phi)
+
+
 def export_edges(S, T, Phi, L) -> dict:
     """The cached edges of these points, ``{(S, T, Phi, L): (P*, est, state)}``, for :func:`import_edges`.
 
