@@ -591,6 +591,7 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
     profiles = {}
     edge_state = {}
     asked = np.zeros(n, dtype=bool)  # the edge was looked up (cache or computed)
+    edge_level = np.zeros(n, dtype=int)  # nodes of the edge's solution
 
     def lookup(ids):
         """Edges of the points ``ids``: classify those beyond, keep the state of the others."""
@@ -602,6 +603,7 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
         status[ids[beyond]] = "no-steady-state"
         for j in np.flatnonzero(oke & ~beyond):
             edge_state[int(ids[j])] = states[j]
+            edge_level[ids[j]] = states[j][0].size - 1
 
     N = n_start
     mem = _Membrane(N, S, T, wall)
@@ -622,11 +624,18 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
         from_edge = has & ~carried
         if from_edge.any():
             x[from_edge] = _from_edge(edge_state, active[from_edge], N)
-        u, q, _, ok = _newton(x, Pa, La, Phia, mem, edge=False)
+        # where the edge needed four times these nodes (two levels disagreed), so would its neighbours:
+        # they start at the next level
+        coarse = from_edge & (edge_level[active] >= 4 * N)
+        u, q = x[:, : N + 1].copy(), x[:, N + 1].copy()
+        ok = np.zeros(active.size, dtype=bool)
+        d = np.flatnonzero(~coarse)
+        if d.size:
+            u[d], q[d], _, ok[d] = _newton(x[d], Pa[d], La[d], Phia[d], mem.take(d), edge=False)
         fresh = np.flatnonzero(~ok & ~from_edge & ~asked[active])
         if fresh.size:  # the rigid start failed: now the edge, to classify and to continue from
             lookup(active[fresh])
-        retry = np.flatnonzero(~ok & (status[active] != "no-steady-state")
+        retry = np.flatnonzero(~ok & ~coarse & (status[active] != "no-steady-state")
                                & np.array([int(i) in edge_state for i in active], dtype=bool))
         if retry.size:
             ids = active[retry]
