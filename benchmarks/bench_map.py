@@ -25,10 +25,10 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy loads, here and in the workers
 
-import beadflow  # noqa: E402,F401
-from beadflow.fileio import write_json  # noqa: E402
-from beadflow.maps import compute_map, plot_map, write_table  # noqa: E402
-from beadflow.plotting import save_figure  # noqa: E402
+import beadflow  # noqa: F401
+from beadflow.fileio import write_json
+from beadflow.maps import compute_map, plot_map, write_table
+from beadflow.plotting import save_figure
 
 TRANSECTS = (0.1, 10.0, 1e4, 1e6)
 

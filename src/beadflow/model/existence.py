@@ -94,6 +94,24 @@ class _Membrane:
         return u_of_phi(vphi), vphi * (1.0 + vphi) * dvphi, np.broadcast_to(u_of_phi(Phi), P.shape), np.zeros_like(P)
 
 
+_MEMBRANES: OrderedDict = OrderedDict()
+
+
+def _membrane(N, S, T):
+    """:class:`_Membrane` of the exact membrane wall, kept for the last few small ``(N, S, T)`` (a single
+    point near the edge needs the same shapes for the screen, the edge and its own solve)."""
+    S, T = np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(T, dtype=float)
+    if S.size > 64:
+        return _Membrane(N, S, T, MembraneWall("exact"))
+    key = (N, S.tobytes(), T.tobytes())
+    mem = _MEMBRANES.get(key)
+    if mem is None:
+        mem = _MEMBRANES[key] = _Membrane(N, S, T, MembraneWall("exact"))
+        while len(_MEMBRANES) > 8:
+            _MEMBRANES.popitem(last=False)
+    return mem
+
+
 def _rhs(u, phi, q, P, L, Phi, mem):
     """``u'`` at the nodes and its derivatives in ``u`` (diagonal), ``q`` and ``P``."""
     al = (3.0 * (1.0 - Phi) / Phi)[:, None]
@@ -427,7 +445,6 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     level starts from the one before.
     """
     n = S.size
-    wall = MembraneWall("exact")
     P_out, z_out, Q_out = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
     est, N_out, done = np.full(n, np.inf), np.zeros(n, int), np.zeros(n, bool)
     prev = np.full(n, np.nan)
@@ -435,7 +452,7 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     carried = None  # (rows of `active` with a state from the coarser level, iterate, P)
     tol = min(max(1e-3 * rtol, 1e-11), 1e-7)  # Newton's own accuracy: far below the levels' difference
     for level, N in enumerate(ladder):
-        mem = _Membrane(N, S[active], T[active], wall)
+        mem = _membrane(N, S[active], T[active])
         La, Phia = L[active], Phi[active]
         x = np.zeros((active.size, N + 2))
         P = np.zeros(active.size)
@@ -529,7 +546,7 @@ def near_edge(P, L, S, T, Phi) -> np.ndarray:
     at S = 1). :func:`solve_hard` decides flagged points directly. Costs the membrane shape on 65 nodes.
     """
     P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
-    mem = _Membrane(64, S, T, MembraneWall("exact"))
+    mem = _membrane(64, S, T)
     return P >= 0.95 * _initial_edge(mem, L, Phi)
 
 
@@ -584,7 +601,6 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
     """
     P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
     n = P.size
-    wall = MembraneWall("exact")
     out_Q, out_N, out_est = np.full(n, np.nan), np.zeros(n, int), np.full(n, np.inf)
     status = np.full(n, "not-converged", dtype=object)
     edge, phi_max = np.full(n, np.nan), np.full(n, np.nan)
@@ -606,7 +622,7 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
             edge_level[ids[j]] = states[j][0].size - 1
 
     N = n_start
-    mem = _Membrane(N, S, T, wall)
+    mem = _membrane(N, S, T)
     near = P >= _initial_edge(mem, L, Phi)
     known = np.isfinite(known_edge(S, T, Phi, L)[0])
     if np.any(near | known):
@@ -615,7 +631,7 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
     active = np.flatnonzero(status != "no-steady-state")
     carried, x_carried = np.zeros(active.size, dtype=bool), None  # rows of `active` with a coarser solution
     while active.size and N <= n_max:
-        mem = _Membrane(N, S[active], T[active], wall)
+        mem = _membrane(N, S[active], T[active])
         Pa, La, Phia = P[active], L[active], Phi[active]
         x = _start(Pa, La, Phia, mem)
         if carried.any():
