@@ -124,6 +124,14 @@ def interpolate(f: np.ndarray, z_new) -> np.ndarray:
     return f @ kern.T
 
 
+@lru_cache(maxsize=32)
+def _resample_matrix(N: int, N_out: int) -> np.ndarray:
+    """The matrix ``K`` with ``interpolate(f, nodes(N_out)) = f @ K`` (node values of ``N`` to those of ``N_out``)."""
+    K = np.ascontiguousarray(interpolate(np.eye(N + 1), nodes(N_out)))
+    K.setflags(write=False)
+    return K
+
+
 def resample(f: np.ndarray, N_out: int) -> np.ndarray:
     """Values on the ``N_out`` node set: a subsample when the grids nest, else interpolation."""
     N = f.shape[-1] - 1
@@ -131,4 +139,4 @@ def resample(f: np.ndarray, N_out: int) -> np.ndarray:
         return f
     if N > N_out and N % N_out == 0:
         return f[..., :: N // N_out]
-    return interpolate(f, nodes(N_out))
+    return f @ _resample_matrix(N, N_out)

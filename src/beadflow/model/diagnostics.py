@@ -13,8 +13,11 @@ from beadflow.model import chebyshev as cheb
 from beadflow.model.result import STRAIN_LIMIT
 
 
-def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
-    """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``."""
+def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool, velocity: bool = True):
+    """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``, and the contact margin.
+
+    ``velocity=False`` leaves out ``u_z``, which neither :func:`self_check` nor :func:`summarise` needs.
+    """
     col = lambda x: np.asarray(x, dtype=float)[:, None]
     Pc, Lc, Phic = col(P), col(L), col(Phi)
     G = closure.G(Phi)
@@ -26,9 +29,12 @@ def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
         from scipy.integrate import cumulative_trapezoid
 
         Dz = cumulative_trapezoid(eps, z, axis=-1, initial=0.0)
-    u = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
     margin = Pc + Lc * (1.0 - z) + 2.0 * G * (phi - Phic) / (1.0 - Phic) - 6.0 * G * chi
-    return dict(phi=phi, chi=chi, p=p, D_z=Dz, u_z=u, eps_zz=eps), margin
+    prof = dict(phi=phi, chi=chi, p=p, D_z=Dz)
+    if velocity:
+        prof["u_z"] = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
+    prof["eps_zz"] = eps
+    return prof, margin
 
 
 #: A strain this large is no solution of any kind (the issue-12 garbage had 1675).
@@ -56,8 +62,11 @@ def self_check(prof, P, L):
         (np.max(np.abs(eps), axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
         (~np.all(np.isfinite(p) & np.isfinite(eps), axis=-1), "non-finite profile"),
     )
-    bad = np.zeros(np.shape(P), dtype=bool)
+    bad = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0]
     reasons = np.full(np.shape(P), "", dtype=object)
+    if not bad.any():
+        return bad, reasons
+    bad = np.zeros(np.shape(P), dtype=bool)
     for fail, text in checks:
         reasons = np.where(fail & ~bad, text, reasons)
         bad |= fail

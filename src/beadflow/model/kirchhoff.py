@@ -23,7 +23,8 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from beadflow.model import chebyshev as cheb, existence
-from beadflow.model.wall import BendingOperator, CoupledWall, MembraneWall
+from beadflow.model.laws import _w_inverse_analytic
+from beadflow.model.wall import BendingOperator, CoupledWall, MembraneWall, WallShape
 
 PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
@@ -62,6 +63,7 @@ class _Problem:
     T: np.ndarray = _rows()
     Phi: np.ndarray = _rows()
     Phic: np.ndarray = _rows()
+    kappa: np.ndarray = _rows()  # paper's closure: the scale of W, a column like Phic
     chi_m: np.ndarray = _rows()
     dchi_m: np.ndarray = _rows()
     chi: np.ndarray = _rows(chi_state=True)
@@ -81,19 +83,23 @@ class _Problem:
     bending_op: object = None  # coupled wall: sliced by its own take()
 
     @classmethod
-    def level(cls, N, g, wall, closure, rtol, bending, layers=None) -> "_Problem":
-        """The problem at ``N`` nodes for the points of groups ``g``."""
+    def level(cls, N, g, wall, closure, rtol, bending, layers=None, shape=None, ends=None) -> "_Problem":
+        """The problem at ``N`` nodes for the points of groups ``g``.
+
+        ``shape`` (the wall on these nodes) and ``ends`` (:func:`_end_values` of ``g``) may be given when
+        already known: they do not change with the resolution but for the nodes.
+        """
         z = cheb.nodes(N)
         P, L, S, T, Phi = g.P, g.L, g.S, g.T, g.Phi
         G = closure.G(Phi)
-        shape = wall.shape(z, P, L, S, T, G, bending=bending, rtol=rtol)
+        if shape is None:
+            shape = wall.shape(z, P, L, S, T, G, bending=bending, rtol=rtol)
+        Phic = Phi[:, None]
         pb = cls(N=N, z=z, closure=closure, wall=wall, coupled=isinstance(wall, CoupledWall), shape=shape, G=G,
-                 P=P, L=L, S=S, T=T, Phi=Phi, Phic=Phi[:, None], chi_m=shape.chi, dchi_m=shape.dchi)
+                 P=P, L=L, S=S, T=T, Phi=Phi, Phic=Phic, chi_m=shape.chi, dchi_m=shape.dchi,
+                 kappa=closure.kappa(Phic) if closure.analytic else None)
         pb.set_chi(pb.chi_m, pb.dchi_m)
-        load = P + L
-        pb.W0 = closure.W(closure.outlet_porosity(load, Phi), Phi)
-        pb.W1 = closure.W(Phi, Phi)
-        pb.dW = closure.delta_W(load, Phi)
+        pb.W0, pb.W1, pb.dW, pb.Wcap = _end_values(g, closure) if ends is None else ends
         if shape.chi_outlet is not None:  # zero-width bending layers: jumps of W at the collars
             if layers is None:
                 layers = (layer_map(pb.W0, shape.chi_outlet, Phi, closure, rtol),
@@ -101,7 +107,6 @@ class _Problem:
             pb.W0_layer, pb.W1_layer = layers
             pb.dW = pb.dW + (pb.W1_layer - pb.W1) - (pb.W0_layer - pb.W0)
             pb.W0 = pb.W0_layer
-        pb.Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
         return pb
 
     def take(self, rows) -> "_Problem":
@@ -134,8 +139,13 @@ class _Problem:
         self.Gc = cheb.cumint(self.gfun)
         self.G1 = self.Gc[:, -1]
 
-    def phi_of(self, W, guess=None):
-        return self.closure.W_inverse(np.clip(W, 0.0, None), self.Phic, guess)
+    def phi_of(self, W, guess=None, nonnegative=False):
+        """Porosity of ``W`` (clipped at 0 unless the caller says it is ``nonnegative`` already)."""
+        if not nonnegative:
+            W = np.maximum(W, 0.0)
+        if self.kappa is not None:
+            return _w_inverse_analytic(W / self.kappa, guess)
+        return self.closure.W_inverse(W, self.Phic, guess)
 
     def kernel(self, phi):
         """``k = chi' dc/dW = chi' c'(phi) / a(phi)`` (finite as phi -> 0)."""
@@ -156,6 +166,30 @@ class _Problem:
         scale = self.coupling_scale
         self.chi_c, self.dchi_c = self.bending_op(h if scale is None else scale[:, None] * h)
         self.set_chi(self.chi_m + self.chi_c, self.dchi_m + self.dchi_c)
+
+
+def _end_values(g, closure):
+    """``W0 = W(varphi)``, ``W1 = W(Phi)``, ``dW = W1 - W0`` and ``Wcap = W(PHI_MAX)`` of the points ``g``."""
+    load = g.P + g.L
+    Phi = g.Phi
+    W0 = closure.W(closure.outlet_porosity(load, Phi), Phi)
+    W1 = closure.W(Phi, Phi)
+    dW = closure.delta_W(load, Phi)
+    Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
+    return W0, W1, dW, Wcap
+
+
+def _take_shape(shape: WallShape, rows, step: int = 1) -> WallShape:
+    """The wall ``shape`` for the points ``rows`` (``None``: all), on every ``step``-th node (nested grids)."""
+    cols = slice(None, None, step)
+    if rows is None:
+        sel = lambda a: a if a is None else a[:, cols]
+        pick = lambda a: a
+    else:
+        sel = lambda a: a if a is None else a[rows, cols]
+        pick = lambda a: a if a is None else a[rows]
+    return WallShape(sel(shape.chi), sel(shape.dchi), sel(shape.d2chi), pick(shape.treatment),
+                     pick(shape.chi_outlet), pick(shape.chi_inlet), shape.warnings)
 
 
 def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int = 32):
@@ -191,34 +225,35 @@ def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int =
         coarse, steps = fine, 2 * steps
 
 
-def _inverse_volterra(k, E, f):
-    """``(I - J k)^(-1) f = f + e^E J[e^(-E) k f]`` row-wise."""
-    return f + np.exp(E) * cheb.cumint(np.exp(-E) * k * f)
-
-
 def _evaluate(pb: _Problem, V, phi_guess=None):
     """Residual of the Volterra system at ``V``: returns ``Q, phi, R, bad`` (bad: W left [0, Wcap])."""
     Q = (V[:, -1] - pb.dW) / pb.G1
     W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
-    bad = ~np.all(np.isfinite(W), axis=1) | (W.max(axis=1) > pb.Wcap)
-    W = np.where(np.isfinite(W), np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
-    phi = pb.phi_of(W, phi_guess)
+    finite = np.isfinite(W)
+    bad = W.max(axis=1) > pb.Wcap
+    if finite.all():
+        W = np.minimum(np.maximum(W, 0.0), pb.Wcap[:, None])
+    else:
+        bad |= ~finite.all(axis=1)
+        W = np.where(finite, np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
+    phi = pb.phi_of(W, phi_guess, nonnegative=True)
     R = V - cheb.cumint(pb.closure.c(phi, pb.Phic) * pb.dchi)
     return Q, phi, R, bad
 
 
 def _newton_step(pb: _Problem, phi, R):
-    """Newton direction ``dV`` for the residual ``R`` at porosity ``phi``."""
+    """Newton direction ``dV`` for the residual ``R`` at porosity ``phi`` (non-finite entries set to 0)."""
     J = cheb.cumint
     k = pb.kernel(phi)
-    E = J(k)
-    wild = np.abs(E).max(axis=1) > 600
-    E = np.clip(E, -600, 600)
-    y1 = _inverse_volterra(k, E, -R)
-    y2 = _inverse_volterra(k, E, J(k * pb.Gc))
+    E = np.minimum(np.maximum(J(k), -600.0), 600.0)
+    eE, ek = np.exp(E), np.exp(-E) * k  # (I - J k)^(-1) f = f + e^E J[e^(-E) k f]
+    y1 = -R + eE * J(ek * -R)
+    f2 = J(k * pb.Gc)
+    y2 = f2 + eE * J(ek * f2)
     dQ = y1[:, -1] / (pb.G1 + y2[:, -1])
     dV = y1 - dQ[:, None] * y2
-    return np.where(np.isfinite(dV), dV, 0.0), wild | ~np.all(np.isfinite(dV), axis=1)
+    finite = np.isfinite(dV)
+    return dV if finite.all() else np.where(finite, dV, 0.0)
 
 
 def _line_search(sp: _Problem, state, dV, step_max, tol, max_halvings):
@@ -232,14 +267,22 @@ def _line_search(sp: _Problem, state, dV, step_max, tol, max_halvings):
     lam = np.ones(Va.shape[0])
     pending = np.ones(Va.shape[0], dtype=bool)
     for _bt in range(max_halvings + 1):
-        rows = np.flatnonzero(pending)
-        spr = sp if rows.size == Va.shape[0] else sp.take(rows)
-        Vt = Va[rows] + lam[rows, None] * dV[rows]
-        Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[rows])
-        rnt = np.max(np.abs(Rt), axis=1)
-        small = lam[rows] * step_max[rows] <= tol[rows]
-        accept = ~badt & ((rnt <= (1.0 - 0.25 * lam[rows]) * rna[rows]) | small)
-        acc = rows[accept]
+        if pending.all():  # no indexing while every point is still looking (a single point always is)
+            rows, spr, Vr, phir, rnr, lamr, smr, tolr, dVr = None, sp, Va, phia, rna, lam, step_max, tol, dV
+        else:
+            rows = np.flatnonzero(pending)
+            spr = sp.take(rows)
+            Vr, phir, rnr, lamr, smr, tolr, dVr = (a[rows] for a in (Va, phia, rna, lam, step_max, tol, dV))
+        Vt = Vr + lamr[:, None] * dVr
+        Qt, phit, Rt, badt = _evaluate(spr, Vt, phir)
+        rnt = np.abs(Rt).max(axis=1)
+        small = lamr * smr <= tolr
+        accept = ~badt & ((rnt <= (1.0 - 0.25 * lamr) * rnr) | small)
+        if rows is None and accept.all():
+            Va[:], phia[:], Ra[:], Qa[:], rna[:] = Vt, phit, Rt, Qt, rnt
+            pending[:] = False
+            break
+        acc = np.flatnonzero(accept) if rows is None else rows[accept]
         Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
         pending[acc] = False
         if not pending.any():
@@ -280,27 +323,38 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     if pb.coupled:
         pb.update_coupled_chi(phi)
         Q, phi, R, bad = _evaluate(pb, V, phi)
-    rn = np.max(np.abs(R), axis=1)
+    rn = np.abs(R).max(axis=1)
     history = [rn.copy()]
     for k in range(max_iter):
-        act = np.flatnonzero(~done & ~failed)
-        if act.size == 0:
-            break
-        whole = act.size == n
-        sp = pb if whole else pb.take(act)
-        Va, phia, Ra, Qa, rna, tola = V[act], phi[act], R[act], Q[act], rn[act], tol[act]
-        dV, _ = _newton_step(sp, phia, Ra)
-        step_max = np.max(np.abs(dV), axis=1)
+        live = ~(done | failed)
+        whole = n > 0 and bool(live.all())
+        if whole:  # every point still iterates (a single point always does): work on the arrays themselves
+            act, sp = None, pb
+            Va, phia, Ra, Qa, rna, tola = V, phi, R, Q, rn, tol
+        else:
+            act = np.flatnonzero(live)
+            if act.size == 0:
+                break
+            sp = pb.take(act)
+            Va, phia, Ra, Qa, rna, tola = V[act], phi[act], R[act], Q[act], rn[act], tol[act]
+        dV = _newton_step(sp, phia, Ra)
+        step_max = np.abs(dV).max(axis=1)
         lam, pending = _line_search(sp, (Va, phia, Ra, Qa, rna), dV, step_max, tola, max_halvings)
-        floor = ROUNDING * np.max(np.abs(Va), axis=1)  # below it a step is rounding noise
+        floor = ROUNDING * np.abs(Va).max(axis=1)  # below it a step is rounding noise
         newly_done = ~pending & (lam == 1.0) & (step_max <= np.maximum(tola, floor))
         if pb.coupled:
             Qa, phia, Ra, rna = _coupled_update(pb, sp, act, Va, phia, whole)
             newly_done &= rna <= np.maximum(tola, floor)
-        V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
-        done[act] |= newly_done
-        failed[act] |= pending
-        it[act] += 1
+        if whole:
+            phi, R, Q, rn = phia, Ra, Qa, rna
+            done |= newly_done
+            failed |= pending
+            it += 1
+        else:
+            V[act], phi[act], R[act], Q[act], rn[act] = Va, phia, Ra, Qa, rna
+            done[act] |= newly_done
+            failed[act] |= pending
+            it[act] += 1
         history.append(rn.copy())
         if k >= 5:
             failed |= ~done & (rn > 0.9 * history[-6])
@@ -571,6 +625,8 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             status[beyond] = "no-steady-state"
             out_N[beyond] = 1
             active = active[~beyond[active]]
+    ends = _end_values(g, closure)  # the same at every level
+    next_shape = None  # (points, wall shape on the next level's nodes): the grids nest
     prev_Q = np.full(n, np.nan)
     prev_V = None  # rows aligned with `active`, on the previous level's nodes
     prev_chi = None  # coupled wall: the porosity-driven part of chi, likewise
@@ -578,9 +634,22 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     for level, N in enumerate(ladder):
         if active.size == 0:
             break
-        sub = g.take(active)
+        whole = active.size == n
+        sub = g if whole else g.take(active)
         sub_layers = None if layers is None else (layers[0][active], layers[1][active])
-        pb = _Problem.level(N, sub, wall, closure, rtol, bending, sub_layers)
+        shape = None
+        if next_shape is not None:  # computed on these nodes at the previous level
+            pts, sh = next_shape
+            next_shape = None
+            shape = sh if np.array_equal(pts, active) else _take_shape(sh, np.searchsorted(pts, active))
+        elif level + 1 < len(ladder) and ladder[level + 1] == 2 * N:
+            # the wall on the next level's nodes now (one call for two levels): every other node is this level's
+            sh = wall.shape(cheb.nodes(2 * N), sub.P, sub.L, sub.S, sub.T, closure.G(sub.Phi), bending=bending,
+                            rtol=rtol)
+            next_shape = (active, sh)
+            shape = _take_shape(sh, None, 2)
+        pb = _Problem.level(N, sub, wall, closure, rtol, bending, sub_layers, shape=shape,
+                            ends=tuple(e if whole else e[active] for e in ends))
         for w in pb.shape.warnings or []:
             if w not in warnings:
                 warnings.append(w)
@@ -590,10 +659,13 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             # carry the coupled part of chi over from the coarser level (the fixed point then starts close)
             pb.chi_c, pb.dchi_c = cheb.resample(prev_chi[0], N), cheb.resample(prev_chi[1], N)
             pb.set_chi(pb.chi_m + pb.chi_c, pb.dchi_m + pb.dchi_c)
-        phi_r = pb.phi_of(pb.W0[:, None] + pb.dW[:, None] * pb.Gc / pb.G1[:, None])
-        V0 = cheb.cumint(closure.c(phi_r, pb.Phic) * pb.dchi)
-        if prev_V is not None and np.any(has_prev):
-            V0[has_prev] = cheb.resample(prev_V[has_prev], N)
+        if prev_V is not None and has_prev.all():
+            V0 = cheb.resample(prev_V, N)
+        else:
+            phi_r = pb.phi_of(pb.W0[:, None] + pb.dW[:, None] * pb.Gc / pb.G1[:, None])
+            V0 = cheb.cumint(closure.c(phi_r, pb.Phic) * pb.dchi)
+            if prev_V is not None and np.any(has_prev):
+                V0[has_prev] = cheb.resample(prev_V[has_prev], N)
         blown = ~np.isfinite(pb.dW)
         if np.any(blown):  # a zero-width layer already needs phi > PHI_MAX: no steady state
             pb.dW = np.where(blown, 1.0, pb.dW)
@@ -602,14 +674,17 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         ok &= ~blown
         nosol = blown.copy()
         last = N == ladder[-1]
-        resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
-        hard = ~ok & ~blown & (resolved | last)
-        ok_none = np.zeros_like(hard)
+        if ok.all():
+            hard = ok_none = np.zeros(active.size, dtype=bool)
+        else:
+            resolved = (N >= 64) & (N >= 8.0 * np.sqrt(np.minimum(sub.Omega(closure.G(sub.Phi)), 1e6)))
+            hard = ~ok & ~blown & (resolved | last)
+            ok_none = np.zeros_like(hard)
         # well-posed up to the edge of existence: solved (or proved to have no steady state) in the u
         # form; what it cannot decide goes on to the march and bracketing below. Points driven by the
         # bed's weight alone (P much below L) have no edge in P to lean on: there the march decides.
         to_u = hard & (sub.P > 1e-3 * sub.L)
-        if u_form and np.any(to_u):
+        if u_form and to_u.any():
             hard_u = to_u
             ids = active[hard_u]
             h = g.take(ids)
@@ -620,7 +695,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             ok_none[np.flatnonzero(hard_u)[decided]] = True
             hard = hard & ~ok_none
         hard_tries[active[hard]] += 1
-        if np.any(hard):
+        if hard.any():
             bad = np.flatnonzero(hard)
             V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
                 pb_factory=lambda idx: _Problem.level(N, sub.take(idx), wall, closure, rtol, bending,

@@ -161,7 +161,8 @@ ELASTIC_LAWS = {"mackenzie": Mackenzie}
 PERMEABILITY_LAWS = {"kozeny-carman": KozenyCarman}
 
 
-_ATANH_K = tuple(1.0 / (2 * k + 3) for k in range(8, -1, -1))
+#: Coefficients ``1/(2k + 3)``, ``k = 0..9``, of the odd series ``atanh t - t = t^3 sum_k t^(2k) / (2k + 3)``.
+_ATANH_C = 1.0 / (2.0 * np.arange(10) + 3.0)
 
 
 def _w_small(phi):
@@ -169,21 +170,32 @@ def _w_small(phi):
 
     Below 0.2 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
     ``w = 2 t^2/(1 + t) + 2 (atanh t - t)`` with the odd series of ``atanh t - t``: all terms positive,
-    no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``.
+    no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``. The series is one
+    product of the powers of ``t^2`` with its coefficients (a handful of numpy calls: this runs inside
+    every Newton step of a single solve).
     """
     phi = np.asarray(phi, dtype=float)
     all_small = phi.size > 0 and phi.max() < 0.2
     p = phi if all_small else np.minimum(phi, 0.2)
     t = p / (2.0 - p)
     t2 = t * t
-    acc = 1.0 / 21.0
-    for k in _ATANH_K:
-        acc = acc * t2 + k
-    series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
+    series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * (_powers(t2, 10) @ _ATANH_C)
     if all_small:
         return series
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(phi < 0.2, series, -phi - np.log1p(-phi))
+
+
+#: ``1/(j + 2)``, ``j = 0..16``: ``log1p(x) - x = -x^2 sum_j (-x)^j / (j + 2)``.
+_LOG1P_C = 1.0 / (np.arange(17) + 2.0)
+
+
+def _powers(x, n):
+    """``x^0 .. x^(n-1)`` along a new last axis (one cumulative product)."""
+    out = np.empty(np.shape(x) + (n,))
+    out[..., 0] = 1.0
+    out[..., 1:] = np.asarray(x)[..., None]
+    return np.multiply.accumulate(out, axis=-1, out=out)
 
 
 def _h_log1p(x):
@@ -191,10 +203,7 @@ def _h_log1p(x):
     x = np.asarray(x, dtype=float)
     small = np.abs(x) < 0.05
     p = np.where(small, x, 0.0)
-    acc = np.zeros_like(p)
-    for n in range(18, 1, -1):
-        acc = acc * (-p) + 1.0 / n
-    series = -acc * p * p
+    series = -(_powers(-p, 17) @ _LOG1P_C) * p * p
     direct = np.log1p(np.where(small, 0.0, x)) - x
     return np.where(small, series, direct)
 
@@ -379,29 +388,40 @@ def _w_inverse_analytic(y, guess=None):
     """
     y = np.asarray(y, dtype=float)
     yp = np.maximum(y, 0.0)
-    s = np.sqrt(2.0 * yp)
-    fresh = lambda: np.clip(np.where(yp < 0.5, s - s * s / 3.0 + s**3 / 36.0, 1.0 - np.exp(-1.0 - yp)), 1e-300, 1.0 - 1e-16)
+
+    def fresh():
+        s = np.sqrt(2.0 * yp)
+        start = np.where(yp < 0.5, s - s * s / 3.0 + s**3 / 36.0, 1.0 - np.exp(-1.0 - yp))
+        return np.minimum(np.maximum(start, 1e-300), 1.0 - 1e-16)
+
     if guess is None:
         phi = fresh()
         f = _w_small(phi) - yp
     else:
-        phi = np.clip(np.asarray(guess, dtype=float), 1e-300, 1.0 - 1e-16)
+        phi = np.minimum(np.maximum(np.asarray(guess, dtype=float), 1e-300), 1.0 - 1e-16)
         f = _w_small(phi) - yp
         far = np.abs(f) > 1e-2 * yp
-        if np.any(far):
+        if far.any():
             phi = np.where(far, fresh(), phi)
             f = _w_small(phi) - yp
+    zero = yp == 0  # phi is 0 there, whatever the iterations give
     for _ in range(30):
-        d = phi / (1.0 - phi)  # w'
-        d2 = 1.0 / (1.0 - phi) ** 2  # w''
+        om = 1.0 - phi
+        d = phi / om  # w'
+        d2 = 1.0 / om**2  # w''
         step = f / d / (1.0 - 0.5 * f * d2 / (d * d))
         new = phi - step
+        # cubic convergence: a relative step below 1e-8 leaves an error far below 1 ulp. A step that small
+        # also stays inside (0, 1) unless it reaches 1: one test for both is the common exit
+        small = np.abs(new - phi) <= 1e-8 * new
+        if ((small & (new < 1.0)) | zero).all():
+            phi = new
+            break
         new = np.where(new <= 0.0, 0.5 * phi, new)
         new = np.where(new >= 1.0, 0.5 * (1.0 + phi), new)
-        # cubic convergence: a relative step below 1e-8 leaves an error far below 1 ulp
-        done = (np.abs(new - phi) <= 1e-8 * new) | (yp == 0)
+        done = (np.abs(new - phi) <= 1e-8 * new) | zero
         phi = new
-        if np.all(done):
+        if done.all():
             break
         f = _w_small(phi) - yp
     return np.where(y > 0, phi, 0.0)

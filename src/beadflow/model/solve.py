@@ -1,6 +1,7 @@
 """The one entry point of the model: groups + effects -> method -> :class:`SteadyResult`."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -10,7 +11,7 @@ from beadflow.model import asymptotics, chebyshev as cheb, diagnostics, existenc
 from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.groups import Groups, make_groups
 from beadflow.model.laws import make_closure
-from beadflow.model.result import SCALAR_FIELDS, STRING_FIELDS, SteadyResult, field_array
+from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, STRING_FIELDS, SteadyResult, field_array
 from beadflow.model.wall import make_wall
 
 #: Profiles of batch results are resampled onto the Chebyshev nodes of this order.
@@ -127,11 +128,15 @@ def solve(
     if opts["wall"] == "coupled" and not bending_on:
         raise OptionError("bending", "off", message="the coupled wall needs bending on (T > 0); "
                           "use wall='membrane' for the T -> 0 limit")
-    g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    flat = _scalar_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    if flat is None:
+        g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+        shape = g.shape
+        flat = g.flat()
+    else:
+        shape = ()
     if opts["gravity"] == "off":
-        g = Groups(g.P, np.zeros_like(g.L), g.S, g.T, g.Phi)
-    shape = g.shape
-    flat = g.flat()
+        flat = Groups(flat.P, np.zeros_like(flat.L), flat.S, flat.T, flat.Phi)
     edge_in = None
     if P_edge is not None:
         edge_in = np.broadcast_to(np.asarray(P_edge, dtype=float), shape).ravel()
@@ -146,7 +151,7 @@ def solve(
     edge = np.full(n, np.nan)
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
-        sub = flat.take(sl)
+        sub = flat if n <= CHUNK else flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
             res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes,
                                None if edge_in is None else edge_in[sl])
@@ -170,22 +175,60 @@ def solve(
 
     out["P"], out["L"], out["S"], out["T"], out["Phi"] = flat.P, flat.L, flat.S, flat.T, flat.Phi
     bad = out["status"] != "ok"
-    if np.any(bad) and errors == "raise":
+    if bad.any() and errors == "raise":
         raise _failure(flat, out, bad, opts, edge)
-    for name in ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error"):
-        out[name] = np.where(bad, np.nan, out[name].astype(float))
-    for name in ("contact_ok", "compacted", "valid_small_strain"):
-        out[name] = np.where(bad, False, out[name].astype(bool))
-
-    def shaped(name, v):
-        v = field_array(name, v).reshape(shape)
-        return v.item() if v.ndim == 0 else v
-
-    fields = {name: shaped(name, out[name]) for name in SCALAR_FIELDS}
+    if shape == ():
+        fields = _scalar_fields(out, bool(bad[0]))
+    else:
+        for name in _NAN_IF_FAILED:
+            out[name] = np.where(bad, np.nan, out[name].astype(float))
+        for name in _FALSE_IF_FAILED:
+            out[name] = np.where(bad, False, out[name].astype(bool))
+        fields = {name: field_array(name, out[name]).reshape(shape) for name in SCALAR_FIELDS}
     if keep and not native:
         prof_out = {k: v.reshape(shape + (PROFILE_N + 1,)) for k, v in prof_out.items()}
     return SteadyResult(**fields, wall=opts["wall"], method=meth, effects=opts.effects(), options=opts.describe(),
                         rtol=rtol, elapsed_s=time.perf_counter() - t0, warnings=warnings, z=z_out, profiles=prof_out)
+
+
+_NAN_IF_FAILED = ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error")
+_FALSE_IF_FAILED = ("contact_ok", "compacted", "valid_small_strain")
+_PYTHON_TYPE = {float: float, bool: bool, int: int}
+
+
+def _scalar_fields(out, failed: bool) -> dict:
+    """The fields of a single point as Python scalars (what ``field_array(...).item()`` gives)."""
+    fields = {}
+    for name in SCALAR_FIELDS:
+        v = out[name][0]
+        if failed and name in _NAN_IF_FAILED:
+            v = np.nan
+        elif failed and name in _FALSE_IF_FAILED:
+            v = False
+        kind = FIELD_DTYPES[name]
+        if kind is object:
+            fields[name] = v
+        elif kind is int and not math.isfinite(v):
+            fields[name] = field_array(name, [v]).item()
+        else:
+            fields[name] = _PYTHON_TYPE[kind](v)
+    return fields
+
+
+def _scalar_groups(P, L, S, T, Phi, *, need_S, need_T):
+    """The groups of a single point given as plain numbers, flattened, when they are valid; else ``None``
+    (then :func:`~beadflow.model.groups.make_groups` validates, broadcasts, and names what is wrong)."""
+    vals = []
+    for x in (P, L, S, T, Phi):
+        if isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, (bool, np.bool_)):
+            vals.append(float(x))
+        else:
+            return None
+    P, L, S, T, Phi = vals
+    fin = math.isfinite
+    ok = (fin(P) and P >= 0 and fin(L) and L >= 0 and fin(Phi) and 0 < Phi < 1
+          and (not need_S or (fin(S) and S > 0)) and (not need_T or (fin(T) and T > 0)))
+    return Groups(*(np.array([v]) for v in vals)) if ok else None
 
 
 def _to_output_grid(z, v):
@@ -241,7 +284,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
 
     def diagnose(z, idx, phi, chi, final):
         prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure,
-                                            spectral=spectral)
+                                            spectral=spectral, velocity=keep)
         bad, why = diagnostics.self_check(prof, g.P[idx], g.L[idx])
         bad &= status[idx] == "ok"
         if np.any(bad) and not final and u_form:
