@@ -109,7 +109,9 @@ def classify(Q, Q_D, Q_p):
     ``darcy``: within 0.1% of ``Q_D``; ``super-darcy``: above ``Q_D`` otherwise; ``plateau``: within 2.5%
     of Hewitt's plateau; ``sub-darcy``: the rest (below ``Q_D``).
     """
-    Q, Q_D, Q_p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (Q, Q_D, Q_p)))
+    Q, Q_D, Q_p = (np.asarray(x, dtype=float) for x in (Q, Q_D, Q_p))
+    if not Q.shape == Q_D.shape == Q_p.shape:
+        Q, Q_D, Q_p = np.broadcast_arrays(Q, Q_D, Q_p)
     with np.errstate(divide="ignore", invalid="ignore"):
         rel_d = np.where(Q_D > 0, Q / Q_D - 1.0, 0.0)
         rel_p = np.abs(Q / Q_p - 1.0)

@@ -172,11 +172,8 @@ def _end_values(g, closure):
     """``W0 = W(varphi)``, ``W1 = W(Phi)``, ``dW = W1 - W0`` and ``Wcap = W(PHI_MAX)`` of the points ``g``."""
     load = g.P + g.L
     Phi = g.Phi
-    W0 = closure.W(closure.outlet_porosity(load, Phi), Phi)
-    W1 = closure.W(Phi, Phi)
-    dW = closure.delta_W(load, Phi)
-    Wcap = closure.W(np.full_like(Phi, PHI_MAX), Phi)
-    return W0, W1, dW, Wcap
+    W0, W1, Wcap = closure.W(np.stack([closure.outlet_porosity(load, Phi), Phi, np.full_like(Phi, PHI_MAX)]), Phi)
+    return W0, W1, closure.delta_W(load, Phi), Wcap
 
 
 def _take_shape(shape: WallShape, rows, step: int = 1) -> WallShape:
@@ -264,25 +261,29 @@ def _line_search(sp: _Problem, state, dV, step_max, tol, max_halvings):
     ``lam`` (the step length taken) and ``pending`` (points where no step was accepted).
     """
     Va, phia, Ra, Qa, rna = state
-    lam = np.ones(Va.shape[0])
-    pending = np.ones(Va.shape[0], dtype=bool)
-    for _bt in range(max_halvings + 1):
-        if pending.all():  # no indexing while every point is still looking (a single point always is)
-            rows, spr, Vr, phir, rnr, lamr, smr, tolr, dVr = None, sp, Va, phia, rna, lam, step_max, tol, dV
-        else:
-            rows = np.flatnonzero(pending)
-            spr = sp.take(rows)
-            Vr, phir, rnr, lamr, smr, tolr, dVr = (a[rows] for a in (Va, phia, rna, lam, step_max, tol, dV))
-        Vt = Vr + lamr[:, None] * dVr
-        Qt, phit, Rt, badt = _evaluate(spr, Vt, phir)
+    n = Va.shape[0]
+    lam = np.ones(n)
+    # the full step for every point first (lam = 1: nothing to scale or index; a single point's usual case)
+    Vt = Va + dV
+    Qt, phit, Rt, badt = _evaluate(sp, Vt, phia)
+    rnt = np.abs(Rt).max(axis=1)
+    accept = ~badt & ((rnt <= 0.75 * rna) | (step_max <= tol))
+    if accept.all():
+        Va[:], phia[:], Ra[:], Qa[:], rna[:] = Vt, phit, Rt, Qt, rnt
+        return lam, ~accept
+    Va[accept], phia[accept], Ra[accept] = Vt[accept], phit[accept], Rt[accept]
+    Qa[accept], rna[accept] = Qt[accept], rnt[accept]
+    pending = ~accept
+    lam[pending] *= 0.5
+    for _bt in range(max_halvings):
+        rows = np.flatnonzero(pending)
+        spr = sp if rows.size == n else sp.take(rows)
+        Vt = Va[rows] + lam[rows, None] * dV[rows]
+        Qt, phit, Rt, badt = _evaluate(spr, Vt, phia[rows])
         rnt = np.abs(Rt).max(axis=1)
-        small = lamr * smr <= tolr
-        accept = ~badt & ((rnt <= (1.0 - 0.25 * lamr) * rnr) | small)
-        if rows is None and accept.all():
-            Va[:], phia[:], Ra[:], Qa[:], rna[:] = Vt, phit, Rt, Qt, rnt
-            pending[:] = False
-            break
-        acc = np.flatnonzero(accept) if rows is None else rows[accept]
+        small = lam[rows] * step_max[rows] <= tol[rows]
+        accept = ~badt & ((rnt <= (1.0 - 0.25 * lam[rows]) * rna[rows]) | small)
+        acc = rows[accept]
         Va[acc], phia[acc], Ra[acc], Qa[acc], rna[acc] = Vt[accept], phit[accept], Rt[accept], Qt[accept], rnt[accept]
         pending[acc] = False
         if not pending.any():
@@ -312,7 +313,9 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     Returns ``V, Q, phi, iterations, converged``.
     """
     n = V.shape[0]
-    tol = np.broadcast_to(np.asarray(tol, dtype=float), (n,))
+    tol = np.asarray(tol, dtype=float)
+    if tol.shape != (n,):
+        tol = np.broadcast_to(tol, (n,))
     if pb.coupled:
         max_iter = 3 * max_iter  # the fixed point on chi converges linearly
     V = np.array(V, dtype=float)

@@ -163,31 +163,10 @@ PERMEABILITY_LAWS = {"kozeny-carman": KozenyCarman}
 
 #: Coefficients ``1/(2k + 3)``, ``k = 0..9``, of the odd series ``atanh t - t = t^3 sum_k t^(2k) / (2k + 3)``.
 _ATANH_C = 1.0 / (2.0 * np.arange(10) + 3.0)
-
-
-def _w_small(phi):
-    """``w(phi) = -phi - ln(1 - phi)`` to a few ulp for all phi in [0, 1).
-
-    Below 0.2 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
-    ``w = 2 t^2/(1 + t) + 2 (atanh t - t)`` with the odd series of ``atanh t - t``: all terms positive,
-    no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``. The series is one
-    product of the powers of ``t^2`` with its coefficients (a handful of numpy calls: this runs inside
-    every Newton step of a single solve).
-    """
-    phi = np.asarray(phi, dtype=float)
-    all_small = phi.size > 0 and phi.max() < 0.2
-    p = phi if all_small else np.minimum(phi, 0.2)
-    t = p / (2.0 - p)
-    t2 = t * t
-    series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * (_powers(t2, 10) @ _ATANH_C)
-    if all_small:
-        return series
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(phi < 0.2, series, -phi - np.log1p(-phi))
-
-
-#: ``1/(j + 2)``, ``j = 0..16``: ``log1p(x) - x = -x^2 sum_j (-x)^j / (j + 2)``.
-_LOG1P_C = 1.0 / (np.arange(17) + 2.0)
+_ATANH_K = tuple(_ATANH_C[::-1][1:])
+#: Up to this many values a series is one product with a table of powers (few numpy calls); above, Horner's
+#: rule (fewer passes over memory: the strided cumulative product is slow on long arrays).
+_SERIES_TABLE_MAX = 1024
 
 
 def _powers(x, n):
@@ -196,6 +175,39 @@ def _powers(x, n):
     out[..., 0] = 1.0
     out[..., 1:] = np.asarray(x)[..., None]
     return np.multiply.accumulate(out, axis=-1, out=out)
+
+
+def _w_small(phi):
+    """``w(phi) = -phi - ln(1 - phi)`` to a few ulp for all phi in [0, 1).
+
+    Below 0.2 it uses ``t = phi/(2 - phi)`` (so ``-ln(1 - phi) = 2 atanh t``):
+    ``w = 2 t^2/(1 + t) + 2 (atanh t - t)`` with the odd series of ``atanh t - t``: all terms positive,
+    no cancellation. Above, the direct form loses at most a factor ``2/phi <= 10``. For short arrays the
+    series is one product of the powers of ``t^2`` with its coefficients (a handful of numpy calls: this
+    runs inside every Newton step of a single solve), for long ones Horner's rule.
+    """
+    phi = np.asarray(phi, dtype=float)
+    all_small = phi.size > 0 and phi.max() < 0.2
+    p = phi if all_small else np.minimum(phi, 0.2)
+    t = p / (2.0 - p)
+    t2 = t * t
+    if t2.size <= _SERIES_TABLE_MAX:
+        acc = _powers(t2, 10) @ _ATANH_C
+    else:
+        acc = t2 * _ATANH_C[-1]
+        acc += _ATANH_K[0]
+        for k in _ATANH_K[1:]:
+            acc *= t2
+            acc += k
+    series = 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
+    if all_small:
+        return series
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(phi < 0.2, series, -phi - np.log1p(-phi))
+
+
+#: ``1/(j + 2)``, ``j = 0..16``: ``log1p(x) - x = -x^2 sum_j (-x)^j / (j + 2)``.
+_LOG1P_C = 1.0 / (np.arange(17) + 2.0)
 
 
 def _h_log1p(x):

@@ -144,11 +144,13 @@ def solve(
     keep = (n <= PROFILES_AUTO_MAX) if profiles is None else bool(profiles)
     native = keep and n == 1
 
-    out = {name: np.empty(n, dtype=object if name in STRING_FIELDS else float) for name in SCALAR_FIELDS}
+    one_chunk = 0 < n <= CHUNK
+    if not one_chunk:
+        out = {name: np.empty(n, dtype=object if name in STRING_FIELDS else float) for name in SCALAR_FIELDS}
     prof_out = {}
     z_out = None
     warnings: list[str] = []
-    edge = np.full(n, np.nan)
+    edge = None if one_chunk else np.full(n, np.nan)
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         sub = flat if n <= CHUNK else flat.take(sl)
@@ -158,9 +160,13 @@ def solve(
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
-        for k, v in res["scalars"].items():
-            out[k][sl] = v
-        edge[sl] = res["edge"]
+        if one_chunk:
+            out = dict(res["scalars"])
+            edge = res["edge"]
+        else:
+            for k, v in res["scalars"].items():
+                out[k][sl] = v
+            edge[sl] = res["edge"]
         for z, idx, prof in res["profiles"]:
             if native:
                 z_out = z
