@@ -223,3 +223,26 @@ def test_coupled_agrees_with_the_independent_finite_difference_version(P, S):
     fd = beadflow.solve(P, S=S, wall="coupled", method="newton-fd", resolution=10000)
     assert k.status == fd.status == "ok"
     assert abs(k.Q / fd.Q - 1) < 3e-5  # the FD error at M = 10^4 (its own estimate is of that size)
+
+
+@pytest.mark.parametrize("bending", [True, False])
+def test_the_wall_of_one_level_is_every_other_node_of_the_next(bending):
+    """The solver computes the wall once for two levels (the nodes nest): it must be the wall itself."""
+    from beadflow.model import chebyshev as cheb
+    from beadflow.model.kirchhoff import _take_shape
+    from beadflow.model.wall import CoupledWall, MembraneWall
+
+    P, L = np.array([890.0, 0.1, 3.0, 0.0]), np.array([0.0, 0.0, 1350.0, 10.0])
+    S, T = np.array([1e4, 0.2, 1e4, 1e7]), np.array([1e-4, 1e-4, 1e-9, 1e-2])
+    for wall in (MembraneWall(), MembraneWall("boundary-layer"), CoupledWall()):
+        for N in (16, 32, 64):
+            direct = wall.shape(cheb.nodes(N), P, L, S, T, 1.0 / 3.0, bending=bending)
+            fine = wall.shape(cheb.nodes(2 * N), P, L, S, T, 1.0 / 3.0, bending=bending)
+            for rows in (None, np.array([1, 3])):
+                got = _take_shape(fine, rows, 2)
+                sel = slice(None) if rows is None else rows
+                for name in ("chi", "dchi", "d2chi", "treatment"):
+                    assert np.array_equal(getattr(got, name), getattr(direct, name)[sel]), (name, N)
+                if not bending:
+                    assert np.array_equal(got.chi_outlet, direct.chi_outlet[sel])
+                    assert np.array_equal(got.chi_inlet, direct.chi_inlet[sel])

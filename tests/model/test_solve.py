@@ -115,3 +115,33 @@ def test_reruns_reproduce_numbers_exactly():
     a = beadflow.solve(np.logspace(-2, 2, 50), S=1e3, Phi=0.1)
     b = beadflow.solve(np.logspace(-2, 2, 50), S=1e3, Phi=0.1)
     np.testing.assert_array_equal(a.Q, b.Q)
+
+
+@pytest.mark.parametrize("bad", [dict(P=-1.0), dict(P=np.inf), dict(L=-2.0), dict(S=0.0), dict(S=np.nan),
+                                 dict(T=0.0), dict(Phi=1.0), dict(Phi=0.0), dict(P=np.float64(-3.0))])
+def test_a_single_point_given_as_numbers_is_refused_like_an_array_of_one(bad):
+    args = dict(P=1.0, L=0.0, S=1e4, T=1e-4, Phi=0.05)
+    args.update(bad)
+    with pytest.raises(OptionError) as as_number:
+        beadflow.solve(**args)
+    with pytest.raises(OptionError) as as_array:
+        beadflow.solve(**{k: np.array([v]) for k, v in args.items()})
+    assert str(as_number.value) == str(as_array.value)
+
+
+@pytest.mark.parametrize("P, S", [(890.0, 1e4), (1.5, 1.0)])  # solved; no steady state (NaN fields)
+def test_a_single_point_carries_the_fields_of_the_same_point_in_a_batch(P, S):
+    one = beadflow.solve(P, S=S, errors="flag", profiles=False)
+    for other in (beadflow.solve(np.float64(P), S=np.int64(S), errors="flag", profiles=False),
+                  beadflow.solve(np.array(P), S=S, errors="flag", profiles=False)):
+        assert other.Q == one.Q or (np.isnan(other.Q) and np.isnan(one.Q))
+    row = beadflow.solve(np.array([P, P]), S=S, errors="flag", profiles=False)[0]
+    for name in ("Q", "Q_darcy", "Q_plateau", "Q_asymptotic", "asymptotic_valid", "varphi", "max_strain",
+                 "contact_margin", "contact_ok", "compacted", "valid_small_strain", "regime", "length_change",
+                 "nodes", "iterations", "estimated_rel_error", "status", "chi_treatment"):
+        a, b = getattr(one, name), getattr(row, name)
+        assert type(a) is type(b), name
+        if isinstance(a, float):
+            assert a == pytest.approx(b, rel=1e-12, nan_ok=True), name
+        else:
+            assert a == b, name
