@@ -57,10 +57,10 @@ def self_check(prof, P, L):
     slack = 0.1 * load + 1e-300
     phi, p, eps = prof["phi"], prof["p"], prof["eps_zz"]
     checks = (
-        (~np.all((phi > 0) & (phi < 1), axis=-1), "porosity outside (0, 1)"),
-        ((np.min(p, axis=-1) < -slack) | (np.max(p, axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
-        (np.max(np.abs(eps), axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
-        (~np.all(np.isfinite(p) & np.isfinite(eps), axis=-1), "non-finite profile"),
+        (~((phi > 0) & (phi < 1)).all(axis=-1), "porosity outside (0, 1)"),
+        ((p.min(axis=-1) < -slack) | (p.max(axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
+        (np.abs(eps).max(axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
+        (~(np.isfinite(p) & np.isfinite(eps)).all(axis=-1), "non-finite profile"),
     )
     bad = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0]
     reasons = np.full(np.shape(P), "", dtype=object)
@@ -80,10 +80,10 @@ def summarise(prof, margin, P, L, Phi, rtol):
     margin is exactly ``P``, which is 0 for gravity-driven flow.
     """
     eps = prof["eps_zz"]
-    max_strain = np.max(np.abs(eps), axis=-1)
-    contact_margin = np.min(margin, axis=-1)
+    max_strain = np.abs(eps).max(axis=-1)
+    contact_margin = margin.min(axis=-1)
     slack = 1e-9 * (np.asarray(P, dtype=float) + np.asarray(L, dtype=float)) + 1e-15
-    excess = np.max(prof["phi"], axis=-1) - np.asarray(Phi, dtype=float)
+    excess = prof["phi"].max(axis=-1) - np.asarray(Phi, dtype=float)
     compacted = excess <= max(10.0 * rtol, 1e-12) * np.asarray(Phi, dtype=float)
     return dict(
         max_strain=max_strain,

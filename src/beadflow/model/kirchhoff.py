@@ -658,7 +658,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
                 warnings.append(w)
         scale = np.maximum(np.abs(pb.dW), 1e-300)
         tol = np.maximum(tol_rel * scale, 1e-15 * scale)
-        if pb.coupled and prev_chi is not None and np.all(has_prev):
+        if pb.coupled and prev_chi is not None and has_prev.all():
             # carry the coupled part of chi over from the coarser level (the fixed point then starts close)
             pb.chi_c, pb.dchi_c = cheb.resample(prev_chi[0], N), cheb.resample(prev_chi[1], N)
             pb.set_chi(pb.chi_m + pb.chi_c, pb.dchi_m + pb.dchi_c)
@@ -667,10 +667,10 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         else:
             phi_r = pb.phi_of(pb.W0[:, None] + pb.dW[:, None] * pb.Gc / pb.G1[:, None])
             V0 = cheb.cumint(closure.c(phi_r, pb.Phic) * pb.dchi)
-            if prev_V is not None and np.any(has_prev):
+            if prev_V is not None and has_prev.any():
                 V0[has_prev] = cheb.resample(prev_V[has_prev], N)
         blown = ~np.isfinite(pb.dW)
-        if np.any(blown):  # a zero-width layer already needs phi > PHI_MAX: no steady state
+        if blown.any():  # a zero-width layer already needs phi > PHI_MAX: no steady state
             pb.dW = np.where(blown, 1.0, pb.dW)
             pb.W0 = np.where(np.isfinite(pb.W0), pb.W0, 0.0)
         V, Q, phi, it, ok = _newton(pb, V0, tol)
@@ -736,7 +736,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     profiles = {}
     for N, (idx, phi, chi) in store.items():
         sel = prof_level[idx] == N
-        if np.any(sel):
+        if sel.any():
             profiles[N] = (idx[sel], phi[sel], chi[sel])
     edge = np.full(n, np.nan)
     for idx, r, sel in handed:

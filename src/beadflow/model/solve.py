@@ -267,7 +267,6 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
                             n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
-        status = status.copy()
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
         spectral = True
         edge = r["edge"].copy()
@@ -293,13 +292,13 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
                                             spectral=spectral, velocity=keep)
         bad, why = diagnostics.self_check(prof, g.P[idx], g.L[idx])
         bad &= status[idx] == "ok"
-        if np.any(bad) and not final and u_form:
+        if bad.any() and not final and u_form:
             retry.append(idx[bad])
             keep_rows = ~bad
             idx, phi, chi = idx[keep_rows], phi[keep_rows], chi[keep_rows]
             prof = {k: v[keep_rows] for k, v in prof.items()}
             margin, bad = margin[keep_rows], bad[keep_rows]
-        if np.any(bad):
+        if bad.any():
             status[idx[bad]] = "not-converged"
             j = int(np.flatnonzero(bad)[0])
             text = f"self-check ({meth}): {why[j]} at P={g.P[idx[j]]:g}; the answer was discarded"
