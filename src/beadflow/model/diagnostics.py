@@ -13,8 +13,11 @@ from beadflow.model import chebyshev as cheb
 from beadflow.model.result import STRAIN_LIMIT
 
 
-def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
-    """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``."""
+def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool, velocity: bool = True):
+    """All profiles, shape ``(n, nz)``, for ``n`` points with column parameters ``(n,)``, and the contact margin.
+
+    ``velocity=False`` leaves out ``u_z``, which neither :func:`self_check` nor :func:`summarise` needs.
+    """
     col = lambda x: np.asarray(x, dtype=float)[:, None]
     Pc, Lc, Phic = col(P), col(L), col(Phi)
     G = closure.G(Phi)
@@ -26,9 +29,12 @@ def profiles(z, phi, chi, Q, P, L, Phi, closure, *, spectral: bool):
         from scipy.integrate import cumulative_trapezoid
 
         Dz = cumulative_trapezoid(eps, z, axis=-1, initial=0.0)
-    u = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
     margin = Pc + Lc * (1.0 - z) + 2.0 * G * (phi - Phic) / (1.0 - Phic) - 6.0 * G * chi
-    return dict(phi=phi, chi=chi, p=p, D_z=Dz, u_z=u, eps_zz=eps), margin
+    prof = dict(phi=phi, chi=chi, p=p, D_z=Dz)
+    if velocity:
+        prof["u_z"] = (1.0 + eps) * (1.0 - phi) / (1.0 - Phic) * col(Q) / np.pi
+    prof["eps_zz"] = eps
+    return prof, margin
 
 
 #: A strain this large is no solution of any kind (the issue-12 garbage had 1675).
@@ -51,13 +57,16 @@ def self_check(prof, P, L):
     slack = 0.1 * load + 1e-300
     phi, p, eps = prof["phi"], prof["p"], prof["eps_zz"]
     checks = (
-        (~np.all((phi > 0) & (phi < 1), axis=-1), "porosity outside (0, 1)"),
-        ((np.min(p, axis=-1) < -slack) | (np.max(p, axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
-        (np.max(np.abs(eps), axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
-        (~np.all(np.isfinite(p) & np.isfinite(eps), axis=-1), "non-finite profile"),
+        (~((phi > 0) & (phi < 1)).all(axis=-1), "porosity outside (0, 1)"),
+        ((p.min(axis=-1) < -slack) | (p.max(axis=-1) > load + slack), "pore pressure outside [0, P + L]"),
+        (np.abs(eps).max(axis=-1) > STRAIN_FAILURE, f"axial strain |eps_zz| > {STRAIN_FAILURE:g}"),
+        (~(np.isfinite(p) & np.isfinite(eps)).all(axis=-1), "non-finite profile"),
     )
-    bad = np.zeros(np.shape(P), dtype=bool)
+    bad = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0]
     reasons = np.full(np.shape(P), "", dtype=object)
+    if not bad.any():
+        return bad, reasons
+    bad = np.zeros(np.shape(P), dtype=bool)
     for fail, text in checks:
         reasons = np.where(fail & ~bad, text, reasons)
         bad |= fail
@@ -71,10 +80,10 @@ def summarise(prof, margin, P, L, Phi, rtol):
     margin is exactly ``P``, which is 0 for gravity-driven flow.
     """
     eps = prof["eps_zz"]
-    max_strain = np.max(np.abs(eps), axis=-1)
-    contact_margin = np.min(margin, axis=-1)
+    max_strain = np.abs(eps).max(axis=-1)
+    contact_margin = margin.min(axis=-1)
     slack = 1e-9 * (np.asarray(P, dtype=float) + np.asarray(L, dtype=float)) + 1e-15
-    excess = np.max(prof["phi"], axis=-1) - np.asarray(Phi, dtype=float)
+    excess = prof["phi"].max(axis=-1) - np.asarray(Phi, dtype=float)
     compacted = excess <= max(10.0 * rtol, 1e-12) * np.asarray(Phi, dtype=float)
     return dict(
         max_strain=max_strain,
