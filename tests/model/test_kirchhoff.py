@@ -246,3 +246,18 @@ def test_the_wall_of_one_level_is_every_other_node_of_the_next(bending):
                 if not bending:
                     assert np.array_equal(got.chi_outlet, direct.chi_outlet[sel])
                     assert np.array_equal(got.chi_inlet, direct.chi_inlet[sel])
+
+
+def test_the_near_edge_screen_keeps_every_point_the_u_form_should_take():
+    # kirchhoff._near_edge screens with P + L >= 0.8 (S + 2)/3 before the membrane's no-flow edge estimate
+    from beadflow.model import existence
+
+    rng = np.random.default_rng(0)
+    n = 3000
+    S, T = 10 ** rng.uniform(-2, 7, n), 10 ** rng.uniform(-8, -1, n)
+    Phi = rng.uniform(0.01, 0.6, n)
+    L = np.where(rng.random(n) < 0.5, 0.0, 10 ** rng.uniform(-3, 3, n))
+    P = (S + 2) / 3 * 10 ** rng.uniform(-0.5, 0.5, n)
+    flagged = existence.near_edge(P, L, S, T, Phi)
+    assert flagged.sum() > 500
+    assert not np.any(flagged & ((P + L) < 0.8 * (S + 2) / 3))

@@ -102,15 +102,13 @@ def _bary_weights(N: int) -> np.ndarray:
 def midpoint_matrix(N: int) -> np.ndarray:
     """Matrix taking node values to the midpoints ``(z_j + z_{j+1})/2`` (barycentric interpolation)."""
     z = nodes(N)
-    M = interpolate(np.eye(N + 1), 0.5 * (z[1:] + z[:-1]))
-    M = np.ascontiguousarray(M)
+    M = np.ascontiguousarray(interpolation_matrix(N, 0.5 * (z[1:] + z[:-1])).T)
     M.setflags(write=False)
     return M
 
 
-def interpolate(f: np.ndarray, z_new) -> np.ndarray:
-    """Barycentric interpolation of node values ``f`` (last axis) to the points ``z_new``."""
-    N = f.shape[-1] - 1
+def interpolation_matrix(N: int, z_new) -> np.ndarray:
+    """The barycentric interpolation matrix ``K`` (``len(z_new)`` x ``N + 1``): ``f(z_new) = K @ f(nodes)``."""
     z = nodes(N)
     z_new = np.atleast_1d(np.asarray(z_new, dtype=float))
     w = _bary_weights(N)
@@ -121,13 +119,18 @@ def interpolate(f: np.ndarray, z_new) -> np.ndarray:
     hit = exact.any(axis=1)
     kern[hit] = exact[hit].astype(float)
     kern /= kern.sum(axis=1, keepdims=True)
-    return f @ kern.T
+    return kern
+
+
+def interpolate(f: np.ndarray, z_new) -> np.ndarray:
+    """Barycentric interpolation of node values ``f`` (last axis) to the points ``z_new``."""
+    return f @ interpolation_matrix(f.shape[-1] - 1, z_new).T
 
 
 @lru_cache(maxsize=32)
 def _resample_matrix(N: int, N_out: int) -> np.ndarray:
     """The matrix ``K`` with ``interpolate(f, nodes(N_out)) = f @ K`` (node values of ``N`` to those of ``N_out``)."""
-    K = np.ascontiguousarray(interpolate(np.eye(N + 1), nodes(N_out)))
+    K = np.ascontiguousarray(interpolation_matrix(N, nodes(N_out)).T)
     K.setflags(write=False)
     return K
 

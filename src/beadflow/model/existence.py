@@ -32,7 +32,8 @@ from beadflow.model.wall import MembraneWall
 G_SHEAR = 1.0 / 3.0
 U_TOUCH = 0.5 + 1.0 / 3.0  # u(1)
 N_EDGE = (64, 128, 256)
-FINE = 2048  # points of the fine grid on which the largest porosity is located
+FINE = 256  # intervals of the grid on which the largest porosity is bracketed
+LOCAL = 33  # points on which the bracket is resampled
 ROUNDING = 64 * np.finfo(float).eps  # a residual this small (relative to max u) is rounding noise
 
 
@@ -60,7 +61,7 @@ def phi_of_u(u):
 @lru_cache(maxsize=16)
 def _fine_matrix(N: int) -> np.ndarray:
     z = np.linspace(0.0, 1.0, FINE + 1)
-    M = cheb.interpolate(np.eye(N + 1), z).T.copy()  # (FINE + 1, N + 1)
+    M = cheb.interpolation_matrix(N, z)  # (FINE + 1, N + 1)
     M.setflags(write=False)
     return M
 
@@ -130,17 +131,24 @@ def _rhs(u, phi, q, P, L, Phi, mem):
 
 
 def _largest(u, N):
-    """Largest ``u`` of the interpolant (fine grid, parabola through the best three): value and row."""
+    """Largest ``u`` of the interpolant: value and row.
+
+    The maximum is bracketed on a grid of ``FINE`` intervals, the bracket resampled on ``LOCAL`` points and a
+    parabola put through the best three (spacing ``2 / (FINE (LOCAL - 1))``)."""
     M = _fine_matrix(N)
     uf = u @ M.T
-    j = np.clip(np.argmax(uf, axis=1), 1, FINE - 1)
+    j = np.argmax(uf, axis=1)
+    lo, hi = np.maximum(j - 1, 0) / FINE, np.minimum(j + 1, FINE) / FINE
+    zl = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, LOCAL)[None, :]
+    ul = np.einsum("nmk,nk->nm", cheb.interpolation_matrix(N, zl.ravel()).reshape(zl.shape + (N + 1,)), u)
+    k = np.clip(np.argmax(ul, axis=1), 1, LOCAL - 2)
     r = np.arange(u.shape[0])
-    y0, y1, y2 = uf[r, j - 1], uf[r, j], uf[r, j + 1]
+    y0, y1, y2 = ul[r, k - 1], ul[r, k], ul[r, k + 1]
     den = y0 - 2.0 * y1 + y2
     t = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
     t = np.clip(t, -1.0, 1.0)
-    z = (j + t) / FINE
-    row = cheb.interpolate(np.eye(N + 1), z).T  # (n, N + 1): rows e(z*)
+    z = np.clip(zl[r, k] + t * (hi - lo) / (LOCAL - 1), 0.0, 1.0)
+    row = cheb.interpolation_matrix(N, z)  # (n, N + 1): rows e(z*)
     return np.einsum("nk,nk->n", row, u), z, row
 
 

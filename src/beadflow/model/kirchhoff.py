@@ -567,6 +567,25 @@ def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
     return V_ok, Q_ok, phi_ok, iters, reached
 
 
+#: With the edge known (maps), points above this fraction of it go to the u form first.
+NEAR_EDGE_KNOWN = 0.92
+
+
+def _near_edge(g, P_edge) -> np.ndarray:
+    """Points for the u form before any Kirchhoff iteration: above :data:`NEAR_EDGE_KNOWN` of a known edge,
+    else flagged by :func:`beadflow.model.existence.near_edge` (screened first by ``P + L >= 0.8 (S + 2)/3``:
+    the membrane's ``chi`` stays below ``(P + L)/(S + 2)``, so the no-flow edge estimate is above
+    ``(S + 2)/3 - L``). Points driven by the bed's weight alone (``P <= 1e-3 L``) have no edge in ``P``."""
+    if P_edge is not None:
+        near = np.isfinite(P_edge) & (g.P > NEAR_EDGE_KNOWN * P_edge)
+    else:
+        near = (g.P + g.L) >= 0.8 * (g.S + 2.0) / 3.0
+        if near.any():
+            i = np.flatnonzero(near)
+            near[i] = existence.near_edge(g.P[i], g.L[i], g.S[i], g.T[i], g.Phi[i])
+    return near & (g.P > 1e-3 * g.L)
+
+
 def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None, P_edge=None):
     """Solve the flattened groups ``g`` (a :class:`~beadflow.model.groups.Groups` of 1-D arrays).
 
@@ -628,6 +647,18 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             status[beyond] = "no-steady-state"
             out_N[beyond] = 1
             active = active[~beyond[active]]
+    if u_form and active.size:
+        # at and near the edge the Kirchhoff iteration fails before it hands a point on: the u form decides there
+        near = _near_edge(g, P_edge)
+        near[np.setdiff1d(np.arange(n), active)] = False
+        if near.any():
+            ids = np.flatnonzero(near)
+            h = g.take(ids)
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
+            decided = r["status"] != "not-converged"
+            handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
+                           np.flatnonzero(decided)))
+            active = active[~np.isin(active, ids[decided])]
     ends = _end_values(g, closure)  # the same at every level
     next_shape = None  # (points, wall shape on the next level's nodes): the grids nest
     prev_Q = np.full(n, np.nan)

@@ -379,8 +379,8 @@ class _Column:
             I = np.eye(N + 1)
             chi_b, dchi_b = bending_response(I, np.full(N + 1, self.S), np.full(N + 1, self.T), self.G)
             B, dB = chi_b.T, dchi_b.T  # chi, chi' at the faces = B @ h, dB @ h
-            Eq = cheb.interpolate(np.eye(N + 1), self.zq.ravel()).T
-            self.Bx = cheb.interpolate(np.eye(N + 1), self.zx).T @ B  # (N+2, N+1)
+            Eq = cheb.interpolation_matrix(N, self.zq.ravel())
+            self.Bx = cheb.interpolation_matrix(N, self.zx) @ B  # (N+2, N+1)
             self.Bq = (Eq @ B).reshape(self.zq.shape + (N + 1,))
             self.dBq = (Eq @ dB).reshape(self.zq.shape + (N + 1,))
             Ih = np.zeros((N + 1, N))
