@@ -26,3 +26,21 @@ def test_a_batch_with_a_failed_point_round_trips_through_json():
     back = SteadyResult.from_dict(d)
     assert back.Q[0] == r.Q[0] and np.isnan(back.Q[1])
     assert np.array_equal(np.asarray(back.profiles["phi"]), np.asarray(r.profiles["phi"]), equal_nan=True)
+
+
+def test_csv_text_is_pandas_to_csv_byte_for_byte():
+    import pandas as pd
+
+    from beadflow.serialize import csv_text
+
+    rng = np.random.default_rng(3)
+    n = 500
+    x = rng.standard_normal(n) * 10.0 ** rng.uniform(-300, 300, n)
+    x[::17] = np.nan
+    x[5], x[6], x[7] = np.inf, -np.inf, -0.0
+    frame = pd.DataFrame({"P": 10.0 ** rng.uniform(-9, 9, n), "x": x, "k": np.arange(n) - 250,
+                          "ok": rng.random(n) < 0.5, "regime": rng.choice(["darcy", "plateau", "no-steady-state"], n)})
+    for f in (frame, frame.iloc[:0], frame.assign(regime=frame["regime"].where(rng.random(n) < 0.9)),
+              frame.assign(regime="a, b"), frame.rename(columns={"x": 'x "quoted"'})):
+        assert csv_text(f) == f.to_csv(index=False, float_format="%.12g")
+    assert csv_text(frame, "%.6e") == frame.to_csv(index=False, float_format="%.6e")

@@ -59,3 +59,30 @@ def save_figure(fig, path, dpi: int = 150) -> Path:
     """Save a figure atomically (format from the suffix); returns the path."""
     path = Path(path)
     return write_bytes(path, figure_bytes(fig, path.suffix.lstrip("."), dpi))
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+
+
+def decade_label(x, pos=None) -> str:
+    """``10⁻⁵``-style text for a power of ten (empty otherwise): log tick labels without mathtext."""
+    import math
+
+    if not (x > 0 and math.isfinite(x)):
+        return ""
+    e = math.log10(x)
+    k = round(e)
+    if abs(e - k) > 1e-9:
+        return ""
+    return {0: "1", 1: "10"}.get(k, "10" + str(k).translate(_SUPERSCRIPT))
+
+
+def plain_log_ticks(ax) -> None:
+    """Label the log-scaled axes of ``ax`` with :func:`decade_label` (matplotlib's default log labels are
+    mathtext, parsed again at every render: most of the drawing time of a small map)."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            axis.set_major_formatter(FuncFormatter(decade_label))
+            axis.set_minor_formatter(NullFormatter())

@@ -5,7 +5,7 @@ import numpy as np
 
 from beadflow.maps.regime import CLASSES, STRAIN_LEVELS, RegimeMap
 from beadflow.model.result import STRAIN_LIMIT
-from beadflow.plotting import new_figure
+from beadflow.plotting import new_figure, plain_log_ticks
 
 
 # ---------------------------------------------------------------------------------------------- plot
@@ -67,6 +67,7 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
     ax.pcolormesh(_edges(m.S), _edges(m.load), code, cmap=cmap, norm=norm, shading="flat", rasterized=True)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    plain_log_ticks(ax)
     ax.set_xlim(_edges(m.S)[[0, -1]])
     ax.set_ylim(_edges(m.load)[[0, -1]])
     handles = [Patch(facecolor=c, edgecolor="0.3", lw=0.5, label=lab) for name, c, lab in CLASSES
@@ -150,6 +151,7 @@ def _transects(m, ax, handles):
     QD = np.asarray(r.Q_darcy, dtype=float)[:, 0]
     sub.loglog(m.load, QD, "k--", lw=0.8)
     sub.axhline(float(np.ravel(r.Q_plateau)[0]), color="0.4", ls="-.", lw=0.8)
+    plain_log_ticks(sub)
     sub.set_facecolor("white")
     sub.tick_params(labelsize=6)
     sub.set_xlabel(m.load_name, fontsize=7, labelpad=0)

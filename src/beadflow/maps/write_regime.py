@@ -10,6 +10,7 @@ from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.maps.plot_regime import plot_map
 from beadflow.maps.regime import RegimeMap
 from beadflow.plotting import save_figure
+from beadflow.serialize import csv_text
 
 
 # ---------------------------------------------------------------------------------------------- files
@@ -19,7 +20,7 @@ def write_table(m: RegimeMap, path) -> Path:
     Read it back with :func:`read_table`.
     """
     head = "".join(f"# {k}: {json.dumps(v)}\n" for k, v in m.settings.items())
-    body = m.frame().to_csv(index=False, float_format="%.12g")
+    body = csv_text(m.frame())
     return write_text(path, head + body)
 
 
