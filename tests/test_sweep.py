@@ -138,3 +138,20 @@ def test_a_workers_error_is_the_serial_one_line_message():
         sweep(P, executor="process", workers=2, **kw)
     assert str(processes.value) == str(serial.value)
     assert str(serial.value).startswith("wall-driven dilation: no steady state at P=2")
+
+
+def _blas_threads():
+    import numpy  # noqa: F401  (the BLAS is loaded with numpy)
+    from threadpoolctl import threadpool_info
+
+    return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+
+
+def test_worker_processes_run_one_blas_thread_each():
+    from concurrent.futures import ProcessPoolExecutor
+
+    from beadflow.sweep import _mp_context, _single_threaded_blas
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=_mp_context(), initializer=_single_threaded_blas) as pool:
+        threads = pool.submit(_blas_threads).result()
+    assert threads and all(n == 1 for n in threads)

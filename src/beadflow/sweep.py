@@ -204,10 +204,20 @@ def _mp_context():
     return multiprocessing.get_context("spawn")
 
 
+def _single_threaded_blas():
+    """Worker initializer: one BLAS thread per worker process. A forked worker inherits the parent's BLAS
+    thread pool; two workers with a multi-threaded BLAS each on two cores fight over them in the dense
+    solves (a 100 x 100 map: 4.5 s instead of 1.3 s). The caller's own process is left as it is."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def _run_processes(tasks, solve_kw, workers, progress):
     n_workers = min(int(workers), len(tasks))
     out = [None] * len(tasks)
-    with ProcessPoolExecutor(max_workers=n_workers, mp_context=_mp_context()) as pool:
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=_mp_context(),
+                             initializer=_single_threaded_blas) as pool:
         futures = {pool.submit(solve_chunk, task, solve_kw): k for k, task in enumerate(tasks)}
         try:
             for fut in as_completed(futures):
