@@ -41,13 +41,25 @@ _QUOTED = (",", '"', "\n", "\r")
 
 
 def csv_text(frame, float_format: str = "%.12g") -> str:
-    """``frame.to_csv(index=False, float_format=float_format)``, byte for byte, about five times faster.
+    """``frame.to_csv(index=False, float_format=float_format)``, byte for byte, about twice as fast.
 
     Rows are formatted by one ``%`` format string per row (C-level formatting) instead of pandas'
     per-value path; missing floats are written empty, as pandas does. A table pandas would quote or
     write specially (text with commas, quotes or line breaks, missing text, other column types) goes to
     pandas itself.
     """
+    columns = _row_format(frame, float_format)
+    if columns is None:
+        return frame.to_csv(index=False, float_format=float_format)
+    cols, fmt = columns
+    rows = zip(*(c.tolist() for c in cols)) if cols else iter(())
+    return ",".join(str(c) for c in frame.columns) + "\n" + "".join([fmt % r + "\n" for r in rows])
+
+
+def _row_format(frame, float_format):
+    """The columns as arrays and the row's ``%`` format, or None where pandas would write differently."""
+    if any(c in str(name) for name in frame.columns for c in _QUOTED):
+        return None
     cols, fmts = [], []
     for name in frame.columns:
         s = frame[name]
@@ -66,18 +78,12 @@ def csv_text(frame, float_format: str = "%.12g") -> str:
             fmts.append("%d" if kind in "iu" else "%s")
         elif kind in "OUT" or str(s.dtype) in ("str", "string"):
             if s.isna().any():
-                return frame.to_csv(index=False, float_format=float_format)
+                return None
             a = s.astype(str).to_numpy(dtype=object)
             if any(c in v for v in set(a) for c in _QUOTED):
-                return frame.to_csv(index=False, float_format=float_format)
+                return None
             cols.append(a)
             fmts.append("%s")
         else:
-            return frame.to_csv(index=False, float_format=float_format)
-    names = [str(c) for c in frame.columns]
-    if any(c in name for name in names for c in _QUOTED):
-        return frame.to_csv(index=False, float_format=float_format)
-    header = ",".join(names)
-    fmt = ",".join(fmts)
-    rows = zip(*(c.tolist() for c in cols)) if cols else iter(())
-    return header + "\n" + "".join([fmt % r + "\n" for r in rows])
+            return None
+    return cols, ",".join(fmts)

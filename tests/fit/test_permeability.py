@@ -35,7 +35,7 @@ def test_late_bins_carry_k_times_the_steady_closed_form():
     c = RunConstants.from_scene(scene, "rigid")
     q_ss = flow_rate(p, TRUE_PHI, TRUE_E_S, c.weight, c.conductance, wall="rigid")
     for k in (1.0, 2.5):
-        q, _ = bin_model(_run(scene, p, 200.0, late), TRUE_PHI, TRUE_E_S, k, cells=48, rtol=1e-8)
+        q, _, _ = bin_model(_run(scene, p, 200.0, late), TRUE_PHI, TRUE_E_S, k, cells=48, rtol=1e-8)
         assert q == pytest.approx(k * q_ss, rel=1e-6)
 
 
@@ -45,8 +45,8 @@ def test_the_factor_scales_time_and_flow_together():
     p = np.array([20000.0])
     fast = [(0.05, 0.1), (0.1, 0.2), (0.2, 0.4)]
     slow = [(2 * a, 2 * b) for a, b in fast]
-    q2, _ = bin_model(_run(scene, p, 40.0, fast), 0.15, 4e3, 2.0, cells=64, rtol=1e-9)
-    q1, _ = bin_model(_run(scene, p, 80.0, slow), 0.15, 4e3, 1.0, cells=64, rtol=1e-9)
+    q2, _, _ = bin_model(_run(scene, p, 40.0, fast), 0.15, 4e3, 2.0, cells=64, rtol=1e-9)
+    q1, _, _ = bin_model(_run(scene, p, 80.0, slow), 0.15, 4e3, 1.0, cells=64, rtol=1e-9)
     assert q2 / 2.0 == pytest.approx(q1, rel=1e-5)
     assert q1[0] > 1.05 * q1[-1]  # the bins do see the relaxation
 

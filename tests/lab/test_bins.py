@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 
 from beadflow.lab.bins import bin_rates, ls_slope, step_bins, usable
-from beadflow.lab.steps import Steps
+from beadflow.lab.steps import Steps, Stitched
 
 RHO = 998.0
 
@@ -35,7 +35,8 @@ def test_rates_of_a_known_mass_record_across_an_emptying():
     mass[t >= 45] -= 0.02  # the beaker emptied between readings
     steps = Steps(start=np.array([0, 300]), stop=np.array([300, 600]), t_change=np.array([0.0, 30.0]),
                   t_stop=np.array([30.0, 60.0]), p_set=np.array([1e3, 2e3]), source="target")
-    rows = bin_rates(steps, t, mass, segment, np.zeros(t.size, bool), [{"t_start": 44.95, "t_end": 45.0}], RHO)
+    stitched = Stitched(segment=segment, cumulative=mass, events=[{"t_start": 44.95, "t_end": 45.0}])
+    rows = bin_rates(steps, t, mass, stitched, np.zeros(t.size, bool), RHO)
     q = np.array([r["q_m3_per_s"] for r in rows])
     first = np.array([r["step"] for r in rows]) == 1
     assert q[first] == pytest.approx(q1 / RHO, rel=1e-9) and q[~first] == pytest.approx(q2 / RHO, rel=1e-9)

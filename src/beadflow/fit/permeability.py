@@ -91,7 +91,8 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
 
     Returns
     -------
-    (ndarray, TransientResult)
+    (ndarray, TransientResult, float)
+        The bin rates, the model run and its time unit in seconds.
     """
     from beadflow.fit.transient import model_groups, run_protocol
     from beadflow.lab.bins import ls_slope
@@ -108,7 +109,7 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
                  **model_groups(run.scene, E_s, Phi, run.wall, gravity))
     V = r.fluid_expelled[where]
     slope = ls_slope(grid.ravel(), V, len(a))
-    return k_factor * float(run.scene.flow_scale(E_s)) * slope, r
+    return k_factor * float(run.scene.flow_scale(E_s)) * slope, r, unit
 
 
 def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> float:
@@ -119,7 +120,7 @@ def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> f
     """
     total = 0.0
     for r in runs:
-        q, tr = bin_model(r, Phi, E_s, 1.0, cells=cells, rtol=rtol, gravity=gravity)
+        q, tr, _ = bin_model(r, Phi, E_s, 1.0, cells=cells, rtol=rtol, gravity=gravity)
         steps = r.steps.sort_values("t_change_s")["step"].astype(int).tolist()
         q_ss = np.array([tr.holds[steps.index(int(s))]["Q_steady"] for s in r.bins["step"]])
         q_ss = q_ss * float(r.scene.flow_scale(E_s))
@@ -283,7 +284,6 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     import pandas as pd
 
     from beadflow.fit.checks import on_bounds
-    from beadflow.fit.transient import run_protocol
 
     t_start = _time.perf_counter()
     runs = load_runs(fit)
@@ -302,10 +302,9 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
         Phi, E_s, k = p["Phi"].value, 10.0 ** p["log10_E_s"].value, 10.0 ** p["log10_k_factor"].value
         out = []
         for r in runs:
-            qb, tr = bin_model(r, Phi, E_s, k, cells=cells, rtol=rtol, gravity=gravity)
+            qb, tr, unit = bin_model(r, Phi, E_s, k, cells=cells, rtol=rtol, gravity=gravity)
             out.append(qb)
             if curves is not None:
-                unit = run_protocol(r.scene, r.steps, E_s, k)[1]
                 curves.append(pd.DataFrame({"run": r.name, "t_s": tr.t * unit,
                                             "q_out_m3_per_s": tr.Q_out * k * float(r.scene.flow_scale(E_s))}))
         return np.concatenate(out)
@@ -327,24 +326,21 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
                           f"{fit.E_s:.4g} Pa): {exc}", regime="transient fit",
                           hint="check the steady fit first, or fit without --transient") from None
     if signal < MIN_SIGNAL:
+        first = runs[0].bins["t_start_s"].iloc[0] - runs[0].bins["t_change_s"].iloc[0]
         raise InputError(f"the within-step rates do not resolve the relaxation: at the steady fit's values it lifts "
                          f"the bins above the steady flow by {signal:.2g} standard errors in all (root sum of squares; "
-                         f"at least {MIN_SIGNAL:g} needed), so the permeability factor is not identified; the relaxation "
-                         f"is over before the first bin ({runs[0].bins['t_start_s'].iloc[0] - runs[0].bins['t_change_s'].iloc[0]:g} s "
-                         f"after each change) or drowned in the balance noise. Ingest with a smaller --bin-first, or run "
-                         f"slower beds or a faster, quieter balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
+                         f"at least {MIN_SIGNAL:g} needed), so the permeability factor is not identified; the "
+                         f"relaxation is over before the first bin ({first:g} s after each change) or drowned in the "
+                         f"balance noise. Ingest with a smaller --bin-first, or run slower beds or a faster, quieter "
+                         f"balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
     res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev)
-    names = ("Phi", "E_s", "k_factor")
-    values = {"Phi": res.params["Phi"].value, "E_s_Pa": res.params["E_s"].value,
-              "k_factor": res.params["k_factor"].value, "log10_E_s": res.params["log10_E_s"].value,
-              "log10_k_factor": res.params["log10_k_factor"].value}
+    keys = {"Phi": "Phi", "E_s_Pa": "E_s", "k_factor": "k_factor", "log10_E_s": "log10_E_s",
+            "log10_k_factor": "log10_k_factor"}  # reported name: lmfit parameter
+    values = {key: res.params[name].value for key, name in keys.items()}
     stderr = {}
-    for key, name in zip(("Phi", "E_s_Pa", "k_factor"), names):
+    for key, name in keys.items():
         e = res.params[name].stderr
         stderr[key] = float(e) if e is not None and np.isfinite(e) and e > 0 else None
-    for name in ("log10_E_s", "log10_k_factor"):
-        e = res.params[name].stderr
-        stderr[name] = float(e) if e is not None and np.isfinite(e) and e > 0 else None
     corr = None
     if res.covar is not None:
         c = np.asarray(res.covar, dtype=float)

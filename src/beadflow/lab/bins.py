@@ -54,29 +54,27 @@ def step_bins(t_change: float, t_end: float, *, first: float = 1.0, ratio: float
     return t_change + offsets
 
 
-def bin_rates(steps, t_balance, mass, segment, status_overload, events, rho, *, first: float = 1.0,
-              ratio: float = 2.0, min_samples: int = 5, pool: bool = True):
+def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: float = 1.0, ratio: float = 2.0,
+              min_samples: int = 5):
     """The rows of ``relaxation.csv``: one per bin of every step.
 
     Parameters
     ----------
     steps : beadflow.lab.steps.Steps
         The run's steps (``t_change``, ``t_stop``).
-    t_balance, mass, segment : ndarray
-        Balance times on the pressure clock (s), raw masses (kg) and stitched segment labels (-1: unusable).
+    t_balance, mass : ndarray
+        Balance times on the pressure clock (s) and raw masses (kg).
+    stitched : beadflow.lab.steps.Stitched
+        The readings' segment labels (-1: unusable) and the beaker emptyings.
     status_overload : ndarray of bool
         Balance readings in overload.
-    events : list of dict
-        Beaker emptyings (``t_start``, ``t_end``).
     rho : float
         Fluid density, kg/m^3.
     first, ratio : float
         Bin edges (:func:`step_bins`).
     min_samples : int
-        Fewest usable readings for a rate (fewer: flag ``too-few``, no rate).
-    pool : bool
-        Standard errors from the run's pooled residual variance and median lag-1 factor rather than each
-        bin's own (:func:`_pool_noise`).
+        Fewest usable readings for a rate (fewer: flag ``too-few``, no rate). Standard errors are from the
+        run's pooled residual variance and median lag-1 factor (:func:`_pool_noise`).
 
     Returns
     -------
@@ -91,7 +89,7 @@ def bin_rates(steps, t_balance, mass, segment, status_overload, events, rho, *, 
         edges = step_bins(t_change, t_end, first=first, ratio=ratio)
         for j, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
             i0, i1 = np.searchsorted(t_balance, a, "left"), np.searchsorted(t_balance, b, "left")
-            seg = segment[i0:i1]
+            seg = stitched.segment[i0:i1]
             use = seg >= 0
             n = int(use.sum())
             flags = []
@@ -105,13 +103,13 @@ def bin_rates(steps, t_balance, mass, segment, status_overload, events, rho, *, 
                 noise.append((len(rows), float(r @ r), n - 1 - labels.size, (1 + fit.rho) / (1 - fit.rho)))
             else:
                 flags.append("too-few")
-            if labels.size > 1 or any(a < e["t_end"] and e["t_start"] < b for e in events):
+            if stitched.emptied(seg[use], a, b):
                 flags.append("beaker-emptied")
             if np.any(status_overload[i0:i1]):
                 flags.append("overload")
             rows.append(dict(step=k + 1, bin=j + 1, t_change_s=t_change, t_start_s=float(a), t_end_s=float(b),
                              q_m3_per_s=q, q_stderr_m3_per_s=se, n_samples=n, flags=";".join(flags)))
-    if pool and noise:
+    if noise:
         _pool_noise(rows, noise)
     return rows
 

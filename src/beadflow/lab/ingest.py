@@ -187,9 +187,8 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
         if monitor is not None:
             monitor(f"{scene.run_id}: steps", k + 1, len(steps))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
-    bins = pd.DataFrame(bin_rates(steps, tb, balance.mass, stitched.segment, balance.status == OVERLOAD,
-                                  stitched.events, scene.rho, first=settings.bin_first, ratio=settings.bin_ratio,
-                                  ), columns=list(BIN_COLUMNS))
+    bins = pd.DataFrame(bin_rates(steps, tb, balance.mass, stitched, balance.status == OVERLOAD, scene.rho,
+                                  first=settings.bin_first, ratio=settings.bin_ratio), columns=list(BIN_COLUMNS))
     if not np.isfinite(table["q_m3_per_s"]).any():
         raise InputError(f"no balance readings fall in any step window (windows start {settle:g} s after each "
                          f"change); check [clock] and [protocol] settle", path=scene.source, key="clock.pressure_start")
@@ -307,7 +306,7 @@ def _analyse_step(k, steps, pressure, balance, tb, stitched, level, scene, settl
         drift = drift["drift"]
     else:
         flags.append("no-balance-data")
-    if len(np.unique(seg[use])) > 1 or any(t_start < e["t_end"] and e["t_start"] < t_end for e in stitched.events):
+    if stitched.emptied(seg[use], t_start, t_end):
         flags.append("beaker-emptied")
     status = balance.status[i0:i1]
     if np.any(status == OVERLOAD):
@@ -485,30 +484,30 @@ def folder_name(run_id: str) -> str:
 _safe_name = folder_name
 
 
-def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
-    """Read an ingest output folder back: its :class:`Scene` (from the copied ``run.toml``) and ``steps.csv``."""
-    out_dir = Path(out_dir)
-    path = out_dir / "steps.csv"
+def _read_table(out_dir, name: str, missing: str, columns=()) -> pd.DataFrame:
+    """One of an ingest output's tables, its ``flags`` as text ('' for none); ``missing``: the message when absent."""
+    path = Path(out_dir) / name
     if not path.exists():
-        raise InputError("no steps.csv (not an ingest output folder?)", path=out_dir)
+        raise InputError(missing, path=Path(out_dir))
     table = pd.read_csv(path, keep_default_na=True, dtype={"flags": str})
-    table["flags"] = table["flags"].fillna("")
-    return Scene.load(out_dir / "run.toml"), table
-
-
-def load_bins(out_dir) -> pd.DataFrame:
-    """An ingest output folder's ``relaxation.csv`` (the within-step flow rates of :mod:`beadflow.lab.bins`)."""
-    path = Path(out_dir) / "relaxation.csv"
-    if not path.exists():
-        raise InputError("no relaxation.csv (an ingest output from before within-step rates were written? "
-                         "ingest the run again)", path=Path(out_dir))
-    table = pd.read_csv(path, keep_default_na=True, dtype={"flags": str})
-    missing = [c for c in BIN_COLUMNS if c not in table.columns]
-    if missing:
-        raise InputError(f"missing column(s) {', '.join(missing)}", path=path)
+    lacking = [c for c in columns if c not in table.columns]
+    if lacking:
+        raise InputError(f"missing column(s) {', '.join(lacking)}", path=path)
     table["flags"] = table["flags"].fillna("")
     return table
 
 
-__all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "load_bins", "align_balance",
-           "drop_duplicates", "folder_name", "COLUMNS"]
+def load_steps(out_dir) -> tuple[Scene, pd.DataFrame]:
+    """Read an ingest output folder back: its :class:`Scene` (from the copied ``run.toml``) and ``steps.csv``."""
+    table = _read_table(out_dir, "steps.csv", "no steps.csv (not an ingest output folder?)")
+    return Scene.load(Path(out_dir) / "run.toml"), table
+
+
+def load_bins(out_dir) -> pd.DataFrame:
+    """An ingest output folder's ``relaxation.csv`` (the within-step flow rates of :mod:`beadflow.lab.bins`)."""
+    return _read_table(out_dir, "relaxation.csv", "no relaxation.csv (an ingest output from before within-step rates "
+                       "were written? ingest the run again)", BIN_COLUMNS)
+
+
+__all__ = ["IngestSettings", "RunAnalysis", "analyse_run", "write_run", "ingest", "load_steps", "load_bins",
+           "align_balance", "drop_duplicates", "folder_name", "COLUMNS"]

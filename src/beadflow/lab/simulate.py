@@ -176,10 +176,12 @@ class Simulation:
                                 text=text)
         factor = r.quantity("simulate.permeability_factor", "[dimensionless]", required=False)
         if factor is not None and not 0 < factor < math.inf:
-            raise InputError(f"permeability_factor = {factor:g}; need > 0", path=source, key="simulate.permeability_factor")
+            raise InputError(f"permeability_factor = {factor:g}; need > 0", path=source,
+                             key="simulate.permeability_factor")
         if factor is not None:  # the bed's true k_bar; run.toml (written from the tables) keeps the nominal one
             scene = dataclasses.replace(scene, kozeny_carman=scene.kozeny_carman / factor)
-        return cls(scene=scene, permeability_factor=1.0 if factor is None else factor, Phi=Phi, E_s=r.positive("simulate.E_s", "[pressure]"),
+        return cls(scene=scene, permeability_factor=1.0 if factor is None else factor, Phi=Phi,
+                   E_s=r.positive("simulate.E_s", "[pressure]"),
                    pressures=_ladder(r, source), hold=r.positive("simulate.hold", "[time]"),
                    lead=r.nonnegative("simulate.lead", "[time]"),
                    pressure_rate=r.positive("simulate.pressure_rate", "[frequency]"),

@@ -198,6 +198,11 @@ class Stitched:
     events: list = field(default_factory=list)
     glitches: int = 0
 
+    def emptied(self, segments, t_start: float, t_end: float) -> bool:
+        """Whether the beaker was emptied within ``[t_start, t_end)``: the readings used there (their
+        ``segments``) span two on-pan segments, or an emptying overlaps the interval."""
+        return len(np.unique(segments)) > 1 or any(t_start < e["t_end"] and e["t_start"] < t_end for e in self.events)
+
 
 def stitch(t, mass, usable, *, threshold: float = 1e-3, span: float = 10.0) -> Stitched:
     """Split stable readings at beaker emptyings and stitch the cumulative outflow across them.

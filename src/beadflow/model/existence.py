@@ -517,11 +517,8 @@ def _key(S, T, Phi, L):
 
 
 def _remember(S, T, Phi, L, Pe, est, ok, states):
-    for j, k in enumerate(map(_key, S, T, Phi, L)):
-        _EDGE_CACHE[k] = (float(Pe[j]), float(est[j]), states.get(j)) if ok[j] else (np.nan, np.inf, None)
-        _EDGE_CACHE.move_to_end(k)
-    while len(_EDGE_CACHE) > EDGE_CACHE_SIZE:
-        _EDGE_CACHE.popitem(last=False)
+    import_edges({k: (float(Pe[j]), float(est[j]), states.get(j)) if ok[j] else (np.nan, np.inf, None)
+                  for j, k in enumerate(map(_key, S, T, Phi, L))})
 
 
 def _cached_edges(S, T, Phi, L):
@@ -568,7 +565,8 @@ def export_edges(S, T, Phi, L) -> dict:
 
 
 def import_edges(edges: dict) -> None:
-    """Put edges from :func:`export_edges` (another process's) into this process's cache."""
+    """Put edges (from :func:`export_edges`, another process's, or just located) into this process's cache,
+    the least recently stored dropped beyond :data:`EDGE_CACHE_SIZE`."""
     for k, v in edges.items():
         _EDGE_CACHE[k] = v
         _EDGE_CACHE.move_to_end(k)

@@ -649,8 +649,9 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             active = active[~beyond[active]]
     if u_form and active.size:
         # at and near the edge the Kirchhoff iteration fails before it hands a point on: the u form decides there
-        near = _near_edge(g, P_edge)
-        near[np.setdiff1d(np.arange(n), active)] = False
+        live = np.zeros(n, dtype=bool)
+        live[active] = True
+        near = _near_edge(g, P_edge) & live
         if near.any():
             ids = np.flatnonzero(near)
             h = g.take(ids)
