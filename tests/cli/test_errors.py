@@ -3,6 +3,7 @@ traceback, and the small breaks of issue 10 (--version, a bad number, a closed p
 import errno
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -82,3 +83,15 @@ def test_a_closed_pipe_is_not_an_internal_error():
         proc = subprocess.run(f"{sys.executable} -m beadflow {cmd} | true", shell=True, capture_output=True, text=True,
                               env=ENV, cwd=ROOT, timeout=120)
         assert proc.stderr == "", proc.stderr
+
+
+def test_help_is_plain_text_and_says_what_auto_does():
+    """--help is click's plain text (no rich panels: they cost 0.2 s of import at every call), and
+    predict's --wall auto is described by the rule the code applies (the coupling's effect on Q)."""
+    from beadflow.fit.predict import COUPLING_TOLERANCE
+
+    res = runner.invoke(app, ["predict", "--help"], terminal_width=200)
+    assert res.exit_code == 0 and "─" not in res.stdout and "╭" not in res.stdout
+    text = " ".join(res.stdout.split())
+    stated = re.search(r"changes Q by more than (\S+) at", text)
+    assert stated and float(stated.group(1)) == COUPLING_TOLERANCE, text

@@ -27,8 +27,9 @@ def predict_cmd(
     rigid: bool = typer.Option(False, "--rigid", help="Predict a rigid-wall run."),
     out: Path = typer.Option(None, "--out", "-o", help="Prediction folder (default: "
                              "data/processed/predict/<run id>-<flexible|rigid>)."),
-    wall: str = typer.Option("auto", "--wall", help="Model: auto (flexible: membrane, coupled when the bending "
-                             "layers are thick; rigid: as the fit), membrane, coupled or rigid."),
+    wall: str = typer.Option("auto", "--wall", help="Model: auto (flexible: the coupled wall where its chi-phi "
+                             "coupling changes Q by more than 1e-3 at the run's pressures, else the membrane; "
+                             "rigid: as the fit), membrane, coupled or rigid."),
     samples: int = typer.Option(200, "--samples", help="Draws of (Phi, E_s) for the band (0: none)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the draws."),
     level: float = typer.Option(0.95, "--level", help="Central probability of the band."),
