@@ -26,9 +26,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy loads, here and in the workers
 
 import beadflow  # noqa: F401
-from beadflow.fileio import write_json
-from beadflow.maps import compute_map, plot_map, write_table
-from beadflow.plotting import save_figure
+from beadflow.maps import compute_map, plot_map, write_map
 
 TRANSECTS = (0.1, 10.0, 1e4, 1e6)
 
@@ -41,10 +39,7 @@ def run_once(n: int, workers, out_dir) -> dict:
     t1 = time.perf_counter()
     fig = plot_map(m)
     t2 = time.perf_counter()
-    save_figure(fig, os.path.join(out_dir, "map.png"))
-    save_figure(fig, os.path.join(out_dir, "map.svg"))
-    write_table(m, os.path.join(out_dir, "map.csv"))
-    write_json(os.path.join(out_dir, "map.json"), m.settings)
+    write_map(m, out_dir, figure=fig)  # as beadflow map: PNG, SVG (drawn in a forked child meanwhile), CSV, JSON
     t3 = time.perf_counter()
     plt.close(fig)
     return {"compute_s": t1 - t0, "plot_s": t2 - t1, "write_s": t3 - t2, "total_s": t3 - t0, "counts": m.counts()}

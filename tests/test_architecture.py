@@ -15,7 +15,7 @@ PKG = SRC / "beadflow"
 
 #: (module prefix, layer): a higher layer may import a lower one, never the reverse.
 LAYERS = (
-    ("beadflow._version", 0), ("beadflow.errors", 0), ("beadflow.fileio", 0), ("beadflow.plotting", 0),
+    ("beadflow._version", 0), ("beadflow.errors", 0), ("beadflow.fileio", 0), ("beadflow.plotting", 0), ("beadflow.forked", 0),
     ("beadflow.provenance", 0), ("beadflow.tomlread", 0), ("beadflow.serialize", 0),
     ("beadflow.model", 1),
     ("beadflow.units", 2),

@@ -50,8 +50,12 @@ def figure_metadata(suffix: str):
 
 def figure_bytes(fig, fmt: str = "png", dpi: int = 150) -> bytes:
     """The figure rendered to ``fmt`` (``png``, ``svg``, ``pdf``) as bytes, reproducibly."""
+    import matplotlib
+
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi, metadata=figure_metadata(fmt))
+    # SVG element ids are hashes salted with a random uuid unless a salt is set: fixed, they repeat
+    with matplotlib.rc_context({"svg.hashsalt": "beadflow"}):
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=figure_metadata(fmt))
     return buf.getvalue()
 
 
@@ -59,6 +63,18 @@ def save_figure(fig, path, dpi: int = 150) -> Path:
     """Save a figure atomically (format from the suffix); returns the path."""
     path = Path(path)
     return write_bytes(path, figure_bytes(fig, path.suffix.lstrip("."), dpi))
+
+
+def render_in_background(fig, fmt: str = "svg", dpi: int = 150):
+    """Start rendering ``fig`` to ``fmt`` in a forked child (:func:`beadflow.forked.start`); returns a
+    function that gives the bytes of :func:`figure_bytes`.
+
+    The caller goes on (drawing another format, writing tables) while the child draws its copy of the
+    figure: a second format then costs no wall time on a second core. The caller writes the bytes.
+    """
+    from beadflow.forked import start
+
+    return start(figure_bytes, fig, fmt, dpi)
 
 
 _SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")

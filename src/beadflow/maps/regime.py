@@ -18,11 +18,13 @@ map's vertical axis), columns the stiffness ratio S (horizontal), as in the pape
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from beadflow import forked
 from beadflow.errors import InputError, OptionError
 from beadflow.model import asymptotics
 from beadflow.model.result import STRAIN_LIMIT, SteadyResult
@@ -237,14 +239,10 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     S_all = np.concatenate([S, tS])
     edge = None
     if plane == "P-S" and wall == "membrane":
-        # the edge once per column: the solver skips the points above it (no steady state)
-        from beadflow.model import existence
-
-        e = existence.existence_limit(S_all, T, Phi, L=fixed["L"], rtol=EDGE_RTOL)
-        edge = np.where(e.converged, e.P, np.nan)
-        # the workers' u form starts the points next to the edge from these edges' solutions
-        known = existence.export_edges(S_all, np.full_like(S_all, T), np.full_like(S_all, Phi),
-                                       np.full_like(S_all, fixed["L"]))
+        # the edge once per column: the solver skips the points above it (no steady state); on two
+        # cores half the columns' edges are located in a forked child meanwhile
+        split = executor == "process" and int(workers or os.cpu_count() or 1) > 1
+        edge, known = _column_edges(S_all, T, Phi, fixed["L"], split=split)
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
                  P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND),
@@ -269,6 +267,28 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
         "beadflow_version": __version__,
     }
     return m
+
+
+def _column_edges(S, T, Phi, L, *, split=False):
+    """The edge of existence of each column (NaN where not located) and the solver's cache entries for
+    them (the workers' u form starts the points next to the edge from these edges' solutions).
+
+    ``split``: the odd columns in a forked child while this process does the even ones (the edges of a
+    batch agree with those of its halves to rounding, about 1e-13).
+    """
+    from beadflow.model import existence
+
+    if split and S.size > 1:
+        odd = forked.start(_column_edges, S[1::2], T, Phi, L)
+        even_P, even_known = _column_edges(S[0::2], T, Phi, L)
+        odd_P, odd_known = odd()
+        existence.import_edges(odd_known)
+        edge = np.empty(S.size)
+        edge[0::2], edge[1::2] = even_P, odd_P
+        return edge, {**even_known, **odd_known}
+    e = existence.existence_limit(S, T, Phi, L=L, rtol=EDGE_RTOL)
+    known = existence.export_edges(S, np.full_like(S, T), np.full_like(S, Phi), np.full_like(S, L))
+    return np.where(e.converged, e.P, np.nan), known
 
 
 # ---------------------------------------------------------------------------------------------- marks

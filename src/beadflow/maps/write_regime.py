@@ -9,7 +9,7 @@ from beadflow.errors import InputError
 from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.maps.plot_regime import plot_map
 from beadflow.maps.regime import RegimeMap
-from beadflow.plotting import save_figure
+from beadflow.plotting import render_in_background, save_figure
 from beadflow.serialize import csv_text
 
 
@@ -65,8 +65,10 @@ def write_map(m: RegimeMap, out_dir, *, figure=None, **plot_kw) -> dict:
     """
     out = Path(out_dir)
     fig = figure if figure is not None else plot_map(m, **plot_kw)
-    paths = {"png": save_figure(fig, out / "map.png"), "svg": save_figure(fig, out / "map.svg"),
-             "csv": write_table(m, out / "map.csv"), "json": write_json(out / "map.json", m.settings)}
+    svg = render_in_background(fig, "svg")  # drawn on another core while the PNG and the table are written
+    paths = {"png": save_figure(fig, out / "map.png"), "csv": write_table(m, out / "map.csv"),
+             "json": write_json(out / "map.json", m.settings)}
+    paths = {"png": paths["png"], "svg": write_bytes(out / "map.svg", svg()), "csv": paths["csv"], "json": paths["json"]}
     pq = write_parquet(m, out / "map.parquet")
     if pq is not None:
         paths["parquet"] = pq
