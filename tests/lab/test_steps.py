@@ -119,7 +119,7 @@ def test_stitch_across_an_emptying_and_ignores_gaps_of_unstable_readings():
     usable[(t > 40) & (t < 43)] = False  # a gap of unstable readings: the rise across it is flow, not an emptying
     s = stitch(t, mass, usable)
     assert len(s.events) == 1 and s.events[0]["t_start"] == pytest.approx(19.9)
-    assert np.all(s.segment[off] == -1) and set(s.segment[back & usable]) == {1}
+    assert set(s.segment[on]) == {0} and np.all(s.segment[off] == -1) and set(s.segment[back & usable]) == {1}
     ok = np.isfinite(s.cumulative)
     assert s.cumulative[ok] == pytest.approx(flow * t[ok], abs=1e-7)  # continuous, including the lost 8 s
     assert s.events[0]["lost"] == pytest.approx(flow * 8.1, rel=1e-6)

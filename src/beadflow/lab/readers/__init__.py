@@ -8,7 +8,7 @@ from __future__ import annotations
 from beadflow.errors import InputError
 from beadflow.lab.readers import balance as _balance
 from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STATUS_NAMES, UNDERLOAD, UNSTABLE, BalanceLog,
-                                       PressureLog, RawFile, read_raw, read_text)
+                                       PressureLog, RawFile, read_raw)
 from beadflow.lab.readers.esi import looks_like_esi, read_esi
 
 PRESSURE_DIALECTS = ("esi",)
