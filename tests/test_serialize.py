@@ -44,3 +44,28 @@ def test_csv_text_is_pandas_to_csv_byte_for_byte():
               frame.assign(regime="a, b"), frame.rename(columns={"x": 'x "quoted"'})):
         assert csv_text(f) == f.to_csv(index=False, float_format="%.12g")
     assert csv_text(frame, "%.6e") == frame.to_csv(index=False, float_format="%.6e")
+    # the same tables as dicts of arrays (text as str or object arrays): the bytes of pandas.DataFrame(d)
+    as_dict = {c: frame[c].to_numpy() for c in frame.columns}
+    text_dict = {**as_dict, "regime": as_dict["regime"].astype(str)}
+    missing = {**as_dict, "regime": np.where(rng.random(n) < 0.9, as_dict["regime"], None)}
+    for d in (as_dict, text_dict, missing, {**as_dict, "regime": np.full(n, "a, b")}, {c: v[:0] for c, v in as_dict.items()}):
+        assert csv_text(d) == pd.DataFrame(d).to_csv(index=False, float_format="%.12g")
+
+
+def test_a_map_table_is_written_without_pandas(tmp_path):
+    """write_table of a map: the bytes of the DataFrame's CSV, and pandas is not imported for it."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from beadflow.maps import compute_map, write_table;"
+            "m = compute_map('P-S', resolution=(4, 3), executor='serial', workers=1);"
+            f"write_table(m, {str(tmp_path / 'map.csv')!r}); print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
+    from beadflow.maps import compute_map, read_table
+
+    m = compute_map("P-S", resolution=(4, 3), executor="serial", workers=1)
+    body = "".join(line for line in (tmp_path / "map.csv").read_text().splitlines(keepends=True) if not line.startswith("# "))
+    assert body == m.frame().to_csv(index=False, float_format="%.12g")
+    df, _ = read_table(tmp_path / "map.csv")
+    assert len(df) == 12

@@ -43,26 +43,55 @@ _QUOTED = (",", '"', "\n", "\r")
 def csv_text(frame, float_format: str = "%.12g") -> str:
     """``frame.to_csv(index=False, float_format=float_format)``, byte for byte, about twice as fast.
 
-    Rows are formatted by one ``%`` format string per row (C-level formatting) instead of pandas'
-    per-value path; missing floats are written empty, as pandas does. A table pandas would quote or
-    write specially (text with commas, quotes or line breaks, missing text, other column types) goes to
-    pandas itself.
+    ``frame`` is a pandas DataFrame, or a dict of equally long 1-D arrays (the table's columns, in
+    order), written as ``pandas.DataFrame(frame)`` would be without importing pandas (a map's table
+    then costs no pandas import). Rows are formatted by one ``%`` format string per row (C-level
+    formatting) instead of pandas' per-value path; missing floats are written empty, as pandas does. A
+    table pandas would quote or write specially (text with commas, quotes or line breaks, missing text,
+    other column types) goes to pandas itself.
     """
-    columns = _row_format(frame, float_format)
+    if isinstance(frame, dict):
+        names = list(frame)
+        columns = _row_format(names, lambda name: _ArrayColumn(frame[name]), float_format)
+        if columns is None:
+            import pandas as pd
+
+            frame = pd.DataFrame(frame)
+    else:
+        names = list(frame.columns)
+        columns = _row_format(names, frame.__getitem__, float_format)
     if columns is None:
         return frame.to_csv(index=False, float_format=float_format)
     cols, fmt = columns
     rows = zip(*(c.tolist() for c in cols)) if cols else iter(())
-    return ",".join(str(c) for c in frame.columns) + "\n" + "".join([fmt % r + "\n" for r in rows])
+    return ",".join(str(c) for c in names) + "\n" + "".join([fmt % r + "\n" for r in rows])
 
 
-def _row_format(frame, float_format):
+class _ArrayColumn:
+    """The few Series methods :func:`_row_format` uses, on a 1-D numpy array (text: str or object)."""
+
+    def __init__(self, a):
+        self.a = np.asarray(a)
+        self.dtype = self.a.dtype if self.a.dtype.kind != "U" else np.dtype(object)
+
+    def to_numpy(self, dtype=None):
+        return self.a if dtype is None else self.a.astype(dtype)
+
+    def isna(self):
+        missing = any(v is None or (isinstance(v, float) and math.isnan(v)) for v in self.a.tolist())
+        return np.array([missing])
+
+    def astype(self, _str):
+        return _ArrayColumn(np.array([str(v) for v in self.a.tolist()], dtype=object))
+
+
+def _row_format(names, column, float_format):
     """The columns as arrays and the row's ``%`` format, or None where pandas would write differently."""
-    if any(c in str(name) for name in frame.columns for c in _QUOTED):
+    if any(c in str(name) for name in names for c in _QUOTED):
         return None
     cols, fmts = [], []
-    for name in frame.columns:
-        s = frame[name]
+    for name in names:
+        s = column(name)
         kind = s.dtype.kind
         if kind == "f":
             a = s.to_numpy(dtype=float)

@@ -140,12 +140,16 @@ class RegimeMap:
         cls = self.classes()
         return {name: int(np.sum(cls == name)) for name, _, _ in CLASSES}
 
+    def columns(self) -> dict:
+        """The long-form table as ``{column: 1-D array}``: one row per grid point, load-major, :data:`COLUMNS`."""
+        r = self.result
+        return {c: np.ravel(np.asarray(getattr(r, c))) for c in COLUMNS}
+
     def frame(self):
-        """The long-form table (pandas): one row per grid point, load-major, columns :data:`COLUMNS`."""
+        """The long-form table (pandas): :meth:`columns` as a DataFrame."""
         import pandas as pd
 
-        r = self.result
-        return pd.DataFrame({c: np.ravel(np.asarray(getattr(r, c))) for c in COLUMNS})
+        return pd.DataFrame(self.columns())
 
     def column(self, S) -> int:
         """Index of the grid column nearest to ``S`` (in log)."""

@@ -20,7 +20,7 @@ def write_table(m: RegimeMap, path) -> Path:
     Read it back with :func:`read_table`.
     """
     head = "".join(f"# {k}: {json.dumps(v)}\n" for k, v in m.settings.items())
-    body = csv_text(m.frame())
+    body = csv_text(m.columns())  # no pandas import: the same bytes as m.frame().to_csv
     return write_text(path, head + body)
 
 
