@@ -6,7 +6,9 @@
 Prints one JSON object: medians (ms) of
 
 - ``scalar_panel``: single ``solve`` calls at rtol 1e-8 over the membrane cases of the bench panel as it
-  was before issue 12 (:data:`CASES`; median over cases of each case's median over repeats);
+  was before issue 12 (:data:`CASES`; median over cases of each case's median over repeats), with the
+  compiled kernel (``kernel``: whether it is built) and, interleaved in the same run, with
+  ``BEADFLOW_KERNEL=numpy`` (``scalar_panel_numpy``);
 - ``batch_1000``: one call with 1000 points (P log-spaced 1e-3..1e3 at S = 1e4), per point;
 - ``beyond_edge_first`` / ``beyond_edge_again``: a point with no steady state (S = 1, P = 1.5), the first
   call in a fresh process and the same call repeated (loops of single calls along a curve);
@@ -61,14 +63,25 @@ def main():
 
     from beadflow.model.solve import solve
 
-    res = {"load_before": os.getloadavg()[0]}
-    per_case = []
+    from beadflow.model import kernel
+
+    res = {"load_before": os.getloadavg()[0], "kernel": kernel.available()}
+    per_case, per_case_np = [], []
     for _, P, L, S in CASES:
         kw = dict(L=L, S=S, T=1e-4, Phi=0.05, rtol=1e-8, profiles=False)
         solve(P, **kw)
-        per_case.append(median_ms(lambda: solve(P, **kw), 21))
+        ts, ts_np = [], []
+        for _ in range(21):  # interleaved: the same load for both
+            ts.append(median_ms(lambda: solve(P, **kw), 1))
+            os.environ["BEADFLOW_KERNEL"] = "numpy"
+            ts_np.append(median_ms(lambda: solve(P, **kw), 1))
+            del os.environ["BEADFLOW_KERNEL"]
+        per_case.append(statistics.median(ts))
+        per_case_np.append(statistics.median(ts_np))
     res["scalar_panel"] = statistics.median(per_case)
+    res["scalar_panel_numpy"] = statistics.median(per_case_np)
     res["scalar_per_case"] = dict(zip([c[0] for c in CASES], per_case))
+    res["scalar_per_case_numpy"] = dict(zip([c[0] for c in CASES], per_case_np))
     P = np.logspace(-3, 3, 1000)
     solve(P[:10], S=1e4, rtol=1e-8, profiles=False)
     res["batch_1000_per_point"] = median_ms(lambda: solve(P, S=1e4, rtol=1e-8, profiles=False), 5) / 1000

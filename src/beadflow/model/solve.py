@@ -103,12 +103,10 @@ def solve(
     1.84
     """
     t0 = time.perf_counter()
-    opts = Options(wall=wall, method=method, gravity=gravity, bending=bending, chi_form=chi_form,
-                   elastic_law=elastic_law, permeability_law=permeability_law)
+    opts, wall_obj, closure, effects, described = _setup(wall, method, gravity, bending, chi_form, elastic_law,
+                                                          permeability_law)
     if errors not in ("raise", "flag"):
         raise OptionError("errors", errors, ("raise", "flag"))
-    wall_obj = make_wall(opts["wall"], chi_form=opts["chi_form"])
-    closure = make_closure(opts["elastic_law"], opts["permeability_law"])
     deformable = wall_obj.deformable
     bending_on = opts["bending"] == "on"
     if deformable and S is None:
@@ -128,7 +126,20 @@ def solve(
     if opts["wall"] == "coupled" and not bending_on:
         raise OptionError("bending", "off", message="the coupled wall needs bending on (T > 0); "
                           "use wall='membrane' for the T -> 0 limit")
-    flat = _scalar_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    vals = _scalar_values(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    use_kernel = True
+    if (vals is not None and meth == "kirchhoff" and resolution is None and P_edge is None
+            and kirchhoff._kernel_fits(wall_obj, closure, bending_on, None, None)):
+        if opts["gravity"] == "off":
+            vals = (vals[0], 0.0) + vals[2:]
+        keep = True if profiles is None else bool(profiles)
+        res = _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
+        if res is not None:
+            if progress is not None:
+                progress(1)
+            return res
+        use_kernel = False  # declined: the numpy path from scratch
+    flat = None if vals is None else Groups(*(np.array([v]) for v in vals))
     if flat is None:
         g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
         shape = g.shape
@@ -156,7 +167,7 @@ def solve(
         sub = flat if n <= CHUNK else flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
             res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes,
-                               None if edge_in is None else edge_in[sl])
+                               None if edge_in is None else edge_in[sl], use_kernel)
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
@@ -193,8 +204,100 @@ def solve(
         fields = {name: field_array(name, out[name]).reshape(shape) for name in SCALAR_FIELDS}
     if keep and not native:
         prof_out = {k: v.reshape(shape + (PROFILE_N + 1,)) for k, v in prof_out.items()}
-    return SteadyResult(**fields, wall=opts["wall"], method=meth, effects=opts.effects(), options=opts.describe(),
+    return SteadyResult(**fields, wall=opts["wall"], method=meth, effects=dict(effects), options=dict(described),
                         rtol=rtol, elapsed_s=time.perf_counter() - t0, warnings=warnings, z=z_out, profiles=prof_out)
+
+
+#: Options given as names (or left out), validated once: ``(Options, wall, closure, effects, described)``.
+_SETUPS: dict = {}
+
+
+def _setup(wall, method, gravity, bending, chi_form, elastic_law, permeability_law):
+    """The validated options, wall and closure of a call; kept per argument tuple when every option is a
+    name (the laws and walls are stateless, and the result gets copies of the two dictionaries)."""
+    key = (wall, method, gravity, bending, chi_form, elastic_law, permeability_law)
+    got = _SETUPS.get(key) if all(v is None or type(v) is str for v in key) else None
+    if got is not None:
+        return got
+    opts = Options(wall=wall, method=method, gravity=gravity, bending=bending, chi_form=chi_form,
+                   elastic_law=elastic_law, permeability_law=permeability_law)
+    wall_obj = make_wall(opts["wall"], chi_form=opts["chi_form"])
+    closure = make_closure(opts["elastic_law"], opts["permeability_law"])
+    got = (opts, wall_obj, closure, opts.effects(), opts.describe())
+    if all(v is None or type(v) is str for v in key):
+        _SETUPS[key] = got  # validated names only: a bounded set
+    return got
+
+
+def _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, wall_name, effects, described, t0):
+    """A single point of plain floats by the compiled kernel, with its fields computed for one point;
+    ``None`` where the kernel declines or the answer fails the self-check (the general path then
+    solves the point from scratch, the numpy way)."""
+    P, L, S, T, Phi = vals
+    got = kirchhoff.regular_point(P, L, S, T, Phi, wall_obj, rtol, max_nodes or kirchhoff.N_MAX)
+    if got is None:
+        return None
+    Q, N, it, est, treatment, phi, chi, summary = got
+    if diagnostics.point_check(summary, P, L):
+        return None
+    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=Q, **_point_references(P, L, S, T, Phi, Q),
+                  **diagnostics.point_summary(summary, P, L, Phi, rtol),
+                  nodes=N, iterations=it, estimated_rel_error=est, status="ok", chi_treatment=treatment)
+    z, prof = None, {}
+    if keep:
+        z = cheb.nodes(N)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+            rows, _ = diagnostics.profiles(z, phi[None, :].copy(), chi[None, :].copy(), np.array([Q]), np.array([P]),
+                                           np.array([L]), np.array([Phi]), closure, spectral=True, velocity=True)
+        prof = {k: v[0] for k, v in rows.items()}
+    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
+                        effects=dict(effects), options=dict(described), rtol=rtol,
+                        elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
+
+
+def _point_references(P, L, S, T, Phi, Q) -> dict:
+    """``Q_darcy, Q_plateau, Q_asymptotic, asymptotic_valid, varphi`` and ``regime`` of one point of the paper's
+    closure, in plain floats: the formulas of :mod:`beadflow.model.asymptotics` (and ``Closure`` for ``W`` and
+    ``varphi``) written out for one point, operation for operation (a tested identity)."""
+    om = 1.0 - Phi
+    Q_D = math.pi * (P + L) * (Phi**3 / om**2)
+    Q_p = 4.0 * math.pi * Phi / (9.0 * om**2) * _w_scalar(Phi)
+    u = 9.0 * P * (1.0 - Phi) / 4.0
+    B = 1.0 / (1.0 + u)
+    gamma = 2.0 * P / (S + 2.0)
+    r = B * B / (1.0 + B)
+    blog = -(1.0 - u / 2.0 + u * u / 3.0 if abs(u) < 1e-6 else math.log1p(u) / u)
+    bracket = 1.0 + 3.0 * gamma * (2.0 + r) - Phi / (1.0 - Phi) * (2.0 / 3.0 * (1.0 + r) - 1.0 + (1.0 - Phi) * blog)
+    Q_a = math.pi * Phi**3 * B * (1.0 + B) * P / (2.0 * (1.0 - Phi)) * bracket
+    Om = ((S + 2.0) / (4.0 * S * T)) ** 0.25
+    valid = L == 0 and gamma * 3.0 < 1.0 and gamma > 3.0 * Phi and Om > 10.0
+    rel_d = Q / Q_D - 1.0 if Q_D > 0 else 0.0
+    rel_p = abs(Q / Q_p - 1.0) if Q_p != 0 else math.inf
+    regime = "sub-darcy"
+    if rel_p <= asymptotics.PLATEAU_TOL:
+        regime = "plateau"
+    if rel_d > asymptotics.DARCY_TOL:
+        regime = "super-darcy"
+    if abs(rel_d) <= asymptotics.DARCY_TOL:
+        regime = "darcy"
+    return {"Q_darcy": Q_D, "Q_plateau": Q_p, "Q_asymptotic": Q_a, "asymptotic_valid": valid,
+            "varphi": Phi / (1.0 + 9.0 * (P + L) * (1.0 - Phi) / 4.0), "regime": regime}
+
+
+_ATANH_C = tuple(1.0 / (2.0 * k + 3.0) for k in range(10))
+
+
+def _w_scalar(phi: float) -> float:
+    """:func:`beadflow.model.laws._w_small` of one float."""
+    if phi < 0.2:
+        t = phi / (2.0 - phi)
+        t2 = t * t
+        acc, pw = 0.0, 1.0
+        for c in _ATANH_C:
+            acc += pw * c
+            pw *= t2
+        return 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
+    return -phi - math.log1p(-phi)
 
 
 _NAN_IF_FAILED = ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error")
@@ -221,9 +324,8 @@ def _scalar_fields(out, failed: bool) -> dict:
     return fields
 
 
-def _scalar_groups(P, L, S, T, Phi, *, need_S, need_T):
-    """The groups of a single point given as plain numbers, flattened, when they are valid; else ``None``
-    (then :func:`~beadflow.model.groups.make_groups` validates, broadcasts, and names what is wrong)."""
+def _scalar_values(P, L, S, T, Phi, *, need_S, need_T):
+    """``(P, L, S, T, Phi)`` as floats when a single valid point is given as plain numbers, else ``None``."""
     vals = []
     for x in (P, L, S, T, Phi):
         if isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, (bool, np.bool_)):
@@ -234,7 +336,7 @@ def _scalar_groups(P, L, S, T, Phi, *, need_S, need_T):
     fin = math.isfinite
     ok = (fin(P) and P >= 0 and fin(L) and L >= 0 and fin(Phi) and 0 < Phi < 1
           and (not need_S or (fin(S) and S > 0)) and (not need_T or (fin(T) and T > 0)))
-    return Groups(*(np.array([v]) for v in vals)) if ok else None
+    return (P, L, S, T, Phi) if ok else None
 
 
 def _to_output_grid(z, v):
@@ -245,7 +347,8 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None,
+                 use_kernel=True):
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
@@ -264,7 +367,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         spectral = True
     elif meth == "kirchhoff":
         r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution, P_edge=P_edge,
-                            n_max=max_nodes or kirchhoff.N_MAX)
+                            n_max=max_nodes or kirchhoff.N_MAX, use_kernel=use_kernel)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
