@@ -2,7 +2,7 @@
 
 The numpy Kirchhoff ladder is the second method here: every comparison solves the same point with
 the kernel and with ``BEADFLOW_KERNEL=numpy``. Over the bench panel and 400 seeded random regular
-points the flow rates agree to 2e-15 relative (measured worst 1.9e-15; asserted 1e-12), with the
+points the flow rates agree to 2e-15 relative (measured worst 1.2e-15; asserted 1e-12), with the
 same status, resolution and Newton iterations; points the kernel declines are solved by the numpy
 path from scratch, so there every field is the same number.
 """
