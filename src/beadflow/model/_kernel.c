@@ -96,13 +96,17 @@ static void matvec2(const double *A, int n, const double *x1, const double *x2, 
 /* ------------------------------------------------------------------ the paper's closure (laws.py) */
 
 /* laws._w_small: w(phi) = -phi - ln(1 - phi); below 0.2 the atanh series in t = phi/(2 - phi) */
+/* 1/(2k + 3), k = 0..9: laws._ATANH_C */
+static const double ATANH_C[10] = {1.0 / 3.0, 1.0 / 5.0, 1.0 / 7.0, 1.0 / 9.0, 1.0 / 11.0,
+                                   1.0 / 13.0, 1.0 / 15.0, 1.0 / 17.0, 1.0 / 19.0, 1.0 / 21.0};
+
 static double w_small(double phi) {
     if (phi < 0.2) {
         double t = phi / (2.0 - phi);
         double t2 = t * t;
         double pw = 1.0, acc = 0.0;
         for (int k = 0; k < 10; k++) {
-            acc += pw * (1.0 / (2.0 * k + 3.0));
+            acc += pw * ATANH_C[k];
             pw = pw * t2;
         }
         return 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc;

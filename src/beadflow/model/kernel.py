@@ -25,8 +25,9 @@ try:
 except ImportError:  # not built (no C compiler at install): the numpy path
     _kernel = None
 
-#: The kernel's resolution cap: its cumulative integrals are dense matrix products (O(N^2) per call),
-#: which above this cost more than the numpy path's DCTs; a point needing more goes to numpy.
+#: The kernel's resolution cap: its cumulative integrals are dense matrix products, O(N^2) in time and
+#: in the memory of the cached matrices (2 MB at 512, 8 MB at 1024). At 512 nodes a point still costs
+#: 1.8 ms against the numpy path's 11 ms; the rare point that needs more goes to numpy.
 N_MAX = 512
 
 #: ``chi_form`` codes of the extension.

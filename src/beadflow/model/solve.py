@@ -240,7 +240,11 @@ def _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, wall_name, effe
     Q, N, it, est, treatment, phi, chi, summary = got
     if diagnostics.point_check(summary, P, L):
         return None
-    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=Q, **_point_references(P, L, S, T, Phi, Q),
+    try:
+        refs = _point_references(P, L, S, T, Phi, Q)
+    except ArithmeticError:  # a float division by zero (S T underflowing, say): numpy's inf and nan rules apply
+        return None
+    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=Q, **refs,
                   **diagnostics.point_summary(summary, P, L, Phi, rtol),
                   nodes=N, iterations=it, estimated_rel_error=est, status="ok", chi_treatment=treatment)
     z, prof = None, {}
