@@ -61,20 +61,19 @@ def first_call(code):
 def main():
     import numpy as np
 
-    from beadflow.model.solve import solve
-
     from beadflow.model import kernel
+    from beadflow.model.solve import solve
 
     res = {"load_before": os.getloadavg()[0], "kernel": kernel.available()}
     per_case, per_case_np = [], []
     for _, P, L, S in CASES:
-        kw = dict(L=L, S=S, T=1e-4, Phi=0.05, rtol=1e-8, profiles=False)
+        kw = {"L": L, "S": S, "T": 1e-4, "Phi": 0.05, "rtol": 1e-8, "profiles": False}
         solve(P, **kw)
         ts, ts_np = [], []
         for _ in range(21):  # interleaved: the same load for both
-            ts.append(median_ms(lambda: solve(P, **kw), 1))
+            ts.append(median_ms(lambda P=P, kw=kw: solve(P, **kw), 1))
             os.environ["BEADFLOW_KERNEL"] = "numpy"
-            ts_np.append(median_ms(lambda: solve(P, **kw), 1))
+            ts_np.append(median_ms(lambda P=P, kw=kw: solve(P, **kw), 1))
             del os.environ["BEADFLOW_KERNEL"]
         per_case.append(statistics.median(ts))
         per_case_np.append(statistics.median(ts_np))

@@ -103,7 +103,7 @@ def random_regular_points(n, seed):
 def test_random_regular_points_match_the_numpy_path(seed, calls, monkeypatch):
     worst = 0.0
     for P, L, S, T, Phi, rtol in random_regular_points(200, seed):
-        kw = dict(L=L, S=S, T=T, Phi=Phi, rtol=rtol, errors="flag", profiles=False)
+        kw = {"L": L, "S": S, "T": T, "Phi": Phi, "rtol": rtol, "errors": "flag", "profiles": False}
         b = numpy_path(monkeypatch, P, **kw)
         calls.clear()
         a = solve(P, **kw)
@@ -129,7 +129,7 @@ def test_the_kernel_declines_where_newton_fails_and_the_answer_is_the_numpy_one(
 
 @needs_kernel
 def test_the_resolution_cap_hands_the_point_to_numpy(calls, monkeypatch):
-    kw = dict(S=1e8, T=1e-11, rtol=1e-10, profiles=False)
+    kw = {"S": 1e8, "T": 1e-11, "rtol": 1e-10, "profiles": False}
     b = numpy_path(monkeypatch, 10.0, **kw)
     assert b.nodes == 256
     monkeypatch.setattr(kernel, "N_MAX", 128)
@@ -140,7 +140,7 @@ def test_the_resolution_cap_hands_the_point_to_numpy(calls, monkeypatch):
 
 @needs_kernel
 def test_a_capped_ladder_ends_not_converged_as_before(calls, monkeypatch):
-    kw = dict(S=1e4, rtol=1e-10, max_nodes=32, errors="flag", profiles=False)
+    kw = {"S": 1e4, "rtol": 1e-10, "max_nodes": 32, "errors": "flag", "profiles": False}
     b = numpy_path(monkeypatch, 890.0, **kw)
     a = solve(890.0, **kw)
     assert calls == [False] and a.status == b.status == "not-converged"
@@ -149,7 +149,7 @@ def test_a_capped_ladder_ends_not_converged_as_before(calls, monkeypatch):
 
 @needs_kernel
 def test_a_flagged_boundary_layer_form_keeps_its_warning(calls, monkeypatch):
-    kw = dict(S=0.2, T=1e-2, chi_form="boundary-layer", errors="flag", profiles=False)
+    kw = {"S": 0.2, "T": 1e-2, "chi_form": "boundary-layer", "errors": "flag", "profiles": False}
     b = numpy_path(monkeypatch, 0.1, **kw)
     a = solve(0.1, **kw)
     assert calls == [False] and b.warnings and a.warnings == b.warnings and a.Q == b.Q
@@ -158,7 +158,8 @@ def test_a_flagged_boundary_layer_form_keeps_its_warning(calls, monkeypatch):
 @needs_kernel
 @pytest.mark.parametrize("chi_form", ["exact", "boundary-layer"])
 def test_the_chi_forms_match(chi_form, calls, monkeypatch):
-    kw = dict(S=1e4, T=1e-8, chi_form=chi_form, profiles=False)  # Omega = 71: the boundary-layer form is exact
+    # Omega = 71: the boundary-layer form is exact to far below the tolerance
+    kw = {"S": 1e4, "T": 1e-8, "chi_form": chi_form, "profiles": False}
     b = numpy_path(monkeypatch, 890.0, **kw)
     a = solve(890.0, **kw)
     assert calls == [True] and a.chi_treatment == chi_form
