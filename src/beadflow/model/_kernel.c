@@ -439,18 +439,20 @@ static int get_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t expect, const c
 }
 
 PyDoc_STRVAR(ladder_doc,
-"ladder(P, L, S, T, Phi, rtol, chi_form, n_max, levels) -> tuple or None\n\n"
+"ladder(P, L, S, T, Phi, rtol, chi_form, n_max, levels, profiles=0) -> tuple or None\n\n"
 "The regular single-point Kirchhoff ladder (membrane wall with bending, the paper's closure).\n"
 "chi_form: 0 auto, 1 exact, 2 boundary-layer. levels(N) -> (z, J, K) (see the module's header).\n"
-"Returns (Q, N, iterations, est, exact, phi, chi, summary) with phi, chi bytearrays of N + 1 doubles\n"
-"and summary = (max|eps|, min margin, min p, max p, max phi, D_z(1), 0 < phi < 1, finite), or None\n"
-"when the point is not regular (the numpy path then solves it).");
+"Returns (Q, N, iterations, est, exact, phi, chi, summary, prof) with phi, chi bytearrays of N + 1\n"
+"doubles, summary = (max|eps|, min margin, min p, max p, max phi, D_z(1), 0 < phi < 1, finite) and\n"
+"prof = (p, D_z, u_z, eps_zz) as bytearrays if profiles else None; or None when the point is not\n"
+"regular (the numpy path then solves it).");
 
 static PyObject *ladder(PyObject *self, PyObject *args) {
     double P, L, S, T, Phi, rtol;
-    int chi_form, n_max;
+    int chi_form, n_max, want_profiles = 0;
     PyObject *levels;
-    if (!PyArg_ParseTuple(args, "ddddddiiO:ladder", &P, &L, &S, &T, &Phi, &rtol, &chi_form, &n_max, &levels))
+    if (!PyArg_ParseTuple(args, "ddddddiiO|i:ladder", &P, &L, &S, &T, &Phi, &rtol, &chi_form, &n_max, &levels,
+                          &want_profiles))
         return NULL;
     const double G = 1.0 / 3.0;
     Wall w = {P, L, S, T, Phi, 0.0, 0.0, {0, 0, 0, 0}, 0};
@@ -575,6 +577,7 @@ static PyObject *ladder(PyObject *self, PyObject *args) {
         int n = Nfinal + 1;
         const double *z = pb.z, *Jlast = pb.J + (size_t)(n - 1) * n;
         double max_eps = 0.0, mmin = 0.0, pmin = 0.0, pmax = 0.0, phimax = 0.0, Dz1 = 0.0;
+        double *eps_p = pb.sc1, *p_p = pb.sc2, *uz_p = pb.sc3, *Dz_p = pb.sc4;
         int inside = 1, fin = 1;
         for (int j = 0; j < n; j++) {
             double ph = phi[j], ch = pb.chi[j];
@@ -595,16 +598,32 @@ static PyObject *ladder(PyObject *self, PyObject *args) {
                 phimax = nmax(phimax, ph);
             }
             Dz1 += Jlast[j] * eps;
+            eps_p[j] = eps;
+            p_p[j] = p;
+            uz_p[j] = (1.0 + eps) * (1.0 - ph) / (1.0 - Phi) * Qfinal / PI;
+        }
+        PyObject *prof = Py_None;
+        Py_INCREF(prof);
+        if (want_profiles) { /* the rest of diagnostics.profiles: p, D_z = J eps, u_z, eps_zz */
+            matvec(pb.J, n, n, eps_p, Dz_p);
+            Py_ssize_t nb = (Py_ssize_t)n * sizeof(double);
+            Py_DECREF(prof);
+            prof = Py_BuildValue("(NNNN)", PyByteArray_FromStringAndSize((const char *)p_p, nb),
+                                 PyByteArray_FromStringAndSize((const char *)Dz_p, nb),
+                                 PyByteArray_FromStringAndSize((const char *)uz_p, nb),
+                                 PyByteArray_FromStringAndSize((const char *)eps_p, nb));
+            if (prof == NULL) goto fail;
         }
         PyObject *phi_b = PyByteArray_FromStringAndSize((const char *)phi, (Py_ssize_t)n * sizeof(double));
         PyObject *chi_b = PyByteArray_FromStringAndSize((const char *)pb.chi, (Py_ssize_t)n * sizeof(double));
         if (phi_b == NULL || chi_b == NULL) {
             Py_XDECREF(phi_b);
             Py_XDECREF(chi_b);
+            Py_DECREF(prof);
             goto fail;
         }
-        result = Py_BuildValue("(diidiNN(ddddddii))", Qfinal, Nfinal, it_total, est_final, w.exact, phi_b, chi_b,
-                               max_eps, mmin, pmin, pmax, phimax, Dz1, inside, fin);
+        result = Py_BuildValue("(diidiNN(ddddddii)N)", Qfinal, Nfinal, it_total, est_final, w.exact, phi_b, chi_b,
+                               max_eps, mmin, pmin, pmax, phimax, Dz1, inside, fin, prof);
     }
     goto done;
 fail:

@@ -52,20 +52,25 @@ def _level(N: int):
     return cheb.nodes(N), np.ascontiguousarray(cheb.cumint_matrix(N)), K
 
 
-def ladder(P: float, L: float, S: float, T: float, Phi: float, rtol: float, chi_form: str, n_max: int):
+def ladder(P: float, L: float, S: float, T: float, Phi: float, rtol: float, chi_form: str, n_max: int,
+           profiles: bool = False):
     """Solve one point; ``None`` if it is not regular (or the chi form is unknown to the kernel).
 
-    Returns ``(Q, N, iterations, est, treatment, phi, chi, summary)``: the flow-rate magnitude, the final
-    resolution, Newton iterations over all levels, the estimated relative error, ``"exact"`` or
-    ``"boundary-layer"``, the porosity and ``chi`` on the ``N + 1`` nodes, and ``summary = (max |eps_zz|,
+    Returns ``(Q, N, iterations, est, treatment, phi, chi, summary, prof)``: the flow-rate magnitude, the
+    final resolution, Newton iterations over all levels, the estimated relative error, ``"exact"`` or
+    ``"boundary-layer"``, the porosity and ``chi`` on the ``N + 1`` nodes, ``summary = (max |eps_zz|,
     min contact margin, min p, max p, max phi, D_z(1), 0 < phi < 1 everywhere, every p and eps finite)``
-    (what :func:`beadflow.model.diagnostics.point_summary` needs).
+    (what :func:`beadflow.model.diagnostics.point_summary` needs) and, with ``profiles``, the other
+    profiles of :func:`beadflow.model.diagnostics.profiles` (``p, D_z, u_z, eps_zz``; else ``None``).
     """
     code = CHI_FORMS.get(chi_form)
     if code is None:
         return None
-    out = _kernel.ladder(P, L, S, T, Phi, rtol, code, min(int(n_max), N_MAX), _level)
+    out = _kernel.ladder(P, L, S, T, Phi, rtol, code, min(int(n_max), N_MAX), _level, int(profiles))
     if out is None:
         return None
-    Q, N, it, est, exact, phi, chi, summary = out
-    return (Q, N, it, est, "exact" if exact else "boundary-layer", np.frombuffer(phi), np.frombuffer(chi), summary)
+    Q, N, it, est, exact, phi, chi, summary, prof = out
+    if prof is not None:
+        prof = dict(zip(("p", "D_z", "u_z", "eps_zz"), map(np.frombuffer, prof)))
+    return (Q, N, it, est, "exact" if exact else "boundary-layer", np.frombuffer(phi), np.frombuffer(chi), summary,
+            prof)

@@ -594,7 +594,7 @@ def _kernel_fits(wall, closure, bending, n_start, fixed_N) -> bool:
             and ckernel.enabled())
 
 
-def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX):
+def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX, profiles=False):
     """One point of plain floats by the compiled ladder, behind the routing of :func:`solve`: ``None`` where
     :func:`solve` would decide it otherwise (beyond an edge already located, near an edge: the u form)
     or the kernel declines (not regular); else :func:`beadflow.model.kernel.ladder`'s tuple.
@@ -607,12 +607,12 @@ def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX):
     # _near_edge for one point, screen first
     if P + L >= 0.8 * (S + 2.0) / 3.0 and P > 1e-3 * L and existence.near_edge(P, L, S, T, Phi)[0]:
         return None
-    return ckernel.ladder(P, L, S, T, Phi, rtol, wall.chi_form, n_max)
+    return ckernel.ladder(P, L, S, T, Phi, rtol, wall.chi_form, n_max, profiles)
 
 
 def _kernel_result(got):
     """The dictionary of :func:`solve` for one point solved by the kernel."""
-    Q, N, it, est, treatment, phi, chi, _ = got
+    Q, N, it, est, treatment, phi, chi, _, _ = got
     return {"edge": np.full(1, np.nan), "Q": np.array([Q]), "N": np.array([N]), "iterations": np.array([it]),
             "est": np.array([est]), "status": np.array(["ok"], dtype=object),
             "treatment": np.array([treatment], dtype=object), "warnings": [],

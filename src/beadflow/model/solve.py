@@ -133,7 +133,7 @@ def solve(
         if opts["gravity"] == "off":
             vals = (vals[0], 0.0) + vals[2:]
         keep = True if profiles is None else bool(profiles)
-        res = _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
+        res = _solve_point(vals, wall_obj, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
         if res is not None:
             if progress is not None:
                 progress(1)
@@ -229,15 +229,15 @@ def _setup(wall, method, gravity, bending, chi_form, elastic_law, permeability_l
     return got
 
 
-def _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, wall_name, effects, described, t0):
+def _solve_point(vals, wall_obj, rtol, keep, max_nodes, wall_name, effects, described, t0):
     """A single point of plain floats by the compiled kernel, with its fields computed for one point;
     ``None`` where the kernel declines or the answer fails the self-check (the general path then
     solves the point from scratch, the numpy way)."""
     P, L, S, T, Phi = vals
-    got = kirchhoff.regular_point(P, L, S, T, Phi, wall_obj, rtol, max_nodes or kirchhoff.N_MAX)
+    got = kirchhoff.regular_point(P, L, S, T, Phi, wall_obj, rtol, max_nodes or kirchhoff.N_MAX, profiles=keep)
     if got is None:
         return None
-    Q, N, it, est, treatment, phi, chi, summary = got
+    Q, N, it, est, treatment, phi, chi, summary, rest = got
     if diagnostics.point_check(summary, P, L):
         return None
     try:
@@ -248,12 +248,10 @@ def _solve_point(vals, wall_obj, closure, rtol, keep, max_nodes, wall_name, effe
                   **diagnostics.point_summary(summary, P, L, Phi, rtol),
                   nodes=N, iterations=it, estimated_rel_error=est, status="ok", chi_treatment=treatment)
     z, prof = None, {}
-    if keep:
+    if keep:  # diagnostics.profiles, computed by the kernel
         z = cheb.nodes(N)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            rows, _ = diagnostics.profiles(z, phi[None, :].copy(), chi[None, :].copy(), np.array([Q]), np.array([P]),
-                                           np.array([L]), np.array([Phi]), closure, spectral=True, velocity=True)
-        prof = {k: v[0] for k, v in rows.items()}
+        prof = {"phi": phi, "chi": chi, "p": rest["p"], "D_z": rest["D_z"], "u_z": rest["u_z"],
+                "eps_zz": rest["eps_zz"]}
     return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
                         effects=dict(effects), options=dict(described), rtol=rtol,
                         elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
