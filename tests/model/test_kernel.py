@@ -66,6 +66,29 @@ def assert_same_point(a, b, P, L, q_rel=1e-12):
     assert a.warnings == b.warnings
 
 
+def assert_same_profiles(a, b, P, L):
+    assert list(a.profiles) == list(b.profiles) and np.array_equal(a.z, b.z)
+    phi_a, phi_b = a.profiles["phi"], b.profiles["phi"]
+    # each profile to 1e-11 of the size of the terms it is made of: eps_zz = (phi - Phi)/(1 - Phi) - 2 chi
+    # (and D_z, its integral) cancel where the bed is hardly strained. Where the outlet is compacted W ~ phi^2
+    # is resolved to an absolute accuracy (diagnostics.self_check): phi there agrees to that (relatively
+    # 7e-8 at phi = 6e-7), far below 1e-11 of max phi
+    terms = np.max(phi_b) / (1.0 - b.Phi) + 2.0 * np.max(np.abs(b.profiles["chi"]))
+    scale = {"phi": np.max(phi_b), "chi": np.max(np.abs(b.profiles["chi"])), "eps_zz": terms, "D_z": terms,
+             "u_z": np.max(np.abs(b.profiles["u_z"]))}
+    for name in a.profiles:
+        if name != "p":
+            np.testing.assert_allclose(a.profiles[name], b.profiles[name], rtol=1e-11, atol=1e-11 * scale[name],
+                                       err_msg=name)
+    # p = P + L (1 - z) + M(phi) (phi - Phi)/(1 - Phi) - 4G chi, M = 4/(9 phi): to rounding of its terms, plus
+    # what the difference of phi implies (at a compacted outlet M Phi ~ P + L turns the relative difference of
+    # phi there into one of p)
+    M_Phi = 4.0 * b.Phi / (9.0 * phi_b * (1.0 - b.Phi))
+    terms = P + L + M_Phi + 4.0 / 3.0 * np.abs(b.profiles["chi"])
+    implied = 2.0 * M_Phi * np.abs(phi_a - phi_b) / phi_b
+    assert np.all(np.abs(a.profiles["p"] - b.profiles["p"]) <= 1e-12 * terms + implied)
+
+
 @needs_kernel
 @pytest.mark.parametrize("P, L, S", PANEL)
 @pytest.mark.parametrize("rtol", [1e-4, 1e-8, 1e-10])
@@ -76,12 +99,7 @@ def test_bench_panel_matches_the_numpy_path(P, L, S, rtol, calls, monkeypatch):
     assert calls == [True]
     assert a.status == "ok"
     assert_same_point(a, b, P, L)
-    assert a.profiles.keys() == b.profiles.keys() and np.array_equal(a.z, b.z)
-    for name in a.profiles:
-        # p = P + sigma(phi) - 4G chi is ill-conditioned where the outlet is compacted (W ~ phi^2 is resolved
-        # to an absolute accuracy: diagnostics.self_check): there it agrees to rounding of W times P
-        atol = 1e-8 * (P + L) if name == "p" else 1e-12 * np.max(np.abs(b.profiles[name]))
-        np.testing.assert_allclose(a.profiles[name], b.profiles[name], rtol=1e-11, atol=atol, err_msg=name)
+    assert_same_profiles(a, b, P, L)
 
 
 def random_regular_points(n, seed):
@@ -99,16 +117,18 @@ def random_regular_points(n, seed):
 
 
 @needs_kernel
-@pytest.mark.parametrize("seed", [12, 13])
-def test_random_regular_points_match_the_numpy_path(seed, calls, monkeypatch):
+@pytest.mark.parametrize("seed, profiles", [(12, False), (13, True)])
+def test_random_regular_points_match_the_numpy_path(seed, profiles, calls, monkeypatch):
     worst = 0.0
     for P, L, S, T, Phi, rtol in random_regular_points(200, seed):
-        kw = {"L": L, "S": S, "T": T, "Phi": Phi, "rtol": rtol, "errors": "flag", "profiles": False}
+        kw = {"L": L, "S": S, "T": T, "Phi": Phi, "rtol": rtol, "errors": "flag", "profiles": profiles}
         b = numpy_path(monkeypatch, P, **kw)
         calls.clear()
         a = solve(P, **kw)
         assert calls == [True], (P, L, S, T, Phi, rtol)
         assert_same_point(a, b, P, L)
+        if profiles:
+            assert_same_profiles(a, b, P, L)
         worst = max(worst, abs(a.Q / b.Q - 1.0))
     assert worst < 1e-12
 
