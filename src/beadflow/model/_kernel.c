@@ -681,6 +681,7 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_kernel",
     "Compiled single-point Kirchhoff ladder of beadflow.model.kirchhoff (see beadflow.model.kernel).", -1, methods,
+    NULL, NULL, NULL, NULL,
 };
 
 PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }
