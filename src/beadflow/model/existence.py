@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from beadflow.model import chebyshev as cheb
-from beadflow.model.wall import MembraneWall
+from beadflow.model.wall import BendingOperator, MembraneWall
 
 G_SHEAR = 1.0 / 3.0
 U_TOUCH = 0.5 + 1.0 / 3.0  # u(1)
@@ -113,6 +113,93 @@ def _membrane(N, S, T):
     return mem
 
 
+_BENDING: OrderedDict = OrderedDict()
+
+
+def _bending_matrices(N, S, T):
+    """``Bc, Bd`` (shape ``(n, N + 1, N + 1)``): ``chi = Bc h``, ``chi' = Bd h`` solve
+    ``T S chi'''' + (S + 6G) chi = h`` (clamped) on the nodes of order N, from
+    :class:`~beadflow.model.wall.BendingOperator` applied to the unit forcings (it is linear).
+    Kept for the last few small ``(N, S, T)``."""
+    S, T = np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(T, dtype=float)
+    key = (N, S.tobytes(), T.tobytes())
+    got = _BENDING.get(key)
+    if got is not None:
+        _BENDING.move_to_end(key)
+        return got
+    n, m = S.size, N + 1
+    Bc, Bd = np.empty((n, m, m)), np.empty((n, m, m))
+    step = max(1, 8192 // m)  # points per call of the operator (its work arrays: 2 m forcings each)
+    eye = np.eye(m)
+    for i in range(0, n, step):
+        k = min(step, n - i)
+        op = BendingOperator(N, np.repeat(S[i:i + k], m), np.repeat(T[i:i + k], m), G_SHEAR)
+        c, d = op(np.tile(eye, (k, 1)))
+        Bc[i:i + k] = c.reshape(k, m, m).transpose(0, 2, 1)
+        Bd[i:i + k] = d.reshape(k, m, m).transpose(0, 2, 1)
+    if n <= 64:
+        _BENDING[key] = (Bc, Bd)
+        while len(_BENDING) > 6:
+            _BENDING.popitem(last=False)
+    return Bc, Bd
+
+
+class _Coupled:
+    """The coupled wall on the nodes of order N: ``chi = P chi_P + L chi_L + s Bc h(phi)`` with the porosity
+    forcing ``h = 2G (phi - Phi)/(1 - Phi)`` (eq. nonDFvk2), ``s`` the coupling strength (1: the full wall,
+    0: the membrane). ``top`` is the value of ``max u`` the edge's system asks for (``u(1)``; a fold
+    search asks for others)."""
+
+    coupled = True
+
+    def __init__(self, N, S, T, Phi, scale=None):
+        mem = _membrane(N, S, T)
+        self.N = N
+        self.cP, self.dcP, self.cL, self.dcL = mem.cP, mem.dcP, mem.cL, mem.dcL
+        self.Bc, self.Bd = _bending_matrices(N, S, T)
+        self.kh = 2.0 * G_SHEAR / (1.0 - np.asarray(Phi, dtype=float))
+        n = self.kh.size
+        self.scale = np.ones(n) if scale is None else np.broadcast_to(np.asarray(scale, dtype=float), (n,)).copy()
+        self.top = np.full(n, U_TOUCH)
+        self.arc = None  # (row, y): the constraint of a point on the branch (pseudo-arclength)
+
+    ends = staticmethod(_Membrane.ends)
+
+    def take(self, rows):
+        sub = object.__new__(_Coupled)
+        sub.N = self.N
+        for name in ("cP", "dcP", "cL", "dcL", "Bc", "Bd", "kh", "scale", "top"):
+            setattr(sub, name, getattr(self, name)[rows])
+        sub.arc = None if self.arc is None else (self.arc[0][rows], self.arc[1][rows])
+        return sub
+
+    def chi(self, phi, P, L, Phi):
+        """``chi, chi'`` and the forcing's weight ``s 2G/(1 - Phi)`` at the nodes."""
+        w = self.scale * self.kh
+        h = w[:, None] * (phi - Phi[:, None])
+        chi = P[:, None] * self.cP + L[:, None] * self.cL + np.einsum("nij,nj->ni", self.Bc, h)
+        dchi = P[:, None] * self.dcP + L[:, None] * self.dcL + np.einsum("nij,nj->ni", self.Bd, h)
+        return chi, dchi, w
+
+
+def _rhs_coupled(u, phi, q, P, L, Phi, mem):
+    """:func:`_rhs` for the coupled wall, and the dense part ``K`` of ``du'/du`` (through ``chi``, ``chi'``)."""
+    al = (3.0 * (1.0 - Phi) / Phi)[:, None]
+    kap = (4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2))[:, None]
+    qc = q[:, None]
+    chi, dchi, w = mem.chi(phi, P, L, Phi)
+    g = (1.0 + chi) ** -4
+    p3 = phi**3 * (1.0 + phi)
+    h = (1.0 - phi * phi) * g / kap
+    f = al * p3 * dchi + qc * h
+    f_u = (al * phi * (3.0 + 4.0 * phi) * dchi - 2.0 * qc / kap * g) / (1.0 + phi)
+    f_chi = -4.0 * qc * h / (1.0 + chi)
+    f_P = al * p3 * mem.dcP + f_chi * mem.cP
+    dh_du = w[:, None] / np.maximum(phi * (1.0 + phi), 1e-300)  # dh/dphi dphi/du
+    K = ((al * p3)[:, :, None] * mem.Bd + f_chi[:, :, None] * mem.Bc) * dh_du[:, None, :]
+    return f, f_u, h, f_P, K
+
+
 def _rhs(u, phi, q, P, L, Phi, mem):
     """``u'`` at the nodes and its derivatives in ``u`` (diagonal), ``q`` and ``P``."""
     al = (3.0 * (1.0 - Phi) / Phi)[:, None]
@@ -156,13 +243,46 @@ def _system(u, q, P, L, Phi, mem, J, edge):
     """Residual of ``u - u0 - J u' = 0``, ``u(1) = u1`` [and ``max u = u(1)``], and its Jacobian's parts."""
     phi = phi_of_u(u)
     u0, du0, u1, du1 = mem.ends(P, L, Phi)
-    f, f_u, f_q, f_P = _rhs(u, phi, q, P, L, Phi, mem)
+    coupled = getattr(mem, "coupled", False)
+    if coupled:
+        f, f_u, f_q, f_P, K = _rhs_coupled(u, phi, q, P, L, Phi, mem)
+    else:
+        f, f_u, f_q, f_P = _rhs(u, phi, q, P, L, Phi, mem)
     cols = [u - u0[:, None] - f @ J.T, (u[:, -1] - u1)[:, None]]
     row = None
-    if edge:
+    if edge and getattr(mem, "arc", None) is not None:  # a point on the branch: t . ((u, q, P) - y) = 0
+        row, y = mem.arc
+        cols.append(np.einsum("nk,nk->n", row, np.concatenate([u, q[:, None], P[:, None]], axis=1) - y)[:, None])
+    elif edge:
         top, _, row = _largest(u, mem.N)
-        cols.append((top - U_TOUCH)[:, None])
-    return np.concatenate(cols, axis=1), [f_u, f_q, du0, du1, f_P, row]
+        cols.append(((top - mem.top) if coupled else (top - U_TOUCH))[:, None])
+    parts = [f_u, f_q, du0, du1, f_P, row]
+    if coupled:
+        parts.append(K)
+    return np.concatenate(cols, axis=1), parts
+
+
+def _jacobian(parts, J, N, edge, arc=False):
+    """Jacobian of :func:`_system` in ``(u, q[, P])`` from its parts (a coupled wall adds the dense
+    ``du'/du`` of the porosity-driven ``chi``)."""
+    f_u, f_q, du0, du1, f_P, row = parts[:6]
+    m = N + 2 + int(edge)
+    diag = np.arange(N + 1)
+    A = np.zeros((f_u.shape[0], m, m))
+    np.multiply(J[None], -f_u[:, None, :], out=A[:, : N + 1, : N + 1])
+    A[:, diag, diag] += 1.0
+    if len(parts) > 6:
+        A[:, : N + 1, : N + 1] -= np.matmul(J[None], parts[6])
+    A[:, : N + 1, N + 1] = -(f_q @ J.T)
+    A[:, N + 1, N] = 1.0
+    if edge:
+        A[:, : N + 1, N + 2] = -du0[:, None] - f_P @ J.T
+        A[:, N + 1, N + 2] = -du1
+        if arc:  # the whole row
+            A[:, N + 2, :] = row
+        else:
+            A[:, N + 2, : N + 1] = row
+    return A
 
 
 def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
@@ -179,22 +299,12 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
     res, parts = _system(u, q, P, L, Phi, mem, J, edge)
     ok = np.zeros(n, dtype=bool)
     alive = np.all(np.isfinite(res), axis=1)
-    m = N + 2 + int(edge)
-    diag = np.arange(N + 1)
+    arc = edge and getattr(mem, "arc", None) is not None
     for _ in range(max_iter):
         act = np.flatnonzero(~ok & alive)
         if act.size == 0:
             break
-        f_u, f_q, du0, du1, f_P, row = (None if p is None else p[act] for p in parts)
-        A = np.zeros((act.size, m, m))
-        np.multiply(J[None], -f_u[:, None, :], out=A[:, : N + 1, : N + 1])
-        A[:, diag, diag] += 1.0
-        A[:, : N + 1, N + 1] = -(f_q @ J.T)
-        A[:, N + 1, N] = 1.0
-        if edge:
-            A[:, : N + 1, N + 2] = -du0[:, None] - f_P @ J.T
-            A[:, N + 1, N + 2] = -du1
-            A[:, N + 2, : N + 1] = row
+        A = _jacobian([None if p is None else p[act] for p in parts], J, N, edge, arc)
         try:
             dx = np.linalg.solve(A, -res[act][..., None])[..., 0]
         except np.linalg.LinAlgError:
@@ -304,6 +414,10 @@ class ExistenceLimit:
             return "no edge: a steady state exists for every P (rigid wall)" if np.isinf(P) else "edge not located"
         zt = np.ravel(self.z_touch)[0 if i is None else i]
         e = np.ravel(self.est)[0 if i is None else i]
+        if "fold" in self.extra and np.ravel(self.extra["fold"])[0 if i is None else i]:
+            pm = np.ravel(self.extra["phi_max"])[0 if i is None else i]
+            return (f"steady states exist for P < {P * (1 - e):.10g}; beyond P = {P * (1 + e):.10g} there is none: "
+                    f"the branch of steady states turns back (a fold, largest porosity {pm:.4f} near z = {zt:.4f})")
         return (f"steady states exist for P < {P * (1 - e):.10g}; beyond P = {P * (1 + e):.10g} the porosity "
                 f"exceeds 1 near z = {zt:.4f}")
 
@@ -348,15 +462,16 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bendi
 
     if bending not in ("on", "off"):
         raise OptionError("bending", bending, ("on", "off"))
-    if wall == "coupled":
-        raise OptionError("wall", wall, ("membrane", "rigid"), message=(
-            "existence_limit does not cover wall='coupled' (its chi depends on the porosity through the "
-            "bending operator, which the edge's Newton does not include); the solver still decides each "
-            "point of the coupled wall (no-steady-state beyond its edge), and wall='membrane' gives the "
-            "edge of the paper's simplified model"))
-    if wall not in ("membrane", "rigid"):
-        raise OptionError("wall", wall, ("membrane", "rigid"),
-                          message=f"existence_limit covers the membrane and rigid walls, not wall={wall!r}")
+    if wall == "coupled" and bending == "off":
+        raise OptionError("bending", bending, ("on",), message=(
+            "the coupled wall has no edge with bending off: without bending its chi = (P + L(1 - z) + 2G (phi - Phi)"
+            "/(1 - Phi))/(S + 6G) is local in the porosity, and the flux equation's diffusivity a - c 2G/((1 - Phi)"
+            "(S + 6G)) changes sign where phi^2 > (S + 6G) Phi/(6G) (phi > 0.27 at S = 1, Phi = 0.05): the problem is "
+            "ill-posed before any edge (solve refuses the coupled wall with bending off too); bending='on' "
+            "regularises it, and wall='membrane' with bending='off' has the closed form (S + 2)/3"))
+    if wall not in ("membrane", "rigid", "coupled"):
+        raise OptionError("wall", wall, ("membrane", "rigid", "coupled"),
+                          message=f"existence_limit covers the membrane, coupled and rigid walls, not wall={wall!r}")
     S, T, Phi, L = (np.asarray(a, dtype=float) for a in (S, T, Phi, L))
     shape = np.broadcast_shapes(S.shape, T.shape, Phi.shape, L.shape)
     S, T, Phi, L = (np.broadcast_to(a, shape).reshape(-1).copy() for a in (S, T, Phi, L))
@@ -378,6 +493,17 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bendi
                               shaped(np.zeros(n, int)), shaped(np.ones(n, bool)), S=S, T=T, Phi=Phi, L=L,
                               reason="the porosity just inside the inlet's zero-width layer reaches 1 (the flow "
                                      "rate grows without bound as it does)")
+    if wall == "coupled":
+        states = {} if rtol <= EDGE_RTOL else None
+        with np.errstate(all="ignore"):
+            Pe, zt, Qe, pm, est, Ns, ok, fold = _coupled_edge(S, T, Phi, L, rtol, states=states)
+        if states is not None:
+            _remember(S, T, Phi, L, Pe, est, ok, states, wall="coupled")
+        return ExistenceLimit(shaped(Pe), shaped(zt), shaped(Qe), shaped(est), shaped(Ns), shaped(ok),
+                              S=S, T=T, Phi=Phi, L=L,
+                              reason="the porosity reaches 1 at z_touch, or (fold) the branch of steady states "
+                                     "turns back with max phi < 1 there",
+                              extra=dict(phi_max=shaped(pm), fold=shaped(fold & ok)))
     states = {} if rtol <= EDGE_RTOL else None
     with np.errstate(all="ignore"):
         Pe, zt, Qe, est, Ns, ok = _edge(S, T, Phi, L, rtol, states=states)
@@ -512,33 +638,40 @@ EDGE_CACHE_SIZE = 4096
 EDGE_RTOL = 1e-4
 
 
-def _key(S, T, Phi, L):
-    return (float(S), float(T), float(Phi), float(L))
+def _key(S, T, Phi, L, wall="membrane"):
+    """Cache key: ``(S, T, Phi, L)`` for the membrane, ``("coupled", S, T, Phi, L)`` for the coupled wall."""
+    k = (float(S), float(T), float(Phi), float(L))
+    return k if wall == "membrane" else (wall,) + k
 
 
-def _remember(S, T, Phi, L, Pe, est, ok, states):
+def _remember(S, T, Phi, L, Pe, est, ok, states, wall="membrane"):
     import_edges({k: (float(Pe[j]), float(est[j]), states.get(j)) if ok[j] else (np.nan, np.inf, None)
-                  for j, k in enumerate(map(_key, S, T, Phi, L))})
+                  for j, k in enumerate(_key(*v, wall=wall) for v in zip(S, T, Phi, L))})
 
 
-def _cached_edges(S, T, Phi, L):
-    """``P*``, its estimated error and ``{row: (u, q)}`` for each row, from the cache or computed (batched)."""
-    keys = [_key(*v) for v in zip(S, T, Phi, L)]
+def _cached_edges(S, T, Phi, L, wall="membrane"):
+    """``P*``, its estimated error and ``{row: state}`` for each row, from the cache or computed (batched).
+    The membrane's state is ``(u, q)``, the coupled wall's ``(u, q, P)``."""
+    keys = [_key(*v, wall=wall) for v in zip(S, T, Phi, L)]
     missing = sorted({k for k in keys if k not in _EDGE_CACHE})
     if missing:
-        Sm, Tm, Phim, Lm = (np.array(v) for v in zip(*missing))
+        Sm, Tm, Phim, Lm = (np.array(v) for v in zip(*(k[-4:] for k in missing)))
         states = {}
         with np.errstate(all="ignore"):
-            Pe, _, _, est, _, ok = _edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
-        _remember(Sm, Tm, Phim, Lm, Pe, est, ok, states)
+            if wall == "coupled":
+                Pe, _, _, _, est, _, ok, _ = _coupled_edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
+            else:
+                Pe, _, _, est, _, ok = _edge(Sm, Tm, Phim, Lm, EDGE_RTOL, states=states)
+        _remember(Sm, Tm, Phim, Lm, Pe, est, ok, states, wall=wall)
     got = [_EDGE_CACHE[k] for k in keys]
     return (np.array([v[0] for v in got]), np.array([v[1] for v in got]),
             {j: v[2] for j, v in enumerate(got) if v[2] is not None})
 
 
-def known_edge(S, T, Phi, L):
-    """``P*`` and its estimated error where the edge is already in the cache (NaN elsewhere)."""
-    got = [_EDGE_CACHE.get(_key(*v), (np.nan, np.inf, None)) for v in zip(S, T, Phi, L)]
+def known_edge(S, T, Phi, L, wall="membrane"):
+    """``P*`` and its estimated error where the edge of ``wall`` ("membrane" or "coupled") is already in the
+    cache (NaN elsewhere)."""
+    got = [_EDGE_CACHE.get(_key(*v, wall=wall), (np.nan, np.inf, None)) for v in zip(S, T, Phi, L)]
     return np.array([v[0] for v in got]), np.array([v[1] for v in got])
 
 
@@ -555,12 +688,14 @@ def near_edge(P, L, S, T, Phi) -> np.ndarray:
     return P >= 0.95 * _initial_edge(mem, L, Phi)
 
 
-def export_edges(S, T, Phi, L) -> dict:
-    """The cached edges of these points, ``{(S, T, Phi, L): (P*, est, state)}``, for :func:`import_edges`.
+def export_edges(S, T, Phi, L, wall="membrane") -> dict:
+    """The cached edges of these points, ``{(S, T, Phi, L): (P*, est, state)}`` (coupled wall: keys
+    ``("coupled", S, T, Phi, L)``), for :func:`import_edges`.
 
     A map computes its edges once (one per column) and hands them to the processes solving its chunks.
     """
-    keys = {_key(*v) for v in zip(np.ravel(S), np.ravel(T), np.ravel(Phi), np.ravel(L))}
+    keys = {_key(*v, wall=wall) for v in zip(*np.broadcast_arrays(np.ravel(S), np.ravel(T), np.ravel(Phi),
+                                                                    np.ravel(L)))}
     return {k: _EDGE_CACHE[k] for k in keys if k in _EDGE_CACHE}
 
 
@@ -707,3 +842,275 @@ def u_form_cap(n_max: int) -> int:
     256 (which bounds the cost of the old march) left some of them unresolved at small S.
     """
     return int(min(max(2 * int(n_max), 64), 512))
+
+
+# --- the coupled wall ------------------------------------------------------------------------------
+#: Largest step along the coupled wall's branch (scaled arclength: RMS of u/u(1), q and P relative to
+#: their values at the start).
+ARC_MAX = 0.1
+
+
+def _scales(y, N):
+    """Scales of ``(u, q, P)`` for the arclength: ``u(1) sqrt(N + 1)`` for u, the start's ``q`` and ``P``."""
+    D = np.empty_like(y)
+    D[:, : N + 1] = U_TOUCH * np.sqrt(N + 1.0)
+    D[:, N + 1], D[:, N + 2] = y[:, N + 1], y[:, N + 2]
+    return D
+
+
+def _tangent(y, L, Phi, mem, row):
+    """Tangent ``dy/ds`` of the branch ``F(u, q, P) = 0`` at ``y`` (the rows of :func:`_system` without its
+    last), normalised by ``row . t = 1`` (``row``: the previous tangent over the scales squared)."""
+    N = mem.N
+    J = cheb.cumint_matrix(N)
+    m = mem.take(np.arange(y.shape[0]))
+    m.arc = (row, y)
+    _, parts = _system(y[:, : N + 1], y[:, N + 1], y[:, N + 2], L, Phi, m, J, True)
+    A = _jacobian(parts, J, N, True, arc=True)
+    e = np.zeros(y.shape)
+    e[:, -1] = 1.0
+    return np.linalg.solve(A, e[..., None])[..., 0]
+
+
+def _unit(t, D):
+    """The tangent in scaled units, of unit length."""
+    w = t / D
+    return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+
+def _correct(y, tw, D, sig, L, Phi, mem, tol):
+    """The point of the branch on the plane through ``y + sig tw D`` normal to ``tw`` (in scaled units)."""
+    N = mem.N
+    yp = y + sig[:, None] * tw * D
+    m = mem.take(np.arange(y.shape[0]))
+    m.arc = (tw / D, yp)
+    u, q, P, ok = _newton(yp[:, : N + 2], yp[:, N + 2], L, Phi, m, edge=True, tol=tol)
+    return np.concatenate([u, q[:, None], P[:, None]], axis=1), ok
+
+
+def _dP(y, tw, D, L, Phi, mem):
+    """``dP/ds`` (scaled) of the branch at ``y`` and its unit tangent there, oriented along ``tw``."""
+    t = _tangent(y, L, Phi, mem, tw / D)
+    w = _unit(t, D)
+    return w[:, -1], w
+
+
+def _trace(y, L, Phi, mem, tol, max_steps=200):
+    """Follow the coupled wall's branch from the solution ``y = (u, q, P)`` towards larger ``P`` (pseudo-
+    arclength: predictor along the tangent, Newton on the plane normal to it) until the largest porosity
+    reaches 1 (kind 1) or ``P`` turns back (kind 2, a fold). Returns ``kind`` (0: neither found), the last
+    point before the event, its unit tangent, the scales, the step across the event and the point after."""
+    n, N = y.shape[0], mem.N
+    y = y.copy()
+    D = _scales(y, N)
+    e = np.zeros_like(y)
+    e[:, -1] = 1.0
+    tw = _unit(_tangent(y, L, Phi, mem, e / D), D)
+    ds = np.full(n, 0.25 * ARC_MAX)
+    kind = np.zeros(n, dtype=int)
+    alive = np.ones(n, dtype=bool)
+    after = y.copy()
+    g_after = np.zeros(n)
+    for _ in range(max_steps):
+        act = np.flatnonzero((kind == 0) & alive)
+        if act.size == 0:
+            break
+        yn, ok = _correct(y[act], tw[act], D[act], ds[act], L[act], Phi[act], mem.take(act), tol)
+        bad = act[~ok]
+        ds[bad] *= 0.5
+        alive[bad[ds[bad] < 1e-7]] = False
+        g = act[ok]
+        if g.size == 0:
+            continue
+        yg = yn[ok]
+        pmax = phi_of_u(_largest(yg[:, : N + 1], N)[0])
+        dPg, twg = _dP(yg, tw[g], D[g], L[g], Phi[g], mem.take(g))
+        touch = pmax >= 1.0
+        fold = ~touch & (dPg < 0)
+        kind[g[touch]], kind[g[fold]] = 1, 2
+        after[g], g_after[g] = yg, dPg
+        adv = ~touch & ~fold
+        y[g[adv]], tw[g[adv]] = yg[adv], twg[adv]
+        ds[g[adv]] = np.minimum(1.5 * ds[g[adv]], ARC_MAX)
+    return kind, y, tw, D, ds, after, g_after
+
+
+def _fold(y, tw, D, lo, hi, glo, ghi, L, Phi, mem, tol, xtol=1e-9, iters=40):
+    """The fold between ``y + lo tw D`` and ``y + hi tw D`` on the branch (``dP/ds`` has the signs of ``glo > 0
+    > ghi`` there): regula falsi (Illinois) on ``dP/ds``. Returns the fold's point and whether it converged."""
+    n = y.shape[0]
+    lo, hi, glo, ghi = (np.array(a, dtype=float, copy=True) for a in (lo, hi, glo, ghi))
+    best = np.full(y.shape, np.nan)
+    done = np.zeros(n, dtype=bool)
+    side = np.zeros(n, dtype=int)
+    for _ in range(iters):
+        act = np.flatnonzero(~done)
+        if act.size == 0:
+            break
+        den = ghi[act] - glo[act]
+        sig = np.where(den != 0, hi[act] - ghi[act] * (hi[act] - lo[act]) / np.where(den != 0, den, 1.0),
+                       0.5 * (lo[act] + hi[act]))
+        sig = np.clip(sig, np.minimum(lo[act], hi[act]), np.maximum(lo[act], hi[act]))
+        yc, ok = _correct(y[act], tw[act], D[act], sig, L[act], Phi[act], mem.take(act), tol)
+        gc = np.full(act.size, -1.0)
+        if ok.any():
+            gc[ok] = _dP(yc[ok], tw[act[ok]], D[act[ok]], L[act[ok]], Phi[act[ok]], mem.take(act[ok]))[0]
+        best[act[ok]] = yc[ok]
+        pos = ok & (gc > 0)
+        a = act[pos]
+        lo[a], glo[a] = sig[pos], gc[pos]
+        ghi[a[side[a] == 1]] *= 0.5  # Illinois: the end kept twice has its value halved
+        side[a] = 1
+        b = act[~pos]
+        hi[b], ghi[b] = sig[~pos], np.where(ok[~pos], gc[~pos], ghi[b])
+        glo[b[side[b] == -1]] *= 0.5
+        side[b] = -1
+        done[act] = (np.abs(hi[act] - lo[act]) <= xtol) | (ok & (np.abs(gc) <= 1e-12))
+    return best, done & np.all(np.isfinite(best), axis=1)
+
+
+def _coupled_start(S, T, Phi, L, N, tol):
+    """A coupled solution well below the edge, ``y = (u, q, P)``: at half the membrane's no-flow estimate,
+    from the membrane's solution there (the coupling strength raised in two steps where one fails)."""
+    mem = _membrane(N, S, T)
+    P = 0.5 * _initial_edge(mem, L, Phi)
+    u, q, _, ok = _newton(_start(P, L, Phi, mem), P, L, Phi, mem, edge=False, tol=tol)
+    x = np.concatenate([u, q[:, None]], axis=1)
+    got = np.zeros(S.size, dtype=bool)
+    r = np.flatnonzero(ok)
+    for scales in ((1.0,), (0.5, 1.0)):
+        xr = x[r]
+        for s in scales:
+            uc, qc, _, okc = _newton(xr, P[r], L[r], Phi[r], _Coupled(N, S[r], T[r], Phi[r], scale=s), edge=False,
+                                     tol=tol)
+            xr = np.where(okc[:, None], np.concatenate([uc, qc[:, None]], axis=1), xr)
+        x[r[okc]], got[r[okc]] = xr[okc], True
+        r = r[~okc]
+        if r.size == 0:
+            break
+    return np.concatenate([x, P[:, None]], axis=1), got
+
+
+def _touch(y, L, Phi, mem, tol):
+    """Newton on the coupled edge's system ``max u = u(1)`` from ``y``: ``y`` at the touch, converged."""
+    N = mem.N
+    u, q, P, ok = _newton(y[:, : N + 2], y[:, N + 2], L, Phi, mem, edge=True, tol=tol)
+    return np.concatenate([u, q[:, None], P[:, None]], axis=1), ok
+
+
+def _resample_y(y, N, Nn):
+    return np.concatenate([cheb.resample(y[:, : N + 1], Nn), y[:, N + 1:]], axis=1)
+
+
+def _refine_fold(y, tw_old, D_old, N, Nn, L, Phi, mem, tol):
+    """The fold at ``Nn`` nodes from the fold ``y`` (and its tangent) at ``N``: corrected onto the new branch,
+    bracketed by steps of growing size in the direction where ``P`` rises, then :func:`_fold`."""
+    n = y.shape[0]
+    t = tw_old * D_old
+    y0 = _resample_y(y, N, Nn)
+    tn = _resample_y(t, N, Nn)
+    D = _scales(y0, Nn)
+    D[:, Nn + 1:] = D_old[:, N + 1:]
+    tw = _unit(tn, D)
+    y0, ok = _correct(y0, tw, D, np.zeros(n), L, Phi, mem, tol)
+    g0 = np.zeros(n)
+    if ok.any():
+        g0[ok], tw[ok] = _dP(y0[ok], tw[ok], D[ok], L[ok], Phi[ok], mem.take(np.flatnonzero(ok)))
+    sgn = np.where(g0 > 0, 1.0, -1.0)
+    lo, glo = np.zeros(n), g0.copy()
+    hi, ghi = np.zeros(n), g0.copy()
+    found = np.zeros(n, dtype=bool)
+    step = np.full(n, 1e-3)
+    for _ in range(12):
+        act = np.flatnonzero(ok & ~found)
+        if act.size == 0:
+            break
+        sig = sgn[act] * step[act]
+        yc, okc = _correct(y0[act], tw[act], D[act], sig, L[act], Phi[act], mem.take(act), tol)
+        gc = np.full(act.size, np.nan)
+        if okc.any():
+            gc[okc] = _dP(yc[okc], tw[act[okc]], D[act[okc]], L[act[okc]], Phi[act[okc]], mem.take(act[okc]))[0]
+        cross = okc & (np.sign(gc) != np.sign(g0[act]))
+        c = act[cross]
+        # the bracket as (lo: dP/ds > 0, hi: dP/ds < 0)
+        pos = sgn[c] > 0
+        lo[c], glo[c] = np.where(pos, 0.0, sig[cross]), np.where(pos, g0[c], gc[cross])
+        hi[c], ghi[c] = np.where(pos, sig[cross], 0.0), np.where(pos, gc[cross], g0[c])
+        found[c] = True
+        step[act[~cross]] *= 3.0
+    best, okf = _fold(y0, tw, D, lo, hi, glo, ghi, L, Phi, mem, tol)
+    return best, tw, D, okf & found
+
+
+def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
+    """Edge loads of the coupled wall by resolution doubling (:func:`existence_limit`): ``P, z, Q, phi_max,
+    est, N, converged, fold``.
+
+    At the first level the branch of steady states is followed from half the membrane's no-flow estimate
+    (:func:`_trace`); the edge is the first of: the largest porosity reaching 1 (then Newton on the system
+    with ``max u = u(1)``, as for the membrane) or a fold, where ``P`` turns back with ``max phi < 1``
+    (then :func:`_fold`). Each further level starts from the one before. ``states`` (a dict) receives
+    ``i -> (u, q, P)`` at the final level.
+    """
+    n = S.size
+    P_out, z_out, Q_out, pm_out = (np.full(n, np.nan) for _ in range(4))
+    est, N_out = np.full(n, np.inf), np.zeros(n, int)
+    done, fold = np.zeros(n, bool), np.zeros(n, bool)
+    tol = min(max(1e-3 * rtol, 1e-12), 1e-9)
+    N = ladder[0]
+    y, ok = _coupled_start(S, T, Phi, L, N, tol)
+    active = np.flatnonzero(ok)
+    mem = _Coupled(N, S[active], T[active], Phi[active])
+    kind, yb, tw, D, ds, after, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
+    ys = np.full((active.size, N + 3), np.nan)
+    good = np.zeros(active.size, dtype=bool)
+    t1 = np.flatnonzero(kind == 1)
+    if t1.size:
+        ys[t1], good[t1] = _touch(yb[t1], L[active[t1]], Phi[active[t1]], mem.take(t1), tol)
+    t2 = np.flatnonzero(kind == 2)
+    if t2.size:
+        g0 = tw[t2, -1]
+        ys[t2], good[t2] = _fold(yb[t2], tw[t2], D[t2], np.zeros(t2.size), ds[t2], g0, g_after[t2],
+                                 L[active[t2]], Phi[active[t2]], mem.take(t2), tol)
+        if good[t2].any():
+            tt = t2[good[t2]]
+            tw[tt] = _dP(ys[tt], tw[tt], D[tt], L[active[tt]], Phi[active[tt]], mem.take(tt))[1]
+    fold[active[kind == 2]] = True
+    prev = np.full(n, np.nan)
+    for level, N in enumerate(ladder):
+        if level > 0:
+            Nn, Np = N, ladder[level - 1]
+            mem = _Coupled(Nn, S[active], T[active], Phi[active])
+            yn = np.full((active.size, Nn + 3), np.nan)
+            good = np.zeros(active.size, dtype=bool)
+            isf = fold[active]
+            t1 = np.flatnonzero(~isf)
+            if t1.size:
+                yn[t1], good[t1] = _touch(_resample_y(ys[t1], Np, Nn), L[active[t1]], Phi[active[t1]], mem.take(t1), tol)
+            t2 = np.flatnonzero(isf)
+            Dn = np.zeros_like(yn)
+            twn = np.zeros_like(yn)
+            if t2.size:
+                yn[t2], twn[t2], Dn[t2], good[t2] = _refine_fold(ys[t2], tw[t2], D[t2], Np, Nn, L[active[t2]],
+                                                                 Phi[active[t2]], mem.take(t2), tol)
+            ys, tw, D = yn, twn, Dn
+        u, q, P = ys[:, : N + 1], ys[:, N + 1], ys[:, N + 2]
+        ok = good & np.isfinite(P)
+        top, zt, _ = _largest(np.where(ok[:, None], u, 0.0), N)
+        e = np.abs(P - prev[active]) / np.where(ok, np.abs(P), 1.0)
+        idx = active[ok]
+        P_out[idx], z_out[idx], Q_out[idx], pm_out[idx], N_out[idx] = P[ok], zt[ok], q[ok], phi_of_u(top[ok]), N
+        est[idx] = np.maximum(np.where(np.isfinite(e[ok]), e[ok], np.inf), 1e-15)
+        if states is not None:  # (u, q, P) at this level
+            for j in np.flatnonzero(ok):
+                states[int(active[j])] = (u[j].copy(), float(q[j]), float(P[j]))
+        fin = ok & ((e <= rtol) | (N == ladder[-1]))
+        done[active[fin]] = True
+        prev[active] = np.where(ok, P, np.nan)
+        keep = ok & ~fin
+        if level == len(ladder) - 1 or not keep.any():
+            break
+        active, ys, tw, D = active[keep], ys[keep], tw[keep], D[keep]
+    conv = done & np.isfinite(P_out)
+    P_out[~conv] = np.nan
+    return P_out, z_out, Q_out, pm_out, est, N_out, conv, fold
