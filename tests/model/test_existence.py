@@ -85,11 +85,11 @@ def test_beyond_the_edge_without_bending_there_is_no_steady_state():
     assert solve(1.01 * e.P, S=1.0, Phi=0.05, bending="off", errors="flag").status == "no-steady-state"
 
 
-def test_coupled_wall_is_refused_with_a_reason():
+def test_coupled_wall_without_bending_is_refused_with_a_reason():
     from beadflow.errors import OptionError
 
-    with pytest.raises(OptionError, match="coupled"):
-        existence_limit(1.0, wall="coupled")
+    with pytest.raises(OptionError, match="ill-posed"):
+        existence_limit(1.0, wall="coupled", bending="off")
     with pytest.raises(OptionError):
         existence_limit(1.0, bending="sometimes")
 

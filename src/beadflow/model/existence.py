@@ -503,7 +503,7 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bendi
                               S=S, T=T, Phi=Phi, L=L,
                               reason="the porosity reaches 1 at z_touch, or (fold) the branch of steady states "
                                      "turns back with max phi < 1 there",
-                              extra=dict(phi_max=shaped(pm), fold=shaped(fold & ok)))
+                              extra={"phi_max": shaped(pm), "fold": shaped(fold & ok)})
     states = {} if rtol <= EDGE_RTOL else None
     with np.errstate(all="ignore"):
         Pe, zt, Qe, est, Ns, ok = _edge(S, T, Phi, L, rtol, states=states)
@@ -727,7 +727,7 @@ def _continue(xs, Ps, P, L, Phi, mem, fracs=(0.5, 0.75, 0.9, 1.0)):
     return u, q, ok
 
 
-def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
+def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512, wall="membrane"):
     """Points the Kirchhoff iteration could not converge, in the ``u`` form (membrane wall, paper's closure).
 
     The points handed here sit next to the edge of existence, so the edge comes first (once per
@@ -739,8 +739,16 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512):
 
     Returns a dict of arrays: ``Q, N, est, status`` ("ok", "no-steady-state", "not-converged"),
     ``edge`` (``P*`` where it was computed, else NaN), ``phi_max`` and ``profiles`` ``{N: (idx, phi, chi)}``.
+
+    ``wall="coupled"``: the coupled wall (eq. nonDFvk2), see :func:`_solve_hard_coupled`; same dict.
     """
     P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
+    if wall == "coupled":
+        return _solve_hard_coupled(P, L, S, T, Phi, rtol, n_start, n_max)
+    if wall != "membrane":
+        from beadflow.errors import OptionError
+
+        raise OptionError("wall", wall, ("membrane", "coupled"))
     n = P.size
     out_Q, out_N, out_est = np.full(n, np.nan), np.zeros(n, int), np.full(n, np.inf)
     status = np.full(n, "not-converged", dtype=object)
@@ -895,10 +903,10 @@ def _dP(y, tw, D, L, Phi, mem):
     return w[:, -1], w
 
 
-def _trace(y, L, Phi, mem, tol, max_steps=200):
+def _trace(y, L, Phi, mem, tol, max_steps=200, stop=None):
     """Follow the coupled wall's branch from the solution ``y = (u, q, P)`` towards larger ``P`` (pseudo-
     arclength: predictor along the tangent, Newton on the plane normal to it) until the largest porosity
-    reaches 1 (kind 1) or ``P`` turns back (kind 2, a fold). Returns ``kind`` (0: neither found), the last
+    reaches 1 (kind 1) or ``P`` turns back (kind 2, a fold), or (kind 3) passes ``stop``. Returns ``kind`` (0: neither found), the last
     point before the event, its unit tangent, the scales, the step across the event and the point after."""
     n, N = y.shape[0], mem.N
     y = y.copy()
@@ -928,6 +936,10 @@ def _trace(y, L, Phi, mem, tol, max_steps=200):
         touch = pmax >= 1.0
         fold = ~touch & (dPg < 0)
         kind[g[touch]], kind[g[fold]] = 1, 2
+        if stop is not None:  # past the load asked for (kind 3)
+            past = ~touch & ~fold & (yg[:, -1] >= stop[g])
+            kind[g[past]] = 3
+            fold |= past
         after[g], g_after[g] = yg, dPg
         adv = ~touch & ~fold
         y[g[adv]], tw[g[adv]] = yg[adv], twg[adv]
@@ -1061,7 +1073,7 @@ def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     y, ok = _coupled_start(S, T, Phi, L, N, tol)
     active = np.flatnonzero(ok)
     mem = _Coupled(N, S[active], T[active], Phi[active])
-    kind, yb, tw, D, ds, after, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
+    kind, yb, tw, D, ds, _, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
     ys = np.full((active.size, N + 3), np.nan)
     good = np.zeros(active.size, dtype=bool)
     t1 = np.flatnonzero(kind == 1)
@@ -1114,3 +1126,94 @@ def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     conv = done & np.isfinite(P_out)
     P_out[~conv] = np.nan
     return P_out, z_out, Q_out, pm_out, est, N_out, conv, fold
+
+
+def _solve_hard_coupled(P, L, S, T, Phi, rtol, n_start, n_max):
+    """:func:`solve_hard` for the coupled wall (flattened inputs).
+
+    The edge comes first (cached, ``("coupled", S, T, Phi, L)``): beyond ``P* (1 + est)`` no steady state.
+    Below it the solution is taken on the branch that starts at small loads: Newton from the membrane's
+    solution at the same ``P`` where that lands below the edge's largest porosity (a fold's other branch
+    lies above it), else the branch is followed from half the no-flow estimate up to ``P``
+    (:func:`_trace`) and Newton at ``P`` starts from its last point below. Resolution doubles from
+    ``n_start`` until two flow rates agree to ``rtol``; a resolved solution with ``max phi >= 1`` is no
+    steady state.
+    """
+    n = P.size
+    out_Q, out_N, out_est = np.full(n, np.nan), np.zeros(n, int), np.full(n, np.inf)
+    status = np.full(n, "not-converged", dtype=object)
+    phi_max = np.full(n, np.nan)
+    profiles = {}
+    Pe, est_e, states = _cached_edges(S, T, Phi, L, wall="coupled")
+    oke = np.isfinite(Pe)
+    edge = np.where(oke, Pe, np.nan)
+    pm_edge = np.ones(n)
+    for j, st in states.items():
+        pm_edge[j] = min(float(phi_of_u(_largest(st[0][None], st[0].size - 1)[0][0])), 1.0)
+    beyond = oke & (P > Pe * (1.0 + est_e))
+    status[beyond] = "no-steady-state"
+    out_N[beyond] = 1
+    tol = min(max(1e-3 * rtol, 1e-12), 1e-9)
+    N = n_start
+    act = np.flatnonzero(~beyond)
+    x = np.zeros((act.size, N + 2))
+    ok = np.zeros(act.size, dtype=bool)
+    if act.size:
+        Pa, La, Sa, Ta, Phia = P[act], L[act], S[act], T[act], Phi[act]
+        mem = _membrane(N, Sa, Ta)
+        u, q, _, okm = _newton(_start(Pa, La, Phia, mem), Pa, La, Phia, mem, edge=False, tol=tol)
+        r = np.flatnonzero(okm)
+        if r.size:
+            xm = np.concatenate([u[r], q[r, None]], axis=1)
+            uc, qc, _, okc = _newton(xm, Pa[r], La[r], Phia[r], _Coupled(N, Sa[r], Ta[r], Phia[r]), edge=False, tol=tol)
+            below = okc & (phi_of_u(_largest(uc, N)[0]) < pm_edge[act[r]] * (1.0 - 1e-9))
+            x[r[below]] = np.concatenate([uc[below], qc[below, None]], axis=1)
+            ok[r[below]] = True
+        r = np.flatnonzero(~ok)
+        if r.size:  # along the branch from small loads
+            y0, got = _coupled_start(Sa[r], Ta[r], Phia[r], La[r], N, tol)
+            r = r[got]
+            y0 = y0[got]
+            if r.size:
+                memc = _Coupled(N, Sa[r], Ta[r], Phia[r])
+                kind, yb, *_ = _trace(y0, La[r], Phia[r], memc, tol, stop=Pa[r])
+                start = np.where((yb[:, -1] >= Pa[r])[:, None], y0, yb)  # the start itself is past P
+                uc, qc, _, okc = _newton(start[:, : N + 2], Pa[r], La[r], Phia[r], memc, edge=False, tol=tol)
+                okc &= kind > 0
+                x[r[okc]] = np.concatenate([uc[okc], qc[okc, None]], axis=1)
+                ok[r[okc]] = True
+    prev_q = np.full(n, np.nan)
+    keep = ok
+    while act.size and N <= n_max:
+        act, x = act[keep], x[keep]
+        if act.size == 0:
+            break
+        Pa, La, Phia = P[act], L[act], Phi[act]
+        mem = _Coupled(N, S[act], T[act], Phia)
+        u, q, _, okN = _newton(x, Pa, La, Phia, mem, edge=False, tol=tol)
+        pmax = phi_of_u(_largest(u, N)[0])
+        e = np.abs(q - prev_q[act]) / np.maximum(q, 1e-300)
+        e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
+        over = okN & (pmax >= 1.0)
+        status[act[over & (e <= 1e-6)]] = "no-steady-state"
+        good = okN & ~over
+        idx = act[good]
+        out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
+        if idx.size:
+            phi = phi_of_u(u[good])
+            profiles[N] = (idx, phi, mem.take(np.flatnonzero(good)).chi(phi, Pa[good], La[good], Phia[good])[0])
+        fin = good & (e <= rtol)
+        status[act[fin]] = "ok"
+        prev_q[act] = np.where(okN, q, np.nan)
+        keep = okN & ~fin & (status[act] != "no-steady-state")
+        if 2 * N > n_max:
+            break
+        x = np.concatenate([cheb.resample(u, 2 * N), q[:, None]], axis=1)
+        N *= 2
+    final = {}
+    for Nk, (idx, phi, chi) in profiles.items():
+        sel = out_N[idx] == Nk
+        if np.any(sel):
+            final[Nk] = (idx[sel], phi[sel], chi[sel])
+    return {"Q": out_Q, "N": out_N, "est": out_est, "status": status, "edge": edge, "phi_max": phi_max,
+            "profiles": final}
