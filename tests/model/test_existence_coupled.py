@@ -70,7 +70,7 @@ def test_kirchhoff_and_u_form_agree_below_the_edge(edges, k):
     assert k_sol.status == "ok"
     tol = 10 * (k_sol.estimated_rel_error + r["est"][0]) + 1e-12
     assert abs(k_sol.Q - r["Q"][0]) <= tol * r["Q"][0]
-    idx, phi, _ = next((v for v in r["profiles"].values() if 0 in v[0]))
+    idx, phi, _ = next(v for v in r["profiles"].values() if 0 in v[0])
     assert np.max(k_sol.profiles["phi"]) == pytest.approx(np.max(phi[list(idx).index(0)]), abs=1e-3)
 
 
@@ -98,7 +98,7 @@ def test_beyond_a_touching_edge_the_u_form_has_only_porosity_above_one(edges):
     st = existence._cached_edges(S * one, T * one, PHI * one, 0 * one, wall="coupled")[2][0]
     x = np.concatenate([existence.cheb.resample(st[0][None], N), [[st[1]]]], axis=1)
     for f in (0.999, 1.001):
-        u, q, _, ok = existence._newton(x, f * edges.P[k] * one, 0 * one, PHI * one, mem, edge=False, tol=1e-12)
+        u, _, _, ok = existence._newton(x, f * edges.P[k] * one, 0 * one, PHI * one, mem, edge=False, tol=1e-12)
         assert ok[0]
         top = existence.phi_of_u(existence._largest(u, N)[0])[0]
         assert (top < 1.0) if f < 1 else (top > 1.0)
