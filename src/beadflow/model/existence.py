@@ -17,6 +17,10 @@ maximum. The *edge* ``P*(S, T, Phi, L)`` is the load at which the largest porosi
 equals 1; beyond it the porosity would exceed 1 (the wall bulges more than the skeleton can follow),
 and there is no steady state. It is found by Newton on the augmented system (profile, ``q`` and ``P``
 with the extra condition ``max phi = 1``), resolution doubling until ``P*`` agrees to ``rtol``.
+
+The coupled wall (eq. nonDFvk2) adds ``chi_c = B[2G (phi - Phi)/(1 - Phi)]`` (``B`` the clamped bending
+operator, a dense matrix on the nodes) to the membrane's ``chi``: the same ``u`` form with a dense block in
+the Jacobian. Its branch of steady states can fold (``P`` turns back) before the porosity reaches 1.
 """
 from __future__ import annotations
 
@@ -195,7 +199,7 @@ def _rhs_coupled(u, phi, q, P, L, Phi, mem):
     f_u = (al * phi * (3.0 + 4.0 * phi) * dchi - 2.0 * qc / kap * g) / (1.0 + phi)
     f_chi = -4.0 * qc * h / (1.0 + chi)
     f_P = al * p3 * mem.dcP + f_chi * mem.cP
-    dh_du = w[:, None] / np.maximum(phi * (1.0 + phi), 1e-300)  # dh/dphi dphi/du
+    dh_du = w[:, None] / np.maximum(phi * (1.0 + phi), PHI_FLOOR)  # dh/dphi dphi/du
     K = ((al * p3)[:, :, None] * mem.Bd + f_chi[:, :, None] * mem.Bc) * dh_du[:, None, :]
     return f, f_u, h, f_P, K
 
@@ -438,12 +442,15 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bendi
     ----------
     S, T, Phi, L : float or array_like
         Stiffness ratio, bending parameter, reference porosity and gravity group (broadcast).
-    wall : {"membrane", "rigid"}
-        ``rigid``: every ``P`` has a steady state (``P* = inf``). The coupled wall is not covered
-        (:class:`~beadflow.errors.OptionError`).
+    wall : {"membrane", "rigid", "coupled"}
+        ``rigid``: every ``P`` has a steady state (``P* = inf``). ``coupled``: the full membrane equation
+        (eq. nonDFvk2, ``chi`` forced by ``2G (phi - Phi)/(1 - Phi)`` too); its edge is the first of the
+        porosity reaching 1 and a fold of the branch of steady states (``P`` turns back with ``max phi < 1``;
+        ``extra["fold"]``, ``extra["phi_max"]``), see :func:`_coupled_edge`.
     bending : {"on", "off"}
         ``off``: the membrane's clamping layers have zero width (``T`` is not used), and the edge has a
         closed form, ``P* = (S + 6G)/3 = (S + 2)/3`` for every ``L`` (see :func:`edge_without_bending`).
+        The coupled wall needs ``on`` (without bending its problem is ill-posed: see Raises).
     rtol : float
         Requested relative accuracy of ``P*`` (resolution doubles from N = 64 to 256 until met).
 
@@ -455,7 +462,9 @@ def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bendi
     Raises
     ------
     OptionError
-        ``wall="coupled"`` or an unknown wall or ``bending`` value.
+        An unknown wall or ``bending`` value, or ``wall="coupled"`` with ``bending="off"``: with zero-width
+        layers the coupled ``chi`` is local in the porosity, and the flux equation's diffusivity
+        ``a - 2G c/((1 - Phi)(S + 6G))`` changes sign where ``phi^2 > (S + 6G) Phi/(6G)``.
     """
     from beadflow.errors import OptionError
     from beadflow.model.groups import make_groups
@@ -856,6 +865,9 @@ def u_form_cap(n_max: int) -> int:
 #: Largest step along the coupled wall's branch (scaled arclength: RMS of u/u(1), q and P relative to
 #: their values at the start).
 ARC_MAX = 0.1
+#: Below this porosity (the outlet at large loads) the Jacobian of the porosity forcing is capped: there
+#: dphi/du = 1/(phi (1 + phi)) is huge while h(phi) hardly moves, and Newton stalls on it.
+PHI_FLOOR = 1e-6
 
 
 def _scales(y, N):
@@ -919,6 +931,7 @@ def _trace(y, L, Phi, mem, tol, max_steps=200, stop=None):
     alive = np.ones(n, dtype=bool)
     after = y.copy()
     g_after = np.zeros(n)
+    pm_last = phi_of_u(_largest(y[:, : N + 1], N)[0])
     for _ in range(max_steps):
         act = np.flatnonzero((kind == 0) & alive)
         if act.size == 0:
@@ -935,14 +948,18 @@ def _trace(y, L, Phi, mem, tol, max_steps=200, stop=None):
         dPg, twg = _dP(yg, tw[g], D[g], L[g], Phi[g], mem.take(g))
         touch = pmax >= 1.0
         fold = ~touch & (dPg < 0)
+        # a step across phi = 1 from far below it is taken again, shorter (the edge's Newton starts there)
+        far = touch & (pm_last[g] < 0.95) & (ds[g] > 1e-4)
+        ds[g[far]] *= 0.25
+        touch &= ~far
         kind[g[touch]], kind[g[fold]] = 1, 2
         if stop is not None:  # past the load asked for (kind 3)
             past = ~touch & ~fold & (yg[:, -1] >= stop[g])
             kind[g[past]] = 3
             fold |= past
         after[g], g_after[g] = yg, dPg
-        adv = ~touch & ~fold
-        y[g[adv]], tw[g[adv]] = yg[adv], twg[adv]
+        adv = ~touch & ~fold & ~far
+        y[g[adv]], tw[g[adv]], pm_last[g[adv]] = yg[adv], twg[adv], pmax[adv]
         ds[g[adv]] = np.minimum(1.5 * ds[g[adv]], ARC_MAX)
     return kind, y, tw, D, ds, after, g_after
 
@@ -1033,7 +1050,8 @@ def _refine_fold(y, tw_old, D_old, N, Nn, L, Phi, mem, tol):
     hi, ghi = np.zeros(n), g0.copy()
     found = np.zeros(n, dtype=bool)
     step = np.full(n, 1e-3)
-    for _ in range(12):
+    last = np.zeros(n)  # the largest step on the same side as the start
+    for _ in range(24):
         act = np.flatnonzero(ok & ~found)
         if act.size == 0:
             break
@@ -1049,7 +1067,11 @@ def _refine_fold(y, tw_old, D_old, N, Nn, L, Phi, mem, tol):
         lo[c], glo[c] = np.where(pos, 0.0, sig[cross]), np.where(pos, g0[c], gc[cross])
         hi[c], ghi[c] = np.where(pos, sig[cross], 0.0), np.where(pos, gc[cross], g0[c])
         found[c] = True
-        step[act[~cross]] *= 3.0
+        same = act[okc & ~cross]
+        last[same] = step[same]
+        step[same] *= 3.0
+        fail = act[~okc]  # Newton did not reach the branch from that far: halfway back
+        step[fail] = 0.5 * (last[fail] + step[fail])
     best, okf = _fold(y0, tw, D, lo, hi, glo, ghi, L, Phi, mem, tol)
     return best, tw, D, okf & found
 
