@@ -131,3 +131,13 @@ def test_coupled_and_membrane_edges_do_not_mix_in_the_cache(monkeypatch):
     P = 0.5 * (m.P + c.P)
     assert existence.solve_hard(P, 0.0, 1.0, T, PHI, wall="coupled")["status"][0] == "no-steady-state"
     assert existence.solve_hard(P, 0.0, 1.0, T, PHI)["status"][0] == "ok"
+
+
+def test_near_edge_flags_every_point_beyond_the_coupled_edge():
+    S = np.logspace(-2, 6, 25)
+    e = existence_limit(S, T, PHI, wall="coupled", rtol=1e-4)
+    assert np.all(e.converged)
+    for f in (1.0, 1.01, 2.0):
+        assert np.all(existence.near_edge(f * e.P, 0.0, S, T, PHI, wall="coupled"))
+    # and it is a screen, not everything: far below, nothing is flagged
+    assert not np.any(existence.near_edge(0.5 * e.P, 0.0, S, T, PHI, wall="coupled"))

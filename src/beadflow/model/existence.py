@@ -684,17 +684,26 @@ def known_edge(S, T, Phi, L, wall="membrane"):
     return np.array([v[0] for v in got]), np.array([v[1] for v in got])
 
 
-def near_edge(P, L, S, T, Phi) -> np.ndarray:
+def near_edge(P, L, S, T, Phi, wall="membrane") -> np.ndarray:
     """Points at or above 0.95 of the no-flow estimate of their edge (membrane wall with bending).
 
     The estimate, the load at which ``max chi = 1/3`` (:func:`_initial_edge`), is below the edge (the
     flow compacts the bed: 0.71..0.75 of ``P*`` at Phi = 0.05), so every point beyond the edge is
     flagged, and so are those just below it where the Kirchhoff iteration fails (from about 0.96 ``P*``
     at S = 1). :func:`solve_hard` decides flagged points directly. Costs the membrane shape on 65 nodes.
+
+    ``wall="coupled"``: at or above :data:`NEAR_COUPLED` of the same estimate (the coupled edge is 0.91..1.40
+    times it for S in 1e-2..1e7 at T = 1e-4, Phi = 0.05).
     """
     P, L, S, T, Phi = (np.asarray(a, dtype=float).reshape(-1) for a in np.broadcast_arrays(P, L, S, T, Phi))
     mem = _membrane(64, S, T)
+    if wall == "coupled":
+        return P >= NEAR_COUPLED * _initial_edge(mem, L, Phi)
     return P >= 0.95 * _initial_edge(mem, L, Phi)
+
+
+#: Fraction of the membrane's no-flow edge estimate above which :func:`near_edge` flags a coupled point.
+NEAR_COUPLED = 0.85
 
 
 def export_edges(S, T, Phi, L, wall="membrane") -> dict:
