@@ -1085,6 +1085,43 @@ def _refine_fold(y, tw_old, D_old, N, Nn, L, Phi, mem, tol):
     return best, tw, D, okf & found
 
 
+def _locate(S, T, Phi, L, N, tol):
+    """The coupled edge at one resolution from scratch: ``kind`` (1 touch, 2 fold, 0 none), the edge's
+    ``y = (u, q, P)``, its unit tangent and scales (a fold), and whether it converged; rows of the inputs."""
+    n = S.size
+    kind_all, good_all = np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    ys_all, tw_all, D_all = (np.full((n, N + 3), np.nan) for _ in range(3))
+    y, ok = _coupled_start(S, T, Phi, L, N, tol)
+    active = np.flatnonzero(ok)
+    mem = _Coupled(N, S[active], T[active], Phi[active])
+    kind, yb, tw, D, ds, _, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
+    ys = np.full((active.size, N + 3), np.nan)
+    good = np.zeros(active.size, dtype=bool)
+    t1 = np.flatnonzero(kind == 1)
+    if t1.size:
+        ys[t1], good[t1] = _touch(yb[t1], L[active[t1]], Phi[active[t1]], mem.take(t1), tol)
+    t2 = np.flatnonzero(kind == 2)
+    if t2.size:
+        g0 = tw[t2, -1]
+        ys[t2], good[t2] = _fold(yb[t2], tw[t2], D[t2], np.zeros(t2.size), ds[t2], g0, g_after[t2],
+                                 L[active[t2]], Phi[active[t2]], mem.take(t2), tol)
+        # a fold is one below phi = 1; where the regula falsi did not find one there, the edge is the touch
+        # of 1 from the last point before (the branch's dP/ds can dip where a coarse grid resolves a steep
+        # peak poorly: Phi = 0.01, S = 1e3 at 64 nodes)
+        top = np.full(t2.size, np.inf)
+        if good[t2].any():
+            top[good[t2]] = phi_of_u(_largest(ys[t2[good[t2]], : N + 1], N)[0])
+        bad = t2[top >= 1.0]
+        kind[bad] = 1
+        if bad.size:
+            ys[bad], good[bad] = _touch(yb[bad], L[active[bad]], Phi[active[bad]], mem.take(bad), tol)
+        tt = t2[top < 1.0]
+        if tt.size:
+            tw[tt] = _dP(ys[tt], tw[tt], D[tt], L[active[tt]], Phi[active[tt]], mem.take(tt))[1]
+    kind_all[active], ys_all[active], tw_all[active], D_all[active], good_all[active] = kind, ys, tw, D, good
+    return kind_all, ys_all, tw_all, D_all, good_all & (kind_all > 0)
+
+
 def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     """Edge loads of the coupled wall by resolution doubling (:func:`existence_limit`): ``P, z, Q, phi_max,
     est, N, converged, fold``.
@@ -1101,24 +1138,9 @@ def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
     done, fold = np.zeros(n, bool), np.zeros(n, bool)
     tol = min(max(1e-3 * rtol, 1e-12), 1e-9)
     N = ladder[0]
-    y, ok = _coupled_start(S, T, Phi, L, N, tol)
-    active = np.flatnonzero(ok)
-    mem = _Coupled(N, S[active], T[active], Phi[active])
-    kind, yb, tw, D, ds, _, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
-    ys = np.full((active.size, N + 3), np.nan)
-    good = np.zeros(active.size, dtype=bool)
-    t1 = np.flatnonzero(kind == 1)
-    if t1.size:
-        ys[t1], good[t1] = _touch(yb[t1], L[active[t1]], Phi[active[t1]], mem.take(t1), tol)
-    t2 = np.flatnonzero(kind == 2)
-    if t2.size:
-        g0 = tw[t2, -1]
-        ys[t2], good[t2] = _fold(yb[t2], tw[t2], D[t2], np.zeros(t2.size), ds[t2], g0, g_after[t2],
-                                 L[active[t2]], Phi[active[t2]], mem.take(t2), tol)
-        if good[t2].any():
-            tt = t2[good[t2]]
-            tw[tt] = _dP(ys[tt], tw[tt], D[tt], L[active[tt]], Phi[active[tt]], mem.take(tt))[1]
-    fold[active[kind == 2]] = True
+    kind, ys, tw, D, good = _locate(S, T, Phi, L, N, tol)
+    active = np.arange(n)
+    fold[kind == 2] = True
     prev = np.full(n, np.nan)
     for level, N in enumerate(ladder):
         if level > 0:
@@ -1136,6 +1158,14 @@ def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
             if t2.size:
                 yn[t2], twn[t2], Dn[t2], good[t2] = _refine_fold(ys[t2], tw[t2], D[t2], Np, Nn, L[active[t2]],
                                                                  Phi[active[t2]], mem.take(t2), tol)
+                okf = t2[good[t2]]
+                over = okf[phi_of_u(_largest(yn[okf, : Nn + 1], Nn)[0]) >= 1.0]
+                good[over] = False  # not a fold below phi = 1 at this level
+            redo = np.flatnonzero(~good)  # the coarser edge did not carry over: this level from scratch
+            if redo.size:
+                ia = active[redo]
+                kr, yn[redo], twn[redo], Dn[redo], good[redo] = _locate(S[ia], T[ia], Phi[ia], L[ia], Nn, tol)
+                fold[ia] = kr == 2
             ys, tw, D = yn, twn, Dn
         u, q, P = ys[:, : N + 1], ys[:, N + 1], ys[:, N + 2]
         ok = good & np.isfinite(P)
