@@ -879,11 +879,14 @@ ARC_MAX = 0.1
 PHI_FLOOR = 1e-6
 
 
-def _scales(y, N):
-    """Scales of ``(u, q, P)`` for the arclength: ``u(1) sqrt(N + 1)`` for u, the start's ``q`` and ``P``."""
+def _scales(y, N, P_scale=None):
+    """Scales of ``(u, q, P)`` for the arclength: ``u(1) sqrt(N + 1)`` for u, the start's ``q``, and its ``P``
+    or ``P_scale`` if larger (with gravity the start can be at a tiny load)."""
     D = np.empty_like(y)
     D[:, : N + 1] = U_TOUCH * np.sqrt(N + 1.0)
     D[:, N + 1], D[:, N + 2] = y[:, N + 1], y[:, N + 2]
+    if P_scale is not None:
+        D[:, N + 2] = np.maximum(D[:, N + 2], P_scale)
     return D
 
 
@@ -924,14 +927,14 @@ def _dP(y, tw, D, L, Phi, mem):
     return w[:, -1], w
 
 
-def _trace(y, L, Phi, mem, tol, max_steps=200, stop=None):
+def _trace(y, L, Phi, mem, tol, max_steps=200, stop=None, P_scale=None):
     """Follow the coupled wall's branch from the solution ``y = (u, q, P)`` towards larger ``P`` (pseudo-
     arclength: predictor along the tangent, Newton on the plane normal to it) until the largest porosity
     reaches 1 (kind 1) or ``P`` turns back (kind 2, a fold), or (kind 3) passes ``stop``. Returns ``kind`` (0: neither found), the last
     point before the event, its unit tangent, the scales, the step across the event and the point after."""
     n, N = y.shape[0], mem.N
     y = y.copy()
-    D = _scales(y, N)
+    D = _scales(y, N, P_scale)
     e = np.zeros_like(y)
     e[:, -1] = 1.0
     tw = _unit(_tangent(y, L, Phi, mem, e / D), D)
@@ -1094,7 +1097,8 @@ def _locate(S, T, Phi, L, N, tol):
     y, ok = _coupled_start(S, T, Phi, L, N, tol)
     active = np.flatnonzero(ok)
     mem = _Coupled(N, S[active], T[active], Phi[active])
-    kind, yb, tw, D, ds, _, g_after = _trace(y[active], L[active], Phi[active], mem, tol)
+    kind, yb, tw, D, ds, _, g_after = _trace(y[active], L[active], Phi[active], mem, tol,
+                                             P_scale=0.25 * (S[active] + 6.0 * G_SHEAR) / 3.0)
     ys = np.full((active.size, N + 3), np.nan)
     good = np.zeros(active.size, dtype=bool)
     t1 = np.flatnonzero(kind == 1)
@@ -1177,7 +1181,8 @@ def _coupled_edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
         if states is not None:  # (u, q, P) at this level
             for j in np.flatnonzero(ok):
                 states[int(active[j])] = (u[j].copy(), float(q[j]), float(P[j]))
-        fin = ok & ((e <= rtol) | (N == ladder[-1]))
+        # at the last level the edge is returned with its estimate, if it has one (two levels located it)
+        fin = ok & ((e <= rtol) | ((N == ladder[-1]) & np.isfinite(e)))
         done[active[fin]] = True
         prev[active] = np.where(ok, P, np.nan)
         keep = ok & ~fin
@@ -1237,7 +1242,8 @@ def _solve_hard_coupled(P, L, S, T, Phi, rtol, n_start, n_max):
             y0 = y0[got]
             if r.size:
                 memc = _Coupled(N, Sa[r], Ta[r], Phia[r])
-                kind, yb, *_ = _trace(y0, La[r], Phia[r], memc, tol, stop=Pa[r])
+                kind, yb, *_ = _trace(y0, La[r], Phia[r], memc, tol, stop=Pa[r],
+                                      P_scale=0.25 * (Sa[r] + 6.0 * G_SHEAR) / 3.0)
                 start = np.where((yb[:, -1] >= Pa[r])[:, None], y0, yb)  # the start itself is past P
                 uc, qc, _, okc = _newton(start[:, : N + 2], Pa[r], La[r], Phia[r], memc, edge=False, tol=tol)
                 okc &= kind > 0
