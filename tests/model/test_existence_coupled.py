@@ -21,10 +21,17 @@ def membrane_edges():
 
 @pytest.mark.parametrize("S", EDGE_S)
 def test_coupled_edge_agrees_across_resolutions(S):
+    """Located from scratch (start, branch, touch or fold) at 64 and 128 nodes, each on its own, and by the
+    ladder, which goes on to 256 nodes."""
     one = np.array([1.0])
-    got = [existence._coupled_edge(S * one, T * one, PHI * one, 0 * one, 0.0, ladder=ladder)[0][0]
-           for ladder in ((64,), (64, 128), (64, 128, 256))]
-    assert np.all(np.isfinite(got))
+    got = []
+    for N in (64, 128):
+        kind, y, _, _, ok = existence._locate(S * one, T * one, PHI * one, 0 * one, N, 1e-12)
+        assert ok[0] and kind[0] in (1, 2)
+        got.append(y[0, -1])
+    P, *_, nodes, conv, _ = existence._coupled_edge(S * one, T * one, PHI * one, 0 * one, 0.0)
+    assert conv[0] and nodes[0] == 256
+    got.append(P[0])
     assert np.ptp(got) <= 1e-6 * got[-1]
 
 
