@@ -92,3 +92,15 @@ def test_no_pressure_gives_no_flow_without_a_sign():
     assert "Q = 0 " in r.stdout and "-0" not in r.stdout
     r = runner.invoke(app, ["solve", "--P", "0", "--S", "1e4", "--json"])
     assert json.loads(r.stdout)["Q"] == 0.0 and '"Q": -0' not in r.stdout
+
+
+def test_solve_reports_the_coupled_walls_own_edge():
+    """``--wall coupled`` says how far the point is from the coupled wall's edge (not the membrane's)."""
+    from beadflow import existence_limit
+
+    res = runner.invoke(app, ["solve", "--P", "1.0", "--S", "1", "--wall", "coupled", "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.stdout)
+    coupled, membrane = existence_limit(1.0, wall="coupled", rtol=1e-8), existence_limit(1.0, rtol=1e-8)
+    assert d["P_edge"] == pytest.approx(float(coupled.P), rel=1e-12) and d["P_edge"] < 0.9 * float(membrane.P)
+    assert d["P_over_edge"] == pytest.approx(1.0 / float(coupled.P), rel=1e-12)

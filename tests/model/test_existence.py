@@ -125,3 +125,18 @@ def test_near_edge_flags_every_point_beyond_the_edge(L):
     assert np.all(e.converged)
     assert np.all(near_edge(e.P * (1 - 1e-9), L, S, 1e-4, 0.05))
     assert not np.any(near_edge(0.3 * e.P, L, S, 1e-4, 0.05))
+
+
+def test_an_edge_found_at_one_level_only_is_not_reported():
+    """S = 0.01, Phi = 0.01, L = 1: only the 256-node level finds a root, at P = 0.0837, yet the membrane has
+    steady states at P = 0.1 and 0.2 (Kirchhoff, self-checked). Without two levels to compare it is not
+    reported as the edge. Where a middle level fails (S = 1e7 at 128 nodes) the levels on either side
+    still give the estimate."""
+    from beadflow.model.solve import solve
+
+    e = existence_limit(0.01, 1e-4, 0.01, L=1.0, rtol=1e-4)
+    assert not e.converged and np.isnan(e.P)
+    for P in (0.1, 0.2):
+        assert solve(P, L=1.0, S=0.01, T=1e-4, Phi=0.01, errors="flag").status == "ok"
+    big = existence_limit(1e7, 1e-4, 0.05, rtol=1e-6)
+    assert big.converged and 0 < big.est <= 1e-6

@@ -148,3 +148,38 @@ def test_near_edge_flags_every_point_beyond_the_coupled_edge():
         assert np.all(existence.near_edge(f * e.P, 0.0, S, T, PHI, wall="coupled"))
     # and it is a screen, not everything: far below, nothing is flagged
     assert not np.any(existence.near_edge(0.5 * e.P, 0.0, S, T, PHI, wall="coupled"))
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_solve_routes_the_coupled_wall_near_its_edge(edges, k, monkeypatch):
+    """``solve(wall="coupled")`` right up to the edge and beyond it, each point a first call (empty edge
+    cache): ok at 0.99 and 0.999 of the edge with the u form's flow rate, no steady state at 1.01 with the
+    coupled wall's reason, like the u form (which the Kirchhoff iteration alone could not decide)."""
+    from beadflow.errors import SolverError
+    from beadflow.model.solve import solve
+
+    S, Pe = EDGE_S[k], edges.P[k]
+    ref = existence.solve_hard(np.array([0.99, 0.999]) * Pe, 0.0, S, T, PHI, rtol=1e-8, wall="coupled")
+    for j, f in enumerate((0.99, 0.999)):
+        monkeypatch.setattr(existence, "_EDGE_CACHE", type(existence._EDGE_CACHE)())
+        r = solve(f * Pe, S=S, T=T, Phi=PHI, wall="coupled", errors="flag")
+        assert r.status == "ok" and abs(r.Q - ref["Q"][j]) <= 10 * (r.estimated_rel_error + ref["est"][j]) * r.Q
+    monkeypatch.setattr(existence, "_EDGE_CACHE", type(existence._EDGE_CACHE)())
+    assert solve(1.01 * Pe, S=S, T=T, Phi=PHI, wall="coupled", errors="flag").status == "no-steady-state"
+    with pytest.raises(SolverError, match="coupled wall") as exc:
+        solve(1.01 * Pe, S=S, T=T, Phi=PHI, wall="coupled")
+    assert f"P* = {Pe:.6g}"[:10] in str(exc.value)
+
+
+def test_a_coupled_map_draws_the_coupled_edge():
+    """The P-S map of the coupled wall locates each column's coupled edge (the line, and the points above
+    it not solved), and leaves no cell not converged."""
+    from beadflow.maps import compute_map
+
+    m = compute_map("P-S", wall="coupled", resolution=(12, 3), S_range=(1.0, 100.0), load_range=(1e-2, 1e3),
+                    executor="serial", workers=1)
+    ref = existence_limit(m.S, T, PHI, wall="coupled", rtol=existence.EDGE_RTOL)
+    assert np.allclose(m.edge, ref.P, rtol=1e-10)
+    above = m.load[:, None] > m.edge[None, :] * 1.01
+    assert above.any() and np.all(m.status[above] == "no-steady-state")
+    assert not np.any(m.status == "not-converged") and np.all(m.status[~above] == "ok")

@@ -48,12 +48,12 @@ def solve_cmd(
 
 
 def _edge(r, S, T, Phi, L, wall, gravity, bending) -> dict:
-    """Distance to the edge of existence (membrane wall with bending): ``P_edge``, ``P_over_edge``."""
-    if wall != "membrane" or bending != "on" or S is None:
+    """Distance to the edge of existence (membrane or coupled wall with bending): ``P_edge``, ``P_over_edge``."""
+    if wall not in ("membrane", "coupled") or bending != "on" or S is None:
         return {}
     from beadflow.model.existence import existence_limit
 
-    e = existence_limit(S, T, Phi, L=0.0 if gravity == "off" else L, rtol=1e-8)
+    e = existence_limit(S, T, Phi, L=0.0 if gravity == "off" else L, wall=wall, rtol=1e-8)
     if not e.converged:
         return {}
     return {"P_edge": float(e.P), "P_over_edge": float(r.P / e.P) if e.P > 0 else None}

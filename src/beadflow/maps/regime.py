@@ -97,7 +97,7 @@ class RegimeMap:
         S values of the flow-rate transects and their results (shape ``(len(load), len(transect_S))``),
         solved in the same sweep as the map.
     edge : ndarray or None
-        ``P-S`` plane, membrane wall: the edge of existence ``P*(S)`` per column
+        ``P-S`` plane (either wall): the edge of existence ``P*(S)`` per column
         (:func:`beadflow.existence_limit`); points above it are not solved, and the map draws it as a line.
     """
 
@@ -242,11 +242,11 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     groups[plane.split("-")[0]] = load[:, None]
     S_all = np.concatenate([S, tS])
     edge = None
-    if plane == "P-S" and wall == "membrane":
+    if plane == "P-S":
         # the edge once per column: the solver skips the points above it (no steady state); on two
         # cores half the columns' edges are located in a forked child meanwhile
         split = executor == "process" and int(workers or os.cpu_count() or 1) > 1
-        edge, known = _column_edges(S_all, T, Phi, fixed["L"], split=split)
+        edge, known = _column_edges(S_all, T, Phi, fixed["L"], wall, split=split)
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
                  P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND),
@@ -273,7 +273,7 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     return m
 
 
-def _column_edges(S, T, Phi, L, *, split=False):
+def _column_edges(S, T, Phi, L, wall="membrane", *, split=False):
     """The edge of existence of each column (NaN where not located) and the solver's cache entries for
     them (the workers' u form starts the points next to the edge from these edges' solutions).
 
@@ -283,15 +283,15 @@ def _column_edges(S, T, Phi, L, *, split=False):
     from beadflow.model import existence
 
     if split and S.size > 1:
-        odd = forked.start(_column_edges, S[1::2], T, Phi, L)
-        even_P, even_known = _column_edges(S[0::2], T, Phi, L)
+        odd = forked.start(_column_edges, S[1::2], T, Phi, L, wall)
+        even_P, even_known = _column_edges(S[0::2], T, Phi, L, wall)
         odd_P, odd_known = odd()
         existence.import_edges(odd_known)
         edge = np.empty(S.size)
         edge[0::2], edge[1::2] = even_P, odd_P
         return edge, {**even_known, **odd_known}
-    e = existence.existence_limit(S, T, Phi, L=L, rtol=EDGE_RTOL)
-    known = existence.export_edges(S, np.full_like(S, T), np.full_like(S, Phi), np.full_like(S, L))
+    e = existence.existence_limit(S, T, Phi, L=L, wall=wall, rtol=EDGE_RTOL)
+    known = existence.export_edges(S, np.full_like(S, T), np.full_like(S, Phi), np.full_like(S, L), wall=wall)
     return np.where(e.converged, e.P, np.nan), known
 
 

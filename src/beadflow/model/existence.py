@@ -624,7 +624,7 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
                 states[int(active[j])] = (u[j].copy(), float(q[j]))
         est[good] = np.maximum(np.where(np.isfinite(e[okN]), e[okN], np.inf), 1e-15)
         done[active[fin]] = True
-        prev[active] = np.where(okN, Pn, np.nan)
+        prev[active] = np.where(okN, Pn, prev[active])  # a level that fails leaves the one before to compare with
         keep = ~fin
         if level == len(ladder) - 1 or not keep.any():
             break
@@ -634,7 +634,10 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
         xs = np.concatenate([cheb.resample(u[keep][kept_ok], Nn), q[keep][kept_ok, None]], axis=1)
         carried = (np.flatnonzero(kept_ok), xs, Pn[keep][kept_ok])
         active = active[keep]
-    conv = done & np.isfinite(P_out)
+    # an edge is located when its last two levels agree: one found only at the last level has no error
+    # estimate (est = inf) and may be a spurious root (S = 0.01, Phi = 0.01, L = 1: P* = 0.0837, yet the
+    # membrane solves at P = 0.1..0.2)
+    conv = done & np.isfinite(P_out) & np.isfinite(est)
     P_out[~conv] = np.nan
     return P_out, z_out, Q_out, est, N_out, conv
 

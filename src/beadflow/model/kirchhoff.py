@@ -572,18 +572,19 @@ def _continuation(pb: _Problem, tol, max_rounds=40, min_step=1.0 / 64):
 NEAR_EDGE_KNOWN = 0.92
 
 
-def _near_edge(g, P_edge) -> np.ndarray:
+def _near_edge(g, P_edge, wall="membrane") -> np.ndarray:
     """Points for the u form before any Kirchhoff iteration: above :data:`NEAR_EDGE_KNOWN` of a known edge,
     else flagged by :func:`beadflow.model.existence.near_edge` (screened first by ``P + L >= 0.8 (S + 2)/3``:
     the membrane's ``chi`` stays below ``(P + L)/(S + 2)``, so the no-flow edge estimate is above
-    ``(S + 2)/3 - L``). Points driven by the bed's weight alone (``P <= 1e-3 L``) have no edge in ``P``."""
+    ``(S + 2)/3 - L``; the coupled wall's edge is at least 0.873 of that). Points driven by the bed's weight
+    alone (``P <= 1e-3 L``) have no edge in ``P``. ``wall``: "membrane" or "coupled" (whose edge is looked for)."""
     if P_edge is not None:
         near = np.isfinite(P_edge) & (g.P > NEAR_EDGE_KNOWN * P_edge)
     else:
         near = (g.P + g.L) >= 0.8 * (g.S + 2.0) / 3.0
         if near.any():
             i = np.flatnonzero(near)
-            near[i] = existence.near_edge(g.P[i], g.L[i], g.S[i], g.T[i], g.Phi[i])
+            near[i] = existence.near_edge(g.P[i], g.L[i], g.S[i], g.T[i], g.Phi[i], wall=wall)
     return near & (g.P > 1e-3 * g.L)
 
 
@@ -667,9 +668,12 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         layers = (pb0.W0_layer, pb0.W1_layer)
     active = np.arange(n)
     hard_tries = np.zeros(n, dtype=int)
-    # the membrane with bending and the paper's closure: hard points go to the u form (beadflow.model.existence)
-    u_form = closure.analytic and isinstance(wall, MembraneWall) and not isinstance(wall, CoupledWall) and bending
+    # the membrane (simplified or coupled) with bending and the paper's closure: hard points go to the u form
+    # (beadflow.model.existence), which knows the edge of either
+    u_form = closure.analytic and isinstance(wall, MembraneWall) and bending
+    u_wall = "coupled" if isinstance(wall, CoupledWall) else "membrane"
     handed = []
+    known_beyond = None  # (points, edge): beyond an edge located before, decided without a solve
     if P_edge is not None:
         # the caller knows the edge (a map computes it once per column): beyond it, no solve
         beyond = np.isfinite(P_edge) & (g.P > P_edge * (1.0 + 1e-6))
@@ -679,21 +683,23 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     if u_form and n == 1 and P_edge is None:
         # beyond an edge located before (a curve of single calls crossing it): no steady state, no solve.
         # Single points only: in a batch, dropping points would change the others' iterations (rounding)
-        Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L)
+        Pe, est_e = existence.known_edge(g.S, g.T, g.Phi, g.L, wall=u_wall)
         beyond = np.isfinite(Pe) & (g.P > Pe * (1.0 + est_e))
         if np.any(beyond):
             status[beyond] = "no-steady-state"
             out_N[beyond] = 1
             active = active[~beyond[active]]
+            known_beyond = (np.flatnonzero(beyond), Pe[beyond])
     if u_form and active.size:
         # at and near the edge the Kirchhoff iteration fails before it hands a point on: the u form decides there
         live = np.zeros(n, dtype=bool)
         live[active] = True
-        near = _near_edge(g, P_edge) & live
+        near = _near_edge(g, P_edge, u_wall) & live
         if near.any():
             ids = np.flatnonzero(near)
             h = g.take(ids)
-            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max),
+                                     wall=u_wall)
             decided = r["status"] != "not-converged"
             handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
                            np.flatnonzero(decided)))
@@ -766,7 +772,8 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             hard_u = to_u
             ids = active[hard_u]
             h = g.take(ids)
-            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max))
+            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max),
+                                     wall=u_wall)
             decided = r["status"] != "not-converged"
             handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
                            np.flatnonzero(decided)))
@@ -814,6 +821,8 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         if sel.any():
             profiles[N] = (idx[sel], phi[sel], chi[sel])
     edge = np.full(n, np.nan)
+    if known_beyond is not None:
+        edge[known_beyond[0]] = known_beyond[1]
     for idx, r, sel in handed:
         for N, (j, phi, chi) in r["profiles"].items():
             pos = np.flatnonzero(np.isin(sel, j))  # rows of this handed batch with a profile at N

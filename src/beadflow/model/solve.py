@@ -389,8 +389,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
     flags = {k: np.zeros(n, dtype=bool) for k in ("contact_ok", "compacted", "valid_small_strain")}
     out_profiles = []
     retry = []  # points whose answer failed the self-check and that the u form can solve
-    u_form = (meth == "kirchhoff" and closure.analytic and bending_on and wall.deformable
-              and not getattr(wall, "coupled", False))
+    u_form = meth == "kirchhoff" and closure.analytic and bending_on and wall.deformable
 
     def diagnose(z, idx, phi, chi, final):
         prof, margin = diagnostics.profiles(z, phi, chi, Q[idx], g.P[idx], g.L[idx], g.Phi[idx], closure,
@@ -425,7 +424,8 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         # the Kirchhoff answer broke a physical bound: solve those points again in the u form
         idx = np.concatenate(retry)
         h = g.take(idx)
-        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(max_nodes or kirchhoff.N_MAX))
+        r2 = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(max_nodes or kirchhoff.N_MAX),
+                                  wall="coupled" if getattr(wall, "coupled", False) else "membrane")
         Q[idx], N_arr[idx], est[idx], status[idx] = r2["Q"], r2["N"], r2["est"], r2["status"]
         treatment[idx] = "exact"
         edge[idx] = np.where(np.isfinite(r2["edge"]), r2["edge"], edge[idx])
@@ -453,11 +453,13 @@ def _failure(g, out, bad, opts, edge):
     more = f" ({nbad} of {g.size} points)" if g.size > 1 else ""
     if out["status"][i] == "no-steady-state":
         chi_scale = (g.P[i] + g.L[i]) / (g.S[i] + 2.0) if np.isfinite(g.S[i]) else 0.0
+        why = (f"that the porosity would have to exceed {kirchhoff.PHI_MAX} somewhere" if opts["wall"] != "coupled"
+               else "that no steady state is left (on the coupled wall the porosity's push on the wall ends the "
+                    "branch of steady states, at a fold or where the porosity reaches 1)")
         return SolverError(
-            f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) that the porosity "
-            f"would have to exceed {kirchhoff.PHI_MAX} somewhere; the reduced model does not apply here "
-            f"(strains far above 0.2)" + (f"; steady states end at P* = {edge[i]:.6g} for these S, T, Phi, L"
-                                           if np.isfinite(edge[i]) else ""),
+            f"no steady state at {where}{more}: the wall bulges so far (chi ~ {chi_scale:.3g}) {why}; the reduced "
+            f"model does not apply here (strains far above 0.2)" + (
+                f"; steady states end at P* = {edge[i]:.6g} for these S, T, Phi, L" if np.isfinite(edge[i]) else ""),
             regime="wall-driven dilation", hint="a stiffer sleeve (larger S) or a lower P",
         )
     other = "the kirchhoff method" if opts["method"] != "kirchhoff" else "method='newton-fd' as a cross-check"
