@@ -228,3 +228,26 @@ def test_the_switch_forces_the_numpy_path(monkeypatch):
     assert not kernel.enabled()
     monkeypatch.delenv("BEADFLOW_KERNEL")
     assert kernel.enabled() == kernel.available()
+
+
+@pytest.mark.parametrize("P,L,S", [(1.5, 0.0, 1.0), (50.0, 0.0, 100.0), (5000.0, 2.0, 1e4)])
+def test_a_point_beyond_a_located_edge_is_the_general_paths_answer(monkeypatch, P, L, S):
+    """Past an edge located before (a curve of single calls crossing it) a point is decided without a solve:
+    every field, and the error raised, as the general (numpy) path gives them."""
+    from beadflow.errors import SolverError
+
+    monkeypatch.delenv("BEADFLOW_KERNEL", raising=False)
+    first = solve(P, L=L, S=S, T=1e-4, Phi=0.05, errors="flag")  # locates the edge
+    assert first.status == "no-steady-state"
+    fast = solve(P, L=L, S=S, T=1e-4, Phi=0.05, errors="flag")
+    slow = numpy_path(monkeypatch, P, L=L, S=S, T=1e-4, Phi=0.05, errors="flag")
+    for name in SCALAR_FIELDS:
+        x, y = getattr(fast, name), getattr(slow, name)
+        assert type(x) is type(y) and (x == y or (x != x and y != y)), name
+    assert (fast.wall, fast.method, fast.effects, fast.options, fast.warnings) == \
+        (slow.wall, slow.method, slow.effects, slow.options, slow.warnings)
+    with pytest.raises(SolverError) as a:
+        solve(P, L=L, S=S, T=1e-4, Phi=0.05)
+    with pytest.raises(SolverError) as b:
+        numpy_path(monkeypatch, P, L=L, S=S, T=1e-4, Phi=0.05)
+    assert str(a.value) == str(b.value) and "steady states end at P*" in str(a.value)

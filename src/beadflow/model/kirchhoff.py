@@ -595,6 +595,13 @@ def _kernel_fits(wall, closure, bending, n_start, fixed_N) -> bool:
             and ckernel.enabled())
 
 
+def beyond_known_edge(P, L, S, T, Phi, wall="membrane"):
+    """The edge ``P*`` of one point of plain floats if it is located already and ``P`` is beyond it (by more
+    than its estimated error), else ``None``: :func:`solve` reports such a point ``no-steady-state`` unsolved."""
+    Pe, est_e = existence.known_edge((S,), (T,), (Phi,), (L,), wall=wall)
+    return float(Pe[0]) if math.isfinite(Pe[0]) and P > Pe[0] * (1.0 + est_e[0]) else None
+
+
 def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX, profiles=False):
     """One point of plain floats by the compiled ladder, behind the routing of :func:`solve`: ``None`` where
     :func:`solve` would decide it otherwise (beyond an edge already located, near an edge: the u form)
@@ -602,8 +609,7 @@ def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX, profiles=False):
 
     The caller checks :func:`_kernel_fits` first.
     """
-    Pe, est_e = existence.known_edge((S,), (T,), (Phi,), (L,))
-    if math.isfinite(Pe[0]) and P > Pe[0] * (1.0 + est_e[0]):
+    if beyond_known_edge(P, L, S, T, Phi) is not None:
         return None
     # _near_edge for one point, screen first
     if P + L >= 0.8 * (S + 2.0) / 3.0 and P > 1e-3 * L and existence.near_edge(P, L, S, T, Phi)[0]:

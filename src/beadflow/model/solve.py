@@ -133,7 +133,11 @@ def solve(
         if opts["gravity"] == "off":
             vals = (vals[0], 0.0) + vals[2:]
         keep = True if profiles is None else bool(profiles)
-        res = _solve_point(vals, wall_obj, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
+        Pe = kirchhoff.beyond_known_edge(*vals)
+        if Pe is not None:  # a curve of single calls past the edge: decided by the edge located before
+            res = _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0)
+        else:
+            res = _solve_point(vals, wall_obj, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
         if res is not None:
             if progress is not None:
                 progress(1)
@@ -255,6 +259,25 @@ def _solve_point(vals, wall_obj, rtol, keep, max_nodes, wall_name, effects, desc
     return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
                         effects=dict(effects), options=dict(described), rtol=rtol,
                         elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
+
+
+def _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0):
+    """The result of one point beyond an edge already located (what the general path gives it: no solve,
+    status ``no-steady-state``, the reference flows; or its :class:`SolverError` with ``errors="raise"``)."""
+    P, L, S, T, Phi = vals
+    if errors == "raise":
+        flat = Groups(*(np.array([v]) for v in vals))
+        raise _failure(flat, {"status": np.array(["no-steady-state"], dtype=object)}, np.ones(1, dtype=bool), opts,
+                       np.array([Pe]))
+    refs = _point_references(P, L, S, T, Phi, math.nan)
+    nan = math.nan
+    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=nan, **refs, max_strain=nan, contact_margin=nan, contact_ok=False,
+                  compacted=False, valid_small_strain=False, length_change=nan, nodes=1, iterations=0,
+                  estimated_rel_error=nan, status="no-steady-state", chi_treatment="")
+    fields["regime"] = "none"
+    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=opts["wall"], method="kirchhoff",
+                        effects=dict(effects), options=dict(described), rtol=rtol,
+                        elapsed_s=time.perf_counter() - t0, warnings=[], z=None, profiles={})
 
 
 def _point_references(P, L, S, T, Phi, Q) -> dict:
