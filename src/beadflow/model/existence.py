@@ -829,16 +829,8 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512, wall="membr
                                     mem.take(retry))
             u[retry[okr]], q[retry[okr]], ok[retry[okr]] = ur[okr], qr[okr], True
         ok &= status[active] != "no-steady-state"
-        top = _largest(u, N)[0]
-        pmax = phi_of_u(top)
-        e = np.abs(q - prev_q[active]) / np.maximum(q, 1e-300)
-        e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
-        # max phi >= 1 proves no steady state only once resolved (two levels agree); else refine
-        over = ok & (pmax >= 1.0)
-        status[active[over & (e <= 1e-6)]] = "no-steady-state"
-        good = ok & ~over
+        good, over, e = _level_outcome(ok, u, q, N, active, prev_q, status, (out_Q, out_N, out_est, phi_max))
         idx = active[good]
-        out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
         if idx.size:
             chi = P[idx, None] * mem.cP[good] + L[idx, None] * mem.cL[good]
             profiles[N] = (idx, phi_of_u(u[good]), chi)
@@ -854,14 +846,36 @@ def solve_hard(P, L, S, T, Phi, *, rtol=1e-8, n_start=64, n_max=512, wall="membr
         carried = gk
         active = active[keep]
         N *= 2
-    # each point's profile at its final level only
+    edge[~np.isfinite(edge)] = np.nan
+    return dict(Q=out_Q, N=out_N, est=out_est, status=status, edge=edge, phi_max=phi_max,
+                profiles=_final_profiles(profiles, out_N))
+
+
+def _final_profiles(profiles, out_N) -> dict:
+    """``{N: (points, phi, chi)}`` keeping each point's profile at its final level ``out_N`` only."""
     final = {}
     for Nk, (idx, phi, chi) in profiles.items():
         sel = out_N[idx] == Nk
         if np.any(sel):
             final[Nk] = (idx[sel], phi[sel], chi[sel])
-    edge[~np.isfinite(edge)] = np.nan
-    return dict(Q=out_Q, N=out_N, est=out_est, status=status, edge=edge, phi_max=phi_max, profiles=final)
+    return final
+
+
+def _level_outcome(ok, u, q, N, active, prev_q, status, outputs):
+    """One level of a u-form ladder for the points ``active`` (Newton converged where ``ok``): the estimate
+    ``e`` against the previous level's flow ``prev_q``, ``no-steady-state`` where the largest porosity is
+    at least 1 once resolved (two levels agree to 1e-6; else the next level decides), and the points
+    below 1 (``good``) written to ``outputs = (Q, N, est, phi_max)``. Returns ``good, over, e``."""
+    pmax = phi_of_u(_largest(u, N)[0])
+    e = np.abs(q - prev_q[active]) / np.maximum(q, 1e-300)
+    e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
+    over = ok & (pmax >= 1.0)
+    status[active[over & (e <= 1e-6)]] = "no-steady-state"
+    good = ok & ~over
+    idx = active[good]
+    out_Q, out_N, out_est, phi_max = outputs
+    out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
+    return good, over, e
 
 
 def u_form_cap(n_max: int) -> int:
@@ -1261,14 +1275,8 @@ def _solve_hard_coupled(P, L, S, T, Phi, rtol, n_start, n_max):
         Pa, La, Phia = P[act], L[act], Phi[act]
         mem = _Coupled(N, S[act], T[act], Phia)
         u, q, _, okN = _newton(x, Pa, La, Phia, mem, edge=False, tol=tol)
-        pmax = phi_of_u(_largest(u, N)[0])
-        e = np.abs(q - prev_q[act]) / np.maximum(q, 1e-300)
-        e = np.where(np.isfinite(e), np.maximum(e, 1e-14), np.inf)
-        over = okN & (pmax >= 1.0)
-        status[act[over & (e <= 1e-6)]] = "no-steady-state"
-        good = okN & ~over
+        good, _, e = _level_outcome(okN, u, q, N, act, prev_q, status, (out_Q, out_N, out_est, phi_max))
         idx = act[good]
-        out_Q[idx], out_N[idx], out_est[idx], phi_max[idx] = q[good], N, e[good], pmax[good]
         if idx.size:
             phi = phi_of_u(u[good])
             profiles[N] = (idx, phi, mem.take(np.flatnonzero(good)).chi(phi, Pa[good], La[good], Phia[good])[0])
@@ -1280,10 +1288,5 @@ def _solve_hard_coupled(P, L, S, T, Phi, rtol, n_start, n_max):
             break
         x = np.concatenate([cheb.resample(u, 2 * N), q[:, None]], axis=1)
         N *= 2
-    final = {}
-    for Nk, (idx, phi, chi) in profiles.items():
-        sel = out_N[idx] == Nk
-        if np.any(sel):
-            final[Nk] = (idx[sel], phi[sel], chi[sel])
     return {"Q": out_Q, "N": out_N, "est": out_est, "status": status, "edge": edge, "phi_max": phi_max,
-            "profiles": final}
+            "profiles": _final_profiles(profiles, out_N)}
