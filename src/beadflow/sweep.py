@@ -28,13 +28,13 @@ import contextlib
 import math
 import multiprocessing
 import os
-import threading
 import time
 import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
+from beadflow import forked
 from beadflow.errors import BeadflowError, OptionError
 from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, SteadyResult
 from beadflow.model.groups import make_groups
@@ -194,10 +194,9 @@ def _mp_context():
     """``fork`` while this process has a single thread (fast: nothing to import again, and safe: no lock
     can be held by another thread), else ``forkserver`` (which, like ``spawn``, needs the
     ``if __name__ == "__main__":`` guard in scripts)."""
-    methods = multiprocessing.get_all_start_methods()
-    if "fork" in methods and threading.active_count() == 1:
+    if forked.can_fork():
         return multiprocessing.get_context("fork")
-    if "forkserver" in methods:
+    if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["beadflow.model.solve"])
         return ctx

@@ -66,9 +66,10 @@ def write_map(m: RegimeMap, out_dir, *, figure=None, **plot_kw) -> dict:
     out = Path(out_dir)
     fig = figure if figure is not None else plot_map(m, **plot_kw)
     svg = render_in_background(fig, "svg")  # drawn on another core while the PNG and the table are written
-    paths = {"png": save_figure(fig, out / "map.png"), "csv": write_table(m, out / "map.csv"),
-             "json": write_json(out / "map.json", m.settings)}
-    paths = {"png": paths["png"], "svg": write_bytes(out / "map.svg", svg()), "csv": paths["csv"], "json": paths["json"]}
+    png = save_figure(fig, out / "map.png")
+    csv = write_table(m, out / "map.csv")
+    js = write_json(out / "map.json", m.settings)
+    paths = {"png": png, "svg": write_bytes(out / "map.svg", svg()), "csv": csv, "json": js}
     pq = write_parquet(m, out / "map.parquet")
     if pq is not None:
         paths["parquet"] = pq

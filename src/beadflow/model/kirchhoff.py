@@ -604,13 +604,12 @@ def beyond_known_edge(P, L, S, T, Phi, wall="membrane"):
 
 def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX, profiles=False):
     """One point of plain floats by the compiled ladder, behind the routing of :func:`solve`: ``None`` where
-    :func:`solve` would decide it otherwise (beyond an edge already located, near an edge: the u form)
-    or the kernel declines (not regular); else :func:`beadflow.model.kernel.ladder`'s tuple.
+    :func:`solve` would decide it otherwise (near an edge: the u form) or the kernel declines (not regular);
+    else :func:`beadflow.model.kernel.ladder`'s tuple.
 
-    The caller checks :func:`_kernel_fits` first.
+    The caller checks :func:`_kernel_fits` first, and :func:`beyond_known_edge` (a point past an edge
+    already located is decided without a solve).
     """
-    if beyond_known_edge(P, L, S, T, Phi) is not None:
-        return None
     # _near_edge for one point, screen first
     if P + L >= 0.8 * (S + 2.0) / 3.0 and P > 1e-3 * L and existence.near_edge(P, L, S, T, Phi)[0]:
         return None
@@ -678,7 +677,17 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     # (beadflow.model.existence), which knows the edge of either
     u_form = closure.analytic and isinstance(wall, MembraneWall) and bending
     u_wall = "coupled" if isinstance(wall, CoupledWall) else "membrane"
-    handed = []
+    handed = []  # (points, solve_hard's answer for them, their rows in it): the u form's decisions
+
+    def to_u_form(ids):
+        """Hand the points ``ids`` to the u form; returns which it decided (ok or no steady state)."""
+        h = g.take(ids)
+        r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max), wall=u_wall)
+        decided = r["status"] != "not-converged"
+        handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
+                       np.flatnonzero(decided)))
+        return decided
+
     known_beyond = None  # (points, edge): beyond an edge located before, decided without a solve
     if P_edge is not None:
         # the caller knows the edge (a map computes it once per column): beyond it, no solve
@@ -703,12 +712,7 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         near = _near_edge(g, P_edge, u_wall) & live
         if near.any():
             ids = np.flatnonzero(near)
-            h = g.take(ids)
-            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max),
-                                     wall=u_wall)
-            decided = r["status"] != "not-converged"
-            handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
-                           np.flatnonzero(decided)))
+            decided = to_u_form(ids)
             active = active[~np.isin(active, ids[decided])]
     if use_kernel and n == 1 and active.size == 1 and _kernel_fits(wall, closure, bending, n_start, fixed_N):
         got = ckernel.ladder(float(g.P[0]), float(g.L[0]), float(g.S[0]), float(g.T[0]), float(g.Phi[0]), rtol,
@@ -775,15 +779,8 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
         # bed's weight alone (P much below L) have no edge in P to lean on: there the march decides.
         to_u = hard & (sub.P > 1e-3 * sub.L)
         if u_form and to_u.any():
-            hard_u = to_u
-            ids = active[hard_u]
-            h = g.take(ids)
-            r = existence.solve_hard(h.P, h.L, h.S, h.T, h.Phi, rtol=rtol, n_max=existence.u_form_cap(n_max),
-                                     wall=u_wall)
-            decided = r["status"] != "not-converged"
-            handed.append((ids[decided], {k: (v[decided] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
-                           np.flatnonzero(decided)))
-            ok_none[np.flatnonzero(hard_u)[decided]] = True
+            decided = to_u_form(active[to_u])
+            ok_none[np.flatnonzero(to_u)[decided]] = True
             hard = hard & ~ok_none
         hard_tries[active[hard]] += 1
         if hard.any():

@@ -220,7 +220,8 @@ def _setup(wall, method, gravity, bending, chi_form, elastic_law, permeability_l
     """The validated options, wall and closure of a call; kept per argument tuple when every option is a
     name (the laws and walls are stateless, and the result gets copies of the two dictionaries)."""
     key = (wall, method, gravity, bending, chi_form, elastic_law, permeability_law)
-    got = _SETUPS.get(key) if all(v is None or type(v) is str for v in key) else None
+    named = all(v is None or type(v) is str for v in key)
+    got = _SETUPS.get(key) if named else None
     if got is not None:
         return got
     opts = Options(wall=wall, method=method, gravity=gravity, bending=bending, chi_form=chi_form,
@@ -228,7 +229,7 @@ def _setup(wall, method, gravity, bending, chi_form, elastic_law, permeability_l
     wall_obj = make_wall(opts["wall"], chi_form=opts["chi_form"])
     closure = make_closure(opts["elastic_law"], opts["permeability_law"])
     got = (opts, wall_obj, closure, opts.effects(), opts.describe())
-    if all(v is None or type(v) is str for v in key):
+    if named:
         _SETUPS[key] = got  # validated names only: a bounded set
     return got
 
@@ -256,9 +257,7 @@ def _solve_point(vals, wall_obj, rtol, keep, max_nodes, wall_name, effects, desc
         z = cheb.nodes(N)
         prof = {"phi": phi, "chi": chi, "p": rest["p"], "D_z": rest["D_z"], "u_z": rest["u_z"],
                 "eps_zz": rest["eps_zz"]}
-    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
-                        effects=dict(effects), options=dict(described), rtol=rtol,
-                        elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
+    return _point_result(fields, wall_name, effects, described, rtol, t0, z, prof)
 
 
 def _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0):
@@ -275,9 +274,14 @@ def _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0):
                   compacted=False, valid_small_strain=False, length_change=nan, nodes=1, iterations=0,
                   estimated_rel_error=nan, status="no-steady-state", chi_treatment="")
     fields["regime"] = "none"
-    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=opts["wall"], method="kirchhoff",
+    return _point_result(fields, opts["wall"], effects, described, rtol, t0, None, {})
+
+
+def _point_result(fields, wall_name, effects, described, rtol, t0, z, prof) -> SteadyResult:
+    """The :class:`SteadyResult` of one point decided on the one-point path (kirchhoff, no warnings)."""
+    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
                         effects=dict(effects), options=dict(described), rtol=rtol,
-                        elapsed_s=time.perf_counter() - t0, warnings=[], z=None, profiles={})
+                        elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
 
 
 def _point_references(P, L, S, T, Phi, Q) -> dict:
