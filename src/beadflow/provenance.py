@@ -16,7 +16,7 @@ from pathlib import Path
 
 from beadflow.fileio import sha256_file
 
-DEPENDENCIES = ("numpy", "scipy", "lmfit", "pandas", "pint", "matplotlib", "typer", "rich")
+DEPENDENCIES = ("numpy", "scipy", "lmfit", "pandas", "pint", "matplotlib", "click", "rich")
 OPTIONAL = ("emcee", "dask", "distributed")
 
 #: Keys whose values legitimately change between identical reruns.

@@ -3,17 +3,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Option, command, echo
 
 
 @command("bench", help="Time both solution methods over a ladder of tolerances on a fixed panel of cases; "
                        "write bench.csv, bench.md and bench.png.")
 def bench_cmd(
-    out: Path = typer.Option(Path("bench-out"), "--out", help="Folder for bench.csv, bench.md and bench.png."),
-    repeats: int = typer.Option(5, "--repeats", min=1, help="Timed repeats per point (the median is kept)."),
-    quick: bool = typer.Option(False, "--quick", help="A short ladder (a few seconds), for a smoke test."),
+    out: Path = Option(Path("bench-out"), "--out", help="Folder for bench.csv, bench.md and bench.png."),
+    repeats: int = Option(5, "--repeats", min=1, help="Timed repeats per point (the median is kept)."),
+    quick: bool = Option(False, "--quick", help="A short ladder (a few seconds), for a smoke test."),
 ):
     from rich.progress import Progress
 
@@ -28,5 +26,5 @@ def bench_cmd(
         task = prog.add_task("benchmarking", total=n)
         df = bench.run(repeats=repeats, quick=quick, progress=lambda: prog.advance(task))
     paths = bench.write(df, out)
-    typer.echo(bench.markdown(df))
-    typer.echo("written: " + ", ".join(str(p) for p in paths.values()))
+    echo(bench.markdown(df))
+    echo("written: " + ", ".join(str(p) for p in paths.values()))

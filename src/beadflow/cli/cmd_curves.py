@@ -3,9 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Option, command, echo
 from beadflow.cli.cmd_map import EXECUTOR, SCHEDULER, WORKERS
 from beadflow.errors import OptionError
 
@@ -15,11 +13,11 @@ from beadflow.errors import OptionError
                         "soft walls, and the distance to the plateau; writes flow-rates.png, soft-wall.png, "
                         "plateau-error.png and curves.csv into DIR.")
 def curves_cmd(
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
-    T: float = typer.Option(1e-4, "--T", help="Bending parameter of the main curves."),
-    T_small: float = typer.Option(1e-7, "--T-small", help="The small T compared with it (dotted in panel c)."),
-    Phi: float = typer.Option(0.05, "--Phi", help="Reference porosity."),
-    points: int = typer.Option(80, "--points", help="Points per curve (at least 10)."),
+    out: Path = Option(..., "--out", "-o", help="Output folder."),
+    T: float = Option(1e-4, "--T", help="Bending parameter of the main curves."),
+    T_small: float = Option(1e-7, "--T-small", help="The small T compared with it (dotted in panel c)."),
+    Phi: float = Option(0.05, "--Phi", help="Reference porosity."),
+    points: int = Option(80, "--points", help="Points per curve (at least 10)."),
     executor: str = EXECUTOR,
     scheduler: str = SCHEDULER,
     workers: int = WORKERS,
@@ -36,4 +34,4 @@ def curves_cmd(
     with progress_bar(curves.curve_points(points), "curves") as progress:
         paths = curves.write_curves(out, T=T, T_small=T_small, Phi=Phi, n=points, executor=executor,
                                     workers=workers, scheduler=scheduler, progress=progress)
-    typer.echo("written: " + ", ".join(str(p) for p in paths.values()))
+    echo("written: " + ", ".join(str(p) for p in paths.values()))

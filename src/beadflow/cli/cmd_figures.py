@@ -3,9 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Option, command, echo
 from beadflow.cli.cmd_map import EXECUTOR, SCHEDULER, WORKERS
 from beadflow.errors import OptionError
 
@@ -14,11 +12,11 @@ from beadflow.errors import OptionError
                          "walls, regime maps, coupled against simplified wall, convergence, distance to the plateau) "
                          "into DIR, with a README.md that shows each one with its caption and the command that made it.")
 def figures_cmd(
-    out: Path = typer.Option(Path("docs/figures"), "--out", "-o", help="Output folder (default docs/figures)."),
-    resolution: int = typer.Option(200, "--resolution", "-n", help="Grid points per axis of the regime maps (>= 2)."),
-    points: int = typer.Option(80, "--points", help="Points per flow-rate curve (at least 10)."),
-    quick: bool = typer.Option(False, "--quick", help="Short convergence ladders: with a small --resolution and "
-                                                      "--points, a smoke test of the whole gallery in seconds."),
+    out: Path = Option(Path("docs/figures"), "--out", "-o", help="Output folder (default docs/figures)."),
+    resolution: int = Option(200, "--resolution", "-n", help="Grid points per axis of the regime maps (>= 2)."),
+    points: int = Option(80, "--points", help="Points per flow-rate curve (at least 10)."),
+    quick: bool = Option(False, "--quick", help="Short convergence ladders: with a small --resolution and "
+                                                "--points, a smoke test of the whole gallery in seconds."),
     executor: str = EXECUTOR,
     scheduler: str = SCHEDULER,
     workers: int = WORKERS,
@@ -42,6 +40,6 @@ def figures_cmd(
     if quick:
         args.append("--quick")
     done = gallery.build(out, resolution=resolution, n_curve=points, quick=quick, executor=executor, workers=workers,
-                         scheduler=scheduler, bar=progress_bar, log=lambda msg: typer.echo(f"... {msg}", err=True))
+                         scheduler=scheduler, bar=progress_bar, log=lambda msg: echo(f"... {msg}", err=True))
     readme = gallery.write_readme(out, done, command="beadflow figures " + " ".join(args))
-    typer.echo(f"{len(done)} figures and {readme} written")
+    echo(f"{len(done)} figures and {readme} written")

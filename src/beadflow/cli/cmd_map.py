@@ -7,19 +7,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Option, command, echo
 from beadflow.cli.parsing import parse_floats, parse_pair
 from beadflow.errors import OptionError
 
-EXECUTOR = typer.Option("process", "--executor",
-                        help="Where the solves run: process (all local cores), serial (this process), or dask "
-                             "(an existing dask.distributed cluster; needs --scheduler and the dask extra).")
-SCHEDULER = typer.Option(None, "--scheduler", metavar="ADDRESS",
-                         help="Dask scheduler address for --executor dask, e.g. tcp://10.0.0.5:8786.")
-WORKERS = typer.Option(None, "--workers", help="Local worker processes (default: all cores); with dask, the "
-                                               "number of chunks to plan for (default: the cluster's threads).")
+EXECUTOR = Option("process", "--executor",
+                  help="Where the solves run: process (all local cores), serial (this process), or dask "
+                       "(an existing dask.distributed cluster; needs --scheduler and the dask extra).")
+SCHEDULER = Option(None, "--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler address for --executor dask, e.g. tcp://10.0.0.5:8786.")
+WORKERS = Option(None, "--workers", help="Local worker processes (default: all cores); with dask, the "
+                                         "number of chunks to plan for (default: the cluster's threads).")
 
 
 def parse_pressure(text: str, name: str) -> float:
@@ -39,28 +37,28 @@ def parse_pressure(text: str, name: str) -> float:
                      "the (P, S) plane at fixed L, or the (L, S) plane at fixed P; writes DIR/map.png, map.svg, "
                      "map.csv (one row per grid point, settings as '# key: value' header lines) and map.json.")
 def map_cmd(
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder for map.png, map.svg, map.csv, map.json."),
-    plane: str = typer.Option("P-S", "--plane", help="P-S: pressure against stiffness ratio at fixed L; L-S: "
-                                                     "gravity group against S at fixed P."),
-    P: float = typer.Option(None, "--P", help="Fixed P for --plane L-S (default 0); not allowed with P-S."),
-    L: float = typer.Option(None, "--L", help="Fixed L for --plane P-S (default 0); not allowed with L-S."),
-    T: float = typer.Option(1e-4, "--T", help="Bending parameter."),
-    Phi: float = typer.Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
-    resolution: int = typer.Option(100, "--resolution", "-n", help="Grid points per axis (at least 2)."),
-    load_range: str = typer.Option(None, "--range", metavar="LOW,HIGH",
-                                   help="Range of the vertical axis, P or L (default 1e-5,1e6)."),
-    S_range: str = typer.Option(None, "--S-range", metavar="LOW,HIGH", help="Range of S (default 1e-2,1e7)."),
-    transects: str = typer.Option(None, "--transects", metavar="S1,S2,...",
-                                  help="Flow-rate transects at these S: dashed lines on the map, Q curves in an inset."),
-    mark_scene: Path = typer.Option(None, "--mark-scene", metavar="RUN_DIR",
-                                    help="Mark a flexible lab run on the map (a raw run folder or an ingest output "
-                                         "folder): its S and the P of each pressure step at --E-s."),
-    E_s: str = typer.Option(None, "--E-s", help="Skeleton Young's modulus for --mark-scene: Pa, or with units "
-                                                "('25 kPa')."),
-    wall: str = typer.Option("membrane", "--wall", help="membrane (the paper's simplified wall) or coupled."),
-    rtol: float = typer.Option(1e-6, "--rtol", help="Solver accuracy (ample for the 0.1%/2.5% class thresholds)."),
-    max_nodes: int = typer.Option(256, "--max-nodes", help="Resolution cap per point; points that need more are "
-                                                           "'not converged' (only on the edge of existence)."),
+    out: Path = Option(..., "--out", "-o", help="Output folder for map.png, map.svg, map.csv, map.json."),
+    plane: str = Option("P-S", "--plane", help="P-S: pressure against stiffness ratio at fixed L; L-S: "
+                                               "gravity group against S at fixed P."),
+    P: float = Option(None, "--P", help="Fixed P for --plane L-S (default 0); not allowed with P-S."),
+    L: float = Option(None, "--L", help="Fixed L for --plane P-S (default 0); not allowed with L-S."),
+    T: float = Option(1e-4, "--T", help="Bending parameter."),
+    Phi: float = Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
+    resolution: int = Option(100, "--resolution", "-n", help="Grid points per axis (at least 2)."),
+    load_range: str = Option(None, "--range", metavar="LOW,HIGH",
+                             help="Range of the vertical axis, P or L (default 1e-5,1e6)."),
+    S_range: str = Option(None, "--S-range", metavar="LOW,HIGH", help="Range of S (default 1e-2,1e7)."),
+    transects: str = Option(None, "--transects", metavar="S1,S2,...",
+                            help="Flow-rate transects at these S: dashed lines on the map, Q curves in an inset."),
+    mark_scene: Path = Option(None, "--mark-scene", metavar="RUN_DIR",
+                              help="Mark a flexible lab run on the map (a raw run folder or an ingest output "
+                                   "folder): its S and the P of each pressure step at --E-s."),
+    E_s: str = Option(None, "--E-s", help="Skeleton Young's modulus for --mark-scene: Pa, or with units "
+                                          "('25 kPa')."),
+    wall: str = Option("membrane", "--wall", help="membrane (the paper's simplified wall) or coupled."),
+    rtol: float = Option(1e-6, "--rtol", help="Solver accuracy (ample for the 0.1%/2.5% class thresholds)."),
+    max_nodes: int = Option(256, "--max-nodes", help="Resolution cap per point; points that need more are "
+                                                     "'not converged' (only on the edge of existence)."),
     executor: str = EXECUTOR,
     scheduler: str = SCHEDULER,
     workers: int = WORKERS,
@@ -94,5 +92,5 @@ def map_cmd(
                            scheduler=scheduler, progress=progress, **kw)
     paths = rm.write_map(m, out, marks=marks)
     counts = ", ".join(f"{k} {v}" for k, v in m.counts().items() if v)
-    typer.echo(f"{plane} map, {resolution} x {resolution} points in {m.result.elapsed_s:.3g} s: {counts}")
-    typer.echo("written: " + ", ".join(str(p) for p in paths.values()))
+    echo(f"{plane} map, {resolution} x {resolution} points in {m.result.elapsed_s:.3g} s: {counts}")
+    echo("written: " + ", ".join(str(p) for p in paths.values()))
