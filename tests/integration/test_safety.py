@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 import beadflow.pipeline.cache
 from beadflow import pipeline as pipe

@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 import pandas as pd
-from typer.testing import CliRunner
+from click.testing import CliRunner
 
 from beadflow.cli import app
 from beadflow.model.solve import solve

@@ -4,14 +4,12 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Argument, Option, command, echo
 
 HELP = (
     "Fit the reference porosity Phi and the skeleton modulus E_s on rigid-wall runs (lmfit).\n\n"
     "Each OUT_DIR is a beadflow ingest output (steps.csv + run.toml); several are fitted jointly. The model is "
-    "the rigid closed form (or the membrane model with the syringe's stiffness when run.toml has a \\[wall]), "
+    "the rigid closed form (or the membrane model with the syringe's stiffness when run.toml has a [wall]), "
     "weighted by the per-step standard errors, started from a coarse chi-square scan. FIT_DIR gets fit.json "
     "(values, standard errors, correlation, intervals, chi-square, data hashes), modelresult.json (lmfit's "
     "save_modelresult), fit_report.txt, fit_steps.csv, fit_curve.csv, scan.csv and fit.png; with --transient also "
@@ -22,37 +20,37 @@ HELP = (
 
 @command("fit", help=HELP, no_args_is_help=True)
 def fit_cmd(
-    out_dirs: list[Path] = typer.Argument(..., metavar="OUT_DIR...", help="Ingest output folders of rigid runs."),
-    out: Path = typer.Option(None, "--out", "-o", help="Fit folder (default: data/processed/fit/<run ids>)."),
-    all_steps: bool = typer.Option(False, "--all-steps", help="Fit every step with a flow, not only steady ones."),
-    wall: str = typer.Option("auto", "--wall", help="Model: auto (rigid closed form, or membrane when run.toml "
-                             "gives the syringe's \\[wall]), rigid, membrane or coupled."),
-    scale_covar: bool = typer.Option(False, "--scale-covar", help="Rescale the uncertainties by the reduced "
-                                     "chi-square (default: the per-step standard errors are trusted)."),
-    no_scan: bool = typer.Option(False, "--no-scan", help="Start from the guess instead of the chi-square scan."),
-    guess_phi: float = typer.Option(0.2, "--guess-phi", help="Start value of Phi with --no-scan."),
-    guess_e_s: str = typer.Option("10 kPa", "--guess-E-s", help="Start value of E_s with --no-scan, e.g. '25 kPa'."),
-    scan_e_s: str = typer.Option("100 Pa, 10 MPa", "--scan-E-s", help="Range of the E_s scan (log-spaced)."),
-    scan_phi: str = typer.Option("0.01, 0.7", "--scan-phi", help="Range of the Phi scan."),
-    sigmas: str = typer.Option("1, 2", "--sigmas", help="Levels of the profile-likelihood intervals ('' for none)."),
-    posterior: bool = typer.Option(False, "--posterior", help="Also sample the posterior (lmfit's emcee method)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the posterior sampler."),
-    walkers: int = typer.Option(24, "--walkers", help="emcee walkers."),
-    mcmc_steps: int = typer.Option(2000, "--mcmc-steps", help="emcee steps per walker."),
-    burn: int = typer.Option(300, "--burn", help="emcee steps discarded per walker."),
-    thin: int = typer.Option(10, "--thin", help="Keep every THIN-th emcee step."),
-    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw fit.png."),
-    holds: str = typer.Option("auto", "--holds", help="The transient effect: check every hold against the "
-                              "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
-                              "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
-                              "window-mean flow; off: steady fit, short holds reported; none: no check."),
-    transient: bool = typer.Option(False, "--transient", help="Then fit a factor on the Kozeny-Carman permeability "
-                                   "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
-                                   "relaxation.csv) with the time-dependent model, and say whether the factor is "
-                                   "consistent with 1 (permeability.json, permeability_bins.csv, permeability.png). "
-                                   "Slow: some 20-60 runs of the model through every run's protocol."),
-    transient_cells: int = typer.Option(32, "--transient-cells", help="Cells of the time-dependent model in the "
-                                        "transient fit."),
+    out_dirs: list[Path] = Argument(..., metavar="OUT_DIR...", help="Ingest output folders of rigid runs."),
+    out: Path = Option(None, "--out", "-o", help="Fit folder (default: data/processed/fit/<run ids>)."),
+    all_steps: bool = Option(False, "--all-steps", help="Fit every step with a flow, not only steady ones."),
+    wall: str = Option("auto", "--wall", help="Model: auto (rigid closed form, or membrane when run.toml "
+                       "gives the syringe's [wall]), rigid, membrane or coupled."),
+    scale_covar: bool = Option(False, "--scale-covar", help="Rescale the uncertainties by the reduced "
+                               "chi-square (default: the per-step standard errors are trusted)."),
+    no_scan: bool = Option(False, "--no-scan", help="Start from the guess instead of the chi-square scan."),
+    guess_phi: float = Option(0.2, "--guess-phi", help="Start value of Phi with --no-scan."),
+    guess_e_s: str = Option("10 kPa", "--guess-E-s", help="Start value of E_s with --no-scan, e.g. '25 kPa'."),
+    scan_e_s: str = Option("100 Pa, 10 MPa", "--scan-E-s", help="Range of the E_s scan (log-spaced)."),
+    scan_phi: str = Option("0.01, 0.7", "--scan-phi", help="Range of the Phi scan."),
+    sigmas: str = Option("1, 2", "--sigmas", help="Levels of the profile-likelihood intervals ('' for none)."),
+    posterior: bool = Option(False, "--posterior", help="Also sample the posterior (lmfit's emcee method)."),
+    seed: int = Option(0, "--seed", help="Seed of the posterior sampler."),
+    walkers: int = Option(24, "--walkers", help="emcee walkers."),
+    mcmc_steps: int = Option(2000, "--mcmc-steps", help="emcee steps per walker."),
+    burn: int = Option(300, "--burn", help="emcee steps discarded per walker."),
+    thin: int = Option(10, "--thin", help="Keep every THIN-th emcee step."),
+    no_figure: bool = Option(False, "--no-figure", help="Do not draw fit.png."),
+    holds: str = Option("auto", "--holds", help="The transient effect: check every hold against the "
+                        "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
+                        "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
+                        "window-mean flow; off: steady fit, short holds reported; none: no check."),
+    transient: bool = Option(False, "--transient", help="Then fit a factor on the Kozeny-Carman permeability "
+                             "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
+                             "relaxation.csv) with the time-dependent model, and say whether the factor is "
+                             "consistent with 1 (permeability.json, permeability_bins.csv, permeability.png). "
+                             "Slow: some 20-60 runs of the model through every run's protocol."),
+    transient_cells: int = Option(32, "--transient-cells", help="Cells of the time-dependent model in the "
+                                  "transient fit."),
 ):
     from beadflow.cli.parsing import parse_floats, parse_pair
     from beadflow.fit import FitSettings, fit_rigid
@@ -93,14 +91,14 @@ def fit_cmd(
     with _stderr().status("writing the fit folder", spinner="dots"):
         fit.save(target, figure=not no_figure)
     for w in fit.warnings:
-        typer.echo(f"beadflow: warning: {w}", err=True)
-    typer.echo(fit.headline())
+        echo(f"beadflow: warning: {w}", err=True)
+    echo(fit.headline())
     if fit.permeability is not None:
         for w in fit.permeability.warnings:
-            typer.echo(f"beadflow: warning: transient fit: {w}", err=True)
-        typer.echo(fit.permeability.headline())
-        typer.echo(fit.permeability.verdict())
-    typer.echo(f"wrote {target}")
+            echo(f"beadflow: warning: transient fit: {w}", err=True)
+        echo(fit.permeability.headline())
+        echo(fit.permeability.verdict())
+    echo(f"wrote {target}")
 
 
 def preflight(out, marker: str, what: str, stage: str) -> None:

@@ -3,9 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Argument, Option, command, echo
 
 HELP = (
     "Turn run folders (run.toml + pressure export + balance log) into per-step flow rates.\n\n"
@@ -18,28 +16,28 @@ HELP = (
 
 @command("ingest", help=HELP, no_args_is_help=True)
 def ingest_cmd(
-    run_dirs: list[Path] = typer.Argument(..., metavar="RUN_DIR...", help="Run folders, each holding a run.toml."),
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder (new, empty, or an earlier ingest output)."),
-    settle: str = typer.Option(None, "--settle", help="Time left out after each pressure change, e.g. '15 s' "
-                               "(default: \\[protocol] settle, else 10 s)."),
-    steps_from: str = typer.Option("auto", "--steps-from", help="Find steps from the 'target' column, the 'read' "
-                                   "pressure, or 'auto' (target when it changes)."),
-    balance_dialect: str = typer.Option(None, "--balance-dialect", help="kern, sics or csv (default: \\[dialect] "
-                                        "balance, else detected)."),
-    pressure_dialect: str = typer.Option(None, "--pressure-dialect", help="esi (default: \\[dialect] pressure, else "
-                                         "detected)."),
-    no_hydrostatic: bool = typer.Option(False, "--no-hydrostatic", help="Do not add the reservoir head to the "
-                                        "controller pressure (p_inlet = controller pressure)."),
-    drift_tolerance: float = typer.Option(0.02, "--drift-tolerance", help="A step whose second-half flow differs "
-                                          "from its first half by more than this fraction (and 3 standard errors) "
-                                          "is not steady."),
-    empty_threshold: str = typer.Option("1 g", "--empty-threshold", help="Fall in mass between readings taken as "
-                                        "a beaker emptying."),
-    skip_bad_lines: bool = typer.Option(False, "--skip-bad-lines", help="Count unreadable balance lines as errors "
-                                        "instead of stopping at the first."),
-    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw qc.png."),
-    bin_first: str = typer.Option("1 s", "--bin-first", help="Start of the first within-step bin of relaxation.csv "
-                                  "after each change; the bins double in length from there."),
+    run_dirs: list[Path] = Argument(..., metavar="RUN_DIR...", help="Run folders, each holding a run.toml."),
+    out: Path = Option(..., "--out", "-o", help="Output folder (new, empty, or an earlier ingest output)."),
+    settle: str = Option(None, "--settle", help="Time left out after each pressure change, e.g. '15 s' "
+                         "(default: [protocol] settle, else 10 s)."),
+    steps_from: str = Option("auto", "--steps-from", help="Find steps from the 'target' column, the 'read' "
+                             "pressure, or 'auto' (target when it changes)."),
+    balance_dialect: str = Option(None, "--balance-dialect", help="kern, sics or csv (default: [dialect] "
+                                  "balance, else detected)."),
+    pressure_dialect: str = Option(None, "--pressure-dialect", help="esi (default: [dialect] pressure, else "
+                                   "detected)."),
+    no_hydrostatic: bool = Option(False, "--no-hydrostatic", help="Do not add the reservoir head to the "
+                                  "controller pressure (p_inlet = controller pressure)."),
+    drift_tolerance: float = Option(0.02, "--drift-tolerance", help="A step whose second-half flow differs "
+                                    "from its first half by more than this fraction (and 3 standard errors) "
+                                    "is not steady."),
+    empty_threshold: str = Option("1 g", "--empty-threshold", help="Fall in mass between readings taken as "
+                                  "a beaker emptying."),
+    skip_bad_lines: bool = Option(False, "--skip-bad-lines", help="Count unreadable balance lines as errors "
+                                  "instead of stopping at the first."),
+    no_figure: bool = Option(False, "--no-figure", help="Do not draw qc.png."),
+    bin_first: str = Option("1 s", "--bin-first", help="Start of the first within-step bin of relaxation.csv "
+                            "after each change; the bins double in length from there."),
 ):
     from beadflow.lab.ingest import IngestSettings, ingest
     from beadflow.units import to_si
@@ -68,9 +66,9 @@ def ingest_cmd(
 
     for path in written:
         table = pd.read_csv(path / "steps.csv")
-        typer.echo(f"{path}: {len(table)} steps, {int(table['steady'].sum())} steady")
+        echo(f"{path}: {len(table)} steps, {int(table['steady'].sum())} steady")
         for warning in json.loads((path / "ingest.json").read_text(encoding="utf-8")).get("warnings", []):
-            typer.echo(f"beadflow: warning: {' '.join(str(warning).split())}", err=True)
+            echo(f"beadflow: warning: {' '.join(str(warning).split())}", err=True)
 
 
 def _bar(console):

@@ -3,9 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Argument, Option, command, echo
 
 HELP = (
     "Predict a run's flow curve from a fit (no further fitting), with a band, and compare it with the data.\n\n"
@@ -21,27 +19,27 @@ HELP = (
 
 @command("predict", help=HELP, no_args_is_help=True)
 def predict_cmd(
-    fit_dir: Path = typer.Argument(..., metavar="FIT_DIR", help="A beadflow fit output folder."),
-    out_dir: Path = typer.Argument(..., metavar="OUT_DIR", help="The ingest output of the run to predict."),
-    flexible: bool = typer.Option(False, "--flexible", help="Predict a flexible-wall (sleeve) run."),
-    rigid: bool = typer.Option(False, "--rigid", help="Predict a rigid-wall run."),
-    out: Path = typer.Option(None, "--out", "-o", help="Prediction folder (default: "
-                             "data/processed/predict/<run id>-<flexible|rigid>)."),
-    wall: str = typer.Option("auto", "--wall", help="Model: auto (flexible: the coupled wall where its chi-phi "
-                             "coupling changes Q by more than 1e-3 at the run's pressures, else the membrane; "
-                             "rigid: as the fit), membrane, coupled or rigid."),
-    samples: int = typer.Option(200, "--samples", help="Draws of (Phi, E_s) for the band (0: none)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the draws."),
-    level: float = typer.Option(0.95, "--level", help="Central probability of the band."),
-    grid: int = typer.Option(120, "--grid", help="Pressures of the dense curve."),
-    band_grid: int = typer.Option(32, "--band-grid", help="Grid pressures the draws are solved at (the band is "
-                                  "interpolated in between; the steps are always sampled)."),
-    band: str = typer.Option("covariance", "--band", help="covariance (multivariate normal) or posterior "
-                             "(the fit's emcee sample)."),
-    all_steps: bool = typer.Option(False, "--all-steps", help="Compare every step with a flow, not only steady ones."),
-    compare_walls: bool = typer.Option(False, "--compare-walls", help="Also solve the other deformable wall "
-                                       "(coupled/membrane) at the best fit."),
-    no_figure: bool = typer.Option(False, "--no-figure", help="Do not draw prediction.png."),
+    fit_dir: Path = Argument(..., metavar="FIT_DIR", help="A beadflow fit output folder."),
+    out_dir: Path = Argument(..., metavar="OUT_DIR", help="The ingest output of the run to predict."),
+    flexible: bool = Option(False, "--flexible", help="Predict a flexible-wall (sleeve) run."),
+    rigid: bool = Option(False, "--rigid", help="Predict a rigid-wall run."),
+    out: Path = Option(None, "--out", "-o", help="Prediction folder (default: "
+                       "data/processed/predict/<run id>-<flexible|rigid>)."),
+    wall: str = Option("auto", "--wall", help="Model: auto (flexible: the coupled wall where its chi-phi "
+                       "coupling changes Q by more than 1e-3 at the run's pressures, else the membrane; "
+                       "rigid: as the fit), membrane, coupled or rigid."),
+    samples: int = Option(200, "--samples", help="Draws of (Phi, E_s) for the band (0: none)."),
+    seed: int = Option(0, "--seed", help="Seed of the draws."),
+    level: float = Option(0.95, "--level", help="Central probability of the band."),
+    grid: int = Option(120, "--grid", help="Pressures of the dense curve."),
+    band_grid: int = Option(32, "--band-grid", help="Grid pressures the draws are solved at (the band is "
+                            "interpolated in between; the steps are always sampled)."),
+    band: str = Option("covariance", "--band", help="covariance (multivariate normal) or posterior "
+                       "(the fit's emcee sample)."),
+    all_steps: bool = Option(False, "--all-steps", help="Compare every step with a flow, not only steady ones."),
+    compare_walls: bool = Option(False, "--compare-walls", help="Also solve the other deformable wall "
+                                 "(coupled/membrane) at the best fit."),
+    no_figure: bool = Option(False, "--no-figure", help="Do not draw prediction.png."),
 ):
     from beadflow.cli.cmd_fit import default_out, live_bar, preflight
     from beadflow.errors import InputError
@@ -57,6 +55,6 @@ def predict_cmd(
     target = out if out is not None else default_out("predict", f"{pred.run.name}-{pred.kind}")
     pred.save(target, figure=not no_figure)
     for w in pred.warnings:
-        typer.echo(f"beadflow: warning: {w}", err=True)
-    typer.echo(pred.headline())
-    typer.echo(f"wrote {target}")
+        echo(f"beadflow: warning: {w}", err=True)
+    echo(pred.headline())
+    echo(f"wrote {target}")

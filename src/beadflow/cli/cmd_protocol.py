@@ -4,21 +4,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Argument, Option, command, echo
 
 
 @command("protocol", help="Hold time each step needs to settle to a target steadiness (default 0.1%), and a suggested step list.")
 def protocol_cmd(
-    scene_path: Path = typer.Argument(..., metavar="SCENE", help="A run.toml (or its folder)."),
-    E_s: str = typer.Option("25 kPa", "--E-s", help="Skeleton modulus (with units), from a fit or a prior."),
-    Phi: float = typer.Option(0.15, "--Phi", help="Reference porosity (from a fit or a prior)."),
-    target: float = typer.Option(0.1, "--target", help="Steadiness target in percent of the steady flow."),
-    set_points: str = typer.Option(None, "--set-points", help="Controller set points, comma-separated, with units "
-                                   "(e.g. '20 mbar,40 mbar'); default 18 geometric steps from 20 to 400 mbar."),
-    margin: float = typer.Option(1.25, "--margin", help="Safety factor on the settling time."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    scene_path: Path = Argument(..., metavar="SCENE", help="A run.toml (or its folder)."),
+    E_s: str = Option("25 kPa", "--E-s", help="Skeleton modulus (with units), from a fit or a prior."),
+    Phi: float = Option(0.15, "--Phi", help="Reference porosity (from a fit or a prior)."),
+    target: float = Option(0.1, "--target", help="Steadiness target in percent of the steady flow."),
+    set_points: str = Option(None, "--set-points", help="Controller set points, comma-separated, with units "
+                             "(e.g. '20 mbar,40 mbar'); default 18 geometric steps from 20 to 400 mbar."),
+    margin: float = Option(1.25, "--margin", help="Safety factor on the settling time."),
+    as_json: bool = Option(False, "--json", help="Print one JSON object."),
 ):
     """Run the model through the steps and print the settling time and suggested hold of each."""
     from beadflow.errors import InputError
@@ -37,12 +35,12 @@ def protocol_cmd(
     steps = plan(scene, E, Phi, sp, target=target / 100.0, margin=margin)
     total = sum(s["hold_s"] for s in steps)
     if as_json:
-        typer.echo(json.dumps(dict(scene=scene.run_id, E_s_Pa=E, Phi=Phi, target=target / 100.0, steps=steps,
-                                   total_s=total, settle_s=scene.settle, min_window_s=scene.min_window), allow_nan=False))
+        echo(json.dumps(dict(scene=scene.run_id, E_s_Pa=E, Phi=Phi, target=target / 100.0, steps=steps,
+                             total_s=total, settle_s=scene.settle, min_window_s=scene.min_window), allow_nan=False))
         return
-    typer.echo(f"{scene.run_id}: wall {scene.model_wall}, E_s = {E:g} Pa, Phi = {Phi:g}; settle to {target:g}% "
-               f"(ingest drops {scene.settle:g} s after a step, averages >= {scene.min_window:g} s)")
-    typer.echo(f"{'set point [mbar]':>17} {'settling [s]':>13} {'hold [s]':>9}  settle covers it")
+    echo(f"{scene.run_id}: wall {scene.model_wall}, E_s = {E:g} Pa, Phi = {Phi:g}; settle to {target:g}% "
+         f"(ingest drops {scene.settle:g} s after a step, averages >= {scene.min_window:g} s)")
+    echo(f"{'set point [mbar]':>17} {'settling [s]':>13} {'hold [s]':>9}  settle covers it")
     for s in steps:
-        typer.echo(f"{s['set_point_Pa'] / 100.0:>17.4g} {s['settling_s']:>13.3g} {s['hold_s']:>9.0f}  {'yes' if s['settle_ok'] else 'NO'}")
-    typer.echo(f"suggested protocol: {len(steps)} steps, {total:.0f} s in all")
+        echo(f"{s['set_point_Pa'] / 100.0:>17.4g} {s['settling_s']:>13.3g} {s['hold_s']:>9.0f}  {'yes' if s['settle_ok'] else 'NO'}")
+    echo(f"suggested protocol: {len(steps)} steps, {total:.0f} s in all")

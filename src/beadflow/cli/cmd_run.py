@@ -6,17 +6,15 @@ import sys
 import time
 from pathlib import Path
 
-import typer
+from beadflow.cli import Argument, Option, command, echo
 
-from beadflow.cli import command
-
-PIPELINE_ARG = typer.Argument(None, help="pipeline.toml (default: ./pipeline.toml, the bundled example campaign).")
-WAIT_OPT = typer.Option(600.0, "--wait", help="Seconds to wait for another `beadflow run` in the same project "
-                                              "before giving up.")
+PIPELINE_ARG = Argument(None, help="pipeline.toml (default: ./pipeline.toml, the bundled example campaign).")
+WAIT_OPT = Option(600.0, "--wait", help="Seconds to wait for another `beadflow run` in the same project "
+                                        "before giving up.")
 
 
 def _say(msg: str) -> None:
-    typer.echo(msg, err=True)
+    echo(msg, err=True)
 
 
 def _stage_progress():
@@ -60,27 +58,27 @@ def _report_line(pipe, pipeline) -> None:
     state = {name: (stale, reasons) for name, stale, reasons in pipe.status(pipeline)}
     stale, reasons = state.get("report", (True, ["never run"]))
     if not stale and report.exists():
-        typer.echo(f"report: {report}")
+        echo(f"report: {report}")
     elif report.exists():
-        typer.echo(f"report: {report} is OUT OF DATE ({'; '.join(reasons)}); `beadflow run` rebuilds it")
+        echo(f"report: {report} is OUT OF DATE ({'; '.join(reasons)}); `beadflow run` rebuilds it")
     else:
-        typer.echo(f"report: not built ({'; '.join(reasons)})")
+        echo(f"report: not built ({'; '.join(reasons)})")
 
 
 @command("run", help="Run the campaign of pipeline.toml: ingest -> fit -> predict -> report, skipping up-to-date stages.")
 def run_cmd(
     pipeline: Path = PIPELINE_ARG,
-    force: bool = typer.Option(False, "--force", help="Rerun every stage (with --only: the stages chosen) even if it "
-                                                      "is up to date."),
-    only: str = typer.Option(None, "--only", help="Run only this stage kind (ingest, fit, predict, report) or stage "
-                                                  "(e.g. ingest:rigid-syringe), and then what depends on it."),
+    force: bool = Option(False, "--force", help="Rerun every stage (with --only: the stages chosen) even if it "
+                                                "is up to date."),
+    only: str = Option(None, "--only", help="Run only this stage kind (ingest, fit, predict, report) or stage "
+                                            "(e.g. ingest:rigid-syringe), and then what depends on it."),
     wait: float = WAIT_OPT,
 ):
     from beadflow import pipeline as pipe
 
     reports = pipe.run(pipeline, force=force, only=only, say=_say, progress=_stage_progress(), wait=wait)
     ran = [r.name for r in reports if r.ran]
-    typer.echo(f"{len(ran)} of {len(reports)} stages ran" + (f": {', '.join(ran)}" if ran else " (all up to date)"))
+    echo(f"{len(ran)} of {len(reports)} stages ran" + (f": {', '.join(ran)}" if ran else " (all up to date)"))
     _report_line(pipe, pipeline)
 
 
@@ -89,13 +87,13 @@ def status_cmd(pipeline: Path = PIPELINE_ARG):
     from beadflow import pipeline as pipe
 
     for name, stale, reasons in pipe.status(pipeline):
-        typer.echo(f"{name:32s} {'STALE' if stale else 'up to date'}" + (f"  ({'; '.join(reasons)})" if stale else ""))
+        echo(f"{name:32s} {'STALE' if stale else 'up to date'}" + (f"  ({'; '.join(reasons)})" if stale else ""))
 
 
 @command("report", help="Build the reproducibility report (the last stage of `beadflow run`) from the stage outputs.")
 def report_cmd(
     pipeline: Path = PIPELINE_ARG,
-    force: bool = typer.Option(False, "--force", help="Rebuild it even if it is up to date."),
+    force: bool = Option(False, "--force", help="Rebuild it even if it is up to date."),
     wait: float = WAIT_OPT,
 ):
     from beadflow import pipeline as pipe

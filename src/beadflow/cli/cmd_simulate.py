@@ -6,14 +6,12 @@ import shlex
 import sys
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Argument, Option, command, echo
 
 HELP = (
     "Write a synthetic run folder (run.toml, pressure.txt, balance log, truth.json) from a scene file.\n\n"
-    "The scene file holds run.toml's tables plus \\[simulate] (true Phi and E_s, the pressure protocol, the "
-    "instruments) and \\[simulate.artefacts] (settling, drops, unstable, resolution, noise, emptying, "
+    "The scene file holds run.toml's tables plus [simulate] (true Phi and E_s, the pressure protocol, the "
+    "instruments) and [simulate.artefacts] (settling, drops, unstable, resolution, noise, emptying, "
     "controller_noise, overshoot, clock_offset, jitter; each off unless given). The steady flow of each step "
     "comes from the model (beadflow.solve) at the true inlet pressure. Options override the file.\n\n"
     "Example: beadflow simulate scene.toml --out data/raw/synthetic/run-1 --seed 3"
@@ -22,17 +20,17 @@ HELP = (
 
 @command("simulate", help=HELP, no_args_is_help=True)
 def simulate_cmd(
-    scene: Path = typer.Argument(..., help="Scene file: run.toml tables plus a \\[simulate] table."),
-    out: Path = typer.Option(..., "--out", "-o", help="Run folder to write (new, empty, or an earlier simulated run)."),
-    seed: int = typer.Option(None, "--seed", help="Seed of the random streams (default: \\[simulate] seed)."),
-    Phi: float = typer.Option(None, "--Phi", help="True reference porosity."),
-    E_s: str = typer.Option(None, "--E-s", help="True skeleton Young's modulus, e.g. '2.5e4 Pa'."),
-    pressures: str = typer.Option(None, "--pressures", help="Set pressures, comma-separated, e.g. '20 mbar, 50 mbar'."),
-    hold: str = typer.Option(None, "--hold", help="Hold time of each step, e.g. '30 s'."),
-    balance_dialect: str = typer.Option(None, "--balance-dialect", help="Balance log to write: kern, sics or csv."),
-    ideal: bool = typer.Option(False, "--ideal", help="Switch every artefact off (ideal logs)."),
-    transient: str = typer.Option(None, "--transient", help="Relaxation after each step from the time-dependent "
-                                  "model: on, off (first-order relaxation) or auto (default: \\[simulate] transient, off)."),
+    scene: Path = Argument(..., help="Scene file: run.toml tables plus a [simulate] table."),
+    out: Path = Option(..., "--out", "-o", help="Run folder to write (new, empty, or an earlier simulated run)."),
+    seed: int = Option(None, "--seed", help="Seed of the random streams (default: [simulate] seed)."),
+    Phi: float = Option(None, "--Phi", help="True reference porosity."),
+    E_s: str = Option(None, "--E-s", help="True skeleton Young's modulus, e.g. '2.5e4 Pa'."),
+    pressures: str = Option(None, "--pressures", help="Set pressures, comma-separated, e.g. '20 mbar, 50 mbar'."),
+    hold: str = Option(None, "--hold", help="Hold time of each step, e.g. '30 s'."),
+    balance_dialect: str = Option(None, "--balance-dialect", help="Balance log to write: kern, sics or csv."),
+    ideal: bool = Option(False, "--ideal", help="Switch every artefact off (ideal logs)."),
+    transient: str = Option(None, "--transient", help="Relaxation after each step from the time-dependent "
+                            "model: on, off (first-order relaxation) or auto (default: [simulate] transient, off)."),
 ):
     from beadflow.errors import InputError
     from beadflow.lab.readers.balance import DIALECTS
@@ -70,5 +68,5 @@ def simulate_cmd(
     truth = simulate(sim, out, command=command_line)
     steps = truth["steps"]
     used = [e for e in truth["effects"]["effects"] if e["effect"] == "transient" and e["used"]]
-    typer.echo(f"{out}: {len(steps)} steps, artefacts: {', '.join(truth['artefacts_on']) or 'none'}"
-               + ("; relaxation: time-dependent model" if used and sim.artefacts.settling else ""))
+    echo(f"{out}: {len(steps)} steps, artefacts: {', '.join(truth['artefacts_on']) or 'none'}"
+         + ("; relaxation: time-dependent model" if used and sim.artefacts.settling else ""))

@@ -4,9 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import typer
-
-from beadflow.cli import command
+from beadflow.cli import Option, command, echo
 from beadflow.errors import InputError
 
 WALLS = ("rigid", "membrane", "coupled")
@@ -56,26 +54,26 @@ def _parse_times(text: str):
 
 @command("transient", help="Time-dependent model: a step from the steady state at P0 to P at t = 0 (or a pressure history).")
 def transient_cmd(
-    P0: float = typer.Option(None, "--P0", help="Pressure of the initial steady state, P*/E_s (default 0: rest; "
-                             "with --protocol, its first pressure)."),
-    P: float = typer.Option(None, "--P", help="Pressure from t = 0 on (required unless --protocol)."),
-    L: float = typer.Option(0.0, "--L", help="Gravity group rho g l0 / E_s."),
-    S: float = typer.Option(None, "--S", help="Membrane/skeleton stiffness ratio; not needed for --wall rigid."),
-    T: float = typer.Option(1e-4, "--T", help="Bending parameter."),
-    Phi: float = typer.Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
-    wall: str = typer.Option("membrane", "--wall", help="Wall model: rigid, membrane or coupled (quasi-static)."),
-    times: str = typer.Option(None, "--times", help="Output times t1,t2,... (dimensionless, units mu l0^2/(k_bar E_s)); "
-                              "the last one ends the run."),
-    t_end: float = typer.Option(None, "--t-end", help="End of the hold (default: 3 ln(2000)/(pi^2 D), about three "
-                                "0.1%% settling times of a small step)."),
-    protocol: Path = typer.Option(None, "--protocol", help="CSV with columns t,P: a pressure history (a measured log is "
-                                  "simplified to tolerance 1e-3 of its range); starts from the steady state at --P0 "
-                                  "if given, else at its first pressure."),
-    cells: int = typer.Option(256, "--cells", help="Finite-volume cells (faces at Chebyshev nodes)."),
-    rtol: float = typer.Option(1e-6, "--rtol", help="Relative tolerance of the time integration."),
-    no_estimate: bool = typer.Option(False, "--no-estimate", help="Skip the half-resolution rerun that estimates the error."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    out: Path = typer.Option(None, "--out", help="Write histories.csv, profiles.csv, holds.csv, transient.json and transient.png here."),
+    P0: float = Option(None, "--P0", help="Pressure of the initial steady state, P*/E_s (default 0: rest; "
+                       "with --protocol, its first pressure)."),
+    P: float = Option(None, "--P", help="Pressure from t = 0 on (required unless --protocol)."),
+    L: float = Option(0.0, "--L", help="Gravity group rho g l0 / E_s."),
+    S: float = Option(None, "--S", help="Membrane/skeleton stiffness ratio; not needed for --wall rigid."),
+    T: float = Option(1e-4, "--T", help="Bending parameter."),
+    Phi: float = Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
+    wall: str = Option("membrane", "--wall", help="Wall model: rigid, membrane or coupled (quasi-static)."),
+    times: str = Option(None, "--times", help="Output times t1,t2,... (dimensionless, units mu l0^2/(k_bar E_s)); "
+                        "the last one ends the run."),
+    t_end: float = Option(None, "--t-end", help="End of the hold (default: 3 ln(2000)/(pi^2 D), about three "
+                          "0.1% settling times of a small step)."),
+    protocol: Path = Option(None, "--protocol", help="CSV with columns t,P: a pressure history (a measured log is "
+                            "simplified to tolerance 1e-3 of its range); starts from the steady state at --P0 "
+                            "if given, else at its first pressure."),
+    cells: int = Option(256, "--cells", help="Finite-volume cells (faces at Chebyshev nodes)."),
+    rtol: float = Option(1e-6, "--rtol", help="Relative tolerance of the time integration."),
+    no_estimate: bool = Option(False, "--no-estimate", help="Skip the half-resolution rerun that estimates the error."),
+    as_json: bool = Option(False, "--json", help="Print one JSON object."),
+    out: Path = Option(None, "--out", help="Write histories.csv, profiles.csv, holds.csv, transient.json and transient.png here."),
 ):
     """Integrate, print the flows, the settling times and the error estimate."""
     import numpy as np
@@ -127,11 +125,11 @@ def transient_cmd(
             holds=[{k: (fin(v) if isinstance(v, float) else ({kk: fin(vv) if isinstance(vv, float) else vv for kk, vv in v.items()}
                                                            if isinstance(v, dict) else v)) for k, v in h.items()} for h in r.holds],
         )
-        typer.echo(json.dumps(d, allow_nan=False))
+        echo(json.dumps(d, allow_nan=False))
     else:
-        typer.echo(r.summary())
+        echo(r.summary())
         if out is not None:
-            typer.echo(f"outputs written to {out}")
+            echo(f"outputs written to {out}")
 
 
 def _write_outputs(r, out: Path):
