@@ -104,3 +104,32 @@ def test_solve_reports_the_coupled_walls_own_edge():
     coupled, membrane = existence_limit(1.0, wall="coupled", rtol=1e-8), existence_limit(1.0, rtol=1e-8)
     assert d["P_edge"] == pytest.approx(float(coupled.P), rel=1e-12) and d["P_edge"] < 0.9 * float(membrane.P)
     assert d["P_over_edge"] == pytest.approx(1.0 / float(coupled.P), rel=1e-12)
+
+
+def _solve_json(*args):
+    res = runner.invoke(app, ["solve", *args, "--json"])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+@pytest.mark.parametrize("wall,P,S", [("membrane", 890, 1e4), ("membrane", 0.1, 1.0), ("coupled", 0.2, 1.0)])
+def test_far_from_the_edge_solve_gives_a_true_bound_instead_of_locating_it(wall, P, S):
+    from beadflow.model.existence import existence_limit
+
+    d = _solve_json("--P", str(P), "--S", str(S), "--wall", wall)
+    assert "P_edge" not in d and "P_over_edge" not in d
+    edge = existence_limit(S, 1e-4, 0.05, L=0.0, wall=wall, rtol=1e-8)
+    assert P / edge.P < d["P_over_edge_max"] < 0.5
+    res = runner.invoke(app, ["solve", "--P", str(P), "--S", str(S), "--wall", wall])
+    assert "edge of existence: not located" in res.stdout and "P/P* <" in res.stdout
+
+
+@pytest.mark.parametrize("args", [("--P", "0.9", "--S", "1"), ("--P", "890", "--S", "1e4", "--edge")])
+def test_near_the_edge_or_when_asked_solve_locates_it(args):
+    from beadflow.model.existence import existence_limit
+
+    d = _solve_json(*args)
+    P, S = float(args[1]), float(args[3])
+    edge = existence_limit(S, 1e-4, 0.05, L=0.0, rtol=1e-8)
+    assert d["P_edge"] == pytest.approx(float(edge.P), rel=1e-8) and d["P_over_edge"] == pytest.approx(P / edge.P)
+    assert "P_over_edge_max" not in d

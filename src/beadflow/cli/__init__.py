@@ -18,9 +18,7 @@ from __future__ import annotations
 import errno
 import functools
 import importlib
-import importlib.util
 import os
-import pkgutil
 import sys
 from pathlib import Path
 
@@ -127,9 +125,14 @@ def _load(name: str | None = None) -> None:
     """Import the module of command ``name`` (``cmd_<name>``), or every command module (``None``)."""
     if name is not None:
         module = f"{__name__}.cmd_{name.replace('-', '_')}"
-        if importlib.util.find_spec(module) is not None:
+        try:
             importlib.import_module(module)
             return
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+    import pkgutil
+
     for mod in pkgutil.iter_modules(__path__):
         if mod.name.startswith("cmd_"):
             importlib.import_module(f"{__name__}.{mod.name}")
