@@ -73,3 +73,17 @@ def test_unit_factors():
 def test_an_unknown_dimension_is_a_programming_error():
     with pytest.raises(ValueError):
         to_si("1 m", "[distance]")
+
+
+def test_importing_beadflow_leaves_pints_application_registry_alone():
+    """A library does not set process-wide state: pint's application registry is the caller's before and after
+    (in a fresh process, where nothing has imported beadflow.units yet)."""
+    import subprocess
+    import sys
+
+    probe = ("import pint; before = pint.get_application_registry().get(); import beadflow.units as u; "
+             "after = pint.get_application_registry().get(); "
+             "assert after is before and after is not u.ureg, 'pint application registry changed'; "
+             "assert u.to_si('50 mbar', '[pressure]') == 5000.0; print('ok')")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr

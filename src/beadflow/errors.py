@@ -1,7 +1,9 @@
 """Errors that beadflow reports to its users.
 
 Every error a user can cause or meet is a :class:`BeadflowError`; the CLI prints its message
-as one line and exits with :attr:`BeadflowError.exit_code` (2). Anything else is a bug.
+as one line and exits with :attr:`BeadflowError.exit_code` (2). Anything else is a bug. Every one
+pickles whole (message, hint, path...), so an error raised in a worker process reaches the caller as
+it was raised.
 """
 from __future__ import annotations
 
@@ -13,6 +15,17 @@ class BeadflowError(Exception):
 
     def __str__(self) -> str:  # one line, whatever the message held
         return " ".join(super().__str__().split())
+
+    def __reduce__(self):
+        # the subclasses take keyword arguments that their message already holds: rebuild from the message
+        # and the attributes, not by calling __init__ again
+        return _rebuild, (type(self), self.args), self.__dict__
+
+
+def _rebuild(cls, args):
+    exc = cls.__new__(cls)
+    exc.args = args
+    return exc
 
 
 class InputError(BeadflowError):

@@ -1,6 +1,7 @@
 """The one pint unit registry of beadflow, and conversion at the boundary.
 
-Only the lab layer and the CLI see quantities; numerical kernels take plain SI floats.
+Only the lab layer and the CLI see quantities; numerical kernels take plain SI floats. The registry is
+beadflow's own: importing beadflow leaves pint's application registry (the caller's) as it was.
 """
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 ureg.define("[flow] = [length] ** 3 / [time]")
 ureg.define("[mass_flow] = [mass] / [time]")
 Q_ = ureg.Quantity
-pint.set_application_registry(ureg)
 
 #: SI units used for every dimension beadflow converts to.
 SI_UNITS = {
