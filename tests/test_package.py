@@ -63,3 +63,12 @@ def test_the_package_docstring_example():
 
     failed, tried = doctest.testmod(beadflow, raise_on_error=False, verbose=False)
     assert tried >= 2 and failed == 0
+
+
+def test_every_public_name_resolves():
+    """Each name in ``beadflow.__all__`` loads from the module the lazy table names (a moved module fails here)."""
+    code = ("import beadflow, types; missing = [n for n in beadflow.__all__ if getattr(beadflow, n) is None]; "
+            "print(len(beadflow.__all__), missing, isinstance(beadflow.transient, types.ModuleType))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    n, rest = out.stdout.split(" ", 1)
+    assert int(n) == len(beadflow.__all__) and rest.split() == ["[]", "True"]

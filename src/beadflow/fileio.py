@@ -307,31 +307,6 @@ def _record(path: Path) -> None:
         _write_manifest(folder, m["files"] + [path.name], created=m.get("created", False))
 
 
-@contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
-
-    The same ownership rules as :func:`write_bytes` apply.
-    """
-    path = Path(path)
-    staged = _in_staging(path)
-    if not staged:
-        _claim_file(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    if not staged:
-        _record(path)
-
-
 def write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (refused under raw data or over a file beadflow did not write)."""
     path = Path(path)

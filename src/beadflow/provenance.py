@@ -1,4 +1,4 @@
-"""Where a result came from: package and dependency versions, git state, platform, file hashes.
+"""Where a result came from: package and dependency versions, git state, platform.
 
 Everything here is plain data (JSON-ready). Timestamps live only under the key ``"when"`` so that
 reruns can be compared with it left out (:func:`strip_volatile`).
@@ -14,7 +14,6 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-from beadflow.fileio import sha256_file
 
 DEPENDENCIES = ("numpy", "scipy", "lmfit", "pandas", "pint", "matplotlib", "click", "rich")
 OPTIONAL = ("emcee", "dask", "distributed")
@@ -81,15 +80,6 @@ def git_state(path=None) -> dict:
 def now() -> str:
     """UTC timestamp, ISO 8601."""
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def file_hashes(paths, root=None) -> dict:
-    """``{relative path: sha256}`` for files, sorted; ``root`` makes the paths relative."""
-    out = {}
-    for p in sorted(Path(x) for x in paths):
-        key = str(p.relative_to(root)) if root is not None else str(p)
-        out[key] = sha256_file(p)
-    return out
 
 
 def record(path=None, **extra) -> dict:
