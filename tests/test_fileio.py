@@ -99,10 +99,16 @@ def test_single_files_never_replace_what_beadflow_did_not_write(tmp_path):
     with pytest.raises(InputError, match="prof.csv: exists and was not written by beadflow"):
         write_text(tmp_path / "prof.csv", "x")
     assert (tmp_path / "prof.csv").read_text() == "user's"
-    write_text(tmp_path / "new.csv", "1")
-    write_text(tmp_path / "new.csv", "2")  # its own file: replaced on a rerun
-    assert (tmp_path / "new.csv").read_text() == "2"
-    assert not fileio.is_owned(tmp_path)  # a folder holding the user's files stays the user's
+    write_text(tmp_path / "new.csv", "1")  # a new file in the user's folder is fine ...
+    assert not (tmp_path / fileio.MANIFEST).exists()  # ... and claims nothing: the folder stays the user's
+    with pytest.raises(InputError, match="new.csv: exists and was not written by beadflow"):
+        write_text(tmp_path / "new.csv", "2")  # without a manifest, beadflow cannot tell it from the user's
+    assert (tmp_path / "new.csv").read_text() == "1"
+    mine = tmp_path / "empty"
+    mine.mkdir()
+    write_text(mine / "a.csv", "1")
+    write_text(mine / "a.csv", "2")  # an empty folder is taken: its own file is replaced on a rerun
+    assert (mine / "a.csv").read_text() == "2" and fileio.is_owned(mine)
 
 
 def test_nothing_is_written_under_or_around_raw_data(tmp_path):
@@ -152,31 +158,42 @@ def test_a_nested_atomic_dir_writes_straight_into_the_outer_staging_folder(tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
-def test_leftovers_of_killed_runs_are_cleaned_by_the_next_run(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True).stdout.strip()
-    leftovers = [tmp_path / f".run-1.{dead}-abc.tmp", tmp_path / "..run-1.x1.tmp.y2.tmp", tmp_path / ".run-1.q.tmp"]
-    for p in leftovers:
+def _dead_pid() -> int:
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True).stdout)
+
+
+def _leftover(folder, name, pid):
+    folder.mkdir()
+    (folder / "steps.csv").write_text("half")
+    (folder / fileio.STAGING).write_text(f'{{"written_by": "beadflow", "staging_for": "{name}", "pid": {pid}}}')
+
+
+def test_leftovers_of_killed_runs_are_known_by_their_marker_not_their_name(tmp_path):
+    dead = _dead_pid()
+    _leftover(tmp_path / f".run-1.{dead}-abc.tmp", "run-1", dead)
+    _leftover(tmp_path / f".run-1.{os.getppid()}-live.tmp", "run-1", os.getppid())  # still running: kept
+    users = [tmp_path / ".run-1.old-backup", tmp_path / ".run-1.mycopy.tmp", tmp_path / f".run-1.{dead}-x.tmp",
+             tmp_path / "..run-1.x1.tmp.y2.tmp"]  # look-alikes without the marker: the user's
+    for p in users:
         p.mkdir()
-        (p / "steps.csv").write_text("half")
-    alive = tmp_path / f".run-1.{os.getppid()}-live.tmp"  # a process that still runs: not touched
-    alive.mkdir()
+        (p / "keep.txt").write_text("mine")
     with atomic_dir(tmp_path / "run-1") as d:
         (d / "steps.csv").write_text("whole")
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run-1", alive.name])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["run-1", f".run-1.{os.getppid()}-live.tmp"] + [p.name for p in users])
+    assert all((p / "keep.txt").read_text() == "mine" for p in users)
 
 
-def test_an_earlier_output_without_a_manifest_is_adopted_without_deleting_anything(tmp_path):
+def test_a_folder_holding_a_file_with_an_output_name_is_not_taken_for_an_output(tmp_path):
     from beadflow.lab.outputs import check_replaceable
 
     old = tmp_path / "fit"
     old.mkdir()
-    (old / "fit.json").write_text("old")
-    (old / "analysis.txt").write_text("mine")
-    check_replaceable(old, "fit.json", "fit output")
-    with atomic_dir(old) as d:
-        (d / "fit.json").write_text("new")
-    assert (old / "fit.json").read_text() == "new" and (old / "analysis.txt").read_text() == "mine"
+    (old / "fit.json").write_text("mine")
+    with pytest.raises(InputError, match="beadflow did not create it"):
+        check_replaceable(old, "fit.json", "fit output")
+    assert visible(old) == ["fit.json"] and not (old / fileio.MANIFEST).exists()
 
 
 def test_a_beadflow_folder_of_another_kind_is_not_taken(tmp_path):

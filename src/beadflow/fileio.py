@@ -3,44 +3,58 @@
 Every file is written to a temporary file in its folder and renamed into place, so an interrupted
 run leaves either the old file or the new one, never half of one.
 
-Ownership. beadflow records the files it writes in a folder's manifest, ``.beadflow.json``
-(sorted names, no timestamps). It replaces or deletes only files listed there:
+Ownership. beadflow records the files it writes in a folder's manifest, ``.beadflow.json``: each
+file's name (a plain relative name inside the folder) and the sha256 of the bytes written (sorted, no
+timestamps). The manifest is evidence, not authority: a listed file is replaced or removed only if
+it is still a regular file, reached through no link, holding the bytes recorded; a manifest that is
+not valid JSON of this form, or lists a name that climbs out (``..``), is absolute or goes through a
+link, is refused as damaged or forged and nothing in that folder is touched.
 
 - :func:`atomic_dir` (a folder of outputs written together) writes into a folder it creates, an
-  empty one, or one whose manifest says beadflow created it; any other existing folder is refused.
+  empty one, or one whose manifest says beadflow created it; any other existing folder is refused
+  (a folder is beadflow's only by its manifest, never by holding a file with a familiar name).
   The outputs are staged in a temporary folder beside it; a new folder then appears whole, an existing
   one gets each file moved into place, and the files it wrote last time and not this time are removed.
   Files a user added stay.
 - :func:`write_bytes`, :func:`write_text` and :func:`write_json` (one file) never replace a file
-  that no manifest lists.
+  that no manifest lists. In a folder beadflow did not create they write the file and no manifest
+  (the folder stays the user's, so a second write of the same name there is refused).
 - Nothing is written under a raw-data root: a folder registered with :func:`protected` (the
   pipeline's ``campaign.raw``), or a run folder (holding a ``run.toml``) that beadflow did not write.
   Single files and :func:`check_raw` also refuse any path with ``data/raw`` in it; a folder output
-  may not contain a raw-data root either. No option overrides this.
+  may not contain a raw-data root either. Paths are resolved (links followed) before this check; an
+  output folder that is itself a link, or holds a link to raw data (or, with a project, outside it),
+  is refused before anything is written. No option overrides this.
 
-Leftovers of killed runs (``.<name>.<pid>-*.tmp``, and the older ``..<name>.*.tmp.*.tmp``) are
-removed by the next write of the same output once their process is gone.
+Leftovers of killed runs (the staging folders ``.<name>.<pid>-*.tmp``) are recognised by the marker
+file beadflow puts in each (:data:`STAGING`), never by their name alone, and removed by the next write
+of the same output once their process is gone. A manifest of the previous format (names without
+hashes) is read as listing those names with unknown bytes: its files may be replaced or removed as
+before if they are plain regular files, and the next write records their hashes.
 """
 from __future__ import annotations
 
 import contextlib
 import errno
-import glob
 import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from beadflow.errors import OutputError
 
-#: The manifest of an output folder: the files beadflow wrote there.
+#: The manifest of an output folder: the files beadflow wrote there, with their sha256.
 MANIFEST = ".beadflow.json"
+#: The marker in each of beadflow's staging folders (how a leftover of a killed run is known).
+STAGING = ".beadflow-staging.json"
+#: Empty placeholder files (version control) that do not make a folder someone's content.
+PLACEHOLDERS = (".gitkeep", ".keep")
 
 _staging: set[Path] = set()     # staging folders of this process's open atomic_dir blocks
 _protected: list[Path] = []     # raw-data roots registered with protected()
-_legacy: set[Path] = set()      # earlier outputs without a manifest, approved by adopt_legacy()
 
 
 def sha256_file(path) -> str:
@@ -63,52 +77,131 @@ def _abs(path) -> Path:
     return Path(path).resolve()
 
 
+def _real(path) -> Path:
+    """``path`` with its folder resolved (links followed) and its last name kept as given."""
+    p = Path(path)
+    return Path(os.path.realpath(p.parent)) / p.name if p.name else _abs(p)
+
+
 # ------------------------------------------------------------------------------------------ manifest
+def _damaged(folder, why: str) -> OutputError:
+    return OutputError(f"its {MANIFEST} is damaged or forged ({why}); beadflow replaces and removes nothing "
+                       "here: move the folder away, or delete it to rebuild it", path=folder)
+
+
+def plain_name(name) -> bool:
+    """Whether ``name`` is a plain relative name inside a folder: no absolute path, no ``..``, ``.`` or
+    empty part, no backslash or control character, not the manifest itself."""
+    if not isinstance(name, str) or not name or "\\" in name or any(ord(c) < 32 for c in name):
+        return False
+    p = PurePosixPath(name)
+    return (not p.is_absolute() and all(part not in ("", ".", "..") for part in name.split("/"))
+            and name not in (MANIFEST, STAGING))
+
+
 def read_manifest(folder) -> dict | None:
-    """The manifest of ``folder`` (``{"created": bool, "files": [...]}``), or None if it has none."""
-    p = Path(folder) / MANIFEST
+    """The manifest of ``folder`` as ``{"created": bool, "files": {name: sha256 or None}}``, or None if it
+    has none (``None`` hashes: a manifest of the previous format).
+
+    Raises
+    ------
+    OutputError
+        The manifest is a link, unreadable, not of beadflow's form, or lists a name that is not plain.
+    """
+    folder = Path(folder)
+    p = folder / MANIFEST
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        st = os.lstat(p)
     except FileNotFoundError:
         return None
-    except (OSError, ValueError):
-        return None  # unreadable: treated as absent (nothing is then replaced)
-    if not isinstance(data, dict) or not isinstance(data.get("files"), list):
+    except NotADirectoryError:
         return None
-    return data
+    if not stat.S_ISREG(st.st_mode):
+        raise _damaged(folder, "it is not a regular file")
+    try:
+        data = json.loads(p.read_bytes().decode("utf-8"))
+    except (OSError, ValueError) as exc:
+        raise _damaged(folder, f"not readable JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("written_by", "beadflow") != "beadflow" \
+            or not isinstance(data.get("created", False), bool):
+        raise _damaged(folder, "not a beadflow manifest")
+    files = data.get("files")
+    if isinstance(files, list):
+        files = {f: None for f in files} if all(isinstance(f, str) for f in files) else None
+    elif isinstance(files, dict):
+        ok = all(isinstance(h, str) and len(h) == 64 and all(c in "0123456789abcdef" for c in h)
+                 for h in files.values())
+        files = dict(files) if ok else None
+    else:
+        files = None
+    if files is None:
+        raise _damaged(folder, "its file list is not names with sha256 hashes")
+    bad = [f for f in files if not plain_name(f)]
+    if bad:
+        raise _damaged(folder, f"it lists {bad[0]!r}, not a plain name inside the folder")
+    return {"created": bool(data.get("created", False)), "files": files}
 
 
-def _write_manifest(folder: Path, files, created: bool) -> None:
-    data = {"written_by": "beadflow", "created": bool(created), "files": sorted(set(files))}
+def _write_manifest(folder: Path, files: dict, created: bool) -> None:
+    data = {"written_by": "beadflow", "created": bool(created), "files": dict(sorted(files.items()))}
     _atomic_write(folder / MANIFEST, (json.dumps(data, indent=2) + "\n").encode())
 
 
 def owned_files(folder) -> list[str]:
     """The files (relative paths) that beadflow's manifest lists in ``folder``."""
     m = read_manifest(folder)
-    return list(m["files"]) if m else []
+    return sorted(m["files"]) if m else []
 
 
 def is_owned(folder) -> bool:
     """Whether beadflow created ``folder`` (its manifest says so)."""
     m = read_manifest(folder)
-    return bool(m and m.get("created"))
+    return bool(m and m["created"])
 
 
-def adopt(folder, files=()) -> None:
-    """Record ``folder`` as beadflow's, listing ``files`` (relative paths) as written by it.
+def _through_link(folder: Path, rel: str) -> Path | None:
+    """The first part of ``folder/rel`` below ``folder`` that is a link (or not a folder where one is
+    needed), or None."""
+    p = folder
+    parts = rel.split("/")
+    for i, part in enumerate(parts):
+        p = p / part
+        try:
+            st = os.lstat(p)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        if stat.S_ISLNK(st.st_mode) or (i < len(parts) - 1 and not stat.S_ISDIR(st.st_mode)):
+            return p
+    return None
 
-    For outputs of an older beadflow that had no manifest, when the caller knows which files it
-    wrote (the pipeline's lock lists them).
-    """
+
+def _check_listed(folder: Path, manifest: dict, names) -> None:
+    """Refuse unless each listed name in ``names`` that exists is a regular file reached through no
+    link and holds the bytes the manifest records."""
+    for rel in sorted(names):
+        if rel not in manifest["files"]:
+            continue
+        link = _through_link(folder, rel)
+        if link is not None:
+            raise OutputError(f"{rel} is listed in {MANIFEST} but {link} is a link or not a folder; beadflow "
+                              "does not write or delete through links: remove the link, then rerun", path=folder)
+        p = folder / rel
+        try:
+            st = os.lstat(p)
+        except FileNotFoundError:
+            continue
+        recorded = manifest["files"][rel]
+        if not stat.S_ISREG(st.st_mode) or (recorded is not None and sha256_file(p) != recorded):
+            raise OutputError(f"{rel} was changed after beadflow wrote it (not the bytes {MANIFEST} records), so "
+                              "it is neither replaced nor removed: move it away, then rerun", path=folder)
+
+
+def verify_dir(folder) -> None:
+    """Check an existing output folder's manifest and every file it lists (see :func:`_check_listed`)."""
     folder = Path(folder)
-    _write_manifest(folder, set(owned_files(folder)) | {str(f) for f in files}, created=True)
-
-
-def adopt_legacy(folder) -> None:
-    """Let this process treat ``folder`` (an earlier output without a manifest) as beadflow's: files
-    it writes again may replace their namesakes there; nothing else is removed."""
-    _legacy.add(_abs(folder))
+    m = read_manifest(folder)
+    if m is not None:
+        _check_listed(folder, m, m["files"])
 
 
 def make_dirs(folder) -> None:
@@ -117,6 +210,8 @@ def make_dirs(folder) -> None:
     missing = []
     p = folder
     while not p.exists():
+        if p.is_symlink():
+            raise OutputError("is a link to nothing; beadflow does not write through links", path=p)
         missing.append(p)
         if p.parent == p:
             break
@@ -128,7 +223,17 @@ def make_dirs(folder) -> None:
             continue
         os.chmod(d, 0o777 & ~_umask())
         if not _in_staging(d):
-            _write_manifest(d, [], created=True)
+            _write_manifest(d, {}, created=True)
+
+
+def own_dir(folder, what: str = "output folder") -> None:
+    """Make ``folder`` beadflow's: create it (:func:`make_dirs`), or take an existing empty one (a manifest
+    saying beadflow created it); a folder of someone else's is refused (:func:`claim_dir`)."""
+    folder = Path(folder)
+    claim_dir(folder, what)
+    if folder.is_dir() and read_manifest(folder) is None:
+        _write_manifest(folder, {}, created=True)
+    make_dirs(folder)
 
 
 def _in_staging(path) -> bool:
@@ -154,9 +259,14 @@ def protected(*roots):
 def _is_raw_run(folder: Path) -> bool:
     """A run folder beadflow did not write: it holds a run.toml that no manifest lists (an ingest
     output, holding a copy beside its ingest.json, is not one)."""
-    if not (folder / "run.toml").is_file() or _abs(folder) in _legacy or (folder / "ingest.json").is_file():
-        return False
-    return "run.toml" not in owned_files(folder)
+    return (folder / "run.toml").is_file() and "run.toml" not in _owned_quiet(folder)
+
+
+def _owned_quiet(folder: Path) -> list[str]:
+    try:
+        return owned_files(folder)
+    except OutputError:
+        return []  # a damaged manifest is no evidence
 
 
 def raw_root(path, *, folder: bool = True, convention: bool = True) -> Path | None:
@@ -193,9 +303,35 @@ def check_raw(path, *, folder: bool = True, convention: bool = True) -> None:
             msg = "refusing to write under data/raw/ (raw data are read-only); choose another --out"
         else:
             msg = f"refusing to write into the raw data at {r} (raw data are read-only); choose another output folder"
+        if _abs(path) != _real(path):
+            msg = f"is a link to {p}: " + msg
     else:
         msg = f"refusing to write: this folder contains the raw data at {r}; choose another output folder"
     raise OutputError(msg, path=path)
+
+
+def check_links(root, project=None) -> None:
+    """Refuse an output root that is a link, or that holds a link reaching raw data (or, given a
+    ``project`` folder, reaching outside it); the refusal names the link. Nothing is written."""
+    root = Path(root)
+    if root.is_symlink():
+        raise OutputError(f"is a link (to {os.path.realpath(root)}); beadflow does not write through links: "
+                          "give the real folder", path=root)
+    if not root.is_dir():
+        return
+    base = _abs(project) if project is not None else None
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            if not p.is_symlink():
+                continue
+            target = _abs(p)
+            if raw_root(target, folder=False) is not None or (target.is_dir() and raw_root(target) is not None):
+                raise OutputError(f"is a link into the raw data ({target}); beadflow writes nothing through it: "
+                                  "remove the link", path=p)
+            if base is not None and target != base and base not in target.parents:
+                raise OutputError(f"is a link to {target}, outside the project {base}; beadflow writes nothing "
+                                  "through it: remove the link", path=p)
 
 
 # ------------------------------------------------------------------------------------------ checks
@@ -220,129 +356,151 @@ def probe_writable(path) -> None:
                               "fix its permissions", path=w) from None
 
 
+def _empty(folder: Path) -> bool:
+    """No entries but empty placeholder files (``.gitkeep``)."""
+    for p in folder.iterdir():
+        if p.name not in PLACEHOLDERS or p.is_symlink() or not p.is_file() or p.stat().st_size:
+            return False
+    return True
+
+
 def claim_dir(path, what: str = "output") -> None:
-    """Refuse ``path`` as a folder output unless it is new, empty, or beadflow's own (or an approved
-    earlier output)."""
+    """Refuse ``path`` as a folder output unless it is new, empty, or beadflow's own (its manifest),
+    with a manifest that checks out; a link is refused too. Nothing is written."""
     p = Path(path)
-    if not p.exists() and not p.is_symlink():
+    if p.is_symlink():
+        raise OutputError(f"is a link (to {os.path.realpath(p)}); beadflow does not write through links: give "
+                          "the real folder", path=p)
+    if not p.exists():
         return
     if not p.is_dir():
         raise OutputError("exists and is not a folder", path=p)
-    if _in_staging(p) or is_owned(p) or _abs(p) in _legacy:
+    if _in_staging(p):
         return
-    if any(p.iterdir()):
+    if is_owned(p):
+        verify_dir(p)
+        return
+    if not _empty(p):
         raise OutputError(f"exists, is not empty and is not an earlier {what} (beadflow did not create it: no "
-                          f"{MANIFEST}); beadflow writes only into folders it created, so choose a new or empty "
-                          "folder", path=p)
+                          f"{MANIFEST} saying so); beadflow writes only into folders it created, so choose a new "
+                          "or empty folder", path=p)
+
+
+def _marker(tmp: Path, target: str) -> None:
+    data = {"written_by": "beadflow", "staging_for": target, "pid": os.getpid()}
+    with open(tmp / STAGING, "x", encoding="utf-8") as fh:
+        json.dump(data, fh)
+
+
+def _leftover_of(p: Path, name: str) -> bool:
+    """Whether ``p`` is a staging folder of ``name`` left by a beadflow process that is gone."""
+    if p.is_symlink() or not p.is_dir():
+        return False
+    m = p / STAGING
+    if m.is_symlink() or not m.is_file():
+        return False
+    try:
+        data = json.loads(m.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    if not isinstance(data, dict) or data.get("written_by") != "beadflow" or data.get("staging_for") != name:
+        return False
+    pid = data.get("pid")
+    return isinstance(pid, int) and not isinstance(pid, bool) and not _alive(pid)
 
 
 def _clean_leftovers(path: Path) -> None:
-    """Remove the staging folders and temporary files that killed runs left beside ``path``."""
+    """Remove the staging folders that killed runs left beside ``path`` (known by their marker)."""
     parent = path.parent
-    if not parent.is_dir():
+    if not parent.is_dir() or parent.is_symlink():
         return
-    name = glob.escape(path.name)
-    for pattern in (f".{name}.*.tmp", f"..{name}.*.tmp*", f".{name}.old-*"):
-        for p in parent.glob(pattern):
-            if _abs(p) in _staging or _alive(p.name[len(path.name) + 2:]):
-                continue
+    prefix = f".{path.name}."
+    for p in parent.iterdir():
+        if not (p.name.startswith(prefix) and p.name.endswith(".tmp")) or _abs(p) in _staging:
+            continue
+        if _leftover_of(p, path.name):
             with contextlib.suppress(OSError):
-                shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+                shutil.rmtree(p)
 
 
-def _alive(tail: str) -> bool:
-    """Whether the process whose id starts ``tail`` (``<pid>-...``) still runs."""
-    head = tail.split("-", 1)[0]
-    if not head.isdigit():
-        return False
-    pid = int(head)
-    if pid == os.getpid():
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` (not this one) still runs."""
+    if pid == os.getpid() or pid <= 0:
         return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
+    except (PermissionError, OverflowError):
         return True
     return True
 
 
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` with ``path`` as its file name when it has none (a full disk on write(2) names no file)."""
+    if exc.filename is None:
+        exc.filename = str(path)
+    return exc
+
+
 # ------------------------------------------------------------------------------------------ files
+def _stage_dir(path: Path) -> Path:
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent))
+    _marker(tmp, path.name)
+    return tmp
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
+        tmp = _stage_dir(path)
+    except OSError as exc:
+        raise _named(exc, path) from None
+    try:
+        f = tmp / path.name
+        with open(f, "xb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it owner-only; outputs follow the umask
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+        os.chmod(f, 0o666 & ~_umask())
+        os.replace(f, path)
+    except OSError as exc:
+        raise _named(exc, path) from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _claim_file(path: Path) -> None:
+def _claim_file(path: Path) -> dict | None:
+    """Check that ``path`` may be written; the folder's manifest (None if it has none)."""
     check_raw(path, folder=False)
     folder = path.parent
     if not folder.exists():
         make_dirs(folder)
-        return
+        return read_manifest(folder)
     if not folder.is_dir():
         raise OutputError("is not a folder", path=folder)
     _clean_leftovers(path)
-    if (path.exists() or path.is_symlink()) and path.name not in owned_files(folder) and _abs(folder) not in _legacy:
-        raise OutputError("exists and was not written by beadflow (its folder's .beadflow.json does not list it); "
-                          "it is not replaced: move it away or choose another name", path=path)
-
-
-def _record(path: Path) -> None:
-    folder = path.parent
     m = read_manifest(folder)
-    if m is None:
-        others = [p for p in folder.iterdir() if p.name not in (MANIFEST, path.name) and not p.name.startswith(".")]
-        _write_manifest(folder, [path.name], created=not others)
-    elif path.name not in m["files"]:
-        _write_manifest(folder, m["files"] + [path.name], created=m.get("created", False))
-
-
-@contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
-
-    The same ownership rules as :func:`write_bytes` apply.
-    """
-    path = Path(path)
-    staged = _in_staging(path)
-    if not staged:
-        _claim_file(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    if not staged:
-        _record(path)
+    if m is None and _empty(folder):
+        m = {"created": True, "files": {}}  # an empty folder is taken, as by atomic_dir
+    if path.exists() or path.is_symlink():
+        if m is None or path.name not in m["files"]:
+            raise OutputError("exists and was not written by beadflow (its folder's .beadflow.json does not list "
+                              "it); it is not replaced: move it away or choose another name", path=path)
+        _check_listed(folder, m, [path.name])
+    return m
 
 
 def write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (refused under raw data or over a file beadflow did not write)."""
-    path = Path(path)
-    staged = _in_staging(path)
-    if not staged:
-        _claim_file(path)
+    given = Path(path)
+    staged = _in_staging(given)
+    path = given if staged else _real(given)
+    m = None if staged else _claim_file(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _atomic_write(path, data)
-    if not staged:
-        _record(path)
-    return path
+    if not staged and m is not None:  # a folder beadflow did not create gets no manifest
+        _write_manifest(path.parent, {**m["files"], path.name: sha256_bytes(data)}, created=m["created"])
+    return given
 
 
 def write_text(path, text: str, encoding: str = "utf-8") -> Path:
@@ -381,9 +539,17 @@ def write_json(path, obj, **kwargs) -> Path:
 
 
 # ------------------------------------------------------------------------------------------ folders
-def _files_in(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*")
-                  if (p.is_file() or p.is_symlink()) and p.name != MANIFEST)
+def _files_in(folder: Path) -> dict:
+    """``{relative name: sha256}`` of the files staged in ``folder`` (links are refused)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.name in (MANIFEST, STAGING) and p.parent == folder:
+            continue
+        if p.is_symlink():
+            raise OutputError("a link was staged as an output; beadflow writes only regular files", path=p)
+        if p.is_file():
+            out[str(p.relative_to(folder).as_posix())] = sha256_file(p)
+    return out
 
 
 def _remove_empty_dirs(folder: Path, rel: str) -> None:
@@ -401,10 +567,11 @@ def atomic_dir(path):
     """Yield a temporary folder whose files, on success, become the outputs in ``path``.
 
     ``path`` must be new, empty, or a folder beadflow created (see the module notes); it may not be
-    under or around raw data (a new folder under ``data/raw/`` is allowed: simulated runs). A new or
-    empty ``path`` appears whole; an existing one has each file moved into place, then the files it
-    held from the last write and not this one are removed. Files beadflow did not write stay.
-    Inside an open :func:`atomic_dir`, a nested one for its own staging folder simply yields it.
+    a link, be under or around raw data (a new folder under ``data/raw/`` is allowed: simulated runs),
+    or hold a link into raw data. A new or empty ``path`` appears whole; an existing one has each file
+    moved into place, then the files it held from the last write and not this one are removed. Files
+    beadflow did not write stay. Inside an open :func:`atomic_dir`, a nested one for its own staging
+    folder simply yields it.
     """
     path = Path(path)
     if _in_staging(path):
@@ -412,10 +579,12 @@ def atomic_dir(path):
         return
     check_raw(path, convention=False)
     claim_dir(path)
+    path = _real(path)
+    check_links(path)
     _clean_leftovers(path)
     make_dirs(path.parent)
     probe_writable(path)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent))
+    tmp = _stage_dir(path)
     os.chmod(tmp, 0o777 & ~_umask())
     key = _abs(tmp)
     _staging.add(key)
@@ -434,22 +603,28 @@ def _commit(tmp: Path, path: Path) -> None:
         m.unlink()
     new = _files_in(tmp)
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        (tmp / STAGING).unlink()
         _write_manifest(tmp, new, created=True)
         os.replace(tmp, path)  # rename(2) may replace an empty folder
         return
-    old = set(owned_files(path))
-    legacy = _abs(path) in _legacy
+    manifest = read_manifest(path) or {"created": True, "files": {}}
+    old = manifest["files"]
     for f in new:
+        link = _through_link(path, f)
+        if link is not None:
+            raise OutputError(f"{link} is a link or not a folder; beadflow does not write through links: remove "
+                              "it, then rerun", path=path)
         t = path / f
-        if (t.exists() or t.is_symlink()) and f not in old and not legacy:
+        if (t.exists() or t.is_symlink()) and f not in old:
             raise OutputError(f"{f} exists and was not written by beadflow; it would be replaced, so move it away "
                               "or choose another folder", path=path)
-    _write_manifest(path, old | set(new), created=True)  # a kill from here on leaves only listed files
+    _check_listed(path, manifest, set(old))  # every listed file, replaced or removed, is as written
+    _write_manifest(path, {**old, **new}, created=True)  # a kill from here on leaves only listed files
     for f in new:
         (path / f).parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp / f, path / f)
-    for f in sorted(old - set(new)):
-        with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+    for f in sorted(set(old) - set(new)):
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError, NotADirectoryError):
             (path / f).unlink()
         _remove_empty_dirs(path, f)
     _write_manifest(path, new, created=True)

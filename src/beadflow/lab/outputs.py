@@ -11,26 +11,20 @@ from beadflow.serialize import jsonable  # noqa: F401 (re-exported for the lab's
 
 def check_replaceable(out_dir, marker: str, what: str) -> None:
     """Refuse ``out_dir`` unless it is new, empty, or an earlier output of this kind, and check it can
-    be written (before any long work).
+    be written (before any long work); nothing is written.
 
-    An earlier output is a folder beadflow created (its ``.beadflow.json``) holding ``marker``; one
-    written by an older beadflow (``marker`` but no manifest) is accepted too, and then only the files
-    written again replace their namesakes. Files a user added stay (:func:`beadflow.fileio.atomic_dir`).
+    An earlier output is a folder beadflow created (its ``.beadflow.json``, whose listed files check out)
+    listing ``marker``; a folder merely holding a file named ``marker`` is the user's. Files a user added
+    to an earlier output stay (:func:`beadflow.fileio.atomic_dir`).
     """
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise OutputError("exists and is not a folder", path=out)
     fileio.check_raw(out, convention=False)
-    if out.is_dir() and any(out.iterdir()):
-        files = fileio.owned_files(out)
-        if fileio.is_owned(out):
-            if files and marker not in files and not (out / marker).exists():
-                raise OutputError(f"is a beadflow output but not an earlier {what} (no {marker}); choose another "
-                                  "folder", path=out)
-        elif (out / marker).exists() and fileio.raw_root(out) is None:
-            fileio.adopt_legacy(out)
-        else:
-            fileio.claim_dir(out, what)  # raises: a folder beadflow did not create
+    fileio.claim_dir(out, what)  # a link, a file, someone else's folder or a damaged manifest: refused
+    fileio.check_links(out)
+    files = fileio.owned_files(out) if out.is_dir() else []
+    if files and marker not in files:
+        raise OutputError(f"is a beadflow output but not an earlier {what} (no {marker}); choose another "
+                          "folder", path=out)
     fileio.probe_writable(out)
 
 

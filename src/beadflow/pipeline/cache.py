@@ -30,6 +30,10 @@ class Stage:
     out: Path
     body: Callable[[Path], None]
     after: list = field(default_factory=list)
+    #: ``read(staging_folder) -> {input path: sha256}``: the hashes of the bytes the body parsed (they, not
+    #: the hashes taken before it ran, key the cache: a file changed while it was read and later restored
+    #: then makes the stage stale)
+    read: Callable[[Path], dict] | None = None
 
     def key(self, input_hashes: dict) -> str:
         blob = json.dumps({"stage": self.name, "inputs": input_hashes, "params": self.params,
@@ -42,7 +46,7 @@ def _files_of(folder: Path) -> list[Path]:
     or, in a folder without one, every file not hidden."""
     m = read_manifest(folder)
     if m is not None:
-        return sorted(folder / f for f in m["files"] if (folder / f).is_file())
+        return sorted(folder / f for f in m["files"] if (folder / f).is_file() and not (folder / f).is_symlink())
     return sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".") and p.name != MANIFEST)
 
 

@@ -229,6 +229,20 @@ def _check_paths(pl: Pipeline):
         if out in raw.parents and key != "campaign.reports":
             raise InputError(f"{out} contains the raw data folder {raw} (campaign.raw), which is never written",
                              path=pl.path, key=key)
+    proc, reports = pl.processed, pl.reports
+    if proc == reports or reports in proc.parents or proc in reports.parents:
+        raise InputError(f"campaign.processed ({proc}) and campaign.reports ({reports}) overlap; the stage outputs "
+                         "and the report need separate folders (neither inside the other)", path=pl.path,
+                         key="campaign.processed")
+    runs = pl.settings["runs"]["rigid"] + pl.settings["runs"]["flexible"]
+    seen: dict = {}
+    for r in runs:
+        base = Path(r).name.casefold()
+        if base in seen:
+            raise InputError(f"runs {seen[base]!r} and {r!r} have the same folder name {Path(r).name!r}, so they would "
+                             f"share one stage and one output folder ({proc / 'ingest' / Path(r).name}); rename one "
+                             "run folder", path=pl.path, key="runs")
+        seen[base] = r
     from beadflow.fileio import raw_root
 
     for key, out in outs.items():

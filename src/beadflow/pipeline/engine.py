@@ -64,28 +64,32 @@ def _no_progress(_name):
     yield None
 
 
-def _adopt_earlier_outputs(st: Stage, lock: Lock, base: Path) -> None:
-    """Outputs of an older beadflow (no manifest): the files the lock lists become beadflow's."""
-    if not st.out.is_dir() or fileio.read_manifest(st.out) is not None:
-        return
-    entry = lock.get(st.name) or {}
-    files = []
-    for key in entry.get("outputs", {}):
-        p = (base / key).resolve()
-        if st.out.resolve() in p.parents and p.exists():
-            files.append(str(p.relative_to(st.out.resolve())))
-    if files:
-        fileio.adopt(st.out, files)
-
-
-def check_outputs(stages: list[Stage], lock: Lock, base: Path) -> None:
-    """Before any work: each stage's output folder is not raw data, is beadflow's (or new), and can
-    be written; each refusal names the folder."""
+def _may_run(stages: list[Stage], lock: Lock, base: Path, force: bool, only) -> set[str]:
+    """The stages that this run may write: those selected that are stale, forced, or after one that may run."""
+    chosen = {st.name for st in stages if only is None or st.kind == only or st.name == only}
+    selected = _downstream(stages, chosen) if only is not None else chosen
+    out, outs = set(), set()
     for st in stages:
-        _adopt_earlier_outputs(st, lock, base)
+        runs = st.name in selected and ((force and st.name in chosen) or staleness(st, lock, base)[0]
+                                        or any(Path(i) in outs for i in st.inputs))
+        if runs:
+            out.add(st.name)
+            outs.add(st.out)
+    return out
+
+
+def check_outputs(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=None) -> None:
+    """Before any work: each stage's output folder is not raw data, not a link and holds none reaching
+    raw data or outside the project, is beadflow's by its manifest (or new or empty), and can be written;
+    the outputs of each stage that will run are as beadflow wrote them. Each refusal names the folder."""
+    will = _may_run(stages, lock, base, force, only)
+    for st in stages:
         fileio.check_raw(st.out, convention=False)
         fileio.claim_dir(st.out, f"output of stage {st.name}")
-        fileio.probe_writable(st.out)
+        fileio.check_links(st.out, base)
+        if st.name in will:
+            fileio.verify_dir(st.out)
+            fileio.probe_writable(st.out)
 
 
 def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=None, say=print,
@@ -128,6 +132,8 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
                 st.body(tmp, progress=tick)
             else:
                 st.body(tmp)
+            if st.read is not None:  # the hashes of the bytes the stage parsed, whatever the files hold now
+                inputs = {**inputs, **{_rel(p, base): h for p, h in st.read(tmp).items()}}
         outputs = {_rel(p, base): sha256_file(p) for p in _files_of(st.out)}
         lock.set(st.name, {"key": st.key(inputs), "inputs": inputs, "params": st.params,
                            "version": package_version(), "code": code_hash(), "outputs": outputs})
@@ -186,6 +192,17 @@ def _run_name(run_dir: Path) -> str:
     return run_dir.name
 
 
+def _ingest_read(run_dir: Path):
+    """The sha256 of the raw bytes an ingest parsed, from the ``ingest.json`` it staged."""
+    def read(tmp: Path) -> dict:
+        import json
+
+        inputs = json.loads((tmp / "ingest.json").read_text(encoding="utf-8"))["inputs"]
+        keys = dict(zip(("run.toml", "pressure", "balance"), _run_inputs(run_dir)))
+        return {keys[k]: v["sha256"] for k, v in inputs.items() if k in keys and v.get("sha256")}
+    return read
+
+
 def _ingest_body(run_dir: Path, settings: dict):
     def body(tmp: Path, progress=None):
         from beadflow.lab.ingest import IngestSettings, analyse_run, write_run
@@ -213,7 +230,7 @@ def build_stages(pl: Pipeline) -> list[Stage]:
         out = proc / "ingest" / name
         ingest_out[name] = out
         stages.append(Stage(f"ingest:{name}", "ingest", _run_inputs(run), {"ingest": s["ingest"]}, out,
-                            _ingest_body(run, s["ingest"])))
+                            _ingest_body(run, s["ingest"]), read=_ingest_read(run)))
     rigid = [ingest_out[_run_name(r)] for r in pl.rigid_runs]
     flexible = [ingest_out[_run_name(r)] for r in pl.flexible_runs]
     fit_out = proc / "fit"
@@ -249,14 +266,17 @@ def run(path=None, *, force=False, only=None, say=print, progress=None, wait: fl
 
         raise OptionError("--only", only, sorted(known))
     with fileio.protected(pl.raw, *pl.rigid_runs, *pl.flexible_runs):
-        fileio.check_raw(pl.processed, convention=False)
+        for folder in (pl.processed, pl.reports / pl.settings["campaign"]["name"]):
+            fileio.check_raw(folder, convention=False)
+            fileio.claim_dir(folder, "output folder of the pipeline")
+            fileio.check_links(folder, pl.root)
         fileio.probe_writable(pl.processed)
-        fileio.make_dirs(pl.processed)
+        lock = Lock(pl.processed / "pipeline.lock.json")
+        check_outputs(stages, lock, pl.root, force=force, only=only)  # all before the first byte
+        fileio.own_dir(pl.processed, "output folder of the pipeline")
         with run_lock(pl.processed, wait=wait, say=say):
-            lock = Lock(pl.processed / "pipeline.lock.json")
-            if lock.path.exists() and lock.path.name not in fileio.owned_files(pl.processed):
-                fileio.adopt(pl.processed, [lock.path.name])  # written by an older beadflow
-            check_outputs(stages, lock, pl.root)
+            lock = Lock(pl.processed / "pipeline.lock.json")  # as the run before this one left it
+            check_outputs(stages, lock, pl.root, force=force, only=only)
             return execute(stages, lock, pl.root, force=force, only=only, say=say, progress=progress)
 
 
