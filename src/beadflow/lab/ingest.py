@@ -158,6 +158,7 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
     pressure = read_pressure(scene, settings.pressure_dialect, progress=_task(monitor, scene, scene.pressure_file))
     balance = read_balance(scene, settings.balance_dialect, skip_bad_lines=settings.skip_bad_lines,
                            progress=_task(monitor, scene, scene.balance_file))
+    warnings += [n for n in (pressure.note(), balance.note()) if n]  # corrupt samples left out, by line
     balance, note = drop_duplicates(balance)
     if note:
         warnings.append(note)
@@ -252,7 +253,7 @@ def _quote(lines) -> str:
 def align_balance(balance, scene: Scene) -> np.ndarray:
     """Balance time stamps on the pressure clock (s since the export's ``Time [s] = 0``), from ``[clock]``."""
     return st.align_clock(balance.time, balance.origin, pressure_start=scene.pressure_start,
-                          balance_start=scene.balance_start, offset=scene.balance_offset)
+                          balance_start=scene.balance_start, offset=scene.balance_offset, path=scene.source)
 
 
 def _check_overlap(tp, tb, scene):

@@ -53,7 +53,8 @@ def qc_figure(analysis, path) -> None:
     if shifts:
         ax_m.plot(shifts, np.interp(shifts, tb, cum * 1e3), "k|", ms=12, label="level shift (split)")
     ax_m.set_ylabel("collected mass [g]")
-    ax_m.set_title(f"{a.scene.run_id} ({a.scene.wall}): windows start {a.settings['settle']:g} s after each change")
+    ax_m.set_title(f"{a.scene.run_id} ({a.scene.wall}): windows start {a.settings['settle']:g} s after each change",
+                   parse_math=False)  # run text is shown as written: '$' is no mathtext
     p = a.pressure
     ax_p.plot(*envelope(p.t, p.read / 100.0), lw=0.8, color="tab:blue", label="controller (read)")
     if p.target is not None:

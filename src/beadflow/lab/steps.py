@@ -19,10 +19,13 @@ MIN_SAMPLES = 10
 #: split points: a scan statistic, so higher than a single test's 3); calibrated on clean generated runs
 #: (benchmarks/recovery_ingest.py reports the false-alarm rate).
 SHIFT_Z = 6.0
+#: Largest clock offset or gap between the two logs' clocks, s (one year): beyond it a setting is a typo,
+#: refused with its key before any date arithmetic overflows.
+MAX_CLOCK_S = 365.25 * 86400
 
 
 # ------------------------------------------------------------------------------------------ clocks
-def align_clock(time, origin, *, pressure_start, balance_start=None, offset: float = 0.0) -> np.ndarray:
+def align_clock(time, origin, *, pressure_start, balance_start=None, offset: float = 0.0, path=None) -> np.ndarray:
     """Balance times (s) on the pressure clock: seconds since the export's ``Time [s] = 0``.
 
     Parameters
@@ -34,9 +37,23 @@ def align_clock(time, origin, *, pressure_start, balance_start=None, offset: flo
         Local time of the pressure export's zero (``[clock] pressure_start``).
     offset : float
         ``[clock] balance_offset``, added to every balance stamp, s.
+    path : path-like, optional
+        The run.toml, named in errors.
+
+    Raises
+    ------
+    InputError
+        ``offset``, or the gap between the clocks' starts, beyond :data:`MAX_CLOCK_S` (or not finite).
     """
+    if not abs(offset) <= MAX_CLOCK_S:
+        raise InputError(f"{offset:g} s is beyond one year ({MAX_CLOCK_S:g} s); the balance clock's offset is "
+                         "seconds or minutes (e.g. '-2.5 s')", path=path, key="clock.balance_offset")
     base = origin if origin is not None else (balance_start or pressure_start)
-    return np.asarray(time, dtype=float) + (base - pressure_start).total_seconds() + offset
+    gap = (base - pressure_start).total_seconds()
+    if not abs(gap) <= MAX_CLOCK_S:
+        raise InputError(f"the balance clock starts {gap:g} s from the pressure clock, beyond one year; check the "
+                         "dates", path=path, key="clock.balance_start" if origin is None else "clock.pressure_start")
+    return np.asarray(time, dtype=float) + gap + offset
 
 
 # ------------------------------------------------------------------------------------------ steps

@@ -16,6 +16,8 @@ from beadflow.report.format import unit_schema
 
 
 STAGES = ("ingest", "fit", "predict", "report")
+#: Longest ``[ingest] settle``, s (a day: a window starts that long after each pressure change at most).
+MAX_SETTLE_S = 86400.0
 
 
 #: table -> key -> (type, default, allowed or None, help). ``None`` default: required.
@@ -204,7 +206,10 @@ def _check(pl: Pipeline):
     if s["ingest"]["settle"]:
         from beadflow.units import to_si
 
-        to_si(s["ingest"]["settle"], "[time]", key="ingest.settle", path=pl.path)
+        settle = to_si(s["ingest"]["settle"], "[time]", key="ingest.settle", path=pl.path)
+        if not 0 <= settle <= MAX_SETTLE_S:
+            raise InputError(f"must be between 0 s and one day ({MAX_SETTLE_S:g} s), got {settle:g} s",
+                             path=pl.path, key="ingest.settle")
     _check_paths(pl)
 
 

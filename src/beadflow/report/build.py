@@ -239,15 +239,36 @@ class _Pages:
                     continue
                 if line:
                     lines.append(line)
-                while self.text_width(word, size, family, weight) > width + 1e-9 and len(word) > 1:
-                    cut = len(word) - 1
-                    while cut > 1 and self.text_width(word[:cut], size, family, weight) > width + 1e-9:
-                        cut -= 1
-                    lines.append(word[:cut])
-                    word = word[cut:]
+                if self.text_width(word, size, family, weight) > width + 1e-9:
+                    pieces = self._break_word(word, width, size, family, weight)
+                    lines += pieces[:-1]
+                    word = pieces[-1]
                 line = word
             lines.append(line)
         return lines
+
+    def _break_word(self, word: str, width: float, size, family, weight) -> list:
+        """``word`` cut into pieces that each fit ``width`` (the last may be short), in time linear in its
+        length: cuts placed by summed character widths, each piece then measured once (and shortened by
+        a character while it does not fit, which a few kerned pairs may need)."""
+        pieces, start, acc = [], 0, 0.0
+        for i, ch in enumerate(word):
+            w = self._word_width(ch, size, family, weight)
+            if acc + w > width + 1e-9 and i > start:
+                pieces.append(word[start:i])
+                start, acc = i, 0.0
+            acc += w
+        pieces.append(word[start:])
+        out, carry = [], ""
+        for piece in pieces:
+            piece = carry + piece
+            carry = ""
+            while len(piece) > 1 and self.text_width(piece, size, family, weight) > width + 1e-9:
+                carry, piece = piece[-1] + carry, piece[:-1]
+            out.append(piece)
+        if carry:
+            out += self._break_word(carry, width, size, family, weight) if len(carry) > 1 else [carry]
+        return out
 
     def need(self, height: float):
         if self.y - height < MARGIN:

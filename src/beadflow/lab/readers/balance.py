@@ -26,8 +26,8 @@ import numpy as np
 import pandas as pd
 
 from beadflow.errors import InputError
-from beadflow.lab.readers.base import (BUSY, ERROR, OVERLOAD, STABLE, STAMP, UNDERLOAD, UNSTABLE, BalanceLog, RawFile,
-                                       match_column, parse_stamps, read_raw)
+from beadflow.lab.readers.base import (BUSY, ERROR, MAX_MASS_KG, OVERLOAD, QUOTED, STABLE, STAMP, UNDERLOAD, UNSTABLE,
+                                       BalanceLog, RawFile, line_texts, match_column, parse_stamps, read_raw)
 from beadflow.units import unit_factor_to_si
 
 _LINE = re.compile(r"^\s*" + STAMP + r"[\s,;]+(?P<rest>.*?)\s*$")
@@ -120,7 +120,25 @@ def read_balance(path, dialect: str | None = None, *, raw: RawFile | None = None
     else:
         log = _read_lines(path, raw, dialect, skip_bad_lines, progress)
     log.sha256, log.size = raw.sha256, raw.size
+    _leave_out_implausible(log, raw)
     return log
+
+
+def _leave_out_implausible(log: BalanceLog, raw: RawFile) -> None:
+    """Readings beyond what a balance can read (:data:`~beadflow.lab.readers.base.MAX_MASS_KG`, or not
+    finite) become errors without a mass, recorded with their line (a corrupt line, not a beaker)."""
+    with np.errstate(invalid="ignore"):
+        bad = ((log.status == STABLE) | (log.status == UNSTABLE)) & ~(np.abs(log.mass) <= MAX_MASS_KG)
+    if not bad.any():
+        return
+    idx = np.flatnonzero(bad)
+    lines = line_texts(raw, log.line[idx[:QUOTED]])
+    log.implausible = [(int(n), lines.get(int(n), "").strip()[:60]) for n in log.line[idx[:QUOTED]]] + \
+        [(int(n), "") for n in log.line[idx[QUOTED:]]]
+    log.mass = log.mass.copy()
+    log.mass[idx] = np.nan
+    log.status = log.status.copy()
+    log.status[idx] = ERROR
 
 
 def _read_lines(path, raw, dialect, skip_bad_lines, progress) -> BalanceLog:

@@ -9,7 +9,9 @@ from __future__ import annotations
 import codecs
 import datetime as dt
 import hashlib
+import os
 import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +24,14 @@ STABLE, UNSTABLE, OVERLOAD, UNDERLOAD, ERROR, BUSY = range(6)
 STATUS_NAMES = ("stable", "unstable", "overload", "underload", "error", "busy")
 #: Bytes parsed between two progress reports (and the size of the pieces long logs are parsed in).
 CHUNK = 8 << 20
+#: Largest mass a balance can read, kg (beyond any bench or floor balance): a reading past it is a corrupt
+#: line, left out and named, never taken for a beaker filling or emptying.
+MAX_MASS_KG = 1000.0
+#: Largest pressure a controller can read or set, Pa (100 bar, ten times the largest bench controllers):
+#: a non-finite or larger sample is a corrupt line, left out and named.
+MAX_PRESSURE_PA = 1e7
+#: Lines quoted in a note about left-out readings.
+QUOTED = 5
 
 
 @dataclass
@@ -48,6 +58,14 @@ class PressureLog:
     header: list = field(default_factory=list)
     sha256: str | None = None
     size: int | None = None
+    #: ``(line, text)`` of the samples left out as beyond what a controller can read (non-finite or
+    #: above :data:`MAX_PRESSURE_PA` in magnitude)
+    implausible: list = field(default_factory=list)
+
+    def note(self) -> str | None:
+        """A warning naming the left-out samples' lines, or None."""
+        return implausible_note(self.path, self.implausible, f"pressure samples beyond {MAX_PRESSURE_PA:g} Pa or "
+                                "not finite (no controller reads them)")
 
 
 @dataclass
@@ -78,10 +96,49 @@ class BalanceLog:
     origin: dt.datetime | None
     sha256: str | None = None
     size: int | None = None
+    #: ``(line, text)`` of the readings left out (status :data:`ERROR`) as beyond what a balance can read
+    implausible: list = field(default_factory=list)
+
+    def note(self) -> str | None:
+        """A warning naming the left-out readings' lines, or None."""
+        return implausible_note(self.path, self.implausible, f"balance readings beyond {MAX_MASS_KG:g} kg or not "
+                                "finite (no balance reads them)")
 
     def counts(self) -> dict:
         """Number of lines of each status, by name."""
         return {name: int(np.sum(self.status == code)) for code, name in enumerate(STATUS_NAMES)}
+
+
+def implausible_note(path, found, what: str) -> str | None:
+    """``<file>: N <what> left out: line 12 (reading), ...`` for the ``(line, text)`` pairs ``found``."""
+    if not found:
+        return None
+    shown = ", ".join(f"line {n} ({v})" for n, v in found[:QUOTED])
+    more = f" and {len(found) - QUOTED} more" if len(found) > QUOTED else ""
+    return f"{Path(path).name}: {len(found)} {what} left out: {shown}{more}"
+
+
+def check_regular(path) -> None:
+    """Refuse anything but an existing regular file (a FIFO, device or folder would hang or mislead a reader).
+
+    Raises
+    ------
+    InputError
+        Naming the path and what it is.
+    """
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise InputError("no such file", path=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", path=path) from None
+    if stat.S_ISREG(mode):
+        return
+    what = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "not a regular file")
+    raise InputError(f"is {what}, expected a log file (only regular files are read)", path=path)
 
 
 def read_text(path) -> tuple[str, str]:
@@ -93,10 +150,7 @@ def read_text(path) -> tuple[str, str]:
         The file does not exist, is a folder, or is empty.
     """
     path = Path(path)
-    if not path.exists():
-        raise InputError("no such file", path=path)
-    if path.is_dir():
-        raise InputError("is a folder, expected a log file", path=path)
+    check_regular(path)
     data = path.read_bytes()
     if not data.strip():
         raise InputError("the file is empty", path=path)
@@ -179,12 +233,11 @@ def read_raw(path) -> RawFile:
         The file does not exist, is a folder, cannot be read, is empty, or looks binary.
     """
     path = Path(path)
-    if not path.exists():
-        raise InputError("no such file", path=path)
-    if path.is_dir():
-        raise InputError("is a folder, expected a log file", path=path)
+    check_regular(path)
     try:
-        with open(path, "rb") as fh:
+        with open(path, "rb", opener=lambda p, f: os.open(p, f | os.O_NONBLOCK)) as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # swapped since the check
+                raise InputError("is not a regular file, expected a log file", path=path)
             data = fh.read()
     except PermissionError:
         raise InputError("cannot be read (permission denied)", path=path) from None
@@ -205,6 +258,19 @@ def read_raw(path) -> RawFile:
     except UnicodeDecodeError:
         encoding, start = "latin-1", 0
     return RawFile(path=path, data=data, sha256=hashlib.sha256(data).hexdigest(), encoding=encoding, start=start)
+
+
+def line_texts(raw: RawFile, wanted) -> dict:
+    """The text of the lines numbered ``wanted`` (1-based) of ``raw``."""
+    wanted = sorted(set(int(w) for w in wanted))
+    out, i = {}, 0
+    for first, lines in raw.chunks():
+        while i < len(wanted) and wanted[i] < first + len(lines):
+            out[wanted[i]] = lines[wanted[i] - first]
+            i += 1
+        if i == len(wanted):
+            break
+    return out
 
 
 def normalise_name(name: str) -> str:

@@ -103,10 +103,23 @@ def read_esi(path, *, read_column: str, target_column: str | None = None, delimi
     data_, line_no = _parse(raw, end, names, idx, trailing, delimiter, decimal, path, progress)
     t = data_[:, 0] * factors[0]
     _check_time(t, line_no, path)
-    return PressureLog(path=path, dialect="esi", encoding=raw.encoding, t=t, read=data_[:, 1] * factors[1],
-                       target=data_[:, 2] * factors[2] if target else None,
+    p = data_[:, 1:] * np.asarray(factors[1:])
+    with np.errstate(invalid="ignore"):
+        bad = ~np.all(np.abs(p) <= base.MAX_PRESSURE_PA, axis=1)
+    implausible = []
+    if bad.any():  # a corrupt sample (inf, 1e300): left out and named, never averaged into a step
+        idx = np.flatnonzero(bad)
+        texts = base.line_texts(raw, set(int(n) for n in line_no[idx[:base.QUOTED]]))
+        implausible = [(int(n), texts.get(int(n), "").strip()[:60]) for n in line_no[idx[:base.QUOTED]]] + \
+            [(int(n), "") for n in line_no[idx[base.QUOTED:]]]
+        if bad.all():
+            raise InputError(f"no usable pressure samples: every one is beyond {base.MAX_PRESSURE_PA:g} Pa or not "
+                             "finite", path=path, line=int(line_no[0]))
+        t, p = t[~bad], p[~bad]
+    return PressureLog(path=path, dialect="esi", encoding=raw.encoding, t=t, read=p[:, 0],
+                       target=p[:, 1] if target else None,
                        columns={"time": names[0], "read": read, "target": target}, header=names, sha256=raw.sha256,
-                       size=raw.size)
+                       size=raw.size, implausible=implausible)
 
 
 _NONBLANK = re.compile(rb"\S")
@@ -146,7 +159,7 @@ def _parse(raw, body, names, idx, trailing, delimiter, decimal, path, progress):
     nan_rows = np.flatnonzero(np.isnan(values).any(axis=1))
     blank = np.zeros(len(values), dtype=bool)
     if nan_rows.size:
-        texts = _lines(raw, line_no[nan_rows])
+        texts = base.line_texts(raw, line_no[nan_rows])
         blank[nan_rows] = [not texts.get(int(n), "").strip() for n in line_no[nan_rows]]
         bad = nan_rows[~blank[nan_rows]]
         if bad.size:
@@ -180,19 +193,6 @@ def _too_many_fields(data, start, delimiter, width) -> bool:
             return True
         pos = end
     return False
-
-
-def _lines(raw, wanted) -> dict:
-    """The text of the lines numbered ``wanted`` (1-based)."""
-    wanted = sorted(set(int(w) for w in wanted))
-    out, i = {}, 0
-    for first, lines in raw.chunks():
-        while i < len(wanted) and wanted[i] < first + len(lines):
-            out[wanted[i]] = lines[wanted[i] - first]
-            i += 1
-        if i == len(wanted):
-            break
-    return out
 
 
 def _scan(raw, names, idx, trailing, delimiter, decimal, path):
