@@ -1,7 +1,7 @@
 """How well ``beadflow ingest`` recovers generated runs: flow and inlet pressure against the truth, and
 how often the level-shift test fires on clean runs and finds injected shifts.
 
-    .venv/bin/python benchmarks/recovery_ingest.py [--seeds 20] [--shift-g 0.5]
+    .venv/bin/python benchmarks/recovery_ingest.py [--seeds 20] [--shift-g 0.5] [--hold "30 s"] [--steps 10]
 
 For each seed, generates the realistic rigid run (20 to 2000 mbar) and flexible run (20 to 300 mbar)
 of the lab tests (10 steps of 30 s, every artefact on), ingests them and compares every steady
@@ -64,12 +64,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--shift-g", type=float, default=0.5)
+    parser.add_argument("--hold", default=None, help="hold of each step (default the lab tests' 30 s); long holds "
+                        "are the long logs where a scan statistic has most chances to fire")
+    parser.add_argument("--steps", type=int, default=None, help="pressure steps per run (default 10)")
+    parser.add_argument("--no-shift", action="store_true", help="only the false-alarm rate on clean runs")
     args = parser.parse_args()
+    keys = {k: v for k, v in (("hold", args.hold), ("steps", args.steps)) if v is not None}
     for kind, artefacts, dialect in (("rigid", REALISTIC, "kern"), ("flexible", FLEXIBLE, "sics")):
         rows, alarms, windows, found, err_on, err_off = [], 0, 0, 0, [], []
         with tempfile.TemporaryDirectory() as tmp:
             for seed in range(args.seeds):
-                folder, truth = make_run(Path(tmp) / f"{kind}-{seed}", kind, artefacts, seed, balance_dialect=dialect)
+                folder, truth = make_run(Path(tmp) / f"{kind}-{seed}", kind, artefacts, seed, balance_dialect=dialect,
+                                         **keys)
                 table = analyse_run(folder, QUICK).table
                 true = pd.DataFrame(truth["steps"])
                 alarms += int(table["flags"].str.contains("level-shift").sum())
@@ -80,6 +86,8 @@ def main() -> None:
                     "rel_model": table["q_m3_per_s"] / true["q_steady_m3_per_s"] - 1,
                     "z": (table["q_m3_per_s"] - true["q_window_mean_m3_per_s"]) / table["q_stderr_m3_per_s"],
                     "p": table["p_inlet_Pa"] / true["p_inlet_Pa"] - 1}))
+                if args.no_shift:
+                    continue
                 steady = table.index[table["steady"] & ~table["flags"].str.contains("beaker-emptied")]
                 k = int(table.loc[steady, "q_m3_per_s"].idxmax()) if len(steady) else len(table) - 1
                 shift_balance(folder, truth, 0.5 * (true["t_start_s"][k] + true["t_end_s"][k]), args.shift_g)
@@ -96,6 +104,8 @@ def main() -> None:
               f"|z| > 3 in {np.mean(s['z'].abs() > 3):.1%}, std of z {s['z'].std():.2f}; "
               f"max |p_inlet error| {s['p'].abs().max():.3%}")
         print(f"  level-shift false alarms on the clean runs: {alarms} of {windows} windows ({alarms / windows:.2%})")
+        if args.no_shift:
+            continue
         print(f"  a {args.shift_g:g} g shift mid-window: flagged in {found} of {args.seeds} runs; flow error "
               f"median {np.median(np.abs(err_on)):.2%} (max {np.max(np.abs(err_on)):.2%}) with the test, "
               f"median {np.median(np.abs(err_off)):.2%} (max {np.max(np.abs(err_off)):.2%}) without it")

@@ -226,3 +226,68 @@ def test_sha256_file_is_the_sha256_of_the_bytes(tmp_path):
     p = tmp_path / "blob"
     p.write_bytes(data)
     assert fileio.sha256_file(p) == hashlib.sha256(data).hexdigest()
+
+
+def test_a_kill_while_files_are_replaced_leaves_a_manifest_that_accepts_old_or_new_bytes(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    with atomic_dir(out) as d:
+        (d / "a.csv").write_text("old")
+    real = os.replace
+    calls = []
+
+    def killed(src, dst):  # the manifest is written, then the process dies before the first file moves
+        calls.append(dst)
+        if str(dst).endswith("a.csv"):
+            raise KeyboardInterrupt
+        return real(src, dst)
+
+    monkeypatch.setattr(fileio.os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_dir(out) as d:
+            (d / "a.csv").write_text("new")
+    monkeypatch.setattr(fileio.os, "replace", real)
+    assert (out / "a.csv").read_text() == "old"
+    fileio.verify_dir(out)  # old bytes: accepted
+    with atomic_dir(out) as d:  # and the rerun replaces them
+        (d / "a.csv").write_text("new")
+    assert (out / "a.csv").read_text() == "new"
+    m = fileio.read_manifest(out)
+    assert m["files"] == {"a.csv": frozenset({hashlib.sha256(b"new").hexdigest()})}
+
+
+@pytest.mark.parametrize("entry", ["../x", "/etc/passwd", "a/../../x", "", "a\\b", ".", "sub//x"])
+def test_a_manifest_entry_that_is_not_a_plain_name_is_refused(tmp_path, entry):
+    import json
+
+    with atomic_dir(tmp_path / "out") as d:
+        (d / "a").write_text("1")
+    m = json.loads((tmp_path / "out" / fileio.MANIFEST).read_text())
+    m["files"][entry] = "0" * 64
+    (tmp_path / "out" / fileio.MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(InputError, match="damaged or forged"):
+        with atomic_dir(tmp_path / "out") as d:
+            (d / "a").write_text("2")
+    assert (tmp_path / "out" / "a").read_text() == "1"
+
+
+def test_a_link_inside_an_output_folder_is_never_written_through(tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "b.csv").write_text("theirs")
+    out = tmp_path / "out"
+    with atomic_dir(out) as d:
+        (d / "sub").mkdir()
+        (d / "sub" / "b.csv").write_text("1")
+    import shutil
+
+    shutil.rmtree(out / "sub")
+    (out / "sub").symlink_to(outside, target_is_directory=True)
+    with pytest.raises(InputError, match="link"):
+        with atomic_dir(out) as d:
+            (d / "sub").mkdir()
+            (d / "sub" / "b.csv").write_text("2")
+    assert (outside / "b.csv").read_text() == "theirs"
+    with pytest.raises(InputError, match="link"):  # nor removed through it
+        with atomic_dir(out) as d:
+            (d / "other").write_text("x")
+    assert (outside / "b.csv").read_text() == "theirs"

@@ -100,8 +100,10 @@ def plain_name(name) -> bool:
 
 
 def read_manifest(folder) -> dict | None:
-    """The manifest of ``folder`` as ``{"created": bool, "files": {name: sha256 or None}}``, or None if it
-    has none (``None`` hashes: a manifest of the previous format).
+    """The manifest of ``folder`` as ``{"created": bool, "files": {name: hashes}}``, or None if it has none.
+
+    ``hashes`` is a frozenset of sha256 (one; two while a file is being replaced: a kill then leaves
+    either), or None for a manifest of the previous format (names only).
 
     Raises
     ------
@@ -129,9 +131,8 @@ def read_manifest(folder) -> dict | None:
     if isinstance(files, list):
         files = {f: None for f in files} if all(isinstance(f, str) for f in files) else None
     elif isinstance(files, dict):
-        ok = all(isinstance(h, str) and len(h) == 64 and all(c in "0123456789abcdef" for c in h)
-                 for h in files.values())
-        files = dict(files) if ok else None
+        files = {f: _hashes(h) for f, h in files.items()}
+        files = None if any(h is None for h in files.values()) else files
     else:
         files = None
     if files is None:
@@ -142,8 +143,29 @@ def read_manifest(folder) -> dict | None:
     return {"created": bool(data.get("created", False)), "files": files}
 
 
+def _hashes(h) -> frozenset | None:
+    """A manifest entry's hashes: one sha256, or (while a file is being replaced) the old and the new."""
+    hs = [h] if isinstance(h, str) else h if isinstance(h, list) and 1 <= len(h) <= 2 else None
+    if hs is None or not all(isinstance(x, str) and len(x) == 64 and all(c in "0123456789abcdef" for c in x)
+                             for x in hs):
+        return None
+    return frozenset(hs)
+
+
+def _entry(h):
+    if h is None or isinstance(h, str):
+        return h
+    return next(iter(h)) if len(h) == 1 else sorted(h)
+
+
+def _both(old, new: str):
+    """The entry of a file being replaced: its recorded bytes or the new ones (a kill mid-way leaves either)."""
+    return None if old is None else frozenset(old) | {new}  # (unknown bytes, previous format, stay unknown)
+
+
 def _write_manifest(folder: Path, files: dict, created: bool) -> None:
-    data = {"written_by": "beadflow", "created": bool(created), "files": dict(sorted(files.items()))}
+    data = {"written_by": "beadflow", "created": bool(created),
+            "files": {k: _entry(v) for k, v in sorted(files.items())}}
     _atomic_write(folder / MANIFEST, (json.dumps(data, indent=2) + "\n").encode())
 
 
@@ -191,7 +213,7 @@ def _check_listed(folder: Path, manifest: dict, names) -> None:
         except FileNotFoundError:
             continue
         recorded = manifest["files"][rel]
-        if not stat.S_ISREG(st.st_mode) or (recorded is not None and sha256_file(p) != recorded):
+        if not stat.S_ISREG(st.st_mode) or (recorded is not None and sha256_file(p) not in recorded):
             raise OutputError(f"{rel} was changed after beadflow wrote it (not the bytes {MANIFEST} records), so "
                               "it is neither replaced nor removed: move it away, then rerun", path=folder)
 
@@ -259,14 +281,7 @@ def protected(*roots):
 def _is_raw_run(folder: Path) -> bool:
     """A run folder beadflow did not write: it holds a run.toml that no manifest lists (an ingest
     output, holding a copy beside its ingest.json, is not one)."""
-    return (folder / "run.toml").is_file() and "run.toml" not in _owned_quiet(folder)
-
-
-def _owned_quiet(folder: Path) -> list[str]:
-    try:
-        return owned_files(folder)
-    except OutputError:
-        return []  # a damaged manifest is no evidence
+    return (folder / "run.toml").is_file() and "run.toml" not in owned_files(folder)  # a damaged one: refused
 
 
 def raw_root(path, *, folder: bool = True, convention: bool = True) -> Path | None:
@@ -497,9 +512,14 @@ def write_bytes(path, data: bytes) -> Path:
     path = given if staged else _real(given)
     m = None if staged else _claim_file(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    h = sha256_bytes(data)
+    if m is not None:  # (a folder beadflow did not create gets no manifest)
+        files = dict(m["files"])
+        files[path.name] = _both(files.get(path.name), h) if path.name in files else frozenset({h})
+        _write_manifest(path.parent, files, created=m["created"])  # a kill from here on: old or new bytes
     _atomic_write(path, data)
-    if not staged and m is not None:  # a folder beadflow did not create gets no manifest
-        _write_manifest(path.parent, {**m["files"], path.name: sha256_bytes(data)}, created=m["created"])
+    if m is not None:
+        _write_manifest(path.parent, {**m["files"], path.name: frozenset({h})}, created=m["created"])
     return given
 
 
@@ -604,7 +624,7 @@ def _commit(tmp: Path, path: Path) -> None:
     new = _files_in(tmp)
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
         (tmp / STAGING).unlink()
-        _write_manifest(tmp, new, created=True)
+        _write_manifest(tmp, {f: frozenset({h}) for f, h in new.items()}, created=True)
         os.replace(tmp, path)  # rename(2) may replace an empty folder
         return
     manifest = read_manifest(path) or {"created": True, "files": {}}
@@ -619,7 +639,8 @@ def _commit(tmp: Path, path: Path) -> None:
             raise OutputError(f"{f} exists and was not written by beadflow; it would be replaced, so move it away "
                               "or choose another folder", path=path)
     _check_listed(path, manifest, set(old))  # every listed file, replaced or removed, is as written
-    _write_manifest(path, {**old, **new}, created=True)  # a kill from here on leaves only listed files
+    during = {**old, **{f: _both(old.get(f), h) if f in old else frozenset({h}) for f, h in new.items()}}
+    _write_manifest(path, during, created=True)  # a kill from here on leaves only listed files, old or new
     for f in new:
         (path / f).parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp / f, path / f)
@@ -627,7 +648,7 @@ def _commit(tmp: Path, path: Path) -> None:
         with contextlib.suppress(FileNotFoundError, IsADirectoryError, NotADirectoryError):
             (path / f).unlink()
         _remove_empty_dirs(path, f)
-    _write_manifest(path, new, created=True)
+    _write_manifest(path, {f: frozenset({h}) for f, h in new.items()}, created=True)
 
 
 def os_error_message(exc: OSError) -> str | None:

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -356,3 +357,367 @@ def test_each_stage_reports_its_inner_progress(done, tmp_path):
         ticks = seen[name]
         assert ticks and ticks[-1][0] == ticks[-1][1] > 0, ticks  # to the end
     assert any("reading" in (w or "") for _, _, w in seen["ingest:rigid-syringe"])  # the logs, in bytes
+
+
+# ================================================================================== issue 21: the ways round
+# Every case hashes every file of the test's folder (the project and what lies beside it) before and after.
+def tree(root: Path) -> dict:
+    """Every entry under ``root``: a file's sha256, a link's target, a folder's mark."""
+    import hashlib
+
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            rel = str(p.relative_to(root))
+            if p.is_symlink():
+                out[rel] = "link:" + os.readlink(p)
+            elif p.is_dir():
+                out[rel] = "dir"
+            else:
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def ingested(tmp_path_factory):
+    """``ingest`` of the example's rigid run, once: copied by the tests that need an earlier output."""
+    out = tmp_path_factory.mktemp("ingested") / "ing"
+    res = runner.invoke(app, ["ingest", str(EXAMPLE / "rigid-syringe"), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def refused_unchanged(tmp_path, argv, *needles):
+    before = tree(tmp_path)
+    err = one_line(runner.invoke(app, [str(a) for a in argv]), *needles)
+    assert tree(tmp_path) == before
+    return err
+
+
+def edit_manifest(folder: Path, change) -> None:
+    m = json.loads((folder / MANIFEST).read_text())
+    change(m)
+    (folder / MANIFEST).write_text(json.dumps(m))
+
+
+# ------------------------------------------------------------------------------------------ links
+def test_a_stage_folder_linked_to_the_raw_run_is_refused_before_any_byte(tmp_path):
+    path = make_campaign(tmp_path)
+    stage = tmp_path / "processed" / "ingest" / "rigid-syringe"
+    stage.parent.mkdir(parents=True)
+    stage.symlink_to(tmp_path / "raw" / "rigid-syringe", target_is_directory=True)
+    refused_unchanged(tmp_path, ["run", path, "--only", "ingest:rigid-syringe", "--force"], stage, "raw data")
+
+
+@pytest.mark.parametrize("where,to", [
+    ("processed/fit", "outside"),            # a stage folder linked out of the project
+    ("processed", "raw"),                    # the whole processed folder linked onto the raw data
+    ("reports/example", "outside"),          # the report folder linked out of the project
+    ("processed/ingest/notes", "raw/rigid-syringe/run.toml"),  # a link inside an output root, to a raw file
+    ("processed/ingest/up", ".."),           # a link inside an output root, out of the project
+])
+def test_links_in_the_pipelines_outputs_are_refused_naming_them(tmp_path, where, to):
+    project = tmp_path / "project"
+    project.mkdir()
+    path = make_campaign(project)
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "theirs.txt").write_text("not beadflow's")
+    link = project / where
+    link.parent.mkdir(parents=True, exist_ok=True)
+    target = tmp_path / "outside" if to == "outside" else (project / to if to != ".." else tmp_path)
+    link.symlink_to(target)
+    err = refused_unchanged(tmp_path, ["run", path], "link")
+    assert where.split("/")[-1] in err
+
+
+@pytest.mark.parametrize("how", ["out-is-link", "sub-is-link", "output-file-is-link"])
+def test_links_at_or_in_a_cli_output_folder_never_reach_raw_data(ingested, tmp_path, how):
+    raw = tmp_path / "data" / "raw" / "example"
+    shutil.copytree(EXAMPLE / "rigid-syringe", raw / "rigid-syringe")
+    out = tmp_path / "ing"
+    if how == "out-is-link":
+        out.symlink_to(raw / "rigid-syringe", target_is_directory=True)
+    else:
+        shutil.copytree(ingested, out, symlinks=True)
+        if how == "sub-is-link":
+            (out / "sub").symlink_to(raw / "rigid-syringe", target_is_directory=True)
+        else:  # an output replaced by a link to a raw file: neither followed nor replaced
+            (out / "run.toml").unlink()
+            (out / "run.toml").symlink_to(raw / "rigid-syringe" / "run.toml")
+    refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "link")
+
+
+# ------------------------------------------------------------------------------------------ forged manifests
+FORGERIES = {
+    "climbing names": lambda m: m["files"].update({"../../outside/victim.txt": "0" * 64, "../victim2.txt": "0" * 64}),
+    "an absolute name": lambda m: m["files"].update({"/etc/hostname": "0" * 64}),
+    "an old-format list that climbs": lambda m: m.update(files=sorted(m["files"]) + ["../victim2.txt"]),
+    "a name with a backslash": lambda m: m["files"].update({"..\\victim2.txt": "0" * 64}),
+    "a hash that is not one": lambda m: m["files"].update({"steps.csv": "rm -rf"}),
+    "not a beadflow manifest": lambda m: m.update(written_by="someone"),
+}
+
+
+@pytest.mark.parametrize("name", FORGERIES)
+def test_a_forged_manifest_is_refused_and_nothing_is_deleted(ingested, tmp_path, name):
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "victim.txt").write_text("victim")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "victim2.txt").write_text("victim 2")
+    out = tmp_path / "a" / "ing"
+    shutil.copytree(ingested, out)
+    edit_manifest(out, FORGERIES[name])
+    refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "damaged or forged")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "a link", "a folder"])
+def test_a_damaged_manifest_is_refused_in_one_line(ingested, tmp_path, damage):
+    out = tmp_path / "ing"
+    shutil.copytree(ingested, out)
+    m = out / MANIFEST
+    if damage == "truncated":
+        m.write_bytes(m.read_bytes()[:40])
+    elif damage == "a link":
+        (tmp_path / "elsewhere.json").write_bytes(m.read_bytes())
+        m.unlink()
+        m.symlink_to(tmp_path / "elsewhere.json")
+    else:
+        m.unlink()
+        m.mkdir()
+    refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "damaged or forged")
+
+
+def test_a_listed_file_the_user_changed_is_neither_replaced_nor_removed(ingested, tmp_path):
+    out = tmp_path / "ing"
+    shutil.copytree(ingested, out)
+    (out / "steps.csv").write_text("my edits")
+    refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "steps.csv was changed")
+    (out / "notes.md").write_text("mine")  # a plain name a forger added, with a made-up hash: not removed
+    (out / "steps.csv").write_bytes((ingested / "steps.csv").read_bytes())
+    edit_manifest(out, lambda m: m["files"].update({"notes.md": "0" * 64}))
+    refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "notes.md was changed")
+
+
+# ------------------------------------------------------------------------------------------ look-alikes
+@pytest.mark.parametrize("cmd,files", [
+    (["fit", "{ing}", "--out", "{mine}"], ["fit.json", "fit.png"]),
+    (["simulate", EXAMPLE / "rigid-syringe.scene.toml", "--out", "{mine}"], ["truth.json"]),
+    (["ingest", EXAMPLE / "rigid-syringe", "--out", "{mine}"], ["ingest.json", "steps.csv"]),
+])
+def test_a_user_folder_holding_a_file_with_an_output_name_is_not_an_earlier_output(ingested, tmp_path, cmd, files):
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    for f in files:
+        (mine / f).write_text(f"the user's {f}")
+    args = [str(a).replace("{ing}", str(ingested)).replace("{mine}", str(mine)) for a in cmd]
+    refused_unchanged(tmp_path, args, mine, "beadflow did not create it")
+
+
+@pytest.mark.parametrize("extra", [[], ["--only", "ingest:rigid-syringe"]])
+@pytest.mark.parametrize("lock", [False, True])
+def test_processed_in_a_user_folder_is_refused_before_anything_is_written(tmp_path, extra, lock):
+    path = make_campaign(tmp_path)
+    path.write_text(path.read_text().replace('processed = "processed"', 'processed = "mydata"'))
+    (tmp_path / "mydata").mkdir()
+    (tmp_path / "mydata" / "thesis.tex").write_text("chapter 1")
+    if lock:
+        (tmp_path / "mydata" / "pipeline.lock.json").write_text("{}")
+    refused_unchanged(tmp_path, ["run", path, *extra], "mydata", "beadflow did not create it")
+
+
+def test_solve_profile_in_a_user_folder_writes_the_file_and_claims_nothing(tmp_path):
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("chapter 1")
+    args = ["solve", "--P", "890", "--S", "1e4", "--profile", str(mine / "prof.csv")]
+    assert runner.invoke(app, args).exit_code == 0
+    assert sorted(p.name for p in mine.iterdir()) == ["prof.csv", "thesis.tex"]  # no .beadflow.json
+    one_line(runner.invoke(app, args), "prof.csv", "not written by beadflow")  # so it cannot tell it from a user's
+    with pytest.raises(Exception, match="beadflow did not create it"):
+        from beadflow.fileio import claim_dir
+
+        claim_dir(mine)
+
+
+# ------------------------------------------------------------------------------------------ hostile values
+def run_copy(tmp_path, change=None) -> Path:
+    run = tmp_path / "runs" / "rigid-syringe"
+    shutil.copytree(EXAMPLE / "rigid-syringe", run)
+    if change:
+        change(run)
+    return run
+
+
+def set_toml(run: Path, old: str, new: str) -> None:
+    text = (run / "run.toml").read_text()
+    assert old in text
+    (run / "run.toml").write_text(text.replace(old, new, 1))
+
+
+@pytest.mark.parametrize("offset", ["1e12 s", "-1e12 s", "1e300 s", "400 d"])
+def test_a_clock_offset_beyond_a_year_is_one_line(tmp_path, offset):
+    run = run_copy(tmp_path, lambda r: set_toml(r, 'balance_offset = "-2.5 s"', f'balance_offset = "{offset}"'))
+    err = refused_unchanged(tmp_path, ["ingest", run, "--out", tmp_path / "out"], "clock.balance_offset")
+    assert "internal error" not in err
+
+
+@pytest.mark.parametrize("run_id", ["$\\\\frac{a$", "50$ and $", "a_b^c $x"])
+def test_a_run_id_with_mathtext_is_drawn_as_written(tmp_path, run_id):
+    run = run_copy(tmp_path, lambda r: set_toml(r, 'id = "rigid-syringe"', f'id = "{run_id}"'))
+    res = runner.invoke(app, ["ingest", str(run), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, (res.output, res.stderr)
+    assert (tmp_path / "out" / "qc.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "device"])
+def test_only_regular_files_are_read_as_logs(tmp_path, kind):
+    run = run_copy(tmp_path)
+    (run / "balance.txt").unlink()
+    if kind == "fifo":
+        os.mkfifo(run / "balance.txt")
+    elif kind == "folder":
+        (run / "balance.txt").mkdir()
+    else:
+        (run / "balance.txt").symlink_to("/dev/zero")
+    before = tree(tmp_path)
+    res = Proc(subprocess.run(beadflow_cmd("ingest", run, "--out", tmp_path / "out"), capture_output=True, text=True,
+                              env=ENV, timeout=300))  # a hang fails here, not forever
+    one_line(res, run / "balance.txt", {"fifo": "FIFO", "folder": "a folder", "device": "a device"}[kind])
+    assert tree(tmp_path) == before
+
+
+# ------------------------------------------------------------------------------------------ corrupt lines
+def corrupt(run: Path, balance=None, pressure=None) -> dict:
+    """Replace the reading of the middle balance line (stamp kept) and the read pressure of two samples."""
+    lines = {}
+    if balance is not None:
+        text = (run / "balance.txt").read_bytes().decode().split("\r\n")
+        k = len(text) // 2
+        text[k] = text[k][:23] + f"    {balance}"
+        (run / "balance.txt").write_bytes("\r\n".join(text).encode())
+        lines["balance"] = k + 1
+    if pressure is not None:
+        text = (run / "pressure.txt").read_bytes().decode("latin-1").split("\n")
+        header = text[0].split("\t")
+        col = next(i for i, h in enumerate(header) if "Ch.  1(Read)" in h)
+        for k in (3000, 5000):
+            f = text[k].split("\t")
+            f[col] = pressure
+            text[k] = "\t".join(f)
+        (run / "pressure.txt").write_bytes("\n".join(text).encode("latin-1"))
+        lines["pressure"] = [3001, 5001]
+    return lines
+
+
+@pytest.mark.parametrize("balance,pressure", [
+    ("+ 99999999.000 g", None), ("- 99999999.000 g", None), (None, "inf"), (None, "1e300"), (None, "-inf"),
+    (None, "nan"), ("+ 99999999.000 g", "1e300"),
+])
+def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_flow(ingested, tmp_path, balance,
+                                                                                     pressure):
+    import pandas as pd
+
+    run = run_copy(tmp_path)
+    lines = corrupt(run, balance, pressure)
+    res = runner.invoke(app, ["ingest", str(run), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert "RuntimeWarning" not in res.stderr
+    if balance:
+        assert f"balance.txt: 1 balance readings beyond" in res.stderr and f"line {lines['balance']} " in res.stderr
+    if pressure and pressure != "nan":  # (a NaN sample is a gap the reader names already)
+        assert "pressure.txt: 2 pressure samples beyond" in res.stderr
+        assert "line 3001 " in res.stderr and "line 5001 " in res.stderr
+    got, clean = pd.read_csv(tmp_path / "out" / "steps.csv"), pd.read_csv(ingested / "steps.csv")
+    assert np.isfinite(got["p_inlet_Pa"]).all() and (got["p_inlet_Pa"] > 0).all()
+    assert np.allclose(got["q_m3_per_s"], clean["q_m3_per_s"], rtol=1e-6)  # the reading left no trace in a flow
+    assert np.allclose(got["p_inlet_Pa"], clean["p_inlet_Pa"], rtol=1e-3)
+    assert (got["steady"] == clean["steady"]).all()
+
+
+# ------------------------------------------------------------------------------------------ leftovers
+def test_user_folders_named_like_leftovers_survive(ingested, tmp_path):
+    out = tmp_path / "ing"
+    shutil.copytree(ingested, out)
+    for name in (".ing.old-backup", ".ing.mycopy.tmp", ".ing.99999999-abc.tmp", ".ing.x-1.tmp", "..ing.a.tmp.b.tmp"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "keep.txt").write_text(name)
+    keep = {k: v for k, v in tree(tmp_path).items() if not k.startswith("ing")}
+    res = runner.invoke(app, ["ingest", str(EXAMPLE / "rigid-syringe"), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert {k: v for k, v in tree(tmp_path).items() if not k.startswith("ing")} == keep
+
+
+# ------------------------------------------------------------------------------------------ overlapping paths
+@pytest.mark.parametrize("edit,needle", [
+    (lambda t: t.replace('rigid = ["rigid-syringe"]', 'rigid = ["a/run1"]').replace(
+        'flexible = ["silicone-sleeve"]', 'flexible = ["b/run1"]'), "same folder name 'run1'"),
+    (lambda t: t.replace('rigid = ["rigid-syringe"]', 'rigid = ["a/run1"]').replace(
+        'flexible = ["silicone-sleeve"]', 'flexible = ["b/RUN1"]'), "same folder name"),
+    (lambda t: t.replace('processed = "processed"', 'processed = "reports/example"'), "overlap"),
+    (lambda t: t.replace('processed = "processed"', 'processed = "reports"').replace('name = "example"', 'name = "fit"'),
+     "overlap"),
+    (lambda t: t.replace('processed = "processed"', 'processed = "reports"'), "overlap"),
+    (lambda t: t.replace('reports = "reports"', 'reports = "processed/reports"'), "overlap"),
+])
+def test_overlapping_pipeline_paths_are_refused_in_one_line(tmp_path, edit, needle):
+    path = make_campaign(tmp_path)
+    for sub in ("a/run1", "b/run1", "b/RUN1"):
+        shutil.copytree(EXAMPLE / "rigid-syringe", tmp_path / "raw" / sub)
+    path.write_text(edit(path.read_text()))
+    refused_unchanged(tmp_path, ["run", path], needle)
+    one_line(runner.invoke(app, ["status", str(path)]), needle)
+
+
+# ------------------------------------------------------------------------------------------ bounded work
+def test_a_60k_character_token_is_wrapped_into_lines_that_fit():
+    from beadflow.report.build import _Pages
+
+    pages = _Pages()
+    token = "".join(chr(97 + (i * 7) % 26) for i in range(60000))
+    lines = pages.wrap(f"before {token} after", pages.width, 9.0)
+    assert "".join(lines) == f"before{token}after" or " ".join(lines).replace(" ", "") == f"before{token}after"
+    assert all(pages.text_width(line, 9.0) <= pages.width + 1e-9 for line in lines)
+    assert len(lines) < 60000 / 40  # whole lines, not a character each
+
+
+def test_a_raw_log_changed_while_read_and_then_restored_leaves_the_stage_stale(tmp_path, monkeypatch):
+    import beadflow.lab.ingest as ing
+
+    path = make_campaign(tmp_path)
+    balance = tmp_path / "raw" / "rigid-syringe" / "balance.txt"
+    original = balance.read_bytes()
+    real = ing.read_balance
+
+    def read_other_bytes(*args, **kwargs):  # the file changes after the stage hashed it, is read, then restored
+        balance.write_bytes(original.replace(b"+    0.002 g", b"+    0.003 g", 1))
+        try:
+            return real(*args, **kwargs)
+        finally:
+            balance.write_bytes(original)
+
+    monkeypatch.setattr(ing, "read_balance", read_other_bytes)
+    res = runner.invoke(app, ["run", str(path), "--only", "ingest:rigid-syringe"])
+    assert res.exit_code == 0, res.output
+    monkeypatch.setattr(ing, "read_balance", real)
+    status = dict((n, (s, r)) for n, s, r in pipe.status(path))
+    assert status["ingest:rigid-syringe"][0], status  # its outputs came from other bytes than the file holds
+    assert any("input changed" in r and "balance.txt" in r for r in status["ingest:rigid-syringe"][1])
+
+
+def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, monkeypatch):
+    import errno
+
+    from beadflow import fileio
+
+    fileio.write_text(tmp_path / "out" / "a.txt", "old")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(fileio.os, "fsync", full)
+    with pytest.raises(OSError) as exc:
+        fileio.write_text(tmp_path / "out" / "a.txt", "new")
+    assert fileio.os_error_message(exc.value) == f"{tmp_path / 'out' / 'a.txt'}: No space left on device; free some space"
+    assert (tmp_path / "out" / "a.txt").read_text() == "old"
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".beadflow.json", "a.txt"]
