@@ -415,12 +415,13 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
 
     For every split point of every segment (``margin`` points kept on each side), the residuals of
     ``fit`` (a common slope, one intercept per segment) are regressed on a step at that point with the
-    segment's own line projected out; the shift's size is ``-S_k / D_k`` with ``S_k`` the cumulative
-    residual and ``D_k`` the step's norm after projection, which is the least-squares estimate. At the
-    best split the window is refitted with one more intercept (:func:`fit_rate`: Huber weights, AR(1)
-    widening), and the shift counts when it exceeds ``z`` of its standard error
+    segment's own line and parabola projected out (a smooth bend of the flow, such as the falling
+    reservoir level gives over a long hold, is not a jump); the shift's estimate is ``-S_k / D_k`` with
+    ``S_k`` the cumulative projected residual and ``D_k`` the step's norm after projection. At the best
+    split the window is refitted with one more intercept (:func:`fit_rate`: Huber weights, AR(1)
+    widening), and the shift counts when its estimate exceeds ``z`` of its standard error
     ``sigma_lr / sqrt(D_k)``, with the long-run residual scale ``sigma_lr`` of the refit (so the shift
-    does not inflate its own noise estimate).
+    does not inflate its own noise estimate). ``size_kg`` is the refit's jump.
 
     Parameters
     ----------
@@ -453,12 +454,20 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
         tc = t[idx] - t[idx].mean()
         rs = r[idx] - r[idx].mean()
         tt = float(tc @ tc)
+        # a smooth bend of the flow within the window (the reservoir level falling, a slow relaxation) is
+        # projected out with the line, so that only a jump, which no parabola follows, scores
+        qc = tc * tc - float(tc @ tc) / n
         if tt > 0:
-            rs = rs - tc * float(tc @ rs) / tt
+            qc = qc - tc * float(tc @ qc) / tt
+        qq = float(qc @ qc)
+        for base, norm in ((tc, tt), (qc, qq)):
+            if norm > 0:
+                rs = rs - base * float(base @ rs) / norm
         S = np.cumsum(rs)[:-1]
         m = n - 1 - np.arange(n - 1)  # points right of the split after k
         ht = -np.cumsum(tc)[:-1]
-        D = m - m * m / n - (ht * ht / tt if tt > 0 else 0.0)
+        hq = -np.cumsum(qc)[:-1]
+        D = m - m * m / n - (ht * ht / tt if tt > 0 else 0.0) - (hq * hq / qq if qq > 0 else 0.0)
         k = np.arange(n - 1)
         ok = (k >= margin - 1) & (k <= n - 1 - margin - 1) & (D > 1e-12)
         if not ok.any():
@@ -469,7 +478,7 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
             best = (float(stat[kk]), idx, kk, float(D[kk]))
     if best is None:
         return []
-    _, idx, kk, D = best
+    stat, idx, kk, D = best
     split = seg.copy()
     new = int(seg.max()) + 1
     split[idx[kk + 1:]] = new
@@ -479,7 +488,7 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
     sigma = refit.scale * np.sqrt((1.0 + refit.rho) / (1.0 - refit.rho))
     if not sigma > 0:
         return []
-    score = abs(size) * np.sqrt(D) / sigma
+    score = stat / sigma  # the jump's estimate with the bend projected out, in its standard errors
     if score < z:
         return []
     i = int(idx[kk + 1])
