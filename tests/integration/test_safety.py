@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -370,12 +371,15 @@ def tree(root: Path) -> dict:
         for name in dirnames + filenames:
             p = Path(dirpath) / name
             rel = str(p.relative_to(root))
+            mode = os.lstat(p).st_mode
             if p.is_symlink():
                 out[rel] = "link:" + os.readlink(p)
             elif p.is_dir():
                 out[rel] = "dir"
-            else:
+            elif stat.S_ISREG(mode):
                 out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+            else:  # a FIFO or device is never opened
+                out[rel] = f"special:{stat.S_IFMT(mode)}"
     return out
 
 
