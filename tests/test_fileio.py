@@ -99,10 +99,16 @@ def test_single_files_never_replace_what_beadflow_did_not_write(tmp_path):
     with pytest.raises(InputError, match="prof.csv: exists and was not written by beadflow"):
         write_text(tmp_path / "prof.csv", "x")
     assert (tmp_path / "prof.csv").read_text() == "user's"
-    write_text(tmp_path / "new.csv", "1")
-    write_text(tmp_path / "new.csv", "2")  # its own file: replaced on a rerun
-    assert (tmp_path / "new.csv").read_text() == "2"
-    assert not fileio.is_owned(tmp_path)  # a folder holding the user's files stays the user's
+    write_text(tmp_path / "new.csv", "1")  # a new file in the user's folder is fine ...
+    assert not (tmp_path / fileio.MANIFEST).exists()  # ... and claims nothing: the folder stays the user's
+    with pytest.raises(InputError, match="new.csv: exists and was not written by beadflow"):
+        write_text(tmp_path / "new.csv", "2")  # without a manifest, beadflow cannot tell it from the user's
+    assert (tmp_path / "new.csv").read_text() == "1"
+    mine = tmp_path / "empty"
+    mine.mkdir()
+    write_text(mine / "a.csv", "1")
+    write_text(mine / "a.csv", "2")  # an empty folder is taken: its own file is replaced on a rerun
+    assert (mine / "a.csv").read_text() == "2" and fileio.is_owned(mine)
 
 
 def test_nothing_is_written_under_or_around_raw_data(tmp_path):
@@ -152,31 +158,42 @@ def test_a_nested_atomic_dir_writes_straight_into_the_outer_staging_folder(tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
-def test_leftovers_of_killed_runs_are_cleaned_by_the_next_run(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True).stdout.strip()
-    leftovers = [tmp_path / f".run-1.{dead}-abc.tmp", tmp_path / "..run-1.x1.tmp.y2.tmp", tmp_path / ".run-1.q.tmp"]
-    for p in leftovers:
+def _dead_pid() -> int:
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True).stdout)
+
+
+def _leftover(folder, name, pid):
+    folder.mkdir()
+    (folder / "steps.csv").write_text("half")
+    (folder / fileio.STAGING).write_text(f'{{"written_by": "beadflow", "staging_for": "{name}", "pid": {pid}}}')
+
+
+def test_leftovers_of_killed_runs_are_known_by_their_marker_not_their_name(tmp_path):
+    dead = _dead_pid()
+    _leftover(tmp_path / f".run-1.{dead}-abc.tmp", "run-1", dead)
+    _leftover(tmp_path / f".run-1.{os.getppid()}-live.tmp", "run-1", os.getppid())  # still running: kept
+    users = [tmp_path / ".run-1.old-backup", tmp_path / ".run-1.mycopy.tmp", tmp_path / f".run-1.{dead}-x.tmp",
+             tmp_path / "..run-1.x1.tmp.y2.tmp"]  # look-alikes without the marker: the user's
+    for p in users:
         p.mkdir()
-        (p / "steps.csv").write_text("half")
-    alive = tmp_path / f".run-1.{os.getppid()}-live.tmp"  # a process that still runs: not touched
-    alive.mkdir()
+        (p / "keep.txt").write_text("mine")
     with atomic_dir(tmp_path / "run-1") as d:
         (d / "steps.csv").write_text("whole")
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run-1", alive.name])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["run-1", f".run-1.{os.getppid()}-live.tmp"] + [p.name for p in users])
+    assert all((p / "keep.txt").read_text() == "mine" for p in users)
 
 
-def test_an_earlier_output_without_a_manifest_is_adopted_without_deleting_anything(tmp_path):
+def test_a_folder_holding_a_file_with_an_output_name_is_not_taken_for_an_output(tmp_path):
     from beadflow.lab.outputs import check_replaceable
 
     old = tmp_path / "fit"
     old.mkdir()
-    (old / "fit.json").write_text("old")
-    (old / "analysis.txt").write_text("mine")
-    check_replaceable(old, "fit.json", "fit output")
-    with atomic_dir(old) as d:
-        (d / "fit.json").write_text("new")
-    assert (old / "fit.json").read_text() == "new" and (old / "analysis.txt").read_text() == "mine"
+    (old / "fit.json").write_text("mine")
+    with pytest.raises(InputError, match="beadflow did not create it"):
+        check_replaceable(old, "fit.json", "fit output")
+    assert visible(old) == ["fit.json"] and not (old / fileio.MANIFEST).exists()
 
 
 def test_a_beadflow_folder_of_another_kind_is_not_taken(tmp_path):
@@ -209,3 +226,68 @@ def test_sha256_file_is_the_sha256_of_the_bytes(tmp_path):
     p = tmp_path / "blob"
     p.write_bytes(data)
     assert fileio.sha256_file(p) == hashlib.sha256(data).hexdigest()
+
+
+def test_a_kill_while_files_are_replaced_leaves_a_manifest_that_accepts_old_or_new_bytes(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    with atomic_dir(out) as d:
+        (d / "a.csv").write_text("old")
+    real = os.replace
+    calls = []
+
+    def killed(src, dst):  # the manifest is written, then the process dies before the first file moves
+        calls.append(dst)
+        if str(dst).endswith("a.csv"):
+            raise KeyboardInterrupt
+        return real(src, dst)
+
+    monkeypatch.setattr(fileio.os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_dir(out) as d:
+            (d / "a.csv").write_text("new")
+    monkeypatch.setattr(fileio.os, "replace", real)
+    assert (out / "a.csv").read_text() == "old"
+    fileio.verify_dir(out)  # old bytes: accepted
+    with atomic_dir(out) as d:  # and the rerun replaces them
+        (d / "a.csv").write_text("new")
+    assert (out / "a.csv").read_text() == "new"
+    m = fileio.read_manifest(out)
+    assert m["files"] == {"a.csv": frozenset({hashlib.sha256(b"new").hexdigest()})}
+
+
+@pytest.mark.parametrize("entry", ["../x", "/etc/passwd", "a/../../x", "", "a\\b", ".", "sub//x"])
+def test_a_manifest_entry_that_is_not_a_plain_name_is_refused(tmp_path, entry):
+    import json
+
+    with atomic_dir(tmp_path / "out") as d:
+        (d / "a").write_text("1")
+    m = json.loads((tmp_path / "out" / fileio.MANIFEST).read_text())
+    m["files"][entry] = "0" * 64
+    (tmp_path / "out" / fileio.MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(InputError, match="damaged or forged"):
+        with atomic_dir(tmp_path / "out") as d:
+            (d / "a").write_text("2")
+    assert (tmp_path / "out" / "a").read_text() == "1"
+
+
+def test_a_link_inside_an_output_folder_is_never_written_through(tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "b.csv").write_text("theirs")
+    out = tmp_path / "out"
+    with atomic_dir(out) as d:
+        (d / "sub").mkdir()
+        (d / "sub" / "b.csv").write_text("1")
+    import shutil
+
+    shutil.rmtree(out / "sub")
+    (out / "sub").symlink_to(outside, target_is_directory=True)
+    with pytest.raises(InputError, match="link"):
+        with atomic_dir(out) as d:
+            (d / "sub").mkdir()
+            (d / "sub" / "b.csv").write_text("2")
+    assert (outside / "b.csv").read_text() == "theirs"
+    with pytest.raises(InputError, match="link"):  # nor removed through it
+        with atomic_dir(out) as d:
+            (d / "other").write_text("x")
+    assert (outside / "b.csv").read_text() == "theirs"

@@ -19,10 +19,13 @@ MIN_SAMPLES = 10
 #: split points: a scan statistic, so higher than a single test's 3); calibrated on clean generated runs
 #: (benchmarks/recovery_ingest.py reports the false-alarm rate).
 SHIFT_Z = 6.0
+#: Largest clock offset or gap between the two logs' clocks, s (one year): beyond it a setting is a typo,
+#: refused with its key before any date arithmetic overflows.
+MAX_CLOCK_S = 365.25 * 86400
 
 
 # ------------------------------------------------------------------------------------------ clocks
-def align_clock(time, origin, *, pressure_start, balance_start=None, offset: float = 0.0) -> np.ndarray:
+def align_clock(time, origin, *, pressure_start, balance_start=None, offset: float = 0.0, path=None) -> np.ndarray:
     """Balance times (s) on the pressure clock: seconds since the export's ``Time [s] = 0``.
 
     Parameters
@@ -34,9 +37,23 @@ def align_clock(time, origin, *, pressure_start, balance_start=None, offset: flo
         Local time of the pressure export's zero (``[clock] pressure_start``).
     offset : float
         ``[clock] balance_offset``, added to every balance stamp, s.
+    path : path-like, optional
+        The run.toml, named in errors.
+
+    Raises
+    ------
+    InputError
+        ``offset``, or the gap between the clocks' starts, beyond :data:`MAX_CLOCK_S` (or not finite).
     """
+    if not abs(offset) <= MAX_CLOCK_S:
+        raise InputError(f"{offset:g} s is beyond one year ({MAX_CLOCK_S:g} s); the balance clock's offset is "
+                         "seconds or minutes (e.g. '-2.5 s')", path=path, key="clock.balance_offset")
     base = origin if origin is not None else (balance_start or pressure_start)
-    return np.asarray(time, dtype=float) + (base - pressure_start).total_seconds() + offset
+    gap = (base - pressure_start).total_seconds()
+    if not abs(gap) <= MAX_CLOCK_S:
+        raise InputError(f"the balance clock starts {gap:g} s from the pressure clock, beyond one year; check the "
+                         "dates", path=path, key="clock.balance_start" if origin is None else "clock.pressure_start")
+    return np.asarray(time, dtype=float) + gap + offset
 
 
 # ------------------------------------------------------------------------------------------ steps
@@ -398,12 +415,13 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
 
     For every split point of every segment (``margin`` points kept on each side), the residuals of
     ``fit`` (a common slope, one intercept per segment) are regressed on a step at that point with the
-    segment's own line projected out; the shift's size is ``-S_k / D_k`` with ``S_k`` the cumulative
-    residual and ``D_k`` the step's norm after projection, which is the least-squares estimate. At the
-    best split the window is refitted with one more intercept (:func:`fit_rate`: Huber weights, AR(1)
-    widening), and the shift counts when it exceeds ``z`` of its standard error
+    segment's own line and parabola projected out (a smooth bend of the flow, such as the falling
+    reservoir level gives over a long hold, is not a jump); the shift's estimate is ``-S_k / D_k`` with
+    ``S_k`` the cumulative projected residual and ``D_k`` the step's norm after projection. At the best
+    split the window is refitted with one more intercept (:func:`fit_rate`: Huber weights, AR(1)
+    widening), and the shift counts when its estimate exceeds ``z`` of its standard error
     ``sigma_lr / sqrt(D_k)``, with the long-run residual scale ``sigma_lr`` of the refit (so the shift
-    does not inflate its own noise estimate).
+    does not inflate its own noise estimate). ``size_kg`` is the refit's jump.
 
     Parameters
     ----------
@@ -436,12 +454,20 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
         tc = t[idx] - t[idx].mean()
         rs = r[idx] - r[idx].mean()
         tt = float(tc @ tc)
+        # a smooth bend of the flow within the window (the reservoir level falling, a slow relaxation) is
+        # projected out with the line, so that only a jump, which no parabola follows, scores
+        qc = tc * tc - float(tc @ tc) / n
         if tt > 0:
-            rs = rs - tc * float(tc @ rs) / tt
+            qc = qc - tc * float(tc @ qc) / tt
+        qq = float(qc @ qc)
+        for base, norm in ((tc, tt), (qc, qq)):
+            if norm > 0:
+                rs = rs - base * float(base @ rs) / norm
         S = np.cumsum(rs)[:-1]
         m = n - 1 - np.arange(n - 1)  # points right of the split after k
         ht = -np.cumsum(tc)[:-1]
-        D = m - m * m / n - (ht * ht / tt if tt > 0 else 0.0)
+        hq = -np.cumsum(qc)[:-1]
+        D = m - m * m / n - (ht * ht / tt if tt > 0 else 0.0) - (hq * hq / qq if qq > 0 else 0.0)
         k = np.arange(n - 1)
         ok = (k >= margin - 1) & (k <= n - 1 - margin - 1) & (D > 1e-12)
         if not ok.any():
@@ -452,7 +478,7 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
             best = (float(stat[kk]), idx, kk, float(D[kk]))
     if best is None:
         return []
-    _, idx, kk, D = best
+    stat, idx, kk, D = best
     split = seg.copy()
     new = int(seg.max()) + 1
     split[idx[kk + 1:]] = new
@@ -462,7 +488,7 @@ def level_shifts(t, y, fit: RateFit, segment=None, *, z: float = SHIFT_Z, margin
     sigma = refit.scale * np.sqrt((1.0 + refit.rho) / (1.0 - refit.rho))
     if not sigma > 0:
         return []
-    score = abs(size) * np.sqrt(D) / sigma
+    score = stat / sigma  # the jump's estimate with the bend projected out, in its standard errors
     if score < z:
         return []
     i = int(idx[kk + 1])

@@ -16,6 +16,8 @@ from beadflow.report.format import unit_schema
 
 
 STAGES = ("ingest", "fit", "predict", "report")
+#: Longest ``[ingest] settle``, s (a day: a window starts that long after each pressure change at most).
+MAX_SETTLE_S = 86400.0
 
 
 #: table -> key -> (type, default, allowed or None, help). ``None`` default: required.
@@ -204,7 +206,10 @@ def _check(pl: Pipeline):
     if s["ingest"]["settle"]:
         from beadflow.units import to_si
 
-        to_si(s["ingest"]["settle"], "[time]", key="ingest.settle", path=pl.path)
+        settle = to_si(s["ingest"]["settle"], "[time]", key="ingest.settle", path=pl.path)
+        if not 0 <= settle <= MAX_SETTLE_S:
+            raise InputError(f"must be between 0 s and one day ({MAX_SETTLE_S:g} s), got {settle:g} s",
+                             path=pl.path, key="ingest.settle")
     _check_paths(pl)
 
 
@@ -229,6 +234,20 @@ def _check_paths(pl: Pipeline):
         if out in raw.parents and key != "campaign.reports":
             raise InputError(f"{out} contains the raw data folder {raw} (campaign.raw), which is never written",
                              path=pl.path, key=key)
+    proc, reports = pl.processed, pl.reports
+    if proc == reports or reports in proc.parents or proc in reports.parents:
+        raise InputError(f"campaign.processed ({proc}) and campaign.reports ({reports}) overlap; the stage outputs "
+                         "and the report need separate folders (neither inside the other)", path=pl.path,
+                         key="campaign.processed")
+    runs = pl.settings["runs"]["rigid"] + pl.settings["runs"]["flexible"]
+    seen: dict = {}
+    for r in runs:
+        base = Path(r).name.casefold()
+        if base in seen:
+            raise InputError(f"runs {seen[base]!r} and {r!r} have the same folder name {Path(r).name!r}, so they would "
+                             f"share one stage and one output folder ({proc / 'ingest' / Path(r).name}); rename one "
+                             "run folder", path=pl.path, key="runs")
+        seen[base] = r
     from beadflow.fileio import raw_root
 
     for key, out in outs.items():
