@@ -394,16 +394,25 @@ def _load(fit: RigidFit, out_dir, settings: PredictSettings) -> RunData:
         wall = fit.settings.wall
     run = load_run(out_dir, all_steps=settings.all_steps, wall=wall, gravity=settings.gravity, bending=settings.bending)
     c = run.constants
-    if settings.kind == "flexible" and settings.wall == "auto" and c.bending > 0:
-        from beadflow.model.effects import decide_effects
-
-        p = run.steps["p_inlet_Pa"].to_numpy(float)
-        ledger = decide_effects(p / fit.E_s, c.weight / fit.E_s, c.stiffness / fit.E_s, c.bending, fit.Phi,
-                                policy={"wall_compliance": "on", "gravity": "on", "bending": "on"},
-                                tolerance=COUPLING_TOLERANCE)
-        if ledger.used("coupling"):
-            run.constants = replace(c, wall="coupled")
+    if settings.kind == "flexible" and settings.wall == "auto":
+        run.constants = replace(c, wall=auto_wall(c, run.steps["p_inlet_Pa"].to_numpy(float), fit.Phi, fit.E_s))
     return run
+
+
+def auto_wall(constants, p_inlet, Phi, E_s) -> str:
+    """The wall ``wall="auto"`` predicts a flexible run with: ``constants.wall`` (the membrane), or the
+    coupled wall where the chi-phi coupling changes Q by more than :data:`COUPLING_TOLERANCE` at ``Phi``,
+    ``E_s`` (Pa) and the inlet pressures ``p_inlet`` (Pa) (the effects rule); finite bending needed."""
+    c = constants
+    if c.wall == "rigid" or not c.bending > 0:
+        return c.wall
+    from beadflow.model.effects import decide_effects
+
+    p = np.asarray(p_inlet, dtype=float)
+    ledger = decide_effects(p / E_s, c.weight / E_s, c.stiffness / E_s, c.bending, Phi,
+                            policy={"wall_compliance": "on", "gravity": "on", "bending": "on"},
+                            tolerance=COUPLING_TOLERANCE)
+    return "coupled" if ledger.used("coupling") else c.wall
 
 
 def _draws(fit: RigidFit, settings: PredictSettings) -> np.ndarray:

@@ -7,6 +7,8 @@ and ``k_bar``; ``E_s`` comes from a fit or a prior. Times given as text go throu
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from beadflow.errors import InputError
@@ -53,54 +55,379 @@ def step_protocol(scene, E_s, p_inlet, hold, *, p0: float = 0.0):
                                P0=float(scene.P(p0, E_s)))
 
 
-#: Default inlet set points of a suggested protocol (mbar): 20 to 400 mbar in 18 geometric steps,
-#: the paper's protocol shape (increasing steps, each held).
-DEFAULT_SET_POINTS_MBAR = tuple(float(f"{20.0 * (400.0 / 20.0) ** (k / 17):.3g}") for k in range(18))
+# ---------------------------------------------------------------------------------------------- model inputs
+def model_kwargs(scene, E_s, Phi, wall: str) -> dict:
+    """Keyword arguments of :func:`beadflow.model.transient.simulate` for ``scene`` at ``E_s`` (Pa) and ``Phi``
+    on ``wall`` (``rigid``, ``membrane`` or ``coupled``): ``L, Phi, wall`` and, for a deformable wall, ``S, T``."""
+    if not 0 < float(Phi) < 1:
+        raise InputError(f"Phi = {float(Phi):g}: need 0 < Phi < 1")
+    g = scene.groups(E_s) if wall != "rigid" else {"L": scene.L(E_s)}
+    kw = dict(L=float(g["L"]), Phi=float(Phi), wall=wall)
+    if wall != "rigid":
+        kw.update(S=float(g["S"]), T=float(g["T"]))
+    return kw
 
 
-def plan(scene, E_s, Phi, set_points_Pa=None, *, target: float = 1e-3, window=None, margin: float = 1.25,
-         cells: int = 96):
-    """Hold time each step needs for its flow to settle to ``target`` of the steady flow, and a step list.
+def inlet_pressure(scene, set_point):
+    """Inlet pressure over the outlet (Pa) of a controller set point (Pa): plus the reservoir head at its
+    initial level, as ingest adds it."""
+    return np.asarray(set_point, dtype=float) + float(scene.head_pressure(scene.level0))
 
-    The time-dependent model is run through the steps (from rest, each held long enough to settle:
-    ``3 ln(2/target)`` slowest relaxation times), with the scene's wall and groups at ``E_s`` (Pa) and
-    ``Phi``; the inlet pressure is the set point plus the reservoir head at its initial level.
-    Ingest drops the scene's ``[protocol] settle`` seconds after each step and averages the rest of the
-    hold (at least ``min_window``); so the suggested hold is ``max(margin * settling, settle)`` plus the
-    averaging ``window`` (default the scene's ``min_window``), rounded up to whole seconds, and
-    ``settle_ok`` says whether the scene's ``settle`` already covers the settling time.
+
+#: Flow unit of the lab-unit answers: 1 mL/min in m^3/s.
+ML_PER_MIN = to_si("1 mL/min", "[flow]")
+#: Set points per plan, at most (a longer list is almost surely a wrong column or unit).
+MAX_STEPS = 500
+#: Default bound on a step's integration, in small-step relaxation times ``1/(pi^2 D)``.
+MAX_RELAXATION_TIMES = 1000.0
+#: Output times per integration (log-spaced over the hold, for the settling times).
+_TIMES_PER_RUN = 400
+
+
+def _settling_time(t, q, target):
+    """Time after which ``|q/q[-1] - 1|`` stays below ``target`` (interpolated in ``log`` of the deviation)."""
+    ref = q[-1]
+    scale = abs(ref) if ref != 0 else max(float(np.max(np.abs(q))), 1e-300)
+    dev = np.abs(q - ref) / scale
+    above = np.flatnonzero(dev > target)
+    if above.size == 0:
+        return 0.0, dev
+    j = int(above[-1])
+    d0, d1 = np.log(dev[j]), np.log(max(dev[j + 1], 1e-300))
+    frac = (d0 - np.log(target)) / (d0 - d1) if d0 != d1 else 1.0
+    return float(t[j] + frac * (t[j + 1] - t[j])), dev
+
+
+def settle_step(P_before, P, kw, *, target: float = 1e-3, t_first: float, t_max: float, cells: int = 96,
+                rtol: float = 1e-7):
+    """Integrate a step from the steady state at ``P_before`` to ``P`` until its outflow has settled.
+
+    The step is integrated for ``t_first``; then ``t_settle`` is the time after which the outflow stays
+    within ``target`` of its value at the end, and the run counts as settled when, over the second half of
+    the integration, the outflow stayed within ``target / 10`` of that value (it has stopped changing, so
+    the end value is the step's own final flow: the reference is the model's discrete steady state, whose
+    difference from the steady solver, a few 1e-4 at 96 cells, would otherwise hide a 0.1% settling). If
+    not, the integration is doubled, up to ``t_max`` (the bound), and an :class:`InputError` says so.
+    A sleeve's outflow first undershoots (the wall takes up water as it bulges) and settles later than
+    a rigid bed's: the doubling finds that time rather than a fixed horizon.
 
     Returns
     -------
-    list of dict
-        ``set_point_Pa, P, settling_s, hold_s, settle_ok`` per step; ``settling_s`` is for ``target``.
+    dict
+        ``t_settle`` and ``horizon`` (model time), ``Q_end`` (the step's final flow), ``runs``.
     """
-    from beadflow.model.transient import Protocol, _level_key, relaxation_time, simulate
+    from beadflow.model.transient import Protocol, simulate
+
+    H, runs = min(float(t_first), float(t_max)), 0
+    while True:
+        times = H * np.geomspace(1e-6, 1.0, _TIMES_PER_RUN)
+        r = simulate(Protocol.step(P_before, P, H), times=times, cells=cells, rtol=rtol, error_estimate=False, **kw)
+        runs += 1
+        t_settle, dev = _settling_time(r.t, r.Q_out, target)
+        if float(np.max(dev[r.t >= 0.5 * H])) <= 0.1 * target:
+            return dict(t_settle=t_settle, horizon=H, Q_end=float(r.Q_out[-1]), runs=runs, result=r)
+        if H >= t_max:
+            raise InputError(f"the step P {P_before:.4g} -> {P:.4g} has not settled to {100 * target:g}% after "
+                             f"{H:.4g} time units (the bound); its outflow still changes by "
+                             f"{float(np.max(dev[r.t >= 0.5 * H])):.2g} over the last half; give a longer bound "
+                             "(--max-hold) or a looser --target")
+        H = min(2.0 * H, float(t_max))
+
+
+def _steady_flows(P, kw):
+    """The steady solver's flow at every ``P``; a pressure without a steady state stops with the solver's reason."""
+    from beadflow.errors import SolverError
+    from beadflow.model.solve import solve
+
+    kw = {k: v for k, v in kw.items() if k in ("L", "S", "T", "Phi", "wall")}
+    r = solve(np.asarray(P, dtype=float), **kw, rtol=1e-8, errors="flag", profiles=False)
+    status = np.atleast_1d(r.status)
+    bad = np.flatnonzero(status != "ok")
+    if bad.size:
+        try:
+            solve(float(np.asarray(P)[bad[0]]), **kw, rtol=1e-8, profiles=False)
+        except SolverError as exc:
+            return bad, str(exc)
+        return bad, f"the steady solver flags it '{status[bad[0]]}'"
+    return bad, np.atleast_1d(np.asarray(r.Q, dtype=float))
+
+
+def plan(scene, E_s, Phi, set_points_Pa, *, wall: str | None = None, target: float = 1e-3, window=None,
+         margin: float = 1.25, cells: int = 96, max_hold=None, p_start: float = 0.0, progress=None) -> dict:
+    """Hold time each step needs for its flow to settle to ``target``, and a step list for the controller.
+
+    Each step is integrated by :func:`settle_step` from the steady state at the previous set point (the
+    first from ``p_start``, default 0: the reservoir head alone) until its outflow has settled; since
+    every suggested hold is longer than its settling time, the next step starts within ``target`` of
+    that steady state. The model is the scene's (the groups at ``E_s`` in Pa and ``Phi``, the inlet
+    pressure the set point plus the reservoir head at its initial level) on ``wall`` (default the
+    scene's; the CLI passes the wall ``beadflow predict`` would use). Ingest drops the scene's
+    ``[protocol] settle`` seconds after each step and averages the rest of the hold (at least
+    ``min_window``); so the suggested hold is ``max(margin * settling, settle)`` plus the averaging
+    ``window`` (default the scene's ``min_window``), rounded up to whole seconds, and ``settle_ok`` says
+    whether the scene's ``settle`` already covers ``margin`` times the settling time (if not, raise it
+    to ``settle_needed_s``).
+
+    Parameters
+    ----------
+    set_points_Pa : sequence of float
+        Controller set points (Pa), in the order they are run; at most :data:`MAX_STEPS`.
+    max_hold : float or str, optional
+        Bound on each step's integration (seconds, or text with units); default
+        :data:`MAX_RELAXATION_TIMES` small-step relaxation times.
+    progress : callable, optional
+        ``progress(steps_done, steps_total)``.
+
+    Returns
+    -------
+    dict
+        JSON-ready (no NaN or infinity): the inputs, ``time_unit_s``, ``bound_s``, ``steps`` (per step
+        ``set_point_Pa, p_inlet_Pa, P, settling_s, hold_s, settle_ok, settle_needed_s,
+        q_steady_m3_per_s, q_steady_mL_per_min, model_vs_steady, integrated_s``) and ``total_s``.
+
+    Raises
+    ------
+    InputError
+        Bad inputs; a set point without a steady state on this wall (the solver's reason); a step not
+        settled within the bound.
+    """
+    from beadflow.model.transient import relaxation_time
 
     if not (0 < target < 1):
         raise InputError(f"the target steadiness must be a fraction in (0, 1), got {target:g}")
-    sp = np.asarray(DEFAULT_SET_POINTS_MBAR if set_points_Pa is None else set_points_Pa, dtype=float)
-    if set_points_Pa is None:
-        sp = sp * 100.0
-    if sp.size == 0 or np.any(sp < 0):
-        raise InputError("set points must be >= 0 Pa, at least one")
+    if not (1.0 <= margin <= 10.0):
+        raise InputError(f"the margin is a safety factor on the settling time, 1 to 10; got {margin:g}")
+    sp = np.asarray(set_points_Pa, dtype=float).ravel()
+    if sp.size == 0:
+        raise InputError("no set points: give at least one")
+    if sp.size > MAX_STEPS:
+        raise InputError(f"{sp.size} set points; a plan takes at most {MAX_STEPS}")
+    if not np.all(np.isfinite(sp)) or np.any(sp < 0):
+        raise InputError("set points must be finite and >= 0 Pa")
+    wall = wall or scene.model_wall
+    kw = model_kwargs(scene, E_s, Phi, wall)
     win = seconds(window) if window is not None else float(scene.min_window)
-    head = scene.head_pressure(scene.level0)
-    g = scene.groups(E_s)
-    wall = scene.model_wall
-    hold = 3.0 * np.log(2.0 / target) * relaxation_time(Phi)
-    proto = Protocol.from_steps([(float(scene.P(p + head, E_s)), hold) for p in sp], P0=float(scene.P(head, E_s)))
-    kw = dict(L=g["L"], Phi=Phi, wall=wall)
-    if wall != "rigid":
-        kw.update(S=g["S"], T=g["T"])
-    r = simulate(proto, cells=cells, settling_levels=(target,), error_estimate=False, **kw)
     unit = time_scale(scene, E_s)
-    key = _level_key(target)
-    out = []
-    for p, h in zip(sp, r.holds):
-        st = h["settling_time"][key] * unit
+    tau = relaxation_time(Phi)
+    bound = MAX_RELAXATION_TIMES * tau if max_hold is None else seconds(max_hold, key="max_hold") / unit
+    if not (np.isfinite(bound) and bound > 0):
+        raise InputError(f"the bound on each step's integration must be positive and finite, got {bound * unit:g} s")
+    p_in = inlet_pressure(scene, sp)
+    P = np.asarray(scene.P(p_in, E_s), dtype=float).ravel()
+    P_start = float(scene.P(inlet_pressure(scene, p_start), E_s))
+    bad, flows = _steady_flows(P, kw)
+    if len(bad):
+        listed = ", ".join(f"{sp[i] / 100.0:.4g}" for i in bad[:5]) + (" ..." if len(bad) > 5 else "")
+        raise InputError(f"no steady state on the {wall} wall at set point(s) {listed} mbar (E_s = {E_s:g} Pa, "
+                         f"Phi = {Phi:g}): {flows}")
+    q_ss = np.asarray(scene.dimensional_flow(flows, E_s), dtype=float)
+    t_first = 3.0 * np.log(2.0 / target) * tau
+    steps = []
+    before = P_start
+    for k, (p, Pk) in enumerate(zip(sp, P)):
+        s = settle_step(before, float(Pk), kw, target=target, t_first=t_first, t_max=bound, cells=cells)
+        st = s["t_settle"] * unit
         need = max(margin * st, scene.settle) + win
-        out.append(dict(set_point_Pa=float(p), P=h["P"], settling_s=float(st),
-                        hold_s=float(np.ceil(need)) if np.isfinite(st) else float("nan"),
-                        settle_ok=bool(np.isfinite(st) and st <= scene.settle)))
-    return out
+        steps.append(dict(set_point_Pa=float(p), p_inlet_Pa=float(p_in[k]), P=float(Pk), settling_s=st,
+                          hold_s=float(np.ceil(need)), settle_ok=bool(margin * st <= scene.settle),
+                          settle_needed_s=float(np.ceil(margin * st)), q_steady_m3_per_s=float(q_ss[k]),
+                          q_steady_mL_per_min=float(q_ss[k] / ML_PER_MIN),
+                          model_vs_steady=float(s["Q_end"] / flows[k] - 1.0) if flows[k] != 0 else 0.0,
+                          integrated_s=float(s["horizon"] * unit)))
+        before = float(Pk)
+        if progress is not None:
+            progress(k + 1, sp.size)
+    return dict(scene=scene.run_id, wall=wall, E_s_Pa=float(E_s), Phi=float(Phi), target=float(target),
+                margin=float(margin), window_s=win, settle_s=float(scene.settle), min_window_s=float(scene.min_window),
+                time_unit_s=float(unit), relaxation_time_s=float(tau * unit), bound_s=float(bound * unit),
+                cells=int(cells), steps=steps, total_s=float(sum(s["hold_s"] for s in steps)))
+
+
+# ---------------------------------------------------------------------------------------------- set points
+def load_scene(path):
+    """The scene of ``path`` and its controller set points: ``(scene, set_points_Pa or None, source)``.
+
+    ``path`` is a run folder, its ``run.toml``, or a scene file with a ``[simulate]`` table (the input of
+    ``beadflow simulate``). The set points are the scene's ``[simulate]`` ladder; else, when the run's
+    pressure log is there, its steps (from the target column where it has one, else the read pressure;
+    the same step finder as ingest); else None. ``source`` says which, for the output.
+    """
+    from pathlib import Path
+
+    from beadflow.lab.scene import Scene
+    from beadflow.tomlread import parse, read_toml_text
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "run.toml"
+    if not path.is_file():
+        raise InputError("no such scene file or run folder", path=path)
+    if "simulate" in parse(read_toml_text(path), path):
+        from beadflow.lab.simulate import Simulation
+
+        sim = Simulation.load(path)
+        return sim.scene, [float(p) for p in sim.pressures], f"the [simulate] ladder of {path.name}"
+    scene = Scene.load(path)
+    log = scene.pressure_path
+    if not log.is_file():
+        return scene, None, None
+    from beadflow.lab.readers import read_pressure
+    from beadflow.lab.steps import find_steps
+
+    p = read_pressure(scene)
+    steps = find_steps(p.t, p.read, p.target, min_step=scene.min_step, path=log)
+    return scene, [float(x) for x in steps.p_set], f"the {len(steps)} steps of {log.name} ({steps.source} column)"
+
+
+def controller_lines(plan_dict, *, unit: str = "mbar") -> list:
+    """The plan's step list as the controller takes it: one ``set point<TAB>hold`` line per step, set point
+    in ``unit`` (the controller's, as its export writes it) and hold in whole seconds, ``.`` decimals."""
+    from beadflow.units import unit_factor_to_si
+
+    f = unit_factor_to_si(unit, "[pressure]")
+    return [f"{s['set_point_Pa'] / f:.6g}\t{s['hold_s']:.0f}" for s in plan_dict["steps"]]
+
+
+def plan_frame(plan_dict):
+    """The plan's steps as a table (one row per step, SI and lab units in the column names)."""
+    import pandas as pd
+
+    rows = [dict(step=k + 1, set_point_mbar=s["set_point_Pa"] / 100.0, hold_s=s["hold_s"], settling_s=s["settling_s"],
+                 settle_ok=s["settle_ok"], settle_needed_s=s["settle_needed_s"], set_point_Pa=s["set_point_Pa"],
+                 p_inlet_Pa=s["p_inlet_Pa"], P=s["P"], q_steady_mL_per_min=s["q_steady_mL_per_min"],
+                 model_vs_steady=s["model_vs_steady"], integrated_s=s["integrated_s"])
+            for k, s in enumerate(plan_dict["steps"])]
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------------- one step in lab units
+@dataclass
+class LabTransient:
+    """A step of the time-dependent model in lab units: the dimensionless result and its two scales.
+
+    Attributes
+    ----------
+    result : TransientResult
+        Time in ``time_unit_s``, flow in ``flow_unit_m3_per_s``.
+    time_unit_s : float
+        ``mu l0^2 / (k_bar E_s)`` (s).
+    flow_unit_m3_per_s : float
+        ``k_bar E_s r0^2 / (mu l0)`` (m^3/s): the flow of ``Q = 1``.
+    set_points_Pa : tuple
+        Controller pressure before and after the step (Pa); the inlet adds ``head_Pa``.
+    """
+
+    result: object
+    scene_id: str
+    E_s: float
+    Phi: float
+    time_unit_s: float
+    flow_unit_m3_per_s: float
+    set_points_Pa: tuple
+    head_Pa: float
+
+    @property
+    def t_s(self):
+        return self.result.t * self.time_unit_s
+
+    def flow_mL_per_min(self, Q):
+        """Dimensionless flow(s) ``Q`` in mL/min."""
+        return np.asarray(Q, dtype=float) * self.flow_unit_m3_per_s / ML_PER_MIN
+
+    @property
+    def hold(self) -> dict:
+        return self.result.holds[-1]
+
+    def settling_s(self) -> dict:
+        return {k: float(v) * self.time_unit_s for k, v in self.hold["settling_time"].items()}
+
+    def summary(self) -> str:
+        h, r = self.hold, self.result
+        a, b = (p / 100.0 for p in self.set_points_Pa)
+        fmt = lambda v: "not settled" if not np.isfinite(v) else f"{v:.3g} s"
+        st = self.settling_s()
+        err = r.estimated_rel_error
+        return "\n".join([
+            f"{self.scene_id}: wall {r.wall}, E_s = {self.E_s:g} Pa, Phi = {self.Phi:g}; step {a:g} -> {b:g} mbar "
+            f"(inlet {a + self.head_Pa / 100:.4g} -> {b + self.head_Pa / 100:.4g} mbar with the reservoir head), "
+            f"time unit {self.time_unit_s:.3g} s",
+            f"  steady flow {float(self.flow_mL_per_min(h['Q_steady'])):.4g} mL/min; at the end of the hold "
+            f"({(h['t_end'] - h['t_start']) * self.time_unit_s:.4g} s) {float(self.flow_mL_per_min(h['Q_end'])):.4g} "
+            f"mL/min (bias {h['bias']:+.1e})",
+            f"  settling to 1%: {fmt(st['1%'])}, to 0.1%: {fmt(st['0.1%'])}; "
+            f"est. rel. error {'not estimated' if not np.isfinite(err) else f'{err:.1g}'}"])
+
+    def to_dict(self) -> dict:
+        """JSON-ready, strict (NaN as None): times in s, flows in mL/min, and the scales."""
+        from beadflow.serialize import jsonable
+
+        r, h = self.result, self.hold
+        fin = lambda v: float(v) if np.isfinite(v) else None
+        return jsonable(dict(
+            scene=self.scene_id, wall=r.wall, E_s_Pa=self.E_s, Phi=self.Phi, time_unit_s=self.time_unit_s,
+            flow_unit_mL_per_min=self.flow_unit_m3_per_s / ML_PER_MIN, set_points_Pa=list(self.set_points_Pa),
+            head_Pa=self.head_Pa, t_s=self.t_s.tolist(), q_out_mL_per_min=self.flow_mL_per_min(r.Q_out).tolist(),
+            q_in_mL_per_min=self.flow_mL_per_min(r.Q_in).tolist(),
+            q_steady_mL_per_min=float(self.flow_mL_per_min(h["Q_steady"])),
+            q_end_mL_per_min=float(self.flow_mL_per_min(h["Q_end"])), bias=fin(h["bias"]),
+            settling_s={k: fin(v) for k, v in self.settling_s().items()}, hold_s=(h["t_end"] - h["t_start"]) * self.time_unit_s,
+            length_change=r.length_change.tolist(), estimated_rel_error=fin(r.estimated_rel_error), status=r.status,
+            cells=r.cells, groups=r.groups, P=[h["P_before"], h["P"]]))
+
+    def history_frame(self):
+        """``t_s, p_inlet_Pa, q_out_mL_per_min, q_in_mL_per_min, length_change`` at the output times."""
+        import pandas as pd
+
+        r = self.result
+        return pd.DataFrame({"t_s": self.t_s, "p_inlet_Pa": r.P * self.E_s, "q_out_mL_per_min": self.flow_mL_per_min(r.Q_out),
+                             "q_in_mL_per_min": self.flow_mL_per_min(r.Q_in), "length_change": r.length_change})
+
+    def scaled(self):
+        """A copy of the result with times in seconds and flows in mL/min (for drawing it in lab units)."""
+        import dataclasses
+
+        r, u = self.result, self.time_unit_s
+        q = lambda v: float(self.flow_mL_per_min(v))
+        holds = [{**h, "t_start": h["t_start"] * u, "t_end": h["t_end"] * u, "Q_steady": q(h["Q_steady"]),
+                  "Q_end": q(h["Q_end"])} for h in r.holds]
+        return dataclasses.replace(r, t=r.t * u, Q_out=self.flow_mL_per_min(r.Q_out), Q_in=self.flow_mL_per_min(r.Q_in),
+                                   holds=holds)
+
+
+def lab_step(scene, E_s, Phi, p_from, p_to, *, wall: str | None = None, hold=None, times_s=None, cells: int = 256,
+             rtol: float = 1e-6, error_estimate: bool = True, max_hold=None, progress=None) -> LabTransient:
+    """A step of the controller from ``p_from`` to ``p_to`` (Pa, set points; the inlet adds the reservoir
+    head) from the steady state at ``p_from``, in lab units.
+
+    ``hold`` (seconds or text with units) ends the run; by default the step is held until its outflow
+    has settled to 0.1% (:func:`settle_step`, bounded by ``max_hold``, default
+    :data:`MAX_RELAXATION_TIMES` relaxation times), so that both settling times are finite.
+    ``times_s`` are output times in seconds (default log-spaced).
+    """
+    from beadflow.model.transient import Protocol, relaxation_time, simulate
+
+    wall = wall or scene.model_wall
+    kw = model_kwargs(scene, E_s, Phi, wall)
+    unit = time_scale(scene, E_s)
+    head = float(scene.head_pressure(scene.level0))
+    for name, p in (("--from", p_from), ("--to", p_to)):
+        if not (np.isfinite(p) and p >= 0):
+            raise InputError(f"{name} must be a finite set point >= 0, got {p:g} Pa")
+    P0, P1 = (float(scene.P(inlet_pressure(scene, p), E_s)) for p in (p_from, p_to))
+    times = None if times_s is None else np.asarray(times_s, dtype=float) / unit
+    if hold is not None:
+        H = seconds(hold, key="hold") / unit
+        if not (np.isfinite(H) and H > 0):
+            raise InputError("the hold must be a positive, finite time")
+    elif times is not None:
+        H = float(times[-1])
+    else:
+        tau = relaxation_time(Phi)
+        bound = MAX_RELAXATION_TIMES * tau if max_hold is None else seconds(max_hold, key="max_hold") / unit
+        H = settle_step(P0, P1, kw, target=1e-3, t_first=3.0 * np.log(2000.0) * tau, t_max=bound,
+                        cells=min(cells, 96))["horizon"]
+    r = simulate(Protocol.step(P0, P1, H), times=times, cells=cells, rtol=rtol, error_estimate=error_estimate,
+                 progress=progress, **kw)
+    return LabTransient(result=r, scene_id=scene.run_id, E_s=float(E_s), Phi=float(Phi), time_unit_s=float(unit),
+                        flow_unit_m3_per_s=float(scene.flow_scale(E_s)), set_points_Pa=(float(p_from), float(p_to)),
+                        head_Pa=head)
