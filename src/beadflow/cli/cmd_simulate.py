@@ -67,7 +67,10 @@ def simulate_cmd(
         changes["transient"] = transient
     sim = dataclasses.replace(sim, **changes)
     command_line = "beadflow " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else None
-    truth = simulate(sim, out, command=command_line)
+    from beadflow.cli.cmd_fit import live_bar
+
+    with live_bar(f"simulating {len(sim.pressures)} steps", "steps"):  # no inner progress: a running bar with the time
+        truth = simulate(sim, out, command=command_line)
     steps = truth["steps"]
     used = [e for e in truth["effects"]["effects"] if e["effect"] == "transient" and e["used"]]
     typer.echo(f"{out}: {len(steps)} steps, artefacts: {', '.join(truth['artefacts_on']) or 'none'}"
