@@ -269,8 +269,24 @@ def _write_outputs(r, out: Path, lab=None):
         if lab is not None:
             write_text(tmp / "histories_lab.csv", lab.history_frame().to_csv(index=False, float_format="%.17g"))
             d = {"lab": lab.to_dict(), "dimensionless": d}
-            fig = rep.figure(lab.scaled(), time_label="time since the step  [s]", flow_label="flow  [mL/min]")
+            fig = _lab_figure(rep, lab)
         else:
             fig = rep.figure(r)
         write_json(tmp / "transient.json", d)
         save_figure(fig, tmp / "transient.png")
+
+
+def _lab_figure(rep, lab):
+    """The transient figure in seconds and mL/min, titled with the scene and the step (run text escaped)."""
+    import numpy as np
+
+    fig = rep.figure(lab.scaled(), time_label="time since the step  [s]", flow_label="flow  [mL/min]")
+    legend = fig.axes[1].get_legend()
+    for t in legend.get_texts() if legend is not None else ():
+        t.set_text(f"{t.get_text()} s")
+    a, b = (p / 100.0 for p in lab.set_points_Pa)
+    err = lab.result.estimated_rel_error
+    title = (f"{lab.scene_id}: {a:g} -> {b:g} mbar, wall {lab.result.wall}, E_s = {lab.E_s:g} Pa, Phi = {lab.Phi:g}; "
+             f"est. rel. error {'not estimated' if not np.isfinite(err) else f'{err:.1g}'}")
+    fig.suptitle(title.replace("$", r"\$"), fontsize=9)
+    return fig
