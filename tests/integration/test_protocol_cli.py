@@ -117,3 +117,12 @@ def test_a_scene_without_set_points_asks_for_them(tmp_path):
     (tmp_path / "run.toml").write_bytes((EXAMPLE / "rigid-syringe" / "run.toml").read_bytes())
     res = runner.invoke(app, ["protocol", str(tmp_path), "--E-s", "25 kPa", "--Phi", "0.15"])
     assert res.exit_code == 2 and "give --set-points" in res.stderr
+
+
+def test_set_points_from_an_ingest_output(example):
+    from beadflow.lab.protocol import load_scene
+
+    (out_dirs, truth) = example
+    scene, sp, source = load_scene(out_dirs["flexible"])
+    assert sp == pytest.approx([s["p_set_Pa"] for s in truth["flexible"]["steps"]], rel=1e-9)
+    assert "steps.csv" in source and scene.run_id == "silicone-sleeve"

@@ -1,9 +1,15 @@
-"""Time in the lab and in the model: the poroelastic time unit of a scene, and step protocols for it.
+"""Time in the lab and in the model: the poroelastic time unit of a scene, step protocols for it, a step in
+lab units, and the hold planner.
 
 The time-dependent model (:mod:`beadflow.model.transient`) counts time in ``mu l0^2 / (k_bar E_s)``
 (the paper's velocity scale ``k_bar E_s/(mu l0)`` over the length ``l0``). A scene knows ``mu``, ``l0``
 and ``k_bar``; ``E_s`` comes from a fit or a prior. Times given as text go through the pint registry
 (:func:`beadflow.units.to_si`), so ``"30 s"`` and ``"0.5 min"`` are the same hold.
+
+* :func:`lab_step`: a controller step (set points in Pa) answered in seconds and mL/min (:class:`LabTransient`);
+* :func:`plan`: the hold each step of a campaign needs, each step integrated until settled
+  (:func:`settle_step`); :func:`load_scene` finds the set points (a scene file's ladder, a run's log);
+  :func:`controller_lines` is the step list as the controller takes it.
 """
 from __future__ import annotations
 
@@ -247,10 +253,11 @@ def plan(scene, E_s, Phi, set_points_Pa, *, wall: str | None = None, target: flo
 def load_scene(path):
     """The scene of ``path`` and its controller set points: ``(scene, set_points_Pa or None, source)``.
 
-    ``path`` is a run folder, its ``run.toml``, or a scene file with a ``[simulate]`` table (the input of
-    ``beadflow simulate``). The set points are the scene's ``[simulate]`` ladder; else, when the run's
-    pressure log is there, its steps (from the target column where it has one, else the read pressure;
-    the same step finder as ingest); else None. ``source`` says which, for the output.
+    ``path`` is a run folder (raw, or an ingest output), its ``run.toml``, or a scene file with a
+    ``[simulate]`` table (the input of ``beadflow simulate``). The set points are the scene's
+    ``[simulate]`` ladder; else, when the run's pressure log is there, its steps (from the target column
+    where it has one, else the read pressure; the same step finder as ingest); else, in an ingest output,
+    the ``p_set_Pa`` of its ``steps.csv``; else None. ``source`` says which, for the output.
     """
     from pathlib import Path
 
@@ -270,6 +277,9 @@ def load_scene(path):
     scene = Scene.load(path)
     log = scene.pressure_path
     if not log.is_file():
+        steps_csv = path.parent / "steps.csv"
+        if steps_csv.is_file() and (path.parent / "ingest.json").is_file():
+            return scene, _ingested_set_points(steps_csv), f"the {steps_csv.name} of the ingested run"
         return scene, None, None
     from beadflow.lab.readers import read_pressure
     from beadflow.lab.steps import find_steps
@@ -277,6 +287,18 @@ def load_scene(path):
     p = read_pressure(scene)
     steps = find_steps(p.t, p.read, p.target, min_step=scene.min_step, path=log)
     return scene, [float(x) for x in steps.p_set], f"the {len(steps)} steps of {log.name} ({steps.source} column)"
+
+
+def _ingested_set_points(path) -> list:
+    """``p_set_Pa`` of every step of an ingest output's ``steps.csv``, in order."""
+    import pandas as pd
+
+    try:
+        table = pd.read_csv(path, usecols=["p_set_Pa"], nrows=MAX_STEPS + 1)
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise InputError(f"cannot read the steps' set points (column p_set_Pa): {' '.join(str(exc).split())[:120]}",
+                         path=path) from None
+    return [float(x) for x in pd.to_numeric(table["p_set_Pa"], errors="coerce")]
 
 
 def controller_lines(plan_dict, *, unit: str = "mbar") -> list:
