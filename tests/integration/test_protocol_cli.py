@@ -87,6 +87,11 @@ def test_values_from_a_fit(example_fit_dir):
     assert res.exit_code == 0, res.output
     d = strict(res.stdout)
     assert d["E_s_Pa"] == fit.E_s and d["Phi"] == fit.Phi and d["values_from"].startswith("fit ")
+    res = runner.invoke(app, ["transient", str(EXAMPLE / "rigid-syringe"), "--fit", str(example_fit_dir), "--to", "50 mbar",
+                              "--cells", "32", "--no-estimate", "--json"])
+    assert res.exit_code == 0, res.output
+    lab = strict(res.stdout)
+    assert lab["E_s_Pa"] == fit.E_s and lab["Phi"] == fit.Phi and lab["wall"] == d["wall"]
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -106,6 +111,8 @@ def test_values_from_a_fit(example_fit_dir):
     (["--E-s", "25 kPa", "--Phi", "0.15", "--unit", "kg"], "--unit"),
     (["--E-s", "25 kPa", "--Phi", "0.15", "--set-points", "20 mbar", "--max-hold", "0.2 s", "--cells", "32"],
      "has not settled"),
+    (["--E-s", "25 kPa", "--Phi", "0.15", "--set-points", "20 mbar", "--max-hold", "1e300 s"], "--max-hold"),
+    (["--E-s", "25 kPa", "--Phi", "0.15", "--set-points", "20 mbar", "--max-hold", "-1 s"], "--max-hold"),
 ])
 def test_protocol_errors_are_one_line(args, needle):
     res = runner.invoke(app, ["protocol", str(EXAMPLE / "rigid-syringe")] + args)

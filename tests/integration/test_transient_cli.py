@@ -147,6 +147,10 @@ def _one_line_error(args, needle):
     ([str(EXAMPLE / "rigid-syringe"), "--Phi", "0.15", "--E-s", "25 kPa"], "--to is required"),
     ([str(EXAMPLE / "rigid-syringe"), "--P", "1", "--to", "1 mbar", "--Phi", "0.15", "--E-s", "25 kPa"], "--from/--to"),
     ([str(EXAMPLE / "rigid-syringe"), "--to", "1e300 mbar", "--Phi", "0.15", "--E-s", "25 kPa"], "--to must be a set point"),
+    ([str(EXAMPLE / "rigid-syringe"), "--to", "1 mbar", "--hold", "1e300 s", "--Phi", "0.15", "--E-s", "25 kPa"],
+     "the hold must be positive"),
+    ([str(EXAMPLE / "rigid-syringe"), "--to", "1 mbar", "--times", "1,1e300", "--Phi", "0.15", "--E-s", "25 kPa"],
+     "the hold must be positive"),
 ])
 def test_transient_bad_values_are_one_line(args, needle):
     _one_line_error(["transient"] + args, needle)

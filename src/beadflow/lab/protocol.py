@@ -90,6 +90,21 @@ MAX_RELAXATION_TIMES = 1000.0
 _TIMES_PER_RUN = 400
 
 
+#: Longest run or bound, in small-step relaxation times (a longer one is a wrong unit, and unbounded work).
+LONGEST = 1e6
+
+
+def _bound(max_hold, tau, unit) -> float:
+    """The bound on a step's integration (model time): ``max_hold`` (s or text) or the default."""
+    if max_hold is None:
+        return MAX_RELAXATION_TIMES * tau
+    bound = seconds(max_hold, key="max_hold") / unit
+    if not (np.isfinite(bound) and 0 < bound <= LONGEST * tau):
+        raise InputError(f"the bound on each step's integration (--max-hold) must be positive and at most "
+                         f"{LONGEST:g} relaxation times ({LONGEST * tau * unit:.3g} s), got {bound * unit:g} s")
+    return bound
+
+
 def _settling_time(t, q, target):
     """Time after which ``|q/q[-1] - 1|`` stays below ``target`` (interpolated in ``log`` of the deviation)."""
     ref = q[-1]
@@ -215,9 +230,7 @@ def plan(scene, E_s, Phi, set_points_Pa, *, wall: str | None = None, target: flo
     win = seconds(window) if window is not None else float(scene.min_window)
     unit = time_scale(scene, E_s)
     tau = relaxation_time(Phi)
-    bound = MAX_RELAXATION_TIMES * tau if max_hold is None else seconds(max_hold, key="max_hold") / unit
-    if not (np.isfinite(bound) and bound > 0):
-        raise InputError(f"the bound on each step's integration must be positive and finite, got {bound * unit:g} s")
+    bound = _bound(max_hold, tau, unit)
     p_in = inlet_pressure(scene, sp)
     P = np.asarray(scene.P(p_in, E_s), dtype=float).ravel()
     P_start = float(scene.P(inlet_pressure(scene, p_start), E_s))
@@ -437,16 +450,14 @@ def lab_step(scene, E_s, Phi, p_from, p_to, *, wall: str | None = None, hold=Non
             raise InputError(f"{name} must be a finite set point >= 0, got {p:g} Pa")
     P0, P1 = (float(scene.P(inlet_pressure(scene, p), E_s)) for p in (p_from, p_to))
     times = None if times_s is None else np.asarray(times_s, dtype=float) / unit
-    if hold is not None:
-        H = seconds(hold, key="hold") / unit
-        if not (np.isfinite(H) and H > 0):
-            raise InputError("the hold must be a positive, finite time")
-    elif times is not None:
-        H = float(times[-1])
+    tau = relaxation_time(Phi)
+    if hold is not None or times is not None:
+        H = seconds(hold, key="hold") / unit if hold is not None else float(times[-1])
+        if not (np.isfinite(H) and 0 < H <= LONGEST * tau):
+            raise InputError(f"the hold must be positive and at most {LONGEST:g} relaxation times "
+                             f"({LONGEST * tau * unit:.3g} s), got {H * unit:g} s")
     else:
-        tau = relaxation_time(Phi)
-        bound = MAX_RELAXATION_TIMES * tau if max_hold is None else seconds(max_hold, key="max_hold") / unit
-        H = settle_step(P0, P1, kw, target=1e-3, t_first=3.0 * np.log(2000.0) * tau, t_max=bound,
+        H = settle_step(P0, P1, kw, target=1e-3, t_first=3.0 * np.log(2000.0) * tau, t_max=_bound(max_hold, tau, unit),
                         cells=min(cells, 96))["horizon"]
     r = simulate(Protocol.step(P0, P1, H), times=times, cells=cells, rtol=rtol, error_estimate=error_estimate,
                  progress=progress, **kw)
