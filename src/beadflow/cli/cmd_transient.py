@@ -107,7 +107,7 @@ def _check_range(name: str, value, low: float, high: float, *, open_low: bool = 
 
 @command("transient", help=HELP)
 def transient_cmd(
-    scene_path: Path = typer.Argument(None, metavar="[SCENE]", help="A run folder, its run.toml or a scene file: "
+    scene_path: Path = typer.Argument(None, metavar="SCENE", help="A run folder, its run.toml or a scene file: "
                                       "answer in lab units (seconds, mL/min)."),
     fit_dir: Path = typer.Option(None, "--fit", help="With SCENE: Phi and E_s from this fit folder."),
     E_s: str = typer.Option(None, "--E-s", help="With SCENE: skeleton modulus with units, e.g. '8 kPa'."),
