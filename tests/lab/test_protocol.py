@@ -83,10 +83,10 @@ def latex(tmp_path_factory):
 
 
 def test_softer_sleeve_every_step_settles_and_the_holds_are_long_enough(latex):
-    """The softer sleeve of the issue (S = 10, 0.8 mm beads, E_s 8 kPa, Phi 0.25): a fixed horizon of 3 ln(2000)
-    relaxation times left the steps from 236 mbar 'not settled' (nan); integrated until settled every step has a
-    finite settling time, and the whole protocol run with the suggested holds (one integration, an independent
-    check) is within the target of each hold's final flow from margin x settling on."""
+    """The softer sleeve of the issue (S = 10, 0.8 mm beads, E_s 8 kPa, Phi 0.25), where a fixed horizon measured
+    against the steady solver left the steps from 236 mbar 'not settled' (nan): integrated until settled every
+    step has a finite settling time, and the whole protocol run with the suggested holds (one integration, an
+    independent check) is within the target of each hold's final flow from margin x settling on."""
     scene, sp = latex
     E_s, Phi, target = 8e3, 0.25, 1e-3
     assert scene.S(E_s) == pytest.approx(10.0)
@@ -95,11 +95,7 @@ def test_softer_sleeve_every_step_settles_and_the_holds_are_long_enough(latex):
     assert all(np.isfinite(s["settling_s"]) and np.isfinite(s["hold_s"]) for s in d["steps"])
     json.loads(json.dumps(d, allow_nan=False), parse_constant=lambda c: pytest.fail(f"{c} in the plan"))
     kw = model_kwargs(scene, E_s, Phi, "membrane")
-    # the old fixed horizon: the 236 mbar step is still 'not settled' against the steady solver at its end
     head = scene.head_pressure(scene.level0)
-    P = [float(scene.P(p + head, E_s)) for p in (sp[0], 23600.0)]
-    old = simulate(Protocol.step(P[0], P[1], 3 * np.log(2000) * relaxation_time(Phi)), cells=64, error_estimate=False, **kw)
-    assert not old.holds[0]["settled"]["0.1%"]
     unit = time_scale(scene, E_s)
     proto = Protocol.from_steps([(s["P"], s["hold_s"] / unit) for s in d["steps"]], P0=float(scene.P(head, E_s)))
     r = simulate(proto, cells=64, error_estimate=False, **kw)

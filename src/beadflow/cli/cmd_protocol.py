@@ -16,8 +16,8 @@ HELP = ("Hold time each step needs to settle to a target steadiness (default 0.1
         "until its outflow has settled (up to --max-hold), on the wall beadflow predict would use.")
 
 
-def model_inputs(scene, fit_dir, E_s, Phi, *, key: str = "--E-s"):
-    """``(E_s in Pa, Phi, where from)`` from ``--fit`` or from ``--E-s``/``--Phi`` (both required without a fit)."""
+def model_inputs(fit_dir, E_s, Phi, *, key: str = "--E-s"):
+    """``(E_s in Pa, Phi, where from, the fit or None)`` from ``--fit`` or from ``--E-s``/``--Phi`` (both required without a fit)."""
     from beadflow.errors import InputError
     from beadflow.units import to_si
 
@@ -92,7 +92,7 @@ def protocol_cmd(
     if sp is None:
         raise InputError(f"no set points: {scene_path} has no [simulate] ladder and no pressure log; give --set-points",
                          path=scene_path)
-    E, phi, origin, fit = model_inputs(scene, fit_dir, E_s, Phi)
+    E, phi, origin, fit = model_inputs(fit_dir, E_s, Phi)
     if wall == "auto":
         wall = predict_wall(scene, inlet_pressure(scene, sp), E, phi, fit)
     with live_bar("settling each step", "steps") as progress:

@@ -223,7 +223,7 @@ def _lab_step(scene_path, fit_dir, E_s, Phi, p_from, p_to, hold, wall, times, ce
     if p_to is None:
         raise InputError("--to is required with a SCENE (the set point after the step, e.g. '100 mbar')")
     scene, _, _ = load_scene(scene_path)
-    E, phi, _, fit = model_inputs(scene, fit_dir, E_s, Phi)
+    E, phi, _, fit = model_inputs(fit_dir, E_s, Phi)
     a, b = (to_si(x, "[pressure]", key=k) for x, k in ((p_from, "--from"), (p_to, "--to")))
     for name, p in (("--from", a), ("--to", b)):
         if not (math.isfinite(p) and 0 <= p <= MAX_P * E):
