@@ -7,7 +7,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,6 +18,48 @@ from beadflow.report.build import comparable
 
 ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()
+
+
+#: A run of the campaign that stops inside ``stage`` (argv[2]) at the first tick of its own progress that is
+#: neither its start nor its end, prints ``KILL ME`` there and waits to be killed: a test kills it at a known
+#: moment of the stage's work, not after a guessed delay.
+RUN_TO_KILL = """
+import contextlib, signal, sys
+from beadflow import pipeline
+
+path, target = sys.argv[1], sys.argv[2]
+
+def say(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+@contextlib.contextmanager
+def progress(stage):
+    def tick(done, total, what=None):
+        if stage == target and done > 0 and (total is None or done < total):
+            say(f"{stage}: KILL ME at {done}/{total}")
+            while True:
+                signal.pause()
+    yield tick
+
+pipeline.run(path, say=say, progress=progress)
+say("finished")
+"""
+
+
+def kill_inside(path: Path, stage: str, env=None) -> list[str]:
+    """Run the campaign of ``path`` in a child process, SIGKILL it inside ``stage``'s work (see
+    :data:`RUN_TO_KILL`) and return the lines it printed."""
+    proc = subprocess.Popen([sys.executable, "-c", RUN_TO_KILL, str(path), stage], stderr=subprocess.PIPE, text=True,
+                            env=env)
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if line.startswith(f"{stage}: KILL ME"):
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=120)
+    assert proc.returncode == -signal.SIGKILL, f"{stage} ended without a progress tick inside it: {lines}"
+    return lines
 
 
 def make_campaign(where: Path) -> Path:
@@ -125,15 +166,7 @@ def test_the_html_report_is_self_contained_and_has_every_figure(campaign):
 @pytest.mark.slow
 def test_an_interrupted_run_leaves_no_corrupt_outputs_and_recovers(tmp_path):
     path = make_campaign(tmp_path)
-    proc = subprocess.Popen([sys.executable, "-m", "beadflow", "run", str(path)], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    for line in proc.stderr:  # kill it in the middle of the long stage
-        if line.startswith("predict:silicone-sleeve: running"):
-            time.sleep(0.5)
-            proc.send_signal(signal.SIGKILL)
-            break
-    proc.wait(timeout=120)
-    assert proc.returncode == -signal.SIGKILL
+    kill_inside(path, "predict:silicone-sleeve")  # in the middle of the long stage
     processed = tmp_path / "processed"
     assert not (processed / "predict" / "silicone-sleeve").exists()  # no half-written output
     lock = json.loads((processed / "pipeline.lock.json").read_text())

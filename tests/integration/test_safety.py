@@ -22,7 +22,7 @@ from beadflow import pipeline as pipe
 from beadflow.cli import app
 from beadflow.fileio import MANIFEST
 from beadflow.report.build import comparable
-from tests.integration.test_pipeline import make_campaign
+from tests.integration.test_pipeline import kill_inside, make_campaign
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "data" / "raw" / "example"
@@ -297,15 +297,9 @@ def test_two_runs_at_once_in_one_folder(done, tmp_path):
 @pytest.mark.slow
 def test_kill_9_at_several_moments_then_a_rerun_gives_the_same_report(done, tmp_path):
     path = make_campaign(tmp_path)
-    for moment, delay in (("ingest:silicone-sleeve: running", 0.3), ("fit: running", 1.0),
-                          ("predict:silicone-sleeve: running", 2.0), ("report: running", 1.0)):
-        proc = subprocess.Popen(beadflow_cmd("run", path), stderr=subprocess.PIPE, text=True, env=ENV)
-        for line in proc.stderr:
-            if line.startswith(moment):
-                time.sleep(delay)
-                proc.send_signal(signal.SIGKILL)
-                break
-        proc.wait(timeout=600)
+    for stage in ("ingest:silicone-sleeve", "fit", "predict:silicone-sleeve", "report"):
+        lines = kill_inside(path, stage, env=ENV)
+        assert f"{stage}: running" in "".join(lines)  # it had not run to the end before
     res = runner.invoke(app, ["run", str(path)])
     assert res.exit_code == 0, res.output
     assert all(not stale for _, stale, _ in pipe.status(path))

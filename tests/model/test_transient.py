@@ -50,6 +50,7 @@ def test_consolidation_series_limits():
     assert consolidation_series(np.array([t]), D)[0] == pytest.approx(np.sqrt(1.0 / (np.pi * D * t)), rel=1e-10)
 
 
+@pytest.mark.slow
 def test_fluid_balance_closes():
     from scipy.integrate import simpson
 
