@@ -101,6 +101,7 @@ def test_default_outputs_go_under_data_processed(ingested, tmp_path, monkeypatch
     assert (tmp_path / "data" / "processed" / "predict" / "silicone-sleeve-flexible" / "prediction.csv").exists()
 
 
+@pytest.mark.slow
 def test_posterior_through_the_cli_is_reproducible(ingested, tmp_path):
     args = ["--posterior", "--seed", 11, "--walkers", 8, "--mcmc-steps", 120, "--burn", 40, "--thin", 4,
             "--sigmas", "", "--no-figure"]
@@ -218,6 +219,7 @@ def slow_bed(tmp_path_factory):
                      pressures=["50 mbar", "400 mbar", "2000 mbar"])[0]
 
 
+@pytest.mark.slow
 def test_fit_transient_writes_the_factor_and_its_verdict(slow_bed, tmp_path):
     from beadflow.fit.result import RigidFit
 
@@ -238,6 +240,7 @@ def test_fit_transient_writes_the_factor_and_its_verdict(slow_bed, tmp_path):
     assert back.holds["effect"]["effect"] == "transient"
 
 
+@pytest.mark.slow
 def test_fit_transient_without_relaxation_rates_is_one_line(slow_bed, tmp_path):
     old = tmp_path / "old"
     shutil.copytree(slow_bed, old)
@@ -246,6 +249,7 @@ def test_fit_transient_without_relaxation_rates_is_one_line(slow_bed, tmp_path):
                    "relaxation.csv", "ingest the run again")
 
 
+@pytest.mark.slow
 def test_fit_transient_on_relaxations_too_fast_to_see_keeps_the_steady_fit(ingested, tmp_path):
     # the example's 1.5 mm beads relax in about 0.6 s, before the first bin opens (1 s after each change)
     target = tmp_path / "fit"

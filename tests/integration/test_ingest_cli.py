@@ -55,6 +55,7 @@ def test_ingest_options(raw, tmp_path):
     assert (table["p_hydrostatic_Pa"] == 0).all() and not (tmp_path / "o" / "qc.png").exists()
 
 
+@pytest.mark.slow
 def test_several_runs_and_a_subprocess(raw, tmp_path):
     second = tmp_path / "run-2"
     shutil.copytree(raw, second)
@@ -131,6 +132,7 @@ def test_refuses_to_write_under_data_raw_and_bad_options(raw, tmp_path):
     assert result.exit_code == 2 and "allowed: auto, target, read" in result.stderr
 
 
+@pytest.mark.slow
 def test_simulate_command_through_a_subprocess(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text(toml_text(scene_tables(artefacts=REALISTIC, steps=3)))

@@ -18,6 +18,8 @@ from beadflow.report.build import comparable
 
 ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()
+#: every test here runs the whole example campaign (minutes on a loaded 2-core machine)
+pytestmark = pytest.mark.slow
 
 
 #: A run of the campaign that stops inside ``stage`` (argv[2]) at the first tick of its own progress that is
@@ -163,7 +165,6 @@ def test_the_html_report_is_self_contained_and_has_every_figure(campaign):
         assert needle in text
 
 
-@pytest.mark.slow
 def test_an_interrupted_run_leaves_no_corrupt_outputs_and_recovers(tmp_path):
     path = make_campaign(tmp_path)
     kill_inside(path, "predict:silicone-sleeve")  # in the middle of the long stage

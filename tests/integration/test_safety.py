@@ -174,6 +174,7 @@ def test_simulate_never_replaces_raw_data(tmp_path):
     assert runner.invoke(app, ["simulate", str(raw / "rigid-syringe.scene.toml"), "--out", str(new)]).exit_code == 0
 
 
+@pytest.mark.slow
 def test_outputs_the_user_added_to_the_pipelines_folders_survive_and_are_not_outputs(done, tmp_path):
     path = copy_of(done, tmp_path)
     report = path.parent / "reports" / "example"
@@ -187,6 +188,7 @@ def test_outputs_the_user_added_to_the_pipelines_folders_survive_and_are_not_out
     assert res.stdout.strip().splitlines()[-1] == f"report: {report.resolve() / 'report.html'}"
 
 
+@pytest.mark.slow
 def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(done, tmp_path):
     path = copy_of(done, tmp_path)
     fit = path.parent / "processed" / "fit"
@@ -202,6 +204,7 @@ def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(do
 
 
 # ------------------------------------------------------------------------------------------ honest caching
+@pytest.mark.slow
 def test_a_change_to_the_code_makes_every_stage_stale(done, tmp_path, monkeypatch):
     path = copy_of(done, tmp_path)
     assert all(not stale for _, stale, _ in pipe.status(path))
@@ -217,6 +220,7 @@ def test_a_change_to_the_code_makes_every_stage_stale(done, tmp_path, monkeypatc
     ("drift_tolerance = 0.02", "drift_tolerance = 0.03", "all"),
     ("rtol = 1e-8", "rtol = 1e-9", "rtol"),
 ])
+@pytest.mark.slow
 def test_a_setting_makes_stale_exactly_the_stages_it_reaches(done, tmp_path, old, new, expected):
     from beadflow.pipeline.stages import fit_takes_rtol
 
@@ -233,6 +237,7 @@ def test_a_setting_makes_stale_exactly_the_stages_it_reaches(done, tmp_path, old
     assert stale == expected
 
 
+@pytest.mark.slow
 def test_the_report_command_says_when_it_builds_on_stale_stages(done, tmp_path):
     path = copy_of(done, tmp_path)
     (path.parent / "processed" / "fit" / "fit_report.txt").write_text("edited by hand")
@@ -261,6 +266,7 @@ def test_run_only_fit_rebuilds_what_depends_on_it(done, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ one run at a time
+@pytest.mark.slow
 def test_a_second_run_waits_for_the_first_then_gives_up(done, tmp_path):
     path = copy_of(done, tmp_path)
     lock = path.parent / "processed" / ".pipeline.run.lock"
@@ -330,6 +336,7 @@ def test_run_names_with_markup_ampersands_unicode_and_spaces(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ progress
+@pytest.mark.slow
 def test_each_stage_reports_its_inner_progress(done, tmp_path):
     import contextlib
 
