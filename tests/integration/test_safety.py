@@ -24,7 +24,7 @@ from beadflow import pipeline as pipe
 from beadflow.cli import app
 from beadflow.fileio import MANIFEST
 from beadflow.report.build import comparable
-from tests.integration.test_pipeline import make_campaign
+from tests.integration.test_pipeline import kill_inside, make_campaign
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "data" / "raw" / "example"
@@ -176,6 +176,7 @@ def test_simulate_never_replaces_raw_data(tmp_path):
     assert runner.invoke(app, ["simulate", str(raw / "rigid-syringe.scene.toml"), "--out", str(new)]).exit_code == 0
 
 
+@pytest.mark.slow
 def test_outputs_the_user_added_to_the_pipelines_folders_survive_and_are_not_outputs(done, tmp_path):
     path = copy_of(done, tmp_path)
     report = path.parent / "reports" / "example"
@@ -189,6 +190,7 @@ def test_outputs_the_user_added_to_the_pipelines_folders_survive_and_are_not_out
     assert res.stdout.strip().splitlines()[-1] == f"report: {report.resolve() / 'report.html'}"
 
 
+@pytest.mark.slow
 def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(done, tmp_path):
     path = copy_of(done, tmp_path)
     fit = path.parent / "processed" / "fit"
@@ -204,6 +206,7 @@ def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(do
 
 
 # ------------------------------------------------------------------------------------------ honest caching
+@pytest.mark.slow
 def test_a_change_to_the_code_makes_every_stage_stale(done, tmp_path, monkeypatch):
     path = copy_of(done, tmp_path)
     assert all(not stale for _, stale, _ in pipe.status(path))
@@ -219,6 +222,7 @@ def test_a_change_to_the_code_makes_every_stage_stale(done, tmp_path, monkeypatc
     ("drift_tolerance = 0.02", "drift_tolerance = 0.03", "all"),
     ("rtol = 1e-8", "rtol = 1e-9", "rtol"),
 ])
+@pytest.mark.slow
 def test_a_setting_makes_stale_exactly_the_stages_it_reaches(done, tmp_path, old, new, expected):
     from beadflow.pipeline.stages import fit_takes_rtol
 
@@ -235,6 +239,7 @@ def test_a_setting_makes_stale_exactly_the_stages_it_reaches(done, tmp_path, old
     assert stale == expected
 
 
+@pytest.mark.slow
 def test_the_report_command_says_when_it_builds_on_stale_stages(done, tmp_path):
     path = copy_of(done, tmp_path)
     (path.parent / "processed" / "fit" / "fit_report.txt").write_text("edited by hand")
@@ -263,6 +268,7 @@ def test_run_only_fit_rebuilds_what_depends_on_it(done, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ one run at a time
+@pytest.mark.slow
 def test_a_second_run_waits_for_the_first_then_gives_up(done, tmp_path):
     path = copy_of(done, tmp_path)
     lock = path.parent / "processed" / ".pipeline.run.lock"
@@ -299,15 +305,9 @@ def test_two_runs_at_once_in_one_folder(done, tmp_path):
 @pytest.mark.slow
 def test_kill_9_at_several_moments_then_a_rerun_gives_the_same_report(done, tmp_path):
     path = make_campaign(tmp_path)
-    for moment, delay in (("ingest:silicone-sleeve: running", 0.3), ("fit: running", 1.0),
-                          ("predict:silicone-sleeve: running", 2.0), ("report: running", 1.0)):
-        proc = subprocess.Popen(beadflow_cmd("run", path), stderr=subprocess.PIPE, text=True, env=ENV)
-        for line in proc.stderr:
-            if line.startswith(moment):
-                time.sleep(delay)
-                proc.send_signal(signal.SIGKILL)
-                break
-        proc.wait(timeout=600)
+    for stage in ("ingest:silicone-sleeve", "fit", "predict:silicone-sleeve", "report"):
+        lines = kill_inside(path, stage, env=ENV)
+        assert f"{stage}: running" in "".join(lines)  # it had not run to the end before
     res = runner.invoke(app, ["run", str(path)])
     assert res.exit_code == 0, res.output
     assert all(not stale for _, stale, _ in pipe.status(path))
@@ -338,6 +338,7 @@ def test_run_names_with_markup_ampersands_unicode_and_spaces(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ progress
+@pytest.mark.slow
 def test_each_stage_reports_its_inner_progress(done, tmp_path):
     import contextlib
 
