@@ -6,7 +6,7 @@ its resolution buys.
 Generates one SYNTHETIC run (the tests' paper set-up with 0.5 mm beads, six steps of 20 s from 20 to
 2000 mbar, a true permeability factor of 1.5, balance noise 2 mg; seed 2), ingests it and fits ``Phi``
 and ``E_s`` with the holds checked, once. Then, for each number of cells of the time-dependent model,
-the median wall time of :func:`beadflow.fit.permeability.fit_permeability` over ``--repeats`` runs, its
+the median wall time of :func:`beadflow.fit.relaxation.fit_permeability` over ``--repeats`` runs, its
 model evaluations, the time per evaluation, and the fitted values' differences from a fit at
 ``--reference`` cells (in units of their standard errors: what the resolution costs in accuracy). Quote
 the machine load (printed) with the numbers.
@@ -27,8 +27,8 @@ sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from beadflow.fit import FitSettings  # noqa: E402
-from beadflow.fit.permeability import fit_permeability  # noqa: E402
-from beadflow.fit.transient_fit import fit_with_holds  # noqa: E402
+from beadflow.fit.relaxation import fit_permeability  # noqa: E402
+from beadflow.fit.campaign import fit_with_holds  # noqa: E402
 from tests.fit.conftest import generated  # noqa: E402
 
 RUN = dict(seed=2, artefacts={"settling": True, "resolution": "1 mg", "noise": "2 mg"},

@@ -6,8 +6,8 @@ import pytest
 
 from beadflow.fit import FitSettings
 from beadflow.fit.flow import RunConstants, flow_rate
-from beadflow.fit.permeability import PermeabilityFit, _Run, bin_model, fit_permeability
-from beadflow.fit.transient_fit import fit_with_holds
+from beadflow.fit.relaxation import PermeabilityFit, _Run, bin_model, fit_permeability
+from beadflow.fit.campaign import fit_with_holds
 from beadflow.lab.bins import step_bins
 from beadflow.lab.scene import Scene
 from tests.fit.conftest import EXAMPLE, TRUE_E_S, TRUE_PHI, generated

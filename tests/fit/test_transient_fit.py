@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from beadflow.fit import FitSettings, fit_rigid
-from beadflow.fit.transient_fit import fit_with_holds
+from beadflow.fit.campaign import fit_with_holds
 from tests.fit.conftest import TRUE_E_S, TRUE_PHI, generated
 
 # 0.5 mm beads: relaxation times of 7-13 s against 20 s holds and ingest's 10 s settle

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from beadflow.errors import InputError
-from beadflow.fit.transient import hold_check
+from beadflow.fit.holdcheck import hold_check
 from beadflow.lab.protocol import time_scale
 from beadflow.lab.scene import Scene
 from beadflow.model.transient import relaxation_time

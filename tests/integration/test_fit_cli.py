@@ -196,7 +196,7 @@ def test_a_refused_output_folder_is_found_before_any_work(fit_dir, ingested, tmp
         raise AssertionError("the fit or prediction ran although its output folder would be refused")
 
     monkeypatch.setattr(beadflow.fit, "fit_rigid", never)
-    monkeypatch.setattr(importlib.import_module("beadflow.fit.transient_fit"), "fit_with_holds", never)
+    monkeypatch.setattr(importlib.import_module("beadflow.fit.campaign"), "fit_with_holds", never)
     monkeypatch.setattr(importlib.import_module("beadflow.fit.predict"), "predict", never)
     mine = tmp_path / "mine"
     mine.mkdir()

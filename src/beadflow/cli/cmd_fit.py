@@ -77,12 +77,12 @@ def fit_cmd(
         if holds == "none":
             fit = fit_rigid(out_dirs, settings, progress=progress)
         else:
-            from beadflow.fit.transient_fit import fit_with_holds
+            from beadflow.fit.campaign import fit_with_holds
 
             fit = fit_with_holds(out_dirs, settings, transient=holds, progress=progress)
     target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
     if transient:
-        from beadflow.fit.permeability import fit_permeability
+        from beadflow.fit.relaxation import fit_permeability
 
         try:
             with live_bar("transient fit", "model runs") as progress:

@@ -45,8 +45,8 @@ class RigidFit:
     created_utc: str = ""
     versions: dict = field(default_factory=dict)
     git: dict = field(default_factory=dict)
-    holds: dict | None = None  # the hold check (beadflow.fit.transient_fit): effect row, per-step table
-    permeability: object = None  # the transient fit (beadflow.fit.permeability.PermeabilityFit)
+    holds: dict | None = None  # the hold check (beadflow.fit.campaign): effect row, per-step table
+    permeability: object = None  # the transient fit (beadflow.fit.relaxation.PermeabilityFit)
 
     # ---------------------------------------------------------------- values
     def _param(self, name):
@@ -185,7 +185,7 @@ class RigidFit:
         })
 
     def _permeability_summary(self) -> dict:
-        from beadflow.fit.permeability import FILES as PERMEABILITY_FILES
+        from beadflow.fit.relaxation import FILES as PERMEABILITY_FILES
 
         pf = self.permeability
         return {"k_factor": pf.k_factor, "k_factor_stderr": pf.stderr.get("k_factor"), "Phi": pf.values["Phi"],
@@ -302,7 +302,7 @@ class RigidFit:
                   created_utc=s.get("created_utc", ""), versions=s["versions"], git=s.get("git") or {})
         fit.holds = s.get("holds")
         if s.get("permeability") is not None:
-            from beadflow.fit.permeability import PermeabilityFit
+            from beadflow.fit.relaxation import PermeabilityFit
 
             fit.permeability = PermeabilityFit.load(fit_dir)
         fit.source = fit_dir

@@ -76,7 +76,7 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, f
         known so far, and it can grow while a phase iterates).
     factors : array_like, optional
         Per stacked step, the model's flow over the steady flow (the window-mean of the time-dependent
-        model, :func:`beadflow.fit.transient_fit.fit_with_holds`): the model is ``factors * Q*``.
+        model, :func:`beadflow.fit.campaign.fit_with_holds`): the model is ``factors * Q*``.
 
     Returns
     -------

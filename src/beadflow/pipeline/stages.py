@@ -85,7 +85,7 @@ def fit_body(rigid_dirs, settings):
 
     def body(tmp: Path, progress=None):
         from beadflow.fit import FitSettings, fit_rigid
-        from beadflow.fit.transient_fit import fit_with_holds
+        from beadflow.fit.campaign import fit_with_holds
 
         fs = settings["fit"]
         base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
@@ -106,7 +106,7 @@ def fit_body(rigid_dirs, settings):
         fit = fit_with_holds(rigid_dirs, chosen, transient=settings["effects"]["transient"],
                              tolerance=settings["effects"]["tolerance"], **extra)
         if fs["permeability"]:
-            from beadflow.fit.permeability import fit_permeability
+            from beadflow.fit.relaxation import fit_permeability
 
             fit.permeability = fit_permeability(fit, **_with_progress(fit_permeability, progress))
         fit.save(tmp)

@@ -7,7 +7,7 @@ itself. :func:`fit_permeability` fits a factor ``k_factor`` on the prefactor (``
 C_KC``) together with ``Phi`` and ``E_s``:
 
 * **Model**: the time-dependent model (:func:`beadflow.model.transient.simulate`) through the run's
-  measured steps (:func:`~beadflow.fit.transient.run_protocol`: each step at its mean inlet pressure,
+  measured steps (:func:`~beadflow.fit.holdcheck.run_protocol`: each step at its mean inlet pressure,
   from the steady state at the reservoir head), time unit ``mu l0^2 / (k_factor k_bar E_s)``, flow
   ``Q* = k_factor (k_bar E_s r0^2 / (mu l0)) Q``. Each bin's model rate is the least-squares slope of
   the model's collected volume over the bin (:func:`~beadflow.lab.bins.ls_slope`), the same estimator as
@@ -94,7 +94,7 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
     (ndarray, TransientResult, float)
         The bin rates, the model run and its time unit in seconds.
     """
-    from beadflow.fit.transient import model_groups, run_protocol
+    from beadflow.fit.holdcheck import model_groups, run_protocol
     from beadflow.lab.bins import ls_slope
     from beadflow.model.transient import simulate
 

@@ -2,7 +2,7 @@
 
 :func:`fit_with_holds` fits ``Phi`` and ``E_s`` (:func:`~beadflow.fit.rigid_fit.fit_rigid`), runs the
 time-dependent model through every run's measured steps at the fitted values
-(:func:`~beadflow.fit.transient.hold_check`) and decides the ``transient`` effect from the window-mean
+(:func:`~beadflow.fit.holdcheck.hold_check`) and decides the ``transient`` effect from the window-mean
 bias of the flow (:func:`~beadflow.model.effects.transient_decision`). With the effect on, the model the
 data are compared with is the time-dependent model's window-mean flow ``q_ss(Phi, E_s) (1 + b(Phi, E_s))``
 instead of the steady flow: the fit is repeated with the factors ``1 + b`` of the last values until they
@@ -18,7 +18,7 @@ import numpy as np
 from beadflow.errors import OptionError
 from beadflow.fit.rigid_fit import fit_rigid
 from beadflow.fit.settings import FitSettings
-from beadflow.fit.transient import BIAS_LIMIT, hold_check
+from beadflow.fit.holdcheck import BIAS_LIMIT, hold_check
 
 #: Stop the fixed-point iteration when no factor changes by more than this.
 FACTOR_TOL = 1e-5
