@@ -6,7 +6,7 @@ its resolution buys.
 Generates one SYNTHETIC run (the tests' paper set-up with 0.5 mm beads, six steps of 20 s from 20 to
 2000 mbar, a true permeability factor of 1.5, balance noise 2 mg; seed 2), ingests it and fits ``Phi``
 and ``E_s`` with the holds checked, once. Then, for each number of cells of the time-dependent model,
-the median wall time of :func:`beadflow.fit.relaxation.fit_permeability` over ``--repeats`` runs, its
+the median wall time of :func:`beadflow.fit.relaxation.fit_relaxation` over ``--repeats`` runs, its
 model evaluations, the time per evaluation, and the fitted values' differences from a fit at
 ``--reference`` cells (in units of their standard errors: what the resolution costs in accuracy). Quote
 the machine load (printed) with the numbers.
@@ -27,8 +27,8 @@ sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from beadflow.fit import FitSettings  # noqa: E402
-from beadflow.fit.relaxation import fit_permeability  # noqa: E402
-from beadflow.fit.campaign import fit_with_holds  # noqa: E402
+from beadflow.fit.campaign import fit_campaign  # noqa: E402
+from beadflow.fit.relaxation import fit_relaxation  # noqa: E402
 from tests.fit.conftest import generated  # noqa: E402
 
 RUN = dict(seed=2, artefacts={"settling": True, "resolution": "1 mg", "noise": "2 mg"},
@@ -45,16 +45,16 @@ def main(argv=None):
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         out, truth = generated(Path(tmp), **RUN)
-        steady = fit_with_holds(out, FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17)))
+        steady = fit_campaign(out, FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17))).steady
         print(f"steady fit: {steady.headline()}")
-        ref = fit_permeability(steady, cells=args.reference, rtol=1e-7)
+        ref = fit_relaxation(steady, cells=args.reference, rtol=1e-7)
         print(f"reference ({args.reference} cells, rtol 1e-7): {ref.headline()} [{ref.elapsed_s:.1f} s, {ref.nfev} evaluations]")
         print("cells  median_s  nfev  s/eval  dPhi/se  dE_s/se  dk/se   k_factor")
         for cells in (int(c) for c in args.cells.split(",")):
             times, pf = [], None
             for _ in range(args.repeats):
                 t0 = time.perf_counter()
-                pf = fit_permeability(steady, cells=cells)
+                pf = fit_relaxation(steady, cells=cells)
                 times.append(time.perf_counter() - t0)
             med = statistics.median(times)
             d = [(pf.values[k] - ref.values[k]) / ref.stderr[k] for k in ("Phi", "E_s_Pa", "k_factor")]

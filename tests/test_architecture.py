@@ -2,8 +2,8 @@
 
 Every ``import`` and ``from ... import`` of a beadflow module is collected from the source (at module
 level and inside functions alike) and checked against the layer table: no module imports a layer above
-its own, none imports the root package for a name it defines, and the module-level import graph has
-no cycle.
+its own, none imports the root package for a name it defines, and the import graph has no cycle, at
+module level or inside functions.
 """
 from __future__ import annotations
 
@@ -129,34 +129,71 @@ def test_no_pyplot_in_the_library():
     assert not wrong, "library figures are free-standing (beadflow.plotting):\n" + "\n".join(wrong)
 
 
-def test_no_import_cycle_at_module_level():
-    adj = {}
-    for me, target, _, toplevel in EDGES:
-        if toplevel and target.startswith("beadflow") and target != me:
-            adj.setdefault(me, set()).add(target)
-    # a package's __init__ importing its own submodules is how a package exposes them, not a cycle
-    cycles = []
-    state = {}
-
-    def visit(node, stack):
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(adj.get(node, ())):
-            if nxt.startswith(node + "."):
+def cycles(edges) -> list[str]:
+    """Every import cycle among beadflow's modules, module- or function-level alike: one line per strongly
+    connected component of the import graph, naming each of its imports (file and line)."""
+    adj: dict = {}
+    for me, target, where, _ in edges:
+        if target.startswith("beadflow") and target != me:
+            adj.setdefault(me, {}).setdefault(target, []).append(where)
+    index, low, on, stack, found = {}, {}, set(), [], []
+    for root in sorted(adj):  # Tarjan's algorithm, iterative
+        if root in index:
+            continue
+        work = [(root, iter(sorted(adj.get(root, ()))))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on.add(root)
+        while work:
+            node, nexts = work[-1]
+            nxt = next(nexts, None)
+            if nxt is not None:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = len(index)
+                    stack.append(nxt)
+                    on.add(nxt)
+                    work.append((nxt, iter(sorted(adj.get(nxt, ())))))
+                elif nxt in on:
+                    low[node] = min(low[node], index[nxt])
                 continue
-            if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt):] + [nxt]
-                if not all(b.startswith(a + ".") or a.startswith(b + ".") for a, b in zip(cycle, cycle[1:])):
-                    cycles.append(" -> ".join(cycle))
-            elif state.get(nxt) is None:
-                visit(nxt, stack)
-        stack.pop()
-        state[node] = 2
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    m = stack.pop()
+                    on.discard(m)
+                    comp.append(m)
+                    if m == node:
+                        break
+                if len(comp) > 1:
+                    inside = sorted(f"{a} -> {b} ({', '.join(adj[a][b])})" for a in comp for b in adj.get(a, ())
+                                    if b in comp)
+                    found.append("; ".join(inside))
+    return found
 
-    for node in sorted(adj):
-        if state.get(node) is None:
-            visit(node, [])
-    assert not cycles, "import cycles:\n" + "\n".join(cycles)
+
+def test_no_import_cycle():
+    """No cycle at all, whether the imports run at module level or inside functions (a function-level
+    cycle is still two modules that cannot be understood, tested or moved apart)."""
+    found = cycles(EDGES)
+    assert not found, "import cycles:\n" + "\n".join(found)
+
+
+def test_the_check_sees_a_cycle_behind_function_level_imports(tmp_path):
+    """A made-up tree with a -> b at module level and b -> c -> a inside functions: one cycle of three."""
+    for rel, text in {"beadflow/__init__.py": "", "beadflow/fit/__init__.py": "",
+                      "beadflow/fit/a.py": "from beadflow.fit import b\n",
+                      "beadflow/fit/b.py": "def f():\n    from . import c\n",
+                      "beadflow/fit/c.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from beadflow.fit.a import X\n",
+                      "beadflow/fit/d.py": "from beadflow.fit import a\n"}.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    found = cycles(graph(tmp_path))
+    assert found == ["beadflow.fit.a -> beadflow.fit.b (beadflow/fit/a.py:1); "
+                     "beadflow.fit.b -> beadflow.fit.c (beadflow/fit/b.py:2); "
+                     "beadflow.fit.c -> beadflow.fit.a (beadflow/fit/c.py:3)"], found
 
 
 def test_the_check_sees_a_wrong_way_import(tmp_path):

@@ -349,3 +349,21 @@ def test_design_independent_variables(example_fit):
     assert isinstance(d, Design) and d.p.shape == d.q.shape == d.weight.shape
     kw = d.independent(np.array([1e3, 2e3]), 0)
     assert kw["p_inlet"].shape == kw["stiffness"].shape == (2,) and np.isinf(kw["stiffness"]).all()
+
+
+def test_a_fit_is_not_changed_after_it_is_made(example_fit, example_fit_dir):
+    """issue 17: later stages set holds, permeability, source and hashes on the fit; now nothing can."""
+    import dataclasses
+
+    from beadflow.fit.result import CampaignFit
+
+    for name in ("warnings", "intervals", "source"):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(example_fit, name, None)
+    back = RigidFit.load(example_fit_dir)
+    assert back.source == example_fit_dir and set(back.hashes) == {"fit.json", "modelresult.json"}
+    assert example_fit.source is None and example_fit.hashes is None
+    campaign = CampaignFit.load(example_fit_dir)
+    assert campaign.holds is None and campaign.relaxation is None and campaign.steady.Phi == example_fit.Phi
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        campaign.holds = None

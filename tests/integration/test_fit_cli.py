@@ -196,7 +196,7 @@ def test_a_refused_output_folder_is_found_before_any_work(fit_dir, ingested, tmp
         raise AssertionError("the fit or prediction ran although its output folder would be refused")
 
     monkeypatch.setattr(beadflow.fit, "fit_rigid", never)
-    monkeypatch.setattr(importlib.import_module("beadflow.fit.campaign"), "fit_with_holds", never)
+    monkeypatch.setattr(importlib.import_module("beadflow.fit.campaign"), "fit_campaign", never)
     monkeypatch.setattr(importlib.import_module("beadflow.fit.predict"), "predict", never)
     mine = tmp_path / "mine"
     mine.mkdir()
@@ -219,7 +219,7 @@ def slow_bed(tmp_path_factory):
 
 
 def test_fit_transient_writes_the_factor_and_its_verdict(slow_bed, tmp_path):
-    from beadflow.fit.result import RigidFit
+    from beadflow.fit.result import CampaignFit
 
     target = tmp_path / "fit"
     result = invoke("fit", slow_bed, "--all-steps", "--sigmas", "", "--out", target, "--transient")
@@ -233,9 +233,10 @@ def test_fit_transient_writes_the_factor_and_its_verdict(slow_bed, tmp_path):
     assert p["n_bins"] == len(pd.read_csv(target / "permeability_bins.csv")) and p["dof"] == p["n_bins"] - 3
     assert (target / "permeability.png").read_bytes()[:4] == b"\x89PNG"
     assert "[[Transient fit]]" in (target / "fit_report.txt").read_text()
-    back = RigidFit.load(target)
-    assert back.permeability.k_factor == p["values"]["k_factor"] and back.permeability.verdict() == p["verdict"]
-    assert back.holds["effect"]["effect"] == "transient"
+    back = CampaignFit.load(target)
+    assert back.relaxation.k_factor == p["values"]["k_factor"] and back.relaxation.verdict() == p["verdict"]
+    assert back.holds.effect["effect"] == "transient"
+    assert back.summary() == s  # the folder reads back to the same summary
 
 
 def test_fit_transient_without_relaxation_rates_is_one_line(slow_bed, tmp_path):

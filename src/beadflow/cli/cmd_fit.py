@@ -55,12 +55,13 @@ def fit_cmd(
                                         "transient fit."),
 ):
     from beadflow.cli.parsing import parse_floats, parse_pair
-    from beadflow.fit import FitSettings, fit_rigid
     from beadflow.errors import InputError
+    from beadflow.fit import FitSettings
+    from beadflow.fit.campaign import HOLDS, fit_campaign
     from beadflow.units import to_si
 
-    if holds not in ("auto", "on", "off", "none"):
-        raise InputError(f"--holds {holds!r}; allowed: auto, on, off, none")
+    if holds not in HOLDS:
+        raise InputError(f"--holds {holds!r}; allowed: {', '.join(HOLDS)}")
     preflight(out, "fit.json", "fit", "fit")
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
@@ -73,33 +74,23 @@ def fit_cmd(
         steps=mcmc_steps, burn=burn, thin=thin,
     )
     what = "fitting, then sampling the posterior" if posterior else "fitting"
-    with live_bar(what, "evaluations") as progress:
-        if holds == "none":
-            fit = fit_rigid(out_dirs, settings, progress=progress)
-        else:
-            from beadflow.fit.campaign import fit_with_holds
-
-            fit = fit_with_holds(out_dirs, settings, transient=holds, progress=progress)
-    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
-    if transient:
-        from beadflow.fit.relaxation import fit_permeability
-
-        try:
-            with live_bar("transient fit", "model runs") as progress:
-                fit.permeability = fit_permeability(fit, cells=transient_cells, progress=progress)
-        except InputError as exc:  # the steady fit is kept: the data cannot tell the factor
-            fit.save(target, figure=not no_figure)
-            raise InputError(f"{exc} (the steady fit was written to {target})") from None
+    with live_bars() as phase:
+        campaign = fit_campaign(out_dirs, settings, holds=holds, relaxation=transient,
+                                relaxation_options={"cells": transient_cells}, progress=phase(what, "evaluations"),
+                                relaxation_progress=phase("transient fit", "model runs"))
+    target = out if out is not None else default_out("fit", "+".join(r.name for r in campaign.runs))
     with _stderr().status("writing the fit folder", spinner="dots"):
-        fit.save(target, figure=not no_figure)
-    for w in fit.warnings:
+        campaign.save(target, figure=not no_figure)
+    if campaign.relaxation_error is not None:  # the steady fit is kept: the data cannot tell the factor
+        raise InputError(f"{campaign.relaxation_error} (the steady fit was written to {target})")
+    for w in campaign.warnings:
         typer.echo(f"beadflow: warning: {w}", err=True)
-    typer.echo(fit.headline())
-    if fit.permeability is not None:
-        for w in fit.permeability.warnings:
+    typer.echo(campaign.headline())
+    if campaign.relaxation is not None:
+        for w in campaign.relaxation.warnings:
             typer.echo(f"beadflow: warning: transient fit: {w}", err=True)
-        typer.echo(fit.permeability.headline())
-        typer.echo(fit.permeability.verdict())
+        typer.echo(campaign.relaxation.headline())
+        typer.echo(campaign.relaxation.verdict())
     typer.echo(f"wrote {target}")
 
 
@@ -127,23 +118,43 @@ def live_bar(description: str, unit: str = "points"):
 
     Nothing is drawn when stderr is not a terminal; the bar disappears when the work is done.
     """
+    with live_bars() as phase:
+        yield phase(description, unit)
+
+
+@contextmanager
+def live_bars():
+    """Live rich bars on stderr, one per phase of a piece of work; yields ``phase(description, unit)``, which
+    returns that phase's ``progress(done, total)`` callback. A phase's bar appears at its first call and
+    hides the bar before it; nothing is drawn when stderr is not a terminal."""
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
     from rich.text import Text
 
     class Rate(ProgressColumn):
         def render(self, task):
+            unit = task.fields.get("unit", "points")
             return Text(f"{task.speed:,.0f} {unit}/s" if task.speed else "", style="progress.data.speed")
 
     console = _stderr()
     if not console.is_terminal:
-        yield lambda done, total: None
+        yield lambda description, unit="points": (lambda done, total: None)
         return
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeElapsedColumn(),
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=True) as bar:
-        task = bar.add_task(description, total=None)
-        yield lambda done, total: bar.update(task, completed=done, total=total)
+        def phase(description, unit="points"):
+            task = None
+
+            def progress(done, total):
+                nonlocal task
+                if task is None:
+                    for t in bar.tasks:
+                        bar.update(t.id, visible=False)
+                    task = bar.add_task(description, total=None, unit=unit)
+                bar.update(task, completed=done, total=total)
+            return progress
+        yield phase
 
 
 def _stderr():

@@ -3,15 +3,11 @@ identify both parameters (a departure from the Darcy line well beyond the errors
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from beadflow.fit.data import Design
 from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
-
-if TYPE_CHECKING:
-    from beadflow.fit.result import RigidFit
 
 #: A used step departs from the fitted Darcy line by at least this many standard errors for ``E_s``
 #: to be identified (below: warning).
@@ -33,8 +29,11 @@ def on_bounds(params, bounds: dict, rel: float = 1e-6) -> list:
     return out
 
 
-def check_fit(fit: RigidFit, design: Design) -> list:
-    """Convergence, covariance, bounds and the chi-square against its distribution, as warnings."""
+def check_fit(fit, design: Design) -> list:
+    """Convergence, covariance, bounds and the chi-square against its distribution, as warnings.
+
+    ``fit`` is the :class:`~beadflow.fit.result.RigidFit` being made (its lmfit result, settings and steps).
+    """
     res = fit.result
     out = []
     if not res.success:
@@ -61,7 +60,7 @@ def check_fit(fit: RigidFit, design: Design) -> list:
     return out
 
 
-def diagnostics(fit: RigidFit, design: Design) -> dict:
+def diagnostics(fit, design: Design) -> dict:
     """How far the data leave the Darcy line, and the conditioning of the two parameters."""
     q_fit = fit.result.best_fit
     q_d = np.concatenate([r.constants.darcy_flow(r.steps["p_inlet_Pa"], fit.Phi) for r in fit.runs])
@@ -79,7 +78,7 @@ def diagnostics(fit: RigidFit, design: Design) -> dict:
             "covariance_available": cov is not None}
 
 
-def identifiability(fit: RigidFit) -> list:
+def identifiability(fit) -> list:
     """Warnings when the data cannot identify both parameters (from :func:`diagnostics`)."""
     out = []
     d = fit.diagnostics

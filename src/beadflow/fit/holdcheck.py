@@ -1,21 +1,31 @@
-"""Were the holds long enough? Each ingested step against the time-dependent model.
+"""The hold check: were the holds long enough? Each ingested step against the time-dependent model.
 
-Ingest averages the flow over a window that starts ``settle`` seconds after each pressure change and
-takes it as the steady flow. :func:`hold_check` runs the time-dependent model
-(:mod:`beadflow.model.transient`) through the run's measured inlet pressures at given ``E_s`` and ``Phi``
-(fitted or prior values) and says, per step, how long the flow took to settle to 1% and 0.1% of the
-new steady flow, whether that happened before the window opened, and by how much the model's
-window-mean flow differs from its steady flow (the bias a steady fit inherits from a short hold).
+Ingest takes each step's flow as the least-squares slope of the collected mass over a window that opens
+``settle`` seconds after the pressure change, and calls it the steady flow. :func:`hold_check` runs the
+time-dependent model (:mod:`beadflow.model.transient`) through the run's measured inlet pressures at given
+``E_s`` and ``Phi`` (fitted or prior values) and says, per step, how long the flow took to settle to 1% and
+0.1% of the new steady flow, whether that happened before the window opened, and by how much the model's
+window flow differs from its steady flow (the bias a steady fit inherits from a short hold). The model's
+window flow is taken with the estimator ingest uses on the data: the least-squares slope of the collected
+volume over the window (:func:`window_rates`, :func:`beadflow.lab.bins.ls_slope`); the relaxation fit's
+bins (:mod:`beadflow.fit.relaxation`) use the same function.
+
+:func:`check_holds` runs the check on every run of a steady fit; :class:`HoldCheck` is its record in a
+fit folder (``fit.json``'s ``holds``, ``holds.csv``).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from beadflow.errors import InputError
 
-#: A step is flagged when its window-mean flow is off the steady flow by more than this fraction.
+#: A step is flagged when its window flow is off the steady flow by more than this fraction.
 BIAS_LIMIT = 1e-3
 NEEDED = ("t_change_s", "t_start_s", "t_end_s", "p_inlet_Pa")
+#: Samples of the model's collected volume per window (hold check) for its least-squares slope.
+WINDOW_SAMPLES = 64
 
 
 def run_protocol(scene, steps, E_s, k_factor: float = 1.0):
@@ -61,9 +71,37 @@ def model_groups(scene, E_s, Phi, wall, gravity: bool = True) -> dict:
     return kw
 
 
-def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96, samples: int = 64,
-               bias_limit: float = BIAS_LIMIT):
-    """Settling time, settle window and window-mean bias of every step of an ingested run.
+def window_rates(proto, a, b, samples: int, **simulate_kw):
+    """The model's flow over windows ``[a, b]`` as ingest measures it: the least-squares slope of the collected volume.
+
+    Parameters
+    ----------
+    proto : beadflow.model.transient.Protocol
+    a, b : ndarray
+        Window starts and ends (model time), one window per entry.
+    samples : int
+        Equally spaced samples of the collected volume per window.
+    **simulate_kw
+        Passed to :func:`beadflow.model.transient.simulate` (groups, wall, cells, rtol, ...).
+
+    Returns
+    -------
+    (ndarray, TransientResult)
+        The slope per window (model units) and the model run (its output times are the samples).
+    """
+    from beadflow.lab.bins import ls_slope
+    from beadflow.model.transient import simulate
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    grid = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, samples)[None, :]
+    times, where = np.unique(grid.ravel(), return_inverse=True)
+    r = simulate(proto, times=times, error_estimate=False, **simulate_kw)
+    return ls_slope(grid.ravel(), r.fluid_expelled[where], len(a)), r
+
+
+def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96,
+               samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT):
+    """Settling time, settle window and window bias of every step of an ingested run.
 
     Parameters
     ----------
@@ -79,19 +117,18 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     gravity : bool
         Gravity in the model (the fit's ``gravity`` setting).
     samples : int
-        Output times per window for the window mean (trapezoid).
+        Samples of the collected volume per window for its least-squares slope (:func:`window_rates`).
 
     Returns
     -------
     pandas.DataFrame
         Per step: ``step, p_inlet_Pa, hold_s, settle_s`` (window start after the change), ``settling_1pct_s``,
-        ``settling_01pct_s`` (NaN: not within the hold), ``Q_steady``, ``Q_window`` (model, dimensionless),
+        ``settling_01pct_s`` (NaN: not within the hold), ``Q_steady``, ``Q_window`` (model, dimensionless: the
+        least-squares slope of the collected volume over the window, as ingest measures the data),
         ``window_bias`` (``Q_window/Q_steady - 1``), ``end_bias``, ``settled`` (0.1% reached before the
         window opened) and ``flag`` (``"short hold"`` when the window bias exceeds ``bias_limit``).
     """
     import pandas as pd
-
-    from beadflow.model.transient import simulate
 
     st, unit, starts, ends, proto = run_protocol(scene, steps, E_s)
     t0 = float(st["t_change_s"].iloc[0])
@@ -100,20 +137,138 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     w1 = np.minimum((st["t_end_s"].to_numpy(float) - t0) / unit, np.nextafter(ends, -np.inf))
     if np.any(w1 <= w0):
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
+    from beadflow.model.transient import simulate
+
     times = np.unique(np.concatenate([np.linspace(a, b, samples) for a, b in zip(w0, w1)]))
-    kw = model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity)
-    r = simulate(proto, times=times, cells=cells, error_estimate=False, **kw)
-    rows = []
-    for k, h in enumerate(r.holds):
+    r = simulate(proto, times=times, cells=cells, error_estimate=False,
+                 **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity))
+    q_win = []
+    for k in range(len(w0)):
         inside = (r.t >= w0[k]) & (r.t <= w1[k])
         tw, qw = r.t[inside], r.Q_out[inside]
-        q_win = float(np.trapezoid(qw, tw) / (tw[-1] - tw[0])) if tw.size > 1 else float(qw[0])
+        q_win.append(float(np.trapezoid(qw, tw) / (tw[-1] - tw[0])) if tw.size > 1 else float(qw[0]))
+    rows = []
+    for k, h in enumerate(r.holds):
         s01 = h["settling_time"]["0.1%"] * unit
         rows.append(dict(step=int(st["step"].iloc[k]) if "step" in st else k + 1, p_inlet_Pa=float(st["p_inlet_Pa"].iloc[k]),
                          hold_s=(ends[k] - starts[k]) * unit, settle_s=(w0[k] - starts[k]) * unit,
                          settling_1pct_s=h["settling_time"]["1%"] * unit, settling_01pct_s=s01,
-                         Q_steady=h["Q_steady"], Q_window=q_win, window_bias=q_win / h["Q_steady"] - 1.0,
+                         Q_steady=h["Q_steady"], Q_window=float(q_win[k]), window_bias=float(q_win[k]) / h["Q_steady"] - 1.0,
                          end_bias=h["bias"], settled=bool(np.isfinite(s01) and s01 <= (w0[k] - starts[k]) * unit)))
     out = pd.DataFrame(rows)
     out["flag"] = np.where(np.abs(out["window_bias"]) > bias_limit, "short hold", "")
     return out
+
+
+def check_holds(fit, *, cells: int = 96) -> list:
+    """:func:`hold_check` on every run of the steady fit ``fit`` at its ``Phi`` and ``E_s``.
+
+    Returns
+    -------
+    list of (RunData, Scene, pandas.DataFrame)
+    """
+    from beadflow.lab.ingest import load_steps
+
+    out = []
+    for r in fit.runs:
+        scene, steps = load_steps(r.folder)
+        out.append((r, scene, hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall,
+                                         gravity=fit.settings.gravity, cells=cells)))
+    return out
+
+
+def decision_rows(checked, E_s) -> list:
+    """The checked tables as the rows of :func:`beadflow.model.effects.transient_decision` (seconds)."""
+    return [dict(step=int(r.step), P=float(scene.P(r.p_inlet_Pa, E_s)), hold=float(r.hold_s), settle=float(r.settle_s),
+                 settling_1pct=float(r.settling_1pct_s), settling_01pct=float(r.settling_01pct_s),
+                 window_bias=float(r.window_bias))
+            for _, scene, table in checked for r in table.itertuples()]
+
+
+def window_factors(checked) -> np.ndarray:
+    """Per used step of every run (stacked as the fit stacks them), the model's window flow over its steady flow."""
+    f = []
+    for r, _, table in checked:
+        by_step = dict(zip(table["step"].astype(int), 1.0 + table["window_bias"].to_numpy(float)))
+        f.append([by_step[int(s)] for s in r.steps["step"]])
+    return np.concatenate(f)
+
+
+def short_hold_warnings(checked) -> list:
+    """One warning per run whose steps' windows opened before the flow had settled (the effect off)."""
+    out = []
+    for r, _, table in checked:
+        short = table.loc[table["flag"] == "short hold"]
+        if not len(short):
+            continue
+        w = short.iloc[int(np.argmax(np.abs(short["window_bias"].to_numpy())))]
+        st = f"{w.settling_01pct_s:.3g} s" if np.isfinite(w.settling_01pct_s) else "longer than the hold"
+        out.append(f"the holds were short in run {r.name}: {len(short)} step(s) had not settled when the "
+                   f"averaging window opened (window-mean flow off the steady flow by up to "
+                   f"{abs(w.window_bias):.2g} > {BIAS_LIMIT:g}; step {int(w.step)}: settling to 0.1% {st}, window "
+                   f"opens {w.settle_s:.3g} s after the step, hold {w.hold_s:.3g} s); the fit takes them as "
+                   f"steady (the transient effect is off)")
+    return out
+
+
+@dataclass(frozen=True)
+class HoldCheck:
+    """Every hold of a fit checked against the time-dependent model, and the ``transient`` effect's decision.
+
+    Attributes
+    ----------
+    effect : dict
+        The effects ledger's row (:func:`beadflow.model.effects.transient_decision`), decided at the first
+        steady fit's values; ``effect["used"]``: the fit compared the data with the model's window flow.
+    iterations : int
+        Refits of the fixed point on the window factors (0 with the effect off).
+    max_factor_change : float
+        The last iteration's largest change of a factor.
+    method : str
+        ``"fixed point on the window-mean factors"`` or ``"steady"``.
+    steps : tuple of dict
+        Per run and step: :func:`hold_check`'s columns, ``factor`` (the model's window flow over its steady
+        flow, in the fit; 1 with the effect off) and ``used_in_fit``.
+    """
+
+    effect: dict
+    iterations: int
+    max_factor_change: float
+    method: str
+    steps: tuple
+
+    @property
+    def used(self) -> bool:
+        return bool(self.effect.get("used"))
+
+    @classmethod
+    def from_tables(cls, checked, decision, iterations: int, change: float) -> "HoldCheck":
+        steps = []
+        for r, _, table in checked:
+            used = set(int(s) for s in r.steps["step"])
+            for row in table.to_dict("records"):
+                row = {"run": r.name, **row, "factor": 1.0 + row["window_bias"] if decision.used else 1.0,
+                       "used_in_fit": int(row["step"]) in used}
+                steps.append({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()})
+        return cls(effect=decision.to_dict(), iterations=iterations, max_factor_change=change,
+                   method="fixed point on the window-mean factors" if decision.used else "steady", steps=tuple(steps))
+
+    def to_dict(self) -> dict:
+        """``fit.json``'s ``holds``."""
+        return {"effect": self.effect, "iterations": self.iterations, "max_factor_change": self.max_factor_change,
+                "method": self.method, "steps": list(self.steps)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "HoldCheck":
+        return cls(effect=d["effect"], iterations=d["iterations"], max_factor_change=d["max_factor_change"],
+                   method=d["method"], steps=tuple(d["steps"]))
+
+    def table(self):
+        """The steps as a table (``holds.csv``)."""
+        import pandas as pd
+
+        return pd.DataFrame(list(self.steps))
+
+
+__all__ = ["BIAS_LIMIT", "WINDOW_SAMPLES", "run_protocol", "model_groups", "window_rates", "hold_check", "check_holds",
+           "decision_rows", "window_factors", "short_hold_warnings", "HoldCheck"]

@@ -1,17 +1,17 @@
-"""``beadflow fit --transient``: the permeability prefactor from the relaxations within each hold.
+"""The relaxation fit (``beadflow fit --transient``): the permeability prefactor from the relaxations within each hold.
 
 The steady fit assumes the Kozeny-Carman prefactor ``k_bar = r_b^2 / C_KC`` of ``run.toml``. The
 relaxation of the flow after each pressure change runs on the time scale ``mu l0^2 / (k_bar E_s)``, so
 the within-step flow rates of ingest (``relaxation.csv``, :mod:`beadflow.lab.bins`) measure ``k_bar``
-itself. :func:`fit_permeability` fits a factor ``k_factor`` on the prefactor (``k_bar = k_factor r_b^2 /
+itself. :func:`fit_relaxation` fits a factor ``k_factor`` on the prefactor (``k_bar = k_factor r_b^2 /
 C_KC``) together with ``Phi`` and ``E_s``:
 
 * **Model**: the time-dependent model (:func:`beadflow.model.transient.simulate`) through the run's
   measured steps (:func:`~beadflow.fit.holdcheck.run_protocol`: each step at its mean inlet pressure,
   from the steady state at the reservoir head), time unit ``mu l0^2 / (k_factor k_bar E_s)``, flow
   ``Q* = k_factor (k_bar E_s r0^2 / (mu l0)) Q``. Each bin's model rate is the least-squares slope of
-  the model's collected volume over the bin (:func:`~beadflow.lab.bins.ls_slope`), the same estimator as
-  the data's.
+  the model's collected volume over the bin (:func:`~beadflow.fit.holdcheck.window_rates`, the hold check's
+  estimator, which is ingest's), the same estimator as the data's.
 * **Data**: every usable bin of every run (no excluding flag, a positive standard error), weights
   ``1/sigma``. The bins cover each hold from ``bin_first`` after the change to its end, so the late bins
   carry the steady flow and the early ones its relaxation; the steady steps are not used again.
@@ -20,8 +20,8 @@ C_KC``) together with ``Phi`` and ``E_s``:
   lmfit ``leastsq`` with a finite-difference step above the integrator's tolerance (``epsfcn``).
 * **Verdict**: the factor is *consistent with 1* when ``|k_factor - 1| <= 2`` standard errors.
 
-The result (:class:`PermeabilityFit`) reports itself, is saved in the fit folder (``permeability.json``,
-``permeability_bins.csv``, ``permeability.png``) and read back with :meth:`PermeabilityFit.load`.
+The result (:class:`RelaxationFit`) reports itself, is saved in the fit folder (``permeability.json``,
+``permeability_bins.csv``, ``permeability.png``) and read back with :meth:`RelaxationFit.load`.
 """
 from __future__ import annotations
 
@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from beadflow.errors import InputError, SolverError
+from beadflow.fit.checks import on_bounds
+from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
 from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
 
 #: Bounds of ``log10 k_factor``: the prefactor within a factor 30 of Kozeny-Carman's.
@@ -49,7 +51,7 @@ FILES = {"summary": "permeability.json", "bins": "permeability_bins.csv", "curve
 SCHEMA = "beadflow.permeability/1"
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Run:
     name: str
     scene: object
@@ -94,21 +96,12 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
     (ndarray, TransientResult, float)
         The bin rates, the model run and its time unit in seconds.
     """
-    from beadflow.fit.holdcheck import model_groups, run_protocol
-    from beadflow.lab.bins import ls_slope
-    from beadflow.model.transient import simulate
-
     _, unit, _, _, proto = run_protocol(run.scene, run.steps, E_s, k_factor)
     t0 = float(run.steps["t_change_s"].min())
     a = (run.bins["t_start_s"].to_numpy(float) - t0) / unit
-    b = (run.bins["t_end_s"].to_numpy(float) - t0) / unit
-    b = np.minimum(b, proto.t_end)
-    grid = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, samples)[None, :]
-    times, where = np.unique(grid.ravel(), return_inverse=True)
-    r = simulate(proto, times=times, cells=cells, rtol=rtol, error_estimate=False,
-                 **model_groups(run.scene, E_s, Phi, run.wall, gravity))
-    V = r.fluid_expelled[where]
-    slope = ls_slope(grid.ravel(), V, len(a))
+    b = np.minimum((run.bins["t_end_s"].to_numpy(float) - t0) / unit, proto.t_end)
+    slope, r = window_rates(proto, a, b, samples, cells=cells, rtol=rtol,
+                            **model_groups(run.scene, E_s, Phi, run.wall, gravity))
     return k_factor * float(run.scene.flow_scale(E_s)) * slope, r, unit
 
 
@@ -128,9 +121,9 @@ def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> f
     return math.sqrt(total)
 
 
-@dataclass
-class PermeabilityFit:
-    """The transient fit: ``Phi``, ``E_s`` and the factor on ``k_bar``, their errors, the verdict on 1.
+@dataclass(frozen=True)
+class RelaxationFit:
+    """The relaxation fit: ``Phi``, ``E_s`` and the factor on ``k_bar``, their errors, the verdict on 1.
 
     Attributes
     ----------
@@ -186,6 +179,12 @@ class PermeabilityFit:
         return (f"k_bar factor {self.k_factor:.4g} +/- {e:.2g}: {word} ({abs(self.z):.2g} standard errors from 1; "
                 f"Kozeny-Carman's prefactor {'holds' if self.consistent else 'does not hold'} for this bed)")
 
+    def brief(self) -> dict:
+        """The values and verdict that ``fit.json`` repeats (its ``permeability``)."""
+        return {"k_factor": self.k_factor, "k_factor_stderr": self.stderr.get("k_factor"), "Phi": self.values["Phi"],
+                "E_s_Pa": self.values["E_s_Pa"], "consistent_with_1": self.consistent, "z": self.z,
+                "verdict": self.verdict(), "file": FILES["summary"]}
+
     def headline(self) -> str:
         def pm(name):
             e = self.stderr.get(name)
@@ -233,7 +232,7 @@ class PermeabilityFit:
             permeability_figure(self, folder / FILES["figure"])
 
     @classmethod
-    def load(cls, fit_dir) -> "PermeabilityFit":
+    def load(cls, fit_dir) -> "RelaxationFit":
         """Read the transient fit saved in a fit folder."""
         import pandas as pd
 
@@ -250,8 +249,8 @@ class PermeabilityFit:
                    settings=d.get("settings", {}), warnings=d.get("warnings", []))
 
 
-def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
-                     progress=None) -> PermeabilityFit:
+def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
+                     progress=None) -> RelaxationFit:
     """Fit ``Phi``, ``E_s`` and the factor on ``k_bar`` to the within-step flow rates of ``fit``'s runs.
 
     Parameters
@@ -270,7 +269,7 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
 
     Returns
     -------
-    PermeabilityFit
+    RelaxationFit
 
     Raises
     ------
@@ -283,7 +282,6 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     import lmfit
     import pandas as pd
 
-    from beadflow.fit.checks import on_bounds
 
     t_start = _time.perf_counter()
     runs = load_runs(fit)
@@ -370,7 +368,7 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
     table = pd.concat([r.bins.assign(run=r.name) for r in runs], ignore_index=True)
     table = table[["run", "step", "bin", "t_change_s", "t_start_s", "t_end_s", "q_m3_per_s", "q_stderr_m3_per_s"]]
     table = table.assign(q_model_m3_per_s=final, residual=(q - final) / sigma)
-    return PermeabilityFit(
+    return RelaxationFit(
         values={k: float(v) for k, v in values.items()}, stderr=stderr, correlation=corr,
         chi_square=float(res.chisqr), reduced_chi_square=float(res.redchi), n_bins=int(q.size), dof=int(res.nfree),
         nfev=int(res.nfev), success=bool(res.success), message=str(res.message), consistent=consistent, z=z,
@@ -379,5 +377,5 @@ def fit_permeability(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float 
         warnings=warnings, elapsed_s=_time.perf_counter() - t_start)
 
 
-__all__ = ["fit_permeability", "PermeabilityFit", "bin_model", "load_runs", "relaxation_signal", "FILES",
+__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "load_runs", "relaxation_signal", "FILES",
            "CONSISTENT_SIGMAS", "MIN_SIGNAL"]

@@ -1,5 +1,8 @@
-"""The result of a fit (:class:`RigidFit`): values, errors and correlation, its report, the fit folder it
-writes (``fit.json``, lmfit's ``modelresult.json``, tables, figure) and reads back."""
+"""The results of a fit: the steady fit (:class:`RigidFit`: values, errors and correlation, its checks) and
+the campaign's fit (:class:`CampaignFit`: the steady fit, the hold check and the relaxation fit), which
+reports itself and writes the fit folder (``fit.json``, lmfit's ``modelresult.json``, tables, figures) and
+reads it back. Both are immutable once made: what a later stage adds makes a new :class:`CampaignFit`.
+"""
 from __future__ import annotations
 
 import json
@@ -15,8 +18,10 @@ from beadflow.errors import InputError
 from beadflow.fileio import atomic_dir, read_json, sha256_file, write_json, write_text
 from beadflow.fit.data import Design, RunData, pressure_grid
 from beadflow.fit.flow import RunConstants, flow_rate
+from beadflow.fit.holdcheck import HoldCheck
 from beadflow.fit.model import VARIED, rigid_flow_model
 from beadflow.fit.posterior import Posterior
+from beadflow.fit.relaxation import RelaxationFit
 from beadflow.fit.scan import Scan
 from beadflow.fit.settings import FitSettings
 from beadflow.lab.outputs import jsonable, prepare_out_dir
@@ -25,28 +30,49 @@ SCHEMA = "beadflow.fit/1"
 FILES = {"summary": "fit.json", "modelresult": "modelresult.json", "report": "fit_report.txt",
          "steps": "fit_steps.csv", "curve": "fit_curve.csv", "scan": "scan.csv", "posterior": "posterior.csv",
          "figure": "fit.png"}
+HOLDS_FILE = "holds.csv"
 
 
-@dataclass
+@dataclass(frozen=True)
 class RigidFit:
-    """The result of :func:`fit_rigid`: lmfit's ModelResult plus the data, intervals and checks.
+    """The steady fit (:func:`~beadflow.fit.rigid_fit.fit_rigid`): lmfit's ModelResult plus the data,
+    intervals and checks.
 
-    It reports itself (:meth:`report`), writes a folder (:meth:`save`) and reads it back (:meth:`load`).
+    Immutable: :func:`~beadflow.fit.rigid_fit.fit_rigid` makes it whole. It reports itself
+    (:meth:`report`); :meth:`save` writes a fit folder holding it alone and :meth:`load` reads the steady
+    fit of any fit folder (:class:`CampaignFit` for the whole folder).
+
+    Attributes
+    ----------
+    result : lmfit.model.ModelResult
+    runs : tuple of RunData
+    settings : FitSettings
+    intervals, diagnostics : dict
+        Profile-likelihood intervals; the Darcy departure and conditioning (:mod:`beadflow.fit.checks`).
+    warnings : tuple of str
+        The fit's checks (read from a folder: every warning the folder records).
+    scan, posterior : Scan or None, Posterior or None
+    created_utc : str
+    versions, git : dict
+    source : Path or None
+        The fit folder it was read from (None for a fit made in this process).
+    hashes : dict or None
+        sha256 of that folder's ``fit.json`` and ``modelresult.json``.
     """
 
     result: object  # lmfit.model.ModelResult
-    runs: list
+    runs: tuple
     settings: FitSettings
     intervals: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
-    warnings: list = field(default_factory=list)
+    warnings: tuple = ()
     scan: Scan | None = None
     posterior: Posterior | None = None
     created_utc: str = ""
     versions: dict = field(default_factory=dict)
     git: dict = field(default_factory=dict)
-    holds: dict | None = None  # the hold check (beadflow.fit.campaign): effect row, per-step table
-    permeability: object = None  # the transient fit (beadflow.fit.relaxation.PermeabilityFit)
+    source: Path | None = None
+    hashes: dict | None = None
 
     # ---------------------------------------------------------------- values
     def _param(self, name):
@@ -150,11 +176,12 @@ class RigidFit:
         return pd.concat(out, ignore_index=True)
 
     # ---------------------------------------------------------------- reporting
-    def summary(self) -> dict:
-        """The readable summary written as ``fit.json``.
+    def summary(self, warnings=None) -> dict:
+        """The readable summary of the steady fit (``fit.json`` without the hold check and relaxation fit).
 
         It holds no timestamp (the time of the fit is :attr:`created_utc`, the file's own date): a rerun on
         the same inputs writes the same bytes, so what depends on the fit is not made stale by it.
+        ``warnings`` replaces the fit's own (a campaign reports all of its warnings here).
         """
         res = self.result
         cov = self.covariance
@@ -174,26 +201,17 @@ class RigidFit:
             "method": "lmfit Model.fit, leastsq (Levenberg-Marquardt), weights 1/q_stderr",
             "scan": None if self.scan is None else self.scan.describe(),
             "diagnostics": self.diagnostics,
-            "warnings": list(self.warnings),
+            "warnings": list(self.warnings if warnings is None else warnings),
             "posterior": None if self.posterior is None else self.posterior.describe(),
             "runs": [r.describe() for r in self.runs],
             "settings": asdict(self.settings),
             "versions": self.versions, "git": self.git,
-            **({"holds": self.holds} if self.holds is not None else {}),
-            **({"permeability": self._permeability_summary()} if self.permeability is not None else {}),
             "files": {k: v for k, v in FILES.items() if k != "posterior" or self.posterior is not None},
         })
 
-    def _permeability_summary(self) -> dict:
-        from beadflow.fit.relaxation import FILES as PERMEABILITY_FILES
-
-        pf = self.permeability
-        return {"k_factor": pf.k_factor, "k_factor_stderr": pf.stderr.get("k_factor"), "Phi": pf.values["Phi"],
-                "E_s_Pa": pf.values["E_s_Pa"], "consistent_with_1": pf.consistent, "z": pf.z,
-                "verdict": pf.verdict(), "file": PERMEABILITY_FILES["summary"]}
-
-    def report(self) -> str:
-        """lmfit's ``fit_report``, the profile intervals, the posterior summary and the warnings, as text."""
+    def report(self, warnings=None) -> str:
+        """lmfit's ``fit_report``, the profile intervals, the posterior summary and the warnings (``warnings``
+        replaces the fit's own), as text."""
         lines = [self.result.fit_report(), ""]
         if self.intervals.get("levels"):
             lines.append("[[Profile-likelihood intervals]] (" + self.intervals["method"] + ")")
@@ -214,12 +232,11 @@ class RigidFit:
         lines.append(f"    largest shortfall of the fitted flow below the Darcy line: "
                      f"{dg.get('darcy_departure', float('nan')):.1%} of it, or "
                      f"{dg.get('darcy_departure_sigma', float('nan')):.3g} standard errors (E_s is identified by these)")
-        for w in self.warnings:
+        warnings = self.warnings if warnings is None else warnings
+        for w in warnings:
             lines.append(f"    warning: {w}")
-        if not self.warnings:
+        if not warnings:
             lines.append("    no warnings")
-        if self.permeability is not None:
-            lines += ["", self.permeability.report().rstrip("\n")]
         return "\n".join(lines) + "\n"
 
     def headline(self) -> str:
@@ -234,44 +251,39 @@ class RigidFit:
 
     # ---------------------------------------------------------------- files
     def save(self, out_dir, *, figure: bool = True) -> Path:
-        """Write the fit folder atomically (replacing an earlier fit folder, never other content).
-
-        Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit's ``ModelResult.dumps``, see
-        :func:`modelresult_json`), ``fit_report.txt``,
-        ``fit_steps.csv`` (data, fit, residuals), ``fit_curve.csv`` (dense curve with its 1-sigma band),
-        ``scan.csv``, ``posterior.csv`` (with a posterior) and ``fit.png``.
-        """
-        out_dir = Path(out_dir)
-        prepare_out_dir(out_dir, FILES["summary"], "fit output", [r.folder for r in self.runs])
-        with atomic_dir(out_dir) as tmp:
-            write_text(tmp / FILES["modelresult"], modelresult_json(self.result))
-            steps = self.steps_table()
-            steps.to_csv(tmp / FILES["steps"], index=False)
-            curve = self.curve()
-            curve.to_csv(tmp / FILES["curve"], index=False)
-            if self.scan is not None:
-                self.scan.table().to_csv(tmp / FILES["scan"], index=False)
-            if self.posterior is not None:
-                self.posterior.samples.to_csv(tmp / FILES["posterior"], index=False)
-            if self.holds is not None:
-                pd.DataFrame(self.holds["steps"]).to_csv(tmp / "holds.csv", index=False)
-            if self.permeability is not None:
-                self.permeability.write(tmp, figure=figure)
-            write_text(tmp / FILES["report"], self.report())
-            if figure:
-                from beadflow.fit.figures import fit_figure
-
-                fit_figure(self, steps, curve, tmp / FILES["figure"])
-            write_json(tmp / FILES["summary"], self.summary())
-        return out_dir
+        """Write a fit folder holding this steady fit alone (:meth:`CampaignFit.save`)."""
+        return CampaignFit(self).save(out_dir, figure=figure)
 
     @classmethod
     def load(cls, fit_dir) -> "RigidFit":
-        """Read a fit folder written by :meth:`save` (lmfit ``load_modelresult`` plus ``fit.json``)."""
+        """The steady fit of a fit folder written by :meth:`CampaignFit.save`, with every warning the folder
+        records, its :attr:`source` and :attr:`hashes` (lmfit ``load_modelresult`` plus ``fit.json``)."""
+        return CampaignFit.load(fit_dir).steady
+
+    def write(self, folder, *, figure: bool = True) -> None:
+        """Write the steady fit's files (not ``fit.json`` or the report) into ``folder`` (inside a fit folder's
+        atomic write)."""
+        folder = Path(folder)
+        write_text(folder / FILES["modelresult"], modelresult_json(self.result))
+        steps = self.steps_table()
+        steps.to_csv(folder / FILES["steps"], index=False)
+        curve = self.curve()
+        curve.to_csv(folder / FILES["curve"], index=False)
+        if self.scan is not None:
+            self.scan.table().to_csv(folder / FILES["scan"], index=False)
+        if self.posterior is not None:
+            self.posterior.samples.to_csv(folder / FILES["posterior"], index=False)
+        if figure:
+            from beadflow.fit.figures import fit_figure
+
+            fit_figure(self, steps, curve, folder / FILES["figure"])
+
+    @classmethod
+    def read(cls, fit_dir, s: dict, warnings) -> "RigidFit":
+        """The steady fit from a fit folder and its ``fit.json`` summary ``s``."""
         from lmfit.model import load_modelresult
 
         fit_dir = Path(fit_dir)
-        s = read_json(fit_dir / FILES["summary"], SCHEMA, "no fit.json (not a beadflow fit output folder?)")
         mr_path = fit_dir / FILES["modelresult"]
         if not mr_path.exists():
             raise InputError("no modelresult.json (the lmfit result of the fit)", path=fit_dir)
@@ -297,34 +309,126 @@ class RigidFit:
             p = s["posterior"]
             posterior = Posterior(samples=pd.read_csv(fit_dir / FILES["posterior"]), acceptance=p["acceptance_fraction"],
                                   autocorr=p["autocorrelation_time"], settings=p["settings"])
-        fit = cls(result=result, runs=runs, settings=FitSettings(**settings), intervals=s["intervals"],
-                  diagnostics=s["diagnostics"], warnings=s["warnings"], posterior=posterior,
-                  created_utc=s.get("created_utc", ""), versions=s["versions"], git=s.get("git") or {})
-        fit.holds = s.get("holds")
-        if s.get("permeability") is not None:
-            from beadflow.fit.relaxation import PermeabilityFit
+        scan = None
+        if s.get("scan") and (fit_dir / FILES["scan"]).exists():
+            scan = Scan.from_table(pd.read_csv(fit_dir / FILES["scan"]))
+        return cls(result=result, runs=tuple(runs), settings=FitSettings(**settings), intervals=s["intervals"],
+                   diagnostics=s["diagnostics"], warnings=tuple(warnings), scan=scan, posterior=posterior,
+                   created_utc=s.get("created_utc", ""), versions=s["versions"], git=s.get("git") or {},
+                   source=fit_dir, hashes={name: sha256_file(fit_dir / name)
+                                           for name in (FILES["summary"], FILES["modelresult"])})
 
-            fit.permeability = PermeabilityFit.load(fit_dir)
-        fit.source = fit_dir
-        fit.hashes = {name: sha256_file(fit_dir / name) for name in (FILES["summary"], FILES["modelresult"])}
-        return fit
+
+@dataclass(frozen=True)
+class CampaignFit:
+    """A campaign's fit: the steady fit, the check of its holds and the relaxation fit, as one folder.
+
+    Made by :func:`~beadflow.fit.campaign.fit_campaign` (or around a steady fit alone: ``CampaignFit(fit)``);
+    reports itself (:meth:`report`, :meth:`summary`), writes the fit folder (:meth:`save`) and reads it back
+    (:meth:`load`).
+
+    Attributes
+    ----------
+    steady : RigidFit
+        The steady fit of ``Phi`` and ``E_s`` (with the hold check's window factors when its effect is on):
+        the values predict uses.
+    holds : HoldCheck or None
+        Every hold against the time-dependent model (None: not checked).
+    relaxation : RelaxationFit or None
+        The relaxation fit of ``Phi``, ``E_s`` and the factor on ``k_bar`` (None: not made).
+    warnings : tuple of str or None
+        Every warning of the campaign: the steady fit's, the hold check's, and where the hold check or the
+        relaxation fit says the steady values are biased (None: the steady fit's own).
+    relaxation_error : BeadflowError or None
+        Why the relaxation fit asked for was not made (the data cannot tell the factor); not written.
+    """
+
+    steady: RigidFit
+    holds: HoldCheck | None = None
+    relaxation: RelaxationFit | None = None
+    warnings: tuple | None = None
+    relaxation_error: Exception | None = None
+
+    def __post_init__(self):
+        if self.warnings is None:
+            object.__setattr__(self, "warnings", tuple(self.steady.warnings))
+
+    @property
+    def runs(self):
+        return self.steady.runs
+
+    def headline(self) -> str:
+        return self.steady.headline()
+
+    def summary(self) -> dict:
+        """``fit.json``: the steady fit's summary with every warning, the hold check and the relaxation fit's
+        values and verdict."""
+        s = self.steady.summary(self.warnings)
+        files = s.pop("files")
+        if self.holds is not None:
+            s["holds"] = jsonable(self.holds.to_dict())
+        if self.relaxation is not None:
+            s["permeability"] = jsonable(self.relaxation.brief())
+        s["files"] = files
+        return s
+
+    def report(self) -> str:
+        """The steady fit's report with every warning, then the relaxation fit's (``fit_report.txt``)."""
+        text = self.steady.report(self.warnings)
+        return text if self.relaxation is None else text + "\n" + self.relaxation.report()
+
+    def save(self, out_dir, *, figure: bool = True) -> Path:
+        """Write the fit folder atomically (replacing an earlier fit folder, never other content).
+
+        Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit's ``ModelResult.dumps``, see
+        :func:`modelresult_json`), ``fit_report.txt``, ``fit_steps.csv`` (data, fit, residuals),
+        ``fit_curve.csv`` (dense curve with its 1-sigma band), ``scan.csv``, ``posterior.csv`` (with a
+        posterior), ``fit.png``; ``holds.csv`` with the hold check; the relaxation fit's files with it.
+        """
+        out_dir = Path(out_dir)
+        prepare_out_dir(out_dir, FILES["summary"], "fit output", [r.folder for r in self.runs])
+        with atomic_dir(out_dir) as tmp:
+            self.steady.write(tmp, figure=figure)
+            if self.holds is not None:
+                self.holds.table().to_csv(tmp / HOLDS_FILE, index=False)
+            if self.relaxation is not None:
+                self.relaxation.write(tmp, figure=figure)
+            write_text(tmp / FILES["report"], self.report())
+            write_json(tmp / FILES["summary"], self.summary())
+        return out_dir
+
+    @classmethod
+    def load(cls, fit_dir) -> "CampaignFit":
+        """Read a fit folder written by :meth:`save`."""
+        fit_dir = Path(fit_dir)
+        s = read_json(fit_dir / FILES["summary"], SCHEMA, "no fit.json (not a beadflow fit output folder?)")
+        steady = RigidFit.read(fit_dir, s, s["warnings"])
+        holds = HoldCheck.from_dict(s["holds"]) if s.get("holds") is not None else None
+        relaxation = RelaxationFit.load(fit_dir) if s.get("permeability") is not None else None
+        return cls(steady, holds=holds, relaxation=relaxation, warnings=tuple(s["warnings"]))
 
 
 def modelresult_json(result) -> str:
-    """lmfit's ``ModelResult.dumps()`` with the asteval symbols of its parameters in sorted order.
+    """lmfit's ``ModelResult.dumps()`` in canonical form: every JSON object in sorted key order, also the
+    parameters, which lmfit stores as a JSON string.
 
     lmfit writes ``Parameters.unique_symbols`` in the order of a set of names, which changes with the
-    interpreter's string hashing: the same fit gave different bytes in every process. Sorted, the file
+    interpreter's string hashing: the same fit gave different bytes in every process. Canonical, the file
     depends on the fit alone; :func:`lmfit.model.load_modelresult` reads it as before.
     """
-    state = json.loads(result.dumps())
-    for key in ("params", "init_params"):
-        if isinstance(state.get(key), str):
-            params = json.loads(state[key])
-            if isinstance(params.get("unique_symbols"), dict):
-                params["unique_symbols"] = dict(sorted(params["unique_symbols"].items()))
-            state[key] = json.dumps(params)
-    return json.dumps(state)
+    def canon(x):
+        if isinstance(x, dict):
+            return {k: canon(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [canon(v) for v in x]
+        if isinstance(x, str) and x[:1] in "{[":
+            try:
+                return json.dumps(canon(json.loads(x)), sort_keys=True)
+            except ValueError:
+                return x
+        return x
+
+    return json.dumps(canon(json.loads(result.dumps())), sort_keys=True)
 
 
 def _stderr(par) -> float | None:
@@ -338,4 +442,4 @@ def _chi2_sf(x: float, dof: int) -> float | None:
     return float(chi2.sf(x, dof)) if dof > 0 else None
 
 
-__all__ = ["SCHEMA", "FILES", "RigidFit", "modelresult_json"]
+__all__ = ["SCHEMA", "FILES", "HOLDS_FILE", "RigidFit", "CampaignFit", "modelresult_json"]

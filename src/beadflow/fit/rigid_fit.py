@@ -76,7 +76,7 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, f
         known so far, and it can grow while a phase iterates).
     factors : array_like, optional
         Per stacked step, the model's flow over the steady flow (the window-mean of the time-dependent
-        model, :func:`beadflow.fit.campaign.fit_with_holds`): the model is ``factors * Q*``.
+        model, :func:`beadflow.fit.campaign.fit_campaign`): the model is ``factors * Q*``.
 
     Returns
     -------
@@ -137,18 +137,20 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, f
         _warnings.simplefilter("ignore", RuntimeWarning)
         result = model.fit(design.q, params, weights=1.0 / design.sigma, scale_covar=settings.scale_covar,
                            iter_cb=iter_cb, **design.independent())
-    fit = RigidFit(result=result, runs=runs, settings=settings, scan=scan, created_utc=now(), git=git_state(),
+    fit = RigidFit(result=result, runs=tuple(runs), settings=settings, scan=scan, created_utc=now(), git=git_state(),
                    versions=versions())
     warnings += check_fit(fit, design)
     with track.phase("intervals"):
-        fit.intervals = profile_intervals(result, settings, warnings)  # its evaluations reach result.iter_cb
+        intervals = profile_intervals(result, settings, warnings)  # its evaluations reach result.iter_cb
     result.iter_cb = None
-    fit.diagnostics = diagnostics(fit, design)
+    fit = dataclasses.replace(fit, intervals=intervals)
+    fit = dataclasses.replace(fit, diagnostics=diagnostics(fit, design))
     warnings += identifiability(fit)
+    posterior = None
     if settings.posterior:
         with track.phase("posterior"):
-            fit.posterior = sample_posterior(model, design, result, settings, warnings, iter_cb=iter_cb)
-    fit.warnings = warnings
+            posterior = sample_posterior(model, design, result, settings, warnings, iter_cb=iter_cb)
+    fit = dataclasses.replace(fit, posterior=posterior, warnings=tuple(warnings))
     return fit
 
 

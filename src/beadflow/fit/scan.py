@@ -10,7 +10,7 @@ from beadflow.fit.data import Design
 from beadflow.fit.flow import flow_rate
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scan:
     """The coarse chi-square grid that starts the fit (rigid closed form for every run)."""
 
@@ -38,6 +38,13 @@ class Scan:
     def table(self) -> pd.DataFrame:
         P, E = np.meshgrid(self.Phi, self.E_s, indexing="ij")
         return pd.DataFrame({"Phi": P.ravel(), "E_s_Pa": E.ravel(), "chi_square": self.chi_square.ravel()})
+
+    @classmethod
+    def from_table(cls, table: pd.DataFrame) -> "Scan":
+        """The scan back from its :meth:`table` (``scan.csv``)."""
+        Phi = pd.unique(table["Phi"].to_numpy(float))
+        E_s = pd.unique(table["E_s_Pa"].to_numpy(float))
+        return cls(Phi=Phi, E_s=E_s, chi_square=table["chi_square"].to_numpy(float).reshape(Phi.size, E_s.size))
 
 
 def scan_chi_square(design: Design, Phi_range=(0.01, 0.7), E_s_range=(1e2, 1e7), shape=(48, 51), *,

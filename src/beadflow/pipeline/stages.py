@@ -1,6 +1,6 @@
 """The bodies of the pipeline's fit, predict and report stages (each writes into a given folder).
 
-They compose the library: :func:`beadflow.fit.fit_rigid`, :func:`beadflow.fit.predict`, the effects
+They compose the library: :func:`beadflow.fit.campaign.fit_campaign`, :func:`beadflow.fit.predict`, the effects
 ledger (:func:`beadflow.model.effects.decide_effects`) and the report builder. The engine that caches
 and orders them is :mod:`beadflow.pipeline.engine`.
 """
@@ -56,61 +56,35 @@ def _with_progress(fn, progress) -> dict:
     return {"progress": progress} if progress is not None and "progress" in inspect.signature(fn).parameters else {}
 
 
-def _canonical_modelresult(path: Path) -> None:
-    """Rewrite lmfit's ``modelresult.json`` with every JSON object in sorted key order (also the
-    parameters, which lmfit stores as a JSON string whose symbol table follows set order, so changes
-    between processes): the same fit gives the same bytes. ``load_modelresult`` reads it unchanged."""
-    import json
-
-    from beadflow.fileio import write_text
-
-    def canon(x):
-        if isinstance(x, dict):
-            return {k: canon(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [canon(v) for v in x]
-        if isinstance(x, str) and x[:1] in "{[":
-            try:
-                return json.dumps(canon(json.loads(x)), sort_keys=True)
-            except ValueError:
-                return x
-        return x
-
-    if path.exists():
-        write_text(path, json.dumps(canon(json.loads(path.read_text())), sort_keys=True))
-
-
 def fit_body(rigid_dirs, settings):
-    """Fit Phi and E_s on the rigid runs, with the effects their scenes call for."""
+    """Fit Phi and E_s on the rigid runs, with the effects their scenes call for
+    (:func:`beadflow.fit.campaign.fit_campaign`, as ``beadflow fit`` runs it)."""
 
     def body(tmp: Path, progress=None):
         from beadflow.fit import FitSettings, fit_rigid
-        from beadflow.fit.campaign import fit_with_holds
+        from beadflow.fit.campaign import fit_campaign
 
         fs = settings["fit"]
         base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
         if fit_takes_rtol():
             base["rtol"] = settings["solver"]["rtol"]
-        extra = _with_progress(fit_rigid, progress)
         # 1. a first fit with every effect on gives the values at which the effects are judged
-        first = fit_rigid(rigid_dirs, FitSettings(**base), **extra)
+        first = fit_rigid(rigid_dirs, FitSettings(**base), progress=progress)
         ledgers = [_scene_effects(d, first.Phi, first.E_s, settings) for d in rigid_dirs]
         opts = [led.solve_options() for led in ledgers]
         gravity = any(o["gravity"] == "on" for o in opts)
         compliant = any(o["wall"] != "rigid" for o in opts)
         bending = any(o.get("bending", "on") == "on" for o in opts if o["wall"] != "rigid")
         wall = ("coupled" if any(o["wall"] == "coupled" for o in opts) else "membrane") if compliant else "rigid"
-        # 2. the fit with exactly those effects (the first one when nothing is left out)
+        # 2. the fit with exactly those effects, every hold checked against the time-dependent model (the
+        # transient effect), and the relaxation fit when asked for
         chosen = FitSettings(**base, wall=wall if compliant else "auto", gravity=gravity, bending=bending)
-        # 3. every hold checked against the time-dependent model (the transient effect)
-        fit = fit_with_holds(rigid_dirs, chosen, transient=settings["effects"]["transient"],
-                             tolerance=settings["effects"]["tolerance"], **extra)
-        if fs["permeability"]:
-            from beadflow.fit.relaxation import fit_permeability
-
-            fit.permeability = fit_permeability(fit, **_with_progress(fit_permeability, progress))
-        fit.save(tmp)
-        _canonical_modelresult(tmp / "modelresult.json")
+        campaign = fit_campaign(rigid_dirs, chosen, holds=settings["effects"]["transient"],
+                                tolerance=settings["effects"]["tolerance"], relaxation=fs["permeability"],
+                                progress=progress, relaxation_progress=progress)
+        if campaign.relaxation_error is not None:
+            raise campaign.relaxation_error
+        campaign.save(tmp)
         write_json(tmp / "effects.json", {
             "stage": "fit", "model": {"wall": wall, "gravity": gravity, "bending": bending},
             "ledgers": [_ledger_json(d.name, led, first.Phi, first.E_s) for d, led in zip(rigid_dirs, ledgers)],

@@ -1,4 +1,4 @@
-"""The transient fit: its model against the steady closed form and its own time scaling; recovery of a
+"""The relaxation fit: its model against the steady closed form and its own time scaling; recovery of a
 known permeability factor from generated runs; the verdict on 1."""
 import numpy as np
 import pandas as pd
@@ -6,8 +6,8 @@ import pytest
 
 from beadflow.fit import FitSettings
 from beadflow.fit.flow import RunConstants, flow_rate
-from beadflow.fit.relaxation import PermeabilityFit, _Run, bin_model, fit_permeability
-from beadflow.fit.campaign import fit_with_holds
+from beadflow.fit.campaign import fit_campaign
+from beadflow.fit.relaxation import RelaxationFit, _Run, bin_model, fit_relaxation
 from beadflow.lab.bins import step_bins
 from beadflow.lab.scene import Scene
 from tests.fit.conftest import EXAMPLE, TRUE_E_S, TRUE_PHI, generated
@@ -55,9 +55,9 @@ def test_the_verdict_follows_the_standard_error():
     base = dict(values={"Phi": 0.15, "E_s_Pa": 2.5e4, "k_factor": 1.3}, correlation=None, chi_square=1.0,
                 reduced_chi_square=1.0, n_bins=10, dof=7, nfev=10, success=True, message="", bins=pd.DataFrame(),
                 start={"Phi": 0.15, "E_s_Pa": 2.5e4})
-    near = PermeabilityFit(stderr={"k_factor": 0.2}, consistent=True, z=1.5, **base)
-    far = PermeabilityFit(stderr={"k_factor": 0.1}, consistent=False, z=3.0, **base)
-    none = PermeabilityFit(stderr={"k_factor": None}, consistent=None, z=None, **base)
+    near = RelaxationFit(stderr={"k_factor": 0.2}, consistent=True, z=1.5, **base)
+    far = RelaxationFit(stderr={"k_factor": 0.1}, consistent=False, z=3.0, **base)
+    none = RelaxationFit(stderr={"k_factor": None}, consistent=None, z=None, **base)
     assert "consistent with 1" in near.verdict() and "NOT" not in near.verdict()
     assert "NOT consistent with 1" in far.verdict() and "3 standard errors" in far.verdict()
     assert "cannot be judged" in none.verdict()
@@ -70,8 +70,8 @@ def test_a_known_permeability_factor_is_recovered_and_judged_not_one(tmp_path):
     for seed in (1, 2, 3):
         out, truth = generated(tmp_path / f"s{seed}", seed=seed, permeability_factor=true_k, **SLOW_BED)
         assert truth["permeability_factor"] == true_k
-        steady = fit_with_holds(out, FAST, transient="auto")
-        pf = fit_permeability(steady)
+        steady = fit_campaign(out, FAST, holds="auto").steady
+        pf = fit_relaxation(steady)
         e = pf.stderr
         z.append(((pf.values["Phi"] - TRUE_PHI) / e["Phi"], (pf.values["E_s_Pa"] - TRUE_E_S) / e["E_s_Pa"],
                   (pf.k_factor - true_k) / e["k_factor"]))

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from beadflow.fit import FitSettings, fit_rigid
-from beadflow.fit.campaign import fit_with_holds
+from beadflow.fit.campaign import fit_campaign
 from tests.fit.conftest import TRUE_E_S, TRUE_PHI, generated
 
 # 0.5 mm beads: relaxation times of 7-13 s against 20 s holds and ingest's 10 s settle
@@ -16,12 +16,12 @@ FAST = FitSettings(all_steps=True, sigmas=(), scan_points=(16, 17))
 
 def test_long_holds_leave_the_effect_off_and_the_fit_unchanged(tmp_path):
     out, _ = generated(tmp_path, seed=2, pressures=["20 mbar", "200 mbar", "800 mbar", "2000 mbar"])
-    fit = fit_with_holds(out, FAST)
-    assert not fit.holds["effect"]["used"] and fit.holds["iterations"] == 0
-    assert "leaves out" in fit.holds["effect"]["reason"]
+    fit = fit_campaign(out, FAST)
+    assert not fit.holds.used and fit.holds.iterations == 0
+    assert "leaves out" in fit.holds.effect["reason"]
     plain = fit_rigid(out, FAST)
-    assert fit.Phi == plain.Phi and fit.E_s == plain.E_s
-    assert all(s["settled"] for s in fit.holds["steps"])
+    assert fit.steady.Phi == plain.Phi and fit.steady.E_s == plain.E_s
+    assert all(s["settled"] for s in fit.holds.steps)
     fit.save(tmp_path / "fit", figure=False)
     assert len(pd.read_csv(tmp_path / "fit" / "holds.csv")) == 4
     assert json.loads((tmp_path / "fit" / "fit.json").read_text())["holds"]["effect"]["effect"] == "transient"
@@ -32,13 +32,13 @@ def test_short_holds_are_reported_with_the_effect_off_and_recovered_with_it_on(t
     z_on, z_off = [], []
     for seed in (1, 2, 3):
         out, truth = generated(tmp_path / f"s{seed}", seed=seed, **SLOW)
-        off = fit_with_holds(out, FAST, transient="off")
+        off = fit_campaign(out, FAST, holds="off")
         assert any("the holds were short" in w for w in off.warnings)
         assert "the holds were short" in off.report()
-        on = fit_with_holds(out, FAST, transient="auto")
-        assert on.holds["effect"]["used"] and on.holds["max_factor_change"] <= 1e-5
-        assert 1 <= on.holds["iterations"] <= 6
-        for fit, z in ((on, z_on), (off, z_off)):
+        on = fit_campaign(out, FAST, holds="auto")
+        assert on.holds.used and on.holds.max_factor_change <= 1e-5
+        assert 1 <= on.holds.iterations <= 6
+        for fit, z in ((on.steady, z_on), (off.steady, z_off)):
             z.append(((fit.Phi - TRUE_PHI) / fit.Phi_stderr, (fit.E_s - TRUE_E_S) / fit.E_s_stderr))
     z_on, z_off = np.array(z_on), np.array(z_off)
     assert np.all(np.abs(z_on) < 2.0), z_on
