@@ -51,16 +51,21 @@ def test_the_factor_scales_time_and_flow_together():
     assert q1[0] > 1.05 * q1[-1]  # the bins do see the relaxation
 
 
-def test_the_verdict_follows_the_standard_error():
+def test_the_verdict_follows_the_profile():
     base = dict(values={"Phi": 0.15, "E_s_Pa": 2.5e4, "k_factor": 1.3}, correlation=None, chi_square=1.0,
                 reduced_chi_square=1.0, n_bins=10, dof=7, nfev=10, success=True, message="", bins=pd.DataFrame(),
-                start={"Phi": 0.15, "E_s_Pa": 2.5e4})
-    near = RelaxationFit(stderr={"k_factor": 0.2}, consistent=True, z=1.5, **base)
-    far = RelaxationFit(stderr={"k_factor": 0.1}, consistent=False, z=3.0, **base)
-    none = RelaxationFit(stderr={"k_factor": None}, consistent=None, z=None, **base)
+                start={"Phi": 0.15, "E_s_Pa": 2.5e4}, z=1.5, stderr={"k_factor": 0.2})
+    spans = {"k_factor": {"68%": [1.1, 1.5], "95%": [0.95, 1.75]}}
+    near = RelaxationFit(consistent=True, intervals=spans, at_one={"delta_chi_square": 3.1, "p_value": 0.078, "z": 1.76},
+                         **base)
+    far = RelaxationFit(consistent=False, intervals=spans, at_one={"delta_chi_square": 9.0, "p_value": 0.0027, "z": 3.0},
+                        **base)
+    none = RelaxationFit(consistent=None, **{**base, "stderr": {"k_factor": None}})
     assert "consistent with 1" in near.verdict() and "NOT" not in near.verdict()
-    assert "NOT consistent with 1" in far.verdict() and "3 standard errors" in far.verdict()
+    assert "95% profile interval [0.95, 1.75]" in near.verdict() and "linear +/- 0.2" in near.verdict()
+    assert "NOT consistent with 1" in far.verdict() and "Delta chi-square 9 at 1" in far.verdict()
     assert "cannot be judged" in none.verdict()
+    assert near.interval_lines() == ["k_factor 1.3: 68% [1.1, 1.5], 95% [0.95, 1.75] (linear +/- 0.2)"]
 
 
 @pytest.mark.slow
@@ -71,13 +76,31 @@ def test_a_known_permeability_factor_is_recovered_and_judged_not_one(tmp_path):
         out, truth = generated(tmp_path / f"s{seed}", seed=seed, permeability_factor=true_k, **SLOW_BED)
         assert truth["permeability_factor"] == true_k
         steady = fit_campaign(out, FAST, holds="auto").steady
-        pf = fit_relaxation(steady)
+        pf = fit_relaxation(steady, profiles=("k_factor",))
         e = pf.stderr
         z.append(((pf.values["Phi"] - TRUE_PHI) / e["Phi"], (pf.values["E_s_Pa"] - TRUE_E_S) / e["E_s_Pa"],
                   (pf.k_factor - true_k) / e["k_factor"]))
-        assert pf.consistent is False and pf.z > 2.0, pf.verdict()
-        assert pf.success and pf.dof == pf.n_bins - 3
+        lo, hi = pf.interval("k_factor")
+        assert pf.consistent is False and lo > 1.0, pf.verdict()
+        assert pf.at_one["delta_chi_square"] > 3.84 and pf.success and pf.dof == pf.n_bins - 3
+        assert lo < pf.k_factor < hi and pf.interval("k_factor", "68%")[0] > lo  # nested intervals about the best
     z = np.array(z)
     # three seeds, three parameters: each within 3 standard errors, and no parameter biased across seeds
     assert np.all(np.abs(z) < 3.0), z
     assert np.all(np.abs(z.mean(axis=0)) < 2.0), z
+
+
+@pytest.mark.slow
+def test_the_profile_interval_covers_the_true_factor(tmp_path):
+    """A few seeds of the coverage study (benchmarks/coverage_relaxation.py has the table of many): at the
+    true factor 1.0 the 95% profile interval holds 1.0 as often as a calibrated interval would (the count
+    within the binomial 99% band), so the verdict says "consistent with 1" as often."""
+    from tests.fit.relaxation_runs import binomial_bounds, study_row
+
+    rows = [study_row(tmp_path / f"s{seed}", 1.0, seed) for seed in (1, 2, 3, 4)]
+    covered = sum(r["covered95"] for r in rows)
+    lo, hi = binomial_bounds(len(rows))
+    assert lo <= covered <= hi, rows
+    rejected = sum(not r["consistent_with_1"] for r in rows)  # the verdict's false positives
+    assert rejected <= len(rows) - binomial_bounds(len(rows))[0], rows
+    assert all(r["lo68"] > r["lo95"] and r["hi68"] < r["hi95"] for r in rows)

@@ -91,6 +91,8 @@ def fit_cmd(
             typer.echo(f"beadflow: warning: transient fit: {w}", err=True)
         typer.echo(campaign.relaxation.headline())
         typer.echo(campaign.relaxation.verdict())
+        for line in campaign.relaxation.interval_lines():
+            typer.echo(f"  profile: {line}")
     typer.echo(f"wrote {target}")
 
 

@@ -15,6 +15,8 @@ The result is one :class:`~beadflow.fit.result.CampaignFit`.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from beadflow.errors import InputError, OptionError
@@ -28,6 +30,9 @@ from beadflow.fit.settings import FitSettings
 #: Stop the fixed-point iteration when no factor changes by more than this.
 FACTOR_TOL = 1e-5
 MAX_ITER = 6
+#: Combined standard errors between the relaxation fit's Phi or E_s and the steady fit's beyond which the
+#: steady values are called biased (a warning).
+BIAS_SIGMAS = 2.0
 HOLDS = ("auto", "on", "off", "none")
 
 
@@ -87,7 +92,7 @@ def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = 
                 warnings.append(f"the window-mean factors still changed by {change:.2g} after {max_iter} fits; the "
                                 f"values may be off by about that fraction")
         else:
-            warnings += short_hold_warnings(checked)
+            warnings += short_hold_warnings(checked, steady)
         check = HoldCheck.from_tables(checked, decision, iterations, change)
     campaign = CampaignFit(steady, holds=check, warnings=tuple(steady.warnings) + tuple(warnings))
     if not relaxation:
@@ -96,7 +101,31 @@ def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = 
         fitted = fit_relaxation(steady, progress=relaxation_progress, **(relaxation_options or {}))
     except InputError as exc:  # the steady fit stands: the data cannot tell the factor
         return CampaignFit(steady, holds=check, warnings=campaign.warnings, relaxation_error=exc)
-    return CampaignFit(steady, holds=check, relaxation=fitted, warnings=campaign.warnings)
+    return CampaignFit(steady, holds=check, relaxation=fitted,
+                       warnings=campaign.warnings + tuple(relaxation_bias(steady, fitted)))
 
 
-__all__ = ["fit_campaign", "FACTOR_TOL", "MAX_ITER", "HOLDS"]
+def relaxation_bias(steady, relaxation) -> list:
+    """A warning when the relaxation fit's ``Phi`` or ``E_s`` is more than :data:`BIAS_SIGMAS` combined standard
+    errors from the steady fit's: the steady values are biased for the model with the relaxations (the
+    steady fit takes every window as settled and the factor on ``k_bar`` as 1); it says which values
+    predict uses."""
+    parts = []
+    for name, key, v, e in (("Phi", "Phi", steady.Phi, steady.Phi_stderr),
+                            ("E_s", "E_s_Pa", steady.E_s, steady.E_s_stderr)):
+        r, er = relaxation.values[key], relaxation.stderr.get(key)
+        if e is None or er is None:
+            continue
+        z = (r - v) / math.hypot(e, er)
+        if abs(z) > BIAS_SIGMAS:
+            unit = " Pa" if key == "E_s_Pa" else ""
+            parts.append(f"{name} = {v:.5g}{unit} against {r:.5g}{unit} ({abs(z):.3g} standard errors apart)")
+    if not parts:
+        return []
+    return [f"the relaxation fit says the steady fit's values are biased: {'; '.join(parts)} (the steady fit takes "
+            f"the flow in every window as settled and the permeability factor as 1; the relaxation fit's factor is "
+            f"{relaxation.k_factor:.4g}); predict uses the steady fit's values (Phi = {steady.Phi:.5g}, "
+            f"E_s = {steady.E_s:.5g} Pa)"]
+
+
+__all__ = ["fit_campaign", "relaxation_bias", "FACTOR_TOL", "MAX_ITER", "BIAS_SIGMAS", "HOLDS"]

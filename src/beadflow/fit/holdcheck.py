@@ -137,16 +137,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     w1 = np.minimum((st["t_end_s"].to_numpy(float) - t0) / unit, np.nextafter(ends, -np.inf))
     if np.any(w1 <= w0):
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
-    from beadflow.model.transient import simulate
-
-    times = np.unique(np.concatenate([np.linspace(a, b, samples) for a, b in zip(w0, w1)]))
-    r = simulate(proto, times=times, cells=cells, error_estimate=False,
-                 **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity))
-    q_win = []
-    for k in range(len(w0)):
-        inside = (r.t >= w0[k]) & (r.t <= w1[k])
-        tw, qw = r.t[inside], r.Q_out[inside]
-        q_win.append(float(np.trapezoid(qw, tw) / (tw[-1] - tw[0])) if tw.size > 1 else float(qw[0]))
+    q_win, r = window_rates(proto, w0, w1, samples, cells=cells,
+                            **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity))
     rows = []
     for k, h in enumerate(r.holds):
         s01 = h["settling_time"]["0.1%"] * unit
@@ -194,8 +186,9 @@ def window_factors(checked) -> np.ndarray:
     return np.concatenate(f)
 
 
-def short_hold_warnings(checked) -> list:
-    """One warning per run whose steps' windows opened before the flow had settled (the effect off)."""
+def short_hold_warnings(checked, fit) -> list:
+    """One warning per run whose steps' windows opened before the flow had settled (the effect off): the
+    steady values of ``fit`` are biased by them, and predict uses those values."""
     out = []
     for r, _, table in checked:
         short = table.loc[table["flag"] == "short hold"]
@@ -207,7 +200,9 @@ def short_hold_warnings(checked) -> list:
                    f"averaging window opened (window-mean flow off the steady flow by up to "
                    f"{abs(w.window_bias):.2g} > {BIAS_LIMIT:g}; step {int(w.step)}: settling to 0.1% {st}, window "
                    f"opens {w.settle_s:.3g} s after the step, hold {w.hold_s:.3g} s); the fit takes them as "
-                   f"steady (the transient effect is off)")
+                   f"steady (the transient effect is off), so its values are biased, and predict uses them (Phi = "
+                   f"{fit.Phi:.5g}, E_s = {fit.E_s:.5g} Pa); the transient effect on (beadflow fit --holds on, "
+                   f"[effects] transient = \"on\") fits the model's window flow instead")
     return out
 
 

@@ -16,9 +16,16 @@ C_KC``) together with ``Phi`` and ``E_s``:
   ``1/sigma``. The bins cover each hold from ``bin_first`` after the change to its end, so the late bins
   carry the steady flow and the early ones its relaxation; the steady steps are not used again.
 * **Parameters**: ``Phi``, ``log10_E_s`` and ``log10_k_factor`` (``E_s`` and ``k_factor`` are lmfit
-  expressions, their errors from the covariance), started from the steady fit and ``k_factor = 1``;
-  lmfit ``leastsq`` with a finite-difference step above the integrator's tolerance (``epsfcn``).
-* **Verdict**: the factor is *consistent with 1* when ``|k_factor - 1| <= 2`` standard errors.
+  expressions, their linear errors from the covariance, not rescaled: the bins' standard errors are
+  trusted, as in the steady fit), started from the steady fit and ``k_factor = 1``; lmfit ``leastsq``
+  with a finite-difference step above the integrator's tolerance (``epsfcn``).
+* **Intervals**: profile likelihood (:func:`~beadflow.fit.profile.profile_limits`) at 68% and 95%
+  (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. ``Phi``
+  and the factor are strongly correlated (about -0.997 on six-step runs): along that ridge the chi-square
+  is not quadratic and the linear errors are optimistic; the profile follows the ridge.
+* **Verdict**: from the profile: the factor is *consistent with 1* when the profile's ``Delta chi^2`` at
+  ``k_factor = 1`` (the other two fitted again) is at most 3.84, i.e. 1 lies inside the 95% profile
+  interval; the verdict quotes that ``Delta chi^2`` and its p-value.
 
 The result (:class:`RelaxationFit`) reports itself, is saved in the fit folder (``permeability.json``,
 ``permeability_bins.csv``, ``permeability.png``) and read back with :meth:`RelaxationFit.load`.
@@ -36,13 +43,21 @@ from beadflow.errors import InputError, SolverError
 from beadflow.fit.checks import on_bounds
 from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
 from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
+from beadflow.fit.profile import delta_chi2, profile_chi2, profile_limits
 
 #: Bounds of ``log10 k_factor``: the prefactor within a factor 30 of Kozeny-Carman's.
 LOG10_K_BOUNDS = (-1.5, 1.5)
 #: Samples of the model's collected volume per bin for its least-squares slope.
 SAMPLES = 12
-#: Standard errors within which the factor is called consistent with 1.
-CONSISTENT_SIGMAS = 2.0
+#: Coverages of the profile-likelihood intervals, by name.
+LEVELS = {"68%": 0.6827, "95%": 0.95}
+#: The level whose interval decides the verdict (1 inside it: consistent with 1).
+VERDICT_LEVEL = "95%"
+#: Reported parameter: (lmfit parameter, map from it to the reported value).
+PROFILED = {"k_factor": ("log10_k_factor", lambda v: 10.0 ** v), "Phi": ("Phi", float),
+            "E_s_Pa": ("log10_E_s", lambda v: 10.0 ** v)}
+#: Most model evaluations of one profile point (a fit of the two other parameters).
+PROFILE_NFEV = 60
 #: Fewest standard errors (root sum of squares over the bins) by which the relaxation must lift the bins
 #: above the steady flow for the factor to be identified at all.
 MIN_SIGNAL = 3.0
@@ -135,9 +150,18 @@ class RelaxationFit:
     chi_square, reduced_chi_square : float
     n_bins, dof, nfev : int
     consistent : bool or None
-        ``|k_factor - 1| <= 2`` standard errors (None without an error).
+        1 inside the 95% profile interval: the profile's ``Delta chi^2`` at 1 at most 3.84 (None: no profile).
     z : float or None
-        ``(k_factor - 1) / stderr``.
+        ``(k_factor - 1) / stderr``, the linear z-score.
+    intervals : dict
+        ``method``, ``levels`` (``{"68%": 0.6827, "95%": 0.95}``) and per profiled parameter (``k_factor``,
+        ``Phi``, ``E_s_Pa``) ``{level: [lo, hi]}`` (None: beyond a bound, or not bracketed).
+    at_one : dict
+        The profile at ``k_factor = 1``: ``delta_chi_square``, ``p_value``, ``z`` (its signed root).
+    elapsed_s : float
+        Wall time of the fit and its profiles.
+    evaluations : int
+        Model evaluations of the fit and its profiles (``nfev``: of the fit alone).
     bins : pandas.DataFrame
         Per bin: ``run, step, bin, t_change_s, t_start_s, t_end_s, q_m3_per_s, q_stderr_m3_per_s, q_model_m3_per_s,
         residual`` (in standard errors).
@@ -163,27 +187,40 @@ class RelaxationFit:
     start: dict
     curve: object = None
     settings: dict = field(default_factory=dict)
-    warnings: list = field(default_factory=list)
+    warnings: tuple = ()
     elapsed_s: float = 0.0
+    intervals: dict = field(default_factory=dict)
+    at_one: dict = field(default_factory=dict)
+    evaluations: int = 0
 
     @property
     def k_factor(self) -> float:
         return self.values["k_factor"]
 
+    def interval(self, name: str = "k_factor", level: str = VERDICT_LEVEL):
+        """The profile interval ``[lo, hi]`` of ``name`` at ``level`` (None: not profiled)."""
+        return (self.intervals.get(name) or {}).get(level)
+
     def verdict(self) -> str:
-        """One sentence on the factor: consistent with 1 or not, with the z-score."""
+        """One sentence on the factor: consistent with 1 or not, from the profile, with the linear error beside it."""
         e = self.stderr.get("k_factor")
-        if e is None:
-            return f"k_bar factor {self.k_factor:.4g} (no error estimate: consistency with 1 cannot be judged)"
+        lin = f"linear +/- {e:.2g}" if e is not None else "no linear error"
+        if self.consistent is None:
+            if e is None:
+                return f"k_bar factor {self.k_factor:.4g} (no error estimate: consistency with 1 cannot be judged)"
+            return f"k_bar factor {self.k_factor:.4g} ({lin}; no profile: consistency with 1 cannot be judged)"
         word = "consistent with 1" if self.consistent else "NOT consistent with 1"
-        return (f"k_bar factor {self.k_factor:.4g} +/- {e:.2g}: {word} ({abs(self.z):.2g} standard errors from 1; "
-                f"Kozeny-Carman's prefactor {'holds' if self.consistent else 'does not hold'} for this bed)")
+        span = _span(self.interval())
+        d = self.at_one
+        return (f"k_bar factor {self.k_factor:.4g}, {VERDICT_LEVEL} profile interval {span} ({lin}): {word} "
+                f"(profile Delta chi-square {d['delta_chi_square']:.3g} at 1, p = {d['p_value']:.2g}; Kozeny-Carman's "
+                f"prefactor {'holds' if self.consistent else 'does not hold'} for this bed)")
 
     def brief(self) -> dict:
         """The values and verdict that ``fit.json`` repeats (its ``permeability``)."""
         return {"k_factor": self.k_factor, "k_factor_stderr": self.stderr.get("k_factor"), "Phi": self.values["Phi"],
                 "E_s_Pa": self.values["E_s_Pa"], "consistent_with_1": self.consistent, "z": self.z,
-                "verdict": self.verdict(), "file": FILES["summary"]}
+                "k_factor_interval": self.interval(), "verdict": self.verdict(), "file": FILES["summary"]}
 
     def headline(self) -> str:
         def pm(name):
@@ -193,6 +230,19 @@ class RelaxationFit:
         return (f"transient fit: Phi = {pm('Phi')}, E_s = {pm('E_s_Pa')} Pa, k_bar factor = {pm('k_factor')}; "
                 f"chi-square {self.chi_square:.4g} on {self.dof} dof, {self.n_bins} bins")
 
+    def interval_lines(self) -> list:
+        """One line per profiled parameter: its profile intervals next to its linear error."""
+        out = []
+        for name in PROFILED:
+            spans = self.intervals.get(name)
+            if not spans:
+                continue
+            e = self.stderr.get(name)
+            lin = f"linear +/- {e:.3g}" if e is not None else "no linear error"
+            out.append(f"{name:8s} {self.values[name]:.6g}: " + ", ".join(f"{lvl} {_span(v)}" for lvl, v in spans.items())
+                       + f" ({lin})")
+        return out
+
     def to_dict(self) -> dict:
         from beadflow.serialize import jsonable
 
@@ -201,18 +251,25 @@ class RelaxationFit:
             "correlation": {"parameters": ["Phi", "log10_E_s", "log10_k_factor"], "matrix": self.correlation},
             "chi_square": self.chi_square, "reduced_chi_square": self.reduced_chi_square, "n_bins": self.n_bins,
             "dof": self.dof, "nfev": self.nfev, "success": self.success, "message": self.message,
+            "intervals": self.intervals, "at_one": self.at_one,
             "consistent_with_1": self.consistent, "z": self.z, "verdict": self.verdict(),
-            "consistency_rule": f"|k_factor - 1| <= {CONSISTENT_SIGMAS:g} standard errors",
-            "start": self.start, "settings": self.settings, "warnings": self.warnings,
-            "method": "lmfit minimize, leastsq; model: beadflow.model.transient through the measured steps, "
-                      "least-squares slope of the collected volume per bin",
+            "consistency_rule": f"the profile's Delta chi-square at k_factor = 1 at most "
+                                f"{delta_chi2(LEVELS[VERDICT_LEVEL]):.3g} (1 inside the {VERDICT_LEVEL} profile interval)",
+            "start": self.start, "settings": self.settings, "warnings": list(self.warnings),
+            "elapsed_s": self.elapsed_s, "evaluations": self.evaluations,
+            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile); model: "
+                      "beadflow.model.transient through the measured steps, least-squares slope of the collected "
+                      "volume per bin",
             "files": FILES,
         })
 
     def report(self) -> str:
         lines = ["[[Transient fit]] within-step relaxations (relaxation.csv)", f"    {self.headline()}",
-                 f"    {self.verdict()}",
-                 f"    started from the steady fit: Phi = {self.start['Phi']:.5g}, E_s = {self.start['E_s_Pa']:.5g} Pa"]
+                 f"    {self.verdict()}"]
+        if self.intervals.get("levels"):
+            lines.append(f"    profile-likelihood intervals ({self.intervals['method']}):")
+            lines += [f"        {line}" for line in self.interval_lines()]
+        lines.append(f"    started from the steady fit: Phi = {self.start['Phi']:.5g}, E_s = {self.start['E_s_Pa']:.5g} Pa")
         for w in self.warnings:
             lines.append(f"    warning: {w}")
         return "\n".join(lines) + "\n"
@@ -246,11 +303,13 @@ class RelaxationFit:
                    chi_square=d["chi_square"], reduced_chi_square=d["reduced_chi_square"], n_bins=d["n_bins"],
                    dof=d["dof"], nfev=d["nfev"], success=d["success"], message=d["message"],
                    consistent=d["consistent_with_1"], z=d["z"], bins=bins, start=d["start"], curve=curve,
-                   settings=d.get("settings", {}), warnings=d.get("warnings", []))
+                   settings=d.get("settings", {}), warnings=tuple(d.get("warnings", [])),
+                   elapsed_s=d.get("elapsed_s", 0.0), intervals=d.get("intervals", {}), at_one=d.get("at_one", {}),
+                   evaluations=d.get("evaluations", 0))
 
 
 def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
-                     progress=None) -> RelaxationFit:
+                   profiles=tuple(PROFILED), progress=None) -> RelaxationFit:
     """Fit ``Phi``, ``E_s`` and the factor on ``k_bar`` to the within-step flow rates of ``fit``'s runs.
 
     Parameters
@@ -263,7 +322,10 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         lmfit/MINPACK's finite-difference variable: relative steps of about ``sqrt(epsfcn)`` in the
         (internal) parameters, well above the integrator's noise ``rtol``.
     max_nfev : int
-        Most model evaluations.
+        Most model evaluations of the fit (each profile point has :data:`PROFILE_NFEV`).
+    profiles : sequence of str
+        Parameters (of ``k_factor``, ``Phi``, ``E_s_Pa``) whose profile-likelihood intervals are computed;
+        the profile at ``k_factor = 1`` that decides the verdict is always computed.
     progress : callable, optional
         ``progress(done, total)`` after each evaluation (``total`` an estimate that can grow).
 
@@ -331,7 +393,7 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
                          f"relaxation is over before the first bin ({first:g} s after each change) or drowned in the "
                          f"balance noise. Ingest with a smaller --bin-first, or run slower beds or a faster, quieter "
                          f"balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
-    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev)
+    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False)
     keys = {"Phi": "Phi", "E_s_Pa": "E_s", "k_factor": "k_factor", "log10_E_s": "log10_E_s",
             "log10_k_factor": "log10_k_factor"}  # reported name: lmfit parameter
     values = {key: res.params[name].value for key, name in keys.items()}
@@ -359,10 +421,12 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
             warnings.append(f"reduced chi-square {res.redchi:.3g} (p = {p_value:.2g}): the within-step rates scatter "
                             f"more than their standard errors say, or the model misses something within the holds "
                             f"(an overshoot of the controller, drops); the errors are not rescaled")
-    z = consistent = None
+    z = None
     if stderr["k_factor"] is not None:
         z = (values["k_factor"] - 1.0) / stderr["k_factor"]
-        consistent = bool(abs(z) <= CONSISTENT_SIGMAS)
+    intervals, at_one = _profiles(residual, res, profiles, warnings, epsfcn=epsfcn, max_nfev=PROFILE_NFEV,
+                                  scale_covar=False)
+    consistent = None if not at_one else bool(at_one["delta_chi_square"] <= delta_chi2(LEVELS[VERDICT_LEVEL]))
     curves = []
     final = model(res.params, curves)
     table = pd.concat([r.bins.assign(run=r.name) for r in runs], ignore_index=True)
@@ -374,8 +438,51 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         nfev=int(res.nfev), success=bool(res.success), message=str(res.message), consistent=consistent, z=z,
         bins=table, start={"Phi": fit.Phi, "E_s_Pa": fit.E_s}, curve=pd.concat(curves, ignore_index=True),
         settings={"cells": cells, "rtol": rtol, "epsfcn": epsfcn, "samples_per_bin": SAMPLES, "gravity": gravity},
-        warnings=warnings, elapsed_s=_time.perf_counter() - t_start)
+        warnings=tuple(warnings), elapsed_s=_time.perf_counter() - t_start, intervals=intervals, at_one=at_one,
+        evaluations=count[0])
 
 
-__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "load_runs", "relaxation_signal", "FILES",
-           "CONSISTENT_SIGMAS", "MIN_SIGNAL"]
+def _profiles(residual, res, names, warnings, **minimize_kw):
+    """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`)."""
+    from scipy.stats import chi2
+
+    intervals = {"method": "profile likelihood, Delta chi-square against chi-square(1), errors trusted "
+                           "(beadflow.fit.profile)", "levels": dict(LEVELS)}
+    starts = [(res.params["log10_k_factor"].value, res.params)]
+    for key in names:
+        name, to_value = PROFILED[key]
+        try:
+            out = profile_limits(residual, res, name, LEVELS.values(), **minimize_kw)
+        except SolverError as exc:
+            warnings.append(f"the profile of {key} could not be computed ({exc})")
+            continue
+        intervals[key] = {lvl: [None if v is None else float(to_value(v)) for v in out["limits"][level]]
+                          for lvl, level in LEVELS.items()}
+        if key == "k_factor":
+            starts = out["nuisance"]
+        for lvl, (lo, hi) in intervals[key].items():
+            if lo is None or hi is None:
+                warnings.append(f"the {lvl} profile interval of {key} is open on the "
+                                f"{'low' if lo is None else 'high'} side (the profile stays below the level up to "
+                                f"the parameter's bound): the data do not bound it there")
+                break
+    start = min(starts, key=lambda p: abs(p[0]))[1]
+    chi1, _ = profile_chi2(residual, res.params, "log10_k_factor", 0.0, start, **minimize_kw)
+    if chi1 < res.chisqr - 0.05:
+        warnings.append(f"the profile at k_factor = 1 found a lower chi-square ({chi1:.4g}) than the fit "
+                        f"({res.chisqr:.4g}): the fit stopped short of its minimum")
+    d = max(chi1 - float(res.chisqr), 0.0)
+    at_one = {"delta_chi_square": d, "p_value": float(chi2.sf(d, 1)),
+              "z": math.copysign(math.sqrt(d), res.params["log10_k_factor"].value)}
+    return intervals, at_one
+
+
+def _span(v) -> str:
+    if not v:
+        return "n/a"
+    lo, hi = v
+    return f"[{'n/a' if lo is None else f'{lo:.4g}'}, {'n/a' if hi is None else f'{hi:.4g}'}]"
+
+
+__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "load_runs", "relaxation_signal", "FILES", "LEVELS",
+           "VERDICT_LEVEL", "MIN_SIGNAL"]

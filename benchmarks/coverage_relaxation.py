@@ -1,0 +1,127 @@
+"""Coverage of the relaxation fit's profile-likelihood interval and the error rates of its verdict.
+
+    .venv/bin/python benchmarks/coverage_relaxation.py [--seeds 1-100] [--factors 1.0,1.5] [--jobs 1]
+        [--out bench-out/coverage_relaxation.csv] [--profiles k_factor]
+
+For every seed and true factor on ``k_bar``: a SYNTHETIC six-step run of 0.5 mm beads (20 s holds, 20 to
+2000 mbar, balance noise 2 mg, the time-dependent model; tests/fit/relaxation_runs.py) is generated,
+ingested, fitted steady with its holds checked and then by the relaxation fit with the factor's profile
+(:func:`tests.fit.relaxation_runs.study_row`). One CSV row per fit, appended as it finishes (a rerun skips
+the rows already there, so the study can be stopped and resumed). Then the table: per factor, the seeds,
+the coverage of the 95% (and 68%) profile interval and of the linear 95% interval with Clopper-Pearson
+95% bounds, the counts a calibrated 95% interval gives with probability 99% (binomial), the verdict's
+rate of "NOT consistent with 1" (the false-positive rate at 1.0, the power at 1.5), the steady fit's
+mean z-scores of Phi and E_s, and the median time of one relaxation fit (with its profiles) and its
+model evaluations. Quote the machine load (printed) with the times.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "src"))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, study_row  # noqa: E402
+
+
+FIELDS = ["factor", "seed", "k_factor", "k_stderr", "lo68", "hi68", "lo95", "hi95", "covered68", "covered95",
+          "linear_covered95", "consistent_with_1", "delta_chi2_at_1", "z_Phi_steady", "z_E_s_steady", "z_Phi_relaxation",
+          "z_E_s_relaxation", "relaxation_s", "relaxation_nfev", "relaxation_evaluations", "campaign_s", "holds_used", "error"]
+
+
+def seeds_of(text: str) -> list:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def one(job):
+    factor, seed, profiles = job
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            return study_row(tmp, factor, seed, profiles)
+        except Exception as exc:  # a failed fit is a row too: it counts against the study
+            return dict(factor=factor, seed=seed, error=f"{type(exc).__name__}: {exc}")
+
+
+def table(rows) -> str:
+    lines = ["| factor | seeds | 95% profile coverage [CP 95%] | 99% band of a calibrated count | 68% profile | "
+             "linear 95% | NOT consistent with 1 [CP 95%] | mean z Phi, E_s (steady) | fit s (median) | evaluations |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for factor in sorted({float(r["factor"]) for r in rows}):
+        ok = [r for r in rows if float(r["factor"]) == factor and not r.get("error")]
+        failed = sum(1 for r in rows if float(r["factor"]) == factor and r.get("error"))
+        n = len(ok)
+        if n == 0:
+            continue
+        c95 = sum(_true(r["covered95"]) for r in ok)
+        c68 = sum(_true(r["covered68"]) for r in ok)
+        lin = sum(_true(r["linear_covered95"]) for r in ok)
+        rej = sum(not _true(r["consistent_with_1"]) for r in ok)
+        lo, hi = proportion_interval(c95, n)
+        rlo, rhi = proportion_interval(rej, n)
+        blo, bhi = binomial_bounds(n)
+        zp = statistics.fmean(float(r["z_Phi_steady"]) for r in ok)
+        ze = statistics.fmean(float(r["z_E_s_steady"]) for r in ok)
+        t = statistics.median(float(r["relaxation_s"]) for r in ok)
+        nfev = statistics.median(float(r.get("relaxation_evaluations") or r["relaxation_nfev"]) for r in ok)
+        lines.append(f"| {factor:g} | {n}{f' (+{failed} failed)' if failed else ''} | {c95}/{n} = {c95 / n:.0%} "
+                     f"[{lo:.0%}, {hi:.0%}] | {blo}-{bhi} | {c68 / n:.0%} | {lin / n:.0%} | {rej}/{n} = {rej / n:.0%} "
+                     f"[{rlo:.0%}, {rhi:.0%}] | {zp:+.2f}, {ze:+.2f} | {t:.1f} | {nfev:.0f} |")
+    return "\n".join(lines)
+
+
+def _true(v) -> bool:
+    return v is True or str(v) == "True"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1-100")
+    ap.add_argument("--factors", default="1.0,1.5")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--profiles", default="k_factor", help="profiled parameters (k_factor,Phi,E_s_Pa)")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "coverage_relaxation.csv")
+    ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
+    args = ap.parse_args(argv)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    rows = list(csv.DictReader(args.out.open())) if args.out.exists() else []
+    if not args.table_only:
+        print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
+        done = {(float(r["factor"]), int(r["seed"])) for r in rows}
+        profiles = tuple(p for p in args.profiles.split(",") if p)
+        jobs = [(f, s, profiles) for s in seeds_of(args.seeds) for f in (float(x) for x in args.factors.split(","))
+                if (f, s) not in done]
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for row in pool.map(one, jobs):
+                new = not args.out.exists()
+                fields = FIELDS if new else next(csv.reader(args.out.open()))  # a resumed study keeps its columns
+                with args.out.open("a", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+                    if new:
+                        w.writeheader()
+                    w.writerow(row)
+                rows.append({k: str(v) for k, v in row.items()})
+                print(f"factor {row['factor']:g} seed {row['seed']}: " + (row.get("error") or
+                      f"k = {row['k_factor']:.4f} 95% [{row['lo95']}, {row['hi95']}], consistent with 1: "
+                      f"{row['consistent_with_1']}, {row['relaxation_s']:.1f} s, {row['relaxation_nfev']} evaluations"),
+                      flush=True)
+        print(f"{len(jobs)} fit(s) in {time.perf_counter() - t0:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""Profile-likelihood intervals of a least-squares fit whose residuals are costly.
+
+The profile of a parameter ``x`` is ``chi2_p(x) = min over the others of chi2``; its signed root
+``z(x) = sign(x - x_hat) sqrt(chi2_p(x) - chi2_min)`` is a straight line of slope ``1/stderr`` for a linear
+model and close to one for a smooth nonlinear model, so each side's limit at ``Delta chi^2 = c`` (``c`` from
+the chi-square distribution with one degree of freedom) is found by the secant method on ``z(x) = sqrt(c)``
+from the linear estimate: a few profile points per side, each a least-squares fit of the other parameters
+started from the nearest point found so far. The limits of lower levels are interpolated linearly in ``z``
+between the points that bracket them. lmfit's ``conf_interval`` does the same job with a fixed, larger
+number of profile points; it is the independent check of :func:`profile_limits` in the tests.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def delta_chi2(level: float) -> float:
+    """``Delta chi^2`` of a one-parameter interval of coverage ``level`` (0.95 -> 3.84)."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(level, 1))
+
+
+def profile_chi2(residual, params, name: str, x: float, start=None, **minimize_kw):
+    """``(chi2, params)`` of the fit with ``name`` fixed at ``x`` and the other varied parameters fitted.
+
+    ``start`` (lmfit Parameters) gives their start values (default: ``params``).
+    """
+    import lmfit
+
+    p = params.copy()
+    if start is not None:
+        for n, par in p.items():
+            if par.vary and n != name:
+                par.set(value=start[n].value)
+    p[name].set(value=x, vary=False)
+    r = lmfit.minimize(residual, p, method="leastsq", **minimize_kw)
+    return float(r.chisqr), r.params
+
+
+def profile_limits(residual, result, name: str, levels, *, scale: float | None = None, tol: float = 0.02,
+                   max_points: int = 6, **minimize_kw) -> dict:
+    """Profile-likelihood limits of the lmfit parameter ``name`` at the coverages ``levels``.
+
+    Parameters
+    ----------
+    residual : callable
+        ``residual(params)`` of the fit (weighted residuals).
+    result : lmfit.minimizer.MinimizerResult
+        The best fit.
+    name : str
+        A varied parameter of ``result.params``.
+    levels : sequence of float
+        Coverages, e.g. ``(0.6827, 0.95)``; the largest is solved for, the others interpolated.
+    scale : float, optional
+        The first step's size per unit of ``z`` (default: the parameter's standard error, else 5% of its
+        value or 0.05).
+    tol : float
+        Accept a point whose ``|z|`` is within ``tol`` of ``sqrt(c)``.
+    max_points : int
+        Most profile points per side.
+    **minimize_kw
+        Passed to every profile fit (``lmfit.minimize``, ``leastsq``).
+
+    Returns
+    -------
+    dict
+        ``limits``: ``{level: [lo, hi]}`` in the parameter's own scale (None where the profile stays below
+        the level up to the parameter's bound, or the search did not bracket it); ``points``: the profile
+        points ``[x, Delta chi^2]`` sorted by ``x``; ``fits``: the profile fits made; ``nuisance``: for every
+        point, the fitted parameters (lmfit Parameters), to start further profile fits from.
+    """
+    par = result.params[name]
+    x_hat, chi_min = float(par.value), float(result.chisqr)
+    levels = sorted(float(v) for v in levels)
+    z_top = math.sqrt(delta_chi2(levels[-1]))
+    s = scale if scale is not None else par.stderr
+    if s is None or not np.isfinite(s) or s <= 0:
+        s = 0.05 * abs(x_hat) if x_hat != 0 else 0.05
+    lo_b = par.min if np.isfinite(par.min) else -np.inf
+    hi_b = par.max if np.isfinite(par.max) else np.inf
+    points = [(x_hat, 0.0, result.params)]
+    fits = 0
+    for side in (-1.0, 1.0):
+        bound = lo_b if side < 0 else hi_b
+        mine = [(x_hat, 0.0, result.params)]
+        x = x_hat + side * z_top * s
+        for _ in range(max_points):
+            x = min(max(x, lo_b), hi_b)
+            start = min(mine, key=lambda p: abs(p[0] - x))[2]
+            chi, prm = profile_chi2(residual, result.params, name, x, start, **minimize_kw)
+            fits += 1
+            z = side * math.sqrt(max(chi - chi_min, 0.0))
+            mine.append((x, z, prm))
+            if abs(abs(z) - z_top) <= tol or (x == bound and abs(z) < z_top):
+                break
+            (x0, z0, _), (x1, z1, _) = sorted(mine, key=lambda p: abs(p[1] - side * z_top))[:2]
+            if z1 == z0:
+                x = x_hat + 2.0 * (x - x_hat)
+                continue
+            step = (side * z_top - z1) * (x1 - x0) / (z1 - z0)
+            far = 3.0 * abs(x - x_hat)  # no wild jumps: at most three times as far out as the last point
+            x = x1 + max(-far, min(far, step))
+        points += mine[1:]
+    points.sort(key=lambda p: p[0])
+    xs = np.array([p[0] for p in points])
+    zs = np.array([p[1] for p in points])
+    limits = {}
+    for level in levels:
+        zl = math.sqrt(delta_chi2(level))
+        limits[level] = [_crossing(xs[::-1], zs[::-1], -zl, tol), _crossing(xs, zs, zl, tol)]
+    return {"limits": limits, "points": [[float(x), float(z * z)] for x, z in zip(xs, zs)], "fits": fits,
+            "nuisance": [(float(p[0]), p[2]) for p in points]}
+
+
+def _crossing(xs, zs, target, tol):
+    """The first ``x`` (walking ``xs`` outwards from the best point, ``z = 0``) where ``z`` reaches ``target``;
+    beyond the last point (within ``tol`` of it), on the line through the last two."""
+    start = int(np.flatnonzero(zs == 0.0)[0]) if np.any(zs == 0.0) else 0
+    for i in range(start, len(xs) - 1):
+        a, b = zs[i], zs[i + 1]
+        if (a - target) * (b - target) <= 0 and a != b:
+            return float(xs[i] + (target - a) * (xs[i + 1] - xs[i]) / (b - a))
+    if len(xs) - start >= 2 and abs(zs[-1] - target) <= tol and zs[-1] != zs[-2]:
+        return float(xs[-1] + (target - zs[-1]) * (xs[-1] - xs[-2]) / (zs[-1] - zs[-2]))
+    return None
+
+
+__all__ = ["delta_chi2", "profile_chi2", "profile_limits"]

@@ -1,0 +1,68 @@
+"""Profile-likelihood limits: exact for a linear model, lmfit's conf_interval for a nonlinear one."""
+import math
+
+import lmfit
+import numpy as np
+import pytest
+
+from beadflow.fit.profile import delta_chi2, profile_chi2, profile_limits
+
+
+def _fit(model, t, y, sigma, **start):
+    params = lmfit.Parameters()
+    for k, v in start.items():
+        params.add(k, value=v)
+
+    def residual(p):
+        return (y - model(p, t)) / sigma
+
+    return residual, lmfit.minimize(residual, params, method="leastsq", scale_covar=False)
+
+
+def test_a_linear_model_has_the_linear_limits():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 30)
+    y = 1.0 + 2.0 * t + rng.normal(0.0, 0.1, t.size)
+    residual, res = _fit(lambda p, t: p["a"] + p["b"] * t, t, y, 0.1, a=0.0, b=1.0)
+    out = profile_limits(residual, res, "b", (0.6827, 0.95))
+    e = res.params["b"].stderr
+    for level, (lo, hi) in out["limits"].items():
+        half = math.sqrt(delta_chi2(level)) * e  # chi-square quadratic in b: the limits are b +- sqrt(c) stderr
+        assert lo == pytest.approx(res.params["b"].value - half, abs=0.02 * e)
+        assert hi == pytest.approx(res.params["b"].value + half, abs=0.02 * e)
+    assert out["fits"] <= 4  # the linear first guess is the answer on each side
+
+
+def test_a_nonlinear_model_agrees_with_lmfit_conf_interval():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 3.0, 12)
+    sigma = 0.08
+    y = 2.0 * np.exp(-1.3 * t) + rng.normal(0.0, sigma, t.size)
+    model = lambda p, t: p["A"] * np.exp(-p["k"] * t)  # noqa: E731
+    residual, res = _fit(model, t, y, sigma, A=1.0, k=1.0)
+    ours = profile_limits(residual, res, "k", (0.95,), tol=1e-3)["limits"][0.95]
+
+    def prob(best, new):  # Delta chi^2 against chi2(1), errors trusted (as beadflow.fit.intervals)
+        from scipy.stats import chi2
+
+        return chi2.cdf(max(new.chisqr - best.chisqr, 0.0), best.nvarys - new.nvarys)
+
+    mini = lmfit.Minimizer(residual, res.params)
+    ci = lmfit.conf_interval(mini, res, p_names=["k"], sigmas=[0.95], prob_func=prob)
+    lo, hi = ci["k"][0][1], ci["k"][-1][1]
+    assert ours[0] == pytest.approx(lo, rel=2e-3) and ours[1] == pytest.approx(hi, rel=2e-3)
+    # the profile is skewed: the interval is not symmetric about the best value, unlike the linear one
+    best = res.params["k"].value
+    assert abs((hi - best) - (best - lo)) > 0.02 * (hi - lo)
+
+
+def test_a_profile_point_fits_the_other_parameters():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 1.0, 20)
+    y = 1.0 + 2.0 * t + rng.normal(0.0, 0.1, t.size)
+    residual, res = _fit(lambda p, t: p["a"] + p["b"] * t, t, y, 0.1, a=0.0, b=1.0)
+    chi, p = profile_chi2(residual, res.params, "b", 2.5)
+    # the closed form: with b fixed, a = mean(y - b t)
+    assert p["a"].value == pytest.approx(np.mean(y - 2.5 * t), rel=1e-6)
+    assert chi == pytest.approx(np.sum(((y - p["a"].value - 2.5 * t) / 0.1) ** 2), rel=1e-9)
+    assert p["b"].value == 2.5 and res.params["b"].vary  # the best fit's parameters are left alone
