@@ -46,3 +46,22 @@ def test_short_holds_are_reported_with_the_effect_off_and_recovered_with_it_on(t
     # window's flow): the window-mean model moves every seed by over half a standard error, towards the truth
     assert np.all(z_off[:, 0] - z_on[:, 0] > 0.5) and np.all(z_on[:, 1] - z_off[:, 1] > 0.5), (z_on, z_off)
     assert np.all(np.abs(z_on.mean(axis=0)) < 0.6 * np.abs(z_off.mean(axis=0))), (z_on, z_off)
+
+
+def test_the_steady_fit_is_called_biased_when_the_relaxation_fit_disagrees():
+    """issue 20: the campaign warns when the relaxation fit's values are far from the steady fit's and says
+    which values predict uses; within the errors it says nothing."""
+    from types import SimpleNamespace
+
+    from beadflow.fit.campaign import relaxation_bias
+
+    steady = SimpleNamespace(Phi=0.15, Phi_stderr=0.001, E_s=25e3, E_s_stderr=100.0)
+
+    def relax(Phi, E_s):
+        return SimpleNamespace(values={"Phi": Phi, "E_s_Pa": E_s}, stderr={"Phi": 0.001, "E_s_Pa": 100.0},
+                               k_factor=1.4)
+
+    assert relaxation_bias(steady, relax(0.152, 25.1e3)) == []  # 1.4 and 0.7 combined standard errors
+    (w,) = relaxation_bias(steady, relax(0.16, 25.1e3))
+    assert "Phi = 0.15 against 0.16 (7.07 standard errors apart)" in w and "E_s =" not in w.split("(the")[0]
+    assert "predict uses the steady fit's values (Phi = 0.15, E_s = 25000 Pa)" in w and "factor is 1.4" in w

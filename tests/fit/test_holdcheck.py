@@ -40,3 +40,27 @@ def test_missing_columns_are_named():
     scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
     with pytest.raises(InputError, match="t_change_s"):
         hold_check(scene, pd.DataFrame(dict(p_inlet_Pa=[1.0])), 25e3, 0.15)
+
+
+def test_the_window_flow_is_the_least_squares_slope_of_the_collected_volume():
+    """issue 19: the hold check measures the model as ingest measures the data (the slope of the collected
+    volume, not the mean flow); checked against numpy's polyfit on the same samples and against the mean."""
+    from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
+
+    scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
+    E_s, Phi = 25e3, 0.15
+    tau = relaxation_time(Phi) * time_scale(scene, E_s)
+    table = steps_table([30.0, 3.0 * tau], [10.0, 0.3 * tau], [4000.0, 12000.0])
+    _, unit, starts, ends, proto = run_protocol(scene, table, E_s)
+    a = (table["t_start_s"].to_numpy(float) - table["t_change_s"].iloc[0]) / unit
+    b = np.nextafter(ends, -np.inf)
+    slope, r = window_rates(proto, a, b, 16, cells=48, **model_groups(scene, E_s, Phi, "rigid"))
+    for k in range(2):
+        t = np.linspace(a[k], b[k], 16)
+        V = np.interp(t, r.t, r.fluid_expelled)
+        assert slope[k] == pytest.approx(np.polyfit(t, V, 1)[0], rel=1e-9)
+    inside = (r.t >= a[1]) & (r.t <= b[1])
+    mean = np.trapezoid(r.Q_out[inside], r.t[inside]) / (b[1] - a[1])
+    q_ss = r.holds[1]["Q_steady"]
+    # a decaying excess: the slope weighs the window's middle, the mean its large start more
+    assert q_ss < slope[1] < mean
