@@ -7,7 +7,9 @@ the chi-square distribution with one degree of freedom) is found by the secant m
 from the linear estimate: a few profile points per side, each a least-squares fit of the other parameters
 started from the nearest point found so far. The limits of lower levels are interpolated linearly in ``z``
 between the points that bracket them. lmfit's ``conf_interval`` does the same job with a fixed, larger
-number of profile points; it is the independent check of :func:`profile_limits` in the tests.
+number of profile points; it is the independent check of :func:`profile_limits` in the tests. Each
+profile fit starts on the chi-square's valley as the covariance predicts it from the nearest point
+(``d theta_n / d x = C[n, x] / C[x, x]``), which matters where the parameters are strongly correlated.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ def delta_chi2(level: float) -> float:
 def profile_chi2(residual, params, name: str, x: float, start=None, **minimize_kw):
     """``(chi2, params)`` of the fit with ``name`` fixed at ``x`` and the other varied parameters fitted.
 
-    ``start`` (lmfit Parameters) gives their start values (default: ``params``).
+    ``start`` (lmfit Parameters, or a dict of values) gives their start values (default: ``params``).
     """
     import lmfit
 
@@ -34,7 +36,8 @@ def profile_chi2(residual, params, name: str, x: float, start=None, **minimize_k
     if start is not None:
         for n, par in p.items():
             if par.vary and n != name:
-                par.set(value=start[n].value)
+                v = start[n] if isinstance(start, dict) else start[n].value
+                par.set(value=min(max(float(v), par.min), par.max))
     p[name].set(value=x, vary=False)
     r = lmfit.minimize(residual, p, method="leastsq", **minimize_kw)
     return float(r.chisqr), r.params
@@ -83,13 +86,15 @@ def profile_limits(residual, result, name: str, levels, *, scale: float | None =
     hi_b = par.max if np.isfinite(par.max) else np.inf
     points = [(x_hat, 0.0, result.params)]
     fits = 0
+    ridge = _ridge(result, name)
     for side in (-1.0, 1.0):
         bound = lo_b if side < 0 else hi_b
         mine = [(x_hat, 0.0, result.params)]
         x = x_hat + side * z_top * s
         for _ in range(max_points):
             x = min(max(x, lo_b), hi_b)
-            start = min(mine, key=lambda p: abs(p[0] - x))[2]
+            near_x, _, near = min(mine, key=lambda p: abs(p[0] - x))
+            start = {n: near[n].value + slope * (x - near_x) for n, slope in ridge.items()}  # along the ridge
             chi, prm = profile_chi2(residual, result.params, name, x, start, **minimize_kw)
             fits += 1
             z = side * math.sqrt(max(chi - chi_min, 0.0))
@@ -113,6 +118,22 @@ def profile_limits(residual, result, name: str, levels, *, scale: float | None =
         limits[level] = [_crossing(xs[::-1], zs[::-1], -zl, tol), _crossing(xs, zs, zl, tol)]
     return {"limits": limits, "points": [[float(x), float(z * z)] for x, z in zip(xs, zs)], "fits": fits,
             "nuisance": [(float(p[0]), p[2]) for p in points]}
+
+
+def _ridge(result, name: str) -> dict:
+    """How the other varied parameters follow ``name`` along the chi-square's valley, to first order:
+    ``d theta_n / d x = C[n, x] / C[x, x]`` from the covariance (zero without one). Profile fits started
+    there need one or two iterations instead of climbing down to the valley again."""
+    names = [n for n in result.var_names]
+    covar = getattr(result, "covar", None)
+    others = [n for n in names if n != name]
+    if covar is None or name not in names:
+        return {n: 0.0 for n in others}
+    c = np.asarray(covar, dtype=float)
+    k = names.index(name)
+    if not c[k, k] > 0:
+        return {n: 0.0 for n in others}
+    return {n: float(c[names.index(n), k] / c[k, k]) for n in others}
 
 
 def _crossing(xs, zs, target, tol):
