@@ -48,9 +48,10 @@ def fit_cmd(
                               "window-mean flow; off: steady fit, short holds reported; none: no check."),
     transient: bool = typer.Option(False, "--transient", help="Then fit a factor on the Kozeny-Carman permeability "
                                    "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
-                                   "relaxation.csv) with the time-dependent model, and say whether the factor is "
-                                   "consistent with 1 (permeability.json, permeability_bins.csv, permeability.png). "
-                                   "Slow: some 20-60 runs of the model through every run's protocol."),
+                                   "relaxation.csv) with the time-dependent model, with profile-likelihood intervals of the "
+                                   "three, and say whether the factor is consistent with 1 (from its profile; "
+                                   "permeability.json, permeability_bins.csv, permeability.png). Slow: some 100-200 "
+                                   "runs of the model through every run's protocol."),
     transient_cells: int = typer.Option(32, "--transient-cells", help="Cells of the time-dependent model in the "
                                         "transient fit."),
 ):
