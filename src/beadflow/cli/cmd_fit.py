@@ -4,6 +4,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
+
 from beadflow.cli import Argument, Option, command, echo
 
 HELP = (
@@ -24,9 +25,9 @@ def fit_cmd(
     out: Path = Option(None, "--out", "-o", help="Fit folder (default: data/processed/fit/<run ids>)."),
     all_steps: bool = Option(False, "--all-steps", help="Fit every step with a flow, not only steady ones."),
     wall: str = Option("auto", "--wall", help="Model: auto (rigid closed form, or membrane when run.toml "
-                       "gives the syringe's [wall]), rigid, membrane or coupled."),
+                             "gives the syringe's [wall]), rigid, membrane or coupled."),
     scale_covar: bool = Option(False, "--scale-covar", help="Rescale the uncertainties by the reduced "
-                               "chi-square (default: the per-step standard errors are trusted)."),
+                                     "chi-square (default: the per-step standard errors are trusted)."),
     no_scan: bool = Option(False, "--no-scan", help="Start from the guess instead of the chi-square scan."),
     guess_phi: float = Option(0.2, "--guess-phi", help="Start value of Phi with --no-scan."),
     guess_e_s: str = Option("10 kPa", "--guess-E-s", help="Start value of E_s with --no-scan, e.g. '25 kPa'."),
@@ -41,24 +42,26 @@ def fit_cmd(
     thin: int = Option(10, "--thin", help="Keep every THIN-th emcee step."),
     no_figure: bool = Option(False, "--no-figure", help="Do not draw fit.png."),
     holds: str = Option("auto", "--holds", help="The transient effect: check every hold against the "
-                        "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
-                        "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
-                        "window-mean flow; off: steady fit, short holds reported; none: no check."),
+                              "time-dependent model at the fitted values (holds.csv) and, when on (auto: when a "
+                              "window-mean flow is off the steady flow by more than the tolerance), fit the model's "
+                              "window-mean flow; off: steady fit, short holds reported; none: no check."),
     transient: bool = Option(False, "--transient", help="Then fit a factor on the Kozeny-Carman permeability "
-                             "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
-                             "relaxation.csv) with the time-dependent model, and say whether the factor is "
-                             "consistent with 1 (permeability.json, permeability_bins.csv, permeability.png). "
-                             "Slow: some 20-60 runs of the model through every run's protocol."),
+                                   "prefactor k_bar together with Phi and E_s to the within-step flow rates (ingest's "
+                                   "relaxation.csv) with the time-dependent model, with profile-likelihood intervals of the "
+                                   "three, and say whether the factor is consistent with 1 (from its profile; "
+                                   "permeability.json, permeability_bins.csv, permeability.png). Slow: some 100-200 "
+                                   "runs of the model through every run's protocol."),
     transient_cells: int = Option(32, "--transient-cells", help="Cells of the time-dependent model in the "
-                                  "transient fit."),
+                                        "transient fit."),
 ):
     from beadflow.cli.parsing import parse_floats, parse_pair
-    from beadflow.fit import FitSettings, fit_rigid
     from beadflow.errors import InputError
+    from beadflow.fit import FitSettings
+    from beadflow.fit.campaign import HOLDS, fit_campaign
     from beadflow.units import to_si
 
-    if holds not in ("auto", "on", "off", "none"):
-        raise InputError(f"--holds {holds!r}; allowed: auto, on, off, none")
+    if holds not in HOLDS:
+        raise InputError(f"--holds {holds!r}; allowed: {', '.join(HOLDS)}")
     preflight(out, "fit.json", "fit", "fit")
     settings = FitSettings(
         all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
@@ -71,33 +74,25 @@ def fit_cmd(
         steps=mcmc_steps, burn=burn, thin=thin,
     )
     what = "fitting, then sampling the posterior" if posterior else "fitting"
-    with live_bar(what, "evaluations") as progress:
-        if holds == "none":
-            fit = fit_rigid(out_dirs, settings, progress=progress)
-        else:
-            from beadflow.fit.transient_fit import fit_with_holds
-
-            fit = fit_with_holds(out_dirs, settings, transient=holds, progress=progress)
-    target = out if out is not None else default_out("fit", "+".join(r.name for r in fit.runs))
-    if transient:
-        from beadflow.fit.permeability import fit_permeability
-
-        try:
-            with live_bar("transient fit", "model runs") as progress:
-                fit.permeability = fit_permeability(fit, cells=transient_cells, progress=progress)
-        except InputError as exc:  # the steady fit is kept: the data cannot tell the factor
-            fit.save(target, figure=not no_figure)
-            raise InputError(f"{exc} (the steady fit was written to {target})") from None
+    with live_bars() as phase:
+        campaign = fit_campaign(out_dirs, settings, holds=holds, relaxation=transient,
+                                relaxation_options={"cells": transient_cells}, progress=phase(what, "evaluations"),
+                                relaxation_progress=phase("transient fit", "model runs"))
+    target = out if out is not None else default_out("fit", "+".join(r.name for r in campaign.runs))
     with _stderr().status("writing the fit folder", spinner="dots"):
-        fit.save(target, figure=not no_figure)
-    for w in fit.warnings:
+        campaign.save(target, figure=not no_figure)
+    if campaign.relaxation_error is not None:  # the steady fit is kept: the data cannot tell the factor
+        raise InputError(f"{campaign.relaxation_error} (the steady fit was written to {target})")
+    for w in campaign.warnings:
         echo(f"beadflow: warning: {w}", err=True)
-    echo(fit.headline())
-    if fit.permeability is not None:
-        for w in fit.permeability.warnings:
+    echo(campaign.headline())
+    if campaign.relaxation is not None:
+        for w in campaign.relaxation.warnings:
             echo(f"beadflow: warning: transient fit: {w}", err=True)
-        echo(fit.permeability.headline())
-        echo(fit.permeability.verdict())
+        echo(campaign.relaxation.headline())
+        echo(campaign.relaxation.verdict())
+        for line in campaign.relaxation.interval_lines():
+            echo(f"  profile: {line}")
     echo(f"wrote {target}")
 
 
@@ -125,23 +120,43 @@ def live_bar(description: str, unit: str = "points"):
 
     Nothing is drawn when stderr is not a terminal; the bar disappears when the work is done.
     """
+    with live_bars() as phase:
+        yield phase(description, unit)
+
+
+@contextmanager
+def live_bars():
+    """Live rich bars on stderr, one per phase of a piece of work; yields ``phase(description, unit)``, which
+    returns that phase's ``progress(done, total)`` callback. A phase's bar appears at its first call and
+    hides the bar before it; nothing is drawn when stderr is not a terminal."""
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
     from rich.text import Text
 
     class Rate(ProgressColumn):
         def render(self, task):
+            unit = task.fields.get("unit", "points")
             return Text(f"{task.speed:,.0f} {unit}/s" if task.speed else "", style="progress.data.speed")
 
     console = _stderr()
     if not console.is_terminal:
-        yield lambda done, total: None
+        yield lambda description, unit="points": (lambda done, total: None)
         return
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), Rate(), TimeElapsedColumn(),
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=True) as bar:
-        task = bar.add_task(description, total=None)
-        yield lambda done, total: bar.update(task, completed=done, total=total)
+        def phase(description, unit="points"):
+            task = None
+
+            def progress(done, total):
+                nonlocal task
+                if task is None:
+                    for t in bar.tasks:
+                        bar.update(t.id, visible=False)
+                    task = bar.add_task(description, total=None, unit=unit)
+                bar.update(task, completed=done, total=total)
+            return progress
+        yield phase
 
 
 def _stderr():
