@@ -93,30 +93,3 @@ def summarise(prof, margin, P, L, Phi, rtol):
         valid_small_strain=max_strain <= STRAIN_LIMIT,
         length_change=prof["D_z"][..., -1],
     )
-
-
-def point_check(summary, P: float, L: float) -> bool:
-    """:func:`self_check` of one point from the extremes of its profiles: whether it is unphysical.
-
-    ``summary = (max |eps_zz|, min margin, min p, max p, max phi, D_z(1), 0 < phi < 1 everywhere,
-    p and eps_zz finite everywhere)``, as :func:`beadflow.model.kernel.ladder` returns it.
-    """
-    max_eps, _, p_min, p_max, _, _, inside, finite = summary
-    load = P + L
-    slack = 0.1 * load + 1e-300
-    return (not inside or p_min < -slack or p_max > load + slack or max_eps > STRAIN_FAILURE or not finite)
-
-
-def point_summary(summary, P: float, L: float, Phi: float, rtol: float) -> dict:
-    """:func:`summarise` of one point from the extremes of its profiles (see :func:`point_check`), as
-    Python scalars."""
-    max_eps, margin, _, _, phi_max, Dz1, _, _ = summary
-    slack = 1e-9 * (P + L) + 1e-15
-    return {
-        "max_strain": max_eps,
-        "contact_margin": margin,
-        "contact_ok": margin >= -slack,
-        "compacted": phi_max - Phi <= max(10.0 * rtol, 1e-12) * Phi,
-        "valid_small_strain": max_eps <= STRAIN_LIMIT,
-        "length_change": Dz1,
-    }

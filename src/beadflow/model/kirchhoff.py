@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from beadflow.model import chebyshev as cheb, existence, kernel as ckernel
+from beadflow.model import chebyshev as cheb, existence
 from beadflow.model.laws import _w_inverse_analytic
 from beadflow.model.wall import BendingOperator, CoupledWall, MembraneWall, WallShape
 
@@ -588,45 +588,7 @@ def _near_edge(g, P_edge, wall="membrane") -> np.ndarray:
     return near & (g.P > 1e-3 * g.L)
 
 
-def _kernel_fits(wall, closure, bending, n_start, fixed_N) -> bool:
-    """Whether :mod:`beadflow.model.kernel` can run the ladder of these options (it is built and enabled,
-    the membrane wall with bending and the paper's closure, the adaptive ladder from its usual start)."""
-    return (type(wall) is MembraneWall and closure.analytic and bending and n_start is None and fixed_N is None
-            and ckernel.enabled())
-
-
-def beyond_known_edge(P, L, S, T, Phi, wall="membrane"):
-    """The edge ``P*`` of one point of plain floats if it is located already and ``P`` is beyond it (by more
-    than its estimated error), else ``None``: :func:`solve` reports such a point ``no-steady-state`` unsolved."""
-    Pe, est_e = existence.known_edge((S,), (T,), (Phi,), (L,), wall=wall)
-    return float(Pe[0]) if math.isfinite(Pe[0]) and P > Pe[0] * (1.0 + est_e[0]) else None
-
-
-def regular_point(P, L, S, T, Phi, wall, rtol, n_max=N_MAX, profiles=False):
-    """One point of plain floats by the compiled ladder, behind the routing of :func:`solve`: ``None`` where
-    :func:`solve` would decide it otherwise (near an edge: the u form) or the kernel declines (not regular);
-    else :func:`beadflow.model.kernel.ladder`'s tuple.
-
-    The caller checks :func:`_kernel_fits` first, and :func:`beyond_known_edge` (a point past an edge
-    already located is decided without a solve).
-    """
-    # _near_edge for one point, screen first
-    if P + L >= 0.8 * (S + 2.0) / 3.0 and P > 1e-3 * L and existence.near_edge(P, L, S, T, Phi)[0]:
-        return None
-    return ckernel.ladder(P, L, S, T, Phi, rtol, wall.chi_form, n_max, profiles)
-
-
-def _kernel_result(got):
-    """The dictionary of :func:`solve` for one point solved by the kernel."""
-    Q, N, it, est, treatment, phi, chi, _, _ = got
-    return {"edge": np.full(1, np.nan), "Q": np.array([Q]), "N": np.array([N]), "iterations": np.array([it]),
-            "est": np.array([est]), "status": np.array(["ok"], dtype=object),
-            "treatment": np.array([treatment], dtype=object), "warnings": [],
-            "profiles": {N: (np.zeros(1, dtype=int), phi[None, :], chi[None, :])}}
-
-
-def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None, P_edge=None,
-          use_kernel=True):
+def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MAX, fixed_N=None, P_edge=None):
     """Solve the flattened groups ``g`` (a :class:`~beadflow.model.groups.Groups` of 1-D arrays).
 
     Parameters
@@ -634,10 +596,6 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
     fixed_N : int, optional
         Use only this resolution (for convergence studies and benchmarks); the error estimate is then
         the difference with ``fixed_N // 2``.
-    use_kernel : bool
-        A single point that the routing leaves to the Kirchhoff ladder goes to the compiled kernel
-        (:mod:`beadflow.model.kernel`) where it is built and enabled; points it declines, and all points
-        with ``use_kernel=False``, take the numpy ladder.
 
     Returns
     -------
@@ -714,11 +672,6 @@ def solve(g, wall, closure, *, rtol=1e-8, bending=True, n_start=None, n_max=N_MA
             ids = np.flatnonzero(near)
             decided = to_u_form(ids)
             active = active[~np.isin(active, ids[decided])]
-    if use_kernel and n == 1 and active.size == 1 and _kernel_fits(wall, closure, bending, n_start, fixed_N):
-        got = ckernel.ladder(float(g.P[0]), float(g.L[0]), float(g.S[0]), float(g.T[0]), float(g.Phi[0]), rtol,
-                             wall.chi_form, n_max)
-        if got is not None:
-            return _kernel_result(got)
     ends = _end_values(g, closure)  # the same at every level
     next_shape = None  # (points, wall shape on the next level's nodes): the grids nest
     prev_Q = np.full(n, np.nan)

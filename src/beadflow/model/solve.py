@@ -126,30 +126,9 @@ def solve(
     if opts["wall"] == "coupled" and not bending_on:
         raise OptionError("bending", "off", message="the coupled wall needs bending on (T > 0); "
                           "use wall='membrane' for the T -> 0 limit")
-    vals = _scalar_values(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
-    use_kernel = True
-    if (vals is not None and meth == "kirchhoff" and resolution is None and P_edge is None
-            and kirchhoff._kernel_fits(wall_obj, closure, bending_on, None, None)):
-        if opts["gravity"] == "off":
-            vals = (vals[0], 0.0) + vals[2:]
-        keep = True if profiles is None else bool(profiles)
-        Pe = kirchhoff.beyond_known_edge(*vals)
-        if Pe is not None:  # a curve of single calls past the edge: decided by the edge located before
-            res = _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0)
-        else:
-            res = _solve_point(vals, wall_obj, rtol, keep, max_nodes, opts["wall"], effects, described, t0)
-        if res is not None:
-            if progress is not None:
-                progress(1)
-            return res
-        use_kernel = False  # declined: the numpy path from scratch
-    flat = None if vals is None else Groups(*(np.array([v]) for v in vals))
-    if flat is None:
-        g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
-        shape = g.shape
-        flat = g.flat()
-    else:
-        shape = ()
+    g = make_groups(P, L, S, T, Phi, need_S=deformable, need_T=deformable and bending_on)
+    shape = g.shape
+    flat = g.flat()
     if opts["gravity"] == "off":
         flat = Groups(flat.P, np.zeros_like(flat.L), flat.S, flat.T, flat.Phi)
     edge_in = None
@@ -171,7 +150,7 @@ def solve(
         sub = flat if n <= CHUNK else flat.take(sl)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
             res = _solve_chunk(sub, wall_obj, closure, meth, rtol, bending_on, resolution, keep, max_nodes,
-                               None if edge_in is None else edge_in[sl], use_kernel)
+                               None if edge_in is None else edge_in[sl])
         for w in res["warnings"]:
             if w not in warnings:
                 warnings.append(w)
@@ -234,101 +213,6 @@ def _setup(wall, method, gravity, bending, chi_form, elastic_law, permeability_l
     return got
 
 
-def _solve_point(vals, wall_obj, rtol, keep, max_nodes, wall_name, effects, described, t0):
-    """A single point of plain floats by the compiled kernel, with its fields computed for one point;
-    ``None`` where the kernel declines or the answer fails the self-check (the general path then
-    solves the point from scratch, the numpy way)."""
-    P, L, S, T, Phi = vals
-    got = kirchhoff.regular_point(P, L, S, T, Phi, wall_obj, rtol, max_nodes or kirchhoff.N_MAX, profiles=keep)
-    if got is None:
-        return None
-    Q, N, it, est, treatment, phi, chi, summary, rest = got
-    if diagnostics.point_check(summary, P, L):
-        return None
-    try:
-        refs = _point_references(P, L, S, T, Phi, Q)
-    except ArithmeticError:  # a float division by zero (S T underflowing, say): numpy's inf and nan rules apply
-        return None
-    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=Q, **refs,
-                  **diagnostics.point_summary(summary, P, L, Phi, rtol),
-                  nodes=N, iterations=it, estimated_rel_error=est, status="ok", chi_treatment=treatment)
-    z, prof = None, {}
-    if keep:  # diagnostics.profiles, computed by the kernel
-        z = cheb.nodes(N)
-        prof = {"phi": phi, "chi": chi, "p": rest["p"], "D_z": rest["D_z"], "u_z": rest["u_z"],
-                "eps_zz": rest["eps_zz"]}
-    return _point_result(fields, wall_name, effects, described, rtol, t0, z, prof)
-
-
-def _beyond_point(vals, Pe, opts, effects, described, rtol, errors, t0):
-    """The result of one point beyond an edge already located (what the general path gives it: no solve,
-    status ``no-steady-state``, the reference flows; or its :class:`SolverError` with ``errors="raise"``)."""
-    P, L, S, T, Phi = vals
-    if errors == "raise":
-        flat = Groups(*(np.array([v]) for v in vals))
-        raise _failure(flat, {"status": np.array(["no-steady-state"], dtype=object)}, np.ones(1, dtype=bool), opts,
-                       np.array([Pe]))
-    refs = _point_references(P, L, S, T, Phi, math.nan)
-    nan = math.nan
-    fields = dict(P=P, L=L, S=S, T=T, Phi=Phi, Q=nan, **refs, max_strain=nan, contact_margin=nan, contact_ok=False,
-                  compacted=False, valid_small_strain=False, length_change=nan, nodes=1, iterations=0,
-                  estimated_rel_error=nan, status="no-steady-state", chi_treatment="")
-    fields["regime"] = "none"
-    return _point_result(fields, opts["wall"], effects, described, rtol, t0, None, {})
-
-
-def _point_result(fields, wall_name, effects, described, rtol, t0, z, prof) -> SteadyResult:
-    """The :class:`SteadyResult` of one point decided on the one-point path (kirchhoff, no warnings)."""
-    return SteadyResult(**{name: fields[name] for name in SCALAR_FIELDS}, wall=wall_name, method="kirchhoff",
-                        effects=dict(effects), options=dict(described), rtol=rtol,
-                        elapsed_s=time.perf_counter() - t0, warnings=[], z=z, profiles=prof)
-
-
-def _point_references(P, L, S, T, Phi, Q) -> dict:
-    """``Q_darcy, Q_plateau, Q_asymptotic, asymptotic_valid, varphi`` and ``regime`` of one point of the paper's
-    closure, in plain floats: the formulas of :mod:`beadflow.model.asymptotics` (and ``Closure`` for ``W`` and
-    ``varphi``) written out for one point, operation for operation (a tested identity)."""
-    om = 1.0 - Phi
-    Q_D = math.pi * (P + L) * (Phi**3 / om**2)
-    Q_p = 4.0 * math.pi * Phi / (9.0 * om**2) * _w_scalar(Phi)
-    u = 9.0 * P * (1.0 - Phi) / 4.0
-    B = 1.0 / (1.0 + u)
-    gamma = 2.0 * P / (S + 2.0)
-    r = B * B / (1.0 + B)
-    blog = -(1.0 - u / 2.0 + u * u / 3.0 if abs(u) < 1e-6 else math.log1p(u) / u)
-    bracket = 1.0 + 3.0 * gamma * (2.0 + r) - Phi / (1.0 - Phi) * (2.0 / 3.0 * (1.0 + r) - 1.0 + (1.0 - Phi) * blog)
-    Q_a = math.pi * Phi**3 * B * (1.0 + B) * P / (2.0 * (1.0 - Phi)) * bracket
-    Om = ((S + 2.0) / (4.0 * S * T)) ** 0.25
-    valid = L == 0 and gamma * 3.0 < 1.0 and gamma > 3.0 * Phi and Om > 10.0
-    rel_d = Q / Q_D - 1.0 if Q_D > 0 else 0.0
-    rel_p = abs(Q / Q_p - 1.0) if Q_p != 0 else math.inf
-    regime = "sub-darcy"
-    if rel_p <= asymptotics.PLATEAU_TOL:
-        regime = "plateau"
-    if rel_d > asymptotics.DARCY_TOL:
-        regime = "super-darcy"
-    if abs(rel_d) <= asymptotics.DARCY_TOL:
-        regime = "darcy"
-    return {"Q_darcy": Q_D, "Q_plateau": Q_p, "Q_asymptotic": Q_a, "asymptotic_valid": valid,
-            "varphi": Phi / (1.0 + 9.0 * (P + L) * (1.0 - Phi) / 4.0), "regime": regime}
-
-
-_ATANH_C = tuple(1.0 / (2.0 * k + 3.0) for k in range(10))
-
-
-def _w_scalar(phi: float) -> float:
-    """:func:`beadflow.model.laws._w_small` of one float."""
-    if phi < 0.2:
-        t = phi / (2.0 - phi)
-        t2 = t * t
-        acc, pw = 0.0, 1.0
-        for c in _ATANH_C:
-            acc += pw * c
-            pw *= t2
-        return 2.0 * t2 / (1.0 + t) + 2.0 * t * t2 * acc
-    return -phi - math.log1p(-phi)
-
-
 _NAN_IF_FAILED = ("Q", "max_strain", "contact_margin", "length_change", "estimated_rel_error")
 _FALSE_IF_FAILED = ("contact_ok", "compacted", "valid_small_strain")
 _PYTHON_TYPE = {float: float, bool: bool, int: int}
@@ -353,21 +237,6 @@ def _scalar_fields(out, failed: bool) -> dict:
     return fields
 
 
-def _scalar_values(P, L, S, T, Phi, *, need_S, need_T):
-    """``(P, L, S, T, Phi)`` as floats when a single valid point is given as plain numbers, else ``None``."""
-    vals = []
-    for x in (P, L, S, T, Phi):
-        if isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, (bool, np.bool_)):
-            vals.append(float(x))
-        else:
-            return None
-    P, L, S, T, Phi = vals
-    fin = math.isfinite
-    ok = (fin(P) and P >= 0 and fin(L) and L >= 0 and fin(Phi) and 0 < Phi < 1
-          and (not need_S or (fin(S) and S > 0)) and (not need_T or (fin(T) and T > 0)))
-    return (P, L, S, T, Phi) if ok else None
-
-
 def _to_output_grid(z, v):
     """Rows ``v`` on nodes ``z`` to the output Chebyshev grid (spectral resampling, or linear for FD grids)."""
     N = len(z) - 1
@@ -376,8 +245,7 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None,
-                 use_kernel=True):
+def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max_nodes=None, P_edge=None):
     """Solve one chunk; returns scalars, and profiles grouped by node set: ``[(z, indices, {name: rows})]``."""
     n = g.size
     warnings = []
@@ -396,7 +264,7 @@ def _solve_chunk(g, wall, closure, meth, rtol, bending_on, resolution, keep, max
         spectral = True
     elif meth == "kirchhoff":
         r = kirchhoff.solve(g, wall, closure, rtol=rtol, bending=bending_on, fixed_N=resolution, P_edge=P_edge,
-                            n_max=max_nodes or kirchhoff.N_MAX, use_kernel=use_kernel)
+                            n_max=max_nodes or kirchhoff.N_MAX)
         warnings += r["warnings"]
         Q, N_arr, it, est, status, treatment = r["Q"], r["N"], r["iterations"], r["est"], r["status"], r["treatment"]
         groups = [(cheb.nodes(N), idx, phi, chi) for N, (idx, phi, chi) in sorted(r["profiles"].items())]
