@@ -21,7 +21,9 @@ from beadflow.errors import BeadflowError, InputError, OptionError, SolverError
 #: public name -> module that defines it (loaded on first access, PEP 562)
 _LAZY = {
     "solve": "beadflow.model.solve",
-    "existence_limit": "beadflow.model.existence",
+    "existence_limit": "beadflow.model.steady.solver",
+    "SteadySolver": "beadflow.model.steady.solver",
+    "EdgeCache": "beadflow.model.edge.cache",
     "transient": "beadflow.model.transient",
 }
 #: public names that are modules themselves: ``beadflow.transient.simulate(...)``, ``beadflow.transient.step(...)``

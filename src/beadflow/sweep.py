@@ -38,7 +38,9 @@ from beadflow import forked
 from beadflow.errors import BeadflowError, OptionError
 from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, SteadyResult
 from beadflow.model.groups import make_groups
+from beadflow.model.edge.cache import EdgeCache
 from beadflow.model.solve import solve
+from beadflow.model.steady.solver import SteadySolver
 
 EXECUTORS = ("process", "serial", "dask")
 #: Largest default chunk (points per ``solve`` call; the solver's own internal batch).
@@ -74,16 +76,16 @@ def chunk_indices(n: int, m: int) -> list[np.ndarray]:
 def solve_chunk(groups: dict, solve_kw: dict) -> dict:
     """Solve one chunk (runs in a worker): scalar fields as flat arrays plus the result's metadata.
 
+    Each chunk is solved by its own :class:`~beadflow.model.steady.solver.SteadySolver`, given the edges
+    in ``groups["edges"]`` (an :class:`~beadflow.model.edge.cache.EdgeCache`, or ``None``), so a chunk's
+    answer does not depend on what its worker solved before.
     A :class:`~beadflow.errors.BeadflowError` comes back as ``{"error": (class name, message)}`` (the
     error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
     """
     try:
-        if groups.get("edges"):
-            from beadflow.model.existence import import_edges
-
-            import_edges(groups["edges"])
-        r = solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"], profiles=False,
-                  P_edge=groups.get("P_edge"), **solve_kw)
+        solver = SteadySolver(groups.get("edges"))
+        r = solver.solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"],
+                         profiles=False, P_edge=groups.get("P_edge"), **solve_kw)
     except BeadflowError as exc:
         return {"error": (type(exc).__name__, str(exc))}
     fields = {name: np.atleast_1d(np.asarray(getattr(r, name))) for name in SCALAR_FIELDS}
@@ -93,7 +95,7 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
 
 
 def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", workers: int | None = None,
-          scheduler=None, chunk_size: int | None = None, progress=None, **solve_kw) -> SteadyResult:
+          scheduler=None, chunk_size: int | None = None, progress=None, edges=None, **solve_kw) -> SteadyResult:
     """Solve the reduced model on a broadcast grid of points, in chunks, possibly in parallel.
 
     Parameters
@@ -114,11 +116,13 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         :data:`CHUNK_MAX` points (see :func:`n_chunks`).
     progress : callable, optional
         Called with the number of points finished as each chunk completes (in this process).
+    edges : EdgeCache or dict, optional
+        Edges of existence located already (:attr:`beadflow.SteadySolver.edges`, or its ``export()``),
+        handed to the solver of every chunk (a map locates its edges once per column).
     **solve_kw
-        Passed to :func:`beadflow.solve` (``wall``, ``method``, ``rtol``, ``max_nodes``, ``gravity``, ...);
-        ``errors`` defaults to ``"flag"`` here. Profiles are never kept (solve the few points you want
-        to look at directly). ``edges``, a dict from :func:`beadflow.model.existence.export_edges`, is
-        not passed on but put into each worker's cache of edges (a map locates its edges once).
+        Passed to :func:`beadflow.solve` (``wall``, ``method``, ``rtol``, ``max_nodes``, ``P_edge``,
+        ``gravity``, ...); ``errors`` defaults to ``"flag"`` here. Profiles are never kept (solve the few
+        points you want to look at directly).
 
     Returns
     -------
@@ -144,8 +148,9 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
         raise OptionError("workers", workers, message=f"workers={workers!r}; need at least 1")
     if solve_kw.get("wall") == "rigid" and S is None:
         S = np.inf
-    P_edge = solve_kw.pop("P_edge", None)
-    edges = solve_kw.pop("edges", None)
+    P_edge = solve_kw.pop("P_edge", None)  # chunked with the groups
+    if edges is not None and not isinstance(edges, EdgeCache):
+        edges = EdgeCache(edges)
     # Validate every option on an empty batch, and every group value, before starting any worker.
     empty = np.empty(0)
     solve(empty, L=empty, S=None if S is None else empty, T=empty, Phi=empty, profiles=False, **solve_kw)
@@ -165,7 +170,7 @@ def sweep(P, L=0.0, S=None, T=1e-4, Phi=0.05, *, executor: str = "process", work
             workers = _dask_threads(client) if client is not None else (os.cpu_count() or 1)
         chunks = chunk_indices(n, n_chunks(n, workers, chunk_size))
         tasks = [{g: f[idx] for g, f in zip(GROUPS + ("P_edge",), flat)} for idx in chunks]
-        if edges:
+        if edges is not None and len(edges):
             for task in tasks:
                 task["edges"] = edges
         if client is not None:
@@ -198,7 +203,7 @@ def _mp_context():
         return multiprocessing.get_context("fork")
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["beadflow.model.solve"])
+        ctx.set_forkserver_preload(["beadflow.model.steady.solver"])
         return ctx
     return multiprocessing.get_context("spawn")
 

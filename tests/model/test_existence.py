@@ -59,7 +59,7 @@ def test_points_just_below_the_edge_solve_to_their_estimate(S, frac):
 
 
 def test_edge_without_bending_is_where_the_inlet_layer_reaches_one():
-    from beadflow.model.kirchhoff import layer_map
+    from beadflow.model.steady.kirchhoff import layer_map
     from beadflow.model.laws import make_closure
 
     S, Phi = np.array([0.01, 1.0, 1e4]), 0.05
@@ -95,20 +95,23 @@ def test_coupled_wall_without_bending_is_refused_with_a_reason():
 
 
 def test_edges_handed_to_another_cache_classify_without_recomputing(monkeypatch):
-    from beadflow.model import existence
-    from beadflow.model.solve import solve
+    import pickle
+
+    from beadflow.model.edge import limit
+    from beadflow.model.steady.solver import SteadySolver
 
     S = np.array([1.0, 100.0])
-    e = existence_limit(S, 1e-4, 0.05, rtol=existence.EDGE_RTOL)
-    handed = existence.export_edges(S, np.full(2, 1e-4), np.full(2, 0.05), np.zeros(2))
-    assert len(handed) == 2 and all(v[2] is not None for v in handed.values())
-    monkeypatch.setattr(existence, "_EDGE_CACHE", existence.OrderedDict())
-    existence.import_edges(handed)
+    first = SteadySolver()
+    e = first.existence_limit(S, 1e-4, 0.05, rtol=limit.EDGE_RTOL)
+    handed = pickle.loads(pickle.dumps(first.edges))  # as a map hands them to its workers
+    assert len(handed) == 2 and all(v[2] is not None for v in handed.export().values())
+    solver = SteadySolver(handed)
 
     def no_edge(*a, **k):
         raise AssertionError("the edge was located again")
 
-    monkeypatch.setattr(existence, "_edge", no_edge)
+    monkeypatch.setattr(limit, "_edge", no_edge)
+    solve = solver.solve
     r = solve(1.2 * e.P, S=S, T=1e-4, Phi=0.05, errors="flag")
     assert list(r.status) == ["no-steady-state", "no-steady-state"]
     # below the edge the u form starts from the handed edge's solution
@@ -118,7 +121,7 @@ def test_edges_handed_to_another_cache_classify_without_recomputing(monkeypatch)
 
 @pytest.mark.parametrize("L", [0.0, 0.5])
 def test_near_edge_flags_every_point_beyond_the_edge(L):
-    from beadflow.model.existence import near_edge
+    from beadflow.model.steady.route import near_edge
 
     S = np.array([0.01, 0.2, 1.0, 10.0, 100.0, 1e4, 1e7])
     e = existence_limit(S, 1e-4, 0.05, L=L, rtol=1e-6)

@@ -2,8 +2,18 @@
 import numpy as np
 import pytest
 
-from beadflow.model import existence
-from beadflow.model.existence import existence_limit
+from beadflow.model import chebyshev as cheb
+from beadflow.model.edge import coupled
+from beadflow.model.edge.cache import EdgeCache
+from beadflow.model.edge.limit import EDGE_RTOL, edges_of, known_edge
+from beadflow.model.steady import uform, usystem
+from beadflow.model.steady.route import near_edge
+from beadflow.model.steady.solver import DEFAULT_SOLVER, SteadySolver, existence_limit
+
+
+def solve_hard(*args, **kw):
+    """The u form on its own, with a fresh cache of edges."""
+    return uform.solve(*args, edges=EdgeCache(), **kw)
 
 EDGE_S = (0.2, 1.0, 10.0, 100.0, 1e4)
 T, PHI = 1e-4, 0.05
@@ -26,10 +36,10 @@ def test_coupled_edge_agrees_across_resolutions(S):
     one = np.array([1.0])
     got = []
     for N in (64, 128):
-        kind, y, _, _, ok = existence._locate(S * one, T * one, PHI * one, 0 * one, N, 1e-12)
+        kind, y, _, _, ok = coupled._locate(S * one, T * one, PHI * one, 0 * one, N, 1e-12)
         assert ok[0] and kind[0] in (1, 2)
         got.append(y[0, -1])
-    P, *_, nodes, conv, _ = existence._coupled_edge(S * one, T * one, PHI * one, 0 * one, 0.0)
+    P, *_, nodes, conv, _ = coupled._coupled_edge(S * one, T * one, PHI * one, 0 * one, 0.0)
     assert conv[0] and nodes[0] == 256
     got.append(P[0])
     assert np.ptp(got) <= 1e-6 * got[-1]
@@ -67,7 +77,7 @@ def test_kirchhoff_and_u_form_agree_below_the_edge(edges, k):
 
     S, Pe = EDGE_S[k], edges.P[k]
     fr = np.array([0.9, 0.99, 0.999, 1.01])
-    r = existence.solve_hard(fr * Pe, 0.0, S, T, PHI, rtol=1e-8, wall="coupled")
+    r = solve_hard(fr * Pe, 0.0, S, T, PHI, rtol=1e-8, wall="coupled")
     assert list(r["status"]) == ["ok", "ok", "ok", "no-steady-state"]
     assert np.all(np.diff(r["phi_max"][:3]) > 0) and r["phi_max"][2] < edges.extra["phi_max"][k]
     # towards the edge's largest porosity: like sqrt(P* - P) at a fold, like P* - P where phi reaches 1
@@ -87,7 +97,7 @@ def test_fold_is_where_the_branch_turns(edges, S):
     sqrt(10) each (a P* off by more than ~1e-7 would break the law at the last ones)."""
     k = EDGE_S.index(S)
     d = np.array([1e-4, 1e-5, 1e-6])
-    r = existence.solve_hard((1 - d) * edges.P[k], 0.0, S, T, PHI, rtol=1e-10, wall="coupled")
+    r = solve_hard((1 - d) * edges.P[k], 0.0, S, T, PHI, rtol=1e-10, wall="coupled")
     assert np.all(r["status"] == "ok")
     gap = edges.extra["phi_max"][k] - r["phi_max"]
     ratio = gap[:-1] / gap[1:]
@@ -98,16 +108,16 @@ def test_beyond_a_touching_edge_the_u_form_has_only_porosity_above_one(edges):
     """Past an edge where phi reaches 1 the u form still has a solution, and its porosity exceeds 1."""
     S = 100.0
     k = EDGE_S.index(S)
-    e = existence_limit(S, T, PHI, wall="coupled", rtol=existence.EDGE_RTOL)
+    e = existence_limit(S, T, PHI, wall="coupled", rtol=EDGE_RTOL)
     N = 128
     one = np.ones(1)
-    mem = existence._Coupled(N, S * one, T * one, PHI * one)
-    st = existence._cached_edges(S * one, T * one, PHI * one, 0 * one, wall="coupled")[2][0]
-    x = np.concatenate([existence.cheb.resample(st[0][None], N), [[st[1]]]], axis=1)
+    mem = usystem._Coupled(N, S * one, T * one, PHI * one)
+    st = edges_of(EdgeCache(), S * one, T * one, PHI * one, 0 * one, wall="coupled")[2][0]
+    x = np.concatenate([cheb.resample(st[0][None], N), [[st[1]]]], axis=1)
     for f in (0.999, 1.001):
-        u, _, _, ok = existence._newton(x, f * edges.P[k] * one, 0 * one, PHI * one, mem, edge=False, tol=1e-12)
+        u, _, _, ok = usystem._newton(x, f * edges.P[k] * one, 0 * one, PHI * one, mem, edge=False, tol=1e-12)
         assert ok[0]
-        top = existence.phi_of_u(existence._largest(u, N)[0])[0]
+        top = usystem.phi_of_u(usystem._largest(u, N)[0])[0]
         assert (top < 1.0) if f < 1 else (top > 1.0)
     assert e.P == pytest.approx(edges.P[k], rel=1e-4)
 
@@ -123,21 +133,19 @@ def test_vectorised_with_gravity():
 
 
 def test_coupled_and_membrane_edges_do_not_mix_in_the_cache(monkeypatch):
-    monkeypatch.setattr(existence, "_EDGE_CACHE", type(existence._EDGE_CACHE)())
+    solver = SteadySolver()
     S, Tv, Phiv, Lv = (np.array([v]) for v in (1.0, T, PHI, 0.0))
-    m = existence_limit(1.0, T, PHI, rtol=existence.EDGE_RTOL)
-    assert np.isnan(existence.known_edge(S, Tv, Phiv, Lv, wall="coupled")[0][0])
-    c = existence_limit(1.0, T, PHI, wall="coupled", rtol=existence.EDGE_RTOL)
-    assert existence.known_edge(S, Tv, Phiv, Lv)[0][0] == pytest.approx(m.P, rel=1e-4)
-    assert existence.known_edge(S, Tv, Phiv, Lv, wall="coupled")[0][0] == pytest.approx(c.P, rel=1e-4)
+    m = solver.existence_limit(1.0, T, PHI, rtol=EDGE_RTOL)
+    assert np.isnan(known_edge(solver.edges, S, Tv, Phiv, Lv, wall="coupled")[0][0])
+    c = solver.existence_limit(1.0, T, PHI, wall="coupled", rtol=EDGE_RTOL)
+    assert known_edge(solver.edges, S, Tv, Phiv, Lv)[0][0] == pytest.approx(m.P, rel=1e-4)
+    assert known_edge(solver.edges, S, Tv, Phiv, Lv, wall="coupled")[0][0] == pytest.approx(c.P, rel=1e-4)
     assert c.P < 0.8 * m.P
-    handed_m = existence.export_edges(S, Tv, Phiv, Lv)
-    handed_c = existence.export_edges(S, Tv, Phiv, Lv, wall="coupled")
-    assert len(handed_m) == len(handed_c) == 1 and not set(handed_m) & set(handed_c)
+    assert len(solver.edges) == 2 and {k[0] for k in solver.edges.export()} == {1.0, "coupled"}
     # a point between the two edges: the membrane has a steady state there, the coupled wall has none
     P = 0.5 * (m.P + c.P)
-    assert existence.solve_hard(P, 0.0, 1.0, T, PHI, wall="coupled")["status"][0] == "no-steady-state"
-    assert existence.solve_hard(P, 0.0, 1.0, T, PHI)["status"][0] == "ok"
+    assert solve_hard(P, 0.0, 1.0, T, PHI, wall="coupled")["status"][0] == "no-steady-state"
+    assert solve_hard(P, 0.0, 1.0, T, PHI)["status"][0] == "ok"
 
 
 def test_near_edge_flags_every_point_beyond_the_coupled_edge():
@@ -145,9 +153,9 @@ def test_near_edge_flags_every_point_beyond_the_coupled_edge():
     e = existence_limit(S, T, PHI, wall="coupled", rtol=1e-4)
     assert np.all(e.converged)
     for f in (1.0, 1.01, 2.0):
-        assert np.all(existence.near_edge(f * e.P, 0.0, S, T, PHI, wall="coupled"))
+        assert np.all(near_edge(f * e.P, 0.0, S, T, PHI, wall="coupled"))
     # and it is a screen, not everything: far below, nothing is flagged
-    assert not np.any(existence.near_edge(0.5 * e.P, 0.0, S, T, PHI, wall="coupled"))
+    assert not np.any(near_edge(0.5 * e.P, 0.0, S, T, PHI, wall="coupled"))
 
 
 @pytest.mark.parametrize("k", [1, 3])
@@ -159,12 +167,12 @@ def test_solve_routes_the_coupled_wall_near_its_edge(edges, k, monkeypatch):
     from beadflow.model.solve import solve
 
     S, Pe = EDGE_S[k], edges.P[k]
-    ref = existence.solve_hard(np.array([0.99, 0.999]) * Pe, 0.0, S, T, PHI, rtol=1e-8, wall="coupled")
+    ref = solve_hard(np.array([0.99, 0.999]) * Pe, 0.0, S, T, PHI, rtol=1e-8, wall="coupled")
     for j, f in enumerate((0.99, 0.999)):
-        monkeypatch.setattr(existence, "_EDGE_CACHE", type(existence._EDGE_CACHE)())
+        monkeypatch.setattr(DEFAULT_SOLVER, "edges", EdgeCache())
         r = solve(f * Pe, S=S, T=T, Phi=PHI, wall="coupled", errors="flag")
         assert r.status == "ok" and abs(r.Q - ref["Q"][j]) <= 10 * (r.estimated_rel_error + ref["est"][j]) * r.Q
-    monkeypatch.setattr(existence, "_EDGE_CACHE", type(existence._EDGE_CACHE)())
+    monkeypatch.setattr(DEFAULT_SOLVER, "edges", EdgeCache())
     assert solve(1.01 * Pe, S=S, T=T, Phi=PHI, wall="coupled", errors="flag").status == "no-steady-state"
     with pytest.raises(SolverError, match="coupled wall") as exc:
         solve(1.01 * Pe, S=S, T=T, Phi=PHI, wall="coupled")
@@ -178,7 +186,7 @@ def test_a_coupled_map_draws_the_coupled_edge():
 
     m = compute_map("P-S", wall="coupled", resolution=(12, 3), S_range=(1.0, 100.0), load_range=(1e-2, 1e3),
                     executor="serial", workers=1)
-    ref = existence_limit(m.S, T, PHI, wall="coupled", rtol=existence.EDGE_RTOL)
+    ref = existence_limit(m.S, T, PHI, wall="coupled", rtol=EDGE_RTOL)
     assert np.allclose(m.edge, ref.P, rtol=1e-10)
     above = m.load[:, None] > m.edge[None, :] * 1.01
     assert above.any() and np.all(m.status[above] == "no-steady-state")

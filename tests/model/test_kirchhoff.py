@@ -229,7 +229,7 @@ def test_coupled_agrees_with_the_independent_finite_difference_version(P, S):
 def test_the_wall_of_one_level_is_every_other_node_of_the_next(bending):
     """The solver computes the wall once for two levels (the nodes nest): it must be the wall itself."""
     from beadflow.model import chebyshev as cheb
-    from beadflow.model.kirchhoff import _take_shape
+    from beadflow.model.steady.kirchhoff import _take_shape
     from beadflow.model.wall import CoupledWall, MembraneWall
 
     P, L = np.array([890.0, 0.1, 3.0, 0.0]), np.array([0.0, 0.0, 1350.0, 10.0])
@@ -249,8 +249,8 @@ def test_the_wall_of_one_level_is_every_other_node_of_the_next(bending):
 
 
 def test_the_near_edge_screen_keeps_every_point_the_u_form_should_take():
-    # kirchhoff._near_edge screens with P + L >= 0.8 (S + 2)/3 before the membrane's no-flow edge estimate
-    from beadflow.model import existence
+    # route.near_edge screens with P + L >= 0.8 (S + 2)/3 before the membrane's no-flow edge estimate
+    from beadflow.model.steady.route import above_estimate
 
     rng = np.random.default_rng(0)
     n = 3000
@@ -258,6 +258,6 @@ def test_the_near_edge_screen_keeps_every_point_the_u_form_should_take():
     Phi = rng.uniform(0.01, 0.6, n)
     L = np.where(rng.random(n) < 0.5, 0.0, 10 ** rng.uniform(-3, 3, n))
     P = (S + 2) / 3 * 10 ** rng.uniform(-0.5, 0.5, n)
-    flagged = existence.near_edge(P, L, S, T, Phi)
+    flagged = above_estimate(P, L, S, T, Phi)
     assert flagged.sum() > 500
     assert not np.any(flagged & ((P + L) < 0.8 * (S + 2) / 3))

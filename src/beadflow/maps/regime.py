@@ -50,7 +50,7 @@ MAP_MAX_NODES = 256
 
 STRAIN_LEVELS = (0.01, 0.05, 0.10)
 #: The edge of existence per column, to this accuracy (the drawn line; far finer than the grid; the
-#: solver's own, :data:`beadflow.model.existence.EDGE_RTOL`, so that its workers reuse them) ...
+#: solver's own, :data:`beadflow.model.edge.limit.EDGE_RTOL`, so that its workers reuse them) ...
 EDGE_RTOL = 1e-4
 #: ... and points up to this far above it are still solved (the solver itself then decides).
 EDGE_BAND = 1e-2
@@ -241,7 +241,7 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     groups = dict(fixed)
     groups[plane.split("-")[0]] = load[:, None]
     S_all = np.concatenate([S, tS])
-    edge = None
+    edge = known = None
     if plane == "P-S":
         # the edge once per column: the solver skips the points above it (no steady state); on two
         # cores half the columns' edges are located in a forked child meanwhile
@@ -249,8 +249,7 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
         edge, known = _column_edges(S_all, T, Phi, fixed["L"], wall, split=split)
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
-                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND),
-                 **({} if edge is None else {"edges": known}))
+                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND), edges=known)
     r = both[:, :n_S]
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,
@@ -274,25 +273,26 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
 
 
 def _column_edges(S, T, Phi, L, wall="membrane", *, split=False):
-    """The edge of existence of each column (NaN where not located) and the solver's cache entries for
-    them (the workers' u form starts the points next to the edge from these edges' solutions).
+    """The edge of existence of each column (NaN where not located) and the
+    :class:`~beadflow.model.edge.cache.EdgeCache` of them that the map's workers get (their u form starts
+    the points next to the edge from these edges' solutions).
 
     ``split``: the odd columns in a forked child while this process does the even ones (the edges of a
     batch agree with those of its halves to rounding, about 1e-13).
     """
-    from beadflow.model import existence
+    from beadflow.model.steady.solver import SteadySolver
 
     if split and S.size > 1:
         odd = forked.start(_column_edges, S[1::2], T, Phi, L, wall)
-        even_P, even_known = _column_edges(S[0::2], T, Phi, L, wall)
+        even_P, known = _column_edges(S[0::2], T, Phi, L, wall)
         odd_P, odd_known = odd()
-        existence.import_edges(odd_known)
+        known.merge(odd_known)
         edge = np.empty(S.size)
         edge[0::2], edge[1::2] = even_P, odd_P
-        return edge, {**even_known, **odd_known}
-    e = existence.existence_limit(S, T, Phi, L=L, wall=wall, rtol=EDGE_RTOL)
-    known = existence.export_edges(S, np.full_like(S, T), np.full_like(S, Phi), np.full_like(S, L), wall=wall)
-    return np.where(e.converged, e.P, np.nan), known
+        return edge, known
+    solver = SteadySolver()
+    e = solver.existence_limit(S, T, Phi, L=L, wall=wall, rtol=EDGE_RTOL)
+    return np.where(e.converged, e.P, np.nan), solver.edges
 
 
 # ---------------------------------------------------------------------------------------------- marks
