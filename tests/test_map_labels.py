@@ -1,21 +1,22 @@
-"""The regime label of every cell of the paper's Fig. 5 map is unchanged against the map computed before
-the solver learnt to solve up to the edge of existence (tests/data/regime_labels_PS100.npz, made by
-tests/data/make_regime_labels.py at commit 0f3a353), except where that map had no converged solution."""
+"""A regression check (not an independent truth): the regime label of every cell of the paper's Fig. 5 map
+is unchanged against the map computed before the solver learnt to solve up to the edge of existence
+(tests/data/regime_labels_PS100.npz, made by tests/data/make_regime_labels.py at commit 0f3a353), except
+where that map had no converged solution."""
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 DATA = Path(__file__).parent / "data" / "regime_labels_PS100.npz"
 
 
 def _compute_map(**kw):
-    try:
-        from beadflow.maps import compute_map
-    except ImportError:
-        from beadflow.regime_map import compute_map
+    from beadflow.maps import compute_map
+
     return compute_map(**kw)
 
 
+@pytest.mark.slow  # a 100 x 100 map: about 20 s on two cores
 def test_labels_unchanged_except_not_converged():
     ref = np.load(DATA)
     names = [str(n) for n in ref["names"]]

@@ -155,3 +155,26 @@ def test_worker_processes_run_one_blas_thread_each():
     with ProcessPoolExecutor(max_workers=1, mp_context=_mp_context(), initializer=_single_threaded_blas) as pool:
         threads = pool.submit(_blas_threads).result()
     assert threads and all(n == 1 for n in threads)
+
+
+def test_edges_are_handed_to_the_chunks_explicitly_and_change_no_answer(monkeypatch):
+    from beadflow.model.edge import limit
+    from beadflow.model.steady.solver import SteadySolver
+
+    P = np.array([0.5, 1.2, 1.5, 2.0])  # below, near and beyond the edge at S = 1 (P* = 1.306)
+    plain = sweep(P, S=1.0, executor="serial", chunk_size=2)
+    located = SteadySolver()
+    located.existence_limit(1.0, rtol=limit.EDGE_RTOL)
+
+    def no_edge(*a, **k):
+        raise AssertionError("a chunk located the edge again")
+
+    monkeypatch.setattr(limit, "_edge", no_edge)
+    handed = sweep(P, S=1.0, executor="serial", chunk_size=2, edges=located.edges)
+    assert list(handed.status) == list(plain.status) == ["ok", "ok", "no-steady-state", "no-steady-state"]
+    for name in SCALAR_FIELDS:
+        a, b = np.asarray(getattr(handed, name)), np.asarray(getattr(plain, name))
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, b, rtol=1e-12, equal_nan=True, err_msg=name)
+        else:
+            assert list(a) == list(b), name

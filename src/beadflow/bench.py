@@ -46,6 +46,51 @@ PANEL = (
     Case("edge (P = 0.995 P*)", P=1.3, L=0.0, S=1.0),
     Case("beyond the edge", P=1.5, L=0.0, S=1.0, exists=False),
 )
+#: The hostile panel: extremes of every group, each decided in bounded time (solved, flagged, proved to
+#: have no steady state, or refused with the regime and what to try). ``(name, groups, decision)``, the
+#: decision a status of :class:`~beadflow.model.result.SteadyResult` or ``"refused"`` (an
+#: :class:`~beadflow.errors.OptionError`). ``benchmarks/bench_solver.py --hostile`` times each case;
+#: ``tests/model/steady/test_solver.py`` checks the decisions.
+_BASE = dict(P=1.0, L=0.0, S=10.0, T=1e-4, Phi=0.05)
+HOSTILE = tuple((name, {**_BASE, **kw}, decision) for name, kw, decision in (
+    ("P = 0", dict(P=0.0), "ok"),
+    ("P = 1e-300", dict(P=1e-300), "ok"),
+    ("P = 1e-12", dict(P=1e-12), "ok"),
+    ("P = 1e6", dict(P=1e6), "no-steady-state"),
+    ("P = 1e300", dict(P=1e300), "no-steady-state"),
+    ("L = 1e-300", dict(L=1e-300), "ok"),
+    ("L = 1e3", dict(L=1e3), "no-steady-state"),
+    ("L = 1e300", dict(L=1e300), "no-steady-state"),
+    ("S = 1e-300", dict(S=1e-300), "refused"),
+    ("S = 1e-12", dict(S=1e-12), "no-steady-state"),
+    ("S = 1e-4", dict(S=1e-4), "no-steady-state"),
+    ("S = 1e300", dict(S=1e300), "ok"),
+    ("T = 5e-324", dict(T=5e-324), "refused"),
+    ("T = 1e-30", dict(T=1e-30), "not-converged"),
+    ("T = 1e30", dict(T=1e30), "ok"),
+    ("T = 1e300", dict(T=1e300), "refused"),
+    ("Phi = 1e-300", dict(Phi=1e-300), "not-converged"),
+    ("Phi = 1e-12", dict(Phi=1e-12), "ok"),
+    ("Phi = 0.999999", dict(Phi=0.999999), "ok"),
+    ("Phi = 1 - 1e-15", dict(Phi=1 - 1e-15), "no-steady-state"),
+    ("issue 17: L = 100, S = 100, Phi = 0.1", dict(L=100.0, S=100.0, Phi=0.1), "no-steady-state"),
+    ("issue 17: S = 1e-12, L = 0.01, Phi = 0.1", dict(S=1e-12, L=0.01, Phi=0.1), "no-steady-state"),
+    ("issue 21: T = 1e300 at S = 1", dict(S=1.0, T=1e300), "refused"),
+))
+
+
+def decide(groups: dict, **kw):
+    """The decision of one point of :data:`HOSTILE`: its status, or ``"refused"`` with the message."""
+    from beadflow.errors import OptionError
+
+    g = dict(groups)
+    try:
+        r = solve(g.pop("P"), errors="flag", profiles=False, **g, **kw)
+    except OptionError as exc:
+        return "refused", str(exc)
+    return r.status, r
+
+
 #: Points per batch of the batch column (loads spread over 1% below the case's P).
 BATCH = 64
 

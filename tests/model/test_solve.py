@@ -139,9 +139,7 @@ def test_a_single_point_carries_the_fields_of_the_same_point_in_a_batch(P, S):
     names = ["Q", "Q_darcy", "Q_plateau", "Q_asymptotic", "asymptotic_valid", "varphi", "max_strain", "contact_margin",
              "contact_ok", "compacted", "valid_small_strain", "regime", "length_change", "estimated_rel_error",
              "status", "nodes", "iterations", "chi_treatment"]
-    if one.status != "ok":  # how it was found depends on whether this process has met the edge before
-        names = names[:-3]
-    for name in names:
+    for name in names:  # every field, however the point was decided (the edge located before or not)
         a, b = getattr(one, name), getattr(row, name)
         assert type(a) is type(b), name
         if isinstance(a, float):

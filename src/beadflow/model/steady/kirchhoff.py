@@ -404,6 +404,10 @@ def _c_of_W_table():
     return _HermiteTable(0.0, smax, ratio)
 
 
+#: Largest number of nodes the march of :func:`_shoot` steps over.
+MARCH_MAX = 256
+
+
 def _march(pb: _Problem, Q):
     """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
 
@@ -411,14 +415,20 @@ def _march(pb: _Problem, Q):
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
     to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. For the paper's
     closure ``c(W)`` comes from a spline of the universal ``phi^3/(1-phi)`` against ``sqrt(W/kappa)``.
+
+    Above :data:`MARCH_MAX` nodes the march runs on the nested nodes of that order (its cost is the loop
+    over the nodes; the bracket only starts Newton, which works on all of them) and ``W`` is resampled.
     """
-    Mid = cheb.midpoint_matrix(pb.N)
-    dchi_m, g_m = pb.dchi @ Mid, pb.gfun @ Mid
-    h = np.diff(pb.z)
+    step = max(pb.N // MARCH_MAX, 1)
+    N = pb.N // step
+    dchi, gfun = pb.dchi[:, ::step], pb.gfun[:, ::step]
+    Mid = cheb.midpoint_matrix(N)
+    dchi_m, g_m = dchi @ Mid, gfun @ Mid
+    h = np.diff(pb.z[::step])
     Phi = pb.Phi
     cap = pb.Wcap
     W = pb.W0.copy()
-    out = np.empty((Q.size, pb.N + 1))
+    out = np.empty((Q.size, N + 1))
     out[:, 0] = W
     blow = np.zeros(Q.size, dtype=bool)
     if pb.closure.analytic:
@@ -437,86 +447,78 @@ def _march(pb: _Problem, Q):
             guess[0] = phi
             return pb.closure.c(phi, Phi)
 
-    for j in range(pb.N):
+    for j in range(N):
         hj = h[j]
-        k1 = c_of(W) * pb.dchi[:, j] - Q * pb.gfun[:, j]
+        k1 = c_of(W) * dchi[:, j] - Q * gfun[:, j]
         k2 = c_of(W + 0.5 * hj * k1) * dchi_m[:, j] - Q * g_m[:, j]
         k3 = c_of(W + 0.5 * hj * k2) * dchi_m[:, j] - Q * g_m[:, j]
-        k4 = c_of(W + hj * k3) * pb.dchi[:, j + 1] - Q * pb.gfun[:, j + 1]
+        k4 = c_of(W + hj * k3) * dchi[:, j + 1] - Q * gfun[:, j + 1]
         W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         blow |= ~np.isfinite(W) | (W > cap)
         W = np.where(np.isfinite(W), np.clip(W, 0.0, cap), cap)
         out[:, j + 1] = W
+    if step > 1:
+        out = cheb.resample(out, pb.N)
     return np.where(blow, np.inf, W), out
 
 
-def _shoot(pb: _Problem, Q_guess, max_iter=60, qtol=1e-6, edge_tol=1e-4, Q_prev=None):
+def _shoot(pb: _Problem, Q_guess, qtol=1e-6, edge_tol=1e-4, K=16, max_rounds=40):
     """Bracket ``Q`` where Newton failed, using that ``W(1; Q)`` decreases monotonically with ``Q``.
 
     ``f(Q) = W(1; Q) - W(Phi)`` (the inlet value, after a zero-width layer if bending is off). ``f(0) <= 0``
     is needed (else the flow would have to run backwards); making ``Q`` more negative raises ``f`` until
     the porosity reaches ``PHI_MAX`` on the way (``f = inf``). A steady state exists when a finite
     ``f >= 0`` is found before that edge (located to ``edge_tol`` relative: a root closer to it than
-    that has the porosity within a hair of ``PHI_MAX`` and is treated as none); the root is then refined
-    by Illinois regula falsi to ``qtol``, enough for Newton to finish from. ``Q_prev`` (the converged
-    flow of a coarser level, NaN where none) is tried first as a tight bracket ``Q_prev (1 +- 1e-3)``.
+    that has the porosity within a hair of ``PHI_MAX`` and is treated as none); the root is bracketed to
+    ``qtol``, enough for Newton to finish from.
+
+    Each round marches ``K`` values of ``Q`` per point at once (one march of ``K`` rows costs about what
+    one of a single row does: its cost is the loop over the nodes): from ``0`` outwards by doublings
+    while the bracket is open, then ``K`` points inside it, so that it shrinks ``K + 1``-fold a round.
     Returns ``Q, W at the nodes, exists``.
     """
     target = pb.W1 if pb.shape.chi_inlet is None else pb.W1_layer
-    f = lambda q: _march(pb, q)[0] - target
     n = Q_guess.size
-    hi = np.zeros(n)
-    lo = -np.maximum(np.abs(Q_guess), pb.dW / pb.G1)
-    tight = np.zeros(n, dtype=bool)
-    if Q_prev is not None and np.any(np.isfinite(Q_prev)):
-        qp = np.where(np.isfinite(Q_prev), Q_prev, lo)
-        f_a, f_b = f(qp * (1.0 + 1e-3)), f(qp * (1.0 - 1e-3))
-        tight = np.isfinite(Q_prev) & np.isfinite(f_a) & np.isfinite(f_b) & (f_a >= 0) & (f_b <= 0)
-    f_hi = np.where(tight, 0.0, f(hi)) if not np.all(tight) else np.zeros(n)
-    exists = tight | (np.isfinite(f_hi) & (f_hi <= 0))
-    f_lo = f(lo) if not np.all(tight) else np.zeros(n)
-    if np.any(tight):
-        lo, f_lo = np.where(tight, qp * (1.0 + 1e-3), lo), np.where(tight, f_a, f_lo)
-        hi, f_hi = np.where(tight, qp * (1.0 - 1e-3), hi), np.where(tight, f_b, f_hi)
-    for _ in range(60):  # expand until f_lo >= 0 (finite) or blown up
-        need = exists & np.isfinite(f_lo) & (f_lo < 0)
-        if not need.any():
+    rep = pb.take(np.repeat(np.arange(n), K))
+    lo0 = -np.maximum(np.abs(Q_guess), pb.dW / pb.G1)
+    hi = np.zeros(n)  # finite f(hi) <= 0
+    lo = np.full(n, -np.inf)  # f(lo) >= 0 (bracketed) or not finite (the porosity blew up)
+    bracketed = np.zeros(n, dtype=bool)
+    exists = np.ones(n, dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    inside = np.linspace(0.0, 1.0, K + 2)[1:-1]
+    doubling = 2.0 ** np.arange(K)
+    for rnd in range(max_rounds):
+        open_ = ~np.isfinite(lo)
+        base = np.where(rnd == 0, lo0, 2.0 * hi)
+        C = np.where(open_[:, None], base[:, None] * doubling, hi[:, None] + (lo - hi)[:, None] * inside)
+        if rnd == 0:
+            C[:, 0] = 0.0
+        C[done] = hi[done, None]
+        f = (_march(rep, C.ravel())[0].reshape(n, K) - target[:, None])
+        stop = ~np.isfinite(f) | (f >= 0)
+        if rnd == 0:  # f(0) must be finite and <= 0
+            bad0 = ~done & stop[:, 0] & ~((f[:, 0] == 0))
+            exists[bad0], done[bad0] = False, True
+            stop[:, 0] = False
+        hit = stop.any(axis=1)
+        k = np.argmax(stop, axis=1)
+        rows = np.arange(n)
+        upd = ~done & hit
+        prev = np.where(k > 0, C[rows, np.maximum(k - 1, 0)], hi)
+        hi = np.where(upd, prev, np.where(~done & ~hit, C[:, -1], hi))
+        lo = np.where(upd, C[rows, k], lo)
+        bracketed = np.where(upd, np.isfinite(f[rows, k]), bracketed)
+        width = np.abs(hi - lo)
+        fine = upd & bracketed & (width <= qtol * np.abs(lo))
+        edge = ~done & ~bracketed & np.isfinite(lo) & (width <= edge_tol * np.abs(lo))
+        exists[edge] = False
+        gave_up = ~done & ~np.isfinite(lo) & (rnd >= 3)  # 2^(4K) beyond the start and still f < 0
+        exists[gave_up] = False
+        done |= fine | edge | gave_up
+        if done.all():
             break
-        hi, f_hi = np.where(need, lo, hi), np.where(need, f_lo, f_hi)
-        lo = np.where(need, 2.0 * lo, lo)
-        f_lo = np.where(need, f(lo), f_lo)
-    for _ in range(60):  # blown up: bisect towards the edge until a finite f >= 0 turns up
-        blown = exists & ~np.isfinite(f_lo)
-        if not blown.any():
-            break
-        mid = 0.5 * (lo + hi)
-        f_mid = f(mid)
-        up = blown & ~np.isfinite(f_mid)
-        found = blown & np.isfinite(f_mid) & (f_mid >= 0)
-        still = blown & np.isfinite(f_mid) & (f_mid < 0)
-        lo = np.where(up | found, mid, lo)
-        f_lo = np.where(found, f_mid, f_lo)
-        hi, f_hi = np.where(still, mid, hi), np.where(still, f_mid, f_hi)
-        edge = blown & ~found & (np.abs(lo - hi) <= edge_tol * np.abs(lo))
-        exists &= ~edge  # f < 0 right up to the edge of blow-up: no root
-    exists &= np.isfinite(f_lo) & (f_lo >= 0)
-    side = np.zeros(n)
-    for _ in range(max_iter):
-        act = exists & (np.abs(hi - lo) > qtol * np.abs(lo))
-        if not act.any():
-            break
-        denom = f_lo - f_hi
-        q = np.where(denom > 0, (lo * f_hi - hi * f_lo) / np.where(denom > 0, -denom, -1.0), 0.5 * (lo + hi))
-        q = np.where((q <= lo) | (q >= hi) | ~act, 0.5 * (lo + hi), q)
-        f_q = f(q)
-        f_q = np.where(np.isfinite(f_q), f_q, np.inf)
-        right = act & (f_q < 0)  # root between lo and q
-        left = act & ~right
-        hi = np.where(right, q, hi)
-        f_hi = np.where(right, f_q, np.where(left & (side == -1), 0.5 * f_hi, f_hi))
-        lo = np.where(left, q, lo)
-        f_lo = np.where(left, f_q, np.where(right & (side == 1), 0.5 * f_lo, f_lo))
-        side = np.where(right, 1, np.where(left, -1, side))
+    exists &= bracketed
     Q = np.where(exists, 0.5 * (lo + hi), Q_guess)
     _, Wz = _march(pb, Q)
     return Q, Wz, exists
@@ -703,7 +705,7 @@ def _level(st, level, N) -> bool:
         V[bad], Q[bad], phi[bad], itb, ok[bad], exists = _hard_points(
             pb_factory=lambda idx: _Problem.level(N, sub.take(idx), ctx.wall, ctx.closure, ctx.rtol, ctx.bending,
                                                   None if layers is None else (layers[0][idx], layers[1][idx])),
-            bad=bad, Q=Q[bad], tol=tol[bad], Q_prev=-st.prev_Q[active[bad]])
+            bad=bad, Q=Q[bad], tol=tol[bad])
         it[bad] += itb
         nosol[bad] = ~exists
     # a point the robust path could not converge at two resolutions will not converge at finer ones
@@ -736,7 +738,7 @@ def _level(st, level, N) -> bool:
     return True
 
 
-def _hard_points(pb_factory, bad, Q, tol, Q_prev=None):
+def _hard_points(pb_factory, bad, Q, tol):
     """Points Newton could not converge: bracket Q by marching, polish by Newton, continuation last.
 
     For the coupled wall the march cannot follow chi (it depends on the whole porosity profile): the
@@ -748,7 +750,7 @@ def _hard_points(pb_factory, bad, Q, tol, Q_prev=None):
     if pb.coupled:
         pb.coupled = False  # the simplified membrane first
         pb.set_chi(pb.chi_m, pb.dchi_m)
-    Qs, Wz, exists = _shoot(pb, Q, Q_prev=Q_prev)
+    Qs, Wz, exists = _shoot(pb, Q)
     V, Qb, phi, it, ok = _newton(pb, Wz - pb.W0[:, None] + Qs[:, None] * pb.Gc, tol)
     retry = exists & ~ok
     if np.any(retry):

@@ -8,6 +8,7 @@ the declared fallbacks are :data:`FALLBACKS`.
 """
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from dataclasses import replace
@@ -69,8 +70,11 @@ class SteadySolver:
     def existence_limit(self, S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bending: str = "on",
                         rtol: float = 1e-10):
         """:func:`beadflow.model.edge.limit.existence_limit`, keeping edges located at the solver's own
-        accuracy in this solver's cache."""
-        return _existence_limit(S, T, Phi, L, wall, bending=bending, rtol=rtol, edges=self.edges)
+        accuracy in this solver's cache (its dense solves on one BLAS thread, as the u form's)."""
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return _existence_limit(S, T, Phi, L, wall, bending=bending, rtol=rtol, edges=self.edges)
 
     def solve(self, P, L=0.0, S=None, T=1e-4, Phi=0.05, *, wall: str = "membrane", method: str = "kirchhoff",
               rtol: float | None = None, gravity: str = "on", bending: str = "on", chi_form: str = "auto",
@@ -138,6 +142,8 @@ class SteadySolver:
             S = np.inf if S is None else S
         need = ctx.wall.deformable
         g = make_groups(P, L, S, T, Phi, need_S=need, need_T=need and ctx.bending)
+        if need and ctx.bending:
+            _check_bending(g)
         shape, flat = g.shape, g.flat()
         if opts["gravity"] == "off":
             flat = Groups(flat.P, np.zeros_like(flat.L), flat.S, flat.T, flat.Phi)
@@ -179,13 +185,11 @@ DEFAULT_SOLVER = SteadySolver()
 
 
 def solve(P, L=0.0, S=None, T=1e-4, Phi=0.05, **kw) -> SteadyResult:
-    """:meth:`SteadySolver.solve` of :data:`DEFAULT_SOLVER` (see there).
-
-    >>> r = solve(890.0, S=1e4, T=1e-4, Phi=0.05)
-    >>> round(r.Q / r.Q_plateau, 3)
-    1.84
-    """
     return DEFAULT_SOLVER.solve(P, L, S, T, Phi, **kw)
+
+
+solve.__doc__ = (":meth:`SteadySolver.solve` of :data:`DEFAULT_SOLVER`.\n\n"
+                 + inspect.cleandoc(SteadySolver.solve.__doc__))
 
 
 def existence_limit(S, T=1e-4, Phi=0.05, L=0.0, wall: str = "membrane", *, bending: str = "on",
@@ -228,6 +232,32 @@ def _validate(wall, method, rtol, gravity, bending, chi_form, elastic_law, perme
     ctx = Context(wall=wall_obj, closure=closure, rtol=rtol, bending=on, method=meth,
                   resolution=knobs.get("resolution"), max_nodes=knobs.get("max_nodes"))
     return opts, ctx, effects, described
+
+
+#: The bending-layer parameter ``Omega = ((S + 6G)/(4 S T))^(1/4)`` the solver resolves: below it the
+#: bending length exceeds the column by ``1/Omega`` (the wall is the rigid tube to rounding), above it the
+#: clamping layers are thinner than ``1/Omega`` of the column (the ``T -> 0`` limit, bending off).
+OMEGA_RANGE = (1e-12, 1e8)
+
+
+def _check_bending(g):
+    """Refuse points whose bending layers are out of :data:`OMEGA_RANGE`, naming the limit to use instead."""
+    with np.errstate(all="ignore"):
+        Om = np.atleast_1d(g.Omega())
+    lo, hi = OMEGA_RANGE
+    bad = ~((Om >= lo) & (Om <= hi))
+    if not bad.any():
+        return
+    i = int(np.flatnonzero(bad)[0])
+    T, S, om = float(np.ravel(g.T)[i]), float(np.ravel(g.S)[i]), float(Om[i])
+    if om < lo:
+        raise OptionError("T", T, message=(
+            f"T={T:g} (S={S:g}) is out of range: the bending length is {1 / om:.3g} column lengths, so the "
+            "clamped wall does not bend (the rigid limit, chi below rounding); use wall='rigid'"))
+    raise OptionError("T", T, message=(
+        f"T={T:g} (S={S:g}) is out of range: the clamping layers are thinner than {1 / hi:g} of the column "
+        f"(Omega = ((S + 2)/(4 S T))^(1/4) > {hi:g}), far below what the solver resolves (the T -> 0 limit); "
+        "use bending='off' (zero-width layers)"))
 
 
 @lru_cache(maxsize=64)

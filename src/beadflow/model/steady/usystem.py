@@ -37,6 +37,7 @@ N_EDGE = (64, 128, 256)
 FINE = 256  # intervals of the grid on which the largest porosity is bracketed
 LOCAL = 33  # points on which the bracket is resampled
 ROUNDING = 64 * np.finfo(float).eps  # a residual this small (relative to max u) is rounding noise
+STALL = 8  # iterations over which Newton's residual must fall by 5 %
 
 
 def u_of_phi(phi):
@@ -291,7 +292,9 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
 
     ``x = (u_0..u_N, q)`` for a solve at given ``P``; with ``edge`` also ``P`` is unknown (last column)
     and ``P`` is the starting value. A trial step's residual and derivatives are kept when it is
-    accepted (each accepted step costs one evaluation). Returns ``u, q, P, converged``.
+    accepted (each accepted step costs one evaluation). A point whose residual has not fallen by 5 %
+    over :data:`STALL` iterations is given up (Newton is stuck; the callers have other starts or decide
+    otherwise). Returns ``u, q, P, converged``.
     """
     N = mem.N
     J = cheb.cumint_matrix(N)
@@ -301,7 +304,10 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
     ok = np.zeros(n, dtype=bool)
     alive = np.all(np.isfinite(res), axis=1)
     arc = edge and getattr(mem, "arc", None) is not None
-    for _ in range(max_iter):
+    history = [np.max(np.abs(res), axis=1)]
+    for it in range(max_iter):
+        if it >= STALL:
+            alive &= ok | ~(history[-1] > 0.95 * history[-1 - STALL])
         act = np.flatnonzero(~ok & alive)
         if act.size == 0:
             break
@@ -342,6 +348,7 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
             small &= (np.abs(dx[:, N + 2]) <= tol * P[act]) | quiet
         ok[act] = small & ~pending
         alive[act[pending]] = False  # a step that cannot decrease the residual: give up on the point
+        history.append(np.max(np.abs(res), axis=1))
     return u, q, P, ok
 
 
