@@ -83,7 +83,8 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
     error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
     """
     try:
-        solver = SteadySolver(groups.get("edges"))
+        edges = groups.get("edges")  # a copy per chunk: what one chunk locates is not seen by the next
+        solver = SteadySolver(None if edges is None else edges.export())
         r = solver.solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"],
                          profiles=False, P_edge=groups.get("P_edge"), **solve_kw)
     except BeadflowError as exc:

@@ -49,26 +49,47 @@ def _below_edge(mem, L, Phi):
     """A solution below the edge to start the edge's Newton from: ``iterate, P``.
 
     The flow term lowers the porosity, so the load at ``max chi = 1/3`` is below the edge; where the
-    solution there still has ``max phi >= 1`` (or Newton fails) the load is lowered.
+    solution there still has ``max phi >= 1`` (or Newton fails) the load is lowered. Where the bed's weight
+    alone already bulges the wall to ``max chi = 1/3`` (the estimate is at its floor) ``P = 0`` is tried
+    first: if even it has ``max phi >= 1`` no load has a steady state (the halving would end there too).
     """
     P = _initial_edge(mem, L, Phi)
     x = _start(P, L, Phi, mem)
     low = np.zeros(P.size, dtype=bool)
     ok = np.zeros(P.size, dtype=bool)
+    floor = np.flatnonzero(P <= FLOOR)
+    if floor.size:
+        zero = np.zeros(floor.size)
+        u, q, _, okz = _newton(_start(zero, L[floor], Phi[floor], mem.take(floor)), zero, L[floor], Phi[floor],
+                               mem.take(floor), edge=False)
+        over = okz & (np.max(u, axis=1) >= U_TOUCH)
+        f = floor[over]
+        P[f], x[f], ok[f], low[f] = 0.0, np.concatenate([u[over], q[over, None]], axis=1), True, True
+    stuck = np.zeros(P.size, dtype=bool)  # Newton fails alike whatever the load: halving it cannot help
+    last = np.full(P.size, np.nan)
     for k in range(11):
-        r = np.flatnonzero(~low)  # points already below the edge keep their solution (row-independent)
+        if np.all(low | stuck):
+            break
+        r = np.flatnonzero(~low & ~stuck)  # points already below the edge keep their solution (row-independent)
         u, q, _, okr = _newton(x[r], P[r], L[r], Phi[r], mem.take(r), edge=False)
         x[r] = np.concatenate([u, q[:, None]], axis=1)
         ok[r] = okr
-        low[r] = okr & (np.max(u, axis=1) < U_TOUCH)
-        if np.all(low) or k == 10:
+        top = np.max(u, axis=1)
+        low[r] = okr & (top < U_TOUCH)
+        stuck[r] = ~okr & (np.abs(top - last[r]) <= 1e-6 * top)
+        last[r] = top
+        if np.all(low | stuck) or k == 10:
             break
-        r = np.flatnonzero(~low)
+        r = np.flatnonzero(~low & ~stuck)
         P[r] = 0.0 if k == 9 else 0.5 * P[r]
         x[r] = _start(P[r], L[r], Phi[r], mem.take(r))
     # the bed's weight alone bulges the wall too far: no P >= 0 has a steady state
     none = ok & (P == 0.0) & (np.max(x[:, :-1], axis=1) >= U_TOUCH)
     return x, P, none
+
+
+#: The floor of :func:`~beadflow.model.steady.usystem._initial_edge` (the bed's weight alone bulges the wall).
+FLOOR = 1e-6
 
 
 def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):

@@ -326,7 +326,7 @@ def _newton(x, P, L, Phi, mem, *, edge, tol=1e-11, max_iter=30, max_halvings=6):
             ut = u[ia] + lam[rows, None] * dx[rows, : N + 1]
             qt = q[ia] + lam[rows] * dx[rows, N + 1]
             Pt = P[ia] + lam[rows] * dx[rows, N + 2] if edge else P[ia]
-            good = np.all(ut >= 0, axis=1) & (qt >= 0) & (Pt > 0)
+            good = np.all(ut >= 0, axis=1) & (qt >= 0) & ((Pt > 0) | (not edge))  # a given P may be 0
             ut = np.maximum(ut, 0.0)
             rt, pt = _system(ut, qt, Pt, L[ia], Phi[ia], mem.take(ia), J, edge)
             rn = np.max(np.abs(rt), axis=1)
