@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 import beadflow
-from beadflow.model.effects import decide_effects
+from beadflow.lab.effects import decide_effects
 from beadflow.errors import InputError
 from beadflow.lab.readers import read_balance, read_pressure
 from beadflow.lab.readers.base import STABLE, UNSTABLE

@@ -39,7 +39,7 @@ PLATEAU_SLOPE = 0.25
 DARCY_SLOPE_TOL = 0.1
 MIN_POINTS = 3
 #: ``auto`` uses the coupled wall where the chi-phi coupling changes Q by more than this at the fitted
-#: values (the effects rule of :func:`beadflow.model.effects.decide_effects`).
+#: values (the effects rule of :func:`beadflow.lab.effects.decide_effects`).
 COUPLING_TOLERANCE = 1e-3
 FILES = {"table": "prediction.csv", "summary": "prediction.json", "figure": "prediction.png"}
 
@@ -395,7 +395,7 @@ def _load(fit: RigidFit, out_dir, settings: PredictSettings) -> RunData:
     run = load_run(out_dir, all_steps=settings.all_steps, wall=wall, gravity=settings.gravity, bending=settings.bending)
     c = run.constants
     if settings.kind == "flexible" and settings.wall == "auto" and c.bending > 0:
-        from beadflow.model.effects import decide_effects
+        from beadflow.lab.effects import decide_effects
 
         p = run.steps["p_inlet_Pa"].to_numpy(float)
         ledger = decide_effects(p / fit.E_s, c.weight / fit.E_s, c.stiffness / fit.E_s, c.bending, fit.Phi,

@@ -3,7 +3,7 @@
 :func:`fit_with_holds` fits ``Phi`` and ``E_s`` (:func:`~beadflow.fit.rigid_fit.fit_rigid`), runs the
 time-dependent model through every run's measured steps at the fitted values
 (:func:`~beadflow.fit.transient.hold_check`) and decides the ``transient`` effect from the window-mean
-bias of the flow (:func:`~beadflow.model.effects.transient_decision`). With the effect on, the model the
+bias of the flow (:func:`~beadflow.lab.effects.transient_decision`). With the effect on, the model the
 data are compared with is the time-dependent model's window-mean flow ``q_ss(Phi, E_s) (1 + b(Phi, E_s))``
 instead of the steady flow: the fit is repeated with the factors ``1 + b`` of the last values until they
 change by less than ``factor_tol`` (a fixed point; the Jacobian leaves out ``db/dtheta``, which is second
@@ -26,7 +26,7 @@ MAX_ITER = 6
 
 
 def _rows(table, scene, E_s):
-    """hold_check's table as the rows of :func:`beadflow.model.effects.transient_decision` (seconds)."""
+    """hold_check's table as the rows of :func:`beadflow.lab.effects.transient_decision` (seconds)."""
     return [dict(step=int(r.step), P=float(scene.P(r.p_inlet_Pa, E_s)), hold=float(r.hold_s), settle=float(r.settle_s),
                  settling_1pct=float(r.settling_1pct_s), settling_01pct=float(r.settling_01pct_s),
                  window_bias=float(r.window_bias)) for r in table.itertuples()]
@@ -77,7 +77,7 @@ def fit_with_holds(out_dirs, settings: FitSettings | None = None, *, transient: 
         ``max_factor_change`` and ``steps`` (per run and step: hold_check's columns, ``factor`` and
         ``used_in_fit``).
     """
-    from beadflow.model.effects import transient_decision
+    from beadflow.lab.effects import transient_decision
 
     if transient not in ("auto", "on", "off"):
         raise OptionError("transient", transient, ("auto", "on", "off"))

@@ -5,7 +5,7 @@ protocol, the instruments, and the artefacts to switch on) the generator writes 
 export (ESI style), the balance log (kern, sics or csv), ``run.toml``, and ``truth.json``.
 
 Physics. At each step the steady flow comes from :func:`beadflow.solve` with the effects the scene
-calls for at the true ``Phi`` and ``E_s`` (the ``auto`` rules of :func:`beadflow.model.effects.decide_effects`
+calls for at the true ``Phi`` and ``E_s`` (the ``auto`` rules of :func:`beadflow.lab.effects.decide_effects`
 over the protocol's pressures: a rigid tube, or the membrane or coupled wall with the scene's ``S`` and
 ``T``; gravity where it matters), at the true inlet pressure (controller + reservoir head); the ledger is
 written to ``truth.json``. Within a step it follows the
@@ -292,7 +292,7 @@ def _solve(sim: Simulation, p_inlet, profiles=False):
 def model_effects(sim: Simulation):
     """The effects ledger of the simulated scene at the true values (``auto`` for every effect), cached."""
     if "effects" not in sim.cache:
-        from beadflow.model.effects import decide_effects
+        from beadflow.lab.effects import decide_effects
 
         p = np.asarray(sim.pressures, dtype=float)
         g = sim.scene.groups(sim.E_s, p[p > 0])
@@ -306,7 +306,7 @@ def _holds(sim: Simulation):
     """The protocol's steps in model time with ingest's windows (from ``settle`` after each step), for the
     ``transient`` rule; inlet pressures at the reservoir's initial level."""
     from beadflow.lab.protocol import time_scale
-    from beadflow.model.effects import Holds
+    from beadflow.lab.effects import Holds
 
     scene = sim.scene
     unit = time_scale(scene, sim.E_s)

@@ -4,7 +4,7 @@ Each effect has an explicit "off" variant: a rigid tube is the ``rigid`` wall, g
 ``L``, bending ``off`` is the ``T -> 0`` limit (zero-width clamping layers). Unknown keys and values are
 refused with the list of what is allowed. The scene-level effects (:data:`EFFECTS`, each ``auto``,
 ``on`` or ``off``) are declared here too, so that the pipeline's schema and stage keys derive from one
-table; the ``auto`` rules live in :mod:`beadflow.model.effects`.
+table; the ``auto`` rules live in :mod:`beadflow.lab.effects`.
 """
 from __future__ import annotations
 

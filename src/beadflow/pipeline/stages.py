@@ -1,7 +1,7 @@
 """The bodies of the pipeline's fit, predict and report stages (each writes into a given folder).
 
 They compose the library: :func:`beadflow.fit.fit_rigid`, :func:`beadflow.fit.predict`, the effects
-ledger (:func:`beadflow.model.effects.decide_effects`) and the report builder. The engine that caches
+ledger (:func:`beadflow.lab.effects.decide_effects`) and the report builder. The engine that caches
 and orders them is :mod:`beadflow.pipeline.engine`.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ def _scene_effects(out_dir: Path, Phi: float, E_s: float, settings):
     import pandas as pd
 
     from beadflow.lab.scene import Scene
-    from beadflow.model.effects import decide_effects
+    from beadflow.lab.effects import decide_effects
 
     scene = Scene.load(out_dir / "run.toml")
     steps = pd.read_csv(out_dir / "steps.csv")

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from beadflow.errors import OptionError
-from beadflow.model.effects import SAFETY, Holds, decide_effects, hold_table
+from beadflow.lab.effects import SAFETY, Holds, decide_effects, hold_table
 from beadflow.model.transient import consolidation_series, linear_diffusivity, relaxation_time
 
 PHI = 0.3

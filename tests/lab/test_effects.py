@@ -4,7 +4,7 @@ import pytest
 
 import beadflow
 from beadflow.errors import OptionError
-from beadflow.model.effects import EFFECTS, SAFETY, Options, decide_effects
+from beadflow.lab.effects import EFFECTS, SAFETY, Options, decide_effects
 
 TOL = 1e-3
 # (name, pressures P, L, S, T, Phi): a panel of scenes, dimensionless
