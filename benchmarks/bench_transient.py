@@ -1,44 +1,92 @@
-"""Time the time-dependent model on the example scene's protocol: 12 steps held 30 s each (target: under
-2 s with the membrane wall), and the accuracy that buys against a fine reference.
+"""Time the time-dependent model: a six-step protocol at the defaults against another source tree (same
+run, alternated), and the accuracy each number of cells buys against a fine reference.
 
-    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--cells 48,64,96,128]
+    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--baseline /tmp/tbase/src] [--cells 64,128,256]
 
-Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s = 25 kPa``; 12 inlet pressures
-from 20 to 140 mbar (the first 12 set points of the example run) held 30 s each, from rest. For each number of
-cells: the median wall time of ``simulate`` without (and its CPU time: on a loaded machine the better guide
-to the unloaded wall time) and with the error estimate (a rerun at half the cells),
-the estimate, and the true error: the largest relative difference of ``Q_out`` from a reference (512 cells,
-rtol 1e-8) at the output times (1, 3, 10 and 29.9 s after every step), and of the per-step 0.1% settling
-times. Quote the machine load (printed) with the numbers.
+Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s = 25 kPa`` (membrane wall).
+
+* **Speed** (``--baseline``): six inlet pressures from 20 to 117 mbar (every other set point of the example
+  run) held 30 s each, from rest, ``simulate`` at its defaults (256 cells, rtol 1e-6, error estimate on).
+  Each repeat runs one child process per tree, alternated (this tree first, then the baseline); a child
+  warms up on 32 cells, then times one run (wall and CPU). Medians over the repeats.
+* **Accuracy** (``--cells``): twelve pressures from 20 to 139 mbar, 30 s each; per number of cells the
+  median wall and CPU time without the error estimate, the time with it, the estimate, and the true error:
+  the largest relative difference of ``Q_out`` from a reference (512 cells, rtol 1e-8) at 1, 3, 10 and
+  29.9 s after every step, and of the per-step 0.1% settling times.
+
+Quote the machine load (printed) with the numbers.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
-
-import numpy as np  # noqa: E402
-
-from beadflow.lab.protocol import step_protocol, time_scale  # noqa: E402
-from beadflow.lab.scene import Scene  # noqa: E402
-from beadflow.model.transient import simulate  # noqa: E402
-
 SCENE = ROOT / "data" / "raw" / "example" / "silicone-sleeve" / "run.toml"
 PHI, E_S = 0.15, 25e3
 P_MBAR = [20.0, 23.9, 28.5, 33.9, 40.5, 48.3, 57.6, 68.7, 81.9, 97.7, 116.5, 139.0]
 
+#: One timed run of the six-step protocol at the defaults, in a child process (prints one JSON line).
+CHILD = r"""
+import json, sys, time
+import numpy as np
+from beadflow.lab.protocol import step_protocol
+from beadflow.lab.scene import Scene
+from beadflow.model.transient import simulate
+scene = Scene.load(sys.argv[1])
+p = np.array(json.loads(sys.argv[2])) * 100.0 + scene.head_pressure(scene.level0)
+proto = step_protocol(scene, float(sys.argv[3]), p, "30 s")
+g = scene.groups(float(sys.argv[3]))
+kw = dict(L=g["L"], S=g["S"], T=g["T"], Phi=float(sys.argv[4]), wall="membrane")
+simulate(proto, cells=32, error_estimate=False, **kw)
+t0, c0 = time.perf_counter(), time.process_time()
+r = simulate(proto, **kw)
+print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0, steps=r.diagnostics["steps"],
+                      est=r.estimated_rel_error, Q_end=[h["Q_end"] for h in r.holds],
+                      settling=[h["settling_time"]["0.1%"] for h in r.holds])))
+"""
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--cells", default="48,64,96,128")
-    args = ap.parse_args(argv)
+
+def child(src: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=src)
+    args = [sys.executable, "-c", CHILD, str(SCENE), json.dumps(P_MBAR[::2]), str(E_S), str(PHI)]
+    out = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def speed(baseline: str, repeats: int) -> None:
+    here = str(ROOT / "src")
+    runs = {here: [], baseline: []}
+    for _ in range(repeats):
+        for src in (here, baseline):
+            runs[src].append(child(src))
+    print(f"six steps (P = {P_MBAR[::2]} mbar + head, 30 s each), membrane, defaults; {repeats} alternated runs")
+    print(f"{'tree':>30} {'median wall s':>14} {'median cpu s':>13} {'steps':>6} {'estimate':>9}")
+    med = {}
+    for src, rs in runs.items():
+        med[src] = (statistics.median(r["wall"] for r in rs), statistics.median(r["cpu"] for r in rs))
+        print(f"{src:>30} {med[src][0]:>14.3f} {med[src][1]:>13.3f} {rs[0]['steps']:>6} {rs[0]['est']:>9.2e}")
+    print(f"speed-up: wall {med[baseline][0] / med[here][0]:.1f}x, cpu {med[baseline][1] / med[here][1]:.1f}x")
+    a, b = runs[here][0], runs[baseline][0]
+    dq = max(abs(x / y - 1) for x, y in zip(a["Q_end"], b["Q_end"]))
+    ds = max(abs(x / y - 1) for x, y in zip(a["settling"], b["settling"]))
+    print(f"answers: hold-end flows agree to {dq:.1e}, 0.1% settling times to {ds:.1e} (relative)")
+
+
+def accuracy(cells, repeats: int) -> None:
+    sys.path.insert(0, str(ROOT / "src"))
+    import numpy as np
+
+    from beadflow.lab.protocol import step_protocol, time_scale
+    from beadflow.lab.scene import Scene
+    from beadflow.model.transient import simulate
+
     scene = Scene.load(SCENE)
     unit = time_scale(scene, E_S)
     p = np.array(P_MBAR) * 100.0 + scene.head_pressure(scene.level0)
@@ -53,22 +101,35 @@ def main(argv=None):
     ref_st = np.array([h["settling_time"]["0.1%"] for h in ref.holds]) * unit
     print(f"reference (512 cells, rtol 1e-8): {ref.elapsed_s:.2f} s; 0.1% settling {ref_st.min():.3g} .. {ref_st.max():.3g} s")
     print(f"{'cells':>5} {'median s':>9} {'cpu s':>7} {'w/ est. s':>9} {'estimate':>9} {'true err':>9} {'settle err':>10} {'steps':>6}")
-    for n in [int(x) for x in args.cells.split(",")]:
+    for n in cells:
         t_plain, t_est, cpu = [], [], []
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             t0, c0 = time.perf_counter(), time.process_time()
             r = simulate(proto, times=times, cells=n, error_estimate=False, **kw)
             t_plain.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
-        for _ in range(max(1, args.repeats // 2)):
+        for _ in range(max(1, repeats // 2)):
             t0 = time.perf_counter()
             re = simulate(proto, times=times, cells=n, **kw)
             t_est.append(time.perf_counter() - t0)
         err = float(np.max(np.abs(r.Q_out / ref.Q_out - 1)))
         st = np.array([h["settling_time"]["0.1%"] for h in r.holds]) * unit
-        print(f"{n:>5} {statistics.median(t_plain):>9.3f} {statistics.median(cpu):>7.3f} {statistics.median(t_est):>9.3f} {re.estimated_rel_error:>9.1e} "
-              f"{err:>9.1e} {float(np.max(np.abs(st / ref_st - 1))):>10.1e} {r.diagnostics['steps']:>6}")
-    print("load average (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
+        print(f"{n:>5} {statistics.median(t_plain):>9.3f} {statistics.median(cpu):>7.3f} {statistics.median(t_est):>9.3f} "
+              f"{re.estimated_rel_error:>9.1e} {err:>9.1e} {float(np.max(np.abs(st / ref_st - 1))):>10.1e} {r.diagnostics['steps']:>6}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--baseline", help="another tree's src/ (e.g. a worktree of the start of the round)")
+    ap.add_argument("--cells", default="", help="comma-separated cell counts for the accuracy table (default: none)")
+    args = ap.parse_args(argv)
+    print("load average before (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    if args.baseline:
+        speed(args.baseline, args.repeats)
+    if args.cells:
+        accuracy([int(x) for x in args.cells.split(",")], args.repeats)
+    print("load average after (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":

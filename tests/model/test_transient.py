@@ -18,6 +18,7 @@ def test_long_hold_returns_the_steady_flow(wall, S, cells):
     Q_ss = solve(1.0, S=S, T=1e-4, Phi=PHI, wall=wall, rtol=1e-10).Q
     assert abs(r.Q_out[-1] / Q_ss - 1) < 1e-6
     assert abs(r.Q_in[-1] / Q_ss - 1) < 1e-6
+    assert r.diagnostics["steps"] < 1000  # the implicit integrator takes its Jacobian right (a wrong one stalls it)
     # the initial state is the steady state at P0: the inflow starts at the old steady flow
     Q0 = solve(0.5, S=S, T=1e-4, Phi=PHI, wall=wall, rtol=1e-10).Q
     r0 = step(0.5, 0.5, 10.0, wall=wall, S=S, T=1e-4, Phi=PHI, cells=cells, error_estimate=False)
@@ -91,7 +92,8 @@ def test_hard_cases_stay_bounded_and_physical(name):
     assert r.status == "ok"
     assert 0.0 < r.diagnostics["phi_min"] and r.diagnostics["phi_max"] < 1.0
     assert np.all((r.phi > 0) & (r.phi < 1))
-    assert r.diagnostics["steps"] < 400 * len(r.holds)  # bounded work per step
+    # bounded work per hold: flux evaluations (VODE's steps are cheaper than scipy BDF's: ~1.4 evaluations each)
+    assert r.diagnostics["nfev"] < 1000 * len(r.holds)
     assert r.estimated_rel_error < 0.2  # dominated by the first output times after each step
     for h in r.holds:  # every hold is long enough to end within 1e-3 of its steady flow
         assert abs(h["bias"]) < 1e-3, h

@@ -11,7 +11,8 @@ Groups (paper, eq. nondimscheme and the definitions after it), for a skeleton mo
 * ``L = rho g l0 / E_s``;
 * ``S = E_b t_w / (E_s r0)``;
 * ``T = eps^4 (t_w/r0)^2 / (12 (1 - nu_b^2))``, ``eps = r0/l0``;
-* permeability scale ``k_bar = r_b^2 / C_KC`` (Kozeny-Carman, ``C_KC = 150``; ``r_b`` the bead radius);
+* permeability scale ``k_bar = r_b^2 / C_KC`` (``r_b`` the bead radius; ``C_KC = 150``, the paper's, by default,
+  or a named convention of :data:`PERMEABILITY_CONVENTIONS`: see :meth:`Scene.permeability_reading`);
 * flow ``Q* = Q k_bar E_s r0^2 / (mu l0)`` (``Q`` the model's dimensionless flow rate, pi included).
 """
 from __future__ import annotations
@@ -35,6 +36,13 @@ from beadflow.units import to_si
 G_STANDARD = 9.80665
 #: Kozeny-Carman constant of the paper's permeability scale ``k_bar = r_b^2 / 150``.
 KOZENY_CARMAN = 150.0
+#: Named constants ``C`` of ``k_bar = r_b^2 / C`` (``[bed] kozeny_carman = "carman"``): the paper's
+#: ``r_b^2/150`` (with the bead *radius*; the default, for reproducing the paper), Carman's
+#: ``d^2/180 = r_b^2/45`` and Ergun's ``d^2/150 = r_b^2/37.5`` (with the diameter ``d = 2 r_b``: 3.3 and 4
+#: times the paper's permeability). The relaxation fit's factor on ``k_bar`` measures which one a bed follows.
+PERMEABILITY_CONVENTIONS = {"paper": KOZENY_CARMAN, "carman": 45.0, "ergun": 37.5}
+_CONVENTION_TEXT = {"paper": "the paper's r_b^2/150", "carman": "Carman's d^2/180 = r_b^2/45",
+                    "ergun": "Ergun's d^2/150 = r_b^2/37.5"}
 
 #: Known tables and keys of ``run.toml``: ``True`` required, ``False`` optional.
 KEYS = {
@@ -178,7 +186,14 @@ class Scene:
         bead = r.positive("bed.bead_diameter", "[length]")
         if bead >= diameter:
             raise r.error("bead_diameter is not smaller than the bed diameter", "bed.bead_diameter")
-        kc = r.quantity("bed.kozeny_carman", "[dimensionless]", required=False)
+        kc = r.raw("bed.kozeny_carman", required=False)
+        if isinstance(kc, str) and kc.strip().lower() in PERMEABILITY_CONVENTIONS:
+            kc = PERMEABILITY_CONVENTIONS[kc.strip().lower()]
+        elif isinstance(kc, str) and not any(ch.isdigit() for ch in kc):
+            raise r.error(f"kozeny_carman = {kc!r}; a number or one of {', '.join(PERMEABILITY_CONVENTIONS)}",
+                          "bed.kozeny_carman")
+        else:
+            kc = r.quantity("bed.kozeny_carman", "[dimensionless]", required=False)
         if kc is not None and not kc > 0:
             raise r.error(f"kozeny_carman = {kc:g}; need > 0", "bed.kozeny_carman")
         level0 = r.quantity("reservoir.initial_level_above_bed_top", "[length]")
@@ -229,6 +244,28 @@ class Scene:
     def k_bar(self) -> float:
         """Permeability scale ``r_b^2 / C_KC`` (m^2)."""
         return self.r_b**2 / self.kozeny_carman
+
+    @property
+    def permeability_convention(self) -> str:
+        """The name of :data:`PERMEABILITY_CONVENTIONS` whose constant ``C_KC`` is, or ``"custom"``."""
+        return next((k for k, v in PERMEABILITY_CONVENTIONS.items() if v == self.kozeny_carman), "custom")
+
+    def permeability_reading(self, k_factor: float) -> str:
+        """What a fitted factor on ``k_bar`` (the relaxation fit's) says about the permeability constant.
+
+        The factor ``f`` makes the bed's constant ``C_KC / f``; the sentence names it and the nearest
+        named convention, e.g. ``"f = 3.4 on the paper's r_b^2/150: the bed's k = r_b^2/44, nearest
+        Carman's d^2/180 = r_b^2/45 (factor 3.33)"``.
+        """
+        f = float(k_factor)
+        if not (np.isfinite(f) and f > 0):
+            return f"f = {f:g}: no permeability constant"
+        C = self.kozeny_carman / f
+        name = min(PERMEABILITY_CONVENTIONS, key=lambda k: abs(np.log(PERMEABILITY_CONVENTIONS[k] / C)))
+        ours = self.permeability_convention
+        base = _CONVENTION_TEXT[ours] if ours != "custom" else f"r_b^2/{self.kozeny_carman:.4g}"
+        return (f"f = {f:.3g} on {base}: the bed's k = r_b^2/{C:.3g}, nearest {_CONVENTION_TEXT[name]} "
+                f"(factor {self.kozeny_carman / PERMEABILITY_CONVENTIONS[name]:.3g})")
 
     @property
     def reservoir_area(self) -> float:

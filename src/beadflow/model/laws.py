@@ -286,7 +286,7 @@ class Closure:
     def c(self, phi, Phi):
         """Coefficient of ``chi'`` in the flux: ``4 pi G lam(phi)``."""
         if self.analytic:
-            return 4.0 * np.pi * phi**3 / (3.0 * (1.0 - phi) * (1.0 - Phi))
+            return 4.0 * np.pi * (phi * phi * phi) / (3.0 * (1.0 - phi) * (1.0 - Phi))  # phi**3 would call pow
         return 4.0 * np.pi * self.G(Phi) * self.lam(phi, Phi)
 
     def dc(self, phi, Phi):

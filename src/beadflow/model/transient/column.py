@@ -39,19 +39,21 @@ class _Column:
         Phi = self.Phi
         self.W_in = float(closure.W(Phi, Phi))
         self.c_in = float(closure.c(Phi, Phi))
+        self.kappa = float(closure.kappa(Phi)) if closure.analytic else None
         self.warnings = []
         if not self.deformable:
             return
         gx, gw = np.polynomial.legendre.leggauss(6)
-        self.qw = 0.5 * gw[None, :] * self.d[:, None]  # (N+1, 6)
-        self.zq = self.zx[:-1, None] + 0.5 * (gx[None, :] + 1.0) * self.d[:, None]
+        # quadrature points in rows, intervals in columns: sums over the points are sums of 6 rows
+        self.qw = 0.5 * gw[:, None] * self.d[None, :]  # (6, N+1)
+        self.zq = self.zx[None, :-1] + 0.5 * (gx[:, None] + 1.0) * self.d[None, :]
         # chi is linear in (P, L): chi = P chi_P + L chi_L (+ the porosity response for the coupled wall)
         z_all = np.concatenate([self.zx, self.zq.ravel()])
         one = np.ones(1)
         nx = N + 2
         sP = wall.shape(z_all, one, 0 * one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
         sL = wall.shape(z_all, 0 * one, one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
-        self.tau = 0.5 * (gx + 1.0)  # position of the quadrature points in their interval
+        self.tau = 0.5 * (gx + 1.0)[:, None]  # position of the quadrature points in their interval (6, 1)
         self.chiP_x, self.chiP_q = sP.chi[0, :nx], sP.chi[0, nx:].reshape(self.zq.shape)
         self.chiL_x, self.chiL_q = sL.chi[0, :nx], sL.chi[0, nx:].reshape(self.zq.shape)
         self.dchiP_q, self.dchiL_q = sP.dchi[0, nx:].reshape(self.zq.shape), sL.dchi[0, nx:].reshape(self.zq.shape)
@@ -81,59 +83,95 @@ class _Column:
         return (phi - self.Phi) / (1.0 - phi)
 
     def outlet(self, P):
-        load = P + self.L
-        gap = float(self.closure.outlet_gap(load, self.Phi))
+        """``(varphi, varphi - Phi, c(varphi))`` at the outlet for the pressure ``P`` (scalar or array)."""
+        load = np.asarray(P, dtype=float) + self.L
+        gap = self.closure.outlet_gap(load, self.Phi)
         varphi = self.Phi - gap
-        return varphi, -gap, float(self.closure.c(varphi, self.Phi))
+        if np.ndim(varphi) == 0:
+            varphi, gap = float(varphi), float(gap)
+        return varphi, -gap, self.closure.c(varphi, self.Phi)
+
+    def load(self, P) -> "_Load":
+        """What the pressure alone fixes: the outlet porosity and, for a deformable wall, ``chi`` and ``chi'``
+        of its ``(P, L)`` part, with ``int (1 + chi)^-4`` over each interval (the whole ``chi`` but for the
+        coupled wall's porosity response). ``P`` scalar, or an array: one load per row of a batch."""
+        P = np.asarray(P, dtype=float)
+        varphi, d_out, _ = self.outlet(P)
+        if not self.deformable:
+            return _Load(P, varphi, d_out, None, None, None, None, self.d, None)
+        Pb = P[..., None, None]
+        chix = P[..., None] * self.chiP_x + self.L * self.chiL_x
+        chiq = Pb * self.chiP_q + self.L * self.chiL_q
+        dchiq = Pb * self.dchiP_q + self.L * self.dchiL_q
+        gq = Ig = None
+        if not self.coupled:
+            gq = _inverse_fourth(1.0 + chiq)
+            Ig = np.add.reduce(self.qw * gq, axis=-2)
+        return _Load(P, varphi, d_out, chix, chiq, dchiq, gq, Ig, None if self.coupled else self.qw * dchiq)
 
     def forcing(self, phi, varphi):
-        hf = self.hscale * (self.Ih @ phi - self.Phi)
-        hf[0] = self.hscale * (varphi - self.Phi)
-        hf[-1] = 0.0
+        """The coupled wall's forcing ``h = 2G (phi - Phi)/(1 - Phi)`` at the faces (rows of a batch alike)."""
+        hf = self.hscale * (phi @ self.Ih.T - self.Phi)
+        hf[..., 0] = self.hscale * (varphi - self.Phi)
+        hf[..., -1] = 0.0
         return hf
 
-    def wall_state(self, P, phi, varphi):
-        """``chi`` at ``zx`` (outlet, centres, inlet), ``chi`` and ``chi'`` at the quadrature points."""
+    def wall_state(self, P, phi, varphi, load=None):
+        """``chi`` at ``zx`` (outlet, centres, inlet), ``chi``, ``chi'`` and ``(1 + chi)^-4`` at the quadrature
+        points, and ``int (1 + chi)^-4`` over each interval (rows of a batch alike)."""
+        ld = self.load(P) if load is None else load
         if not self.deformable:
-            return np.zeros(self.N + 2), None, None
-        chix = P * self.chiP_x + self.L * self.chiL_x
-        chiq = P * self.chiP_q + self.L * self.chiL_q
-        dchiq = P * self.dchiP_q + self.L * self.dchiL_q
-        if self.coupled:
-            hf = self.forcing(phi, varphi)
-            chix = chix + self.Bx @ hf
-            chiq = chiq + self.Bq @ hf
-            dchiq = dchiq + self.dBq @ hf
-        return chix, chiq, dchiq
+            return np.zeros(np.shape(phi)[:-1] + (self.N + 2,)), None, None, None, self.d
+        if not self.coupled:
+            return ld.chix, ld.chiq, ld.dchiq, ld.gq, ld.Ig
+        hf = self.forcing(phi, varphi)
+        nq = self.zq.size
+        chix = ld.chix + hf @ self.Bx.T
+        chiq = ld.chiq + (hf @ self.Bq.reshape(nq, -1).T).reshape(hf.shape[:-1] + self.zq.shape)
+        dchiq = ld.dchiq + (hf @ self.dBq.reshape(nq, -1).T).reshape(hf.shape[:-1] + self.zq.shape)
+        gq = _inverse_fourth(1.0 + chiq)
+        return chix, chiq, dchiq, gq, np.sum(self.qw * gq, axis=-2)
 
     def delta_W(self, phi_a, phi_b, dphi):
         """``W(phi_b) - W(phi_a)`` from the endpoints and their difference ``dphi`` (no cancellation)."""
         cl = self.closure
         if cl.analytic:
+            # log1p(x) - x cancels for small x, but only down to the rounding of x itself, far below the
+            # first term x phi_b (the two never cancel each other: they have one sign for x < 0, and
+            # x < 2 phi_b for x > 0), so Delta W keeps full relative precision
             x = dphi / (1.0 - phi_b)
-            return cl.kappa(self.Phi) * (dphi * phi_b / (1.0 - phi_b) + _log1p_minus_x(x))
+            return self.kappa * (x * phi_b + (np.log1p(x) - x))
         s = phi_a[..., None] + dphi[..., None] * _GL8_T
         return dphi * np.sum(_GL8_W * cl.a(s, self.Phi), axis=-1)
 
-    def fluxes(self, e, P, *, jac=False):
-        """Signed interval fluxes ``F`` (N+1; negative: towards the outlet) and, if asked, ``dF/de``."""
+    def fluxes(self, e, P, *, load=None, jac=False):
+        """Signed interval fluxes ``F`` (N+1; negative: towards the outlet) and, if asked, ``dF/de``.
+
+        ``e`` is one state (N) or a batch (K, N) with ``P`` scalar or one per row; ``load`` (from
+        :meth:`load`) saves recomputing what ``P`` alone fixes. The Jacobian is for one state only:
+        ``(F, phi, lower, upper, dense)`` with ``lower[k] = dF_{k+1}/de_k``, ``upper[k] = dF_k/de_k``
+        and ``dense`` the coupled wall's full ``dF/de`` through ``chi`` (None otherwise).
+        """
         cl, Phi = self.closure, self.Phi
+        ld = self.load(P) if load is None else load
+        e = np.asarray(e, dtype=float)
         delta = (1.0 - Phi) * e / (1.0 + e)  # phi - Phi
         phi = Phi + delta
-        varphi, d_out, c_out = self.outlet(P)
-        dx = np.concatenate([[d_out], delta, [0.0]])
-        px = np.concatenate([[varphi], phi, [Phi]])
-        dW = self.delta_W(px[:-1], px[1:], np.diff(dx))
+        dx = np.zeros(e.shape[:-1] + (self.N + 2,))  # phi - Phi at the outlet, the centres and the inlet
+        dx[..., 0] = ld.d_out
+        dx[..., 1:-1] = delta
+        px = Phi + dx
+        ddx = dx[..., 1:] - dx[..., :-1]
+        dW = self.delta_W(px[..., :-1], px[..., 1:], ddx)
         if not self.deformable:
             F = -dW / self.d
             Ig = self.d
         else:
-            chix, chiq, dchiq = self.wall_state(P, phi, varphi)
-            gq = (1.0 + chiq) ** -4
-            Ig = np.sum(self.qw * gq, axis=1)
+            _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
             # int c chi' over the interval, phi linear between its ends
-            pq = px[:-1, None] + np.diff(px)[:, None] * self.tau[None, :]
-            V = np.sum(self.qw * cl.c(pq, Phi) * dchiq, axis=1)
+            pq = px[..., None, :-1] + ddx[..., None, :] * self.tau
+            cq = cl.c(pq, Phi)
+            V = np.add.reduce((self.qw * dchiq if ld.wd is None else ld.wd) * cq, axis=-2)
             F = (V - dW) / Ig
         if not jac:
             return F, phi
@@ -144,17 +182,58 @@ class _Column:
         dense = None
         if self.deformable:
             wdc = self.qw * cl.dc(pq, Phi) * dchiq  # dV/dphi at the quadrature points
-            dV_right = np.sum(wdc * self.tau[None, :], axis=1)
-            dV_left = np.sum(wdc, axis=1) - dV_right
+            dV_right = np.sum(wdc * self.tau, axis=0)
+            dV_left = np.sum(wdc, axis=0) - dV_right
             lower += dV_left[1:] * dphi / Ig[1:]
             upper += dV_right[:-1] * dphi / Ig[:-1]
             if self.coupled:
                 dh = self.hscale * self.Ih * dphi[None, :]  # dh/de (faces x cells)
-                wc = self.qw * cl.c(pq, Phi)
-                dVc = np.einsum("fq,fqk->fk", wc, self.dBq)  # dV/dh through chi'
-                dIg = np.einsum("fq,fqk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
+                wc = self.qw * cq
+                dVc = np.einsum("qf,qfk->fk", wc, self.dBq)  # dV/dh through chi'
+                dIg = np.einsum("qf,qfk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
         return F, phi, lower, upper, dense
+
+    def outflow(self, e0, P):
+        """``-F_0``, the outflow, for many states at once from their first cells ``e0`` and pressures ``P``.
+
+        The first interval's flux needs only the first cell and the outlet (not for the coupled wall,
+        whose ``chi`` depends on the whole profile: None then).
+        """
+        if self.coupled:
+            return None
+        cl, Phi = self.closure, self.Phi
+        e0, P = np.asarray(e0, dtype=float), np.asarray(P, dtype=float)
+        d0 = (1.0 - Phi) * e0 / (1.0 + e0)
+        varphi, d_out, _ = self.outlet(P)
+        phi0 = Phi + d0
+        dW = self.delta_W(varphi, phi0, d0 - d_out)
+        if not self.deformable:
+            return dW / self.d[0]
+        tau = self.tau[:, 0]
+        pq = varphi[:, None] + (d0 - d_out)[:, None] * tau[None, :]
+        dchiq = P[:, None] * self.dchiP_q[:, 0] + self.L * self.dchiL_q[:, 0]
+        chiq = P[:, None] * self.chiP_q[:, 0] + self.L * self.chiL_q[:, 0]
+        V = np.sum(self.qw[:, 0] * cl.c(pq, Phi) * dchiq, axis=1)
+        Ig = np.sum(self.qw[:, 0] * _inverse_fourth(1.0 + chiq), axis=1)
+        return -(V - dW) / Ig
+
+
+class _Load:
+    """What one pressure (or one per row of a batch) fixes in a column; see :meth:`_Column.load`."""
+
+    __slots__ = ("P", "varphi", "d_out", "chix", "chiq", "dchiq", "gq", "Ig", "wd")
+
+    def __init__(self, P, varphi, d_out, chix, chiq, dchiq, gq, Ig, wd):
+        self.P, self.varphi, self.d_out = P, varphi, d_out
+        self.chix, self.chiq, self.dchiq, self.gq, self.Ig, self.wd = chix, chiq, dchiq, gq, Ig, wd
+
+
+def _inverse_fourth(x):
+    """``x**-4`` by two squarings (numpy's ``**`` with that exponent calls ``pow``, about 20 times slower)."""
+    r = 1.0 / x
+    r *= r
+    return r * r
 
 
 _GL8_X, _GL8_WW = np.polynomial.legendre.leggauss(8)
@@ -162,78 +241,86 @@ _GL8_T = 0.5 * (_GL8_X + 1.0)
 _GL8_W = 0.5 * _GL8_WW
 
 
-def _log1p_minus_x(x):
-    """``log1p(x) - x`` without cancellation for small ``|x|`` (series below 0.01: 9 terms, to ~1e-19)."""
-    x = np.asarray(x, dtype=float)
-    small = np.abs(x) < 0.01
-    p = np.where(small, x, 0.0)
-    acc = np.full_like(p, 1.0 / 10)
-    for n in range(9, 1, -1):
-        acc = acc * (-p) + 1.0 / n
-    return np.where(small, -acc * p * p, np.log1p(np.where(small, 0.0, x)) - x)
+class _Segment:
+    """The method of lines on one segment of a pressure history, in the integrator's ordering.
 
+    The state is ``y = [V_out, (e - e_base)/s, V_in]``: the cumulative outflow first and the cumulative
+    inflow last, beside the cells they depend on, so that the Jacobian stays tridiagonal (banded,
+    ``ml = mu = 1``) for the rigid and membrane walls; the coupled wall's is dense.
+    """
 
-def _rhs_factory(col: _Column, seg, J_base, s):
-    ta, tb, Pa, Pb = seg
-    slope = (Pb - Pa) / (tb - ta) if tb > ta else 0.0
-    N = col.N
-    inv = 1.0 / (np.pi * col.h * s)
+    def __init__(self, col: _Column, seg, e_base, s):
+        ta, tb, Pa, Pb = seg
+        self.col, self.e_base, self.s = col, e_base, s
+        self.ta, self.Pa = ta, Pa
+        self.slope = (Pb - Pa) / (tb - ta) if tb > ta else 0.0
+        self.fixed = col.load(Pa) if self.slope == 0.0 else None  # a hold: the wall is fixed for the segment
+        self.inv = 1.0 / (np.pi * col.h * s)
+        self.banded = not col.coupled
 
-    def P_of(t):
-        return Pa + slope * (t - ta)
+    def P_of(self, t):
+        if self.fixed is not None and np.ndim(t) == 0:
+            return self.Pa
+        return self.Pa + self.slope * (np.asarray(t, dtype=float) - self.ta)
 
-    def rhs(t, y):
-        F, _ = col.fluxes(J_base + s * y[:N], P_of(t))
-        out = np.empty(N + 2)
-        out[:N] = (F[:-1] - F[1:]) * inv
-        out[N] = -F[0]
-        out[N + 1] = -F[-1]
+    def e_of(self, y):
+        """The cells' ``e = J - 1`` from states (one, or a batch in rows)."""
+        return self.e_base + self.s * y[..., 1:-1]
+
+    def rhs(self, y, t):
+        F, _ = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed)
+        out = np.empty(self.col.N + 2)
+        out[0] = -F[0]
+        out[1:-1] = (F[:-1] - F[1:]) * self.inv
+        out[-1] = -F[-1]
         return out
 
-    def jac(t, y):
-        import scipy.sparse as sp
-
-        F, phi, lower, upper, dense = col.fluxes(J_base + s * y[:N], P_of(t), jac=True)
-        # dF/dJ as an (N+1) x N matrix, then d(rhs)/dy = s * [(dF[:-1] - dF[1:]) / (pi h s); -dF[0]; -dF[-1]]
+    def jac(self, y, t):
+        """``d rhs/dy``: banded storage ``ab[1 + i - j, j]`` (3 rows), or the full matrix for the coupled wall."""
+        N, s, inv = self.col.N, self.s, self.inv
+        F, phi, lower, upper, dense = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed, jac=True)
         if dense is not None:
             dF = dense.copy()
             dF[np.arange(N), np.arange(N)] += upper
             dF[np.arange(1, N + 1), np.arange(N)] += lower
             M = np.zeros((N + 2, N + 2))
-            M[:N, :N] = (dF[:-1] - dF[1:]) * (inv * s)[:, None]
-            M[N, :N] = -dF[0] * s
-            M[N + 1, :N] = -dF[-1] * s
+            M[1:-1, 1:-1] = (dF[:-1] - dF[1:]) * (inv * s)[:, None]
+            M[0, 1:-1] = -dF[0] * s
+            M[-1, 1:-1] = -dF[-1] * s
             return M
-        # tridiagonal: row i of rhs uses F_i (J_{i-1}, J_i) and F_{i+1} (J_i, J_{i+1})
-        diag = (upper - lower) * inv * s  # dF_i/dJ_i - dF_{i+1}/dJ_i
-        sub = lower[:-1] * inv[1:] * s  # d rhs_i / d J_{i-1} = dF_i/dJ_{i-1}, i = 1..N-1
-        sup = -upper[1:] * inv[:-1] * s  # d rhs_i / d J_{i+1} = -dF_{i+1}/dJ_{i+1}, i = 0..N-2
-        rows = np.concatenate([np.arange(N), np.arange(1, N), np.arange(N - 1), [N, N + 1]])
-        cols = np.concatenate([np.arange(N), np.arange(N - 1), np.arange(1, N), [0, N - 1]])
-        vals = np.concatenate([diag, sub, sup, [-upper[0] * s, -lower[-1] * s]])
-        return sp.csc_matrix((vals, (rows, cols)), shape=(N + 2, N + 2))
+        # row i of the cells uses F_i (e_{i-1}, e_i) and F_{i+1} (e_i, e_{i+1})
+        ab = np.zeros((3, N + 2))
+        ab[1, 1:-1] = (upper - lower) * inv * s
+        ab[2, 1:N] = lower[:-1] * inv[1:] * s  # d rhs_i/d e_{i-1}, i = 1..N-1
+        ab[0, 2:N + 1] = -upper[1:] * inv[:-1] * s  # d rhs_i/d e_{i+1}, i = 0..N-2
+        ab[0, 1] = -upper[0] * s  # V_out' = -F_0(e_0)
+        ab[2, N] = -lower[-1] * s  # V_in' = -F_N(e_{N-1})
+        return ab
 
-    return rhs, jac, P_of
+    def solve(self, M, b):
+        """``M^-1 b`` for the cells' block of :meth:`jac`'s matrix."""
+        from scipy.linalg import solve_banded
+
+        if self.banded:
+            return solve_banded((1, 1), M[:, 1:-1], b, check_finite=False)
+        return np.linalg.solve(M[1:-1, 1:-1], b)
 
 
 def _steady_state(col: _Column, P, e_guess, max_iter=60):
     """Discrete steady state at pressure ``P``: damped Newton on the flux differences from ``e_guess``."""
-    import scipy.sparse.linalg as spl
-
     N = col.N
     e = e_guess.copy()
     emin, emax = col.e_of_phi(1e-12), col.e_of_phi(0.999)
-    rhs, jac, _ = _rhs_factory(col, (0.0, 1.0, P, P), np.zeros(N), 1.0)
-    pad = lambda x: np.concatenate([x, [0.0, 0.0]])
-    resid = lambda x: np.max(np.abs(rhs(0.0, pad(x))[:N] * col.h))
+    sys = _Segment(col, (0.0, 1.0, P, P), np.zeros(N), 1.0)
+    pad = lambda x: np.concatenate([[0.0], x, [0.0]])
+    resid = lambda x: np.max(np.abs(sys.rhs(pad(x), 0.0)[1:-1] * col.h))
     for it in range(max_iter):
-        f = rhs(0.0, pad(e))[:N]
-        F_scale = np.max(np.abs(col.fluxes(e, P)[0])) + 1e-300
+        f = sys.rhs(pad(e), 0.0)[1:-1]
+        F_scale = np.max(np.abs(col.fluxes(e, P, load=sys.fixed)[0])) + 1e-300
         r0 = np.max(np.abs(f * col.h))
         if r0 <= 1e-14 * F_scale:
             return e
-        M = jac(0.0, pad(e))[:N, :N]
-        de = spl.spsolve(M.tocsc(), -f) if hasattr(M, "tocsc") else np.linalg.solve(M, -f)
+        de = sys.solve(sys.jac(pad(e), 0.0), -f)
         lam = 1.0
         for _ in range(30):
             et = np.clip(e + lam * de, emin, emax)
@@ -241,8 +328,8 @@ def _steady_state(col: _Column, P, e_guess, max_iter=60):
                 break
             lam *= 0.5
         else:
-            if np.max(np.abs(de)) <= 1e-12 * (np.max(np.abs(e)) + 1e-300):
-                return e  # the residual is at rounding level
+            if r0 <= 1e-10 * F_scale:
+                return e  # no step lowers the residual: it is at the rounding level of the fluxes' differences
             break
         e = et
     raise SolverError(f"the initial steady state at P={P:g} did not converge on {N} cells",
@@ -258,27 +345,3 @@ def _initial_profile(col: _Column, P):
     Wz = W_out + (col.W_in - W_out) * col.zc
     phi = col.closure.W_inverse(Wz, col.Phi)
     return col.e_of_phi(phi)
-
-
-def _outlet_flux(col: _Column, e0, P):
-    """``-F_0``, the outflow, for many states at once: ``e0`` the first cell's values, ``P`` the pressures.
-
-    The first interval's flux needs only the first cell and the outlet (not for the coupled wall, whose
-    ``chi`` depends on the whole profile: None then).
-    """
-    if col.coupled:
-        return None
-    cl, Phi = col.closure, col.Phi
-    e0, P = np.asarray(e0, dtype=float), np.asarray(P, dtype=float)
-    d0 = (1.0 - Phi) * e0 / (1.0 + e0)
-    gap = np.asarray(cl.outlet_gap(P + col.L, Phi), dtype=float)
-    varphi, phi0 = Phi - gap, Phi + d0
-    dW = col.delta_W(varphi, phi0, d0 + gap)
-    if not col.deformable:
-        return dW / col.d[0]
-    pq = varphi[:, None] + (phi0 - varphi)[:, None] * col.tau[None, :]
-    dchiq = P[:, None] * col.dchiP_q[0] + col.L * col.dchiL_q[0]
-    chiq = P[:, None] * col.chiP_q[0] + col.L * col.chiL_q[0]
-    V = np.sum(col.qw[0] * cl.c(pq, Phi) * dchiq, axis=1)
-    Ig = np.sum(col.qw[0] * (1.0 + chiq) ** -4, axis=1)
-    return -(V - dW) / Ig

@@ -10,80 +10,145 @@ from beadflow.model.groups import make_groups
 from beadflow.model.laws import make_closure
 from beadflow.model.options import Options
 from beadflow.model.transient.column import (
-    N_DEFAULT, RTOL_DEFAULT, _Column, _initial_profile, _rhs_factory, _steady_state,
+    N_DEFAULT, RTOL_DEFAULT, _Column, _initial_profile, _Segment, _steady_state,
 )
-from beadflow.model.transient.protocol import Protocol
+from beadflow.model.transient.protocol import P_MAX, Protocol
 from beadflow.model.transient.result import TransientResult
 from beadflow.model.transient.settling import SETTLING_LEVELS, _settling
 from beadflow.model.wall import make_wall
 
 
-def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, method="BDF"):
-    """Integrate the protocol; returns a dict of histories at ``times`` and the solver steps."""
-    from scipy.integrate import solve_ivp
+#: Per segment, the times at which the settling analysis samples the flow: geometric after the segment's
+#: start (where the fast part of a transient is), then uniform.
+SETTLE_GEOMETRIC, SETTLE_UNIFORM = 160, 80
+#: Integrator steps allowed between two consecutive output times (bounded work, a clear error beyond).
+MAX_STEPS = 20000
+#: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
+MAX_CELLS, MAX_CELLS_COUPLED, MAX_TIMES = 4096, 1024, 200_000
+
+
+def _settle_grid(ta, tb):
+    span = tb - ta
+    return np.unique(np.concatenate([ta + span * np.geomspace(1e-7, 1.0, SETTLE_GEOMETRIC),
+                                     np.linspace(ta, tb, SETTLE_UNIFORM + 1)]))
+
+
+def _output_times(ta, t):
+    """The integrator's output times from ``ta`` (increasing, none within rounding of another: LSODA refuses
+    those) and, for each of ``t``, the index of its output time."""
+    tt = np.unique(np.concatenate([[ta], t]))
+    keep = np.concatenate([[True], np.diff(tt) > 1e-13 * np.maximum(np.abs(tt[1:]), 1.0)])
+    tt = tt[keep]
+    return tt, np.clip(np.searchsorted(tt, t, side="right") - 1, 0, None)
+
+
+def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
+    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid.
+
+    Time stepping is VODE's variable-order BDF (``scipy.integrate.ode``: error control, step and order
+    selection and interpolation in compiled code) on the analytic Jacobian, banded for the rigid and
+    membrane walls, restarted at every knot of the history; Python runs only the flux function.
+    """
+    import warnings
+
+    from scipy.integrate import ode
 
     N = col.N
-    J0 = _initial_profile(col, protocol.P0)
-    J0 = _steady_state(col, protocol.P0, J0)
-    # scale of the changes of J: the largest change of the outlet value over the protocol
-    e_out = [col.e_of_phi(col.outlet(p)[0]) for p in np.concatenate([[protocol.P0], protocol.P])]
+    e0 = _steady_state(col, protocol.P0, _initial_profile(col, protocol.P0))
+    # scale of the changes of e: the largest change of the outlet value over the protocol
+    e_out = col.e_of_phi(col.outlet(np.concatenate([[protocol.P0], protocol.P]))[0])
     s = max(float(np.ptp(e_out)), 1e-3 * float(np.max(np.abs(e_out))), 1e-12)
     atol = np.full(N + 2, rtol)
-    atol[N:] = 1e300  # the cumulative volumes ride along without controlling the step
+    atol[[0, -1]] = 1e300  # the cumulative volumes ride along without controlling the step
     y = np.zeros(N + 2)
-    J_base = J0.copy()
-    t_all, y_all, P_all = [], [], []
     out = np.full((len(times), N + 2), np.nan)
-    n_steps = n_fev = n_jev = n_lu = 0
+    t_grid, y_grid, P_grid = [], [], []
+    stats = dict(steps=0, nfev=0, njev=0)
     segs = protocol.segments()
-    first = None
     for k, seg in enumerate(segs):
         ta, tb = seg[0], seg[1]
-        rhs, jac, P_of = _rhs_factory(col, seg, J_base, s)
+        sys = _Segment(col, seg, e0, s)
         sel = np.flatnonzero((times >= ta) & (times <= tb))
-        sol = solve_ivp(rhs, (ta, tb), y, method=method, jac=jac, rtol=rtol, atol=atol, dense_output=True,
-                        first_step=first)
-        if sol.status != 0:
+        grid = _settle_grid(ta, tb)
+        tt, where = _output_times(ta, np.concatenate([grid, times[sel]]))
+        band = dict(lband=1, uband=1) if sys.banded else {}
+        # scipy's VODE (1.17) reads a full Jacobian with its indices swapped (given the documented
+        # jac[i, j] = df_i/dy_j it stalls; the banded layout it reads as documented): the coupled wall hands
+        # it the transpose. tests/model/test_transient.py bounds the coupled wall's steps, which sees a change.
+        r = ode(lambda t, y: sys.rhs(y, t), (lambda t, y: sys.jac(y, t)) if sys.banded else (lambda t, y: sys.jac(y, t).T))
+        r.set_integrator("vode", method="bdf", rtol=rtol, atol=atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
+        r.set_initial_value(y, ta)
+        Y = np.empty((tt.size, N + 2))
+        Y[0] = y
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # VODE's own words on a failure; the SolverError says it
+            for i in range(1, tt.size):
+                Y[i] = r.integrate(tt[i])
+                if not r.successful():
+                    break
+        if not r.successful():
             raise SolverError(f"the time integration failed in segment {k + 1} (t = {ta:g} .. {tb:g}, "
-                              f"P = {seg[2]:g} -> {seg[3]:g}): {sol.message}",
+                              f"P = {seg[2]:g} -> {seg[3]:g}) at t = {r.t:g} (VODE status {r.get_return_code()})",
                               regime="transient", hint="a looser rtol or more cells")
-        n_steps += sol.t.size - 1
-        n_fev, n_jev, n_lu = n_fev + sol.nfev, n_jev + sol.njev, n_lu + sol.nlu
-        if sel.size:
-            out[sel] = sol.sol(times[sel]).T
-        t_all.append(sol.t)
-        y_all.append(sol.y.T)
-        P_all.append(P_of(sol.t))
-        y = sol.y[:, -1].copy()
+        if not np.all(np.isfinite(Y)):
+            raise SolverError(f"the time integration left the finite numbers in segment {k + 1} (t = {ta:g} .. {tb:g}, "
+                              f"P = {seg[2]:g} -> {seg[3]:g})", regime="transient", hint="a looser rtol or more cells")
+        iwork = r._integrator.iwork
+        stats["steps"] += int(iwork[10])
+        stats["nfev"] += int(iwork[11])
+        stats["njev"] += int(iwork[12])
+        out[sel] = Y[where[grid.size:]]
+        t_grid.append(grid)
+        y_grid.append(Y[where[:grid.size]])
+        P_grid.append(sys.P_of(grid))
+        y = Y[-1].copy()
         if progress is not None:
             progress(k + 1, len(segs))
-    return dict(out=out, J_base=J_base, s=s, t_steps=t_all, y_steps=y_all, P_steps=P_all,
-                segments=segs, stats=dict(steps=n_steps, nfev=n_fev, njev=n_jev, nlu=n_lu))
+    return dict(out=out, e_base=e0, s=s, t_steps=t_grid, y_steps=y_grid, P_steps=P_grid, segments=segs, stats=stats)
 
 
-def _histories(col: _Column, run, times, protocol):
-    """Fluxes, volumes, profiles at the output times from the integrated states."""
+def _histories(col: _Column, run, times, protocol, chunk=256):
+    """Fluxes, volumes, profiles at the output times from the integrated states (batched over the times
+    of one pressure)."""
     N = col.N
     Y = run["out"]
-    J = run["J_base"][None, :] + run["s"] * Y[:, :N]
     Pt = protocol.pressure(times)
-    Q_out = np.empty(len(times))
-    Q_in = np.empty(len(times))
-    Lc = np.empty(len(times))
+    Q_out, Q_in, Lc = np.empty(len(times)), np.empty(len(times)), np.empty(len(times))
     phi_prof = np.empty((len(times), N + 2))
     max_strain = 0.0
-    for i in range(len(times)):
-        F, phi = col.fluxes(J[i], Pt[i])
-        Q_out[i], Q_in[i] = -F[0], -F[-1]
-        varphi = col.outlet(Pt[i])[0]
-        chix = col.wall_state(Pt[i], phi, varphi)[0]
-        eps = (phi - col.Phi) / (1.0 - col.Phi) - 2.0 * chix[1:-1]
-        Lc[i] = float(np.sum(col.h * eps))
-        max_strain = max(max_strain, float(np.max(np.abs(eps))))
-        phi_prof[i] = np.concatenate([[varphi], phi, [col.Phi]])
-    vol = np.pi * run["s"] * (Y[:, :N] @ col.h)
-    return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, N], fluid_in=Y[:, N + 1],
+    levels, which = np.unique(Pt, return_inverse=True)
+    for k, P in enumerate(levels):
+        ld = col.load(P)
+        at = np.flatnonzero(which == k)
+        for a in range(0, at.size, chunk):
+            rows = at[a:a + chunk]
+            F, phi = col.fluxes(run["e_base"] + run["s"] * Y[rows, 1:-1], P, load=ld)
+            Q_out[rows], Q_in[rows] = -F[:, 0], -F[:, -1]
+            chix = col.wall_state(P, phi, ld.varphi, ld)[0]
+            eps = (phi - col.Phi) / (1.0 - col.Phi) - 2.0 * chix[..., 1:-1]
+            Lc[rows] = eps @ col.h
+            max_strain = max(max_strain, float(np.max(np.abs(eps))))
+            phi_prof[rows, 0], phi_prof[rows, 1:-1], phi_prof[rows, -1] = ld.varphi, phi, col.Phi
+    vol = np.pi * run["s"] * (Y[:, 1:-1] @ col.h)
+    return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, 0], fluid_in=Y[:, -1],
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
+
+
+def _steady_flows(protocol: Protocol, g, wall_obj, opts, elastic_law, permeability_law):
+    """The steady flow at every hold's pressure and the one before it, in one batched steady solve;
+    returns the lookup ``P -> Q``."""
+    from beadflow.model.solve import solve
+
+    P = np.unique([x for hold in protocol.holds() for x in (hold[2], hold[3])])
+    Q = np.zeros(P.size)
+    live = P + float(g.L) != 0  # no load at all: no flow
+    if np.any(live):
+        r = solve(P[live], L=float(g.L), S=float(g.S) if wall_obj.deformable else None, T=float(g.T), Phi=float(g.Phi),
+                  wall=opts["wall"], chi_form=opts["chi_form"], elastic_law=elastic_law,
+                  permeability_law=permeability_law, rtol=1e-10, profiles=False)
+        Q[live] = np.asarray(r.Q, dtype=float)
+    table = dict(zip(P.tolist(), Q.tolist()))
+    return table.__getitem__
 
 
 def _default_times(protocol: Protocol, n_per_hold: int = 60):
@@ -157,30 +222,24 @@ def simulate(
     if opts["gravity"] == "off":
         L = 0.0
         g = make_groups(float(g.P), 0.0, g.S, g.T, g.Phi, need_S=wall_obj.deformable, need_T=wall_obj.deformable)
+    if not 0 <= float(g.L) <= P_MAX:
+        raise OptionError("L", float(g.L), message=f"L={float(g.L):g} is out of range; need 0 <= L <= {P_MAX:g} (the bed's weight over E_s)")
     cells = int(cells)
-    if cells < 16:
-        raise OptionError("cells", cells, message=f"cells={cells} is too few; need >= 16")
+    most = MAX_CELLS_COUPLED if wall_obj.coupled else MAX_CELLS
+    if not 16 <= cells <= most:
+        raise OptionError("cells", cells, message=f"cells={cells} is out of range; need 16 <= cells <= {most} for the "
+                                                  f"{opts['wall']} wall (the work grows with cells x steps)")
     if not (1e-12 <= rtol < 0.1):
         raise OptionError("rtol", rtol, message=f"rtol={rtol:g} is out of range; need 1e-12 <= rtol < 0.1")
     times = _default_times(protocol) if times is None else np.asarray(times, dtype=float).ravel()
-    if times.size == 0 or np.any(np.diff(times) < 0) or times[0] < 0 or times[-1] > protocol.t_end * (1 + 1e-12):
+    if times.size > MAX_TIMES:
+        raise InputError(f"{times.size} output times are more than {MAX_TIMES}; ask for fewer (each keeps a profile)")
+    if (times.size == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0) or times[0] < 0
+            or times[-1] > protocol.t_end * (1 + 1e-12)):
         raise InputError(f"output times must be increasing and within [0, {protocol.t_end:g}]")
     times = np.minimum(times, protocol.t_end)
 
-    steady_cache = {}
-
-    def Q_steady_of(P):
-        if P not in steady_cache:
-            from beadflow.model.solve import solve
-
-            if P + float(g.L) == 0:
-                steady_cache[P] = 0.0
-            else:
-                r = solve(P, L=float(g.L), S=float(g.S) if wall_obj.deformable else None, T=float(g.T), Phi=float(g.Phi),
-                          wall=opts["wall"], chi_form=opts["chi_form"], elastic_law=elastic_law,
-                          permeability_law=permeability_law, rtol=1e-10, profiles=False)
-                steady_cache[P] = float(r.Q)
-        return steady_cache[P]
+    Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
     def run_at(N, tol, prog=None):
         col = _Column(N, g, wall_obj, closure)
@@ -212,15 +271,19 @@ def simulate(
         d = np.maximum(np.abs(hist["Q_out"] - coarse["Q_out"]), np.abs(hist["Q_in"] - coarse["Q_in"]))
         d[np.isin(times, protocol.jump_times())] = 0.0  # the instant of a jump: Q_out is unbounded there
         est = float(np.max(d / np.maximum(scale, floor)))
+    unloading = [k + 1 for k, h in enumerate(holds) if h["unloading"]]
     bal = hist["volume_change"] - (hist["fluid_in"] - hist["fluid_expelled"])
     bal_scale = max(float(np.max(np.abs(hist["volume_change"]))), float(np.max(np.abs(hist["fluid_expelled"]))), 1e-300)
     diagnostics = dict(phi_min=float(phi.min()), phi_max=float(phi.max()), max_strain=hist["max_strain"],
                        valid_small_strain=bool(hist["max_strain"] <= 0.2),
                        compacted=bool(phi.max() <= float(g.Phi) * (1 + 1e-9)),
-                       balance_residual=float(np.max(np.abs(bal)) / bal_scale), **run["stats"])
+                       balance_residual=float(np.max(np.abs(bal)) / bal_scale), unloading_holds=unloading, **run["stats"])
     warnings = list(col.warnings)
     if hist["max_strain"] > 0.2:
         warnings.append(f"max |eps_zz| = {hist['max_strain']:.3g} exceeds the small-strain bound 0.2")
+    if unloading:
+        warnings.append(f"unloading: in hold(s) {', '.join(map(str, unloading))} the outflow turns negative (the model "
+                        "draws water back in through the outlet, which a free-draining outlet cannot supply)")
     groups = dict(L=float(g.L), S=float(g.S), T=float(g.T), Phi=float(g.Phi))
     return TransientResult(
         t=times, P=hist["P"], Q_out=hist["Q_out"], Q_in=hist["Q_in"], volume_change=hist["volume_change"],

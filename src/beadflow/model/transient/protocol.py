@@ -8,6 +8,38 @@ import numpy as np
 from beadflow.errors import InputError
 
 
+#: Largest pressure ``P*/E_s`` a history may hold: beyond it the outlet porosity (Mackenzie: ``Phi/(1 + 9P(1-Phi)/4)``)
+#: is below ``Phi/20000``, a compaction far outside the reduced model's small strains.
+P_MAX = 1e4
+#: Longest history, in the time unit ``mu l0^2/(k_bar E_s)`` (a lab's unit is 0.01-1 s: years).
+T_MAX = 1e9
+#: Most knots in a history (the integrator restarts at each) and most samples a measured log may have.
+MAX_KNOTS = 20_000
+MAX_SAMPLES = 5_000_000
+
+
+def _check_samples(t, P, where):
+    """Finite, non-decreasing times within ``[0, T_MAX]`` after the first; pressures in ``[0, P_MAX]``; errors name
+    the first bad sample (``where`` formats its index)."""
+    bad = ~(np.isfinite(t) & np.isfinite(P))
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"the pressure history holds a non-finite time or pressure at {where.format(i=i)} "
+                         f"(t = {t[i]:g}, P = {P[i]:g})")
+    back = np.diff(t) < 0
+    if np.any(back):
+        i = int(np.flatnonzero(back)[0])
+        raise InputError(f"pressure history times must not decrease: {where.format(i=i + 1)} has t = {t[i + 1]:g} "
+                         f"< {t[i]:g} before it")
+    if t[-1] - t[0] > T_MAX:
+        raise InputError(f"the pressure history lasts {t[-1] - t[0]:g} time units; need <= {T_MAX:g} (mu l0^2/(k_bar E_s))")
+    out = (P < 0) | (P > P_MAX)
+    if np.any(out):
+        i = int(np.flatnonzero(out)[0])
+        raise InputError(f"pressure P = {P[i]:g} at {where.format(i=i)} is out of range; need 0 <= P <= {P_MAX:g} "
+                         "(P*/E_s, the imposed drop)")
+
+
 @dataclass
 class Protocol:
     """A pressure history ``P(t)``: piecewise linear between knots (a step is two knots at one time).
@@ -32,13 +64,12 @@ class Protocol:
         self.P0 = float(self.P0)
         if self.t.size < 1 or self.t.size != self.P.size:
             raise InputError("a pressure history needs as many times as pressures, at least one")
-        if not (np.all(np.isfinite(self.t)) and np.all(np.isfinite(self.P)) and np.isfinite(self.P0)):
-            raise InputError("the pressure history holds a non-finite time or pressure")
-        if np.any(np.diff(self.t) < 0):
-            i = int(np.flatnonzero(np.diff(self.t) < 0)[0])
-            raise InputError(f"pressure history times must not decrease (t[{i + 1}] = {self.t[i + 1]:g} < t[{i}] = {self.t[i]:g})")
-        if np.any(self.P < 0) or self.P0 < 0:
-            raise InputError("pressures must be >= 0 (P*/E_s, the imposed drop)")
+        if self.t.size > MAX_KNOTS:
+            raise InputError(f"a pressure history of {self.t.size} knots is more than the {MAX_KNOTS} the model integrates "
+                             "(it restarts at every knot); simplify it (Protocol.from_samples with a larger tol) or split the run")
+        _check_samples(self.t, self.P, "t[{i}]")
+        if not np.isfinite(self.P0) or not 0 <= self.P0 <= P_MAX:
+            raise InputError(f"the starting pressure P0 = {self.P0:g} is out of range; need 0 <= P0 <= {P_MAX:g} (P*/E_s)")
 
     @classmethod
     def step(cls, P0: float, P1: float, t_end: float) -> "Protocol":
@@ -73,13 +104,17 @@ class Protocol:
         ``tol`` times the pressure range (Douglas-Peucker), so that a logged step of a few samples stays a
         steep ramp and the noise of a hold does not force the integrator to restart at every sample.
         Time is shifted to start at 0; the run starts from the steady state at ``P0`` (default ``P[0]``).
+        Samples must be finite, in time order (equal times make a jump) and within ``0 <= P <= P_MAX``: a
+        bad one is refused, naming it, rather than sorted or clipped.
         """
         t = np.asarray(t, dtype=float).ravel()
         P = np.asarray(P, dtype=float).ravel()
         if t.size < 2 or t.size != P.size:
             raise InputError("a pressure log needs at least two (t, P) samples of equal count")
-        order = np.argsort(t, kind="stable")
-        t, P = t[order] - t[order][0], np.maximum(P[order], 0.0)
+        if t.size > MAX_SAMPLES:
+            raise InputError(f"a pressure log of {t.size} samples is more than {MAX_SAMPLES}; average or thin it first")
+        _check_samples(t, P, "sample {i}")
+        t = t - t[0]
         scale = max(float(np.ptp(P)), 1e-300)
         keep = np.zeros(t.size, dtype=bool)
         keep[[0, -1]] = True

@@ -11,6 +11,23 @@ from beadflow.model.transient.settling import SETTLING_KEYS
 from beadflow.serialize import jsonable
 
 
+#: What the fields of :meth:`TransientResult.to_dict` mean (written into the JSON beside them).
+DESCRIPTION = {
+    "t": "output times, in mu l0^2/(k_bar E_s)",
+    "P": "imposed pressure P*/E_s at t",
+    "Q_out": "signed outflow (pi included; Q* = Q k_bar E_s r0^2/(mu l0)), positive towards the outlet; negative "
+             "when the model draws water back in through the outlet (an unloading step), which a free-draining "
+             "outlet cannot supply",
+    "Q_in": "signed inflow at the inlet, positive towards the outlet",
+    "volume_change": "change of the bed's volume since t = 0 (the fluid it took up)",
+    "fluid_expelled": "int_0^t Q_out dt (signed)",
+    "fluid_in": "int_0^t Q_in dt (signed)",
+    "length_change": "bed height change over its initial height",
+    "holds": "per hold: steady and hold-end flow, bias, settling times, settled, unloading (Q_out < 0 somewhere "
+             "in the hold) and Q_out_min",
+}
+
+
 @dataclass
 class TransientResult:
     """Histories and profiles of a time-dependent run (dimensionless; time in ``mu l0^2/(k_bar E_s)``).
@@ -22,8 +39,11 @@ class TransientResult:
     P : ndarray
         Imposed pressure at ``t``.
     Q_out, Q_in : ndarray
-        Magnitudes of the flow rate at the outlet (what the balance sees) and at the inlet, pi included
-        (``Q* = Q eps^2 k_bar E_s l0 / mu``); positive for flow towards the outlet.
+        Signed flow rates at the outlet (what the balance sees) and at the inlet, pi included
+        (``Q* = Q eps^2 k_bar E_s l0 / mu``): positive towards the outlet. After an unloading step the
+        decompacting bed takes fluid up through both ends, so ``Q_out`` can be negative: the model then
+        draws water back in through the outlet, which a free-draining outlet (a beaker on a balance)
+        cannot supply (such holds have ``unloading = True``).
     volume_change : ndarray
         Change of the bed's volume since ``t = 0``, ``pi int (J - J(0)) dz`` (the fluid it took up).
     fluid_expelled : ndarray
@@ -40,7 +60,8 @@ class TransientResult:
         Per hold: ``t_start``, ``t_end``, ``P``, ``P_before``, ``Q_steady`` (steady solver at ``P``),
         ``Q_end`` (model at hold end), ``bias`` (``Q_end/Q_steady - 1``), ``settling_time``
         ``{"1%": ..., "0.1%": ...}`` (time after the step to come and stay within that fraction of
-        ``Q_steady``; NaN if the hold ended first) and ``settled`` (the same keys, bool).
+        ``Q_steady``; NaN if the hold ended first), ``settled`` (the same keys, bool), ``unloading``
+        (the outflow turns negative within the hold) and ``Q_out_min``.
     estimated_rel_error : float
         Max over ``t`` of the relative difference of ``Q_out``/``Q_in`` from a rerun at half the cells and
         ten times the time tolerance (NaN if not estimated).
@@ -90,6 +111,7 @@ class TransientResult:
         d.update(holds=self.holds, groups=self.groups, wall=self.wall, protocol=self.protocol.to_dict(),
                  estimated_rel_error=self.estimated_rel_error, status=self.status, elapsed_s=self.elapsed_s,
                  rtol=self.rtol, cells=self.cells, diagnostics=self.diagnostics, warnings=list(self.warnings))
+        d["description"] = DESCRIPTION
         return jsonable(d)
 
     @classmethod

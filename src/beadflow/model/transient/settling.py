@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from beadflow.errors import OptionError
 from beadflow.model.laws import make_closure
-from beadflow.model.transient.column import _outlet_flux
 
 SETTLING_LEVELS = (1e-2, 1e-3)
 SETTLING_KEYS = ("1%", "0.1%")
@@ -15,8 +15,8 @@ def _level_key(level: float) -> str:
 
 
 def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
-    """Per hold: steady flow, hold-end flow and the settling times to each level (on the solver's steps)."""
-    N = col.N
+    """Per hold: steady flow, hold-end flow, the settling times to each level and whether the outflow turns
+    negative (an unloading step draws water back in through the outlet), sampled on the settling grid."""
     holds = []
     seg_of = np.concatenate([np.full(len(t), k) for k, t in enumerate(run["t_steps"])])
     seg_ta = np.array([sg[0] for sg in run["segments"]])
@@ -27,13 +27,13 @@ def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
     for ta, tb, P, P_before in protocol.holds():
         Qss = Q_steady_of(P)
         Qss_before = Q_steady_of(P_before)
-        # the solver's steps inside the hold (at its start: the state just after the step)
-        inside = (seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb)
-        sel = np.flatnonzero(inside)
+        # the samples inside the hold (at its start: the state just after the step)
+        sel = np.flatnonzero((seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb))
         tt = t_steps[sel]
-        Q = _outlet_flux(col, run["J_base"][0] + run["s"] * y_steps[sel, 0], P_steps[sel])
+        e = run["e_base"] + run["s"] * y_steps[sel, 1:-1]
+        Q = col.outflow(e[:, 0], P_steps[sel])
         if Q is None:
-            Q = np.array([-col.fluxes(run["J_base"] + run["s"] * y_steps[i, :N], P_steps[i])[0][0] for i in sel])
+            Q = -col.fluxes(e, P_steps[sel])[0][:, 0]
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
         st, ok = {}, {}
@@ -52,7 +52,8 @@ def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
                 st[key], ok[key] = float(tt[j] + frac * (tt[j + 1] - tt[j]) - ta), True
         holds.append(dict(t_start=ta, t_end=tb, P=P, P_before=P_before, Q_steady=Qss, Q_end=float(Q[-1]),
                           bias=float(Q[-1] / Qss - 1.0) if Qss != 0 else float("nan"),
-                          settling_time=st, settled=ok))
+                          settling_time=st, settled=ok, unloading=bool(np.min(Q) < 0.0),
+                          Q_out_min=float(np.min(Q))))
     return holds
 
 
@@ -77,6 +78,8 @@ def linear_diffusivity(Phi, closure=None) -> float:
     From ``dJ/dt = (1/pi) W''``: ``D = a(Phi) (1 - Phi)/pi``, which for the paper's closure is
     ``4 Phi^2 / (9 (1 - Phi)^2) = k(Phi) M(Phi)``.
     """
+    if not (np.ndim(Phi) == 0 and np.isfinite(Phi) and 0 < Phi < 1):
+        raise OptionError("Phi", Phi, message=f"Phi={Phi!r} is out of range; need 0 < Phi < 1 (the reference porosity)")
     closure = closure or make_closure()
     return float(closure.a(Phi, Phi) * (1.0 - Phi) / np.pi)
 
