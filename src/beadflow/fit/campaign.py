@@ -3,7 +3,7 @@
 :func:`fit_campaign` fits ``Phi`` and ``E_s`` (:func:`~beadflow.fit.rigid_fit.fit_rigid`), runs the
 time-dependent model through every run's measured steps at the fitted values
 (:func:`~beadflow.fit.holdcheck.check_holds`) and decides the ``transient`` effect from the window bias of
-the flow (:func:`~beadflow.model.effects.transient_decision`). With the effect on, the model the data are
+the flow (:func:`~beadflow.lab.effects.transient_decision`). With the effect on, the model the data are
 compared with is the time-dependent model's window flow ``q_ss(Phi, E_s) (1 + b(Phi, E_s))`` instead of
 the steady flow: the fit is repeated with the factors ``1 + b`` of the last values until they change by
 less than ``factor_tol`` (a fixed point; the Jacobian leaves out ``db/dtheta``, which is second order in
@@ -66,7 +66,7 @@ def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = 
     -------
     CampaignFit
     """
-    from beadflow.model.effects import transient_decision
+    from beadflow.lab.effects import transient_decision
 
     if holds not in HOLDS:
         raise OptionError("holds", holds, HOLDS)

@@ -170,7 +170,7 @@ def check_holds(fit, *, cells: int = 96) -> list:
 
 
 def decision_rows(checked, E_s) -> list:
-    """The checked tables as the rows of :func:`beadflow.model.effects.transient_decision` (seconds)."""
+    """The checked tables as the rows of :func:`beadflow.lab.effects.transient_decision` (seconds)."""
     return [dict(step=int(r.step), P=float(scene.P(r.p_inlet_Pa, E_s)), hold=float(r.hold_s), settle=float(r.settle_s),
                  settling_1pct=float(r.settling_1pct_s), settling_01pct=float(r.settling_01pct_s),
                  window_bias=float(r.window_bias))
@@ -213,7 +213,7 @@ class HoldCheck:
     Attributes
     ----------
     effect : dict
-        The effects ledger's row (:func:`beadflow.model.effects.transient_decision`), decided at the first
+        The effects ledger's row (:func:`beadflow.lab.effects.transient_decision`), decided at the first
         steady fit's values; ``effect["used"]``: the fit compared the data with the model's window flow.
     iterations : int
         Refits of the fixed point on the window factors (0 with the effect off).

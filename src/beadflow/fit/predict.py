@@ -39,7 +39,7 @@ PLATEAU_SLOPE = 0.25
 DARCY_SLOPE_TOL = 0.1
 MIN_POINTS = 3
 #: ``auto`` uses the coupled wall where the chi-phi coupling changes Q by more than this at the fitted
-#: values (the effects rule of :func:`beadflow.model.effects.decide_effects`).
+#: values (the effects rule of :func:`beadflow.lab.effects.decide_effects`).
 COUPLING_TOLERANCE = 1e-3
 FILES = {"table": "prediction.csv", "summary": "prediction.json", "figure": "prediction.png"}
 
@@ -406,7 +406,7 @@ def auto_wall(constants, p_inlet, Phi, E_s) -> str:
     c = constants
     if c.wall == "rigid" or not c.bending > 0:
         return c.wall
-    from beadflow.model.effects import decide_effects
+    from beadflow.lab.effects import decide_effects
 
     p = np.asarray(p_inlet, dtype=float)
     ledger = decide_effects(p / E_s, c.weight / E_s, c.stiffness / E_s, c.bending, Phi,
