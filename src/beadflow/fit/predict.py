@@ -216,6 +216,7 @@ class Prediction:
     elapsed_s: float = 0.0
     solve_s: float = 0.0
     n_solves: int = 0
+    band_method: str = "every draw solved"
     versions: dict = field(default_factory=dict)
     git: dict = field(default_factory=dict)
 
@@ -235,7 +236,7 @@ class Prediction:
             "run": self.run.describe(), "fit": self.fit_info,
             "band": {"source": self.settings.band, "n_samples": self.n_samples, "level": self.settings.level,
                      "seed": self.settings.seed, "parametrisation": "Phi, log10_E_s",
-                     "n_solves": self.n_solves},
+                     "n_solves": self.n_solves, "method": self.band_method},
             "verdicts": self.verdicts, "residuals": self.residuals, "validity": self.validity,
             "warnings": self.warnings, "settings": asdict(self.settings),
             "versions": self.versions, "git": self.git,
@@ -270,6 +271,99 @@ class Prediction:
 #: are 8192 points, which left a bar still for most of a prediction).
 SOLVE_SLICE = 1024
 _SOLVED = ("Q", "status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")
+
+
+#: The band's draws are evaluated on a quadratic surrogate when there are at least this many of them
+#: (fewer: each draw is solved, which is then as cheap).
+SURROGATE_MIN_DRAWS = 30
+#: The surrogate is kept at a pressure where it agrees with direct solves at the check draws to this
+#: relative accuracy in the flow rate (ten times the default solve accuracy); elsewhere every draw is solved.
+SURROGATE_TOL = 1e-7
+SURROGATE_CHECKS = 4
+_NODES = np.array([-1.0, 0.0, 1.0])
+
+
+def _points(x, p) -> tuple:
+    """``(p_inlet, Phi, E_s)`` of every parameter row of ``x`` (``(m, 2)``: Phi, E_s) at every pressure ``p``."""
+    return np.tile(p, x.shape[0]), np.repeat(x[:, 0], p.size), np.repeat(x[:, 1], p.size)
+
+
+def _solve_blocks(c, blocks, rtol: float, progress=None) -> list:
+    """Solve the blocks of ``(p_inlet, Phi, E_s)`` points in one sliced call (:func:`_solve_in_slices`); per
+    block the solved fields, with ``q`` the flow rate in m^3/s."""
+    sizes = [np.size(b[0]) for b in blocks]
+    p, Phi, E_s = (np.concatenate([np.asarray(b[k], dtype=float) for b in blocks]) for k in range(3))
+    r = _solve_in_slices(c.groups(p, Phi, E_s), p.size, rtol, progress)
+    r["q"] = r["Q"] * c.conductance * E_s
+    cuts = np.cumsum([0] + sizes)
+    return [{k: v[a:b] for k, v in r.items()} for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _surrogate_stencil(draws: np.ndarray):
+    """The 3 x 3 stencil in ``x = (Phi, log10 E_s)`` that spans the draws, as ``(Phi, E_s)`` rows, and each
+    draw's coordinates ``u`` in ``[-1, 1]^2`` on it."""
+    x = np.column_stack([draws[:, 0], np.log10(draws[:, 1])])
+    centre = 0.5 * (x.min(axis=0) + x.max(axis=0))
+    half = 0.5 * (x.max(axis=0) - x.min(axis=0))
+    half = np.where(half > 0, half, 1e-9 * np.maximum(np.abs(centre), 1.0))
+    st = np.array([[centre[0] + a * half[0], centre[1] + b * half[1]] for a in _NODES for b in _NODES])
+    return np.column_stack([st[:, 0], 10.0 ** st[:, 1]]), (x - centre) / half
+
+
+def _lagrange(t):
+    """``(n, 3)``: the quadratic Lagrange basis on the nodes -1, 0, 1 at ``t``."""
+    return np.column_stack([0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0)])
+
+
+def _surrogate(q_stencil, u) -> np.ndarray:
+    """``q`` at the draws ``u`` from the stencil's flow rates (``(9, n_p)``): ``ln q`` interpolated by the
+    tensor-product quadratic (exact at the stencil, NaN where a stencil point has none)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ln = np.log(q_stencil).reshape(3, 3, -1)
+        return np.exp(np.einsum("na,nb,abp->np", _lagrange(u[:, 0]), _lagrange(u[:, 1]), ln))
+
+
+def _best_and_draws(c, p, p_band, fit: RigidFit, draws: np.ndarray, rtol: float, progress=None):
+    """The best fit at every pressure ``p`` and the flow rate of every draw at ``p_band``.
+
+    Returns ``(best-fit fields, draws' q (n_draws, p_band.size) in m^3/s, how the draws were evaluated,
+    points solved)``. Fewer than :data:`SURROGATE_MIN_DRAWS` draws: each is solved. More: ``ln q`` is
+    interpolated in the fitted parametrisation ``(Phi, log10 E_s)`` by the tensor-product quadratic through a
+    3 x 3 stencil spanning the draws (9 solves a pressure instead of one per draw); the
+    :data:`SURROGATE_CHECKS` draws farthest from the stencil's centre are solved too and keep their solved
+    values, and at a pressure where the surrogate misses one of them by more than :data:`SURROGATE_TOL`
+    (or a stencil point has no steady state) every draw is solved.
+    """
+    best = np.column_stack([[fit.Phi], [fit.E_s]])
+    n_d = draws.shape[0]
+    if n_d < SURROGATE_MIN_DRAWS:
+        r, d = _solve_blocks(c, [_points(best, p), _points(draws, p_band)], rtol, progress)
+        how = "every draw solved" if n_d else "no band"
+        return r, d["q"].reshape(n_d, p_band.size), how, int(p.size + d["q"].size)
+    stencil, u = _surrogate_stencil(draws)
+    check = np.argsort(-np.max(np.abs(u), axis=1), kind="stable")[:SURROGATE_CHECKS]
+    r, st, ck = _solve_blocks(c, [_points(best, p), _points(stencil, p_band), _points(draws[check], p_band)], rtol,
+                              progress)
+    n = p.size + st["q"].size + ck["q"].size
+    q = _surrogate(st["q"].reshape(9, p_band.size), u)
+    q_check = ck["q"].reshape(check.size, p_band.size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        miss = np.max(np.abs(q[check] / q_check - 1.0), axis=0)
+    bad = ~(miss <= SURROGATE_TOL)  # NaN (a stencil or check point without a steady state) is bad too
+    q[check] = q_check
+    how = (f"quadratic surrogate in (Phi, log10_E_s) through a 3 x 3 stencil, checked against {check.size} draws "
+           f"solved directly (largest miss {_sci(np.nanmax(miss))}, {SURROGATE_TOL:g} required)")
+    if bad.any():
+        rest = np.setdiff1d(np.arange(n_d), check)
+        (d,) = _solve_blocks(c, [_points(draws[rest], p_band[bad])], rtol)
+        q[np.ix_(rest, np.flatnonzero(bad))] = d["q"].reshape(rest.size, int(bad.sum()))
+        n += d["q"].size
+        how += f"; every draw solved at {int(bad.sum())} of {p_band.size} pressures"
+    return r, q, how, int(n)
+
+
+def _sci(x) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x:.1e}"
 
 
 def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
@@ -328,17 +422,14 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     sampled = np.r_[np.arange(n_s), n_s + _subset(settings.n_grid, settings.band_grid)]
     draws = _draws(fit, settings)
     n_d = draws.shape[0]
-    Phi = np.r_[np.full(p.size, fit.Phi), np.repeat(draws[:, 0], sampled.size)]
-    E_s = np.r_[np.full(p.size, fit.E_s), np.repeat(draws[:, 1], sampled.size)]
-    p_all = np.r_[p, np.tile(p[sampled], n_d)]
     t1 = time.perf_counter()
-    r = _solve_in_slices(c.groups(p_all, Phi, E_s), p_all.size, settings.rtol, progress)  # best fit and every draw
+    r, q_draws, band_method, n_solves = _best_and_draws(c, p, p[sampled], fit, draws, settings.rtol, progress)
+    q_best = r["q"]
     solve_s = time.perf_counter() - t1
-    q = r["Q"] * c.conductance * E_s
-    band = _band(p, q[:p.size], q[p.size:].reshape(n_d, sampled.size), sampled, settings.level)
-    fields = {name: r[name][:p.size] for name in
+    band = _band(p, q_best, q_draws, sampled, settings.level)
+    fields = {name: r[name] for name in
               ("status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")}
-    table = _table(run, fit, settings, p, q[:p.size], band, fields)
+    table = _table(run, fit, settings, p, q_best, band, fields)
     if settings.compare_walls and c.wall != "rigid":
         from beadflow.model.solve import solve
 
@@ -366,8 +457,8 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     return Prediction(run=run, kind=settings.kind, wall=c.wall, settings=settings, table=table, verdicts=verdicts,
                       residuals=residuals, validity=validity, n_samples=int(draws.shape[0]), samples=draws,
                       fit_info=_fit_info(fit), fit_steps=fit_steps, fit_curve=fit_curve, warnings=warnings,
-                      created_utc=now(), elapsed_s=time.perf_counter() - t0, solve_s=solve_s, n_solves=int(p_all.size),
-                      versions=versions(), git=git_state())
+                      created_utc=now(), elapsed_s=time.perf_counter() - t0, solve_s=solve_s, n_solves=n_solves,
+                      band_method=band_method, versions=versions(), git=git_state())
 
 
 def _load(fit: RigidFit, out_dir, settings: PredictSettings) -> RunData:
