@@ -1,55 +1,123 @@
-"""Time the whole example campaign: `beadflow run` from nothing (all stages) and when up to date.
+"""Time what `beadflow run --force` does on the example campaign: one CLI process, every stage.
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--repeats 3]
+    .venv/bin/python benchmarks/bench_pipeline.py [--repeats 3] [--against OTHER/src]
 
-Copies the bundled example into a temporary folder each time (the repository is not touched) and
-reports the median wall time of a full run (target < 60 s on the 2-core machine) and of a second,
-skipping run, with the time of each stage from the first repeat.
+Each repeat copies the bundled example into a temporary folder (the repository is not touched) and runs
+``python -m beadflow run --force pipeline.toml`` there in a fresh process, as a user would: process start,
+imports, every stage and the report (HTML, JSON, PDF). Reported: the median wall time and CPU seconds of
+the whole process, the CPU seconds of each stage (imports a stage triggers count in that stage), and the
+second, skipping run. ``--against`` alternates every repeat with the same run on another source tree
+(e.g. a ``git worktree`` of an older commit), so both see the same machine load; ``uptime`` is printed.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
-from beadflow import pipeline  # noqa: E402
+#: Runs the CLI's `run` command in this process, noting the CPU time at every stage message.
+DRIVER = r"""
+import json, sys, time
+c0, w0 = time.process_time(), time.perf_counter()
+import beadflow.cli as cli
+import beadflow.cli.cmd_run as cmd_run
+marks = []
+say = cmd_run._say
+def _say(msg):
+    marks.append((msg, time.process_time(), time.perf_counter()))
+    say(msg)
+cmd_run._say = _say
+record = sys.argv[0] + ".json"
+sys.argv = ["beadflow"] + sys.argv[1:]
+try:
+    cli.main()
+except SystemExit as e:
+    if e.code:
+        raise
+json.dump({"marks": marks, "cpu": time.process_time() - c0, "wall": time.perf_counter() - w0}, open(record, "w"))
+"""
 
 
-def campaign(where: Path) -> Path:
-    shutil.copytree(ROOT / "data" / "raw" / "example", where / "raw")
-    text = (ROOT / "pipeline.toml").read_text().replace('raw = "data/raw/example"', 'raw = "raw"')
+def campaign(where: Path, root: Path) -> Path:
+    shutil.copytree(root / "data" / "raw" / "example", where / "raw",
+                    ignore=shutil.ignore_patterns("*.scene.toml", "truth.json"))
+    text = (root / "pipeline.toml").read_text().replace('raw = "data/raw/example"', 'raw = "raw"')
     text = text.replace('processed = "data/processed/example"', 'processed = "processed"')
     (where / "pipeline.toml").write_text(text)
     return where / "pipeline.toml"
 
 
+def one_run(src: Path, root: Path, force: bool = True, where: Path | None = None) -> dict:
+    """One CLI process of `beadflow run [--force]`; per stage CPU seconds, whole-process wall and CPU."""
+    tmp = where or Path(tempfile.mkdtemp(prefix="bench-pipeline-"))
+    path = tmp / "pipeline.toml" if where else campaign(tmp, root)
+    driver = tmp / "driver.py"
+    driver.write_text(DRIVER)
+    env = dict(os.environ, PYTHONPATH=str(src), MPLBACKEND="Agg")
+    args = [sys.executable, str(driver), "run", str(path)] + (["--force"] if force else [])
+    out = subprocess.run(args, env=env, cwd=tmp, capture_output=True, text=True)
+    if out.returncode:
+        raise SystemExit(f"`beadflow run` failed ({src}):\n{out.stderr[-2000:]}")
+    rec = json.loads((tmp / "driver.py.json").read_text())
+    stages, start = {}, None
+    for msg, cpu, _wall in rec["marks"]:
+        name, _, what = msg.partition(": ")
+        if what.startswith("running"):
+            start = cpu
+        elif what.startswith("done") and start is not None:
+            stages[name] = cpu - start
+    rec["stages"] = stages
+    rec["dir"] = tmp
+    return rec
+
+
+def _uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "uptime: n/a"
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--against", type=Path, help="another beadflow source tree (its src/), alternated with this one")
     args = ap.parse_args()
-    full, again, stages = [], [], None
+    trees = {"this": ROOT / "src"}
+    if args.against:
+        trees["against"] = args.against.resolve()
+    runs = {k: [] for k in trees}
+    print(_uptime())
     for _ in range(args.repeats):
-        with tempfile.TemporaryDirectory() as tmp:
-            path = campaign(Path(tmp))
-            t0 = time.perf_counter()
-            reports = pipeline.run(path, say=lambda m: None)
-            full.append(time.perf_counter() - t0)
-            stages = stages or reports
-            t0 = time.perf_counter()
-            pipeline.run(path, say=lambda m: None)
-            again.append(time.perf_counter() - t0)
-    print(f"full run (all {len(stages)} stages): median {statistics.median(full):.1f} s over {len(full)} "
-          f"(min {min(full):.1f}, max {max(full):.1f})")
-    print(f"second run (all skipped): median {statistics.median(again):.2f} s")
-    for r in stages:
-        print(f"  {r.name:28s} {r.seconds:6.1f} s")
+        for key, src in trees.items():
+            root = src.parent
+            rec = one_run(src, root)
+            again = one_run(src, root, force=False, where=rec["dir"])
+            rec["again_wall"] = again["wall"]
+            shutil.rmtree(rec["dir"], ignore_errors=True)
+            runs[key].append(rec)
+            print(f"  {key}: {rec['wall']:.1f} s wall, {rec['cpu']:.1f} s CPU", flush=True)
+    print(_uptime())
+    for key, recs in runs.items():
+        wall = [r["wall"] for r in recs]
+        print(f"{key} ({trees[key]}): `beadflow run --force` median {statistics.median(wall):.1f} s wall "
+              f"(min {min(wall):.1f}, max {max(wall):.1f}), {statistics.median(r['cpu'] for r in recs):.1f} s CPU "
+              f"over {len(recs)}; up-to-date rerun {statistics.median(r['again_wall'] for r in recs):.2f} s")
+    names = list(dict.fromkeys(n for recs in runs.values() for r in recs for n in r["stages"]))
+    print(f"{'stage (median CPU s)':28s}" + "".join(f"{k:>10s}" for k in runs))
+    for n in names:
+        cells = [statistics.median(r["stages"].get(n, float("nan")) for r in recs) for recs in runs.values()]
+        print(f"{n:28s}" + "".join(f"{c:10.1f}" for c in cells))
+    print(f"{'outside the stages':28s}" + "".join(
+        f"{statistics.median(r['cpu'] - sum(r['stages'].values()) for r in recs):10.1f}" for recs in runs.values()))
 
 
 if __name__ == "__main__":

@@ -1,111 +1,229 @@
 """Figures of a fit and of a prediction: flow against inlet pressure, linear and log-log.
 
 Built on :func:`beadflow.plotting.subplots` (a free-standing figure, whatever the caller's backend) and
-written with :func:`beadflow.plotting.save_figure` (atomic, byte-reproducible). Units on the axes are the
-lab's: pressure in mbar, flow in mL/min (the tables stay in SI).
+written with :func:`beadflow.plotting.save_figure` (atomic, byte-reproducible). Units on the axes are
+``units`` (:class:`LabUnits` by default: pressure in mbar, flow in mL/min; the report passes its own), the
+tables stay in SI. The report draws its fit and prediction figures with these same functions.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from beadflow.model.result import STRAIN_LIMIT
 from beadflow.plotting import save_figure, subplots
 
 MBAR = 100.0  # Pa
 ML_PER_MIN = 1e-6 / 60.0  # m^3/s
-RIGID_COLOUR, FLEX_COLOUR, REF_COLOUR = "tab:blue", "tab:red", "0.45"
-
-
 DPI = 130
+
+
+class LabUnits:
+    """The lab's units of the command-line figures: pressure in mbar, flow in mL/min (SI in)."""
+
+    flow_unit, pressure_unit, modulus_unit = "mL/min", "mbar", "kPa"
+
+    @staticmethod
+    def flow(q_si):
+        return q_si / ML_PER_MIN
+
+    @staticmethod
+    def pressure(p_si):
+        return p_si / MBAR
+
+    @staticmethod
+    def modulus(e_si):
+        return e_si / 1e3
+
+
+RIGID_COLOUR, FLEX_COLOUR, REF_COLOUR, LIMIT_COLOUR = "tab:blue", "tab:red", "0.45", "#7b2cbf"
+RUN_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+
+
+def _plain(text) -> str:
+    """Text from a run file as matplotlib shows it literally (a ``$`` would start mathtext)."""
+    return str(text).replace("$", r"\$")
+
+
+def _errorbars(ax, u, p, q, dq, colour, label):
+    ax.errorbar(u.pressure(np.asarray(p, float)), u.flow(np.asarray(q, float)), yerr=2.0 * u.flow(np.asarray(dq, float)),
+                fmt="o", ms=3.5, color=colour, ecolor=colour, elinewidth=1, capsize=2, label=label, zorder=3)
+
+
+def _references(ax, u, p, q_darcy, q_plateau):
+    ax.plot(u.pressure(np.asarray(p, float)), u.flow(np.asarray(q_darcy, float)), ls=":", color=REF_COLOUR,
+            label="Darcy line")
+    ax.axhline(float(u.flow(np.atleast_1d(np.asarray(q_plateau, float))[0])), ls="--", lw=0.9, color=REF_COLOUR,
+               label="plateau level")
+
+
+def _flow_axes(axes, u, q_min, q_max):
+    """Labels, limits and grids of a (linear, log-log) pair of flow axes, and the legend below the figure."""
+    for ax, log in zip(axes, (False, True)):
+        ax.set_xlabel(f"inlet pressure above the outlet ({u.pressure_unit})")
+        ax.set_ylabel(f"flow rate ({u.flow_unit})")
+        if log:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_ylim(0.7 * u.flow(q_min), 1.6 * u.flow(q_max))
+        else:
+            ax.set_xlim(left=0)
+            ax.set_ylim(0, 1.15 * u.flow(q_max))
+        ax.grid(alpha=0.3, which="both" if log else "major")
+        if log:
+            _plain_log_ticks(ax)
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[0].figure.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=7.5,
+                          frameon=False)
+
+
+def _plain_log_ticks(ax):
+    """Log axes labelled 20, 30, 100 rather than 2 x 10^1 (a linear axis keeps its own labels, signs and all)."""
+    from matplotlib.ticker import LogFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() != "log":
+            continue
+        axis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+        axis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.5, 0.6)))
+
+
+def draw_fit(steps, curve, units=None):
+    """The rigid fit: data with two-standard-error bars, fitted curve with its band, the Darcy line and
+    the plateau level (linear and log-log), and the residuals in standard errors below (``fit_steps.csv``,
+    ``fit_curve.csv``); a :class:`matplotlib.figure.Figure`."""
+    u = units or LabUnits()
+    fig, axes = subplots(2, 2, figsize=(11.2, 6.6), layout="constrained", height_ratios=[1, 0.45])
+    top, res = axes[0], axes[1]
+    res[1].sharex(top[1])
+    series = []
+    for k, run in enumerate(curve["run"].unique()):
+        c = RUN_COLOURS[k % len(RUN_COLOURS)]
+        s = steps[steps["run"] == run]
+        cv = curve[curve["run"] == run]
+        p = u.pressure(cv["p_inlet_Pa"].to_numpy(float))
+        q = u.flow(cv["q_fit_m3_per_s"].to_numpy(float))
+        dq = u.flow(cv["q_fit_stderr_m3_per_s"].to_numpy(float))
+        for ax in top:
+            _errorbars(ax, u, s["p_inlet_Pa"], s["q_m3_per_s"], s["q_stderr_m3_per_s"], c, f"{_plain(run)} (data, 2 s.e.)")
+            ax.plot(p, q, color=c, label=f"{_plain(run)} fit")
+            if np.isfinite(dq).any():
+                ax.fill_between(p, q - 2 * dq, q + 2 * dq, color=c, alpha=0.2, lw=0)
+            if k == 0:
+                _references(ax, u, cv["p_inlet_Pa"], cv["q_darcy_m3_per_s"], cv["q_plateau_m3_per_s"])
+        series.append((s["p_inlet_Pa"], s["residual_sigma"], c, _plain(run)))
+    q_all = np.r_[steps["q_m3_per_s"].to_numpy(float), curve["q_fit_m3_per_s"].to_numpy(float)]
+    _flow_axes(top, u, np.nanmin(q_all[q_all > 0]), np.nanmax(q_all))
+    top[0].set_title("rigid fit", fontsize=10)
+    top[1].set_title("rigid fit (log-log)", fontsize=10)
+    _residual_axes(res, u, series)
+    return fig
+
+
+def strain_limit_pressure(grid) -> float | None:
+    """Lowest inlet pressure (Pa) on the dense curve where the max strain reaches :data:`STRAIN_LIMIT`
+    (linear interpolation between grid points); None if it stays below everywhere."""
+    g = grid.sort_values("p_inlet_Pa")
+    p = g["p_inlet_Pa"].to_numpy(float)
+    e = g["max_strain"].to_numpy(float)
+    above = np.flatnonzero(np.isfinite(e) & (e > STRAIN_LIMIT))
+    if not above.size:
+        return None
+    k = int(above[0])
+    if k == 0:
+        return float(p[0])
+    return float(p[k - 1] + (STRAIN_LIMIT - e[k - 1]) * (p[k] - p[k - 1]) / (e[k] - e[k - 1]))
+
+
+def draw_prediction(name, table, pj, units=None, fit_steps=None, fit_curve=None):
+    """A predicted run (``prediction.csv`` and ``prediction.json``): its data, the prediction with its
+    band, the Darcy line and the plateau level (linear and log-log); the rigid data and fit for a
+    flexible run; the small-strain limit (:func:`strain_limit_pressure`) as a vertical line with the
+    region beyond it shaded; below, each step's residual in standard errors (measurement and band). A
+    :class:`matplotlib.figure.Figure`."""
+    u, name = units or LabUnits(), _plain(name)
+    fig, grid_axes = subplots(2, 2, figsize=(11.2, 6.4), layout="constrained", height_ratios=[1, 0.42])
+    axes, res = grid_axes[0], grid_axes[1]
+    res[0].sharex(axes[0])
+    res[1].sharex(axes[1])
+    steps = table[table["point"] == "step"]
+    grid = table[table["point"] == "grid"].sort_values("p_inlet_Pa")
+    flexible = pj["kind"] == "flexible"
+    colour = FLEX_COLOUR if flexible else RIGID_COLOUR
+    q_all = np.r_[steps["q_meas_m3_per_s"].to_numpy(float), grid["q_pred_m3_per_s"].to_numpy(float)]
+    show_rigid = flexible and fit_steps is not None and fit_curve is not None
+    if show_rigid:
+        q_all = np.r_[q_all, fit_steps["q_m3_per_s"].to_numpy(float)]
+    p_lim = strain_limit_pressure(grid)
+    band = pj.get("band", {})
+    p = u.pressure(grid["p_inlet_Pa"].to_numpy(float))
+    for ax in axes:
+        if show_rigid:
+            _errorbars(ax, u, fit_steps["p_inlet_Pa"], fit_steps["q_m3_per_s"], fit_steps["q_stderr_m3_per_s"],
+                       RIGID_COLOUR, "rigid data (fitted)")
+            for run in fit_curve["run"].unique():
+                cv = fit_curve[fit_curve["run"] == run]
+                ax.plot(u.pressure(cv["p_inlet_Pa"].to_numpy(float)), u.flow(cv["q_fit_m3_per_s"].to_numpy(float)),
+                        color=RIGID_COLOUR, label=f"rigid fit ({_plain(run)})")
+        _errorbars(ax, u, steps["p_inlet_Pa"], steps["q_meas_m3_per_s"], steps["q_meas_stderr_m3_per_s"], colour,
+                   f"{name} (data, 2 s.e.)")
+        ax.plot(p, u.flow(grid["q_pred_m3_per_s"].to_numpy(float)), ls="--" if flexible else "-", color=colour,
+                label=f"{pj['wall']} prediction")
+        lo, hi = grid["q_lo_m3_per_s"].to_numpy(float), grid["q_hi_m3_per_s"].to_numpy(float)
+        if np.isfinite(lo).any():
+            ax.fill_between(p, u.flow(lo), u.flow(hi), color=colour, alpha=0.25, lw=0,
+                            label=f"{band.get('level', 0.95):.0%} band ({band.get('n_samples', '?')} samples)")
+        _references(ax, u, grid["p_inlet_Pa"], grid["q_darcy_m3_per_s"], grid["q_plateau_m3_per_s"])
+        if p_lim is not None:
+            x = float(u.pressure(p_lim))
+            ax.axvline(x, color=LIMIT_COLOUR, lw=1.2)
+            ax.axvspan(x, float(np.nanmax(p)) * 1.05, color=LIMIT_COLOUR, alpha=0.07, lw=0,
+                       label=f"max strain above {STRAIN_LIMIT:g} (beyond small strain)")
+    max_e = float(np.nanmax(grid["max_strain"].to_numpy(float))) if len(grid) else float("nan")
+    _flow_axes(axes, u, np.nanmin(q_all[q_all > 0]), np.nanmax(q_all))
+    v = pj["verdicts"]
+    title = f"{name}: {pj['kind']} prediction (data: {v['data']['verdict']}, model: {v['model']['verdict']})"
+    axes[0].set_title(title, fontsize=9)
+    axes[1].set_title("log-log", fontsize=9)
+    if p_lim is None:
+        axes[1].text(0.98, 0.03, f"small strain holds over the whole curve (max strain {max_e:.2g})",
+                     transform=axes[1].transAxes, ha="right", va="bottom", fontsize=7.5, color=LIMIT_COLOUR)
+    _residual_axes(res, u, [(steps["p_inlet_Pa"], steps["residual_sigma"], colour, name)])
+    return fig
+
+
+def _residual_axes(axes, u, series):
+    """The residual panels below a (linear, log-log) pair: residuals in standard errors against the inlet
+    pressure, with the zero line and +/- 2 dashed; ``series`` is ``[(p_Pa, residual, colour, label)]``."""
+    for ax, log in zip(axes, (False, True)):
+        for p, r, colour, label in series:
+            ax.plot(u.pressure(np.asarray(p, float)), np.asarray(r, float), "o", ms=3.5, color=colour, label=label)
+        ax.axhline(0, color="k", lw=0.8)
+        for lv in (-2, 2):
+            ax.axhline(lv, color=REF_COLOUR, lw=0.7, ls="--")
+        ax.set_ylabel("residual (standard errors)")
+        ax.set_xlabel(f"inlet pressure above the outlet ({u.pressure_unit})")
+        ax.grid(alpha=0.3)
+        if log:
+            ax.set_xscale("log")
+            _plain_log_ticks(ax)
+        else:
+            ax.set_xlim(left=0)
+
+
+def fit_figure(fit, steps, curve, path) -> None:
+    """``fit.png`` of ``beadflow fit``: :func:`draw_fit` in the lab's units."""
+    save_figure(draw_fit(steps, curve), path, dpi=DPI)
+
+
+def prediction_figure(pred, path) -> None:
+    """``prediction.png`` of ``beadflow predict``: :func:`draw_prediction` in the lab's units."""
+    save_figure(draw_prediction(pred.run.name, pred.table, pred.summary(), None, pred.fit_steps, pred.fit_curve), path,
+                dpi=DPI)
 
 
 def _axes(ncols=2, height=4.2):
     fig, axes = subplots(1, ncols, figsize=(5.6 * ncols, height), layout="constrained")
     return fig, np.atleast_1d(axes)
-
-
-def _data(ax, p, q, dq, colour, label):
-    ax.errorbar(np.asarray(p) / MBAR, np.asarray(q) / ML_PER_MIN, yerr=2.0 * np.asarray(dq) / ML_PER_MIN, fmt="o",
-                ms=3.5, color=colour, ecolor=colour, elinewidth=1, capsize=2, label=label, zorder=3)
-
-
-def _references(ax, p, q_darcy, q_plateau, label_suffix=""):
-    ax.plot(np.asarray(p) / MBAR, np.asarray(q_darcy) / ML_PER_MIN, ls=":", color=REF_COLOUR,
-            label=f"Darcy line{label_suffix}")
-    ax.axhline(float(np.atleast_1d(q_plateau)[0]) / ML_PER_MIN, ls="--", lw=0.9, color=REF_COLOUR,
-               label=f"plateau level{label_suffix}")
-
-
-def _finish(axes, title, q_max, q_min):
-    for ax, log in zip(axes, (False, True)):
-        ax.set_xlabel("inlet pressure above the outlet (mbar)")
-        ax.set_ylabel("flow rate (mL/min)")
-        if log:
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_ylim(0.7 * q_min / ML_PER_MIN, 1.6 * q_max / ML_PER_MIN)
-            ax.set_title(f"{title} (log-log)", fontsize=10)
-        else:
-            ax.set_xlim(left=0)
-            ax.set_ylim(0, 1.15 * q_max / ML_PER_MIN)
-            ax.set_title(title, fontsize=10)
-        ax.grid(alpha=0.3, which="both" if log else "major")
-    axes[0].legend(fontsize=7.5, loc="upper left")
-
-
-def fit_figure(fit, steps, curve, path) -> None:
-    """Data with 2-sigma error bars, the fitted curve with its band, the Darcy line and the plateau level."""
-    fig, axes = _axes()
-    colours = [RIGID_COLOUR, "tab:green", "tab:purple", "tab:orange", "tab:brown"]
-    for ax in axes:
-        for k, run in enumerate(curve["run"].unique()):
-            c = colours[k % len(colours)]
-            s = steps[steps["run"] == run]
-            cv = curve[curve["run"] == run]
-            _data(ax, s["p_inlet_Pa"], s["q_m3_per_s"], s["q_stderr_m3_per_s"], c, f"{run} (data, 2 s.e.)")
-            p, q, dq = (cv[k].to_numpy() / f for k, f in (("p_inlet_Pa", MBAR), ("q_fit_m3_per_s", ML_PER_MIN),
-                                                           ("q_fit_stderr_m3_per_s", ML_PER_MIN)))
-            ax.plot(p, q, color=c, label=f"{run} fit")
-            if np.isfinite(dq).any():
-                ax.fill_between(p, q - 2 * dq, q + 2 * dq, color=c, alpha=0.2, lw=0)
-            if k == 0:
-                _references(ax, cv["p_inlet_Pa"], cv["q_darcy_m3_per_s"], cv["q_plateau_m3_per_s"])
-    title = f"rigid fit: Phi = {fit.Phi:.5g}, E_s = {fit.E_s:.5g} Pa"
-    q = np.r_[steps["q_m3_per_s"].to_numpy(float), curve["q_fit_m3_per_s"].to_numpy(float)]
-    _finish(axes, title, np.nanmax(q), np.nanmin(q))
-    save_figure(fig, path, dpi=DPI)
-
-
-def prediction_figure(pred, path) -> None:
-    """The fitted rigid data and curve, the predicted run's data, its prediction with the band, the Darcy
-    line and the plateau level of the predicted run's scene; linear and log-log."""
-    fig, axes = _axes()
-    steps = pred.table[pred.table["point"] == "step"]
-    grid = pred.table[pred.table["point"] == "grid"]
-    colour = FLEX_COLOUR if pred.kind == "flexible" else RIGID_COLOUR
-    q = np.r_[steps["q_meas_m3_per_s"].to_numpy(float), grid["q_pred_m3_per_s"].to_numpy(float)]
-    if pred.kind == "flexible" and pred.fit_steps is not None:
-        q = np.r_[q, pred.fit_steps["q_m3_per_s"].to_numpy(float)]
-    for ax in axes:
-        if pred.kind == "flexible" and pred.fit_steps is not None:
-            fs, fc = pred.fit_steps, pred.fit_curve
-            _data(ax, fs["p_inlet_Pa"], fs["q_m3_per_s"], fs["q_stderr_m3_per_s"], RIGID_COLOUR, "rigid data (fitted)")
-            for run in fc["run"].unique():
-                cv = fc[fc["run"] == run]
-                ax.plot(cv["p_inlet_Pa"] / MBAR, cv["q_fit_m3_per_s"] / ML_PER_MIN, color=RIGID_COLOUR,
-                        label=f"rigid fit ({run})")
-        _data(ax, steps["p_inlet_Pa"], steps["q_meas_m3_per_s"], steps["q_meas_stderr_m3_per_s"], colour,
-              f"{pred.run.name} (data, 2 s.e.)")
-        p = grid["p_inlet_Pa"].to_numpy() / MBAR
-        ax.plot(p, grid["q_pred_m3_per_s"] / ML_PER_MIN, ls="--" if pred.kind == "flexible" else "-", color=colour,
-                label=f"{pred.wall} prediction")
-        if np.isfinite(grid["q_lo_m3_per_s"]).any():
-            ax.fill_between(p, grid["q_lo_m3_per_s"] / ML_PER_MIN, grid["q_hi_m3_per_s"] / ML_PER_MIN, color=colour,
-                            alpha=0.25, lw=0, label=f"{pred.settings.level:.0%} band ({pred.n_samples} samples)")
-        _references(ax, grid["p_inlet_Pa"], grid["q_darcy_m3_per_s"], grid["q_plateau_m3_per_s"])
-    v = pred.verdicts
-    title = (f"{pred.kind} prediction: data '{v['data']['verdict']}', model '{v['model']['verdict']}'")
-    _finish(axes, title, np.nanmax(q), np.nanmin(q[q > 0]))
-    save_figure(fig, path, dpi=DPI)
 
 
 def permeability_figure(pf, path) -> None:

@@ -62,7 +62,7 @@ def model_groups(scene, E_s, Phi, wall, gravity: bool = True) -> dict:
 
 
 def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96, samples: int = 64,
-               bias_limit: float = BIAS_LIMIT):
+               bias_limit: float = BIAS_LIMIT, flow_samples: int = 0):
     """Settling time, settle window and window-mean bias of every step of an ingested run.
 
     Parameters
@@ -80,6 +80,9 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         Gravity in the model (the fit's ``gravity`` setting).
     samples : int
         Output times per window for the window mean (trapezoid).
+    flow_samples : int
+        If positive, also return the model's outflow against time: at the window samples and at
+        ``flow_samples`` log-spaced times between each change and its window (the same simulation; for a figure).
 
     Returns
     -------
@@ -88,6 +91,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         ``settling_01pct_s`` (NaN: not within the hold), ``Q_steady``, ``Q_window`` (model, dimensionless),
         ``window_bias`` (``Q_window/Q_steady - 1``), ``end_bias``, ``settled`` (0.1% reached before the
         window opened) and ``flag`` (``"short hold"`` when the window bias exceeds ``bias_limit``).
+        With ``flow_samples``: ``(that table, (t, q))``, the outflow ``q`` (m^3/s) at the times ``t`` (s on
+        the pressure clock).
     """
     import pandas as pd
 
@@ -100,7 +105,12 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     w1 = np.minimum((st["t_end_s"].to_numpy(float) - t0) / unit, np.nextafter(ends, -np.inf))
     if np.any(w1 <= w0):
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
-    times = np.unique(np.concatenate([np.linspace(a, b, samples) for a, b in zip(w0, w1)]))
+    times = np.concatenate([np.linspace(a, b, samples) for a, b in zip(w0, w1)])
+    if flow_samples > 0:
+        # before each window opens (the window's own samples draw the rest): the window means do not change
+        times = np.concatenate([times] + [a + np.geomspace(1e-4 * (b - a), b - a, flow_samples)[:-1]
+                                          for a, b in zip(starts, w0)])
+    times = np.unique(times)
     kw = model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity)
     r = simulate(proto, times=times, cells=cells, error_estimate=False, **kw)
     rows = []
@@ -116,4 +126,6 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
                          end_bias=h["bias"], settled=bool(np.isfinite(s01) and s01 <= (w0[k] - starts[k]) * unit)))
     out = pd.DataFrame(rows)
     out["flag"] = np.where(np.abs(out["window_bias"]) > bias_limit, "short hold", "")
+    if flow_samples > 0:
+        return out, (t0 + r.t * unit, np.asarray(scene.dimensional_flow(r.Q_out, E_s), dtype=float))
     return out

@@ -24,7 +24,7 @@ from beadflow.model.result import STRAIN_LIMIT
 from beadflow.provenance import record, strip_volatile
 from beadflow.report import figures
 from beadflow.report.build import Heading, Pre, Section, Text, figure_from_file, table, write_report
-from beadflow.report.format import DisplayUnits, interval, number, percent, round_to_uncertainty, value_pm
+from beadflow.report.format import DisplayUnits, column, interval, number, percent, round_to_uncertainty, value_pm
 from beadflow.report.transient import transient_section
 
 
@@ -144,6 +144,8 @@ def prediction_section(c: Campaign) -> Section:
     """Each predicted run: its figure (the first flexible one is in the summary) and its step table."""
     u = c.units
     sec = Section("Predictions", anchor="prediction")
+    if c.preds:
+        sec.add(figures.parity_figure({n: (p.table, p.summary["wall"]) for n, p in c.preds.items()}, u))
     for name, p in c.preds.items():
         pj = p.summary
         sec.add(Heading(f"{name} ({pj['kind']}, {pj['wall']} wall)"))
@@ -180,7 +182,9 @@ def fit_section(c: Campaign) -> Section:
                                      "rates at the transient fit's values; residuals in standard errors."))
     report = c.fit_out / "fit_report.txt"
     if report.exists():
-        sec.add(Pre(report.read_text(encoding="utf-8"), summary="lmfit fit report (SI units: E_s in Pa)"))
+        sec.add(Pre(report.read_text(encoding="utf-8"), summary="lmfit fit report (SI units: E_s in Pa)",
+                    pdf=f"lmfit's own report, in SI units, is in the HTML report and in {report.name} in the fit "
+                        "folder; the values above are the same, in this report's units."))
     return sec
 
 
@@ -191,7 +195,8 @@ def validity_section(c: Campaign) -> Section:
                  f"strain |eps_zz| at most {STRAIN_LIMIT:g}), contact between the bed and the sleeve wall (the bed "
                  "pushes on the wall everywhere along it) and global compaction (the porosity stays at or below "
                  "its undeformed value, phi <= Phi, as a granular bed needs)."))
-    sec.add(figures.validity_figure({n: p.table for n, p in c.preds.items()}, c.units))
+    sec.add(figures.validity_figure({n: p.table for n, p in c.preds.items()}, c.units,
+                                    {n: p.summary["wall"] for n, p in c.preds.items()}))
     rows = []
     for name, p in c.preds.items():
         for where, label in (("step", "measured steps"), ("grid", "dense curve")):
@@ -206,8 +211,9 @@ def validity_section(c: Campaign) -> Section:
 def regime_map_section(c: Campaign) -> Section:
     """The campaign's flexible run on the (P, S) regime map."""
     sec = Section("Where the experiment sits on the regime map", anchor="regime-map")
+    wall = c.preds[c.flexible[0]].summary["wall"] if c.flexible else "membrane"
     fig, map_data = figures.regime_map_figure(c.pl, {n: i.dir for n, i in c.ingests.items()}, c.fit, c.units,
-                                              resolution=c.settings["report"]["map_resolution"])
+                                              resolution=c.settings["report"]["map_resolution"], wall=wall)
     sec.add(fig if fig is not None else Text(map_data.get("note", "")))
     c.data["regime_map"] = map_data
     return sec
@@ -231,6 +237,8 @@ def effects_section(c: Campaign) -> Section:
     rows = []
     for stage, led in ledgers:
         for e in led["effects"]:
+            if e["effect"] == "transient":
+                e = transient_row(c, stage, led["run"], e)
             rows.append({"stage": stage, "run": led["run"], "effect": EFFECT_WORDS.get(e["effect"], e["effect"]),
                          "setting": f"{e['effect']} = {e['setting']}", "used": bool(e["used"]),
                          "change of the flow rate": percent(e["influence"]) if e["influence"] is not None else "n/a",
@@ -294,7 +302,7 @@ def provenance_section(c: Campaign) -> Section:
     git = rec.get("git") or {}
     sec = Section("Provenance", anchor="provenance")
     sec.add(table([{"item": "git commit", "value": git.get("commit", "not a git work tree")},
-                   {"item": "uncommitted changes", "value": _word(git.get("dirty", "n/a"))},
+                   {"item": "uncommitted changes", "value": _dirty_words(git.get("dirty"))},
                    {"item": "report built (UTC)", "value": rec["when"]},
                    {"item": "pipeline.toml sha256", "value": c.pl.sha256},
                    {"item": "platform", "value": rec["machine"]["platform"]}], left=("item", "value")))
@@ -385,11 +393,12 @@ def _prediction_figure(c: Campaign, name):
 
 def _prediction_table(steps, u: DisplayUnits, level):
     rows = []
-    for r in steps.itertuples():
+    pressures = column(u.pressure(steps["p_inlet_Pa"].to_numpy(float)))
+    for r, p_text in zip(steps.itertuples(), pressures):
         lo, hi, q = (float(u.flow(getattr(r, k))) for k in ("q_lo_m3_per_s", "q_hi_m3_per_s", "q_pred_m3_per_s"))
         sd = (hi - lo) / 4 if np.isfinite(hi - lo) and hi > lo else abs(q) * 1e-4
         qv, _, k = round_to_uncertainty(q, sd)
-        rows.append({"step": _int(r.step), f"inlet pressure ({u.pressure_unit})": number(float(u.pressure(r.p_inlet_Pa))),
+        rows.append({"step": _int(r.step), f"inlet pressure ({u.pressure_unit})": p_text,
                      f"measured flow ({u.flow_unit})": value_pm(float(u.flow(r.q_meas_m3_per_s)),
                                                                 float(u.flow(r.q_meas_stderr_m3_per_s))),
                      f"predicted flow ({u.flow_unit})": qv if k == 0 else number(q, 5),
@@ -401,20 +410,22 @@ def _prediction_table(steps, u: DisplayUnits, level):
 
 def _ingest_table(steps, u: DisplayUnits):
     rows = []
-    for r in steps.itertuples():
-        row = {"step": _int(r.step), f"set pressure ({u.pressure_unit})": number(float(u.pressure(r.p_set_Pa)))}
+    p_set = column(u.pressure(steps["p_set_Pa"].to_numpy(float)))
+    head = column(u.pressure(steps["p_hydrostatic_Pa"].to_numpy(float)))
+    for r, set_text, head_text in zip(steps.itertuples(), p_set, head):
+        row = {"step": _int(r.step), f"set pressure ({u.pressure_unit})": set_text}
         if hasattr(r, "p_inlet_std_Pa"):
             row[f"inlet pressure ({u.pressure_unit}, ± s.d.)"] = value_pm(float(u.pressure(r.p_inlet_Pa)),
                                                                            float(u.pressure(r.p_inlet_std_Pa)))
         else:
             row[f"inlet pressure ({u.pressure_unit})"] = number(float(u.pressure(r.p_inlet_Pa)))
-        row[f"reservoir head ({u.pressure_unit})"] = number(float(u.pressure(r.p_hydrostatic_Pa)))
+        row[f"reservoir head ({u.pressure_unit})"] = head_text
         row[f"flow ({u.flow_unit}, ± s.e.)"] = value_pm(float(u.flow(r.q_m3_per_s)), float(u.flow(r.q_stderr_m3_per_s)))
         row["samples"] = _int(r.n_samples)
         row["steady"] = bool(r.steady)
         row["flags"] = "" if pd.isna(r.flags) else str(r.flags)
         rows.append(row)
-    return table(rows, left=("flags",))
+    return table(rows, left=("flags",), marked=("steady",))
 
 
 _SI_QUANTITY = re.compile(r"(?<![\w.])(-?\d+(?:\.\d+)?(?:e[+-]?\d+)?) (Pa|m\^3/s)\b")
@@ -428,6 +439,30 @@ def in_units(text: str, u: DisplayUnits) -> str:
             return f"{number(float(u.pressure(x)), 4)} {u.pressure_unit}"
         return f"{number(float(u.flow(x)), 4)} {u.flow_unit}"
     return _SI_QUANTITY.sub(convert, str(text))
+
+
+def transient_row(c: Campaign, stage: str, run: str, e: dict) -> dict:
+    """The ledger's ``transient`` row as it ran: the fit's own decision from its hold check (``fit.json``
+    ``holds``), and for a prediction the steady model with the report's hold check of that run."""
+    if stage == "fit":
+        holds = (c.fit.get("holds") or {}).get("effect")
+        return {**e, **{k: holds[k] for k in ("setting", "used", "influence", "reason") if k in holds}} if holds else e
+    from beadflow.report.transient import hold_results
+
+    held = hold_results(c, run)
+    if isinstance(held, str):
+        return {**e, "used": False, "influence": None, "reason": f"predicted with the steady model; no hold check ({held})"}
+    worst = float(np.max(np.abs(held[0]["window_bias"])))
+    return {**e, "used": False, "influence": worst,
+            "reason": f"predicted with the steady model; the hold check ({held[2]['wall']} wall, section Transients "
+                      f"within each hold) finds every window-mean flow within {percent(max(worst, 1e-5))} of the steady "
+                      "flow"}
+
+
+def _dirty_words(dirty) -> str:
+    if dirty is None:
+        return "n/a"
+    return "yes: this report was built from a work tree with uncommitted changes" if dirty else "none"
 
 
 def _int(x) -> str:

@@ -64,19 +64,23 @@ class Heading:
 
 @dataclass
 class Pre:
-    """Preformatted text (commands, files as used); ``summary`` folds it away in the HTML."""
+    """Preformatted text (commands, files as used); ``summary`` folds it away in the HTML; ``pdf`` is what
+    the PDF prints instead of the text (None: the text itself)."""
 
     text: str
     summary: str = ""
+    pdf: str | None = None
 
 
 @dataclass
 class Table:
-    """A table of plain-text cells; ``left`` names the left-aligned (text) columns."""
+    """A table of plain-text cells; ``left`` names the left-aligned (text) columns, ``marked`` those whose
+    ``yes`` is good news and ``no`` bad (coloured in the HTML; other yes/no cells are plain)."""
 
     columns: list
     rows: list  # list of lists of str
     left: tuple = ()
+    marked: tuple = ()
 
 
 @dataclass
@@ -105,8 +109,9 @@ def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
     return Figure(key, buf.getvalue(), caption)
 
 
-def table(rows, columns=None, left=(), fmt=None) -> Table:
-    """A :class:`Table` from a list of dicts (or a DataFrame); ``fmt`` maps a column to a cell formatter."""
+def table(rows, columns=None, left=(), fmt=None, marked=()) -> Table:
+    """A :class:`Table` from a list of dicts (or a DataFrame); ``fmt`` maps a column to a cell formatter;
+    ``left`` and ``marked`` as in :class:`Table`."""
     import pandas as pd
 
     df = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
@@ -114,7 +119,7 @@ def table(rows, columns=None, left=(), fmt=None) -> Table:
         df = df[list(columns)]
     fmt = fmt or {}
     out = [[fmt[c](r[c]) if c in fmt else cell(r[c]) for c in df.columns] for _, r in df.iterrows()]
-    return Table([str(c) for c in df.columns], out, tuple(left))
+    return Table([str(c) for c in df.columns], out, tuple(left), tuple(marked))
 
 
 def cell(v) -> str:
@@ -148,8 +153,8 @@ def _html_part(p) -> str:
         def cls(c):
             return ' class="l"' if c in p.left else ""
         head = "".join(f"<th{cls(c)}>{esc(c)}</th>" for c in p.columns)
-        body = "".join("<tr>" + "".join(f"<td{cls(c)}>{_html_cell(v)}</td>" for c, v in zip(p.columns, r)) + "</tr>"
-                       for r in p.rows)
+        body = "".join("<tr>" + "".join(f"<td{cls(c)}>{_html_cell(v) if c in p.marked else esc(v)}</td>"
+                                        for c, v in zip(p.columns, r)) + "</tr>" for r in p.rows)
         return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
     raise TypeError(f"not a report block: {type(p).__name__}")
 
@@ -389,7 +394,10 @@ def layout_pdf(title: str, sections: list, subtitle: str = "") -> list:
             elif isinstance(p, Pre):
                 if p.summary:
                     pg.paragraph(p.summary, 9, weight="bold")
-                pg.lines(pg.wrap(p.text.expandtabs(4), pg.width, 7, family="monospace"), 7, family="monospace")
+                if p.pdf is not None:
+                    pg.paragraph(p.pdf, 9)
+                else:
+                    pg.lines(pg.wrap(p.text.expandtabs(4), pg.width, 7, family="monospace"), 7, family="monospace")
             elif isinstance(p, Table):
                 pg.table(p)
             elif isinstance(p, Figure):

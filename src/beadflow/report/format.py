@@ -100,10 +100,31 @@ def number(x, sig: int = 4) -> str:
     return f"{x:.{sig - 1}e}"
 
 
+def column(values, sig: int = 4) -> list:
+    """A table column of plain numbers with one precision: every value with the decimals that give the
+    smallest nonzero magnitude ``sig`` significant digits (at most 6; ``n/a`` for None/NaN).
+
+    >>> column([34.64, 100.8, 2012.0])
+    ['34.64', '100.80', '2012.00']
+    """
+    xs = [None if v is None or not math.isfinite(float(v)) else float(v) for v in values]
+    mags = [abs(x) for x in xs if x is not None and x != 0]
+    if not mags:
+        return [number(x) for x in xs]
+    exp = math.floor(math.log10(min(mags)))
+    if not -3 <= exp < 6 or max(mags) >= 1e6:
+        return [number(x, sig) for x in xs]
+    decimals = min(6, max(0, sig - 1 - exp))
+    return ["n/a" if x is None else _fixed(round(x, decimals), decimals) for x in xs]
+
+
 def percent(fraction, sig: int = 2) -> str:
-    """A fraction as a percentage with ``sig`` significant digits: ``0.00055837`` -> ``"0.056 %"``."""
+    """A fraction as a percentage with ``sig`` significant digits: ``0.00055837`` -> ``"0.056 %"``; a nonzero
+    fraction below 1e-5 is ``"below 0.001 %"`` (no exponents in the report's text)."""
     if fraction is None or (isinstance(fraction, float) and math.isnan(fraction)):
         return "n/a"
+    if 0 < abs(float(fraction)) < 1e-5:
+        return "below 0.001 %"
     return f"{number(100.0 * float(fraction), sig)} %"
 
 
