@@ -109,9 +109,14 @@ def test_clocks_that_do_not_overlap(ideal_run, tmp_path):
 
 def test_too_short_and_settle_override(tmp_path):
     folder, truth = make_run(tmp_path / "lead", artefacts={}, seed=5, lead="4 s")
-    table = analyse_run(folder, QUICK).table
+    a = analyse_run(folder, QUICK)
+    table = a.table
     assert table["flags"][0] == "too-short;no-balance-data" and not table["steady"][0]
     assert table["steady"][1:].all()
+    # one line for the one dropped step: which, why, and what to change (issue 20)
+    dropped = [w for w in a.warnings if "is not steady" in w]
+    assert len(dropped) == 1 and dropped[0].startswith("step 1 ")
+    assert "too short" in dropped[0] and "no stable balance readings" in dropped[0] and "To keep it: hold the step longer" in dropped[0]
     longer = analyse_run(folder, IngestSettings(settle=15.0, figure=False)).table
     assert (longer["t_start_s"] - longer["t_change_s"]).to_numpy() == pytest.approx(np.full(len(longer), 15.0))
     with pytest.raises(InputError, match="no balance readings fall in any step window"):

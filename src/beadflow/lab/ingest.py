@@ -192,6 +192,7 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
     if not np.isfinite(table["q_m3_per_s"]).any():
         raise InputError(f"no balance readings fall in any step window (windows start {settle:g} s after each "
                          f"change); check [clock] and [protocol] settle", path=scene.source, key="clock.pressure_start")
+    warnings += dropped_steps(table, diags, scene, settings)
     if stitched.glitches:
         warnings.append(f"{stitched.glitches} isolated balance readings left out as glitches")
     shifted = [d["step"] for d in diags if d["level_shifts"]]
@@ -204,6 +205,36 @@ def analyse_run(run, settings: IngestSettings | None = None, *, monitor=None) ->
     return RunAnalysis(scene=scene, settings=used, pressure=pressure, balance=balance, t_balance=tb,
                        stitched=stitched, level=level, steps=steps, table=table, diagnostics=diags, fits=fits,
                        warnings=warnings, inputs=inputs, bins=bins)
+
+
+def dropped_steps(table: pd.DataFrame, diags: list, scene: Scene, settings: IngestSettings) -> list[str]:
+    """One line per step that is not steady (so left out of a fit): the step, why, and what to change."""
+    out = []
+    for row, diag in zip(table.itertuples(), diags):
+        if row.steady:
+            continue
+        flags = set(str(row.flags).split(";")) if isinstance(row.flags, str) else set()
+        why, change = [], []
+        if "too-short" in flags:
+            why.append(f"too short: its window is {row.t_end_s - row.t_start_s:.3g} s with {int(row.n_samples)} stable "
+                       f"readings (needs {scene.min_window:g} s and {settings.min_samples})")
+            change.append("hold the step longer, or shorten the settle time (--settle, [protocol] settle) or "
+                          "[protocol] min_window")
+        if "no-balance-data" in flags:
+            why.append("no stable balance readings in its window")
+            change.append("check that the balance log covers the step ([clock] offsets) and that the balance "
+                          "was stable")
+        if "drifting" in flags:
+            why.append(f"drifting: the second half's flow differs from the first's by {abs(row.q_drift):.2%} (more "
+                       f"than --drift-tolerance {settings.drift_tolerance:g} and three standard errors)")
+            change.append("hold the step longer so the flow settles, or raise --drift-tolerance ([ingest] "
+                          "drift_tolerance in pipeline.toml) if the drift is expected")
+        if len(diag.get("level_shifts", [])) > MAX_SHIFTS:
+            why.append(f"more than {MAX_SHIFTS} level shifts in its window")
+            change.append("look for bumps of the balance or the beaker in that window")
+        out.append(f"step {int(row.step)} (set pressure {row.p_set_Pa:.4g} Pa) is not steady and is left out of a "
+                   f"fit: {'; '.join(why) or row.flags}. To keep it: {'; or '.join(change) or 'see steps.csv flags'}.")
+    return out
 
 
 def _task(monitor, scene, name):
