@@ -43,3 +43,43 @@ def test_model_result_writes_no_files_and_needs_no_pandas():
     src = open(res.__file__, encoding="utf-8").read()
     assert "fileio" not in src and "import pandas" not in src
     assert not hasattr(res.SteadyResult, "save")
+
+
+# --- Parquet (the `parquet` extra) -------------------------------------------------------------------
+
+def test_every_table_of_a_stage_output_round_trips_through_parquet(tmp_path):
+    pytest.importorskip("pyarrow", reason="Parquet is the optional `parquet` extra (pyarrow)")
+    import pandas as pd
+
+    folder = tmp_path / "stage"
+    folder.mkdir()
+    steps = pd.DataFrame({"step": [1, 2], "p_inlet_Pa": [3464.0, 4004.5], "steady": [True, False],
+                          "flags": ["", "too-short"], "q_m3_per_s": [1.7e-7, float("nan")]})
+    steps.to_csv(folder / "steps.csv", index=False)
+    (folder / "sub").mkdir()
+    (folder / "sub" / "map.csv").write_text('# plane: "P-S"\n# resolution: 2\nP,S,regime\n1.0,2.0,darcy\n3.0,4.0,\n')
+    written = results_io.tables_to_parquet(folder, tmp_path / "pq")
+    assert sorted(p.relative_to(tmp_path / "pq").as_posix() for p in written) == ["steps.parquet", "sub/map.parquet"]
+    back, meta = results_io.read_parquet(tmp_path / "pq" / "steps.parquet")
+    pd.testing.assert_frame_equal(back, pd.read_csv(folder / "steps.csv"))
+    assert meta == {}
+    m, meta = results_io.read_parquet(tmp_path / "pq" / "sub" / "map.parquet")
+    assert meta == {"plane": "P-S", "resolution": 2} and list(m["S"]) == [2.0, 4.0] and m["regime"].isna().tolist() == [False, True]
+    # the same table gives the same bytes (a rerun does not make a stage stale)
+    again = results_io.tables_to_parquet(folder, tmp_path / "pq2")
+    assert [p.read_bytes() for p in again] == [p.read_bytes() for p in written]
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pyarrow(name, *a, **k):
+        if name.startswith("pyarrow"):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    with pytest.raises(InputError, match=r'pip install -e "\.\[parquet\]"'):
+        results_io.write_parquet(None, tmp_path / "x.parquet")

@@ -3,6 +3,10 @@ this module writes and reads it (atomically, through :mod:`beadflow.fileio`).
 
 >>> from beadflow.results_io import save_result, load_result, to_table   # doctest: +SKIP
 >>> save_result(r, "out/r.npz"); back = load_result("out/r.npz")          # doctest: +SKIP
+
+Every table beadflow writes as CSV (ingest's steps, the fit's and the prediction's tables, a map) also
+goes to Parquet with :func:`write_parquet` / :func:`tables_to_parquet` and back with :func:`read_parquet`,
+with the optional ``parquet`` extra (``pip install -e ".[parquet]"``: pyarrow).
 """
 from __future__ import annotations
 
@@ -84,4 +88,69 @@ def profile_table(r: SteadyResult):
     return pd.DataFrame(data)
 
 
-__all__ = ["save_result", "load_result", "save_json", "to_table", "profile_table"]
+PARQUET_HINT = 'Parquet needs pyarrow: pip install -e ".[parquet]"'
+
+
+def _pyarrow():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise InputError(PARQUET_HINT) from None
+    return pa, pq
+
+
+def write_parquet(df, path, metadata: dict | None = None) -> Path:
+    """Write a table (pandas DataFrame) as Parquet, atomically, with ``metadata`` (JSON) under the key
+    ``beadflow`` of its schema; the same bytes for the same table. Needs the ``parquet`` extra."""
+    pa, pq = _pyarrow()
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    if metadata is not None:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                               b"beadflow": json.dumps(metadata, sort_keys=True).encode()})
+    buf = io.BytesIO()
+    pq.write_table(table, buf)
+    return write_bytes(Path(path), buf.getvalue())
+
+
+def read_parquet(path):
+    """``(DataFrame, metadata dict)`` of a Parquet file written by :func:`write_parquet`."""
+    pa, pq = _pyarrow()
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path)
+    table = pq.read_table(path)
+    meta = (table.schema.metadata or {}).get(b"beadflow")
+    return table.to_pandas(), (json.loads(meta) if meta else {})
+
+
+def tables_to_parquet(folder, out_dir=None) -> list[Path]:
+    """Every CSV table under ``folder`` (a stage output, or a whole ``data/processed/<campaign>``) as
+    Parquet: ``x.csv`` -> ``x.parquet`` beside it, or under ``out_dir`` with the same relative path.
+    ``# key: value`` header lines (a map's settings) become the file's metadata. Returns the written paths."""
+    import pandas as pd
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError("no such folder", path=folder)
+    _pyarrow()
+    written = []
+    for csv in sorted(folder.rglob("*.csv")):
+        meta = {}
+        with open(csv, encoding="utf-8") as fh:
+            for line in fh:
+                if not line.startswith("# "):
+                    break
+                key, _, value = line[2:].rstrip("\n").partition(": ")
+                try:
+                    meta[key] = json.loads(value)
+                except ValueError:
+                    meta[key] = value
+        df = pd.read_csv(csv, comment="#" if meta else None)
+        dest = (Path(out_dir) / csv.relative_to(folder) if out_dir is not None else csv).with_suffix(".parquet")
+        written.append(write_parquet(df, dest, meta or None))
+    return written
+
+
+__all__ = ["save_result", "load_result", "save_json", "to_table", "profile_table", "write_parquet", "read_parquet",
+           "tables_to_parquet"]

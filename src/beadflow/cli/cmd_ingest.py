@@ -18,15 +18,15 @@ HELP = (
 
 @command("ingest", help=HELP, no_args_is_help=True)
 def ingest_cmd(
-    run_dirs: list[Path] = typer.Argument(..., metavar="RUN_DIR...", help="Run folders, each holding a run.toml."),
+    run_dirs: list[Path] = typer.Argument(..., metavar="RUN_DIR", help="Run folders, each holding a run.toml."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (new, empty, or an earlier ingest output)."),
     settle: str = typer.Option(None, "--settle", help="Time left out after each pressure change, e.g. '15 s' "
-                               "(default: \\[protocol] settle, else 10 s)."),
+                               "(default: the run.toml [protocol] settle, else 10 s)."),
     steps_from: str = typer.Option("auto", "--steps-from", help="Find steps from the 'target' column, the 'read' "
                                    "pressure, or 'auto' (target when it changes)."),
-    balance_dialect: str = typer.Option(None, "--balance-dialect", help="kern, sics or csv (default: \\[dialect] "
+    balance_dialect: str = typer.Option(None, "--balance-dialect", help="kern, sics or csv (default: the run.toml [dialect] "
                                         "balance, else detected)."),
-    pressure_dialect: str = typer.Option(None, "--pressure-dialect", help="esi (default: \\[dialect] pressure, else "
+    pressure_dialect: str = typer.Option(None, "--pressure-dialect", help="esi (default: the run.toml [dialect] pressure, else "
                                          "detected)."),
     no_hydrostatic: bool = typer.Option(False, "--no-hydrostatic", help="Do not add the reservoir head to the "
                                         "controller pressure (p_inlet = controller pressure)."),
