@@ -25,6 +25,7 @@ nav:
   - "Lab runs: ingest and simulate": lab.md
   - Fit and predict: fit.md
   - The pipeline and the report: pipeline.md
+  - "The lab path from Python": python.md
   - "Files, safety and caching": safety.md
   - Regime maps, curves and figures: maps.md
   - Figure gallery: figures/README.md

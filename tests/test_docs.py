@@ -237,9 +237,48 @@ def _imports():
                             yield page, mod, []
 
 
+def _python_blocks():
+    """(page, line, text) of every ```python block of the docs."""
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        for m in PY_BLOCK.finditer(text):
+            yield page, text.count("\n", 0, m.start()) + 1, m.group(1)
+
+
+PYTHON_BLOCKS = [pytest.param(text, id=f"{_rel(page)}:{line}") for page, line, text in _python_blocks()]
+
+
+def test_there_are_python_blocks():
+    assert len(PYTHON_BLOCKS) >= 8 and any("python.md" in p.id for p in PYTHON_BLOCKS)
+
+
+@pytest.mark.parametrize("block", PYTHON_BLOCKS)
+def test_python_block_runs(block, tmp_path):
+    """Every Python block runs as shown, in a fresh copy of the project (``data/``, ``pipeline.toml``): a
+    script block must run without error; a ``>>>`` block is a doctest whose outputs must match."""
+    project = tmp_path / "project"
+    _project_copy(project)
+    before = _files(project)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+               PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]))
+    if block.lstrip().startswith(">>>"):
+        (project / "block.txt").write_text(block, encoding="utf-8")
+        code = ("import doctest, sys; r = doctest.testfile('block.txt', module_relative=False, "
+                "optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE); sys.exit(1 if r.failed else 0)")
+        cmd = [sys.executable, "-c", code]
+    else:
+        (project / "block.py").write_text(block, encoding="utf-8")
+        cmd = [sys.executable, "block.py"]
+    out = subprocess.run(cmd, cwd=project, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                         timeout=900)
+    assert out.returncode == 0, f"the block failed:\n{block}\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
+    litter = _not_ignored(_files(project) - before - {"block.py", "block.txt"})
+    assert not litter, f"the block writes files git does not ignore: {litter[:5]}"
+
+
 @pytest.mark.parametrize("page, module, names", [pytest.param(*x, id=f"{_rel(x[0])}:{x[1]}") for x in _imports()])
 def test_python_snippets_import_what_exists(page, module, names):
-    # the snippets are not run (they need data in place), but every name they import must exist
+    # every name a snippet imports exists (a quick check; test_python_block_runs runs them)
     import importlib
 
     mod = importlib.import_module(module)
