@@ -284,3 +284,24 @@ def test_python_snippets_import_what_exists(page, module, names):
     mod = importlib.import_module(module)
     missing = [n for n in names if not hasattr(mod, n)]
     assert not missing, f"{_rel(page)}: {module} has no {missing}"
+
+
+# --- the example data's regenerate recipe -------------------------------------------------------------
+
+@pytest.mark.slow
+def test_the_example_data_regenerate_recipe_runs_and_matches(tmp_path):
+    """data/raw/example/README.md's "Regenerate" lines run as shown (into a new folder: raw data is never
+    written) and their comparison with the bundled logs passes."""
+    text = (ROOT / "data" / "raw" / "example" / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Regenerate", 1)[1].split("\n## ", 1)[0]
+    commands = [line[4:] for line in section.splitlines() if line.startswith("    ") and line.strip()]
+    assert len(commands) == 3 and all("data/raw/example/" in c for c in commands) and "cmp " in commands[-1]
+    project = tmp_path / "project"
+    _project_copy(project)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]),
+               PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+    for command in commands:
+        out = subprocess.run(["bash", "-c", command], cwd=project, env=env, capture_output=True, text=True, timeout=900)
+        assert out.returncode == 0, f"$ {command}\n{out.stdout}{out.stderr}"
+    for run in ("rigid-syringe", "silicone-sleeve"):
+        assert (project / "out" / "regenerated" / run / "balance.txt").stat().st_size > 10_000

@@ -213,3 +213,36 @@ def test_verdict_slope_and_its_error():
     nan = q.copy()
     nan[-1] = np.nan
     assert plateau_verdict(P, nan, W)["n_points"] == P.size - 1
+
+
+def test_the_surrogate_band_matches_the_band_of_every_draw_solved(example_fit, example, monkeypatch):
+    """issue 20: the band's draws come from a quadratic surrogate through 9 solves a pressure; solving every
+    draw (a second method, the one used for few draws) gives the same band to far below its width."""
+    import importlib
+
+    module = importlib.import_module("beadflow.fit.predict")
+    kw = dict(kind="flexible", n_samples=40, seed=3, n_grid=10, band_grid=4)
+    surrogate = predict(example_fit, example[0]["flexible"], **kw)
+    assert surrogate.band_method.startswith("quadratic surrogate")
+    assert surrogate.n_solves < 40 * 14  # 9 stencil + 4 check solves per sampled pressure, plus the best fit
+    monkeypatch.setattr(module, "SURROGATE_MIN_DRAWS", 10**6)
+    solved = predict(example_fit, example[0]["flexible"], **kw)
+    assert solved.band_method == "every draw solved"
+    width = solved.table["q_hi_m3_per_s"] - solved.table["q_lo_m3_per_s"]
+    for edge in ("q_lo_m3_per_s", "q_hi_m3_per_s"):
+        assert np.max(np.abs(surrogate.table[edge] - solved.table[edge]) / width) < 1e-5
+        np.testing.assert_allclose(surrogate.table[edge], solved.table[edge], rtol=1e-9)
+    pd.testing.assert_series_equal(surrogate.table["q_pred_m3_per_s"], solved.table["q_pred_m3_per_s"])
+
+
+def test_a_surrogate_that_misses_its_checks_falls_back_to_every_draw(example_fit, example, monkeypatch):
+    import importlib
+
+    module = importlib.import_module("beadflow.fit.predict")
+    monkeypatch.setattr(module, "SURROGATE_TOL", 0.0)  # no surrogate can pass: every draw is solved
+    pred = predict(example_fit, example[0]["rigid"], kind="rigid", n_samples=30, seed=3, n_grid=6, band_grid=3)
+    assert "every draw solved at" in pred.band_method
+    monkeypatch.setattr(module, "SURROGATE_MIN_DRAWS", 10**6)
+    solved = predict(example_fit, example[0]["rigid"], kind="rigid", n_samples=30, seed=3, n_grid=6, band_grid=3)
+    for edge in ("q_lo_m3_per_s", "q_hi_m3_per_s"):
+        np.testing.assert_allclose(pred.table[edge], solved.table[edge], rtol=1e-12)
