@@ -13,7 +13,8 @@ from beadflow.cli import command
 def bench_cmd(
     out: Path = typer.Option(Path("bench-out"), "--out", help="Folder for bench.csv, bench.md and bench.png."),
     repeats: int = typer.Option(5, "--repeats", min=1, help="Timed repeats per point (the median is kept)."),
-    quick: bool = typer.Option(False, "--quick", help="A short ladder (a few seconds), for a smoke test."),
+    quick: bool = typer.Option(False, "--quick", help="A short ladder, for a smoke test (about 14 s of CPU; "
+                               "under load, more wall time)."),
 ):
     from rich.progress import Progress
 
