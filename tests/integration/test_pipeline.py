@@ -120,6 +120,11 @@ def test_the_html_report_is_self_contained_and_has_every_figure(campaign):
     text = (out / "report.html").read_text()
     for needle in ("git commit", "pipeline.toml sha256", "sha256", "beadflow run pipeline.toml --force", "wall_compliance"):
         assert needle in text
+    # issue 20: a parity plot; the transient of each run on the wall it is predicted with, said where it is shown
+    assert {"parity", "transient-silicone-sleeve", "transient-rigid-syringe"} <= set(data["figures"])
+    walls = {name: p["wall"] for name, p in data["predictions"].items()}
+    assert data["transient"]["models"]["silicone-sleeve"]["wall"] == walls["silicone-sleeve"] == "coupled"
+    assert "<h3>silicone-sleeve (coupled wall)</h3>" in text
 
 
 @pytest.mark.slow

@@ -5,8 +5,9 @@ l0``, hence ``S = E_b t_w/(E_s r0)`` and ``T``) the membrane model (or the coupl
 run's measured inlet pressures and on a log-spaced grid, with no further fitting (the paper's
 "Experimental comparison"). The band comes from the fit's covariance: ``n_samples`` seeded
 multivariate-normal draws of ``(Phi, log10_E_s)`` (the fitted parametrisation, truncated to the bounds),
-or draws from the fit's emcee posterior, all solved with the best fit by :func:`beadflow.model.solve.solve`
-in vectorised slices of :data:`SOLVE_SLICE` points (each reported to ``progress``). Samples without a steady state are counted per pressure (``n_band_failed``) and
+or draws from the fit's emcee posterior, evaluated with the best fit by :func:`beadflow.model.solve.solve`
+in vectorised slices of :data:`SOLVE_SLICE` points (each reported to ``progress``): every draw solved, or
+with many draws a checked quadratic surrogate through 9 solves a pressure (:func:`_best_and_draws`). Samples without a steady state are counted per pressure (``n_band_failed``) and
 left out of that pressure's percentiles; a best-fit point without one has no ``q_pred`` and says why
 in ``status``.
 
@@ -418,10 +419,9 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     p_steps = run.steps["p_inlet_Pa"].to_numpy(float)
     p = np.r_[p_steps, pressure_grid(p_steps, settings.n_grid)]
     n_s = p_steps.size
-    # the draws are solved at the steps and at up to band_grid of the grid pressures; the best fit everywhere
+    # the draws are evaluated at the steps and at up to band_grid of the grid pressures; the best fit everywhere
     sampled = np.r_[np.arange(n_s), n_s + _subset(settings.n_grid, settings.band_grid)]
     draws = _draws(fit, settings)
-    n_d = draws.shape[0]
     t1 = time.perf_counter()
     r, q_draws, band_method, n_solves = _best_and_draws(c, p, p[sampled], fit, draws, settings.rtol, progress)
     q_best = r["q"]
