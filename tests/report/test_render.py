@@ -47,12 +47,11 @@ def _words(pdf) -> list[dict]:
     return words
 
 
-def _lines(words) -> list[str]:
-    """The words joined into lines (same page, same baseline)."""
-    rows: dict = {}
-    for w in words:
-        rows.setdefault((w["page"], round(w["yMax"])), []).append(w)
-    return [" ".join(x["text"] for x in sorted(r, key=lambda x: x["xMin"])) for _, r in sorted(rows.items())]
+def _text(pdf) -> str:
+    """The PDF's text in reading order, whitespace collapsed (plain ``pdftotext``: ligatures such as the
+    ``ff`` of "Effects" come back as letters, which ``-bbox`` splits into words of their own)."""
+    out = subprocess.run([PDFTOTEXT, str(pdf), "-"], capture_output=True, text=True, check=True).stdout
+    return " ".join(out.split())
 
 
 def _section_titles(campaign) -> list[str]:
@@ -89,8 +88,7 @@ def test_no_pdf_text_lies_outside_the_page_or_its_margins(campaign):
 
 @needs_poppler
 def test_every_section_title_is_whole_in_the_pdf(campaign):
-    lines = _lines(_words(campaign[1] / "report.pdf"))
-    text = " ".join(lines)
+    text = _text(campaign[1] / "report.pdf")
     titles = _section_titles(campaign)
     assert len(titles) == len(asm.SECTIONS)
     for k, title in enumerate(titles, 1):
@@ -99,7 +97,7 @@ def test_every_section_title_is_whole_in_the_pdf(campaign):
 
 @needs_poppler
 def test_the_pdf_has_no_mixed_brackets_and_no_si_fit_report(campaign):
-    text = " ".join(_lines(_words(campaign[1] / "report.pdf")))
+    text = _text(campaign[1] / "report.pdf")
     body = text.split("pipeline.toml as used")[0]  # the file as used is shown as it is
     assert not re.search(r"\[(s|mbar|kPa|mL/min)\]", body)
     assert "[[Fit Statistics]]" not in body  # lmfit's SI report is in the HTML only
@@ -126,7 +124,7 @@ def test_chromium_lays_the_html_out_within_the_page(html_print, campaign):
     assert len(words) > 1000
     over = [w for w in words if w["xMax"] > w["W"] + 0.5 or w["xMin"] < -0.5]
     assert not over, [(w["page"], w["text"]) for w in over[:10]]
-    text = " ".join(_lines(words))
+    text = _text(html_print)
     for title in _section_titles(campaign):
         assert title in text, title
 
