@@ -139,8 +139,15 @@ def test_no_is_red_only_where_it_is_bad_news(campaign):
 
 
 # ------------------------------------------------------------------------------------------ the figures
+def _agg(fig):
+    """The figure on an Agg canvas (a free-standing figure has none), drawn: tick labels are set."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    return fig
+
+
 def _tick_texts(ax, axis="y"):
-    ax.figure.canvas.draw()
     ticks = ax.yaxis.get_major_ticks() if axis == "y" else ax.xaxis.get_major_ticks()
     lo, hi = ax.get_ylim() if axis == "y" else ax.get_xlim()
     return [(t.get_loc(), t.label1.get_text()) for t in ticks if lo <= t.get_loc() <= hi and t.label1.get_visible()]
@@ -161,7 +168,7 @@ def test_residual_axes_keep_their_minus_signs(campaign):
     path, _ = campaign
     proc = path.parent / "data" / "processed" / "example"
     steps, curve = pd.read_csv(proc / "fit" / "fit_steps.csv"), pd.read_csv(proc / "fit" / "fit_curve.csv")
-    fig = draw_fit(steps, curve, DisplayUnits())
+    fig = _agg(draw_fit(steps, curve, DisplayUnits()))
     residual_axes = [ax for ax in fig.axes if "residual" in ax.get_ylabel()]
     assert len(residual_axes) == 2
     for ax in residual_axes:
@@ -171,8 +178,8 @@ def test_residual_axes_keep_their_minus_signs(campaign):
     import json
 
     d = proc / "predict" / "rigid-syringe"
-    fig = draw_prediction("rigid-syringe", pd.read_csv(d / "prediction.csv"), json.loads((d / "prediction.json").read_text()),
-                          DisplayUnits())
+    fig = _agg(draw_prediction("rigid-syringe", pd.read_csv(d / "prediction.csv"),
+                               json.loads((d / "prediction.json").read_text()), DisplayUnits()))
     res = [ax for ax in fig.axes if "residual" in ax.get_ylabel()]
     assert len(res) == 2
     for ax in res:
@@ -188,9 +195,8 @@ def test_figure_titles_are_not_clipped(campaign):
 
     path, _ = campaign
     proc = path.parent / "data" / "processed" / "example"
-    fig = draw_fit(pd.read_csv(proc / "fit" / "fit_steps.csv"), pd.read_csv(proc / "fit" / "fit_curve.csv"),
-                   DisplayUnits())
-    fig.canvas.draw()
+    fig = _agg(draw_fit(pd.read_csv(proc / "fit" / "fit_steps.csv"), pd.read_csv(proc / "fit" / "fit_curve.csv"),
+                        DisplayUnits()))
     r = fig.canvas.get_renderer()
     box = fig.bbox
     for ax in fig.axes:
