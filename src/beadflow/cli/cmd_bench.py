@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+
 from beadflow.cli import Option, command, echo
 
 
@@ -11,7 +12,8 @@ from beadflow.cli import Option, command, echo
 def bench_cmd(
     out: Path = Option(Path("bench-out"), "--out", help="Folder for bench.csv, bench.md and bench.png."),
     repeats: int = Option(5, "--repeats", min=1, help="Timed repeats per point (the median is kept)."),
-    quick: bool = Option(False, "--quick", help="A short ladder (a few seconds), for a smoke test."),
+    quick: bool = Option(False, "--quick", help="A short ladder, for a smoke test (about 14 s of CPU; "
+                               "under load, more wall time)."),
 ):
     from rich.progress import Progress
 

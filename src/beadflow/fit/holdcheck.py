@@ -71,7 +71,7 @@ def model_groups(scene, E_s, Phi, wall, gravity: bool = True) -> dict:
     return kw
 
 
-def window_rates(proto, a, b, samples: int, **simulate_kw):
+def window_rates(proto, a, b, samples: int, extra_times=(), **simulate_kw):
     """The model's flow over windows ``[a, b]`` as ingest measures it: the least-squares slope of the collected volume.
 
     Parameters
@@ -81,6 +81,8 @@ def window_rates(proto, a, b, samples: int, **simulate_kw):
         Window starts and ends (model time), one window per entry.
     samples : int
         Equally spaced samples of the collected volume per window.
+    extra_times : array_like
+        Further output times of the same model run (for a figure); the slopes use the window samples only.
     **simulate_kw
         Passed to :func:`beadflow.model.transient.simulate` (groups, wall, cells, rtol, ...).
 
@@ -94,13 +96,14 @@ def window_rates(proto, a, b, samples: int, **simulate_kw):
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     grid = a[:, None] + (b - a)[:, None] * np.linspace(0.0, 1.0, samples)[None, :]
-    times, where = np.unique(grid.ravel(), return_inverse=True)
+    times, where = np.unique(np.concatenate([grid.ravel(), np.asarray(extra_times, dtype=float)]),
+                             return_inverse=True)
     r = simulate(proto, times=times, error_estimate=False, **simulate_kw)
-    return ls_slope(grid.ravel(), r.fluid_expelled[where], len(a)), r
+    return ls_slope(grid.ravel(), r.fluid_expelled[where[:grid.size]], len(a)), r
 
 
 def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96,
-               samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT):
+               samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT, flow_samples: int = 0):
     """Settling time, settle window and window bias of every step of an ingested run.
 
     Parameters
@@ -118,6 +121,9 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         Gravity in the model (the fit's ``gravity`` setting).
     samples : int
         Samples of the collected volume per window for its least-squares slope (:func:`window_rates`).
+    flow_samples : int
+        If positive, also return the model's outflow against time: at the window samples and at
+        ``flow_samples`` log-spaced times between each change and its window (the same simulation; for a figure).
 
     Returns
     -------
@@ -127,6 +133,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         least-squares slope of the collected volume over the window, as ingest measures the data),
         ``window_bias`` (``Q_window/Q_steady - 1``), ``end_bias``, ``settled`` (0.1% reached before the
         window opened) and ``flag`` (``"short hold"`` when the window bias exceeds ``bias_limit``).
+        With ``flow_samples``: ``(that table, (t, q))``, the outflow ``q`` (m^3/s) at the times ``t`` (s on
+        the pressure clock).
     """
     import pandas as pd
 
@@ -137,7 +145,9 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     w1 = np.minimum((st["t_end_s"].to_numpy(float) - t0) / unit, np.nextafter(ends, -np.inf))
     if np.any(w1 <= w0):
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
-    q_win, r = window_rates(proto, w0, w1, samples, cells=cells,
+    extra = [a + np.geomspace(1e-4 * (b - a), b - a, flow_samples)[:-1] for a, b in zip(starts, w0)] \
+        if flow_samples > 0 else []
+    q_win, r = window_rates(proto, w0, w1, samples, np.concatenate(extra) if extra else (), cells=cells,
                             **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity))
     rows = []
     for k, h in enumerate(r.holds):
@@ -149,6 +159,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
                          end_bias=h["bias"], settled=bool(np.isfinite(s01) and s01 <= (w0[k] - starts[k]) * unit)))
     out = pd.DataFrame(rows)
     out["flag"] = np.where(np.abs(out["window_bias"]) > bias_limit, "short hold", "")
+    if flow_samples > 0:
+        return out, (t0 + r.t * unit, np.asarray(scene.dimensional_flow(r.Q_out, E_s), dtype=float))
     return out
 
 
