@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 import beadflow.pipeline.cache
 from beadflow import pipeline as pipe
 from beadflow.cli import app
+from beadflow import fileio
 from beadflow.fileio import MANIFEST
 from beadflow.report.build import comparable
 from tests.integration.test_pipeline import make_campaign
@@ -409,7 +410,7 @@ def edit_manifest(folder: Path, change) -> None:
 def test_a_stage_folder_linked_to_the_raw_run_is_refused_before_any_byte(tmp_path):
     path = make_campaign(tmp_path)
     stage = tmp_path / "processed" / "ingest" / "rigid-syringe"
-    stage.parent.mkdir(parents=True)
+    fileio.make_dirs(stage.parent)  # beadflow's own folders, as an earlier run leaves them
     stage.symlink_to(tmp_path / "raw" / "rigid-syringe", target_is_directory=True)
     refused_unchanged(tmp_path, ["run", path, "--only", "ingest:rigid-syringe", "--force"], stage, "raw data")
 
@@ -428,6 +429,8 @@ def test_links_in_the_pipelines_outputs_are_refused_naming_them(tmp_path, where,
     (tmp_path / "outside").mkdir()
     (tmp_path / "outside" / "theirs.txt").write_text("not beadflow's")
     link = project / where
+    if where.startswith("processed/"):
+        fileio.make_dirs(link.parent)  # beadflow's own folders, as an earlier run leaves them
     link.parent.mkdir(parents=True, exist_ok=True)
     target = tmp_path / "outside" if to == "outside" else (project / to if to != ".." else tmp_path)
     link.symlink_to(target)
@@ -539,9 +542,7 @@ def test_solve_profile_in_a_user_folder_writes_the_file_and_claims_nothing(tmp_p
     assert sorted(p.name for p in mine.iterdir()) == ["prof.csv", "thesis.tex"]  # no .beadflow.json
     one_line(runner.invoke(app, args), "prof.csv", "not written by beadflow")  # so it cannot tell it from a user's
     with pytest.raises(Exception, match="beadflow did not create it"):
-        from beadflow.fileio import claim_dir
-
-        claim_dir(mine)
+        fileio.claim_dir(mine)
 
 
 # ------------------------------------------------------------------------------------------ hostile values
@@ -616,7 +617,7 @@ def corrupt(run: Path, balance=None, pressure=None) -> dict:
 
 @pytest.mark.parametrize("balance,pressure", [
     ("+ 99999999.000 g", None), ("- 99999999.000 g", None), (None, "inf"), (None, "1e300"), (None, "-inf"),
-    (None, "nan"), ("+ 99999999.000 g", "1e300"),
+    ("+ 99999999.000 g", "1e300"),
 ])
 def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_flow(ingested, tmp_path, balance,
                                                                                      pressure):
@@ -629,7 +630,7 @@ def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_
     assert "RuntimeWarning" not in res.stderr
     if balance:
         assert f"balance.txt: 1 balance readings beyond" in res.stderr and f"line {lines['balance']} " in res.stderr
-    if pressure and pressure != "nan":  # (a NaN sample is a gap the reader names already)
+    if pressure:
         assert "pressure.txt: 2 pressure samples beyond" in res.stderr
         assert "line 3001 " in res.stderr and "line 5001 " in res.stderr
     got, clean = pd.read_csv(tmp_path / "out" / "steps.csv"), pd.read_csv(ingested / "steps.csv")
@@ -637,6 +638,12 @@ def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_
     assert np.allclose(got["q_m3_per_s"], clean["q_m3_per_s"], rtol=1e-6)  # the reading left no trace in a flow
     assert np.allclose(got["p_inlet_Pa"], clean["p_inlet_Pa"], rtol=1e-3)
     assert (got["steady"] == clean["steady"]).all()
+
+
+def test_a_nan_pressure_sample_is_refused_naming_its_line(tmp_path):
+    run = run_copy(tmp_path)
+    corrupt(run, pressure="nan")
+    refused_unchanged(tmp_path, ["ingest", run, "--out", tmp_path / "out"], "pressure.txt:3001")
 
 
 # ------------------------------------------------------------------------------------------ leftovers
@@ -701,8 +708,11 @@ def test_a_raw_log_changed_while_read_and_then_restored_leaves_the_stage_stale(t
             balance.write_bytes(original)
 
     monkeypatch.setattr(ing, "read_balance", read_other_bytes)
-    res = runner.invoke(app, ["run", str(path), "--only", "ingest:rigid-syringe"])
-    assert res.exit_code == 0, res.output
+    pl = pipe.load(path)
+    (stage,) = [st for st in pipe.build_stages(pl) if st.name == "ingest:rigid-syringe"]
+    fileio.make_dirs(pl.processed)
+    reports = pipe.execute([stage], pipe.Lock(pl.processed / "pipeline.lock.json"), pl.root, say=lambda m: None)
+    assert [r.name for r in reports if r.ran] == ["ingest:rigid-syringe"]
     monkeypatch.setattr(ing, "read_balance", real)
     status = dict((n, (s, r)) for n, s, r in pipe.status(path))
     assert status["ingest:rigid-syringe"][0], status  # its outputs came from other bytes than the file holds
@@ -712,8 +722,6 @@ def test_a_raw_log_changed_while_read_and_then_restored_leaves_the_stage_stale(t
 def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, monkeypatch):
     import errno
 
-    from beadflow import fileio
-
     fileio.write_text(tmp_path / "out" / "a.txt", "old")
 
     def full(fd):
@@ -722,6 +730,8 @@ def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, mo
     monkeypatch.setattr(fileio.os, "fsync", full)
     with pytest.raises(OSError) as exc:
         fileio.write_text(tmp_path / "out" / "a.txt", "new")
-    assert fileio.os_error_message(exc.value) == f"{tmp_path / 'out' / 'a.txt'}: No space left on device; free some space"
+    message = fileio.os_error_message(exc.value)  # the file, or its folder's manifest written just before it
+    assert message in (f"{tmp_path / 'out' / name}: No space left on device; free some space"
+                       for name in ("a.txt", MANIFEST)), message
     assert (tmp_path / "out" / "a.txt").read_text() == "old"
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".beadflow.json", "a.txt"]

@@ -113,6 +113,10 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
             if stale or upstream:
                 stale_outs[st.out] = st.name
             continue
+        if reasons == ["its inputs do not exist yet"] and st.name not in chosen:
+            say(f"{st.name}: skipped, its inputs do not exist yet (run the stages before it)")
+            stale_outs[st.out] = st.name
+            continue
         if force and st.name in chosen:
             stale, reasons = True, ["--force"]
         if upstream:
