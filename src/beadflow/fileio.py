@@ -494,6 +494,7 @@ def _claim_file(path: Path) -> dict | None:
     if not folder.is_dir():
         raise OutputError("is not a folder", path=folder)
     _clean_leftovers(path)
+    _clean_leftovers(folder / MANIFEST)
     m = read_manifest(folder)
     if m is None and _empty(folder):
         m = {"created": True, "files": {}}  # an empty folder is taken, as by atomic_dir
@@ -602,6 +603,7 @@ def atomic_dir(path):
     path = _real(path)
     check_links(path)
     _clean_leftovers(path)
+    _clean_leftovers(path / MANIFEST)
     make_dirs(path.parent)
     probe_writable(path)
     tmp = _stage_dir(path)

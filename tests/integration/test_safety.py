@@ -545,6 +545,30 @@ def test_solve_profile_in_a_user_folder_writes_the_file_and_claims_nothing(tmp_p
         fileio.claim_dir(mine)
 
 
+def test_a_forged_manifest_claiming_a_user_folder_costs_none_of_its_files(tmp_path):
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    for name in ("thesis.tex", "truth.json", "run.toml"):
+        (mine / name).write_text(f"the user's {name}")
+    (mine / MANIFEST).write_text('{"written_by": "beadflow", "created": true, "files": {}}')
+    before = {k: v for k, v in tree(tmp_path).items() if k != f"mydata/{MANIFEST}"}
+    one_line(runner.invoke(app, ["simulate", str(EXAMPLE / "rigid-syringe.scene.toml"), "--out", str(mine)]),
+             "not written by beadflow")  # its outputs would replace the user's files: refused
+    assert {k: v for k, v in tree(tmp_path).items() if k != f"mydata/{MANIFEST}"} == before
+
+
+def test_a_profile_path_that_is_a_link_to_raw_data_is_refused(tmp_path):
+    raw = tmp_path / "data" / "raw" / "run"
+    raw.mkdir(parents=True)
+    (raw / "pressure.txt").write_text("raw bytes")
+    out = tmp_path / "out"
+    fileio.make_dirs(out)
+    (out / "prof.csv").symlink_to(raw / "pressure.txt")
+    (tmp_path / "lnk").symlink_to(raw, target_is_directory=True)
+    for target in (out / "prof.csv", tmp_path / "lnk" / "prof.csv"):
+        refused_unchanged(tmp_path, ["solve", "--P", "890", "--S", "1e4", "--profile", target])
+
+
 # ------------------------------------------------------------------------------------------ hostile values
 def run_copy(tmp_path, change=None) -> Path:
     run = tmp_path / "runs" / "rigid-syringe"
