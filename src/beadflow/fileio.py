@@ -59,7 +59,7 @@ _protected: list[Path] = []     # raw-data roots registered with protected()
 
 def sha256_file(path) -> str:
     """Hex sha256 of a file's bytes."""
-    with open(path, "rb") as fh:
+    with os.fdopen(os.open(path, os.O_RDONLY), "rb") as fh:
         return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
@@ -379,9 +379,10 @@ def _empty(folder: Path) -> bool:
     return True
 
 
-def claim_dir(path, what: str = "output") -> None:
+def claim_dir(path, what: str = "output", *, verify: bool = True) -> None:
     """Refuse ``path`` as a folder output unless it is new, empty, or beadflow's own (its manifest),
-    with a manifest that checks out; a link is refused too. Nothing is written."""
+    with a manifest that checks out (and, with ``verify``, every listed file as written:
+    :func:`verify_dir`); a link is refused too. Nothing is written."""
     p = Path(path)
     if p.is_symlink():
         raise OutputError(f"is a link (to {os.path.realpath(p)}); beadflow does not write through links: give "
@@ -393,7 +394,8 @@ def claim_dir(path, what: str = "output") -> None:
     if _in_staging(p):
         return
     if is_owned(p):
-        verify_dir(p)
+        if verify:
+            verify_dir(p)
         return
     if not _empty(p):
         raise OutputError(f"exists, is not empty and is not an earlier {what} (beadflow did not create it: no "
@@ -472,7 +474,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise _named(exc, path) from None
     try:
         f = tmp / path.name
-        with open(f, "xb") as fh:
+        with os.fdopen(os.open(f, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())

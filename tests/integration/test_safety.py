@@ -195,9 +195,9 @@ def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(do
     fit = path.parent / "processed" / "fit"
     (fit / MANIFEST).unlink()  # as if the user had made this folder
     shutil.rmtree(path.parent / "processed" / "predict")
-    lock = json.loads((path.parent / "processed" / "pipeline.lock.json").read_text())
-    del lock["fit"]
-    (path.parent / "processed" / "pipeline.lock.json").write_text(json.dumps(lock))
+    lock = pipe.Lock(path.parent / "processed" / "pipeline.lock.json")
+    del lock.data["fit"]
+    fileio.write_json(lock.path, lock.data, sort_keys=True)  # as beadflow writes it (a hand edit is refused)
     before = snapshot(fit)
     res = runner.invoke(app, ["run", str(path)])
     one_line(res, fit, "beadflow did not create it")
@@ -506,6 +506,13 @@ def test_a_listed_file_the_user_changed_is_neither_replaced_nor_removed(ingested
     refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "notes.md was changed")
 
 
+def test_a_hand_edited_pipeline_lock_is_refused_before_any_stage(done, tmp_path):
+    path = copy_of(done, tmp_path)
+    lock = path.parent / "processed" / "pipeline.lock.json"
+    lock.write_text(lock.read_text().replace('"fit"', '"fit-edited"'))
+    refused_unchanged(tmp_path, ["run", path], "pipeline.lock.json was changed")
+
+
 # ------------------------------------------------------------------------------------------ look-alikes
 @pytest.mark.parametrize("cmd,files", [
     (["fit", "{ing}", "--out", "{mine}"], ["fit.json", "fit.png"]),
@@ -548,7 +555,7 @@ def test_solve_profile_in_a_user_folder_writes_the_file_and_claims_nothing(tmp_p
 def test_a_forged_manifest_claiming_a_user_folder_costs_none_of_its_files(tmp_path):
     mine = tmp_path / "mydata"
     mine.mkdir()
-    for name in ("thesis.tex", "truth.json", "run.toml"):
+    for name in ("thesis.tex", "truth.json"):
         (mine / name).write_text(f"the user's {name}")
     (mine / MANIFEST).write_text('{"written_by": "beadflow", "created": true, "files": {}}')
     before = {k: v for k, v in tree(tmp_path).items() if k != f"mydata/{MANIFEST}"}

@@ -85,10 +85,9 @@ def check_outputs(stages: list[Stage], lock: Lock, base: Path, *, force=False, o
     will = _may_run(stages, lock, base, force, only)
     for st in stages:
         fileio.check_raw(st.out, convention=False)
-        fileio.claim_dir(st.out, f"output of stage {st.name}")
+        fileio.claim_dir(st.out, f"output of stage {st.name}", verify=st.name in will)
         fileio.check_links(st.out, base)
         if st.name in will:
-            fileio.verify_dir(st.out)
             fileio.probe_writable(st.out)
 
 
