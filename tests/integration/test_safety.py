@@ -22,6 +22,7 @@ from click.testing import CliRunner
 import beadflow.pipeline.cache
 from beadflow import pipeline as pipe
 from beadflow.cli import app
+from beadflow import fileio
 from beadflow.fileio import MANIFEST
 from beadflow.report.build import comparable
 from tests.integration.test_pipeline import kill_inside, make_campaign
@@ -196,9 +197,9 @@ def test_a_folder_of_the_user_where_a_stage_writes_is_refused_before_any_work(do
     fit = path.parent / "processed" / "fit"
     (fit / MANIFEST).unlink()  # as if the user had made this folder
     shutil.rmtree(path.parent / "processed" / "predict")
-    lock = json.loads((path.parent / "processed" / "pipeline.lock.json").read_text())
-    del lock["fit"]
-    (path.parent / "processed" / "pipeline.lock.json").write_text(json.dumps(lock))
+    lock = pipe.Lock(path.parent / "processed" / "pipeline.lock.json")
+    del lock.data["fit"]
+    fileio.write_json(lock.path, lock.data, sort_keys=True)  # as beadflow writes it (a hand edit is refused)
     before = snapshot(fit)
     res = runner.invoke(app, ["run", str(path)])
     one_line(res, fit, "beadflow did not create it")
@@ -410,7 +411,7 @@ def edit_manifest(folder: Path, change) -> None:
 def test_a_stage_folder_linked_to_the_raw_run_is_refused_before_any_byte(tmp_path):
     path = make_campaign(tmp_path)
     stage = tmp_path / "processed" / "ingest" / "rigid-syringe"
-    stage.parent.mkdir(parents=True)
+    fileio.make_dirs(stage.parent)  # beadflow's own folders, as an earlier run leaves them
     stage.symlink_to(tmp_path / "raw" / "rigid-syringe", target_is_directory=True)
     refused_unchanged(tmp_path, ["run", path, "--only", "ingest:rigid-syringe", "--force"], stage, "raw data")
 
@@ -429,6 +430,8 @@ def test_links_in_the_pipelines_outputs_are_refused_naming_them(tmp_path, where,
     (tmp_path / "outside").mkdir()
     (tmp_path / "outside" / "theirs.txt").write_text("not beadflow's")
     link = project / where
+    if where.startswith("processed/"):
+        fileio.make_dirs(link.parent)  # beadflow's own folders, as an earlier run leaves them
     link.parent.mkdir(parents=True, exist_ok=True)
     target = tmp_path / "outside" if to == "outside" else (project / to if to != ".." else tmp_path)
     link.symlink_to(target)
@@ -504,6 +507,13 @@ def test_a_listed_file_the_user_changed_is_neither_replaced_nor_removed(ingested
     refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "notes.md was changed")
 
 
+def test_a_hand_edited_pipeline_lock_is_refused_before_any_stage(done, tmp_path):
+    path = copy_of(done, tmp_path)
+    lock = path.parent / "processed" / "pipeline.lock.json"
+    lock.write_text(lock.read_text().replace('"fit"', '"fit-edited"'))
+    refused_unchanged(tmp_path, ["run", path], "pipeline.lock.json was changed")
+
+
 # ------------------------------------------------------------------------------------------ look-alikes
 @pytest.mark.parametrize("cmd,files", [
     (["fit", "{ing}", "--out", "{mine}"], ["fit.json", "fit.png"]),
@@ -540,9 +550,31 @@ def test_solve_profile_in_a_user_folder_writes_the_file_and_claims_nothing(tmp_p
     assert sorted(p.name for p in mine.iterdir()) == ["prof.csv", "thesis.tex"]  # no .beadflow.json
     one_line(runner.invoke(app, args), "prof.csv", "not written by beadflow")  # so it cannot tell it from a user's
     with pytest.raises(Exception, match="beadflow did not create it"):
-        from beadflow.fileio import claim_dir
+        fileio.claim_dir(mine)
 
-        claim_dir(mine)
+
+def test_a_forged_manifest_claiming_a_user_folder_costs_none_of_its_files(tmp_path):
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    for name in ("thesis.tex", "truth.json"):
+        (mine / name).write_text(f"the user's {name}")
+    (mine / MANIFEST).write_text('{"written_by": "beadflow", "created": true, "files": {}}')
+    before = {k: v for k, v in tree(tmp_path).items() if k != f"mydata/{MANIFEST}"}
+    one_line(runner.invoke(app, ["simulate", str(EXAMPLE / "rigid-syringe.scene.toml"), "--out", str(mine)]),
+             "not written by beadflow")  # its outputs would replace the user's files: refused
+    assert {k: v for k, v in tree(tmp_path).items() if k != f"mydata/{MANIFEST}"} == before
+
+
+def test_a_profile_path_that_is_a_link_to_raw_data_is_refused(tmp_path):
+    raw = tmp_path / "data" / "raw" / "run"
+    raw.mkdir(parents=True)
+    (raw / "pressure.txt").write_text("raw bytes")
+    out = tmp_path / "out"
+    fileio.make_dirs(out)
+    (out / "prof.csv").symlink_to(raw / "pressure.txt")
+    (tmp_path / "lnk").symlink_to(raw, target_is_directory=True)
+    for target in (out / "prof.csv", tmp_path / "lnk" / "prof.csv"):
+        refused_unchanged(tmp_path, ["solve", "--P", "890", "--S", "1e4", "--profile", target])
 
 
 # ------------------------------------------------------------------------------------------ hostile values
@@ -617,7 +649,7 @@ def corrupt(run: Path, balance=None, pressure=None) -> dict:
 
 @pytest.mark.parametrize("balance,pressure", [
     ("+ 99999999.000 g", None), ("- 99999999.000 g", None), (None, "inf"), (None, "1e300"), (None, "-inf"),
-    (None, "nan"), ("+ 99999999.000 g", "1e300"),
+    ("+ 99999999.000 g", "1e300"),
 ])
 def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_flow(ingested, tmp_path, balance,
                                                                                      pressure):
@@ -630,7 +662,7 @@ def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_
     assert "RuntimeWarning" not in res.stderr
     if balance:
         assert f"balance.txt: 1 balance readings beyond" in res.stderr and f"line {lines['balance']} " in res.stderr
-    if pressure and pressure != "nan":  # (a NaN sample is a gap the reader names already)
+    if pressure:
         assert "pressure.txt: 2 pressure samples beyond" in res.stderr
         assert "line 3001 " in res.stderr and "line 5001 " in res.stderr
     got, clean = pd.read_csv(tmp_path / "out" / "steps.csv"), pd.read_csv(ingested / "steps.csv")
@@ -638,6 +670,12 @@ def test_a_corrupt_sample_is_left_out_named_by_its_line_and_never_folded_into_a_
     assert np.allclose(got["q_m3_per_s"], clean["q_m3_per_s"], rtol=1e-6)  # the reading left no trace in a flow
     assert np.allclose(got["p_inlet_Pa"], clean["p_inlet_Pa"], rtol=1e-3)
     assert (got["steady"] == clean["steady"]).all()
+
+
+def test_a_nan_pressure_sample_is_refused_naming_its_line(tmp_path):
+    run = run_copy(tmp_path)
+    corrupt(run, pressure="nan")
+    refused_unchanged(tmp_path, ["ingest", run, "--out", tmp_path / "out"], "pressure.txt:3001")
 
 
 # ------------------------------------------------------------------------------------------ leftovers
@@ -702,8 +740,11 @@ def test_a_raw_log_changed_while_read_and_then_restored_leaves_the_stage_stale(t
             balance.write_bytes(original)
 
     monkeypatch.setattr(ing, "read_balance", read_other_bytes)
-    res = runner.invoke(app, ["run", str(path), "--only", "ingest:rigid-syringe"])
-    assert res.exit_code == 0, res.output
+    pl = pipe.load(path)
+    (stage,) = [st for st in pipe.build_stages(pl) if st.name == "ingest:rigid-syringe"]
+    fileio.make_dirs(pl.processed)
+    reports = pipe.execute([stage], pipe.Lock(pl.processed / "pipeline.lock.json"), pl.root, say=lambda m: None)
+    assert [r.name for r in reports if r.ran] == ["ingest:rigid-syringe"]
     monkeypatch.setattr(ing, "read_balance", real)
     status = dict((n, (s, r)) for n, s, r in pipe.status(path))
     assert status["ingest:rigid-syringe"][0], status  # its outputs came from other bytes than the file holds
@@ -713,8 +754,6 @@ def test_a_raw_log_changed_while_read_and_then_restored_leaves_the_stage_stale(t
 def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, monkeypatch):
     import errno
 
-    from beadflow import fileio
-
     fileio.write_text(tmp_path / "out" / "a.txt", "old")
 
     def full(fd):
@@ -723,6 +762,8 @@ def test_a_full_disk_names_the_file_and_leaves_nothing_half_written(tmp_path, mo
     monkeypatch.setattr(fileio.os, "fsync", full)
     with pytest.raises(OSError) as exc:
         fileio.write_text(tmp_path / "out" / "a.txt", "new")
-    assert fileio.os_error_message(exc.value) == f"{tmp_path / 'out' / 'a.txt'}: No space left on device; free some space"
+    message = fileio.os_error_message(exc.value)  # the file, or its folder's manifest written just before it
+    assert message in (f"{tmp_path / 'out' / name}: No space left on device; free some space"
+                       for name in ("a.txt", MANIFEST)), message
     assert (tmp_path / "out" / "a.txt").read_text() == "old"
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".beadflow.json", "a.txt"]

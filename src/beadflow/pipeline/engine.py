@@ -85,10 +85,9 @@ def check_outputs(stages: list[Stage], lock: Lock, base: Path, *, force=False, o
     will = _may_run(stages, lock, base, force, only)
     for st in stages:
         fileio.check_raw(st.out, convention=False)
-        fileio.claim_dir(st.out, f"output of stage {st.name}")
+        fileio.claim_dir(st.out, f"output of stage {st.name}", verify=st.name in will)
         fileio.check_links(st.out, base)
         if st.name in will:
-            fileio.verify_dir(st.out)
             fileio.probe_writable(st.out)
 
 
@@ -112,6 +111,10 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
         if st.name not in selected:
             if stale or upstream:
                 stale_outs[st.out] = st.name
+            continue
+        if reasons == ["its inputs do not exist yet"] and st.name not in chosen:
+            say(f"{st.name}: skipped, its inputs do not exist yet (run the stages before it)")
+            stale_outs[st.out] = st.name
             continue
         if force and st.name in chosen:
             stale, reasons = True, ["--force"]
