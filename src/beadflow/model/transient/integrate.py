@@ -21,6 +21,9 @@ from beadflow.model.wall import make_wall
 #: Per segment, the times at which the settling analysis samples the flow: geometric after the segment's
 #: start (where the fast part of a transient is), then uniform.
 SETTLE_GEOMETRIC, SETTLE_UNIFORM = 160, 80
+#: VODE's local error tolerance as a share of ``rtol``: its local control lets the global error of a long
+#: hold's late flow grow to a few ``rtol``; this share keeps it below ``rtol`` (tests/fit/test_transient_holds.py).
+RTOL_SHARE = 0.5
 #: Integrator steps allowed between two consecutive output times (bounded work, a clear error beyond).
 MAX_STEPS = 20000
 #: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
@@ -76,7 +79,7 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
         # jac[i, j] = df_i/dy_j it stalls; the banded layout it reads as documented): the coupled wall hands
         # it the transpose. tests/model/test_transient.py bounds the coupled wall's steps, which sees a change.
         r = ode(lambda t, y: sys.rhs(y, t), (lambda t, y: sys.jac(y, t)) if sys.banded else (lambda t, y: sys.jac(y, t).T))
-        r.set_integrator("vode", method="bdf", rtol=rtol, atol=atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
+        r.set_integrator("vode", method="bdf", rtol=RTOL_SHARE * rtol, atol=RTOL_SHARE * atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
         r.set_initial_value(y, ta)
         Y = np.empty((tt.size, N + 2))
         Y[0] = y
