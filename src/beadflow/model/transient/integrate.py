@@ -45,8 +45,9 @@ def _output_times(ta, t):
     return tt, np.clip(np.searchsorted(tt, t, side="right") - 1, 0, None)
 
 
-def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
-    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid.
+def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, settle=True):
+    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid (none
+    with ``settle=False``: the error estimate's rerun needs only the flows at ``times``).
 
     Time stepping is VODE's variable-order BDF (``scipy.integrate.ode``: error control, step and order
     selection and interpolation in compiled code) on the analytic Jacobian, banded for the rigid and
@@ -72,7 +73,7 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
         ta, tb = seg[0], seg[1]
         sys = _Segment(col, seg, e0, s)
         sel = np.flatnonzero((times >= ta) & (times <= tb))
-        grid = _settle_grid(ta, tb)
+        grid = _settle_grid(ta, tb) if settle else np.empty(0)
         tt, where = _output_times(ta, np.concatenate([grid, times[sel]]))
         band = dict(lband=1, uband=1) if sys.banded else {}
         # scipy's VODE (1.17) reads a full Jacobian with its indices swapped (given the documented
@@ -244,10 +245,10 @@ def simulate(
 
     Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
-    def run_at(N, tol, prog=None):
+    def run_at(N, tol, prog=None, settle=True):
         col = _Column(N, g, wall_obj, closure)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            run = _integrate(col, protocol, times, tol, progress=prog)
+            run = _integrate(col, protocol, times, tol, progress=prog, settle=settle)
             hist = _histories(col, run, times, protocol)
         return col, run, hist
 
@@ -263,7 +264,7 @@ def simulate(
         holds = _settling(col, run, protocol, Q_steady_of, levels)
     est = float("nan")
     if error_estimate:
-        _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05))
+        _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05), settle=False)
         # relative to the larger of the flow and the steady flows around its hold (Q_in passes through 0)
         qs = np.zeros(times.size)
         for h in holds:
