@@ -21,6 +21,9 @@ from beadflow.model.wall import make_wall
 #: Per segment, the times at which the settling analysis samples the flow: geometric after the segment's
 #: start (where the fast part of a transient is), then uniform.
 SETTLE_GEOMETRIC, SETTLE_UNIFORM = 160, 80
+#: VODE's local error tolerance as a share of ``rtol``: its local control lets the global error of a long
+#: hold's late flow grow to a few ``rtol``; this share keeps it below ``rtol`` (tests/fit/test_transient_holds.py).
+RTOL_SHARE = 0.5
 #: Integrator steps allowed between two consecutive output times (bounded work, a clear error beyond).
 MAX_STEPS = 20000
 #: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
@@ -42,8 +45,9 @@ def _output_times(ta, t):
     return tt, np.clip(np.searchsorted(tt, t, side="right") - 1, 0, None)
 
 
-def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
-    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid.
+def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, settle=True):
+    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid (none
+    with ``settle=False``: the error estimate's rerun needs only the flows at ``times``).
 
     Time stepping is VODE's variable-order BDF (``scipy.integrate.ode``: error control, step and order
     selection and interpolation in compiled code) on the analytic Jacobian, banded for the rigid and
@@ -69,14 +73,14 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None):
         ta, tb = seg[0], seg[1]
         sys = _Segment(col, seg, e0, s)
         sel = np.flatnonzero((times >= ta) & (times <= tb))
-        grid = _settle_grid(ta, tb)
+        grid = _settle_grid(ta, tb) if settle else np.empty(0)
         tt, where = _output_times(ta, np.concatenate([grid, times[sel]]))
         band = dict(lband=1, uband=1) if sys.banded else {}
         # scipy's VODE (1.17) reads a full Jacobian with its indices swapped (given the documented
         # jac[i, j] = df_i/dy_j it stalls; the banded layout it reads as documented): the coupled wall hands
         # it the transpose. tests/model/test_transient.py bounds the coupled wall's steps, which sees a change.
         r = ode(lambda t, y: sys.rhs(y, t), (lambda t, y: sys.jac(y, t)) if sys.banded else (lambda t, y: sys.jac(y, t).T))
-        r.set_integrator("vode", method="bdf", rtol=rtol, atol=atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
+        r.set_integrator("vode", method="bdf", rtol=RTOL_SHARE * rtol, atol=RTOL_SHARE * atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
         r.set_initial_value(y, ta)
         Y = np.empty((tt.size, N + 2))
         Y[0] = y
@@ -241,10 +245,10 @@ def simulate(
 
     Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
-    def run_at(N, tol, prog=None):
+    def run_at(N, tol, prog=None, settle=True):
         col = _Column(N, g, wall_obj, closure)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            run = _integrate(col, protocol, times, tol, progress=prog)
+            run = _integrate(col, protocol, times, tol, progress=prog, settle=settle)
             hist = _histories(col, run, times, protocol)
         return col, run, hist
 
@@ -260,7 +264,7 @@ def simulate(
         holds = _settling(col, run, protocol, Q_steady_of, levels)
     est = float("nan")
     if error_estimate:
-        _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05))
+        _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05), settle=False)
         # relative to the larger of the flow and the steady flows around its hold (Q_in passes through 0)
         qs = np.zeros(times.size)
         for h in holds:
