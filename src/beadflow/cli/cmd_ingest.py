@@ -17,7 +17,7 @@ HELP = (
 
 @command("ingest", help=HELP, no_args_is_help=True)
 def ingest_cmd(
-    run_dirs: list[Path] = Argument(..., metavar="RUN_DIR", help="Run folders, each holding a run.toml."),
+    run_dirs: list[Path] = Argument(..., metavar="RUN_DIR...", help="Run folders, each holding a run.toml."),
     out: Path = Option(..., "--out", "-o", help="Output folder (new, empty, or an earlier ingest output)."),
     settle: str = Option(None, "--settle", help="Time left out after each pressure change, e.g. '15 s' "
                                "(default: the run.toml [protocol] settle, else 10 s)."),

@@ -22,11 +22,8 @@ from beadflow.units import to_si
 
 
 def time_scale(scene, E_s) -> float:
-    """``mu l0^2 / (k_bar E_s)`` in seconds: the model's unit of time for this scene and ``E_s`` (Pa)."""
-    E_s = float(E_s)
-    if not E_s > 0:
-        raise InputError(f"E_s must be positive, got {E_s:g} Pa")
-    return scene.mu * scene.l0**2 / (scene.k_bar * E_s)
+    """``mu l0^2 / (k_bar E_s)`` in seconds: the model's unit of time (:meth:`Scene.time_scale`)."""
+    return scene.time_scale(E_s)
 
 
 def seconds(value, *, key: str = "time") -> float:

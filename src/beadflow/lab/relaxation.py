@@ -96,11 +96,10 @@ class TimeDependent:
     name = "transient"
 
     def __init__(self, scene, E_s, Phi, t_change, p_hat, t_end, *, wall="rigid", gravity="on", cells: int = CELLS):
-        from beadflow.lab.protocol import time_scale
         from beadflow.model.transient import Protocol, simulate
 
         self.t0 = float(t_change[0])
-        self.unit = time_scale(scene, E_s)
+        self.unit = scene.time_scale(E_s)
         P = np.asarray(scene.P(np.asarray(p_hat, dtype=float), E_s), dtype=float)
         holds = np.diff(np.append(np.asarray(t_change, dtype=float), t_end)) / self.unit
         proto = Protocol.from_steps(list(zip(P[1:], holds)), P0=float(P[0]))

@@ -286,6 +286,13 @@ class Scene:
         """The model's wall for this run: ``"rigid"`` or ``"membrane"``."""
         return "rigid" if self.wall == "rigid" else "membrane"
 
+    def time_scale(self, E_s) -> float:
+        """``mu l0^2 / (k_bar E_s)`` in seconds: the model's unit of time for this scene and ``E_s`` (Pa)."""
+        E_s = float(E_s)
+        if not E_s > 0:
+            raise InputError(f"E_s must be positive, got {E_s:g} Pa")
+        return self.mu * self.l0**2 / (self.k_bar * E_s)
+
     def head_pressure(self, level):
         """Hydrostatic pressure ``rho g level`` (Pa) of a water level (m) above the bed top."""
         return _out(self.rho * self.g * np.asarray(level, dtype=float))

@@ -305,11 +305,10 @@ def model_effects(sim: Simulation):
 def _holds(sim: Simulation):
     """The protocol's steps in model time with ingest's windows (from ``settle`` after each step), for the
     ``transient`` rule; inlet pressures at the reservoir's initial level."""
-    from beadflow.lab.protocol import time_scale
     from beadflow.lab.effects import Holds
 
     scene = sim.scene
-    unit = time_scale(scene, sim.E_s)
+    unit = scene.time_scale(sim.E_s)
     head = float(scene.head_pressure(scene.level0))
     hold = np.diff(np.append(sim.t_change, sim.duration))
     return Holds.from_steps(scene.P(sim.p_set + head, sim.E_s), hold / unit, np.minimum(scene.settle, 0.9 * hold) / unit,
