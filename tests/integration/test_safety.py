@@ -607,6 +607,14 @@ def test_a_run_id_with_mathtext_is_drawn_as_written(tmp_path, run_id):
     assert (tmp_path / "out" / "qc.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_a_run_id_with_mathtext_is_drawn_as_written_in_the_fit_figure(tmp_path):
+    run = run_copy(tmp_path, lambda r: set_toml(r, 'id = "rigid-syringe"', 'id = "$\\\\frac{a$"'))
+    assert runner.invoke(app, ["ingest", str(run), "--out", str(tmp_path / "out")]).exit_code == 0
+    res = runner.invoke(app, ["fit", str(tmp_path / "out"), "--out", str(tmp_path / "fit"), "--holds", "none"])
+    assert res.exit_code == 0, (res.output, res.stderr)
+    assert (tmp_path / "fit" / "fit.png").read_bytes()[:4] == b"\x89PNG"
+
+
 @pytest.mark.parametrize("kind", ["fifo", "folder", "device"])
 def test_only_regular_files_are_read_as_logs(tmp_path, kind):
     run = run_copy(tmp_path)

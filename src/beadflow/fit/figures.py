@@ -238,14 +238,14 @@ def permeability_figure(pf, path) -> None:
         mid = 0.5 * (b["t_start_s"] + b["t_end_s"]).to_numpy()
         half = 0.5 * (b["t_end_s"] - b["t_start_s"]).to_numpy()
         axes[0].errorbar(mid, b["q_m3_per_s"] / ML_PER_MIN, xerr=half, yerr=2.0 * b["q_stderr_m3_per_s"] / ML_PER_MIN,
-                         fmt="o", ms=3, color=c, elinewidth=0.8, capsize=1.5, label=f"{run} (bins, 2 s.e.)", zorder=3)
+                         fmt="o", ms=3, color=c, elinewidth=0.8, capsize=1.5, label=f"{_plain(run)} (bins, 2 s.e.)", zorder=3)
         axes[0].plot(mid, b["q_model_m3_per_s"] / ML_PER_MIN, "x", ms=4, color="k", zorder=4,
                      label="model bin rate" if k == 0 else None)
         if curve is not None and len(curve):
             cv = curve[curve["run"] == run]
             axes[0].plot(cv["t_s"], cv["q_out_m3_per_s"] / ML_PER_MIN, lw=0.9, color=c, alpha=0.8,
-                         label=f"{run} model outflow")
-        axes[1].plot(mid, b["residual"], "o", ms=3, color=c, label=run)
+                         label=f"{_plain(run)} model outflow")
+        axes[1].plot(mid, b["residual"], "o", ms=3, color=c, label=_plain(run))
     axes[0].set_xlabel("time from the first change (s)")
     axes[0].set_ylabel("flow rate (mL/min)")
     q = bins["q_m3_per_s"].to_numpy(float)
