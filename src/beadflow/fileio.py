@@ -508,6 +508,48 @@ def _claim_file(path: Path) -> dict | None:
     return m
 
 
+def check_regular(path, expected: str = "a log file") -> None:
+    """Refuse anything but an existing regular file (a FIFO would block a reader forever, a device never
+    end, a folder mislead it).
+
+    Raises
+    ------
+    InputError
+        Naming the path and what it is instead (``expected`` says what was wanted).
+    """
+    from beadflow.errors import InputError
+
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise InputError("no such file", path=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", path=path) from None
+    if stat.S_ISREG(mode):
+        return
+    what = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "not a regular file")
+    raise InputError(f"is {what}, expected {expected} (only regular files are read)", path=path)
+
+
+def read_regular(path, expected: str = "a log file") -> bytes:
+    """The bytes of a regular file (:func:`check_regular`), opened without blocking and checked again, so
+    that one swapped in after the check is refused too."""
+    from beadflow.errors import InputError
+
+    path = Path(path)
+    check_regular(path, expected)
+    try:
+        with open(path, "rb", opener=lambda p, f: os.open(p, f | os.O_NONBLOCK)) as fh:
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+                raise InputError(f"is not a regular file, expected {expected}", path=path)
+            return fh.read()
+    except PermissionError:
+        raise InputError("cannot be read (permission denied)", path=path) from None
+
+
 def write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (refused under raw data or over a file beadflow did not write)."""
     given = Path(path)

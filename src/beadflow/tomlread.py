@@ -250,17 +250,12 @@ def read_toml_text(path) -> str:
     Raises
     ------
     InputError
-        The file does not exist, is a folder, or is not UTF-8.
+        The file does not exist, is not a regular file (a folder, a FIFO, a device), or is not UTF-8.
     """
+    from beadflow.fileio import read_regular
+
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", path=path) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, expected a TOML file", path=path) from None
-    except PermissionError:
-        raise InputError("cannot be read (permission denied)", path=path) from None
+    data = read_regular(path, "a TOML file")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:

@@ -632,6 +632,18 @@ def test_only_regular_files_are_read_as_logs(tmp_path, kind):
     assert tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_a_run_toml_that_is_not_a_regular_file_is_refused(tmp_path, kind):
+    run = run_copy(tmp_path)
+    (run / "run.toml").unlink()
+    os.mkfifo(run / "run.toml") if kind == "fifo" else (run / "run.toml").mkdir()
+    before = tree(tmp_path)
+    res = Proc(subprocess.run(beadflow_cmd("ingest", run, "--out", tmp_path / "out"), capture_output=True, text=True,
+                              env=ENV, timeout=300))  # a hang fails here, not forever
+    one_line(res, "run.toml", {"fifo": "FIFO", "folder": "a folder"}[kind])
+    assert tree(tmp_path) == before
+
+
 # ------------------------------------------------------------------------------------------ corrupt lines
 def corrupt(run: Path, balance=None, pressure=None) -> dict:
     """Replace the reading of the middle balance line (stamp kept) and the read pressure of two samples."""

@@ -33,13 +33,10 @@ def read_protocol_csv(path: Path):
     """
     import csv
 
+    from beadflow.fileio import read_regular
+
     path = Path(path)
-    if path.exists() and not path.is_file():
-        raise InputError("the protocol must be a regular file", path=path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read the protocol: {exc.strerror}", path=path) from None
+    data = read_regular(path, "a protocol CSV")
     try:
         if b"\0" in data:
             raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from beadflow.errors import InputError
+from beadflow.fileio import read_regular
 from beadflow.lab.fluid import water_properties
 from beadflow.tomlread import TomlReader, parse
 from beadflow.units import to_si
@@ -151,7 +152,7 @@ class Scene:
         if not path.exists():
             where = path.parent if path.name == "run.toml" and not path.parent.exists() else path
             raise InputError("no such file or folder", path=where)
-        data = path.read_bytes()  # read once: the bytes parsed are the bytes hashed and copied
+        data = read_regular(path, "a run.toml")  # read once: the bytes parsed are the bytes hashed and copied
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError:

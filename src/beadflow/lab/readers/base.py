@@ -9,15 +9,14 @@ from __future__ import annotations
 import codecs
 import datetime as dt
 import hashlib
-import os
 import re
-import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from beadflow.errors import InputError
+from beadflow.fileio import read_regular
 
 #: Balance reading status codes.
 STABLE, UNSTABLE, OVERLOAD, UNDERLOAD, ERROR, BUSY = range(6)
@@ -118,29 +117,6 @@ def implausible_note(path, found, what: str) -> str | None:
     return f"{Path(path).name}: {len(found)} {what} left out: {shown}{more}"
 
 
-def check_regular(path) -> None:
-    """Refuse anything but an existing regular file (a FIFO, device or folder would hang or mislead a reader).
-
-    Raises
-    ------
-    InputError
-        Naming the path and what it is.
-    """
-    path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise InputError("no such file", path=path) from None
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", path=path) from None
-    if stat.S_ISREG(mode):
-        return
-    what = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
-            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
-            else "not a regular file")
-    raise InputError(f"is {what}, expected a log file (only regular files are read)", path=path)
-
-
 def read_text(path) -> tuple[str, str]:
     """Decode a log file: UTF-8 if it is valid UTF-8, else latin-1 (cp1252 exports; ``0xB5`` is the micro sign).
 
@@ -150,8 +126,7 @@ def read_text(path) -> tuple[str, str]:
         The file does not exist, is a folder, or is empty.
     """
     path = Path(path)
-    check_regular(path)
-    data = path.read_bytes()
+    data = read_regular(path, "a log file")
     if not data.strip():
         raise InputError("the file is empty", path=path)
     head = data[:4096]
@@ -233,14 +208,7 @@ def read_raw(path) -> RawFile:
         The file does not exist, is a folder, cannot be read, is empty, or looks binary.
     """
     path = Path(path)
-    check_regular(path)
-    try:
-        with open(path, "rb", opener=lambda p, f: os.open(p, f | os.O_NONBLOCK)) as fh:
-            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # swapped since the check
-                raise InputError("is not a regular file, expected a log file", path=path)
-            data = fh.read()
-    except PermissionError:
-        raise InputError("cannot be read (permission denied)", path=path) from None
+    data = read_regular(path, "a log file")
     if not data[:1 << 16].strip() and not data.strip():
         raise InputError("the file is empty", path=path)
     head = data[:4096]
