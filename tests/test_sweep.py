@@ -129,15 +129,22 @@ def test_bad_group_values_raise_before_any_work(executor):
         sweep(P, S=-1.0, executor=executor, workers=2)
 
 
-def test_a_workers_error_is_the_serial_one_line_message():
+def test_a_workers_error_reaches_the_caller_whole():
     kw = dict(S=1.0, T=1e-4, Phi=0.05, errors="raise", chunk_size=2)
     P = np.array([0.5, 0.6, 2.0, 0.7])  # P = 2 is beyond the edge of existence at S = 1
+    with pytest.raises(SolverError) as direct:
+        beadflow.solve(P[2], **{k: v for k, v in kw.items() if k != "chunk_size"})
     with pytest.raises(SolverError) as serial:
         sweep(P, executor="serial", workers=2, **kw)
-    with pytest.raises(SolverError) as processes:
+    with pytest.raises(SolverError) as processes:  # raised in a worker process, pickled back
         sweep(P, executor="process", workers=2, **kw)
     assert str(processes.value) == str(serial.value)
     assert str(serial.value).startswith("wall-driven dilation: no steady state at P=2")
+    for exc in (serial.value, processes.value):  # the object itself travels, not a rebuilt message
+        assert type(exc) is SolverError
+        assert exc.regime == direct.value.regime == "wall-driven dilation"
+        assert exc.hint == direct.value.hint == "a stiffer sleeve (larger S) or a lower P"
+        assert str(exc).endswith("; try: " + exc.hint)
 
 
 def _blas_threads():

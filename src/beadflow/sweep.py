@@ -79,8 +79,8 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
     Each chunk is solved by its own :class:`~beadflow.model.steady.solver.SteadySolver`, given the edges
     in ``groups["edges"]`` (an :class:`~beadflow.model.edge.cache.EdgeCache`, or ``None``), so a chunk's
     answer does not depend on what its worker solved before.
-    A :class:`~beadflow.errors.BeadflowError` comes back as ``{"error": (class name, message)}`` (the
-    error classes take keyword arguments and do not survive pickling); :func:`_raise_remote` re-raises it.
+    A :class:`~beadflow.errors.BeadflowError` comes back as ``{"error": exc}``: the error object itself,
+    which pickles whole (class, message, regime, hint...), so the caller re-raises it as it was raised.
     """
     try:
         edges = groups.get("edges")  # a copy per chunk: what one chunk locates is not seen by the next
@@ -88,7 +88,7 @@ def solve_chunk(groups: dict, solve_kw: dict) -> dict:
         r = solver.solve(groups["P"], L=groups["L"], S=groups["S"], T=groups["T"], Phi=groups["Phi"],
                          profiles=False, P_edge=groups.get("P_edge"), **solve_kw)
     except BeadflowError as exc:
-        return {"error": (type(exc).__name__, str(exc))}
+        return {"error": exc}
     fields = {name: np.atleast_1d(np.asarray(getattr(r, name))) for name in SCALAR_FIELDS}
     meta = dict(wall=r.wall, method=r.method, effects=r.effects, options=r.options, rtol=r.rtol,
                 warnings=list(r.warnings))
@@ -314,23 +314,10 @@ def _tick(progress, task):
         progress(int(task["P"].size))
 
 
-def _raise_remote(res):
-    """Re-raise a worker's BeadflowError as the same class with the same one-line message."""
-    from beadflow import errors
-
-    name, message = res["error"]
-    cls = getattr(errors, name, BeadflowError)
-    if not (isinstance(cls, type) and issubclass(cls, BeadflowError)):
-        cls = BeadflowError
-    exc = cls.__new__(cls)
-    Exception.__init__(exc, message)
-    raise exc
-
-
 def _assemble(results, chunks, n, shape, solve_kw, elapsed) -> SteadyResult:
     for res in results:  # the first failing chunk, in chunk order (as the serial path would meet it)
         if "error" in res:
-            _raise_remote(res)
+            raise res["error"]
     out = {}
     for name in SCALAR_FIELDS:
         arr = np.empty(n, dtype=FIELD_DTYPES[name])
