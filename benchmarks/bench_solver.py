@@ -17,7 +17,8 @@ Prints one JSON object: medians (ms) of
 - ``cli_solve_cpu`` / ``import_numpy_cpu``: CPU ms of ``beadflow solve --P 890 --S 1e4`` and of
   ``python -c "import numpy"`` as whole processes (medians of 5, alternated);
 and the load average (the machine is shared: quote it with any figure). ``--hostile`` times each case of
-:data:`beadflow.bench.HOSTILE` in a fresh process (``worst`` names the slowest).
+:data:`beadflow.bench.HOSTILE` in a fresh process, wall clock ``s`` and CPU ``cpu_s`` of the decision (``worst`` names
+the slowest; on this shared machine the CPU seconds are the nearer estimate of a quiet one).
 """
 from __future__ import annotations
 
@@ -105,8 +106,9 @@ def main():
 
 
 HOSTILE_ONE = ("import time, json; from beadflow.bench import HOSTILE, decide; name, g, want = HOSTILE[{i}];"
-               "t = time.perf_counter(); got, _ = decide(g); dt = time.perf_counter() - t;"
-               "print(json.dumps([name, got, want, dt]))")
+               "t, c = time.perf_counter(), time.process_time(); got, _ = decide(g);"
+               "dt, dc = time.perf_counter() - t, time.process_time() - c;"
+               "print(json.dumps([name, got, want, dt, dc]))")
 
 
 def hostile():
@@ -116,8 +118,8 @@ def hostile():
     for i in range(len(HOSTILE)):
         out = subprocess.run([sys.executable, "-c", HOSTILE_ONE.format(i=i)], capture_output=True, text=True,
                              check=True)
-        name, got, want, dt = json.loads(out.stdout.strip().splitlines()[-1])
-        rows.append({"case": name, "decision": got, "expected": want, "s": round(dt, 3)})
+        name, got, want, dt, dc = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append({"case": name, "decision": got, "expected": want, "s": round(dt, 3), "cpu_s": round(dc, 3)})
     worst = max(rows, key=lambda r: r["s"])
     print(json.dumps({"load": os.getloadavg()[0], "cases": rows, "worst": worst}, indent=1))
 

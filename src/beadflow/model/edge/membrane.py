@@ -66,6 +66,12 @@ def _below_edge(mem, L, Phi):
         f = floor[over]
         P[f], x[f], ok[f], low[f] = 0.0, np.concatenate([u[over], q[over, None]], axis=1), True, True
     stuck = np.zeros(P.size, dtype=bool)  # Newton fails alike whatever the load: halving it cannot help
+    if floor.size:
+        # Newton failed at P = 0: the loads left to halve through (FLOOR and below, at least (S + 2)/3 of
+        # gravity L) are the same problem to 1e-6, and it fails alike there; the edge's Newton starts
+        # from the failed iterate, as after the halving
+        f = floor[~okz]
+        P[f], x[f], stuck[f] = 0.5 * P[f], np.concatenate([u[~okz], q[~okz, None]], axis=1), True
     last = np.full(P.size, np.nan)
     for k in range(11):
         if np.all(low | stuck):
@@ -138,6 +144,10 @@ def _edge(S, T, Phi, L, rtol, ladder=N_EDGE, states=None):
         done[active[fin]] = True
         prev[active] = np.where(okN, Pn, prev[active])  # a level that fails leaves the one before to compare with
         keep = ~fin
+        if level == len(ladder) - 2:
+            # an edge found only at the last level has no error estimate and is not located (below): the
+            # last level is for points with an edge at a coarser one
+            keep &= np.isfinite(prev[active])
         if level == len(ladder) - 1 or not keep.any():
             break
         # the next level starts from this one where it converged (the nodes nest)

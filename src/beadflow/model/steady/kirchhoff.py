@@ -511,7 +511,10 @@ def _shoot(pb: _Problem, Q_guess, qtol=1e-6, edge_tol=1e-4, K=16, max_rounds=40)
         bracketed = np.where(upd, np.isfinite(f[rows, k]), bracketed)
         width = np.abs(hi - lo)
         fine = upd & bracketed & (width <= qtol * np.abs(lo))
-        edge = ~done & ~bracketed & np.isfinite(lo) & (width <= edge_tol * np.abs(lo))
+        # (with no finite f < 0 found away from Q = 0, hi stays 0 and the width is |lo|: there the edge is
+        # located once within edge_tol of the start's scale |lo0| of Q = 0)
+        edge = ~done & ~bracketed & np.isfinite(lo) & ((width <= edge_tol * np.abs(lo))
+                                                       | ((hi == 0) & (width <= edge_tol * np.abs(lo0))))
         exists[edge] = False
         gave_up = ~done & ~np.isfinite(lo) & (rnd >= 3)  # 2^(4K) beyond the start and still f < 0
         exists[gave_up] = False
@@ -520,7 +523,10 @@ def _shoot(pb: _Problem, Q_guess, qtol=1e-6, edge_tol=1e-4, K=16, max_rounds=40)
             break
     exists &= bracketed
     Q = np.where(exists, 0.5 * (lo + hi), Q_guess)
-    _, Wz = _march(pb, Q)
+    Wz = np.zeros((n, pb.N + 1))  # only a point with a steady state has a profile to start Newton from
+    e = np.flatnonzero(exists)
+    if e.size:
+        Wz[e] = _march(pb if e.size == n else pb.take(e), Q[e])[1]
     return Q, Wz, exists
 
 
@@ -751,7 +757,13 @@ def _hard_points(pb_factory, bad, Q, tol):
         pb.coupled = False  # the simplified membrane first
         pb.set_chi(pb.chi_m, pb.dchi_m)
     Qs, Wz, exists = _shoot(pb, Q)
-    V, Qb, phi, it, ok = _newton(pb, Wz - pb.W0[:, None] + Qs[:, None] * pb.Gc, tol)
+    n = bad.size
+    V, Qb, phi = np.zeros_like(Wz), Qs.copy(), np.zeros_like(Wz)
+    it, ok = np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    e = np.flatnonzero(exists)  # Newton polishes the bracketed roots only
+    if e.size:
+        pe = pb if e.size == n else pb.take(e)
+        V[e], Qb[e], phi[e], it[e], ok[e] = _newton(pe, Wz[e] - pe.W0[:, None] + Qs[e, None] * pe.Gc, tol[e])
     retry = exists & ~ok
     if np.any(retry):
         r = np.flatnonzero(retry)

@@ -304,6 +304,7 @@ def _run(g, ctx):
     routes = route(g, ctx, ctx.edges)
     res = MethodResult.empty(g.size)
     by = np.full(g.size, "", dtype=object)
+    undecided_u = set()  # points the u form has already left undecided
     for name in ("rigid", "newton-fd", "beyond", "u-form"):
         rows = routes.get(name)
         if rows is None or rows.size == 0:
@@ -312,16 +313,34 @@ def _run(g, ctx):
         if name == "u-form":
             undecided = r.status == "not-converged"
             routes["kirchhoff"] = np.union1d(routes["kirchhoff"], rows[undecided])
+            undecided_u = set(_points(g.take(rows[undecided])))
             rows, r = rows[~undecided], r.take(np.flatnonzero(~undecided))
         res = res.merge(rows, r)
         by[rows] = name
     rows = routes.get("kirchhoff")
     if rows is not None and rows.size:
         fallback = METHODS[FALLBACKS["kirchhoff", "hard point"]]
-        hand = (lambda h: fallback(h, ctx)) if ctx.u_form else None
+        hand = (lambda h: _hand_off(fallback, h, ctx, undecided_u)) if ctx.u_form else None
         res = res.merge(rows, METHODS["kirchhoff"](g.take(rows), _with(ctx, hand_off=hand)))
         by[rows] = "kirchhoff"
     return res, by
+
+
+def _points(g):
+    return zip(*(getattr(g, k).tolist() for k in ("P", "L", "S", "T", "Phi")))
+
+
+def _hand_off(fallback, h, ctx, undecided):
+    """The fallback on the hard points ``h``, except those it has already left undecided in this call
+    (its answer is a pure function of the point and the edge cache: it would leave them undecided again)."""
+    new = np.array([p not in undecided for p in _points(h)], dtype=bool)
+    if new.all():
+        return fallback(h, ctx)
+    out = MethodResult.empty(h.size)
+    if new.any():
+        ids = np.flatnonzero(new)
+        out = out.merge(ids, fallback(h.take(ids), ctx))
+    return out
 
 
 def _drop(group, ids):
