@@ -379,7 +379,7 @@ class _HermiteTable:
 
     def __call__(self, x):
         t = (x - self.x0) / self.h
-        i = np.clip(t.astype(np.int64), 0, self.n - 1)
+        i = np.minimum(np.maximum(t.astype(np.int64), 0), self.n - 1)  # np.clip, without its overhead
         u = t - i
         y0, y1, m0, m1 = self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]
         return y0 + u * (m0 + u * (3.0 * (y1 - y0) - 2.0 * m0 - m1 + u * (2.0 * (y0 - y1) + m0 + m1)))
@@ -436,7 +436,7 @@ def _march(pb: _Problem, Q):
         kappa = pb.closure.kappa(Phi)
         pref = 4.0 * np.pi / (3.0 * (1.0 - Phi))
         def c_of(w):
-            s = np.sqrt(np.clip(w, 0.0, cap) / kappa)
+            s = np.sqrt(np.minimum(np.maximum(w, 0.0), cap) / kappa)
             return pref * s**3 * table(s)
 
     else:
@@ -455,7 +455,7 @@ def _march(pb: _Problem, Q):
         k4 = c_of(W + hj * k3) * dchi[:, j + 1] - Q * gfun[:, j + 1]
         W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         blow |= ~np.isfinite(W) | (W > cap)
-        W = np.where(np.isfinite(W), np.clip(W, 0.0, cap), cap)
+        W = np.where(np.isfinite(W), np.minimum(np.maximum(W, 0.0), cap), cap)
         out[:, j + 1] = W
     if step > 1:
         out = cheb.resample(out, pb.N)
