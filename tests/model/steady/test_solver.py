@@ -75,7 +75,7 @@ def test_method_options_are_keywords_and_unknown_ones_are_refused():
 
 
 @pytest.mark.parametrize("name, groups, decision", [
-    pytest.param(*case, marks=pytest.mark.slow) if case[0].startswith(("issue 17", "L = 1e300", "S = 1e-12"))
+    pytest.param(*case, marks=pytest.mark.slow) if case[0].startswith(("issue 17: S = 1e-12", "S = 1e-12"))
     else case for case in HOSTILE])
 def test_the_hostile_panel_is_decided(name, groups, decision):
     got, detail = decide(groups)
