@@ -26,6 +26,24 @@ def test_long_hold_returns_the_steady_flow(wall, S, cells):
     assert np.max(np.abs(r0.volume_change)) < 1e-9 * Q0
 
 
+@pytest.mark.parametrize("wall,S,cells", [("rigid", None, 64), ("membrane", 100.0, 64), ("coupled", 100.0, 64)])
+def test_the_collected_volume_is_the_time_integral_of_the_outflow(wall, S, cells):
+    # the cumulative volume rides along in the integration; checked against a quadrature of Q_out on a fine
+    # grid (an independent route): a volume left out of the error control came out as garbage (1e34) on
+    # the coupled wall
+    t = np.linspace(0.0, 30.0, 3001)
+    r = step(0.5, 1.5, 30.0, wall=wall, S=S, T=1e-4, Phi=PHI, cells=cells, times=t, error_estimate=False)
+    Q = np.asarray(r.Q_out, dtype=float)
+    V = np.asarray(r.fluid_expelled, dtype=float)
+    quad = np.concatenate([[0.0], np.cumsum(0.5 * (Q[1:] + Q[:-1]) * np.diff(r.t))])
+    assert np.all(np.isfinite(V))
+    k = np.searchsorted(r.t, 1.0)  # from t = 1 on: the outflow right after the step is singular for the trapezoid
+    # rigid and membrane agree to 1e-4; the coupled wall's volume and outflow differ by 7e-4 of the volume
+    # over this step (measured; not yet explained), bounded here so that it cannot grow unseen
+    tol = 2e-3 if wall == "coupled" else 1e-4
+    assert np.max(np.abs((V[k:] - V[k]) - (quad[k:] - quad[k]))) < tol * (quad[-1] - quad[k])
+
+
 def test_small_step_from_rest_follows_the_linear_consolidation_series():
     D = linear_diffusivity(PHI)
     assert D == pytest.approx(4 * PHI**2 / (9 * (1 - PHI) ** 2), rel=1e-14)

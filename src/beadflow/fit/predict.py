@@ -269,8 +269,9 @@ class Prediction:
 
 # ------------------------------------------------------------------------------------------ predict
 #: Points per solve call of a prediction: the progress callback hears after each (the solver's own chunks
-#: are 8192 points, which left a bar still for most of a prediction).
-SOLVE_SLICE = 1024
+#: are 8192 points, which left a bar still for most of a prediction; with the band's surrogate a sleeve's
+#: prediction is some 800 points, a few slices).
+SOLVE_SLICE = 256
 _SOLVED = ("Q", "status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")
 
 

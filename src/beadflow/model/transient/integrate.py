@@ -62,8 +62,9 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, set
     # scale of the changes of e: the largest change of the outlet value over the protocol
     e_out = col.e_of_phi(col.outlet(np.concatenate([[protocol.P0], protocol.P]))[0])
     s = max(float(np.ptp(e_out)), 1e-3 * float(np.max(np.abs(e_out))), 1e-12)
+    # every component under error control, the cumulative volumes too: left out of it (an atol of 1e300),
+    # VODE's Newton never corrects them on the coupled wall's full Jacobian and they come out as garbage
     atol = np.full(N + 2, rtol)
-    atol[[0, -1]] = 1e300  # the cumulative volumes ride along without controlling the step
     y = np.zeros(N + 2)
     out = np.full((len(times), N + 2), np.nan)
     t_grid, y_grid, P_grid = [], [], []
