@@ -172,3 +172,17 @@ def test_protocol_validation():
     assert pr.pressure(np.array([0.0, 1.99, 2.0, 4.9]))[2] == 2.0
     assert [h[2] for h in pr.holds()] == [1.0, 2.0]
     np.testing.assert_array_equal(pr.jump_times(), [0.0, 2.0])
+
+
+def test_the_answer_does_not_depend_on_the_callers_blas_threads():
+    # the coupled column's dense solves run on one BLAS thread inside the call: a threaded LU rounded
+    # differently (4e-8 apart in the example sleeve's window flows), so a pipeline run in-process and one
+    # from the command line disagreed; the caller's setting is back afterwards
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    before = [i["num_threads"] for i in threadpool_info()]
+    a = step(0.5, 1.5, 5.0, wall="coupled", S=100.0, T=1e-4, Phi=PHI, cells=64, error_estimate=False)
+    assert [i["num_threads"] for i in threadpool_info()] == before
+    with threadpool_limits(limits=1):
+        b = step(0.5, 1.5, 5.0, wall="coupled", S=100.0, T=1e-4, Phi=PHI, cells=64, error_estimate=False)
+    assert np.array_equal(a.Q_out, b.Q_out) and np.array_equal(a.fluid_expelled, b.fluid_expelled)

@@ -247,8 +247,13 @@ def simulate(
     Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
     def run_at(N, tol, prog=None, settle=True):
+        from threadpoolctl import threadpool_limits
+
         col = _Column(N, g, wall_obj, closure)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        # one BLAS thread for the column's small dense solves (the coupled wall's): the same bits whatever the
+        # caller's thread settings (a threaded LU rounds differently); restored on return
+        with threadpool_limits(limits=1, user_api="blas"), \
+                np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
             run = _integrate(col, protocol, times, tol, progress=prog, settle=settle)
             hist = _histories(col, run, times, protocol)
         return col, run, hist
