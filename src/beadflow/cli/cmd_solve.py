@@ -52,11 +52,8 @@ def solve_cmd(
             echo(f"profiles written to {profile}")
 
 
-#: The membrane's ``chi`` stays below ``(P + L)/(S + 2)``, so its edge lies above ``P = (S + 2)/3 - L`` (where
-#: ``max chi`` could first reach 1/3); the coupled wall's edge is above 0.873 of the membrane's no-flow estimate
-#: (:mod:`beadflow.model.kirchhoff`'s near-edge screen rests on the same two bounds).
-COUPLED_EDGE_FRACTION = 0.873
-#: Below this fraction of that bound the edge is not located (``P/P*`` is then below the fraction).
+#: Below this fraction of :func:`~beadflow.model.steady.route.edge_lower_bound` the edge is not located
+#: (``P/P*`` is then below the fraction).
 LOCATE_ABOVE = 0.5
 
 
@@ -66,7 +63,9 @@ def _edge(r, S, T, Phi, L, wall, gravity, bending, *, always=False) -> dict:
     if wall not in ("membrane", "coupled") or bending != "on" or S is None:
         return {}
     L = 0.0 if gravity == "off" else L
-    below = ((S + 2.0) / 3.0 - L) * (COUPLED_EDGE_FRACTION if wall == "coupled" else 1.0)
+    from beadflow.model.steady.route import edge_lower_bound
+
+    below = edge_lower_bound(L, S, wall)
     if not always and r.P < LOCATE_ABOVE * below:
         return {"P_over_edge_max": float(r.P / below)}
     from beadflow.model.existence import existence_limit

@@ -27,11 +27,22 @@ NEAR_MEMBRANE = 0.95
 NEAR_COUPLED = 0.85
 
 
+#: The coupled wall's edge is above this fraction of the membrane's no-flow bound (measured, not proved).
+COUPLED_EDGE_FRACTION = 0.873
+
+
+def edge_lower_bound(L, S, wall: str = "membrane"):
+    """A load below the edge of existence, free to compute: the membrane's ``chi`` stays below
+    ``(P + L)/(S + 2)``, so its edge lies above ``P = (S + 2)/3 - L`` (where ``max chi`` could first reach
+    1/3); the coupled wall's above :data:`COUPLED_EDGE_FRACTION` of that."""
+    return ((S + 2.0) / 3.0 - L) * (COUPLED_EDGE_FRACTION if wall == "coupled" else 1.0)
+
+
 def screen(P, L, S) -> np.ndarray:
     """The free first screen of :func:`near_edge`: ``P + L >= 0.8 (S + 2)/3`` and ``P > 1e-3 L``.
 
     The membrane's ``chi`` stays below ``(P + L)/(S + 2)``, so the no-flow edge estimate is above
-    ``(S + 2)/3 - L`` (the coupled wall's edge is at least 0.873 of that); points driven by the bed's weight
+    ``(S + 2)/3 - L`` (the coupled wall's edge is at least :data:`COUPLED_EDGE_FRACTION` of that); points driven by the bed's weight
     alone (``P <= 1e-3 L``) have no edge in ``P``. A point this screen passes over is far from its edge.
     """
     P, L, S = (np.asarray(a, dtype=float) for a in (P, L, S))
