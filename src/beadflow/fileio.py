@@ -325,13 +325,18 @@ def check_raw(path, *, folder: bool = True, convention: bool = True) -> None:
     raise OutputError(msg, path=path)
 
 
+def _refuse_link(path: Path) -> None:
+    """An output folder that is itself a link is refused, naming where it points."""
+    if path.is_symlink():
+        raise OutputError(f"is a link (to {os.path.realpath(path)}); beadflow does not write through links: "
+                          "give the real folder", path=path)
+
+
 def check_links(root, project=None) -> None:
     """Refuse an output root that is a link, or that holds a link reaching raw data (or, given a
     ``project`` folder, reaching outside it); the refusal names the link. Nothing is written."""
     root = Path(root)
-    if root.is_symlink():
-        raise OutputError(f"is a link (to {os.path.realpath(root)}); beadflow does not write through links: "
-                          "give the real folder", path=root)
+    _refuse_link(root)
     if not root.is_dir():
         return
     base = _abs(project) if project is not None else None
@@ -384,9 +389,7 @@ def claim_dir(path, what: str = "output", *, verify: bool = True) -> None:
     with a manifest that checks out (and, with ``verify``, every listed file as written:
     :func:`verify_dir`); a link is refused too. Nothing is written."""
     p = Path(path)
-    if p.is_symlink():
-        raise OutputError(f"is a link (to {os.path.realpath(p)}); beadflow does not write through links: give "
-                          "the real folder", path=p)
+    _refuse_link(p)
     if not p.exists():
         return
     if not p.is_dir():
