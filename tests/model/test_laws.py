@@ -3,8 +3,10 @@ import numpy as np
 import pytest
 
 from beadflow.model.laws import (Closure, KozenyCarman, Mackenzie, PowerLawPermeability, PowerLawStiffness,
-                                 _w_inverse_analytic, _w_small, make_closure)
+                                 _w_inverse_analytic, _w_small, make_closure, parse_elastic, parse_permeability)
 from beadflow.errors import OptionError
+from beadflow.model.options import Options
+from beadflow.model.solve import solve
 
 mp.mp.dps = 40
 
@@ -100,5 +102,56 @@ def test_outlet_porosity_balances_the_load():
 
 
 def test_make_closure_refuses_unknown_names_listing_what_is_allowed():
-    with pytest.raises(OptionError, match="allowed: mackenzie"):
+    with pytest.raises(OptionError, match="allowed: mackenzie, power:n=<n>"):
         make_closure("hooke")
+
+
+@pytest.mark.parametrize("spec, law, value", [("power:n=1.5", PowerLawStiffness, 1.5), ("power:n=2", PowerLawStiffness, 2.0),
+                                              (" Power: n = 0.25 ", PowerLawStiffness, 0.25),
+                                              ("mackenzie", Mackenzie, None)])
+def test_parse_elastic_reads_the_spelling(spec, law, value):
+    got = parse_elastic(spec)
+    assert type(got) is law
+    if value is not None:
+        assert got.n == value
+        assert parse_elastic(got.name).n == value  # the canonical spelling reads back
+
+
+@pytest.mark.parametrize("spec, law, value", [("power:m=3", PowerLawPermeability, 3.0), ("power:m=4.5", PowerLawPermeability, 4.5),
+                                              ("kozeny-carman", KozenyCarman, None)])
+def test_parse_permeability_reads_the_spelling(spec, law, value):
+    got = parse_permeability(spec)
+    assert type(got) is law
+    if value is not None:
+        assert got.m == value and got.name == f"power:m={spec.split('=')[1]}"
+
+
+@pytest.mark.parametrize("spec", ["hooke", "power:n=0", "power:n=-1", "power:n=nan", "power:n=inf", "power:m=3", "power:n=",
+                                  "power"])
+def test_bad_elastic_spellings_are_refused_in_one_line_naming_what_is_allowed(spec):
+    with pytest.raises(OptionError) as err:
+        parse_elastic(spec)
+    assert "\n" not in str(err.value) and "mackenzie, power:n=<n>" in str(err.value)
+
+
+@pytest.mark.parametrize("spec", ["darcy", "power:m=0", "power:n=3", "power:m=x"])
+def test_bad_permeability_spellings_are_refused(spec):
+    with pytest.raises(OptionError, match="allowed: kozeny-carman, power:m=<m>"):
+        parse_permeability(spec)
+
+
+def test_the_options_table_keeps_the_canonical_spelling():
+    opts = Options(elastic_law="power:n=1.50", permeability_law="power:m=3.0")
+    assert opts["elastic_law"] == "power:n=1.5" and opts["permeability_law"] == "power:m=3"
+    assert opts.effects()["elastic_law"] == "power:n=1.5"
+    with pytest.raises(OptionError, match="elastic_law='power:n=-2' is not allowed; allowed: mackenzie"):
+        Options(elastic_law="power:n=-2")
+
+
+def test_solve_records_the_spelling_and_n1_is_exactly_mackenzie():
+    P = np.array([0.1, 3.0, 500.0])
+    r = solve(P, wall="rigid", elastic_law="power:n=1", permeability_law="kozeny-carman")
+    assert r.effects["elastic_law"] == "power:n=1" and r.options["permeability_law"] == "kozeny-carman"
+    np.testing.assert_array_equal(r.Q, solve(P, wall="rigid").Q)
+    r = solve(P, wall="rigid", elastic_law="power:n=1.5", permeability_law="power:m=3")
+    assert r.effects["elastic_law"] == "power:n=1.5" and r.effects["permeability_law"] == "power:m=3"

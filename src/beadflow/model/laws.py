@@ -17,7 +17,11 @@ All functions take and return plain floats or numpy arrays (dimensionless groups
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
+
+from beadflow.errors import OptionError
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(64)
 _GL_T = 0.5 * (_GL_X + 1.0)
@@ -84,13 +88,17 @@ class Mackenzie(ElasticLaw):
 
 
 class PowerLawStiffness(ElasticLaw):
-    """``M = (4/9) phi^(-n)``, ``G = 1/3``: the family of Bouckley et al.; ``n = 1`` is Mackenzie."""
+    """``M = (4/9) phi^(-n)``, ``G = 1/3``: the family of Bouckley et al.; ``n = 1`` is Mackenzie.
+
+    Spelled ``power:n=<n>`` (:func:`parse_elastic`); any ``n > 0``.
+    """
 
     def __init__(self, n: float = 1.0):
-        if not (0.0 < n < 3.0):
-            raise ValueError("PowerLawStiffness needs 0 < n < 3 (W must stay finite as phi -> 0)")
-        self.n = float(n)
-        self.name = f"power-law-stiffness(n={self.n:g})"
+        n = float(n)
+        if not (np.isfinite(n) and n > 0.0):
+            raise ValueError(f"PowerLawStiffness needs a finite n > 0, not n={n!r}")
+        self.n = n
+        self.name = f"power:n={_number(n)}"
 
     def M(self, phi, Phi):
         return 4.0 / 9.0 * phi ** (-self.n)
@@ -139,13 +147,14 @@ class KozenyCarman(PermeabilityLaw):
 
 
 class PowerLawPermeability(PermeabilityLaw):
-    """``k = phi^m``."""
+    """``k = phi^m``, spelled ``power:m=<m>`` (:func:`parse_permeability`); any ``m > 0``."""
 
     def __init__(self, m: float = 3.0):
-        if m <= 0:
-            raise ValueError("PowerLawPermeability needs m > 0")
-        self.m = float(m)
-        self.name = f"power-law-permeability(m={self.m:g})"
+        m = float(m)
+        if not (np.isfinite(m) and m > 0.0):
+            raise ValueError(f"PowerLawPermeability needs a finite m > 0, not m={m!r}")
+        self.m = m
+        self.name = f"power:m={_number(m)}"
 
     def k(self, phi):
         return phi**self.m
@@ -155,6 +164,52 @@ class PowerLawPermeability(PermeabilityLaw):
 
     def d2k(self, phi):
         return self.m * (self.m - 1.0) * phi ** (self.m - 2.0)
+
+
+def _number(x: float) -> str:
+    """The shortest spelling of ``x`` that reads back to it (``2``, ``1.5``, ``0.1``)."""
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
+#: The spellings of the laws, as error messages list them.
+ELASTIC_SPELLINGS = ("mackenzie", "power:n=<n> (M = (4/9) phi^-n, G = 1/3, n > 0)")
+PERMEABILITY_SPELLINGS = ("kozeny-carman", "power:m=<m> (k = phi^m, m > 0)")
+_SPEC = re.compile(r"^power:\s*([a-z]+)\s*=\s*(\S+)$")
+
+
+def _parse(spec, option, named, symbol, family, spellings):
+    text = spec.strip().lower() if isinstance(spec, str) else spec
+    if isinstance(text, str):
+        if text in named:
+            return named[text]()
+        match = _SPEC.match(text)
+        if match and match.group(1) == symbol:
+            try:
+                return family(float(match.group(2)))
+            except ValueError:
+                pass
+    raise OptionError(option, spec, spellings)
+
+
+def parse_elastic(spec: str) -> ElasticLaw:
+    """The elastic law a spelling names: ``"mackenzie"`` or ``"power:n=<n>"``.
+
+    Raises :class:`~beadflow.errors.OptionError` (listing the spellings) for anything else.
+
+    >>> parse_elastic("power:n=1.5").name
+    'power:n=1.5'
+    """
+    return _parse(spec, "elastic_law", ELASTIC_LAWS, "n", PowerLawStiffness, ELASTIC_SPELLINGS)
+
+
+def parse_permeability(spec: str) -> PermeabilityLaw:
+    """The permeability law a spelling names: ``"kozeny-carman"`` or ``"power:m=<m>"``.
+
+    >>> parse_permeability("power:m=3").name
+    'power:m=3'
+    """
+    return _parse(spec, "permeability_law", PERMEABILITY_LAWS, "m", PowerLawPermeability, PERMEABILITY_SPELLINGS)
 
 
 ELASTIC_LAWS = {"mackenzie": Mackenzie}
@@ -234,7 +289,9 @@ class Closure:
     def __init__(self, elastic: ElasticLaw | None = None, permeability: PermeabilityLaw | None = None):
         self.elastic = elastic if elastic is not None else Mackenzie()
         self.permeability = permeability if permeability is not None else KozenyCarman()
-        self.analytic = type(self.elastic) is Mackenzie and type(self.permeability) is KozenyCarman
+        self._mackenzie = type(self.elastic) is Mackenzie or (type(self.elastic) is PowerLawStiffness
+                                                               and self.elastic.n == 1.0)
+        self.analytic = self._mackenzie and type(self.permeability) is KozenyCarman
 
     def describe(self) -> dict:
         return {"elastic_law": self.elastic.describe(), "permeability_law": self.permeability.describe()}
@@ -254,7 +311,7 @@ class Closure:
         """
         load = np.asarray(load, dtype=float)
         Phi = np.asarray(Phi, dtype=float)
-        if type(self.elastic) is Mackenzie:
+        if self._mackenzie:
             return Phi / (1.0 + 9.0 * load * (1.0 - Phi) / 4.0)
         # monotone in phi: bisection in log(phi). scipy.optimize.elementwise.find_root (Chandrupatla) was
         # measured 25-40x slower here for the same residual (1000 loads: 36 ms vs 1.4 ms; one load: 24 ms
@@ -274,7 +331,7 @@ class Closure:
     def outlet_gap(self, load, Phi):
         """``Phi - varphi`` computed without cancellation (matters as the load tends to 0)."""
         load = np.asarray(load, dtype=float)
-        if type(self.elastic) is Mackenzie:
+        if self._mackenzie:
             u = 9.0 * load * (1.0 - Phi) / 4.0
             return Phi * u / (1.0 + u)
         return Phi - self.outlet_porosity(load, Phi)
@@ -440,17 +497,18 @@ def _w_inverse_analytic(y, guess=None):
 
 
 def make_closure(elastic=None, permeability=None) -> Closure:
-    """A :class:`Closure` from law objects or registry names (``"mackenzie"``, ``"kozeny-carman"``)."""
-    from beadflow.errors import OptionError
+    """A :class:`Closure` from law objects or spellings (:func:`parse_elastic`, :func:`parse_permeability`).
 
-    def pick(value, registry, base, label):
-        if value is None:
-            return None
-        if isinstance(value, base):
+    >>> make_closure("power:n=1.5", "power:m=3").describe()
+    {'elastic_law': 'power:n=1.5', 'permeability_law': 'power:m=3'}
+    """
+
+    def pick(value, parse, base, label, spellings):
+        if value is None or isinstance(value, base):
             return value
-        if isinstance(value, str) and value in registry:
-            return registry[value]()
-        raise OptionError(label, value, sorted(registry) + [f"a {base.__name__} instance"])
+        if isinstance(value, str):
+            return parse(value)
+        raise OptionError(label, value, list(spellings) + [f"a {base.__name__} instance"])
 
-    return Closure(pick(elastic, ELASTIC_LAWS, ElasticLaw, "elastic_law"),
-                   pick(permeability, PERMEABILITY_LAWS, PermeabilityLaw, "permeability_law"))
+    return Closure(pick(elastic, parse_elastic, ElasticLaw, "elastic_law", ELASTIC_SPELLINGS),
+                   pick(permeability, parse_permeability, PermeabilityLaw, "permeability_law", PERMEABILITY_SPELLINGS))

@@ -9,17 +9,21 @@ table; the ``auto`` rules live in :mod:`beadflow.lab.effects`.
 from __future__ import annotations
 
 from beadflow.errors import OptionError
+from beadflow.model.laws import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, parse_elastic, parse_permeability
 
-#: option -> (default, allowed values). Laws also accept instances of the law classes.
+#: option -> (default, allowed values). The laws are spellings (``power:n=1.5``, see
+#: :mod:`beadflow.model.laws`) or instances of the law classes.
 OPTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "wall": ("membrane", ("rigid", "membrane", "coupled")),
     "method": ("kirchhoff", ("kirchhoff", "newton-fd")),
     "gravity": ("on", ("on", "off")),
     "bending": ("on", ("on", "off")),
     "chi_form": ("auto", ("auto", "exact", "boundary-layer")),
-    "elastic_law": ("mackenzie", ("mackenzie",)),
-    "permeability_law": ("kozeny-carman", ("kozeny-carman",)),
+    "elastic_law": ("mackenzie", ELASTIC_SPELLINGS),
+    "permeability_law": ("kozeny-carman", PERMEABILITY_SPELLINGS),
 }
+#: The law options: spellings are read by these (the canonical spelling is the law's ``name``).
+LAW_PARSERS = {"elastic_law": parse_elastic, "permeability_law": parse_permeability}
 
 #: Default requested relative tolerance on Q per method (newton-fd: the paper's grid tolerance).
 DEFAULT_RTOL = {"kirchhoff": 1e-8, "newton-fd": 1e-4}
@@ -44,8 +48,8 @@ class Options(dict):
             if key not in OPTIONS:
                 raise OptionError(key, value, list(OPTIONS), message=f"unknown option '{key}'")
             default, allowed = OPTIONS[key]
-            if key.endswith("_law") and not isinstance(value, str):
-                self[key] = value
+            if key in LAW_PARSERS:
+                self[key] = LAW_PARSERS[key](value).name if isinstance(value, str) else value
                 continue
             if isinstance(value, bool) and set(allowed) == {"on", "off"}:
                 value = "on" if value else "off"
