@@ -26,14 +26,14 @@ def Q_darcy(P, L, Phi, closure: Closure | None = None):
 
 
 def Q_plateau(Phi, closure: Closure | None = None):
-    """Hewitt's compaction plateau ``W(Phi) = kappa (-Phi - ln(1 - Phi))``, ``kappa = 4 pi Phi/(9 (1-Phi)^2)``.
+    """Hewitt's compaction plateau ``W(Phi) - W(0)``; for the paper's closure ``kappa (-Phi - ln(1 - Phi))``,
+    ``kappa = 4 pi Phi/(9 (1-Phi)^2)`` (``inf`` for type-1 media, whose ``W`` diverges at zero porosity).
 
     The paper's appendix prints ``4/(9 Phi) Phi^2/(1-Phi)^2 (ln(1-Phi) + Phi)``: without the factor pi and
     with the opposite sign (the paper quotes ``-Q``).
     """
     closure = closure or Closure()
-    Phi = np.asarray(Phi, dtype=float)
-    return closure.W(Phi, Phi)
+    return closure.plateau(np.asarray(Phi, dtype=float))
 
 
 def Q_rigid(P, L, Phi, closure: Closure | None = None):

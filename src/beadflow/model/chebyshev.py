@@ -143,3 +143,41 @@ def resample(f: np.ndarray, N_out: int) -> np.ndarray:
     if N > N_out and N % N_out == 0:
         return f[..., :: N // N_out]
     return f @ _resample_matrix(N, N_out)
+
+
+class Piecewise:
+    """A function as Chebyshev series of order ``N`` on the panels ``[breaks[i], breaks[i+1]]``.
+
+    Parameters
+    ----------
+    breaks : ndarray
+        Increasing panel ends, ``P + 1`` of them.
+    values : ndarray
+        Shape ``(P, N + 1)``: the function at each panel's :func:`nodes` (``breaks[i] + width_i * z``).
+
+    Evaluation clamps to the first and last panel (callers handle what lies outside ``breaks``).
+    """
+
+    def __init__(self, breaks, values):
+        self.breaks = np.asarray(breaks, dtype=float)
+        self.lo, self.width = self.breaks[:-1], np.diff(self.breaks)
+        self.coefT = np.ascontiguousarray(coefficients(np.asarray(values, dtype=float)).T)  # (N + 1, P)
+
+    @staticmethod
+    def points(breaks, N: int) -> np.ndarray:
+        """The nodes of every panel, shape ``(P, N + 1)``."""
+        breaks = np.asarray(breaks, dtype=float)
+        return breaks[:-1, None] + np.diff(breaks)[:, None] * nodes(N)
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=float)
+        i = np.searchsorted(self.breaks, x, side="right") - 1
+        i = np.minimum(np.maximum(i, 0), self.lo.size - 1)
+        t = 1.0 - 2.0 * (x - self.lo[i]) / self.width[i]
+        c = self.coefT[:, i]
+        b1 = np.zeros_like(t)
+        b2 = np.zeros_like(t)
+        tt = 2.0 * t
+        for k in range(c.shape[0] - 1, 0, -1):
+            b1, b2 = c[k] + tt * b1 - b2, b1
+        return c[0] + t * b1 - b2

@@ -1,6 +1,6 @@
 """The default method: the Kirchhoff-transformed steady problem on Chebyshev nodes.
 
-With ``W(phi) = int_0^phi a`` (for the paper's closure ``kappa (-phi - ln(1 - phi))``), eq. flowrate becomes
+With ``W(phi) = int a`` (from 0, or from ``Phi`` where that diverges; for the paper's closure ``kappa (-phi - ln(1 - phi))``), eq. flowrate becomes
 
     W'(z) = c(phi) chi'(z) - Q (1 + chi)^(-4),     W(0) = W(varphi),  W(1) = W(Phi),
 
@@ -19,16 +19,14 @@ porosity reaching 1 there is no steady state, and the point is reported as such.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from functools import lru_cache
 
 import numpy as np
 
 from beadflow.model import chebyshev as cheb
-from beadflow.model.laws import _w_inverse_analytic
+from beadflow.model.laws import PHI_MAX
 from beadflow.model.steady.methods import MethodResult
 from beadflow.model.wall import BendingOperator, CoupledWall, WallShape
 
-PHI_MAX = 0.99  # porosities above this mean the reduced model has no steady state here
 N_START = 16
 N_MAX = 2048
 #: Below this the difference of two resolutions is rounding noise, not an error estimate.
@@ -65,7 +63,6 @@ class _Problem:
     T: np.ndarray = _rows()
     Phi: np.ndarray = _rows()
     Phic: np.ndarray = _rows()
-    kappa: np.ndarray = _rows()  # paper's closure: the scale of W, a column like Phic
     chi_m: np.ndarray = _rows()
     dchi_m: np.ndarray = _rows()
     chi: np.ndarray = _rows(chi_state=True)
@@ -98,8 +95,7 @@ class _Problem:
             shape = wall.shape(z, P, L, S, T, G, bending=bending, rtol=rtol)
         Phic = Phi[:, None]
         pb = cls(N=N, z=z, closure=closure, wall=wall, coupled=isinstance(wall, CoupledWall), shape=shape, G=G,
-                 P=P, L=L, S=S, T=T, Phi=Phi, Phic=Phic, chi_m=shape.chi, dchi_m=shape.dchi,
-                 kappa=closure.kappa(Phic) if closure.analytic else None)
+                 P=P, L=L, S=S, T=T, Phi=Phi, Phic=Phic, chi_m=shape.chi, dchi_m=shape.dchi)
         pb.set_chi(pb.chi_m, pb.dchi_m)
         pb.W0, pb.W1, pb.dW, pb.Wcap = _end_values(g, closure) if ends is None else ends
         if shape.chi_outlet is not None:  # zero-width bending layers: jumps of W at the collars
@@ -142,23 +138,14 @@ class _Problem:
         self.G1 = self.Gc[:, -1]
 
     def phi_of(self, W, guess=None, nonnegative=False):
-        """Porosity of ``W`` (clipped at 0 unless the caller says it is ``nonnegative`` already)."""
+        """Porosity of ``W`` (clipped at the closure's ``W_min`` unless the caller says it is above already)."""
         if not nonnegative:
-            W = np.maximum(W, 0.0)
-        if self.kappa is not None:
-            return _w_inverse_analytic(W / self.kappa, guess)
+            W = np.maximum(W, self.closure.W_min)
         return self.closure.W_inverse(W, self.Phic, guess)
 
     def kernel(self, phi):
         """``k = chi' dc/dW = chi' c'(phi) / a(phi)`` (finite as phi -> 0)."""
-        cl = self.closure
-        if cl.analytic:
-            # c'/a = 3 phi (3 - 2 phi)(1 - Phi) / ((1 - phi) Phi)
-            ratio = 3.0 * phi * (3.0 - 2.0 * phi) * (1.0 - self.Phic) / ((1.0 - phi) * self.Phic)
-        else:
-            a = cl.a(phi, self.Phic)
-            ratio = np.where(a > 0, cl.dc(phi, self.Phic) / np.where(a > 0, a, 1.0), 0.0)
-        return ratio * self.dchi
+        return self.closure.dc_over_a(phi, self.Phic) * self.dchi
 
     def update_coupled_chi(self, phi):
         """chi = chi_membrane + B[2G (phi - Phi)/(1 - Phi)] (one step of the fixed point on chi)."""
@@ -171,10 +158,12 @@ class _Problem:
 
 
 def _end_values(g, closure):
-    """``W0 = W(varphi)``, ``W1 = W(Phi)``, ``dW = W1 - W0`` and ``Wcap = W(PHI_MAX)`` of the points ``g``."""
+    """``W0 = W(varphi)``, ``W1 = W(Phi)``, ``dW = W1 - W0`` and ``Wcap = W(phi_cap)`` of the points ``g``
+    (``phi_cap``: :data:`PHI_MAX`, or the law's stress peak below it)."""
     load = g.P + g.L
     Phi = g.Phi
-    W0, W1, Wcap = closure.W(np.stack([closure.outlet_porosity(load, Phi), Phi, np.full_like(Phi, PHI_MAX)]), Phi)
+    cap = np.broadcast_to(closure.phi_cap(Phi), Phi.shape)
+    W0, W1, Wcap = closure.W(np.stack([closure.outlet_porosity(load, Phi), Phi, cap]), Phi)
     return W0, W1, closure.delta_W(load, Phi), Wcap
 
 
@@ -200,7 +189,7 @@ def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int =
     """
     W_start = np.asarray(W_start, dtype=float)
     h_total = np.asarray(chi_jump, dtype=float)
-    f = lambda w: closure.c(closure.W_inverse(np.maximum(w, 0.0), Phi), Phi)
+    f = lambda w: closure.c(closure.W_inverse(np.maximum(w, closure.W_min), Phi), Phi)
 
     def rk4(m):
         W = W_start.copy()
@@ -213,7 +202,7 @@ def layer_map(W_start, chi_jump, Phi, closure, rtol: float = 1e-10, steps: int =
             W = W + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return W
 
-    cap = closure.W(np.full_like(h_total, PHI_MAX), Phi)
+    cap = closure.W(np.broadcast_to(closure.phi_cap(Phi), np.shape(h_total)), Phi)
     coarse = rk4(steps)
     while True:
         fine = rk4(2 * steps)
@@ -230,11 +219,12 @@ def _evaluate(pb: _Problem, V, phi_guess=None):
     W = pb.W0[:, None] + V - Q[:, None] * pb.Gc
     finite = np.isfinite(W)
     bad = W.max(axis=1) > pb.Wcap
+    floor = pb.closure.W_min
     if finite.all():
-        W = np.minimum(np.maximum(W, 0.0), pb.Wcap[:, None])
+        W = np.minimum(np.maximum(W, floor), pb.Wcap[:, None])
     else:
         bad |= ~finite.all(axis=1)
-        W = np.where(finite, np.clip(W, 0.0, pb.Wcap[:, None]), 0.0)
+        W = np.where(finite, np.clip(W, floor, pb.Wcap[:, None]), 0.0)
     phi = pb.phi_of(W, phi_guess, nonnegative=True)
     R = V - cheb.cumint(pb.closure.c(phi, pb.Phic) * pb.dchi)
     return Q, phi, R, bad
@@ -367,43 +357,6 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
     return V, Q, phi, it, ok
 
 
-class _HermiteTable:
-    """Cubic Hermite interpolation on a uniform grid; slopes by fourth-order differences of the values."""
-
-    def __init__(self, x0, x1, f, n=4096):
-        self.x0, self.h, self.n = x0, (x1 - x0) / n, n
-        y = f(x0 + self.h * np.arange(n + 1))
-        m = np.gradient(y, edge_order=2)  # slope times h
-        m[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
-        self.y, self.m = y, m
-
-    def __call__(self, x):
-        t = (x - self.x0) / self.h
-        i = np.minimum(np.maximum(t.astype(np.int64), 0), self.n - 1)  # np.clip, without its overhead
-        u = t - i
-        y0, y1, m0, m1 = self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]
-        return y0 + u * (m0 + u * (3.0 * (y1 - y0) - 2.0 * m0 - m1 + u * (2.0 * (y0 - y1) + m0 + m1)))
-
-
-@lru_cache(maxsize=1)
-def _c_of_W_table():
-    """``r(s) = phi^3/((1 - phi) s^3)`` against ``s = sqrt(W/kappa)`` for the paper's closure (any Phi).
-
-    ``r`` is smooth, ``r(0) = 2^(3/2)`` with zero slope, so the relative error of ``c = pref s^3 r(s)``
-    is uniform: about 1e-12 on 4096 knots up to ``PHI_MAX``.
-    """
-    from beadflow.model.laws import _w_small
-
-    def ratio(s):
-        phi = _w_inverse_analytic(s * s)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = phi**3 / ((1.0 - phi) * s**3)
-        return np.where(s > 0, r, 2.0**1.5)
-
-    smax = float(np.sqrt(_w_small(np.array(PHI_MAX)))) * 1.001
-    return _HermiteTable(0.0, smax, ratio)
-
-
 #: Largest number of nodes the march of :func:`_shoot` steps over.
 MARCH_MAX = 256
 
@@ -413,8 +366,8 @@ def _march(pb: _Problem, Q):
 
     Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes.
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
-    to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. For the paper's
-    closure ``c(W)`` comes from a spline of the universal ``phi^3/(1-phi)`` against ``sqrt(W/kappa)``.
+    to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. ``c(W)`` is the
+    closure's :meth:`~beadflow.model.laws.Closure.c_of_W` (for the paper's closure a spline).
 
     Above :data:`MARCH_MAX` nodes the march runs on the nested nodes of that order (its cost is the loop
     over the nodes; the bracket only starts Newton, which works on all of them) and ``W`` is resampled.
@@ -431,22 +384,7 @@ def _march(pb: _Problem, Q):
     out = np.empty((Q.size, N + 1))
     out[:, 0] = W
     blow = np.zeros(Q.size, dtype=bool)
-    if pb.closure.analytic:
-        table = _c_of_W_table()
-        kappa = pb.closure.kappa(Phi)
-        pref = 4.0 * np.pi / (3.0 * (1.0 - Phi))
-        def c_of(w):
-            s = np.sqrt(np.minimum(np.maximum(w, 0.0), cap) / kappa)
-            return pref * s**3 * table(s)
-
-    else:
-        guess = [None]
-
-        def c_of(w):
-            phi = pb.closure.W_inverse(np.clip(w, 0.0, cap), Phi, guess[0])
-            guess[0] = phi
-            return pb.closure.c(phi, Phi)
-
+    c_of = pb.closure.c_of_W(Phi, cap)
     for j in range(N):
         hj = h[j]
         k1 = c_of(W) * dchi[:, j] - Q * gfun[:, j]
@@ -455,7 +393,7 @@ def _march(pb: _Problem, Q):
         k4 = c_of(W + hj * k3) * dchi[:, j + 1] - Q * gfun[:, j + 1]
         W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         blow |= ~np.isfinite(W) | (W > cap)
-        W = np.where(np.isfinite(W), np.minimum(np.maximum(W, 0.0), cap), cap)
+        W = np.where(np.isfinite(W), np.minimum(np.maximum(W, pb.closure.W_min), cap), cap)
         out[:, j + 1] = W
     if step > 1:
         out = cheb.resample(out, pb.N)

@@ -152,8 +152,9 @@ class Context:
 
     @property
     def u_form(self) -> bool:
-        """Whether the u form applies: a membrane (simplified or coupled) with bending, the paper's closure."""
-        return bool(self.bending and self.closure.analytic and isinstance(self.wall, MembraneWall))
+        """Whether the u form applies: a membrane (simplified or coupled) with bending, a closure it is written
+        for (the paper's; other laws are decided by the Kirchhoff ladder and its march)."""
+        return bool(self.bending and self.closure.supports("u-form") and isinstance(self.wall, MembraneWall))
 
     @property
     def u_wall(self) -> str:

@@ -39,7 +39,6 @@ class _Column:
         Phi = self.Phi
         self.W_in = float(closure.W(Phi, Phi))
         self.c_in = float(closure.c(Phi, Phi))
-        self.kappa = float(closure.kappa(Phi)) if closure.analytic else None
         self.warnings = []
         if not self.deformable:
             return
@@ -134,15 +133,7 @@ class _Column:
 
     def delta_W(self, phi_a, phi_b, dphi):
         """``W(phi_b) - W(phi_a)`` from the endpoints and their difference ``dphi`` (no cancellation)."""
-        cl = self.closure
-        if cl.analytic:
-            # log1p(x) - x cancels for small x, but only down to the rounding of x itself, far below the
-            # first term x phi_b (the two never cancel each other: they have one sign for x < 0, and
-            # x < 2 phi_b for x > 0), so Delta W keeps full relative precision
-            x = dphi / (1.0 - phi_b)
-            return self.kappa * (x * phi_b + (np.log1p(x) - x))
-        s = phi_a[..., None] + dphi[..., None] * _GL8_T
-        return dphi * np.sum(_GL8_W * cl.a(s, self.Phi), axis=-1)
+        return self.closure.W_difference(phi_a, phi_b, dphi, self.Phi)
 
     def fluxes(self, e, P, *, load=None, jac=False):
         """Signed interval fluxes ``F`` (N+1; negative: towards the outlet) and, if asked, ``dF/de``.
@@ -234,11 +225,6 @@ def _inverse_fourth(x):
     r = 1.0 / x
     r *= r
     return r * r
-
-
-_GL8_X, _GL8_WW = np.polynomial.legendre.leggauss(8)
-_GL8_T = 0.5 * (_GL8_X + 1.0)
-_GL8_W = 0.5 * _GL8_WW
 
 
 class _Segment:
