@@ -206,12 +206,11 @@ class Closure:
         """
         load = np.asarray(load, dtype=float)
         Phi = np.asarray(Phi, dtype=float)
-        varphi = self.outlet_porosity(load, Phi)
-        lo, hi = np.broadcast_arrays(np.minimum(varphi, Phi), np.maximum(varphi, Phi))
-        s = lo[..., None] + (hi - lo)[..., None] * _GL_T
-        Phi_b = np.broadcast_to(Phi, lo.shape)[..., None]
-        val = (hi - lo) * np.sum(_GL_WT * self.a(s, Phi_b), axis=-1)
-        val = np.where(varphi <= Phi, val, -val)
+        d = self.outlet_gap(load, Phi)  # Phi - varphi, without cancellation
+        varphi = Phi - d
+        Phi_b = np.broadcast_to(Phi, d.shape)[..., None]
+        s = Phi_b - d[..., None] * _GL_T
+        val = d * np.sum(_GL_WT * self.a(s, Phi_b), axis=-1)
         far = varphi < 0.5 * Phi  # no cancellation: the table, which handles phi -> 0
         if np.any(far):
             val = np.where(far, self.W(Phi, Phi) - self.W(varphi, Phi), val)

@@ -79,8 +79,13 @@ class ElasticLaw:
     def outlet_porosity(self, load, Phi):
         """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen): ``load + sigma = 0``.
 
-        ``sigma`` is monotone in ``phi`` below the peak: bisection in ``log(phi)``.
+        ``sigma`` is monotone in ``phi`` below the peak: bisection in ``log(phi)`` where ``varphi < Phi/2``,
+        ``Phi`` minus :meth:`outlet_gap` above (full relative precision both ways).
         """
+        gap = self.outlet_gap(load, Phi)
+        return np.where(gap > 0.5 * np.asarray(Phi), self._outlet_bisection(load, Phi), np.asarray(Phi) - gap)
+
+    def _outlet_bisection(self, load, Phi):
         load = np.asarray(load, dtype=float)
         Phi = np.asarray(Phi, dtype=float)
         # scipy.optimize.elementwise.find_root (Chandrupatla) was measured 25-40x slower here for the same
@@ -99,8 +104,28 @@ class ElasticLaw:
         return 0.5 * (lo + hi)
 
     def outlet_gap(self, load, Phi):
-        """``Phi - varphi`` (without cancellation where the law has a closed form)."""
-        return Phi - self.outlet_porosity(load, Phi)
+        """``Phi - varphi`` without cancellation as the load tends to 0: bisection in ``log |Phi - phi|`` on
+        ``load = M(Phi - d) d / (1 - Phi)`` where the gap is below ``Phi/2``, ``Phi - varphi`` above."""
+        load = np.asarray(load, dtype=float)
+        Phi = np.asarray(Phi, dtype=float)
+        shape = np.broadcast(load, Phi).shape
+        sign = np.where(load >= 0, 1.0, -1.0)
+        top = np.minimum(self.peak_porosity(Phi), 1.0 - 1e-12)
+        lo = np.full(shape, 1e-300)
+        hi = np.broadcast_to(np.where(load >= 0, Phi, top - Phi), shape).copy()
+        for _ in range(200):
+            mid = np.sqrt(lo * hi)
+            d = sign * mid
+            f = np.abs(load) - sign * self.M(Phi - d, Phi) * d / (1.0 - Phi)
+            lo = np.where(f > 0, mid, lo)
+            hi = np.where(f > 0, hi, mid)
+            if np.all(hi - lo <= 1e-15 * hi):
+                break
+        gap = sign * 0.5 * (lo + hi)
+        far = gap > 0.5 * Phi
+        if np.any(far):
+            gap = np.where(far, Phi - self._outlet_bisection(load, Phi), gap)
+        return gap
 
     def describe(self) -> str:
         return self.name

@@ -218,16 +218,15 @@ class PotentialTable:
         local = np.diff(breaks)[:, None] * cheb.cumint(a)
         a0 = float(closure.a(b0, Phi))
         self.A0 = a0 * b0  # the tail: W(phi) = W(b0) - A0 (1 - (phi/b0)^e)/e below b0
-        start = np.concatenate([[0.0], np.cumsum(local[:, -1])[:-1]])
-        W = start[:, None] + local
-        W0 = self.A0 / self.e if self.finite else 0.0
-        W = W + W0
+        inc = local[:, -1]
+        if self.finite:  # from phi = 0 up: the increments grow
+            W0 = self.A0 / self.e
+            W = W0 + np.concatenate([[0.0], np.cumsum(inc)[:-1]])[:, None] + local
+        else:  # from the top down (the increments grow towards phi = 0), then measured from Phi
+            W = (local - inc[:, None]) - np.concatenate([np.cumsum(inc[::-1])[::-1][1:], [0.0]])[:, None]
+            W = W - float(cheb.Piecewise(breaks, W)(Phi))
+            W0 = float(W[0, 0])
         self.table = cheb.Piecewise(breaks, W)
-        if not self.finite:  # measured from Phi
-            shift = float(self.table(Phi))
-            W = W - shift
-            W0 -= shift
-            self.table = cheb.Piecewise(breaks, W)
         self.W_b0 = W0
         self.W_top = float(W[-1, -1])
         # the inverse's start: every node (panels share their ends), with slopes 1/a
