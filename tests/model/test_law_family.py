@@ -184,7 +184,8 @@ def test_the_issues_false_proofs_are_ordinary_compacted_states():
                                                ("power:n=0.5", "power:m=2", 0.5, 2.0, 30.0)])
 def test_no_false_no_steady_state_each_claim_with_its_certificate(el, perm, n, m, S):
     law = Law(n, m)
-    P = np.geomspace(1.0, 40.0 * (S + 2.0), 9)
+    # up to chi ~ 3 (beyond, a type-1 bed's steady states have |eps_zz| > 10: the self-check discards them)
+    P = np.geomspace(1.0, 3.0 * (S + 2.0), 9)
     r = solve(P, S=S, T=T, Phi=PHI, elastic_law=el, permeability_law=perm, errors="flag")
     assert set(r.status) <= {"ok", "no-steady-state"}
     claims = 0

@@ -6,6 +6,7 @@ from pathlib import Path
 from beadflow.cli import Option, command, echo
 from beadflow.cli.cmd_map import EXECUTOR, SCHEDULER, WORKERS
 from beadflow.errors import OptionError
+from beadflow.model.options import OPTIONS, Options
 
 
 @command("curves", help="Flow rate against pressure for several S (Darcy line, Hewitt's plateau, asymptotic formula; "
@@ -21,6 +22,9 @@ def curves_cmd(
     executor: str = EXECUTOR,
     scheduler: str = SCHEDULER,
     workers: int = WORKERS,
+    elastic_law: str = Option("mackenzie", "--elastic-law", help="Stiffness law: " + ", ".join(OPTIONS["elastic_law"][1]) + "."),
+    permeability_law: str = Option("kozeny-carman", "--permeability-law",
+                                   help="Permeability law: " + ", ".join(OPTIONS["permeability_law"][1]) + "."),
 ):
     """Compute the families and write the figures and the table."""
     from beadflow import maps as curves
@@ -28,10 +32,12 @@ def curves_cmd(
     from beadflow.sweep import progress_bar
 
     check_out(out)
+    Options(elastic_law=elastic_law, permeability_law=permeability_law)  # a bad spelling: one line, before any work
 
     if points < 10:
         raise OptionError("points", points, message=f"--points {points}; need at least 10")
     with progress_bar(curves.curve_points(points), "curves") as progress:
         paths = curves.write_curves(out, T=T, T_small=T_small, Phi=Phi, n=points, executor=executor,
-                                    workers=workers, scheduler=scheduler, progress=progress)
+                                    workers=workers, scheduler=scheduler, progress=progress, elastic_law=elastic_law,
+                                    permeability_law=permeability_law)
     echo("written: " + ", ".join(str(p) for p in paths.values()))

@@ -20,6 +20,9 @@ def solve_cmd(
     gravity: str = Option("on", "--gravity", help="Gravity effect: on or off (off drops L)."),
     bending: str = Option("on", "--bending", help="Membrane bending: on, or off for the T -> 0 limit."),
     chi_form: str = Option("auto", "--chi-form", help="Membrane layers: auto, exact or boundary-layer (the paper's)."),
+    elastic_law: str = Option("mackenzie", "--elastic-law", help="Stiffness law: " + ", ".join(OPTIONS["elastic_law"][1]) + "."),
+    permeability_law: str = Option("kozeny-carman", "--permeability-law",
+                                   help="Permeability law: " + ", ".join(OPTIONS["permeability_law"][1]) + "."),
     as_json: bool = Option(False, "--json", help="Print one JSON object instead of the readable summary."),
     profile: Path = Option(None, "--profile", help="Write the profiles z, phi, chi, p, D_z, u_z, eps_zz to this CSV file."),
     edge: bool = Option(False, "--edge", help="Locate the edge of existence P* even far from it (by default only "
@@ -30,8 +33,9 @@ def solve_cmd(
     from beadflow.model.solve import solve
 
     r = solve(P, L=L, S=S, T=T, Phi=Phi, wall=wall, method=method, rtol=rtol, gravity=gravity, bending=bending,
-              chi_form=chi_form, profiles=True)
-    edge = _edge(r, S, T, Phi, L, wall, gravity, bending, always=edge)
+              chi_form=chi_form, elastic_law=elastic_law, permeability_law=permeability_law, profiles=True)
+    paper = r.effects["elastic_law"] in ("mackenzie", "power:n=1") and r.effects["permeability_law"] == "kozeny-carman"
+    edge = _edge(r, S, T, Phi, L, wall, gravity, bending, always=edge) if paper else {}
     if profile is not None:
         from beadflow.fileio import write_text
         from beadflow.results_io import profile_table

@@ -34,7 +34,8 @@ TABLE_COLUMNS = ("family", "S", "P", "L", "T", "Phi", "Q", "Q_darcy", "Q_plateau
 def flow_curves(S, load, *, along: str = "P", P: float = 0.0, L: float = 0.0, T: float = 1e-4, Phi: float = 0.05,
                 wall: str = "membrane", strain_limit: float = STRAIN_LIMIT, require_contact: bool = False,
                 rtol: float | None = None, max_nodes: int = CURVE_MAX_NODES, family: str = "",
-                executor: str = "process", workers: int | None = None, scheduler=None, progress=None):
+                executor: str = "process", workers: int | None = None, scheduler=None, progress=None,
+                elastic_law=None, permeability_law=None):
     """Q against the load (``P`` or ``L``) for each S, as a long table.
 
     Parameters
@@ -57,6 +58,8 @@ def flow_curves(S, load, *, along: str = "P", P: float = 0.0, L: float = 0.0, T:
         A label stored in the ``family`` column.
     executor, workers, scheduler, progress :
         See :func:`beadflow.sweep.sweep`.
+    elastic_law, permeability_law : str, optional
+        The laws (``power:n=1.5``, ...; default the paper's closure).
 
     Returns
     -------
@@ -73,7 +76,8 @@ def flow_curves(S, load, *, along: str = "P", P: float = 0.0, L: float = 0.0, T:
     groups = {"P": P, "L": L}
     groups[along] = load[:, None]
     r = sweep(groups["P"], L=groups["L"], S=S[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol, max_nodes=max_nodes,
-              executor=executor, workers=workers, scheduler=scheduler, progress=progress)
+              executor=executor, workers=workers, scheduler=scheduler, progress=progress, elastic_law=elastic_law,
+              permeability_law=permeability_law)
     ok = np.asarray(r.status) == "ok"
     with np.errstate(invalid="ignore"):
         good = ok & (np.asarray(r.max_strain, dtype=float) <= strain_limit)
@@ -89,40 +93,42 @@ def flow_curves(S, load, *, along: str = "P", P: float = 0.0, L: float = 0.0, T:
     return df
 
 
-def chi_profiles(P, S, *, L=0.0, T=1e-4, Phi=0.05) -> dict:
+def chi_profiles(P, S, *, L=0.0, T=1e-4, Phi=0.05, **laws) -> dict:
     """``z``, ``chi(z)`` (one row per point) and ``Q`` of a few points: one batch solve with profiles."""
-    r = solve(np.asarray(P, dtype=float), L=L, S=S, T=T, Phi=Phi, profiles=True, errors="flag")
+    r = solve(np.asarray(P, dtype=float), L=L, S=S, T=T, Phi=Phi, profiles=True, errors="flag", **laws)
     return {"z": np.asarray(r.z), "chi": np.asarray(r.profiles["chi"]), "Q": np.asarray(r.Q)}
 
 
 def compute_flow_rates(*, S=STIFF_S, P=None, T: float = 1e-4, T_small: float = 1e-7, Phi: float = 0.05,
-                       n: int = 80, executor: str = "process", workers=None, scheduler=None, progress=None) -> dict:
-    """Data of the flow-rate figure: Q-P at ``T``, Q-L at P = 0, Q-P at ``T_small``, inset profiles."""
+                       n: int = 80, executor: str = "process", workers=None, scheduler=None, progress=None,
+                       **laws) -> dict:
+    """Data of the flow-rate figure: Q-P at ``T``, Q-L at P = 0, Q-P at ``T_small``, inset profiles
+    (``laws``: ``elastic_law``, ``permeability_law``)."""
     P = np.logspace(-3, 6, n) if P is None else np.asarray(P, dtype=float)
-    kw = dict(T=T, Phi=Phi, executor=executor, workers=workers, scheduler=scheduler, progress=progress)
+    kw = dict(T=T, Phi=Phi, executor=executor, workers=workers, scheduler=scheduler, progress=progress, **laws)
     data = {
         "pressure": flow_curves(S, P, along="P", family="pressure", **kw),
         "gravity": flow_curves(S, 2.0 * P, along="L", family="gravity", **kw),
         "pressure_T_small": flow_curves(S, P, along="P", family=f"pressure T={T_small:g}",
                                         **{**kw, "T": T_small}),
     }
-    data["inset"] = dict(S=INSET_S, P=np.asarray(INSET_P), **chi_profiles(INSET_P, INSET_S, T=T, Phi=Phi))
+    data["inset"] = dict(S=INSET_S, P=np.asarray(INSET_P), **chi_profiles(INSET_P, INSET_S, T=T, Phi=Phi, **laws))
     return data
 
 
 def compute_soft_wall(*, S=SOFT_S, T: float = 1e-4, Phi: float = 0.05, n: int = 60, executor: str = "process",
-                      workers=None, scheduler=None, progress=None) -> dict:
+                      workers=None, scheduler=None, progress=None, **laws) -> dict:
     """Data of the soft-wall figure: Q-P (L = 0) and Q-L (P = 0), admissible solutions only, and the chi(z)
     profiles at the last shown point of each curve (the insets)."""
     kw = dict(T=T, Phi=Phi, require_contact=True, executor=executor, workers=workers, scheduler=scheduler,
-              progress=progress)
+              progress=progress, **laws)
     data = {"pressure": flow_curves(S, np.logspace(-3, 0.5, n), along="P", family="soft pressure", **kw),
             "gravity": flow_curves(S, np.logspace(-3, 0.7, n), along="L", family="soft gravity", **kw)}
     for key, along in (("pressure", "P"), ("gravity", "L")):
         last = data[key][data[key].shown].groupby("S").tail(1)
         loads = {"P": last.P.to_numpy(), "L": last.L.to_numpy()}
         data[key + "_inset"] = dict(S=last.S.to_numpy(), load=loads[along],
-                                    **chi_profiles(loads["P"], last.S.to_numpy(), L=loads["L"], T=T, Phi=Phi))
+                                    **chi_profiles(loads["P"], last.S.to_numpy(), L=loads["L"], T=T, Phi=Phi, **laws))
     return data
 
 

@@ -45,11 +45,12 @@ def plot_pressure_family(ax, df, *, x: str = "P", colours=None, style: str = "-"
             ax.loglog(xs, d.Q_asymptotic, ":", color=colours[float(s)], lw=1.2)
     if references and x in ("P", "L"):
         load = np.geomspace(df[x][df[x] > 0].min(), df[x].max(), 200)
-        Phi = float(df.Phi.iloc[0])
-        ax.loglog(load, np.pi * load * Phi**3 / (1 - Phi) ** 2, "k--", lw=1.0,
-                  label="Darcy (undeformable)" if label else None)
-        ax.axhline(float(df.Q_plateau.iloc[0]), color="0.45", ls="-.", lw=1.0,
-                   label="plateau (Hewitt)" if label else None)
+        pos = (df.P + df.L) > 0
+        k_Phi = float((df.Q_darcy[pos] / (np.pi * (df.P + df.L)[pos])).iloc[0])  # the law's k(Phi)
+        ax.loglog(load, np.pi * load * k_Phi, "k--", lw=1.0, label="Darcy (undeformable)" if label else None)
+        if np.isfinite(df.Q_plateau.iloc[0]):  # type-1 laws have no plateau
+            ax.axhline(float(df.Q_plateau.iloc[0]), color="0.45", ls="-.", lw=1.0,
+                       label="plateau (Hewitt)" if label else None)
     ax.set_ylabel(r"$Q_0$")
     ax.grid(True, which="major", alpha=0.25)
 

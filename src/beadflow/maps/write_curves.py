@@ -10,12 +10,15 @@ from beadflow.plotting import save_figure
 
 
 def write_curves(out_dir, *, T: float = 1e-4, T_small: float = 1e-7, Phi: float = 0.05, n: int = 80,
-                 executor: str = "process", workers=None, scheduler=None, progress=None) -> dict:
+                 executor: str = "process", workers=None, scheduler=None, progress=None, elastic_law=None,
+                 permeability_law=None) -> dict:
     """Compute the curve families and write ``flow-rates.png``, ``soft-wall.png``, ``plateau-error.png`` and
-    ``curves.csv`` (all families, long form) into ``out_dir``. Returns the paths by name."""
+    ``curves.csv`` (all families, long form) into ``out_dir``, for the laws given (default the paper's).
+    Returns the paths by name."""
     import pandas as pd
 
-    kw = dict(executor=executor, workers=workers, scheduler=scheduler, progress=progress)
+    kw = dict(executor=executor, workers=workers, scheduler=scheduler, progress=progress, elastic_law=elastic_law,
+              permeability_law=permeability_law)
     flow = compute_flow_rates(T=T, T_small=T_small, Phi=Phi, n=n, **kw)
     soft = compute_soft_wall(T=T, Phi=Phi, n=max(20, (3 * n) // 4), **kw)
     plat = compute_plateau_error(T=T, Phi=Phi, n=n, **kw)

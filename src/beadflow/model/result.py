@@ -199,6 +199,9 @@ class SteadyResult:
             f"nodes {self.nodes}, iterations {self.iterations}, estimated rel. error {self.estimated_rel_error:.2g}, "
             f"{self.elapsed_s * 1e3:.3g} ms, status {self.status}",
         ]
+        laws = {k: self.effects.get(k) for k in ("elastic_law", "permeability_law")}
+        if laws != {"elastic_law": "mackenzie", "permeability_law": "kozeny-carman"} and None not in laws.values():
+            lines.insert(1, f"laws: elastic {laws['elastic_law']}, permeability {laws['permeability_law']}")
         if flags:
             lines.append("validity: " + "; ".join(flags))
         for w in self.warnings:

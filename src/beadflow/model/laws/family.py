@@ -77,55 +77,44 @@ class ElasticLaw:
         return (self.d3M(phi, Phi) * (phi - Phi) + 3.0 * self.d2M(phi, Phi)) / (1.0 - Phi)
 
     def outlet_porosity(self, load, Phi):
-        """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen): ``load + sigma = 0``.
-
-        ``sigma`` is monotone in ``phi`` below the peak: bisection in ``log(phi)`` where ``varphi < Phi/2``,
-        ``Phi`` minus :meth:`outlet_gap` above (full relative precision both ways).
-        """
-        gap = self.outlet_gap(load, Phi)
-        return np.where(gap > 0.5 * np.asarray(Phi), self._outlet_bisection(load, Phi), np.asarray(Phi) - gap)
-
-    def _outlet_bisection(self, load, Phi):
-        load = np.asarray(load, dtype=float)
-        Phi = np.asarray(Phi, dtype=float)
-        # scipy.optimize.elementwise.find_root (Chandrupatla) was measured 25-40x slower here for the same
-        # residual (1000 loads: 36 ms vs 1.4 ms; one load: 24 ms vs 0.6 ms, scipy 1.17)
-        lo = np.full(np.broadcast(load, Phi).shape, 1e-300)
-        top = np.minimum(self.peak_porosity(Phi), 1.0 - 1e-12)
-        hi = np.broadcast_to(np.where(load >= 0, Phi, top), lo.shape).copy()
-        lo = np.where(load >= 0, lo, np.broadcast_to(Phi, lo.shape))
-        for _ in range(200):
-            mid = np.sqrt(lo * hi)
-            f = load + self.sigma(mid, Phi)
-            lo = np.where(f < 0, mid, lo)
-            hi = np.where(f < 0, hi, mid)
-            if np.all(hi - lo <= 1e-15 * hi):
-                break
-        return 0.5 * (lo + hi)
+        """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen): ``load + sigma = 0``."""
+        return self._outlet(load, Phi)[0]
 
     def outlet_gap(self, load, Phi):
-        """``Phi - varphi`` without cancellation as the load tends to 0: bisection in ``log |Phi - phi|`` on
-        ``load = M(Phi - d) d / (1 - Phi)`` where the gap is below ``Phi/2``, ``Phi - varphi`` above."""
+        """``Phi - varphi``, without cancellation as the load tends to 0."""
+        return self._outlet(load, Phi)[1]
+
+    def _outlet(self, load, Phi):
+        """``(varphi, Phi - varphi)``, each to full relative precision: safeguarded Newton on the gap ``x = |d|``
+        (``|load| = M(Phi - d) |d| / (1 - Phi)``, bracketed: ``M`` falls as ``phi`` grows, so under compression
+        ``x`` lies between ``load (1 - Phi)/M(Phi)`` and the same with ``M`` at ``Phi`` minus that), then, where
+        the bed is compacted below ``Phi/2``, Newton in ``log(varphi)``. ``sigma`` is monotone below its peak."""
         load = np.asarray(load, dtype=float)
         Phi = np.asarray(Phi, dtype=float)
         shape = np.broadcast(load, Phi).shape
-        sign = np.where(load >= 0, 1.0, -1.0)
+        load, Phi = np.broadcast_to(load, shape), np.broadcast_to(Phi, shape)
+        s = np.where(load >= 0, 1.0, -1.0)
         top = np.minimum(self.peak_porosity(Phi), 1.0 - 1e-12)
-        lo = np.full(shape, 1e-300)
-        hi = np.broadcast_to(np.where(load >= 0, Phi, top - Phi), shape).copy()
-        for _ in range(200):
-            mid = np.sqrt(lo * hi)
-            d = sign * mid
-            f = np.abs(load) - sign * self.M(Phi - d, Phi) * d / (1.0 - Phi)
-            lo = np.where(f > 0, mid, lo)
-            hi = np.where(f > 0, hi, mid)
-            if np.all(hi - lo <= 1e-15 * hi):
-                break
-        gap = sign * 0.5 * (lo + hi)
-        far = gap > 0.5 * Phi
-        if np.any(far):
-            gap = np.where(far, Phi - self._outlet_bisection(load, Phi), gap)
-        return gap
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            x1 = np.abs(load) * (1.0 - Phi) / self.M(Phi, Phi)
+            x0 = np.abs(load) * (1.0 - Phi) / self.M(np.maximum(Phi - x1, 1e-300), Phi)
+            comp = load >= 0
+            lo = np.where(comp, np.minimum(x0, Phi) * (1.0 - 1e-12), np.minimum(x1, top - Phi) * (1.0 - 1e-12))
+            hi = np.where(comp, np.minimum(x1, Phi), top - Phi)
+            lo = np.where(np.isfinite(lo) & (lo >= 0), lo, 0.0)
+            x = _safe_newton(lambda x: np.abs(load) - self.M(Phi - s * x, Phi) * x / (1.0 - Phi),  # no cancellation
+                             lambda x: -self.dsigma(Phi - s * x, Phi), np.minimum(x1, hi), lo, hi, False)
+            gap = s * x
+            varphi = Phi - gap
+            far = comp & (x > 0.5 * Phi)
+            if far.any():
+                u0 = np.log(np.maximum(Phi - x, 1e-300))
+                u = _safe_newton(lambda u: load + self.sigma(np.exp(u), Phi),
+                                 lambda u: self.dsigma(np.exp(u), Phi) * np.exp(u), u0,
+                                 np.full(shape, np.log(1e-300)), np.log(Phi), True, absolute=True)
+                varphi = np.where(far, np.exp(u), varphi)
+                gap = np.where(far, Phi - varphi, gap)
+        return varphi, gap
 
     def describe(self) -> str:
         return self.name
@@ -262,6 +251,26 @@ class PowerLawPermeability(PermeabilityLaw):
 
     def d2k(self, phi):
         return self.m * (self.m - 1.0) * phi ** (self.m - 2.0)
+
+
+def _safe_newton(F, dF, x, lo, hi, increasing: bool, absolute: bool = False, max_iter: int = 200):
+    """Newton's method on a monotone ``F`` kept inside its bracket ``[lo, hi]`` (bisection where a step leaves
+    it), elementwise, to a relative (or ``absolute``) change of 1e-15."""
+    lo, hi, x = lo.copy(), hi.copy(), x.copy()
+    for _ in range(max_iter):
+        f = F(x)
+        below = (f < 0) if increasing else (f > 0)
+        lo = np.where(below, x, lo)
+        hi = np.where(below, hi, x)
+        new = x - f / dF(x)
+        bad = ~((new >= lo) & (new <= hi))
+        new = np.where(bad, 0.5 * (lo + hi), new)
+        scale = 1.0 if absolute else np.abs(new)
+        done = (f == 0) | (np.abs(new - x) <= 1e-15 * scale) | (hi - lo <= 1e-15 * scale)
+        x = new
+        if done.all():
+            break
+    return x
 
 
 def _number(x: float) -> str:

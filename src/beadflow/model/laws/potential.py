@@ -279,7 +279,7 @@ class PotentialTable:
             hi = np.where(f < 0, hi, phi)
             a = self.closure.a(phi, self.Phi)
             new = phi - f / np.where(a > 0, a, np.inf)
-            bad = (new <= lo) | (new >= hi) | ~np.isfinite(new)
+            bad = (new < lo) | (new > hi) | ~np.isfinite(new)
             new = np.where(bad, 0.5 * (lo + hi), new)
             done = (~bad & (np.abs(new - phi) <= 1e-10 * new)) | (hi - lo <= 4e-16 * hi) | ~inside
             phi = new

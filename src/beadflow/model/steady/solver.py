@@ -21,7 +21,7 @@ from beadflow.model import asymptotics, chebyshev as cheb
 from beadflow.model.edge.cache import EdgeCache
 from beadflow.model.edge.limit import existence_limit as _existence_limit
 from beadflow.model.groups import Groups, make_groups
-from beadflow.model.laws import make_closure
+from beadflow.model.laws import PHI_MAX, make_closure
 from beadflow.model.options import DEFAULT_RTOL, Options
 from beadflow.model.result import FIELD_DTYPES, SCALAR_FIELDS, STRING_FIELDS, SteadyResult, field_array
 from beadflow.model.steady import diagnostics, kirchhoff, newton_fd, rigid, uform
@@ -164,7 +164,7 @@ class SteadySolver:
         out["P"], out["L"], out["S"], out["T"], out["Phi"] = flat.P, flat.L, flat.S, flat.T, flat.Phi
         bad = out["status"] != "ok"
         if bad.any() and errors == "raise":
-            raise _failure(flat, out, bad, opts, edge)
+            raise _failure(flat, out, bad, opts, edge, ctx.closure)
         if shape == ():
             fields = _scalar_fields(out, bool(bad[0]))
         else:
@@ -357,10 +357,12 @@ def _fields(g, res, diag, ctx) -> dict:
     regime = asymptotics.classify(res.Q, Q_D, Q_p)
     regime[res.status != "ok"] = "none"
     deformable = ctx.wall.deformable
+    paper = cl.supports("asymptotic")  # the asymptotic solution is the paper's closure's
     return dict(
         Q=res.Q, Q_darcy=Q_D, Q_plateau=Q_p,
-        Q_asymptotic=asymptotics.Q_asymptotic(g.P, g.S if deformable else np.full(n, np.inf), g.Phi),
-        asymptotic_valid=(asymptotics.asymptotic_valid(g.P, g.L, g.S, g.T, g.Phi) if deformable
+        Q_asymptotic=(asymptotics.Q_asymptotic(g.P, g.S if deformable else np.full(n, np.inf), g.Phi) if paper
+                      else np.full(n, np.nan)),
+        asymptotic_valid=(asymptotics.asymptotic_valid(g.P, g.L, g.S, g.T, g.Phi) if deformable and paper
                           else np.zeros(n, bool)),
         varphi=cl.outlet_porosity(g.P + g.L, g.Phi), regime=regime, nodes=res.nodes, iterations=res.iterations,
         estimated_rel_error=res.est, status=res.status, chi_treatment=res.treatment, **diag)
@@ -460,14 +462,16 @@ def _to_output_grid(z, v):
     return np.stack([np.interp(cheb.nodes(PROFILE_N), z, row) for row in np.atleast_2d(v)])
 
 
-def _failure(g, out, bad, opts, edge):
+def _failure(g, out, bad, opts, edge, closure):
     i = int(np.flatnonzero(bad)[0])
     nbad = int(np.sum(bad))
     where = f"P={g.P[i]:g}, L={g.L[i]:g}, S={g.S[i]:g}, T={g.T[i]:g}, Phi={g.Phi[i]:g}"
     more = f" ({nbad} of {g.size} points)" if g.size > 1 else ""
     if out["status"][i] == "no-steady-state":
         chi_scale = (g.P[i] + g.L[i]) / (g.S[i] + 2.0) if np.isfinite(g.S[i]) else 0.0
-        why = (f"that the porosity would have to exceed {kirchhoff.PHI_MAX} somewhere" if opts["wall"] != "coupled"
+        cap = float(np.broadcast_to(closure.phi_cap(g.Phi[i]), ()))
+        peak = " (where this elastic law's stress peaks, sigma' = 0)" if cap < PHI_MAX else ""
+        why = (f"that the porosity would have to exceed {cap:.6g} somewhere{peak}" if opts["wall"] != "coupled"
                else "that no steady state is left (on the coupled wall the porosity's push on the wall ends the "
                     "branch of steady states, at a fold or where the porosity reaches 1)")
         return SolverError(
