@@ -19,6 +19,7 @@ validation:
 nav:
   - Contents: index.md
   - The model and its solver: solver.md
+  - Constitutive laws: laws.md
   - The edge of existence: existence.md
   - The time-dependent model: transient.md
   - The data contract: data-contract.md
