@@ -30,12 +30,15 @@ def solve_cmd(
                                               "shown)."),
 ):
     """Solve, print the flow rate and its diagnostics, and optionally save the profiles."""
+    from beadflow.model.laws import make_closure
     from beadflow.model.solve import solve
 
+    closure = make_closure(elastic_law, permeability_law)
+    if edge:
+        closure.refuse("u-form", "locating the edge of existence (--edge)")
     r = solve(P, L=L, S=S, T=T, Phi=Phi, wall=wall, method=method, rtol=rtol, gravity=gravity, bending=bending,
               chi_form=chi_form, elastic_law=elastic_law, permeability_law=permeability_law, profiles=True)
-    paper = r.effects["elastic_law"] in ("mackenzie", "power:n=1") and r.effects["permeability_law"] == "kozeny-carman"
-    edge = _edge(r, S, T, Phi, L, wall, gravity, bending, always=edge) if paper else {}
+    edge = _edge(r, S, T, Phi, L, wall, gravity, bending, always=edge) if closure.supports("u-form") else {}
     if profile is not None:
         from beadflow.fileio import write_text
         from beadflow.results_io import profile_table

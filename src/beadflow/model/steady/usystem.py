@@ -29,9 +29,12 @@ from functools import lru_cache
 import numpy as np
 
 from beadflow.model import chebyshev as cheb
+from beadflow.model.laws import PaperClosure
 from beadflow.model.wall import BendingOperator, MembraneWall
 
-G_SHEAR = 1.0 / 3.0
+#: The closure the u form is written for (``u = phi^2/2 + phi^3/3`` is its potential's change of variable).
+PAPER = PaperClosure()
+G_SHEAR = PAPER.G(None)
 U_TOUCH = 0.5 + 1.0 / 3.0  # u(1)
 N_EDGE = (64, 128, 256)
 FINE = 256  # intervals of the grid on which the largest porosity is bracketed
@@ -187,7 +190,7 @@ class _Coupled:
 def _rhs_coupled(u, phi, q, P, L, Phi, mem):
     """:func:`_rhs` for the coupled wall, and the dense part ``K`` of ``du'/du`` (through ``chi``, ``chi'``)."""
     al = (3.0 * (1.0 - Phi) / Phi)[:, None]
-    kap = (4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2))[:, None]
+    kap = PAPER.kappa(Phi)[:, None]
     qc = q[:, None]
     chi, dchi, w = mem.chi(phi, P, L, Phi)
     g = (1.0 + chi) ** -4
@@ -205,7 +208,7 @@ def _rhs_coupled(u, phi, q, P, L, Phi, mem):
 def _rhs(u, phi, q, P, L, Phi, mem):
     """``u'`` at the nodes and its derivatives in ``u`` (diagonal), ``q`` and ``P``."""
     al = (3.0 * (1.0 - Phi) / Phi)[:, None]
-    kap = (4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2))[:, None]
+    kap = PAPER.kappa(Phi)[:, None]
     Pc, Lc, qc = P[:, None], L[:, None], q[:, None]
     chi = Pc * mem.cP + Lc * mem.cL
     dchi = Pc * mem.dcP + Lc * mem.dcL
@@ -357,7 +360,7 @@ def _start(P, L, Phi, mem):
     z = cheb.nodes(mem.N)
     u0, _, u1, _ = mem.ends(P, L, Phi)
     u0, u1 = np.minimum(u0, U_TOUCH), np.minimum(u1, U_TOUCH)
-    kap = 4.0 * np.pi * Phi / (9.0 * (1.0 - Phi) ** 2)
+    kap = PAPER.kappa(Phi)
     q = kap * np.abs(u1 - u0)
     return np.concatenate([u0[:, None] + (u1 - u0)[:, None] * z, q[:, None]], axis=1)
 
