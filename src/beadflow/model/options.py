@@ -9,7 +9,8 @@ table; the ``auto`` rules live in :mod:`beadflow.lab.effects`.
 from __future__ import annotations
 
 from beadflow.errors import OptionError
-from beadflow.model.laws import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, parse_elastic, parse_permeability
+from beadflow.model import lawspec
+from beadflow.model.lawspec import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS
 
 #: option -> (default, allowed values). The laws are spellings (``power:n=1.5``, see
 #: :mod:`beadflow.model.laws`) or instances of the law classes.
@@ -22,8 +23,8 @@ OPTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "elastic_law": ("mackenzie", ELASTIC_SPELLINGS),
     "permeability_law": ("kozeny-carman", PERMEABILITY_SPELLINGS),
 }
-#: The law options: spellings are read by these (the canonical spelling is the law's ``name``).
-LAW_PARSERS = {"elastic_law": parse_elastic, "permeability_law": parse_permeability}
+#: The law options, whose spellings :mod:`beadflow.model.lawspec` reads.
+LAW_OPTIONS = tuple(lawspec.KINDS)
 
 #: Default requested relative tolerance on Q per method (newton-fd: the paper's grid tolerance).
 DEFAULT_RTOL = {"kirchhoff": 1e-8, "newton-fd": 1e-4}
@@ -48,8 +49,8 @@ class Options(dict):
             if key not in OPTIONS:
                 raise OptionError(key, value, list(OPTIONS), message=f"unknown option '{key}'")
             default, allowed = OPTIONS[key]
-            if key in LAW_PARSERS:
-                self[key] = LAW_PARSERS[key](value).name if isinstance(value, str) else value
+            if key in LAW_OPTIONS:
+                self[key] = lawspec.canonical(value, key) if isinstance(value, str) else value
                 continue
             if isinstance(value, bool) and set(allowed) == {"on", "off"}:
                 value = "on" if value else "off"

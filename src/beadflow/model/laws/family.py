@@ -3,8 +3,8 @@
 Elastic: :class:`Mackenzie` (``M = 4/(9 phi)``, ``G = 1/3``) and :class:`PowerLawStiffness`
 (``M = (4/9) phi^-n``; ``n = 1`` is Mackenzie). Permeability: :class:`KozenyCarman`
 (``k = phi^3/(1-phi)^2``) and :class:`PowerLawPermeability` (``k = phi^m``). Their spellings
-(``mackenzie``, ``power:n=<n>``, ``kozeny-carman``, ``power:m=<m>``) are read by :func:`parse_elastic` and
-:func:`parse_permeability`, the one place that knows them; a law's ``name`` is its canonical spelling.
+(``mackenzie``, ``power:n=<n>``, ``kozeny-carman``, ``power:m=<m>``) are read by :mod:`beadflow.model.lawspec`
+(:func:`parse_elastic` and :func:`parse_permeability` build the laws); a law's ``name`` is its canonical spelling.
 
 Besides the law and its derivatives each law states what the closure needs to know about its ends:
 ``exponent`` (``M ~ phi^-exponent``, ``k ~ phi^exponent`` as ``phi -> 0``) and, for the elastic laws,
@@ -12,11 +12,10 @@ Besides the law and its derivatives each law states what the closure needs to kn
 """
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
-from beadflow.errors import OptionError
+from beadflow.model import lawspec
+from beadflow.model.lawspec import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, number  # noqa: F401 (re-exported)
 
 class ElasticLaw:
     """Effective longitudinal modulus ``M(phi)`` and shear modulus ``G`` (both / E_s)."""
@@ -132,7 +131,7 @@ class PowerLawStiffness(ElasticLaw):
         if not (np.isfinite(n) and n > 0.0):
             raise ValueError(f"PowerLawStiffness needs a finite n > 0, not n={n!r}")
         self.n = n
-        self.name = f"power:n={_number(n)}"
+        self.name = f"power:n={number(n)}"
 
     @property
     def exponent(self) -> float:
@@ -237,7 +236,7 @@ class PowerLawPermeability(PermeabilityLaw):
         if not (np.isfinite(m) and m > 0.0):
             raise ValueError(f"PowerLawPermeability needs a finite m > 0, not m={m!r}")
         self.m = m
-        self.name = f"power:m={_number(m)}"
+        self.name = f"power:m={number(m)}"
 
     @property
     def exponent(self) -> float:
@@ -273,32 +272,6 @@ def _safe_newton(F, dF, x, lo, hi, increasing: bool, absolute: bool = False, max
     return x
 
 
-def _number(x: float) -> str:
-    """The shortest spelling of ``x`` that reads back to it (``2``, ``1.5``, ``0.1``)."""
-    text = repr(float(x))
-    return text[:-2] if text.endswith(".0") else text
-
-
-#: The spellings of the laws, as error messages list them.
-ELASTIC_SPELLINGS = ("mackenzie", "power:n=<n> (M = (4/9) phi^-n, G = 1/3, n > 0)")
-PERMEABILITY_SPELLINGS = ("kozeny-carman", "power:m=<m> (k = phi^m, m > 0)")
-_SPEC = re.compile(r"^power:\s*([a-z]+)\s*=\s*(\S+)$")
-
-
-def _parse(spec, option, named, symbol, family, spellings):
-    text = spec.strip().lower() if isinstance(spec, str) else spec
-    if isinstance(text, str):
-        if text in named:
-            return named[text]()
-        match = _SPEC.match(text)
-        if match and match.group(1) == symbol:
-            try:
-                return family(float(match.group(2)))
-            except ValueError:
-                pass
-    raise OptionError(option, spec, spellings)
-
-
 def parse_elastic(spec: str) -> ElasticLaw:
     """The elastic law a spelling names: ``"mackenzie"`` or ``"power:n=<n>"``.
 
@@ -307,7 +280,8 @@ def parse_elastic(spec: str) -> ElasticLaw:
     >>> parse_elastic("power:n=1.5").name
     'power:n=1.5'
     """
-    return _parse(spec, "elastic_law", ELASTIC_LAWS, "n", PowerLawStiffness, ELASTIC_SPELLINGS)
+    name, n = lawspec.read(spec, "elastic_law")
+    return ELASTIC_LAWS[name]() if n is None else PowerLawStiffness(n)
 
 
 def parse_permeability(spec: str) -> PermeabilityLaw:
@@ -316,7 +290,8 @@ def parse_permeability(spec: str) -> PermeabilityLaw:
     >>> parse_permeability("power:m=3").name
     'power:m=3'
     """
-    return _parse(spec, "permeability_law", PERMEABILITY_LAWS, "m", PowerLawPermeability, PERMEABILITY_SPELLINGS)
+    name, m = lawspec.read(spec, "permeability_law")
+    return PERMEABILITY_LAWS[name]() if m is None else PowerLawPermeability(m)
 
 
 ELASTIC_LAWS = {"mackenzie": Mackenzie}
