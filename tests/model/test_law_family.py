@@ -239,3 +239,23 @@ def test_the_u_form_and_the_edge_locators_are_the_paper_closures():
     assert not cl.supports("u-form") and make_closure().supports("u-form")
     with pytest.raises(OptionError, match="written for the paper's closure.*power:n=1.5"):
         cl.refuse("u-form", "the u form")
+
+
+@pytest.mark.parametrize("el, perm", [("power:n=1.5", "kozeny-carman"), ("power:n=3", "kozeny-carman")])
+def test_coupled_wall_and_zero_width_layers_with_other_laws(el, perm):
+    kw = dict(S=1000.0, elastic_law=el, permeability_law=perm)
+    coupled = solve(5.0, wall="coupled", **kw)
+    fd = solve(5.0, wall="coupled", method="newton-fd", rtol=1e-5, **kw)
+    assert coupled.Q == pytest.approx(fd.Q, rel=1e-5)  # two methods, one coupled wall
+    # bending off is the T -> 0 limit: the layers' correction to Q shrinks like T^(1/4)
+    off = solve(5.0, bending="off", **kw).Q
+    gaps = [abs(solve(5.0, T=T_, **kw).Q / off - 1) for T_ in (1e-7, 1e-9, 1e-11)]
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 2e-4
+
+
+@pytest.mark.parametrize("el, perm", [("power:n=1.5", "kozeny-carman"), ("power:n=3", "kozeny-carman")])
+def test_the_transient_model_settles_to_the_steady_state_of_the_law(el, perm):
+    from beadflow.model.transient import step
+
+    r = step(0.5, 2.0, 1e5, S=100.0, elastic_law=el, permeability_law=perm)
+    assert r.Q_out[-1] == pytest.approx(solve(2.0, S=100.0, elastic_law=el, permeability_law=perm).Q, rel=1e-6)
