@@ -222,6 +222,11 @@ def test_the_table_is_built_once_per_Phi_and_kept_on_the_closure():
     both = cl.W(np.array([[0.01], [0.01]]), np.array([[0.05], [0.1]]))
     np.testing.assert_array_equal(both[:, 0], [cl.W(0.01, 0.05), cl.W(0.01, 0.1)])
     assert set(cl._tables) == {0.05, 0.1}
+    from beadflow.model.laws.closure import TABLES_KEPT
+
+    for Phi in np.linspace(0.2, 0.3, TABLES_KEPT + 5):  # a fit over Phi: the cache stays bounded
+        cl.W(0.01, Phi)
+    assert len(cl._tables) == TABLES_KEPT and 0.3 in cl._tables and 0.05 not in cl._tables
 
 
 @pytest.mark.parametrize("el, perm, n, m", PAIRS[1:3])

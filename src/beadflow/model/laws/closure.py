@@ -28,6 +28,8 @@ from beadflow.model.laws.potential import (_GL_T, _GL_WT, PotentialTable, _h_log
 
 #: Porosities above this mean the reduced model has no steady state (strains far beyond its validity).
 PHI_MAX = 0.99
+#: How many potential tables (one per ``Phi``) a closure keeps, the most recently used.
+TABLES_KEPT = 64
 #: The methods written for the paper's closure alone.
 PAPER_ONLY = ("u-form", "asymptotic")
 _GL16_X, _GL16_W = np.polynomial.legendre.leggauss(16)
@@ -149,11 +151,14 @@ class Closure:
         return None
 
     def table(self, Phi) -> PotentialTable:
-        """The potential's table for ``Phi`` (built once, kept on this closure)."""
+        """The potential's table for ``Phi`` (built once, kept on this closure: the last :data:`TABLES_KEPT`)."""
         key = float(Phi)
-        t = self._tables.get(key)
+        t = self._tables.pop(key, None)
         if t is None:
-            t = self._tables[key] = PotentialTable(self, key)
+            t = PotentialTable(self, key)
+            while len(self._tables) >= TABLES_KEPT:  # a fit over Phi asks for a new one at every step
+                self._tables.pop(next(iter(self._tables)))
+        self._tables[key] = t  # most recent last
         return t
 
     def _per_Phi(self, fn, x, Phi, *more):
