@@ -5,6 +5,8 @@ The examples convention (docs/development.md): a fenced ``console`` block right 
 ``pipeline.toml``; its ``$ `` lines run one after the other through the shell, each must exit 0, and
 what each prints (stdout and stderr together, blank lines aside) must match the lines shown after it,
 where a line ``...`` stands for any number of lines and ``...`` inside a line for any text.
+Every ``python`` block runs too (a ``>>>`` block as a doctest); one right after ``<!-- example: slow -->``
+(a whole campaign, a fit with its hold check) only with ``--slow``, as CI and the README's test command run.
 """
 from __future__ import annotations
 
@@ -222,6 +224,7 @@ def test_example_runs_as_shown(block, tmp_path):
 # --- the Python snippets ----------------------------------------------------------------------------
 
 PY_BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```", re.S | re.M)
+SLOW_BEFORE = re.compile(r"<!--\s*example:\s*slow\s*-->[ \t]*\n\Z")
 IMPORT = re.compile(r"^\s*from\s+(beadflow[\w.]*)\s+import\s+([\w, ]+)$|^\s*import\s+([\w., ]+)$", re.M)
 
 
@@ -238,14 +241,16 @@ def _imports():
 
 
 def _python_blocks():
-    """(page, line, text) of every ```python block of the docs."""
+    """(page, line, slow, text) of every ```python block of the docs."""
     for page in PAGES:
         text = page.read_text(encoding="utf-8")
         for m in PY_BLOCK.finditer(text):
-            yield page, text.count("\n", 0, m.start()) + 1, m.group(1)
+            slow = SLOW_BEFORE.search(text, 0, m.start()) is not None
+            yield page, text.count("\n", 0, m.start()) + 1, slow, m.group(1)
 
 
-PYTHON_BLOCKS = [pytest.param(text, id=f"{_rel(page)}:{line}") for page, line, text in _python_blocks()]
+PYTHON_BLOCKS = [pytest.param(text, id=f"{_rel(page)}:{line}", marks=[pytest.mark.slow] if slow else [])
+                 for page, line, slow, text in _python_blocks()]
 
 
 def test_there_are_python_blocks():

@@ -507,6 +507,7 @@ def test_a_listed_file_the_user_changed_is_neither_replaced_nor_removed(ingested
     refused_unchanged(tmp_path, ["ingest", EXAMPLE / "rigid-syringe", "--out", out], "notes.md was changed")
 
 
+@pytest.mark.slow
 def test_a_hand_edited_pipeline_lock_is_refused_before_any_stage(done, tmp_path):
     path = copy_of(done, tmp_path)
     lock = path.parent / "processed" / "pipeline.lock.json"

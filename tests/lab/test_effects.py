@@ -39,7 +39,12 @@ def influence(P, L, S, T, Phi, effect, opts):
     return np.max(np.abs(a.Q[ok] - b.Q[ok]) / a.Q[ok])
 
 
-@pytest.mark.parametrize("scene", PANEL, ids=[s[0] for s in PANEL])
+#: the example sleeve's coupled solves at rtol 1e-10 take ~20 s: run with --slow (CI does)
+SLOW_SCENES = ("silicone sleeve (example)",)
+
+
+@pytest.mark.parametrize("scene", [pytest.param(s, id=s[0], marks=[pytest.mark.slow] if s[0] in SLOW_SCENES else [])
+                                   for s in PANEL])
 def test_auto_keeps_every_effect_that_matters_and_drops_those_that_do_not(scene):
     name, P, L, S, T, Phi = scene
     ledger = decide_effects(P, L, S, T, Phi, tolerance=TOL)

@@ -15,9 +15,12 @@ CASES = [  # (P, L, S, T, Phi): breakthrough, gravity-driven, soft wall, S = 1 P
     (0.1, 0.0, 0.2, 1e-4, 0.05),
     (1.0, 0.0, 1.0, 1e-4, 0.05),
 ]
+#: the independent (mpmath) shooting costs 14 s for the last case: run with --slow (CI does)
+SLOW_CASES = {3}
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", [pytest.param(c, marks=[pytest.mark.slow] if i in SLOW_CASES else [])
+                                  for i, c in enumerate(CASES)])
 def test_reaches_1e_minus_10_against_independent_shooting(case):
     P, L, S, T, Phi = case
     r = beadflow.solve(P, L=L, S=S, T=T, Phi=Phi, rtol=1e-10)
@@ -159,6 +162,7 @@ def test_hard_tiny_pressure():
     assert abs(r.Q / r.Q_darcy - 1) < 1e-8
 
 
+@pytest.mark.slow  # the independent shooting reference: ~15 s
 def test_hard_thin_bending_layers():
     r = beadflow.solve(890.0, S=1e4, T=1e-10, Phi=0.05, rtol=1e-8)
     assert r.status == "ok" and r.nodes >= 256
@@ -187,6 +191,7 @@ def test_hard_contact_lost_on_a_very_soft_sleeve():
     assert r.Q == pytest.approx(shooting_Q(0.01, 0.0, 0.01, 1e-4, 0.05), rel=1e-8)
 
 
+@pytest.mark.slow  # the independent shooting reference: ~15 s
 def test_hard_strain_far_above_the_small_strain_bound():
     r = beadflow.solve(5.0, S=10.0, Phi=0.05)
     assert r.status == "ok" and r.max_strain > 0.5 and not r.valid_small_strain

@@ -408,10 +408,11 @@ def _c_of_W_table():
 MARCH_MAX = 256
 
 
-def _march(pb: _Problem, Q):
+def _march(pb: _Problem, Q, nodes=True):
     """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
 
-    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes.
+    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes
+    (``None`` with ``nodes=False``: the bracketing rounds need only ``W(1)``).
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
     to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. For the paper's
     closure ``c(W)`` comes from a spline of the universal ``phi^3/(1-phi)`` against ``sqrt(W/kappa)``.
@@ -457,7 +458,9 @@ def _march(pb: _Problem, Q):
         blow |= ~np.isfinite(W) | (W > cap)
         W = np.where(np.isfinite(W), np.minimum(np.maximum(W, 0.0), cap), cap)
         out[:, j + 1] = W
-    if step > 1:
+    if not nodes:
+        out = None
+    elif step > 1:
         out = cheb.resample(out, pb.N)
     return np.where(blow, np.inf, W), out
 
@@ -495,7 +498,7 @@ def _shoot(pb: _Problem, Q_guess, qtol=1e-6, edge_tol=1e-4, K=16, max_rounds=40)
         if rnd == 0:
             C[:, 0] = 0.0
         C[done] = hi[done, None]
-        f = (_march(rep, C.ravel())[0].reshape(n, K) - target[:, None])
+        f = (_march(rep, C.ravel(), nodes=False)[0].reshape(n, K) - target[:, None])
         stop = ~np.isfinite(f) | (f >= 0)
         if rnd == 0:  # f(0) must be finite and <= 0
             bad0 = ~done & stop[:, 0] & ~((f[:, 0] == 0))
