@@ -361,10 +361,11 @@ def _newton(pb: _Problem, V, tol, max_iter=40, max_halvings=6):
 MARCH_MAX = 256
 
 
-def _march(pb: _Problem, Q):
+def _march(pb: _Problem, Q, nodes=True):
     """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
 
-    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes.
+    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes
+    (``None`` with ``nodes=False``: the bracketing rounds need only ``W(1)``).
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
     to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. ``c(W)`` is the
     closure's :meth:`~beadflow.model.laws.Closure.c_of_W` (for the paper's closure a spline).
@@ -395,7 +396,9 @@ def _march(pb: _Problem, Q):
         blow |= ~np.isfinite(W) | (W > cap)
         W = np.where(np.isfinite(W), np.minimum(np.maximum(W, pb.closure.W_min), cap), cap)
         out[:, j + 1] = W
-    if step > 1:
+    if not nodes:
+        out = None
+    elif step > 1:
         out = cheb.resample(out, pb.N)
     return np.where(blow, np.inf, W), out
 
@@ -433,7 +436,7 @@ def _shoot(pb: _Problem, Q_guess, qtol=1e-6, edge_tol=1e-4, K=16, max_rounds=40)
         if rnd == 0:
             C[:, 0] = 0.0
         C[done] = hi[done, None]
-        f = (_march(rep, C.ravel())[0].reshape(n, K) - target[:, None])
+        f = (_march(rep, C.ravel(), nodes=False)[0].reshape(n, K) - target[:, None])
         stop = ~np.isfinite(f) | (f >= 0)
         if rnd == 0:  # f(0) must be finite and <= 0
             bad0 = ~done & stop[:, 0] & ~((f[:, 0] == 0))
