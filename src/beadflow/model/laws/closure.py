@@ -168,8 +168,8 @@ class Closure:
         first = Phi.flat[0] if Phi.size else 0.5
         if Phi.size <= 1 or np.all(Phi == first):
             out = fn(self.table(first), x, *more)
-            return np.broadcast_to(out, np.broadcast_shapes(x.shape, Phi.shape)).copy() if out.shape != \
-                np.broadcast_shapes(x.shape, Phi.shape) else out
+            shape = np.broadcast_shapes(x.shape, Phi.shape)
+            return out if out.shape == shape else np.broadcast_to(out, shape).copy()
         xb, Pb = np.broadcast_arrays(x, Phi)
         more = [None if m is None else np.broadcast_to(m, xb.shape) for m in more]
         out = np.empty(xb.shape)

@@ -364,7 +364,7 @@ MARCH_MAX = 256
 def _march(pb: _Problem, Q, nodes=True):
     """Integrate ``W' = c(phi) chi' - Q (1+chi)^-4`` from the outlet with RK4 along the nodes.
 
-    Returns ``W(1)`` (``inf`` where the porosity passes ``PHI_MAX`` on the way) and ``W`` at the nodes
+    Returns ``W(1)`` (``inf`` where the porosity passes the closure's cap on the way) and ``W`` at the nodes
     (``None`` with ``nodes=False``: the bracketing rounds need only ``W(1)``).
     Fourth order on the clustered nodes (midpoint values by spectral interpolation): accurate enough
     to bracket ``Q`` and to start Newton from, robust however nonlinear the problem is. ``c(W)`` is the
