@@ -150,7 +150,7 @@ def test_the_potential_at_zero_porosity_is_finite_exactly_for_m_above_n(el, perm
 @pytest.mark.parametrize("el, perm, n, m", PAIRS)
 def test_rigid_closed_form_against_adaptive_quadrature(el, perm, n, m):
     law = Law(n, m)
-    P = np.array([1e-6, 0.01, 0.5, 5.0, 100.0, 1e4])
+    P = np.array([1e-12, 1e-6, 0.01, 0.5, 5.0, 100.0, 1e4])
     r = solve(P, wall="rigid", elastic_law=el, permeability_law=perm)
     assert r.effects["elastic_law"] == el and r.effects["permeability_law"] == perm
     ref = np.array([law.rigid_Q(p) for p in P])
