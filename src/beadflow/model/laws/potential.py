@@ -135,14 +135,17 @@ class _HermiteTable:
         y = f(x0 + self.h * np.arange(n + 1))
         m = np.gradient(y, edge_order=2)  # slope times h
         m[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
-        self.y, self.m = y, m
+        y0, y1, m0, m1 = y[:-1], y[1:], m[:-1], m[1:]
+        # the cubic's coefficients per interval, so that a call gathers once (the march calls this on a few
+        # values 4 times a node: its cost is numpy's per-call overhead)
+        self.coef = np.stack([y0, m0, 3.0 * (y1 - y0) - 2.0 * m0 - m1, 2.0 * (y0 - y1) + m0 + m1])
 
     def __call__(self, x):
         t = (x - self.x0) / self.h
         i = np.minimum(np.maximum(t.astype(np.int64), 0), self.n - 1)  # np.clip, without its overhead
         u = t - i
-        y0, y1, m0, m1 = self.y[i], self.y[i + 1], self.m[i], self.m[i + 1]
-        return y0 + u * (m0 + u * (3.0 * (y1 - y0) - 2.0 * m0 - m1 + u * (2.0 * (y0 - y1) + m0 + m1)))
+        c0, c1, c2, c3 = self.coef[:, i]
+        return c0 + u * (c1 + u * (c2 + u * c3))
 
 
 @lru_cache(maxsize=1)

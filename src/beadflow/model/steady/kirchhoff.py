@@ -386,15 +386,21 @@ def _march(pb: _Problem, Q, nodes=True):
     out[:, 0] = W
     blow = np.zeros(Q.size, dtype=bool)
     c_of = pb.closure.c_of_W(Phi, cap)
+    W_min = pb.closure.W_min
+    # the loop's cost is numpy's per-call overhead on a few values: the node columns, contiguous, and the
+    # products with Q, once
+    dchi_n, dchi_h = dchi.T.copy(), dchi_m.T.copy()
+    Qg_n, Qg_h = (Q[:, None] * gfun).T.copy(), (Q[:, None] * g_m).T.copy()
     for j in range(N):
         hj = h[j]
-        k1 = c_of(W) * dchi[:, j] - Q * gfun[:, j]
-        k2 = c_of(W + 0.5 * hj * k1) * dchi_m[:, j] - Q * g_m[:, j]
-        k3 = c_of(W + 0.5 * hj * k2) * dchi_m[:, j] - Q * g_m[:, j]
-        k4 = c_of(W + hj * k3) * dchi[:, j + 1] - Q * gfun[:, j + 1]
+        k1 = c_of(W) * dchi_n[j] - Qg_n[j]
+        k2 = c_of(W + 0.5 * hj * k1) * dchi_h[j] - Qg_h[j]
+        k3 = c_of(W + 0.5 * hj * k2) * dchi_h[j] - Qg_h[j]
+        k4 = c_of(W + hj * k3) * dchi_n[j + 1] - Qg_n[j + 1]
         W = W + hj / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        blow |= ~np.isfinite(W) | (W > cap)
-        W = np.where(np.isfinite(W), np.minimum(np.maximum(W, pb.closure.W_min), cap), cap)
+        finite = np.isfinite(W)
+        blow |= ~finite | (W > cap)
+        W = np.where(finite, np.minimum(np.maximum(W, W_min), cap), cap)
         out[:, j + 1] = W
     if not nodes:
         out = None
