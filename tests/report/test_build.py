@@ -82,9 +82,11 @@ def test_html_escapes_everything_from_the_run_files_and_loads_nothing():
 
 
 def _text_boxes(fig):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """Every text's box as the PDF backend lays it out (72 dpi, unhinted): the pages are only drawn as PDF."""
+    from matplotlib.backends.backend_pdf import PdfFile, RendererPdf
 
-    renderer = FigureCanvasAgg(fig).get_renderer()
+    w, h = fig.get_size_inches()
+    renderer = RendererPdf(PdfFile(io.BytesIO()), 72, h * 72, w * 72)
     for t in fig.texts + [t for ax in fig.axes for t in ax.texts]:
         if t.get_text().strip():
             yield t.get_text(), t.get_window_extent(renderer)
@@ -96,6 +98,7 @@ def test_pdf_pages_keep_every_text_inside_the_page():
     n = 0
     for fig in pages:
         assert tuple(fig.get_size_inches()) == pytest.approx(A4)
+        fig.set_dpi(72)  # as the PDF backend draws it
         box = fig.bbox
         dpi, tol = fig.dpi, 2 / 72 * fig.dpi  # two points
         for text, bb in _text_boxes(fig):  # inside the side margins, and on the page

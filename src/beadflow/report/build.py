@@ -196,16 +196,18 @@ def figures_of(sections) -> list:
 A4 = (8.27, 11.69)  # inches
 MARGIN = 0.6  # inches, every side
 PT = 1 / 72  # inch
+#: Font size (points) at which each word's width is measured once.
+REF_SIZE = 100.0
+#: How far (a fraction of the page width) a table's widths scaled from a larger font size may exceed the
+#: page and the table still be measured at the smaller size (hinted widths do not scale exactly).
+SCALED_MARGIN = 0.06
 
 
 class _Pages:
     """Flows blocks down A4 pages (matplotlib figures): wraps text to measured widths, breaks pages."""
 
     def __init__(self):
-        from matplotlib.backends.backend_agg import RendererAgg
-
         self.pages = []
-        self._renderers = [RendererAgg(10, 10, 100), RendererAgg(10, 10, 1200)]
         self.width = A4[0] - 2 * MARGIN
         self._widths = {}
         self._new_page()
@@ -216,20 +218,26 @@ class _Pages:
         self.y = A4[1] - MARGIN  # inches from the bottom
 
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
-        """Width in inches of ``text`` at ``size`` points: the sum of its words' widths (cached), each the
-        larger of the hinted width at 100 dpi (as Agg draws it) and the exact one (as the PDF draws it)."""
+        """Width in inches of ``text`` at ``size`` points, as the PDF draws it: the sum of its words' widths,
+        each measured once per font (unhinted, as the PDF backend lays text out, with its font fallbacks)
+        at :data:`REF_SIZE` and scaled to ``size`` (unhinted widths are proportional to the size), plus 1%."""
         words = str(text).split(" ")
-        return (sum(self._word_width(w, size, family, weight) for w in words)
-                + (len(words) - 1) * self._word_width(" ", size, family, weight))
+        em = (sum(self._word_width(w, family, weight) for w in words)
+              + (len(words) - 1) * self._word_width(" ", family, weight))
+        return 1.01 * em * size * PT
 
-    def _word_width(self, word: str, size, family, weight) -> float:
-        key = (word, size, family, weight)
+    def _word_width(self, word: str, family, weight) -> float:
+        """Width of ``word`` in ems (cached on the pages)."""
+        key = (word, family, weight)
         if key not in self._widths:
-            from matplotlib.font_manager import FontProperties
+            from matplotlib import font_manager, ft2font
 
-            prop = FontProperties(family=family, size=size, weight=weight)
-            w = [r.get_text_width_height_descent(word or " ", prop, ismath=False)[0] / r.dpi for r in self._renderers]
-            self._widths[key] = 1.01 * max(w)
+            prop = font_manager.FontProperties(family=family, size=REF_SIZE, weight=weight)
+            font = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+            font.clear()
+            font.set_size(REF_SIZE, 72)
+            font.set_text(word or " ", 0.0, flags=ft2font.LoadFlags.NO_HINTING)
+            self._widths[key] = font.get_width_height()[0] / 64 / REF_SIZE
         return self._widths[key]
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
@@ -258,7 +266,7 @@ class _Pages:
         a character while it does not fit, which a few kerned pairs may need)."""
         pieces, start, acc = [], 0, 0.0
         for i, ch in enumerate(word):
-            w = self._word_width(ch, size, family, weight)
+            w = self.text_width(ch, size, family, weight)
             if acc + w > width + 1e-9 and i > start:
                 pieces.append(word[start:i])
                 start, acc = i, 0.0
@@ -335,13 +343,26 @@ class _Pages:
 
     def _fit_columns(self, t: Table, size, pad):
         """Font size and column widths (inches) so that the table fits the page width: the natural widths
-        if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared."""
-        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
-            nat = [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
-                   + 2 * pad for j in range(len(t.columns))]
-            if sum(nat) <= self.width:
-                return s, nat
+        if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared.
+        A smaller size is measured only where the widths at ``size``, scaled, come within
+        :data:`SCALED_MARGIN` of fitting (text widths scale with the size, up to the hinting's rounding)."""
+        def natural(s):
+            return [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
+                    + 2 * pad for j in range(len(t.columns))]
+
+        first = natural(size)
+        if sum(first) <= self.width:
+            return size, first
+        text = sum(first) - 2 * pad * len(first)
+        for s in (7.0, 6.5, 6.0, 5.5):
+            if s < size and text * s / size + 2 * pad * len(first) <= self.width * (1 + SCALED_MARGIN):
+                nat = natural(s)
+                if sum(nat) <= self.width:
+                    return s, nat
         s = 5.0
+        nat = natural(s)
+        if sum(nat) <= self.width:
+            return s, nat
         words = [max(self.text_width(w, s, weight="bold") for w in t.columns[j].split(" ")) for j in range(len(nat))]
         words = [max([w] + [self.text_width(x, s) for r in t.rows for x in str(r[j]).split(" ")]) + 2 * pad
                  for j, w in enumerate(words)]
