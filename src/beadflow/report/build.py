@@ -103,9 +103,12 @@ def figure_from_file(path, key, caption) -> Figure:
 
 
 def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
-    """A :class:`Figure` from a matplotlib figure (rendered reproducibly, tight bounding box)."""
+    """A :class:`Figure` from a matplotlib figure (rendered reproducibly). A figure with a layout engine
+    (constrained layout) is drawn once as laid out; one without is cropped to its tight bounding box (a
+    second drawing)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": "beadflow (matplotlib)"})
+    tight = None if fig.get_layout_engine() is not None else "tight"
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight, metadata={"Software": "beadflow (matplotlib)"})
     return Figure(key, buf.getvalue(), caption)
 
 
