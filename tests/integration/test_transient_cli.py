@@ -173,3 +173,25 @@ def test_transient_refuses_a_million_row_protocol_before_parsing_it(tmp_path):
     path = tmp_path / "p.csv"
     path.write_text("t,P\n" + "".join(f"{k},1\n" for k in range(1_000_000)))
     _one_line_error(["transient", "--protocol", str(path), "--wall", "rigid"], "1000000 rows; at most 200000")
+
+
+def test_transient_in_lab_units_runs_a_step_list_and_draws_it_in_seconds(tmp_path):
+    """``transient SCENE --protocol steps.txt``: the controller's step list (mbar, s), as `protocol --out` writes
+    it, answered per step in seconds and mL/min; its JSON strict, each step's hold the list's."""
+    steps = tmp_path / "steps.txt"
+    steps.write_text("50\t4\n100\t5\n")
+    out = tmp_path / "lab"
+    res = runner.invoke(app, ["transient", str(EXAMPLE / "rigid-syringe"), "--E-s", "25 kPa", "--Phi", "0.15",
+                              "--protocol", str(steps), "--cells", "48", "--no-estimate", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "step 2: 50 -> 100 mbar, hold 5 s" in res.stdout and "mL/min" in res.stdout
+    d = json.loads((out / "transient.json").read_text(), parse_constant=lambda c: pytest.fail(c))["lab"]
+    assert [s["hold_s"] for s in d["steps"]] == pytest.approx([4.0, 5.0], rel=1e-12)
+    assert d["t_s"][-1] == pytest.approx(9.0, rel=1e-12)
+    assert d["steps"][1]["q_steady_mL_per_min"] > d["steps"][0]["q_steady_mL_per_min"] > 0
+    assert (out / "transient.png").stat().st_size > 0
+    _one_line_error(["transient", str(EXAMPLE / "rigid-syringe"), "--E-s", "25 kPa", "--Phi", "0.15", "--protocol",
+                     str(steps), "--to", "50 mbar"], "replaces --to")
+    steps.write_text("50\t4\nfifty\t5\n")
+    _one_line_error(["transient", str(EXAMPLE / "rigid-syringe"), "--E-s", "25 kPa", "--Phi", "0.15", "--protocol",
+                     str(steps)], "steps.txt:2: expected 'set point<TAB>hold'")

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from beadflow.errors import InputError
-from beadflow.lab.protocol import (controller_lines, lab_step, load_scene, model_kwargs, plan, settle_step,
-                                   step_protocol, time_scale, to_model_time, to_seconds)
+from beadflow.lab.protocol import (controller_lines, lab_step, lab_steps, load_scene, model_kwargs, plan,
+                                   read_step_list, settle_step, step_protocol, time_scale, to_model_time, to_seconds)
 from beadflow.lab.scene import Scene
 from beadflow.model.transient import Protocol, relaxation_time, simulate
 
@@ -170,3 +170,41 @@ def test_lab_step_is_the_dimensionless_step_scaled(rigid):
     d = lab.to_dict()
     np.testing.assert_allclose(d["q_out_mL_per_min"], ref.Q_out * flow, rtol=1e-9)
     assert d["q_steady_mL_per_min"] == pytest.approx(ref.holds[0]["Q_steady"] * flow, rel=1e-9)
+
+
+def test_a_step_list_is_the_dimensionless_protocol_scaled(rigid, tmp_path):
+    """``lab_steps`` on the controller's step list (mbar, s) against the dimensionless steps computed here from
+    run.toml's values: set points plus the reservoir head over E_s, holds over mu l0^2/(k_bar E_s)."""
+    E_s, Phi = 25e3, 0.15
+    path = tmp_path / "steps.txt"
+    path.write_text("# set point [mbar]\thold [s]\n20\t4\n\n50, 6\n35 5\n")
+    steps = read_step_list(path)
+    assert steps == [(2000.0, 4.0), (5000.0, 6.0), (3500.0, 5.0)]
+    lab = lab_steps(rigid, E_s, Phi, steps, p_from=1000.0, wall="rigid", cells=48, error_estimate=False)
+    k_bar = rigid.r_b**2 / 150.0
+    unit = rigid.mu * rigid.l0**2 / (k_bar * E_s)
+    flow = k_bar * E_s * rigid.r0**2 / (rigid.mu * rigid.l0) * 60e6  # mL/min of Q = 1
+    head = rigid.rho * rigid.g * rigid.level0
+    ref = simulate(Protocol.from_steps([((p + head) / E_s, h / unit) for p, h in steps], P0=(1000.0 + head) / E_s),
+                   L=rigid.rho * rigid.g * rigid.l0 / E_s, Phi=Phi, wall="rigid", cells=48, error_estimate=False)
+    np.testing.assert_allclose(lab.t_s, ref.t * unit, rtol=1e-12)
+    d = json.loads(json.dumps(lab.to_dict(), allow_nan=False))
+    np.testing.assert_allclose(d["q_out_mL_per_min"], ref.Q_out * flow, rtol=1e-9)
+    assert [s["set_point_Pa"] for s in d["steps"]] == [2000.0, 5000.0, 3500.0]
+    assert [s["set_point_before_Pa"] for s in d["steps"]] == [1000.0, 2000.0, 5000.0]
+    for st, h in zip(d["steps"], ref.holds):
+        assert st["hold_s"] == pytest.approx((h["t_end"] - h["t_start"]) * unit, rel=1e-12)
+        assert st["q_steady_mL_per_min"] == pytest.approx(h["Q_steady"] * flow, rel=1e-9)
+        assert st["settling_s"]["1%"] == pytest.approx(h["settling_time"]["1%"] * unit, rel=1e-9)
+    assert "step 3: 50 -> 35 mbar, hold 5 s" in lab.summary()
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("", "no steps"), ("50\n", "txt:1: "), ("50\t-3\n", "txt:1: "), ("20\t5\nabc\t5\n", "txt:2: "),
+    ("nan\t5\n", "txt:1: "), ("50\t5\t7\n", "txt:1: "),
+])
+def test_a_bad_step_list_is_refused_naming_the_line(tmp_path, text, needle):
+    path = tmp_path / "steps.txt"
+    path.write_text(text)
+    with pytest.raises(InputError, match=needle):
+        read_step_list(path)

@@ -21,7 +21,9 @@ HELP = (
     "With a SCENE (a run folder, run.toml or scene file) the step is the controller's, in lab units: "
     "beadflow transient SCENE --E-s '8 kPa' --Phi 0.25 --from '50 mbar' --to '100 mbar' (or --fit FIT_DIR for "
     "Phi and E_s) answers in seconds and mL/min, held until it settles unless --hold is given. Without a "
-    "SCENE the inputs are the model's groups (--P0, --P, --L, --S, --T, --Phi) and time is in mu l0^2/(k_bar E_s)."
+    "SCENE the inputs are the model's groups (--P0, --P, --L, --S, --T, --Phi) and time is in mu l0^2/(k_bar E_s). "
+    "With a SCENE, --protocol FILE is a step list (set point in mbar <TAB> hold in s per line, as `beadflow protocol "
+    "--out` writes steps.txt) run from the steady state at --from."
 )
 
 
@@ -127,7 +129,8 @@ def transient_cmd(
                                 "0.1% settling times of a small step)."),
     protocol: Path = Option(None, "--protocol", help="CSV with columns t,P: a pressure history (a measured log is "
                                   "simplified to tolerance 1e-3 of its range); starts from the steady state at --P0 "
-                                  "if given, else at its first pressure."),
+                                  "if given, else at its first pressure. With SCENE: a step list, set point (mbar) "
+                                  "and hold (s) per line."),
     cells: int = Option(256, "--cells", help=f"Finite-volume cells (faces at Chebyshev nodes), 16 to {MAX_CELLS}."),
     rtol: float = Option(1e-6, "--rtol", help="Relative tolerance of the time integration."),
     no_estimate: bool = Option(False, "--no-estimate", help="Skip the half-resolution rerun that estimates the error."),
@@ -212,24 +215,39 @@ def _lab_step(scene_path, fit_dir, E_s, Phi, p_from, p_to, hold, wall, times, ce
     from beadflow.lab.protocol import inlet_pressure, lab_step, load_scene
     from beadflow.units import to_si
 
+    from beadflow.lab.protocol import lab_steps, read_step_list
+
     given = [n for n, v in (("--P0", groups["P0"]), ("--P", groups["P"]), ("--S", groups["S"]),
-                            ("--protocol", groups["protocol"]), ("--t-end", groups["t_end"])) if v is not None]
+                            ("--t-end", groups["t_end"])) if v is not None]
     if given:
-        raise InputError(f"{', '.join(given)}: with a SCENE give --from/--to (set points with units) and --hold")
-    if p_to is None:
-        raise InputError("--to is required with a SCENE (the set point after the step, e.g. '100 mbar')")
+        raise InputError(f"{', '.join(given)}: with a SCENE give --from/--to (set points with units) and --hold, "
+                         "or --protocol (a step list)")
+    steps = None
+    if groups["protocol"] is not None:
+        if p_to is not None or hold is not None or times is not None:
+            raise InputError("--protocol (a step list: set point <TAB> hold per line) replaces --to, --hold and "
+                             "--times; give one or the other")
+        steps = read_step_list(groups["protocol"])
+    elif p_to is None:
+        raise InputError("--to is required with a SCENE (the set point after the step, e.g. '100 mbar'), or "
+                         "--protocol (a step list)")
     scene, _, _ = load_scene(scene_path)
     E, phi, _, fit = model_inputs(fit_dir, E_s, Phi)
-    a, b = (to_si(x, "[pressure]", key=k) for x, k in ((p_from, "--from"), (p_to, "--to")))
-    for name, p in (("--from", a), ("--to", b)):
+    a = to_si(p_from, "[pressure]", key="--from")
+    points = [("--from", a)] + ([("--to", to_si(p_to, "[pressure]", key="--to"))] if steps is None else
+                                [(f"step {k} of --protocol", p) for k, (p, _) in enumerate(steps, 1)])
+    for name, p in points:
         if not (math.isfinite(p) and 0 <= p <= MAX_P * E):
             raise InputError(f"{name} must be a set point from 0 to {MAX_P * E / 1e5:g} bar, got {p:g} Pa")
     out_times = _parse_times(times) if times is not None else None
     if wall is None:
-        wall = predict_wall(scene, inlet_pressure(scene, [a, b]), E, phi, fit)
+        wall = predict_wall(scene, inlet_pressure(scene, [p for _, p in points]), E, phi, fit)
     with live_bar("integrating", "segments") as progress:
-        return lab_step(scene, E, phi, a, b, wall=wall, hold=hold, times_s=out_times, cells=cells, rtol=rtol,
-                        error_estimate=not no_estimate, progress=progress)
+        if steps is not None:
+            return lab_steps(scene, E, phi, steps, p_from=a, wall=wall, cells=cells, rtol=rtol,
+                             error_estimate=not no_estimate, progress=progress)
+        return lab_step(scene, E, phi, a, points[1][1], wall=wall, hold=hold, times_s=out_times, cells=cells,
+                        rtol=rtol, error_estimate=not no_estimate, progress=progress)
 
 
 def _json(r, proto) -> dict:
@@ -276,13 +294,15 @@ def _lab_figure(rep, lab):
     """The transient figure in seconds and mL/min, titled with the scene and the step (run text escaped)."""
     import numpy as np
 
-    fig = rep.figure(lab.scaled(), time_label="time since the step  [s]", flow_label="flow  [mL/min]")
+    since = "the step" if len(lab.set_points_Pa) == 2 else "the first step"
+    fig = rep.figure(lab.scaled(), time_label=f"time since {since} (s)", flow_label="flow (mL/min)")
     legend = fig.axes[1].get_legend()
     for t in legend.get_texts() if legend is not None else ():
         t.set_text(f"{t.get_text()} s")
-    a, b = (p / 100.0 for p in lab.set_points_Pa)
+    mbar = [p / 100.0 for p in lab.set_points_Pa]
+    steps = f"{mbar[0]:g} -> {mbar[1]:g} mbar" if len(mbar) == 2 else f"{len(mbar) - 1} steps from {mbar[0]:g} mbar"
     err = lab.result.estimated_rel_error
-    title = (f"{lab.scene_id}: {a:g} -> {b:g} mbar, wall {lab.result.wall}, E_s = {lab.E_s:g} Pa, Phi = {lab.Phi:g}; "
+    title = (f"{lab.scene_id}: {steps}, wall {lab.result.wall}, E_s = {lab.E_s:g} Pa, Phi = {lab.Phi:g}; "
              f"est. rel. error {'not estimated' if not np.isfinite(err) else f'{err:.1g}'}")
     fig.suptitle(title.replace("$", r"\$"), fontsize=9)
     return fig

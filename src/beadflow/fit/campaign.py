@@ -39,7 +39,7 @@ HOLDS = ("auto", "on", "off", "none")
 def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = "auto", tolerance: float = 1e-3,
                  hold_cells: int = 96, factor_tol: float = FACTOR_TOL, max_iter: int = MAX_ITER,
                  relaxation: bool = False, relaxation_options: dict | None = None, progress=None,
-                 relaxation_progress=None) -> CampaignFit:
+                 relaxation_progress=None, steady=None) -> CampaignFit:
     """Fit ``Phi`` and ``E_s`` with every hold checked against the time-dependent model, then (asked for)
     the relaxation fit.
 
@@ -61,6 +61,9 @@ def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = 
         campaign is returned without it and the error in ``relaxation_error``.
     progress, relaxation_progress : callable, optional
         ``progress(done, total)`` of every steady fit (its total grows with each refit) and of the relaxation fit.
+    steady : RigidFit, optional
+        The steady fit of ``out_dirs`` with exactly ``settings``, if the caller has made it already (it is
+        not made again; a fit with other settings is refused).
 
     Returns
     -------
@@ -71,7 +74,9 @@ def fit_campaign(out_dirs, settings: FitSettings | None = None, *, holds: str = 
     if holds not in HOLDS:
         raise OptionError("holds", holds, HOLDS)
     settings = settings or FitSettings()
-    steady = fit_rigid(out_dirs, settings, progress=progress)
+    if steady is not None and steady.settings != settings:
+        raise ValueError("fit_campaign: the steady fit given was made with other settings")
+    steady = steady if steady is not None else fit_rigid(out_dirs, settings, progress=progress)
     check = None
     warnings = []
     if holds != "none":

@@ -7,6 +7,7 @@ and ``k_bar``; ``E_s`` comes from a fit or a prior. Times given as text go throu
 (:func:`beadflow.units.to_si`), so ``"30 s"`` and ``"0.5 min"`` are the same hold.
 
 * :func:`lab_step`: a controller step (set points in Pa) answered in seconds and mL/min (:class:`LabTransient`);
+  :func:`lab_steps` the same for a step list (:func:`read_step_list`, the controller's format);
 * :func:`plan`: the hold each step of a campaign needs, each step integrated until settled
   (:func:`settle_step`); :func:`load_scene` finds the set points (a scene file's ladder, a run's log);
   :func:`controller_lines` is the step list as the controller takes it.
@@ -37,6 +38,69 @@ def to_model_time(scene, t, E_s):
     """Seconds (array or text with units) to the model's dimensionless time."""
     t = seconds(t) if isinstance(t, str) else np.asarray(t, dtype=float)
     return t / time_scale(scene, E_s)
+
+
+def read_step_list(path, *, unit: str = "mbar") -> list:
+    """``[(set point Pa, hold s)]`` from a controller step list: one ``set point<TAB>hold`` line per step
+    (tabs, spaces or a comma between them; set point in ``unit``, hold in seconds), as :func:`controller_lines`
+    writes it (``beadflow protocol --out`` writes it to ``steps.txt``). Blank lines and ``#`` comments are
+    skipped; at most :data:`MAX_STEPS` steps. Errors name the line."""
+    import re
+    from pathlib import Path
+
+    from beadflow.fileio import read_regular
+    from beadflow.units import unit_factor_to_si
+
+    path = Path(path)
+    data = read_regular(path, "a step list")
+    try:
+        if b"\0" in data:
+            raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError("the step list is not text; need lines 'set point<TAB>hold' (mbar, s)", path=path) from None
+    f = unit_factor_to_si(unit, "[pressure]")
+    steps = []
+    for n, line in enumerate(text.splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        cells = [c for c in re.split(r"[\s,;]+", line) if c]
+        try:
+            p, hold = (float(c) for c in cells) if len(cells) == 2 else (None, None)
+        except ValueError:
+            p = hold = None
+        if p is None or not (np.isfinite(p) and p >= 0 and np.isfinite(hold) and hold > 0):
+            raise InputError(f"expected 'set point<TAB>hold' ({unit} >= 0, seconds > 0), got {line[:80]!r}", path=path,
+                             line=n)
+        steps.append((p * f, hold))
+        if len(steps) > MAX_STEPS:
+            raise InputError(f"more than {MAX_STEPS} steps", path=path, line=n)
+    if not steps:
+        raise InputError("the step list has no steps; need lines 'set point<TAB>hold' (mbar, s)", path=path)
+    return steps
+
+
+def lab_steps(scene, E_s, Phi, steps, *, p_from: float = 0.0, wall: str | None = None, cells: int = 256,
+              rtol: float = 1e-6, error_estimate: bool = True, progress=None) -> LabTransient:
+    """The controller's step list ``steps`` (``[(set point Pa, hold s)]``, :func:`read_step_list`) from the
+    steady state at set point ``p_from`` (Pa), in one integration, answered in lab units."""
+    from beadflow.model.transient import Protocol, relaxation_time, simulate
+
+    wall = wall or scene.model_wall
+    kw = model_kwargs(scene, E_s, Phi, wall)
+    unit = time_scale(scene, E_s)
+    total = sum(h for _, h in steps) / unit
+    if not total <= LONGEST * relaxation_time(Phi):
+        raise InputError(f"the step list lasts {total * unit:.3g} s, beyond {LONGEST:g} relaxation times "
+                         f"({LONGEST * relaxation_time(Phi) * unit:.3g} s)")
+    P = lambda p: float(scene.P(inlet_pressure(scene, p), E_s))
+    proto = Protocol.from_steps([(P(p), h / unit) for p, h in steps], P0=P(p_from))
+    r = simulate(proto, cells=cells, rtol=rtol, error_estimate=error_estimate, progress=progress, **kw)
+    return LabTransient(result=r, scene_id=scene.run_id, E_s=float(E_s), Phi=float(Phi), time_unit_s=float(unit),
+                        flow_unit_m3_per_s=float(scene.flow_scale(E_s)),
+                        set_points_Pa=(float(p_from), *(float(p) for p, _ in steps)),
+                        head_Pa=float(scene.head_pressure(scene.level0)))
 
 
 def to_seconds(scene, t, E_s):
@@ -373,7 +437,21 @@ class LabTransient:
     def settling_s(self) -> dict:
         return {k: float(v) * self.time_unit_s for k, v in self.hold["settling_time"].items()}
 
+    def steps(self) -> list:
+        """Each hold in lab units: set points before and after (Pa), hold (s), steady and end flows (mL/min),
+        bias, settling times (s; None where not settled within the hold)."""
+        u = self.time_unit_s
+        fin = lambda v: float(v) * u if np.isfinite(v) else None
+        return [dict(set_point_before_Pa=float(a), set_point_Pa=float(b), hold_s=(h["t_end"] - h["t_start"]) * u,
+                     q_steady_mL_per_min=float(self.flow_mL_per_min(h["Q_steady"])),
+                     q_end_mL_per_min=float(self.flow_mL_per_min(h["Q_end"])),
+                     bias=float(h["bias"]) if np.isfinite(h["bias"]) else None,
+                     settling_s={k: fin(v) for k, v in h["settling_time"].items()})
+                for a, b, h in zip(self.set_points_Pa[:-1], self.set_points_Pa[1:], self.result.holds)]
+
     def summary(self) -> str:
+        if len(self.result.holds) > 1:
+            return self._history_summary()
         h, r = self.hold, self.result
         a, b = (p / 100.0 for p in self.set_points_Pa)
         fmt = lambda v: "not settled" if not np.isfinite(v) else f"{v:.3g} s"
@@ -389,8 +467,24 @@ class LabTransient:
             f"  settling to 1%: {fmt(st['1%'])}, to 0.1%: {fmt(st['0.1%'])}; "
             f"est. rel. error {'not estimated' if not np.isfinite(err) else f'{err:.1g}'}"])
 
+    def _history_summary(self) -> str:
+        r = self.result
+        fmt = lambda v: "not settled" if v is None else f"{v:.3g} s"
+        err = r.estimated_rel_error
+        lines = [f"{self.scene_id}: wall {r.wall}, E_s = {self.E_s:g} Pa, Phi = {self.Phi:g}; {len(r.holds)} steps from "
+                 f"{self.set_points_Pa[0] / 100:g} mbar (inlet pressures add the reservoir head, "
+                 f"{self.head_Pa / 100:.4g} mbar), time unit {self.time_unit_s:.3g} s; "
+                 f"est. rel. error {'not estimated' if not np.isfinite(err) else f'{err:.1g}'}"]
+        for k, st in enumerate(self.steps(), 1):
+            lines.append(f"  step {k}: {st['set_point_before_Pa'] / 100:g} -> {st['set_point_Pa'] / 100:g} mbar, hold "
+                         f"{st['hold_s']:.4g} s: steady {st['q_steady_mL_per_min']:.4g} mL/min, at the end "
+                         f"{st['q_end_mL_per_min']:.4g} mL/min; settling to 1%: {fmt(st['settling_s']['1%'])}, "
+                         f"to 0.1%: {fmt(st['settling_s']['0.1%'])}")
+        return "\n".join(lines)
+
     def to_dict(self) -> dict:
-        """JSON-ready, strict (NaN as None): times in s, flows in mL/min, and the scales."""
+        """JSON-ready, strict (NaN as None): times in s, flows in mL/min, and the scales; the keys of a single
+        step are those of the last hold, ``steps`` has every hold."""
         from beadflow.serialize import jsonable
 
         r, h = self.result, self.hold
@@ -404,7 +498,7 @@ class LabTransient:
             q_end_mL_per_min=float(self.flow_mL_per_min(h["Q_end"])), bias=fin(h["bias"]),
             settling_s={k: fin(v) for k, v in self.settling_s().items()}, hold_s=(h["t_end"] - h["t_start"]) * self.time_unit_s,
             length_change=r.length_change.tolist(), estimated_rel_error=fin(r.estimated_rel_error), status=r.status,
-            cells=r.cells, groups=r.groups, P=[h["P_before"], h["P"]]))
+            cells=r.cells, groups=r.groups, P=[h["P_before"], h["P"]], steps=self.steps()))
 
     def history_frame(self):
         """``t_s, p_inlet_Pa, q_out_mL_per_min, q_in_mL_per_min, length_change`` at the output times."""

@@ -64,12 +64,18 @@ def fit_body(rigid_dirs, settings):
         from beadflow.fit import FitSettings, fit_rigid
         from beadflow.fit.campaign import fit_campaign
 
+        from beadflow.fit.flow import model_wall
+        from beadflow.lab.scene import Scene
+
         fs = settings["fit"]
         base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
         if fit_takes_rtol():
             base["rtol"] = settings["solver"]["rtol"]
-        # 1. a first fit with every effect on gives the values at which the effects are judged
-        first = fit_rigid(rigid_dirs, FitSettings(**base), progress=progress)
+        # 1. a first fit with every effect on gives the values at which the effects are judged (bending is
+        # off where every run is a rigid tube, whose model has none: the same fit, and then the same
+        # settings as the fit of step 2 whenever gravity stays on, which then is not repeated)
+        tubes = all(model_wall(Scene.load(d / "run.toml")) == "rigid" for d in rigid_dirs)
+        first = fit_rigid(rigid_dirs, FitSettings(**base, bending=not tubes), progress=progress)
         ledgers = [_scene_effects(d, first.Phi, first.E_s, settings) for d in rigid_dirs]
         opts = [led.solve_options() for led in ledgers]
         gravity = any(o["gravity"] == "on" for o in opts)
@@ -81,7 +87,8 @@ def fit_body(rigid_dirs, settings):
         chosen = FitSettings(**base, wall=wall if compliant else "auto", gravity=gravity, bending=bending)
         campaign = fit_campaign(rigid_dirs, chosen, holds=settings["effects"]["transient"],
                                 tolerance=settings["effects"]["tolerance"], relaxation=fs["permeability"],
-                                progress=progress, relaxation_progress=progress)
+                                progress=progress, relaxation_progress=progress,
+                                steady=first if first.settings == chosen else None)
         if campaign.relaxation_error is not None:
             raise campaign.relaxation_error
         campaign.save(tmp)

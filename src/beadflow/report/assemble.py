@@ -290,7 +290,7 @@ def solver_section(c: Campaign) -> Section:
                  f"predicted run: largest estimated relative error {number(solver['max_estimated_rel_error'], 2)}, "
                  f"largest difference from the paper's finite-difference scheme (newton-fd, its own tolerance 1e-4) "
                  f"{number(solver['max_diff_newton_fd'], 2)}; {number(solver['elapsed_s']['per_point_ms'], 3)} ms a "
-                 f"point ({solver['n_points']} points, median of 3)."))
+                 f"point ({solver['n_points']} points, one solve each)."))
     return sec
 
 
@@ -557,12 +557,9 @@ def solver_check(c: Campaign) -> dict:
             kw["bending"] = opts.get("bending", "on")
         else:
             kw.pop("S", None), kw.pop("T", None)
-        ts = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            r = solve(rtol=rtol, **kw)
-            ts.append(time.perf_counter() - t0)
-        times.append(float(np.median(ts)))
+        t0 = time.perf_counter()
+        r = solve(rtol=rtol, **kw)
+        times.append(time.perf_counter() - t0)
         ok = np.asarray(r.status) == "ok"
         errs.append(float(np.nanmax(np.asarray(r.estimated_rel_error)[ok])) if ok.any() else float("nan"))
         if kw.get("bending", "on") == "on":
