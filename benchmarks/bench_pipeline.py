@@ -2,18 +2,22 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--repeats 3] [--against OTHER/src]
 
-Each repeat copies the bundled example into a temporary folder (the repository is not touched) and runs
-``python -m beadflow run --force pipeline.toml`` there in a fresh process, as a user would: process start,
-imports, every stage and the report (HTML, JSON, PDF). Reported: the median wall time and CPU seconds of
-the whole process, the CPU seconds of each stage (imports a stage triggers count in that stage), and the
-second, skipping run. ``--against`` alternates every repeat with the same run on another source tree
-(e.g. a ``git worktree`` of an older commit), so both see the same machine load; ``uptime`` is printed.
+Each repeat copies the bundled example (of the tree that runs) into a temporary folder (the repository is
+not touched) and runs ``beadflow run --force pipeline.toml`` there in a fresh process, as a user would and
+with what the CLI runs by default: process start, imports, every stage and the report (HTML, JSON, PDF).
+Reported: the median wall time and CPU seconds of the whole process (user + system of it and of every
+child it waited for, from ``getrusage``: work done in forked children counts), the CPU seconds of each
+stage in the main process (imports a stage triggers count in that stage), and the second, skipping run.
+``--against`` alternates every repeat with the same run on another source tree (e.g. ``git archive`` of an
+older commit unpacked, its ``src/``), so both see the same machine load; ``uptime`` is printed. The stage
+table is printed as Markdown (docs/pipeline.md quotes it).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -63,10 +67,13 @@ def one_run(src: Path, root: Path, force: bool = True, where: Path | None = None
     driver.write_text(DRIVER)
     env = dict(os.environ, PYTHONPATH=str(src), MPLBACKEND="Agg")
     args = [sys.executable, str(driver), "run", str(path)] + (["--force"] if force else [])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = subprocess.run(args, env=env, cwd=tmp, capture_output=True, text=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode:
         raise SystemExit(f"`beadflow run` failed ({src}):\n{out.stderr[-2000:]}")
     rec = json.loads((tmp / "driver.py.json").read_text())
+    rec["cpu_all"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     stages, start = {}, None
     for msg, cpu, _wall in rec["marks"]:
         name, _, what = msg.partition(": ")
@@ -104,20 +111,27 @@ def main() -> None:
             rec["again_wall"] = again["wall"]
             shutil.rmtree(rec["dir"], ignore_errors=True)
             runs[key].append(rec)
-            print(f"  {key}: {rec['wall']:.1f} s wall, {rec['cpu']:.1f} s CPU", flush=True)
+            print(f"  {key}: {rec['wall']:.1f} s wall, {rec['cpu_all']:.1f} s CPU ({rec['cpu']:.1f} s in the main "
+                  f"process after its start)", flush=True)
     print(_uptime())
     for key, recs in runs.items():
         wall = [r["wall"] for r in recs]
         print(f"{key} ({trees[key]}): `beadflow run --force` median {statistics.median(wall):.1f} s wall "
-              f"(min {min(wall):.1f}, max {max(wall):.1f}), {statistics.median(r['cpu'] for r in recs):.1f} s CPU "
+              f"(min {min(wall):.1f}, max {max(wall):.1f}), {statistics.median(r['cpu_all'] for r in recs):.1f} s CPU "
               f"over {len(recs)}; up-to-date rerun {statistics.median(r['again_wall'] for r in recs):.2f} s")
     names = list(dict.fromkeys(n for recs in runs.values() for r in recs for n in r["stages"]))
-    print(f"{'stage (median CPU s)':28s}" + "".join(f"{k:>10s}" for k in runs))
+    med = lambda recs, f: statistics.median(f(r) for r in recs)
+    print("| stage (median CPU s) | " + " | ".join(runs) + " |")
+    print("|---|" + "---:|" * len(runs))
     for n in names:
-        cells = [statistics.median(r["stages"].get(n, float("nan")) for r in recs) for recs in runs.values()]
-        print(f"{n:28s}" + "".join(f"{c:10.1f}" for c in cells))
-    print(f"{'outside the stages':28s}" + "".join(
-        f"{statistics.median(r['cpu'] - sum(r['stages'].values()) for r in recs):10.1f}" for recs in runs.values()))
+        print(f"| {n} | " + " | ".join(f"{med(recs, lambda r: r['stages'].get(n, float('nan'))):.1f}"
+                                       for recs in runs.values()) + " |")
+    print("| outside the stages (start, imports, checks, children) | " + " | ".join(
+        f"{med(recs, lambda r: r['cpu_all'] - sum(r['stages'].values())):.1f}" for recs in runs.values()) + " |")
+    print("| whole process | " + " | ".join(f"{med(recs, lambda r: r['cpu_all']):.1f}" for recs in runs.values()) + " |")
+    if len(runs) == 2:
+        a, b = (med(recs, lambda r: r["cpu_all"]) for recs in runs.values())
+        print(f"against / this: {b / a:.2f}x in CPU seconds")
 
 
 if __name__ == "__main__":
