@@ -201,9 +201,6 @@ MARGIN = 0.6  # inches, every side
 PT = 1 / 72  # inch
 #: Font size (points) at which each word's width is measured once.
 REF_SIZE = 100.0
-#: How far (a fraction of the page width) a table's widths scaled from a larger font size may exceed the
-#: page and the table still be measured at the smaller size (hinted widths do not scale exactly).
-SCALED_MARGIN = 0.06
 
 
 class _Pages:
@@ -347,25 +344,14 @@ class _Pages:
     def _fit_columns(self, t: Table, size, pad):
         """Font size and column widths (inches) so that the table fits the page width: the natural widths
         if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared.
-        A smaller size is measured only where the widths at ``size``, scaled, come within
-        :data:`SCALED_MARGIN` of fitting (text widths scale with the size, up to the hinting's rounding)."""
-        def natural(s):
-            return [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
-                    + 2 * pad for j in range(len(t.columns))]
-
-        first = natural(size)
-        if sum(first) <= self.width:
-            return size, first
-        text = sum(first) - 2 * pad * len(first)
-        for s in (7.0, 6.5, 6.0, 5.5):
-            if s < size and text * s / size + 2 * pad * len(first) <= self.width * (1 + SCALED_MARGIN):
-                nat = natural(s)
-                if sum(nat) <= self.width:
-                    return s, nat
+        Text widths are proportional to the size (:meth:`text_width`), so they are measured at ``size`` only."""
+        text = [max([self.text_width(t.columns[j], size, weight="bold")] + [self.text_width(r[j], size) for r in t.rows])
+                for j in range(len(t.columns))]
+        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
+            nat = [w * s / size + 2 * pad for w in text]
+            if s <= size and sum(nat) <= self.width:
+                return s, nat
         s = 5.0
-        nat = natural(s)
-        if sum(nat) <= self.width:
-            return s, nat
         words = [max(self.text_width(w, s, weight="bold") for w in t.columns[j].split(" ")) for j in range(len(nat))]
         words = [max([w] + [self.text_width(x, s) for r in t.rows for x in str(r[j]).split(" ")]) + 2 * pad
                  for j, w in enumerate(words)]
