@@ -157,6 +157,13 @@ def test_controller_lines_are_set_point_tab_hold():
     assert controller_lines(d, unit="kPa") == ["2\t15", "2.39\t21"]
 
 
+def test_the_controller_step_list_reads_back_as_the_plan(tmp_path):
+    """What ``protocol --out`` writes to steps.txt is what ``transient SCENE --protocol`` reads."""
+    d = dict(steps=[dict(set_point_Pa=2000.0, hold_s=15.0), dict(set_point_Pa=2390.0, hold_s=21.0)])
+    (tmp_path / "steps.txt").write_text("\n".join(controller_lines(d)) + "\n")
+    assert read_step_list(tmp_path / "steps.txt") == [(s["set_point_Pa"], s["hold_s"]) for s in d["steps"]]
+
+
 def test_lab_step_is_the_dimensionless_step_scaled(rigid):
     E_s, Phi = 25e3, 0.15
     lab = lab_step(rigid, E_s, Phi, 2000.0, 5000.0, wall="rigid", times_s=[0.5, 1.0, 5.0], cells=48, error_estimate=False)
