@@ -24,6 +24,9 @@ def fit_cmd(
     out_dirs: list[Path] = Argument(..., metavar="OUT_DIR...", help="Ingest output folders of rigid runs."),
     out: Path = Option(None, "--out", "-o", help="Fit folder (default: data/processed/fit/<run ids>)."),
     all_steps: bool = Option(False, "--all-steps", help="Fit every step with a flow, not only steady ones."),
+    law: str = Option("mackenzie", "--law", help="The closure fitted: mackenzie (the paper's: Mackenzie stiffness, "
+                           "Kozeny-Carman permeability; Phi and E_s), power (also the stiffness exponent n of "
+                           "M = (4/9) phi^-n) or power-both (also the permeability exponent m of k = phi^m)."),
     wall: str = Option("auto", "--wall", help="Model: auto (rigid closed form, or membrane when run.toml "
                              "gives the syringe's [wall]), rigid, membrane or coupled."),
     scale_covar: bool = Option(False, "--scale-covar", help="Rescale the uncertainties by the reduced "
@@ -64,7 +67,7 @@ def fit_cmd(
         raise InputError(f"--holds {holds!r}; allowed: {', '.join(HOLDS)}")
     preflight(out, "fit.json", "fit", "fit")
     settings = FitSettings(
-        all_steps=all_steps, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
+        all_steps=all_steps, law=law, wall=wall, scale_covar=scale_covar, scan=not no_scan, guess_Phi=guess_phi,
         guess_E_s=to_si(guess_e_s, "[pressure]", key="--guess-E-s"),
         scan_E_s=parse_pair(scan_e_s, "--scan-E-s", convert=lambda v: to_si(v, "[pressure]", key="--scan-E-s"),
                             example="'100 Pa, 10 MPa'"),

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from beadflow.fit.data import Design
-from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
+from beadflow.fit.model import bounds
 
 #: A used step departs from the fitted Darcy line by at least this many standard errors for ``E_s``
 #: to be identified (below: warning).
@@ -41,7 +41,7 @@ def check_fit(fit, design: Design) -> list:
     if not res.errorbars or fit.covariance is None:
         out.append("lmfit could not estimate the covariance (singular Jacobian): the data do not determine both "
                    "Phi and E_s; no standard errors")
-    out += on_bounds(res.params, {"Phi": PHI_BOUNDS, "log10_E_s": LOG10_E_S_BOUNDS})
+    out += on_bounds(res.params, bounds(fit.settings.law))
     nfree = int(res.nfree)
     if nfree <= 0:
         out.append(f"as many steps as parameters ({fit.n_steps}): no degrees of freedom to check the fit; no "

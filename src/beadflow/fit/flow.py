@@ -22,6 +22,7 @@ import numpy as np
 from beadflow.errors import InputError, OptionError
 from beadflow.lab.scene import Scene
 from beadflow.model.asymptotics import Q_darcy, Q_plateau, Q_rigid
+from beadflow.model.laws import make_closure
 
 #: Walls of :func:`flow_rate` (``auto`` resolves per scene with :func:`model_wall`).
 WALLS = ("auto", "rigid", "membrane", "coupled")
@@ -110,7 +111,7 @@ def model_wall(scene: Scene, wall: str = "auto") -> str:
 
 
 def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=0.0, wall="membrane",
-              rtol=1e-8):
+              rtol=1e-8, elastic_law=None, permeability_law=None):
     """Steady dimensional flow rate of the reduced model, m^3/s.
 
     Parameters
@@ -134,6 +135,8 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
         Model of the points with a finite ``stiffness``.
     rtol : float
         Relative accuracy of the deformable solves.
+    elastic_law, permeability_law : str or law instance, optional
+        The closure (as :func:`beadflow.solve` takes them; default the paper's).
 
     Returns
     -------
@@ -146,7 +149,8 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
     Q = np.empty(p.shape)
     rigid = ~np.isfinite(stiffness)
     if rigid.any():
-        Q[rigid] = Q_rigid(p[rigid] / E_s[rigid], weight[rigid] / E_s[rigid], Phi[rigid])
+        closure = None if elastic_law is None and permeability_law is None else make_closure(elastic_law, permeability_law)
+        Q[rigid] = Q_rigid(p[rigid] / E_s[rigid], weight[rigid] / E_s[rigid], Phi[rigid], closure)
     from beadflow.model.solve import solve
     for soft, layers in ((~rigid & (bending > 0), "on"), (~rigid & (bending == 0), "off")):
         if not soft.any():
@@ -154,7 +158,8 @@ def flow_rate(p_inlet, Phi, E_s, weight, conductance, stiffness=np.inf, bending=
         E = E_s[soft]
         T = bending[soft] if layers == "on" else 1.0
         r = solve(p[soft] / E, L=weight[soft] / E, S=stiffness[soft] / E, T=T, Phi=Phi[soft],
-                           wall=wall, bending=layers, rtol=rtol, errors="flag", profiles=False)
+                           wall=wall, bending=layers, rtol=rtol, errors="flag", profiles=False,
+                           elastic_law=elastic_law, permeability_law=permeability_law)
         Q[soft] = r.Q
     return Q * conductance * E_s
 

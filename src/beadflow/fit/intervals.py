@@ -7,7 +7,7 @@ import warnings as _warnings
 
 import numpy as np
 
-from beadflow.fit.model import VARIED
+from beadflow.fit.model import varied
 from beadflow.fit.settings import FitSettings
 
 
@@ -28,7 +28,10 @@ def profile_intervals(result, settings: FitSettings, warnings: list) -> dict:
               if not settings.scale_covar else "profile likelihood, lmfit conf_interval, F-test (errors rescaled)")
     out = {"method": method, "levels": {f"{s:g}sigma": float(erf(s / math.sqrt(2))) for s in levels}}
     empty = {f"{s:g}sigma": [None, None] for s in levels}
-    out["Phi"], out["E_s_Pa"] = dict(empty), dict(empty)
+    names = varied(settings.law)
+    keys = [("Phi", "Phi", float), ("log10_E_s", "E_s_Pa", lambda v: 10.0 ** v)] + [(v, v, float) for v in names[2:]]
+    for _, key, _ in keys:
+        out[key] = dict(empty)
     if not levels or result.nfree <= 0 or not result.errorbars:
         out["levels"] = {} if not levels else out["levels"]
         return out
@@ -36,14 +39,14 @@ def profile_intervals(result, settings: FitSettings, warnings: list) -> dict:
     with _warnings.catch_warnings(record=True) as caught:
         _warnings.simplefilter("always")
         try:
-            ci = result.conf_interval(p_names=list(VARIED), sigmas=levels, **kw)
+            ci = result.conf_interval(p_names=list(names), sigmas=levels, **kw)
         except Exception as exc:  # lmfit raises MinimizerException without sensible errors
             warnings.append(f"profile intervals could not be computed ({exc})")
             return out
     for w in caught:
         if issubclass(w.category, UserWarning):
             warnings.append(f"profile intervals: {w.message}")
-    for name, key, f in (("Phi", "Phi", float), ("log10_E_s", "E_s_Pa", lambda v: 10.0 ** v)):
+    for name, key, f in keys:
         rows = ci[name]
         k = len(levels)
         for i, s in enumerate(levels):

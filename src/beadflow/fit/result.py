@@ -19,7 +19,7 @@ from beadflow.fileio import atomic_dir, read_json, sha256_file, write_json, writ
 from beadflow.fit.data import Design, RunData, pressure_grid
 from beadflow.fit.flow import RunConstants, flow_rate
 from beadflow.fit.holdcheck import HoldCheck
-from beadflow.fit.model import VARIED, rigid_flow_model
+from beadflow.fit.model import FUNCDEFS, LAWS, VARIED, law_names, law_specs, varied
 from beadflow.fit.posterior import Posterior
 from beadflow.fit.relaxation import RelaxationFit
 from beadflow.fit.scan import Scan
@@ -120,6 +120,45 @@ class RigidFit:
         return float(c[0, 1] / math.sqrt(c[0, 0] * c[1, 1]))
 
     @property
+    def law(self) -> str:
+        """The fitted law (:data:`beadflow.fit.model.LAWS`): ``mackenzie``, ``power`` or ``power-both``."""
+        return self.settings.law
+
+    @property
+    def exponents(self) -> dict:
+        """The fitted exponents of the law: ``{}``, ``{"n": ...}`` or ``{"n": ..., "m": ...}``."""
+        return {k: float(self._param(k).value) for k in LAWS[self.law]}
+
+    @property
+    def exponent_stderr(self) -> dict:
+        """Standard errors of :attr:`exponents` (None where not estimated)."""
+        return {k: _stderr(self._param(k)) for k in LAWS[self.law]}
+
+    @property
+    def laws(self) -> dict:
+        """The fitted closure in the solver's spelling: ``{"elastic_law": ..., "permeability_law": ...}``."""
+        return law_names(**self.exponents)
+
+    @property
+    def law_specs(self) -> dict:
+        """The fitted closure as :func:`beadflow.solve` takes it (law objects; the paper's: None)."""
+        return law_specs(**self.exponents)
+
+    @property
+    def correlations(self) -> dict | None:
+        """Correlation matrix of every fitted parameter (``{"parameters": [...], "matrix": [[...]]}``), or None."""
+        covar = getattr(self.result, "covar", None)
+        if covar is None:
+            return None
+        names = list(self.result.var_names)
+        v = varied(self.law)
+        c = np.asarray(covar, dtype=float)[np.ix_([names.index(n) for n in v], [names.index(n) for n in v])]
+        d = np.sqrt(np.diag(c))
+        if not np.all(d > 0):
+            return None
+        return {"parameters": ["E_s" if x == "log10_E_s" else x for x in v], "matrix": (c / np.outer(d, d)).tolist()}
+
+    @property
     def best_values(self) -> np.ndarray:
         """``(Phi, log10_E_s)`` at the optimum."""
         return np.array([float(self._param(n).value) for n in VARIED])
@@ -139,7 +178,7 @@ class RigidFit:
         E_s = self.E_s if E_s is None else E_s
         return flow_rate(p_inlet, Phi, E_s, constants.weight, constants.conductance, constants.stiffness,
                          constants.bending, wall="coupled" if constants.wall == "coupled" else "membrane",
-                         rtol=self.settings.rtol)
+                         rtol=self.settings.rtol, **self.law_specs)
 
     def steps_table(self) -> pd.DataFrame:
         """The used steps of every run with the fitted flow and the normalised residual."""
@@ -172,8 +211,22 @@ class RigidFit:
             out.append(pd.DataFrame({"run": r.name, "p_inlet_Pa": p, "q_fit_m3_per_s": q,
                                      "q_fit_stderr_m3_per_s": np.asarray(dq, dtype=float),
                                      "q_darcy_m3_per_s": r.constants.darcy_flow(p, self.Phi),
-                                     "q_plateau_m3_per_s": r.constants.plateau_flow(self.Phi, self.E_s)}))
+                                     "q_plateau_m3_per_s": self.plateau_flow(r.constants)}))
         return pd.concat(out, ignore_index=True)
+
+    def plateau_flow(self, constants: RunConstants) -> float:
+        """The rigid tube's compaction plateau ``W(Phi) * conductance * E_s`` (m^3/s) of the fitted law; NaN
+        for a law without one (its ``W`` diverges as the porosity goes to 0: the flow grows without bound)."""
+        if self.law == "mackenzie":
+            return constants.plateau_flow(self.Phi, self.E_s)
+        from beadflow.model.asymptotics import Q_plateau
+        from beadflow.model.laws import make_closure
+
+        specs = self.law_specs
+        closure = make_closure(specs["elastic_law"], specs["permeability_law"])
+        with np.errstate(all="ignore"):
+            w = float(Q_plateau(self.Phi, closure))
+        return w * constants.conductance * self.E_s if np.isfinite(w) and w > 0 else float("nan")
 
     # ---------------------------------------------------------------- reporting
     def summary(self, warnings=None) -> dict:
@@ -193,6 +246,9 @@ class RigidFit:
             "log10_E_s": float(self._param("log10_E_s").value), "log10_E_s_stderr": self.log10_E_s_stderr,
             "correlation": self.correlation,
             "covariance": {"parameters": list(VARIED), "matrix": None if cov is None else cov.tolist()},
+            "law": self.law, **self.laws,
+            **({"exponents": self.exponents, "exponents_stderr": self.exponent_stderr,
+                "correlations": self.correlations} if self.law != "mackenzie" else {}),
             "intervals": self.intervals,
             "chi_square": float(res.chisqr), "reduced_chi_square": float(res.redchi), "dof": nfree,
             "chi_square_p_value": _chi2_sf(float(res.chisqr), nfree),
@@ -215,7 +271,7 @@ class RigidFit:
         lines = [self.result.fit_report(), ""]
         if self.intervals.get("levels"):
             lines.append("[[Profile-likelihood intervals]] (" + self.intervals["method"] + ")")
-            for name in ("Phi", "E_s_Pa"):
+            for name in ("Phi", "E_s_Pa") + LAWS[self.law]:
                 spans = ", ".join(f"{lvl}: [{lo:.6g}, {hi:.6g}]" if lo is not None and hi is not None else f"{lvl}: n/a"
                                   for lvl, (lo, hi) in self.intervals[name].items())
                 lines.append(f"    {name:7s} {spans}")
@@ -245,7 +301,9 @@ class RigidFit:
             return f"{v:.5g} +/- {e:.2g}" if e is not None else f"{v:.5g} (no error estimate)"
 
         corr = f"{self.correlation:.3f}" if self.correlation is not None else "n/a"
-        return (f"Phi = {pm(self.Phi, self.Phi_stderr)}, E_s = {pm(self.E_s, self.E_s_stderr)} Pa "
+        err = self.exponent_stderr
+        law = "".join(f", {k} = {pm(v, err[k])}" for k, v in self.exponents.items())
+        return (f"Phi = {pm(self.Phi, self.Phi_stderr)}, E_s = {pm(self.E_s, self.E_s_stderr)} Pa{law} "
                 f"(correlation {corr}); chi-square {self.result.chisqr:.4g} on {self.result.nfree} dof, "
                 f"{self.n_steps} steps from {len(self.runs)} run(s)")
 
@@ -289,7 +347,7 @@ class RigidFit:
             raise InputError("no modelresult.json (the lmfit result of the fit)", path=fit_dir)
         with _warnings.catch_warnings():
             _warnings.simplefilter("ignore")
-            result = load_modelresult(str(mr_path), funcdefs={"rigid_flow_model": rigid_flow_model})
+            result = load_modelresult(str(mr_path), funcdefs=dict(FUNCDEFS))
         steps = pd.read_csv(fit_dir / FILES["steps"])
         runs = []
         for d in s["runs"]:
@@ -302,8 +360,9 @@ class RigidFit:
             runs.append(RunData(name=d["name"], folder=d["folder"], run_wall=d["run_wall"], constants=consts,
                                 steps=t, n_total=d["n_total"], excluded=d["excluded"], hashes=d["hashes"]))
         settings = dict(s["settings"])
-        for k in ("scan_Phi", "scan_E_s", "scan_points", "sigmas"):
-            settings[k] = tuple(settings[k])
+        for k in ("scan_Phi", "scan_E_s", "scan_points", "sigmas", "scan_n", "scan_m"):
+            if k in settings:
+                settings[k] = tuple(settings[k])
         posterior = None
         if s.get("posterior") and (fit_dir / FILES["posterior"]).exists():
             p = s["posterior"]

@@ -52,8 +52,8 @@ from beadflow.errors import InputError
 from beadflow.fit.checks import check_fit, diagnostics, identifiability
 from beadflow.fit.data import Design, RunData, data_hashes, load_run, pressure_grid
 from beadflow.fit.intervals import profile_intervals
-from beadflow.fit.model import (INDEPENDENT, LOG10_E_S_BOUNDS, N_PARAMS, PHI_BOUNDS, VARIED, make_model,
-                                rigid_flow_model)
+from beadflow.fit.model import (INDEPENDENT, LOG10_E_S_BOUNDS, N_PARAMS, N_START, M_START, PHI_BOUNDS, VARIED,
+                                make_model, rigid_flow_model, varied)
 from beadflow.fit.posterior import Posterior, sample_posterior
 from beadflow.fit.progress import PLAN_FIT, PLAN_PROFILE, FitProgress
 from beadflow.fit.result import FILES, SCHEMA, RigidFit
@@ -110,29 +110,36 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, f
         f = np.asarray(factors, dtype=float)
         design = dataclasses.replace(design, q=design.q / f, sigma=design.sigma / f)
     n = design.p.size
-    if n < N_PARAMS:
+    names = varied(settings.law)
+    if n < len(names):
         where = ", ".join(f"{r.name}: {len(r.steps)}" for r in runs)
-        raise InputError(f"{n} usable step(s) ({where}) is fewer than the {N_PARAMS} fitted parameters (Phi, E_s); "
-                         f"a fit needs at least {N_PARAMS} (and a pressure ladder reaching beyond the Darcy regime)")
-    plan = {"scan": settings.scan_points[0] if settings.scan else 0, "fit": PLAN_FIT,
-            "intervals": PLAN_PROFILE * 2 * N_PARAMS * len(settings.sigmas),
+        listed = ", ".join("E_s" if v == "log10_E_s" else v for v in names)
+        raise InputError(f"{n} usable step(s) ({where}) is fewer than the {len(names)} fitted parameters ({listed}); "
+                         f"a fit needs at least {len(names)} (and a pressure ladder reaching beyond the Darcy regime)")
+    grids = scan_exponents(settings)
+    plan = {"scan": settings.scan_points[0] * len(grids) if settings.scan else 0, "fit": PLAN_FIT,
+            "intervals": PLAN_PROFILE * 2 * len(names) * len(settings.sigmas),
             "posterior": settings.walkers * (settings.steps + 1) if settings.posterior else 0}
     track = FitProgress(progress, plan)
     iter_cb = track.tick if progress is not None else None
     warnings = []
     scan = None
+    exponents = {"n": N_START, "m": M_START}
     if settings.scan:
         with track.phase("scan"):
-            scan = scan_chi_square(design, settings.scan_Phi, settings.scan_E_s, settings.scan_points,
-                                   progress=iter_cb)
+            scans = [scan_chi_square(design, settings.scan_Phi, settings.scan_E_s, settings.scan_points,
+                                     progress=iter_cb, exponents=g) for g in grids]
+        scan = min(scans, key=lambda s: np.nanmin(s.chi_square))
+        exponents.update(scan.exponents)
         start = scan.best
         if scan.on_edge:
             warnings.append(f"the chi-square scan's best cell (Phi = {start[0]:.3g}, E_s = {start[1]:.3g} Pa) lies on "
                             f"the edge of the scanned range; the optimum may lie outside the plausible range")
     else:
         start = (settings.guess_Phi, settings.guess_E_s)
-    model = make_model()
-    params = model.make_params(Phi=dict(value=start[0]), log10_E_s=dict(value=math.log10(start[1])))
+    model = make_model(settings.law)
+    params = model.make_params(Phi=dict(value=start[0]), log10_E_s=dict(value=math.log10(start[1])),
+                               **{k: dict(value=exponents[k]) for k in names[N_PARAMS:]})
     with _warnings.catch_warnings(), track.phase("fit"):
         _warnings.simplefilter("ignore", RuntimeWarning)
         result = model.fit(design.q, params, weights=1.0 / design.sigma, scale_covar=settings.scale_covar,
@@ -154,6 +161,16 @@ def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, f
     return fit
 
 
+def scan_exponents(settings: FitSettings) -> list:
+    """The exponents of each chi-square scan of ``settings.law``: ``[{}]`` for the paper's closure, one
+    ``{"n": ...}`` per ``scan_n`` for ``power``, every ``{"n": ..., "m": ...}`` pair for ``power-both``."""
+    if settings.law == "mackenzie":
+        return [{}]
+    if settings.law == "power":
+        return [{"n": n} for n in settings.scan_n]
+    return [{"n": n, "m": m} for n in settings.scan_n for m in settings.scan_m]
+
+
 __all__ = ["FitSettings", "RunData", "Design", "Scan", "Posterior", "RigidFit", "fit_rigid", "load_run",
-           "make_model", "rigid_flow_model", "scan_chi_square", "data_hashes", "pressure_grid", "SCHEMA", "FILES",
+           "make_model", "rigid_flow_model", "scan_chi_square", "scan_exponents", "data_hashes", "pressure_grid", "SCHEMA", "FILES",
            "VARIED", "N_PARAMS", "PHI_BOUNDS", "LOG10_E_S_BOUNDS", "INDEPENDENT"]

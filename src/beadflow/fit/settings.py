@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from beadflow.errors import OptionError
-from beadflow.fit.model import LOG10_E_S_BOUNDS, N_PARAMS, PHI_BOUNDS
+from beadflow.fit.model import LAWS, LOG10_E_S_BOUNDS, M_BOUNDS, N_BOUNDS, N_PARAMS, PHI_BOUNDS
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,12 @@ class FitSettings:
     rtol : float
         Relative accuracy of every deformable-wall solve in the fit, its curve and band (the rigid closed
         form is exact); the pipeline passes ``[solver] rtol``.
+    law : {"mackenzie", "power", "power-both"}
+        The fitted closure (:data:`beadflow.fit.model.LAWS`): the paper's; the stiffness exponent ``n`` of
+        ``M = (4/9) phi^-n`` too; ``n`` and the permeability exponent ``m`` of ``k = phi^m``.
+    scan_n, scan_m : tuple of float
+        The exponents at which the chi-square scan is repeated for a ``power`` (``scan_n``) or
+        ``power-both`` fit (every pair); the best cell of all starts the fit.
     """
 
     all_steps: bool = False
@@ -63,12 +69,24 @@ class FitSettings:
     burn: int = 300
     thin: int = 10
     rtol: float = 1e-8
+    law: str = "mackenzie"
+    scan_n: tuple = (0.5, 1.0, 1.5, 2.0, 2.5)
+    scan_m: tuple = (2.0, 3.0, 4.0, 5.0)
 
     def __post_init__(self):
         from beadflow.fit.flow import WALLS
 
         if self.wall not in WALLS:
             raise OptionError("wall", self.wall, WALLS)
+        if self.law not in LAWS:
+            raise OptionError("law", self.law, tuple(LAWS))
+        for name, values, (lo, hi) in (("scan_n", self.scan_n, N_BOUNDS), ("scan_m", self.scan_m, M_BOUNDS)):
+            if not values or any(not lo <= v <= hi for v in values):
+                raise OptionError(name, values, message=f"{name} needs at least one exponent, each in [{lo:g}, {hi:g}], "
+                                  f"got {values}")
+        if self.posterior and self.law != "mackenzie":
+            raise OptionError("posterior", self.posterior, message=f"the posterior is sampled for the paper's closure "
+                              f"only (law mackenzie), not law {self.law!r}; use the profile intervals")
         if not PHI_BOUNDS[0] < self.guess_Phi < PHI_BOUNDS[1]:
             raise OptionError("guess_Phi", self.guess_Phi, message=f"the Phi guess must be in (0, 1), got {self.guess_Phi!r}")
         if not (10.0 ** LOG10_E_S_BOUNDS[0] <= self.guess_E_s <= 10.0 ** LOG10_E_S_BOUNDS[1]):
