@@ -56,8 +56,9 @@ def law_specs(n=None, m=None) -> dict:
 
 def law_names(n=None, m=None) -> dict:
     """The spelling of :func:`law_specs` (``mackenzie``, ``power:n=<n>``, ``kozeny-carman``, ``power:m=<m>``)."""
-    return {"elastic_law": "mackenzie" if n is None else f"power:n={float(n):.6g}",
-            "permeability_law": "kozeny-carman" if m is None else f"power:m={float(m):.6g}"}
+    specs = law_specs(n, m)
+    return {"elastic_law": "mackenzie" if n is None else specs["elastic_law"].name,
+            "permeability_law": "kozeny-carman" if m is None else specs["permeability_law"].name}
 
 
 def rigid_flow_model(p_inlet, Phi, E_s, weight, conductance, stiffness, bending, wall="membrane", rtol=1e-8):

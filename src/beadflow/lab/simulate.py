@@ -46,13 +46,15 @@ from beadflow.fileio import atomic_dir, write_bytes, write_json
 from beadflow.lab.outputs import check_replaceable, jsonable
 from beadflow.lab.readers.balance import DIALECTS as BALANCE_DIALECTS
 from beadflow.lab.scene import Scene, reader
+from beadflow.model.laws import parse_elastic, parse_permeability
 from beadflow.tomlread import TomlReader, parse, read_toml_text
 
 SIM_KEYS = {
     "simulate": {"seed": False, "Phi": True, "E_s": True, "pressures": False, "start": False, "stop": False,
                  "steps": False, "spacing": False, "hold": False, "lead": False, "pressure_rate": False,
                  "balance_rate": False, "balance_dialect": False, "channel": False, "beaker_mass": False,
-                 "capacity": False, "transient": False, "permeability_factor": False},
+                 "capacity": False, "transient": False, "permeability_factor": False,
+                 "elastic_law": False, "permeability_law": False},
     "simulate.artefacts": {"settling": False, "drops": False, "unstable": False, "resolution": False,
                            "noise": False, "emptying": False, "emptying_duration": False, "controller_noise": False,
                            "controller_noise_time": False, "overshoot": False, "overshoot_time": False,
@@ -118,6 +120,10 @@ class Simulation:
         The bed's true ``k_bar`` over the Kozeny-Carman value of ``run.toml`` (``[simulate]
         permeability_factor``; the physics runs with it, the written ``run.toml`` keeps the nominal
         constant), for testing ``beadflow fit --transient``.
+    elastic_law, permeability_law : str
+        The bed's true closure (``[simulate] elastic_law``, ``permeability_law``; the spelling of
+        :func:`beadflow.model.laws.parse_elastic` and :func:`~beadflow.model.laws.parse_permeability`,
+        default the paper's), for testing ``beadflow fit --law``.
     """
 
     scene: Scene
@@ -136,6 +142,8 @@ class Simulation:
     artefacts: Artefacts = field(default_factory=Artefacts)
     transient: str = "off"
     permeability_factor: float = 1.0
+    elastic_law: str = "mackenzie"
+    permeability_law: str = "kozeny-carman"
     tables: dict = field(default_factory=dict, compare=False, repr=False)
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -180,7 +188,15 @@ class Simulation:
                              key="simulate.permeability_factor")
         if factor is not None:  # the bed's true k_bar; run.toml (written from the tables) keeps the nominal one
             scene = dataclasses.replace(scene, kozeny_carman=scene.kozeny_carman / factor)
-        return cls(scene=scene, permeability_factor=1.0 if factor is None else factor, Phi=Phi,
+        laws = {}
+        for key, parse in (("elastic_law", parse_elastic), ("permeability_law", parse_permeability)):
+            spec = r.raw(f"simulate.{key}", required=False)
+            if spec is not None:
+                try:
+                    laws[key] = parse(str(spec)).name
+                except OptionError as exc:
+                    raise InputError(str(exc), path=source, key=f"simulate.{key}") from None
+        return cls(scene=scene, permeability_factor=1.0 if factor is None else factor, Phi=Phi, **laws,
                    E_s=r.positive("simulate.E_s", "[pressure]"),
                    pressures=_ladder(r, source), hold=r.positive("simulate.hold", "[time]"),
                    lead=r.nonnegative("simulate.lead", "[time]"),
@@ -280,7 +296,8 @@ def _solve(sim: Simulation, p_inlet, profiles=False):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            return solve(Phi=sim.Phi, profiles=profiles, **kw)
+            return solve(Phi=sim.Phi, profiles=profiles, elastic_law=sim.elastic_law,
+                         permeability_law=sim.permeability_law, **kw)
     except SolverError:
         raise
     except (ValueError, FloatingPointError, ArithmeticError) as exc:
@@ -577,6 +594,7 @@ def truth(sim: Simulation, tr: Trace, logs: Logs) -> dict:
         "model": {**model_effects(sim).solve_options(), **{k: float(v) for k, v in groups.items()}},
         "effects": model_effects(sim).to_dict(),
         "k_bar_m2": scene.k_bar, "permeability_factor": sim.permeability_factor,
+        "elastic_law": sim.elastic_law, "permeability_law": sim.permeability_law,
         "flow_scale_m3_per_s": float(scene.flow_scale(sim.E_s)),
         "settle_s": settle, "hold_s": sim.hold, "lead_s": sim.lead,
         "pressure_rate_Hz": sim.pressure_rate, "balance_rate_Hz": sim.balance_rate,

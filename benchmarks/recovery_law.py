@@ -1,0 +1,114 @@
+"""Recovery of the stiffness exponent ``n`` by ``beadflow fit --law power`` over many seeds.
+
+    .venv/bin/python benchmarks/recovery_law.py [--seeds 1-60] [--n 1.5] [--jobs 1]
+        [--out bench-out/recovery_law.csv] [--table-only]
+
+For every seed: a SYNTHETIC rigid run of the paper's set-up made with ``M = (4/9) phi^-n`` (every artefact
+on, ten 30 s steps from 20 to 2000 mbar; tests/fit/law_runs.py) is generated, ingested and fitted with the
+power law (``Phi``, ``E_s``, ``n``; profile-likelihood interval of ``n`` at 1.96 sigma). One CSV row per
+fit, appended as it finishes (a rerun skips the seeds already there: the study can be stopped and
+resumed). Then the table: seeds, the bias of ``n`` (mean of fitted - true, with its standard error), the
+median standard error, the coverage of the 95 % profile and linear intervals with Clopper-Pearson 95 %
+bounds, the counts a calibrated 95 % interval gives with probability 99 % (binomial), mean z-scores of
+``Phi`` and ``E_s``, and the median time of one fit. Quote the machine load (printed) with the times.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "src"))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from tests.fit.law_runs import TRUE_N, study_row, summary  # noqa: E402
+from tests.fit.relaxation_runs import binomial_bounds, proportion_interval  # noqa: E402
+
+FIELDS = ["n_true", "seed", "n", "n_stderr", "lo95", "hi95", "covered95", "linear_covered95", "z_n", "z_Phi",
+          "z_E_s", "n_steps", "fit_s", "warnings", "error"]
+
+
+def seeds_of(text: str) -> list:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def one(job):
+    n, seed = job
+    import warnings
+
+    warnings.simplefilter("ignore", RuntimeWarning)
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            return study_row(tmp, seed, n)
+        except Exception as exc:  # a failed fit is a row too: it counts against the study
+            return dict(n_true=n, seed=seed, error=f"{type(exc).__name__}: {exc}")
+
+
+def table(rows) -> str:
+    lines = ["| true n | seeds | bias of n (+/- s.e.) | median s.e. of n | 95% profile coverage [CP 95%] | "
+             "linear 95% | 99% band of a calibrated count | mean z Phi, E_s | fit s (median) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for n_true in sorted({float(r["n_true"]) for r in rows}):
+        sel = [r for r in rows if float(r["n_true"]) == n_true]
+        s = summary(sel)
+        k = s["seeds"]
+        if k == 0:
+            continue
+        ok = [r for r in sel if not r.get("error")]
+        lo, hi = proportion_interval(s["covered95"], k)
+        blo, bhi = binomial_bounds(k)
+        zp = statistics.fmean(float(r["z_Phi"]) for r in ok)
+        ze = statistics.fmean(float(r["z_E_s"]) for r in ok)
+        t = statistics.median(float(r["fit_s"]) for r in ok)
+        failed = f" (+{s['failed']} failed)" if s["failed"] else ""
+        lines.append(f"| {n_true:g} | {k}{failed} | {s['bias']:+.2g} +/- {s['bias_stderr']:.1g} | "
+                     f"{s['median_stderr']:.2g} | {s['covered95']}/{k} = {s['covered95'] / k:.0%} [{lo:.0%}, {hi:.0%}] | "
+                     f"{s['linear_covered95'] / k:.0%} | {blo}-{bhi} | {zp:+.2f}, {ze:+.2f} | {t:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1-60")
+    ap.add_argument("--n", type=float, default=TRUE_N, help="true stiffness exponent")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "recovery_law.csv")
+    ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
+    args = ap.parse_args(argv)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    rows = list(csv.DictReader(args.out.open())) if args.out.exists() else []
+    if not args.table_only:
+        print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
+        done = {(float(r["n_true"]), int(r["seed"])) for r in rows}
+        jobs = [(args.n, s) for s in seeds_of(args.seeds) if (args.n, s) not in done]
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for row in pool.map(one, jobs):
+                new = not args.out.exists()
+                with args.out.open("a", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
+                    if new:
+                        w.writeheader()
+                    w.writerow(row)
+                rows.append({k: str(v) for k, v in row.items()})
+                print(f"n {row['n_true']:g} seed {row['seed']}: " + (row.get("error") or
+                      f"n = {row['n']:.4f} +/- {row['n_stderr']:.2g}, 95% [{row['lo95']:.4f}, {row['hi95']:.4f}], "
+                      f"{row['fit_s']:.1f} s"), flush=True)
+        print(f"{len(jobs)} fit(s) in {time.perf_counter() - t0:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
