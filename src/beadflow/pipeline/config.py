@@ -45,6 +45,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "seed": (int, 1, None, "seed of the posterior sampler"),
         "permeability": (bool, False, None, "also fit a factor on the permeability prefactor k_bar to the "
                          "within-step relaxations (beadflow fit --transient; slow)"),
+        "law": (str, "mackenzie", ("mackenzie", "power", "power-both"), "the closure fitted: the paper's, or also the "
+                "stiffness exponent n of M = (4/9) phi^-n (power), and the permeability exponent m of k = phi^m (power-both)"),
     },
     "predict": {
         "band_samples": (int, 200, None, "parameter samples for the prediction band"),

@@ -65,7 +65,7 @@ def fit_body(rigid_dirs, settings):
         from beadflow.fit.campaign import fit_campaign
 
         fs = settings["fit"]
-        base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"])
+        base = dict(all_steps=fs["all_steps"], posterior=fs["posterior"], seed=fs["seed"], law=fs["law"])
         if fit_takes_rtol():
             base["rtol"] = settings["solver"]["rtol"]
         # 1. a first fit with every effect on gives the values at which the effects are judged
