@@ -2,11 +2,15 @@
 ingested and fitted with ``--law power`` (shared by tests/fit/test_law_fit.py and benchmarks/recovery_law.py)."""
 from __future__ import annotations
 
+import shutil
 import time
 
 import numpy as np
+import pandas as pd
 
-from beadflow.fit import FitSettings, fit_rigid
+from beadflow.fit import FitSettings, fit_rigid, load_run
+from beadflow.fit.flow import flow_rate
+from beadflow.fit.model import law_specs
 from tests.fit.conftest import TRUE_E_S, TRUE_PHI, generated
 from tests.lab.samples import REALISTIC
 
@@ -19,6 +23,22 @@ CAMPAIGN = {"steps": 10, "capacity": "1 kg"}
 ARTEFACTS = {**REALISTIC, "emptying": "200 g", "unstable": "0.01 s"}
 #: The 95 % interval: profile likelihood at 1.96 sigma (and the linear one, 1.96 standard errors).
 Z95 = 1.959963984540054
+
+
+PHI, E_S, N = TRUE_PHI, TRUE_E_S, TRUE_N
+
+
+def synthetic(src, dst, seed=0, n=N, m=None):
+    """The example's rigid steps with flows of the model at ``(PHI, E_S, n, m)`` plus seeded noise."""
+    shutil.copytree(src, dst)
+    run = load_run(dst)
+    c = run.constants
+    t = pd.read_csv(dst / "steps.csv")
+    q = flow_rate(t["p_inlet_Pa"].to_numpy(float), PHI, E_S, c.weight, c.conductance, **law_specs(n, m))
+    rng = np.random.default_rng(seed)
+    t["q_m3_per_s"] = q + rng.standard_normal(q.size) * t["q_stderr_m3_per_s"].to_numpy(float)
+    t.to_csv(dst / "steps.csv", index=False)
+    return dst, q, run
 
 
 def study_row(tmp, seed: int, n: float = TRUE_N) -> dict:
@@ -50,4 +70,4 @@ def summary(rows) -> dict:
             "linear_covered95": sum(str(r["linear_covered95"]) == "True" for r in ok)}
 
 
-__all__ = ["TRUE_N", "CAMPAIGN", "ARTEFACTS", "Z95", "study_row", "summary"]
+__all__ = ["PHI", "E_S", "N", "synthetic", "TRUE_N", "CAMPAIGN", "ARTEFACTS", "Z95", "study_row", "summary"]

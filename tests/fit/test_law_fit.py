@@ -6,7 +6,6 @@ adaptive quadrature of the rigid closed form first), and, in the slow tests, gen
 ``M = (4/9) phi^-1.5`` over seeds.
 """
 import json
-import shutil
 
 import numpy as np
 import pandas as pd
@@ -16,12 +15,10 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from beadflow.errors import OptionError
-from beadflow.fit import FitSettings, RigidFit, fit_rigid, load_run
-from beadflow.fit.flow import flow_rate
-from beadflow.fit.model import law_specs
+from beadflow.fit import FitSettings, RigidFit, fit_rigid
+from tests.fit.law_runs import E_S, N, PHI, synthetic
 from tests.fit.relaxation_runs import binomial_bounds
 
-PHI, E_S, N = 0.15, 2.5e4, 1.5
 NO_INTERVALS = dict(sigmas=())
 
 
@@ -41,19 +38,6 @@ def rigid_flow_by_quadrature(p, Phi, E_s, weight, conductance, n, m=None):
     load = (p + weight) / E_s
     varphi = brentq(lambda x: load + sigma(x), 1e-12, Phi, xtol=1e-15, rtol=1e-15)
     return quad(a, varphi, Phi, epsabs=0, epsrel=1e-12, limit=200)[0] * conductance * E_s
-
-
-def synthetic(src, dst, seed=0, n=N, m=None):
-    """The example's rigid steps with flows of the model at ``(PHI, E_S, n, m)`` plus seeded noise."""
-    shutil.copytree(src, dst)
-    run = load_run(dst)
-    c = run.constants
-    t = pd.read_csv(dst / "steps.csv")
-    q = flow_rate(t["p_inlet_Pa"].to_numpy(float), PHI, E_S, c.weight, c.conductance, **law_specs(n, m))
-    rng = np.random.default_rng(seed)
-    t["q_m3_per_s"] = q + rng.standard_normal(q.size) * t["q_stderr_m3_per_s"].to_numpy(float)
-    t.to_csv(dst / "steps.csv", index=False)
-    return dst, q, run
 
 
 @pytest.fixture(scope="module")

@@ -25,6 +25,7 @@ from beadflow.provenance import record, strip_volatile
 from beadflow.report import figures
 from beadflow.report.build import Heading, Pre, Section, Text, figure_from_file, table, write_report
 from beadflow.report.format import DisplayUnits, column, interval, number, percent, round_to_uncertainty, value_pm
+from beadflow.report.laws import laws_section
 from beadflow.report.transient import transient_section
 
 
@@ -334,7 +335,8 @@ def reproduce_section(c: Campaign) -> Section:
 
 
 #: The report's sections, in order: each takes the :class:`Campaign` and returns a Section or None.
-SECTIONS = [summary_section, runs_section, prediction_section, fit_section, validity_section, regime_map_section,
+SECTIONS = [summary_section, runs_section, prediction_section, fit_section, laws_section, validity_section,
+            regime_map_section,
             effects_section, ingest_section, transient_section, solver_section, provenance_section, reproduce_section]
 
 
