@@ -76,29 +76,8 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
     r = m.result
     ok = m.status == "ok"
     X, Y = np.meshgrid(m.S, m.load)
-    if overlays and ok.any():
-        strain = np.where(ok, np.asarray(r.max_strain, dtype=float), np.nan)
-        with np.errstate(invalid="ignore"):
-            over = _indicator(strain > STRAIN_LIMIT, ok)
-            lost = _indicator(~np.asarray(r.contact_ok, dtype=bool), ok)
-        if np.nanmax(over) > 0:
-            ax.contourf(X, Y, over, levels=[0.5, 1.5], colors="none", hatches=["xxx"])
-            ax.contour(X, Y, over, levels=[0.5], colors="k", linewidths=0.8)
-            handles.append(Patch(facecolor="none", edgecolor="k", hatch="xxx", label="max strain > 20%"))
-        if np.nanmax(lost) > 0:
-            with matplotlib.rc_context({"hatch.color": "#8b0000"}):
-                ax.contourf(X, Y, lost, levels=[0.5, 1.5], colors="none", hatches=["////"])
-            ax.contour(X, Y, lost, levels=[0.5], colors="#8b0000", linewidths=0.8)
-            handles.append(Patch(facecolor="none", edgecolor="#8b0000", hatch="////", label="contact fails"))
-        if np.nanmin(strain) < max(STRAIN_LEVELS) < np.nanmax(strain):
-            cs = ax.contour(X, Y, strain, levels=list(STRAIN_LEVELS), colors="white", linestyles=":",
-                            linewidths=1.3)
-            ax.clabel(cs, fmt=lambda v: f"{100 * v:.0f}%", fontsize=7, inline=True)
-            handles.append(Line2D([], [], color="white", ls=":", lw=1.3, label="max strain 1, 5, 10%"))
-        comp = _indicator(np.asarray(r.compacted, dtype=bool), ok)
-        if 0 < np.nanmean(comp) < 1:
-            ax.contour(X, Y, comp, levels=[0.5], colors="k", linestyles="-.", linewidths=1.3)
-            handles.append(Line2D([], [], color="k", ls="-.", lw=1.3, label=r"edge of $\phi_0 \leq \Phi$ everywhere"))
+    if overlays:
+        draw_overlays(ax, X, Y, r, ok, handles)
 
     if m.edge is not None and np.any(np.isfinite(m.edge)):
         ax.plot(m.S, m.edge, color="k", lw=1.6, zorder=4)
@@ -126,6 +105,39 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
         fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.005), ncol=3, fontsize=7,
                    frameon=True, facecolor="0.8", edgecolor="0.8")
     return fig
+
+
+def draw_overlays(ax, X, Y, r, ok, handles) -> None:
+    """The strain, contact and compaction overlays of a map on the grid ``X, Y`` (the solved points ``ok`` of
+    the batch result ``r``); their legend entries are appended to ``handles``."""
+    import matplotlib
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    if not ok.any():
+        return
+    strain = np.where(ok, np.asarray(r.max_strain, dtype=float), np.nan)
+    with np.errstate(invalid="ignore"):
+        over = _indicator(strain > STRAIN_LIMIT, ok)
+        lost = _indicator(~np.asarray(r.contact_ok, dtype=bool), ok)
+    if np.nanmax(over) > 0:
+        ax.contourf(X, Y, over, levels=[0.5, 1.5], colors="none", hatches=["xxx"])
+        ax.contour(X, Y, over, levels=[0.5], colors="k", linewidths=0.8)
+        handles.append(Patch(facecolor="none", edgecolor="k", hatch="xxx", label="max strain > 20%"))
+    if np.nanmax(lost) > 0:
+        with matplotlib.rc_context({"hatch.color": "#8b0000"}):
+            ax.contourf(X, Y, lost, levels=[0.5, 1.5], colors="none", hatches=["////"])
+        ax.contour(X, Y, lost, levels=[0.5], colors="#8b0000", linewidths=0.8)
+        handles.append(Patch(facecolor="none", edgecolor="#8b0000", hatch="////", label="contact fails"))
+    if np.nanmin(strain) < max(STRAIN_LEVELS) < np.nanmax(strain):
+        cs = ax.contour(X, Y, strain, levels=list(STRAIN_LEVELS), colors="white", linestyles=":",
+                        linewidths=1.3)
+        ax.clabel(cs, fmt=lambda v: f"{100 * v:.0f}%", fontsize=7, inline=True)
+        handles.append(Line2D([], [], color="white", ls=":", lw=1.3, label="max strain 1, 5, 10%"))
+    comp = _indicator(np.asarray(r.compacted, dtype=bool), ok)
+    if 0 < np.nanmean(comp) < 1:
+        ax.contour(X, Y, comp, levels=[0.5], colors="k", linestyles="-.", linewidths=1.3)
+        handles.append(Line2D([], [], color="k", ls="-.", lw=1.3, label=r"edge of $\phi_0 \leq \Phi$ everywhere"))
 
 
 def _fixed_text(m: RegimeMap, short: bool = False) -> str:
