@@ -1,4 +1,5 @@
-"""``beadflow map``: the regime map in the (P, S) or (L, S) plane, as figure and table.
+"""``beadflow map``: the regime map in the (P, S) or (L, S) plane, or over the power-law exponents (n, S) and
+(n, m), as figure and table.
 
 The executor options defined here (:data:`EXECUTOR`, :data:`SCHEDULER`, :data:`WORKERS`) are shared by
 ``beadflow curves`` and ``beadflow figures``.
@@ -34,17 +35,29 @@ def parse_pressure(text: str, name: str) -> float:
 
 
 @command("map", help="Regime map (Darcy, sub-Darcy, plateau, super-Darcy, no steady state) on a log-spaced grid in "
-                     "the (P, S) plane at fixed L, or the (L, S) plane at fixed P; writes DIR/map.png, map.svg, "
-                     "map.csv (one row per grid point, settings as '# key: value' header lines) and map.json.")
+                     "the (P, S) plane at fixed L, or the (L, S) plane at fixed P; or over the exponents of the "
+                     "power-law family (M = (4/9) phi^-n, k = phi^m): the (n, S) plane at fixed P, the (n, m) plane "
+                     "at fixed P and S, with the rigid limit's type-1/type-2 boundary n = m. Writes DIR/map.png, "
+                     "map.svg, map.csv (one row per grid point, settings as '# key: value' header lines) and map.json.")
 def map_cmd(
     out: Path = Option(..., "--out", "-o", help="Output folder for map.png, map.svg, map.csv, map.json."),
     plane: str = Option("P-S", "--plane", help="P-S: pressure against stiffness ratio at fixed L; L-S: "
-                                               "gravity group against S at fixed P."),
-    P: float = Option(None, "--P", help="Fixed P for --plane L-S (default 0); not allowed with P-S."),
+                                               "gravity group against S at fixed P; n-S: stiffness exponent n "
+                                               "against S at fixed P; n-m: n against the permeability exponent m "
+                                               "at fixed P and S."),
+    P: float = Option(None, "--P", help="Fixed P for --plane L-S (default 0), n-S and n-m (default 100); not "
+                                        "allowed with P-S."),
     L: float = Option(None, "--L", help="Fixed L for --plane P-S (default 0); not allowed with L-S."),
     T: float = Option(1e-4, "--T", help="Bending parameter."),
     Phi: float = Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
-    resolution: int = Option(100, "--resolution", "-n", help="Grid points per axis (at least 2)."),
+    resolution: int = Option(None, "--resolution", "-n", help="Grid points per axis (at least 2; default 100, "
+                                                               "and 10 x 12 for n-S and n-m)."),
+    S: float = Option(None, "--S", help="Fixed S for --plane n-m (default 1000)."),
+    n_range: str = Option(None, "--n-range", metavar="LOW,HIGH", help="Range of n for n-S and n-m (default "
+                                                                     "0.25,4.5; linear)."),
+    m_range: str = Option(None, "--m-range", metavar="LOW,HIGH", help="Range of m for n-m (default 1,5; linear)."),
+    permeability_law: str = Option(None, "--permeability-law", help="Permeability of the n-S plane: "
+                                                                   "kozeny-carman (default) or power:m=<m>."),
     load_range: str = Option(None, "--range", metavar="LOW,HIGH",
                              help="Range of the vertical axis, P or L (default 1e-5,1e6)."),
     S_range: str = Option(None, "--S-range", metavar="LOW,HIGH", help="Range of S (default 1e-2,1e7)."),
@@ -69,7 +82,21 @@ def map_cmd(
     from beadflow.sweep import progress_bar
 
     check_out(out)
+    from beadflow.maps.exponents import EXPONENT_PLANES
 
+    if plane not in rm.PLANES + EXPONENT_PLANES:
+        raise OptionError("plane", plane, rm.PLANES + EXPONENT_PLANES)
+    if plane in EXPONENT_PLANES:
+        if load_range is not None or transects is not None or mark_scene is not None or E_s is not None:
+            raise OptionError("plane", plane, message=f"--range, --transects, --mark-scene and --E-s are for the P-S "
+                              f"and L-S planes, not {plane} (its axes: --n-range, --S-range or --m-range)")
+        return exponent_map(out, plane, P, L, S, T, Phi, resolution, n_range, S_range, m_range, permeability_law,
+                            wall, rtol, max_nodes, executor, scheduler, workers)
+    for name, value in (("--S", S), ("--n-range", n_range), ("--m-range", m_range),
+                        ("--permeability-law", permeability_law)):
+        if value is not None:
+            raise OptionError(name, value, message=f"{name} is for the n-S and n-m planes, not {plane}")
+    resolution = 100 if resolution is None else resolution
     rm.check_plane(plane, P, L)
     if resolution < 2:
         raise OptionError("resolution", resolution, message=f"--resolution {resolution}; need at least 2")
@@ -93,4 +120,33 @@ def map_cmd(
     paths = rm.write_map(m, out, marks=marks)
     counts = ", ".join(f"{k} {v}" for k, v in m.counts().items() if v)
     echo(f"{plane} map, {resolution} x {resolution} points in {m.result.elapsed_s:.3g} s: {counts}")
+    echo("written: " + ", ".join(str(p) for p in paths.values()))
+
+
+def exponent_map(out, plane, P, L, S, T, Phi, resolution, n_range, S_range, m_range, permeability_law, wall, rtol,
+                 max_nodes, executor, scheduler, workers):
+    """The n-S or n-m map (:func:`beadflow.maps.exponents.compute_exponent_map`), drawn and written."""
+    from beadflow.maps import exponents as ex
+    from beadflow.maps.plot_exponents import plot_exponent_map
+    from beadflow.maps.write_regime import write_map
+    from beadflow.sweep import progress_bar
+
+    kw = {}
+    if n_range is not None:
+        kw["n_range"] = parse_pair(n_range, "--n-range")
+    if S_range is not None:
+        kw["S_range"] = parse_pair(S_range, "--S-range")
+    if m_range is not None:
+        kw["m_range"] = parse_pair(m_range, "--m-range")
+    res = ex.RESOLUTION if resolution is None else resolution
+    total = res * res if isinstance(res, int) else res[0] * res[1]
+    with progress_bar(total, f"map {plane}") as progress:
+        m = ex.compute_exponent_map(plane, P=ex.P_DEFAULT if P is None else P, L=0.0 if L is None else L, S=S, T=T,
+                                    Phi=Phi, resolution=res, permeability_law=permeability_law, wall=wall, rtol=rtol,
+                                    max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler,
+                                    progress=progress, **kw)
+    paths = write_map(m, out, figure=plot_exponent_map(m))
+    counts = ", ".join(f"{k} {v}" for k, v in m.counts().items() if v)
+    nn, nx = m.shape
+    echo(f"{plane} map, {nn} x {nx} points in {m.result.elapsed_s:.3g} s: {counts}")
     echo("written: " + ", ".join(str(p) for p in paths.values()))

@@ -117,7 +117,8 @@ def compute_exponent_map(plane: str = "n-S", *, P: float = P_DEFAULT, L: float =
     n_range, S_range, m_range : (float, float)
         Axis ranges (``n`` and ``m`` linear, ``S`` log-spaced).
     wall, rtol, max_nodes, executor, workers, scheduler, progress :
-        As :func:`beadflow.maps.compute_map`; ``progress(k)`` gets the points finished.
+        As :func:`beadflow.maps.compute_map` (``progress(k)``: ``k`` more points finished). The ``n-S`` plane
+        solves a row per sweep on ``executor``; the ``n-m`` plane, a closure per point, solves serially.
 
     Returns
     -------
@@ -157,7 +158,6 @@ def compute_exponent_map(plane: str = "n-S", *, P: float = P_DEFAULT, L: float =
         laws = [[(f"power:n={v:.12g}", f"power:m={w:.12g}") for w in x] for v in n]
     fields = {c: np.empty((nn, nx), dtype=object if c in ("regime", "status") else float) for c in COLUMNS}
     t0 = time.perf_counter()
-    done = 0
     method = None
     for i, row in enumerate(laws):
         for j, (el, perm) in enumerate(row):
@@ -165,13 +165,11 @@ def compute_exponent_map(plane: str = "n-S", *, P: float = P_DEFAULT, L: float =
             Sv = x if plane == "n-S" else np.array([S])
             r = sweep(P, L=L, S=Sv, T=T, Phi=Phi, wall=wall, rtol=rtol, max_nodes=max_nodes,
                       elastic_law=el, permeability_law=perm,
-                      executor=executor if plane == "n-S" else "serial", workers=workers, scheduler=scheduler)
+                      executor=executor if plane == "n-S" else "serial", workers=workers, scheduler=scheduler,
+                      progress=progress)
             method = r.method
             for c in COLUMNS:
                 fields[c][i, cols] = np.broadcast_to(np.asarray(getattr(r, c)), Sv.shape)
-            done += Sv.size
-            if progress is not None:
-                progress(done)
     result = SimpleNamespace(**fields, elapsed_s=time.perf_counter() - t0, method=method)
     fixed = {"P": float(P), "L": float(L), "T": float(T), "Phi": float(Phi)}
     if plane == "n-m":
