@@ -28,6 +28,7 @@ nav:
   - "The lab path from Python": python.md
   - "Files, safety and caching": safety.md
   - Regime maps, curves and figures: maps.md
+  - "The power-law family: maps over the exponents": laws-gallery.md
   - Figure gallery: figures/README.md
   - Development: development.md
   - Architecture: architecture.md
