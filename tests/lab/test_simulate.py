@@ -229,3 +229,28 @@ def test_a_run_too_long_for_memory_is_refused_up_front(tmp_path, monkeypatch):
     monkeypatch.setattr("beadflow.lab.simulate.MEMORY_LIMIT", 2 * 1024**3)
     with pytest.raises(InputError, match=r"would need about \d+(\.\d+)? GB of memory.*pressure_rate"):
         simulate(sim, tmp_path / "run")
+
+
+def test_the_bed_s_law_is_taken_and_recorded(tmp_path):
+    """[simulate] elastic_law: every steady flow of the truth is the rigid closed form of that law (scipy
+    quad of a = pi lam sigma', written out here), and truth.json names it."""
+    from scipy.integrate import quad
+    from scipy.optimize import brentq
+
+    sim = make_simulation(artefacts={}, elastic_law="power:n=1.50", steps=3)
+    assert sim.elastic_law == "power:n=1.5" and sim.permeability_law == "kozeny-carman"
+    truth = simulate(sim, tmp_path / "run")
+    assert truth["elastic_law"] == "power:n=1.5"
+    Phi, n = sim.Phi, 1.5
+    for row in truth["steps"]:
+        load = row["P"] + truth["model"]["L"]
+        varphi = brentq(lambda x: load + 4 / 9 * x**-n * (x - Phi) / (1 - Phi), 1e-12, Phi, xtol=1e-15)
+        a = lambda x: (np.pi * x**3 / (1 - x) ** 2 * (1 - x) / (1 - Phi)
+                       * (-n * 4 / 9 * x ** (-n - 1) * (x - Phi) + 4 / 9 * x**-n) / (1 - Phi))
+        assert row["Q"] == pytest.approx(quad(a, varphi, Phi, epsrel=1e-12, limit=200)[0], rel=1e-8)
+
+
+def test_a_bad_law_is_one_line_naming_the_key():
+    with pytest.raises(InputError, match="simulate.elastic_law") as e:
+        make_simulation(artefacts={}, elastic_law="hooke")
+    assert "mackenzie" in str(e.value) and "\n" not in str(e.value)
