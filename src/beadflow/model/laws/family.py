@@ -3,8 +3,8 @@
 Elastic: :class:`Mackenzie` (``M = 4/(9 phi)``, ``G = 1/3``) and :class:`PowerLawStiffness`
 (``M = (4/9) phi^-n``; ``n = 1`` is Mackenzie). Permeability: :class:`KozenyCarman`
 (``k = phi^3/(1-phi)^2``) and :class:`PowerLawPermeability` (``k = phi^m``). Their spellings
-(``mackenzie``, ``power:n=<n>``, ``kozeny-carman``, ``power:m=<m>``) are read by :func:`parse_elastic` and
-:func:`parse_permeability`, the one place that knows them; a law's ``name`` is its canonical spelling.
+(``mackenzie``, ``power:n=<n>``, ``kozeny-carman``, ``power:m=<m>``) are read by :mod:`beadflow.model.lawspec`
+(:func:`parse_elastic` and :func:`parse_permeability` build the laws); a law's ``name`` is its canonical spelling.
 
 Besides the law and its derivatives each law states what the closure needs to know about its ends:
 ``exponent`` (``M ~ phi^-exponent``, ``k ~ phi^exponent`` as ``phi -> 0``) and, for the elastic laws,
@@ -12,11 +12,10 @@ Besides the law and its derivatives each law states what the closure needs to kn
 """
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
-from beadflow.errors import OptionError
+from beadflow.model import lawspec
+from beadflow.model.lawspec import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, number  # noqa: F401 (re-exported)
 
 class ElasticLaw:
     """Effective longitudinal modulus ``M(phi)`` and shear modulus ``G`` (both / E_s)."""
@@ -77,30 +76,44 @@ class ElasticLaw:
         return (self.d3M(phi, Phi) * (phi - Phi) + 3.0 * self.d2M(phi, Phi)) / (1.0 - Phi)
 
     def outlet_porosity(self, load, Phi):
-        """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen): ``load + sigma = 0``.
-
-        ``sigma`` is monotone in ``phi`` below the peak: bisection in ``log(phi)``.
-        """
-        load = np.asarray(load, dtype=float)
-        Phi = np.asarray(Phi, dtype=float)
-        # scipy.optimize.elementwise.find_root (Chandrupatla) was measured 25-40x slower here for the same
-        # residual (1000 loads: 36 ms vs 1.4 ms; one load: 24 ms vs 0.6 ms, scipy 1.17)
-        lo = np.full(np.broadcast(load, Phi).shape, 1e-300)
-        top = np.minimum(self.peak_porosity(Phi), 1.0 - 1e-12)
-        hi = np.broadcast_to(np.where(load >= 0, Phi, top), lo.shape).copy()
-        lo = np.where(load >= 0, lo, np.broadcast_to(Phi, lo.shape))
-        for _ in range(200):
-            mid = np.sqrt(lo * hi)
-            f = load + self.sigma(mid, Phi)
-            lo = np.where(f < 0, mid, lo)
-            hi = np.where(f < 0, hi, mid)
-            if np.all(hi - lo <= 1e-15 * hi):
-                break
-        return 0.5 * (lo + hi)
+        """Porosity ``varphi`` where the effective stress carries ``load`` (eq. varphieqGen): ``load + sigma = 0``."""
+        return self._outlet(load, Phi)[0]
 
     def outlet_gap(self, load, Phi):
-        """``Phi - varphi`` (without cancellation where the law has a closed form)."""
-        return Phi - self.outlet_porosity(load, Phi)
+        """``Phi - varphi``, without cancellation as the load tends to 0."""
+        return self._outlet(load, Phi)[1]
+
+    def _outlet(self, load, Phi):
+        """``(varphi, Phi - varphi)``, each to full relative precision: safeguarded Newton on the gap ``x = |d|``
+        (``|load| = M(Phi - d) |d| / (1 - Phi)``, bracketed: ``M`` falls as ``phi`` grows, so under compression
+        ``x`` lies between ``load (1 - Phi)/M(Phi)`` and the same with ``M`` at ``Phi`` minus that), then, where
+        the bed is compacted below ``Phi/2``, Newton in ``log(varphi)``. ``sigma`` is monotone below its peak."""
+        load = np.asarray(load, dtype=float)
+        Phi = np.asarray(Phi, dtype=float)
+        shape = np.broadcast(load, Phi).shape
+        load, Phi = np.broadcast_to(load, shape), np.broadcast_to(Phi, shape)
+        s = np.where(load >= 0, 1.0, -1.0)
+        top = np.minimum(self.peak_porosity(Phi), 1.0 - 1e-12)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            x1 = np.abs(load) * (1.0 - Phi) / self.M(Phi, Phi)
+            x0 = np.abs(load) * (1.0 - Phi) / self.M(np.maximum(Phi - x1, 1e-300), Phi)
+            comp = load >= 0
+            lo = np.where(comp, np.minimum(x0, Phi) * (1.0 - 1e-12), np.minimum(x1, top - Phi) * (1.0 - 1e-12))
+            hi = np.where(comp, np.minimum(x1, Phi), top - Phi)
+            lo = np.where(np.isfinite(lo) & (lo >= 0), lo, 0.0)
+            x = _safe_newton(lambda x: np.abs(load) - self.M(Phi - s * x, Phi) * x / (1.0 - Phi),  # no cancellation
+                             lambda x: -self.dsigma(Phi - s * x, Phi), np.minimum(x1, hi), lo, hi, False)
+            gap = s * x
+            varphi = Phi - gap
+            far = comp & (x > 0.5 * Phi)
+            if far.any():
+                u0 = np.log(np.maximum(Phi - x, 1e-300))
+                u = _safe_newton(lambda u: load + self.sigma(np.exp(u), Phi),
+                                 lambda u: self.dsigma(np.exp(u), Phi) * np.exp(u), u0,
+                                 np.full(shape, np.log(1e-300)), np.log(Phi), True, absolute=True)
+                varphi = np.where(far, np.exp(u), varphi)
+                gap = np.where(far, Phi - varphi, gap)
+        return varphi, gap
 
     def describe(self) -> str:
         return self.name
@@ -118,7 +131,7 @@ class PowerLawStiffness(ElasticLaw):
         if not (np.isfinite(n) and n > 0.0):
             raise ValueError(f"PowerLawStiffness needs a finite n > 0, not n={n!r}")
         self.n = n
-        self.name = f"power:n={_number(n)}"
+        self.name = f"power:n={number(n)}"
 
     @property
     def exponent(self) -> float:
@@ -223,7 +236,7 @@ class PowerLawPermeability(PermeabilityLaw):
         if not (np.isfinite(m) and m > 0.0):
             raise ValueError(f"PowerLawPermeability needs a finite m > 0, not m={m!r}")
         self.m = m
-        self.name = f"power:m={_number(m)}"
+        self.name = f"power:m={number(m)}"
 
     @property
     def exponent(self) -> float:
@@ -239,30 +252,24 @@ class PowerLawPermeability(PermeabilityLaw):
         return self.m * (self.m - 1.0) * phi ** (self.m - 2.0)
 
 
-def _number(x: float) -> str:
-    """The shortest spelling of ``x`` that reads back to it (``2``, ``1.5``, ``0.1``)."""
-    text = repr(float(x))
-    return text[:-2] if text.endswith(".0") else text
-
-
-#: The spellings of the laws, as error messages list them.
-ELASTIC_SPELLINGS = ("mackenzie", "power:n=<n> (M = (4/9) phi^-n, G = 1/3, n > 0)")
-PERMEABILITY_SPELLINGS = ("kozeny-carman", "power:m=<m> (k = phi^m, m > 0)")
-_SPEC = re.compile(r"^power:\s*([a-z]+)\s*=\s*(\S+)$")
-
-
-def _parse(spec, option, named, symbol, family, spellings):
-    text = spec.strip().lower() if isinstance(spec, str) else spec
-    if isinstance(text, str):
-        if text in named:
-            return named[text]()
-        match = _SPEC.match(text)
-        if match and match.group(1) == symbol:
-            try:
-                return family(float(match.group(2)))
-            except ValueError:
-                pass
-    raise OptionError(option, spec, spellings)
+def _safe_newton(F, dF, x, lo, hi, increasing: bool, absolute: bool = False, max_iter: int = 200):
+    """Newton's method on a monotone ``F`` kept inside its bracket ``[lo, hi]`` (bisection where a step leaves
+    it), elementwise, to a relative (or ``absolute``) change of 1e-15."""
+    lo, hi, x = lo.copy(), hi.copy(), x.copy()
+    for _ in range(max_iter):
+        f = F(x)
+        below = (f < 0) if increasing else (f > 0)
+        lo = np.where(below, x, lo)
+        hi = np.where(below, hi, x)
+        new = x - f / dF(x)
+        bad = ~((new >= lo) & (new <= hi))
+        new = np.where(bad, 0.5 * (lo + hi), new)
+        scale = 1.0 if absolute else np.abs(new)
+        done = (f == 0) | (np.abs(new - x) <= 1e-15 * scale) | (hi - lo <= 1e-15 * scale)
+        x = new
+        if done.all():
+            break
+    return x
 
 
 def parse_elastic(spec: str) -> ElasticLaw:
@@ -273,7 +280,8 @@ def parse_elastic(spec: str) -> ElasticLaw:
     >>> parse_elastic("power:n=1.5").name
     'power:n=1.5'
     """
-    return _parse(spec, "elastic_law", ELASTIC_LAWS, "n", PowerLawStiffness, ELASTIC_SPELLINGS)
+    name, n = lawspec.read(spec, "elastic_law")
+    return ELASTIC_LAWS[name]() if n is None else PowerLawStiffness(n)
 
 
 def parse_permeability(spec: str) -> PermeabilityLaw:
@@ -282,7 +290,8 @@ def parse_permeability(spec: str) -> PermeabilityLaw:
     >>> parse_permeability("power:m=3").name
     'power:m=3'
     """
-    return _parse(spec, "permeability_law", PERMEABILITY_LAWS, "m", PowerLawPermeability, PERMEABILITY_SPELLINGS)
+    name, m = lawspec.read(spec, "permeability_law")
+    return PERMEABILITY_LAWS[name]() if m is None else PowerLawPermeability(m)
 
 
 ELASTIC_LAWS = {"mackenzie": Mackenzie}
