@@ -54,7 +54,7 @@ def map_cmd(
                                                                "and 10 x 12 for n-S and n-m)."),
     S: float = Option(None, "--S", help="Fixed S for --plane n-m (default 1000)."),
     n_range: str = Option(None, "--n-range", metavar="LOW,HIGH", help="Range of n for n-S and n-m (default "
-                                                                     "0.25,4; linear)."),
+                                                                     "0.25,4.5; linear)."),
     m_range: str = Option(None, "--m-range", metavar="LOW,HIGH", help="Range of m for n-m (default 1,5; linear)."),
     permeability_law: str = Option(None, "--permeability-law", help="Permeability of the n-S plane: "
                                                                    "kozeny-carman (default) or power:m=<m>."),

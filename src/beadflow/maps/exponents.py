@@ -26,9 +26,8 @@ from beadflow.model import asymptotics
 from beadflow.model.result import STRAIN_LIMIT
 
 EXPONENT_PLANES = ("n-S", "n-m")
-#: Default axis ranges: the stiffness exponent spans both classes of Kozeny-Carman (boundary n = 3); above
-#: n = 4 the solver does not converge at Phi = 0.05 (rigid wall, n >= 4.25 at P <= 100: a solver issue).
-N_RANGE = (0.25, 4.0)
+#: Default axis ranges: the stiffness exponent spans both classes of Kozeny-Carman (boundary n = 3).
+N_RANGE = (0.25, 4.5)
 M_RANGE = (1.0, 5.0)
 #: The fixed groups' defaults: a pressure well into compaction on a rigid wall, and a stiff-ish wall.
 P_DEFAULT = 100.0
