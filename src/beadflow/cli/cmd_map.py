@@ -51,7 +51,7 @@ def map_cmd(
     T: float = Option(1e-4, "--T", help="Bending parameter."),
     Phi: float = Option(0.05, "--Phi", help="Reference porosity, 0 < Phi < 1."),
     resolution: int = Option(None, "--resolution", "-n", help="Grid points per axis (at least 2; default 100, "
-                                                               "and 10 x 12 for n-S and n-m)."),
+                                                               "and 20 for n-S and n-m)."),
     S: float = Option(None, "--S", help="Fixed S for --plane n-m (default 1000)."),
     n_range: str = Option(None, "--n-range", metavar="LOW,HIGH", help="Range of n for n-S and n-m (default "
                                                                      "0.25,4.5; linear)."),

@@ -32,8 +32,8 @@ M_RANGE = (1.0, 5.0)
 #: The fixed groups' defaults: a pressure well into compaction on a rigid wall, and a stiff-ish wall.
 P_DEFAULT = 100.0
 S_DEFAULT = 1e3
-#: Default resolutions (a few minutes on two cores: a general law costs up to seconds a point near the edge).
-RESOLUTION = (10, 12)
+#: Default resolutions (30-60 s on two shared cores at load 7-8).
+RESOLUTION = (20, 20)
 
 
 def permeability_exponent(permeability_law: str | None) -> float:
