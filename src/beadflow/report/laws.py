@@ -71,14 +71,15 @@ def compare(fits) -> dict:
     p = float(chi2_dist.sf(d, added))
     dA, dB = rich["AIC"] - base["AIC"], rich["BIC"] - base["BIC"]
     apart = p < ALPHA
+    pv = f"p = {p:.2g}" if p > 0 else "p < 1e-300"
     ex = ", ".join(f"{n} = {v:.4g}" + (f" +/- {e:.2g}" if e is not None else "") for n, (v, e) in rich["exponents"].items())
     if apart:
         words = (f"The data tell the laws apart: the {LABELS[rich['law']]} ({ex}) lowers the chi-square by {d:.4g} "
-                 f"for {added} more parameter(s) (likelihood-ratio p = {p:.2g} < {ALPHA:g}; AIC {dA:+.4g}, BIC {dB:+.4g}): "
+                 f"for {added} more parameter(s) (likelihood-ratio {pv} < {ALPHA:g}; AIC {dA:+.4g}, BIC {dB:+.4g}): "
                  f"the paper's closure does not describe these runs.")
     else:
         words = (f"The data cannot tell the laws apart: the {LABELS[rich['law']]} ({ex}) lowers the chi-square by only "
-                 f"{d:.4g} for {added} more parameter(s) (likelihood-ratio p = {p:.2g} >= {ALPHA:g}; AIC {dA:+.4g}, BIC "
+                 f"{d:.4g} for {added} more parameter(s) (likelihood-ratio {pv} >= {ALPHA:g}; AIC {dA:+.4g}, BIC "
                  f"{dB:+.4g}): the paper's closure, with fewer parameters, is kept.")
     return {"rows": r, "delta_chi_square": d, "added": added, "p_value": p, "delta_AIC": dA, "delta_BIC": dB,
             "alpha": ALPHA, "distinguishable": apart, "verdict": words}
