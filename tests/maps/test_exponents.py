@@ -101,3 +101,40 @@ def test_an_n_m_map_has_m_on_its_columns():
 def test_bad_arguments_are_one_line(kw, match):
     with pytest.raises(OptionError, match=match):
         compute_exponent_map(**kw)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return compute_exponent_map("n-S", P=1e3, resolution=(2, 2), n_range=(1.0, 4.0), S_range=(1e7, 1e8),
+                                executor="serial")
+
+
+def test_the_drawing_has_the_rigid_boundary_and_the_classes(small):
+    from beadflow.maps.plot_exponents import plot_exponent_map
+
+    fig = plot_exponent_map(small)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    lines = [ln for ln in ax.get_lines() if np.allclose(ln.get_ydata(), 3.0)]
+    assert len(lines) == 1  # the horizontal n = m = 3 of Kozeny-Carman
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any("rigid limit" in t for t in labels) and any("plateau" in t for t in labels)
+    lo, hi = ax.get_ylim()
+    assert lo < 1.0 and hi > 4.0
+
+
+def test_the_cli_writes_an_n_S_map(tmp_path):
+    from click.testing import CliRunner
+
+    from beadflow.cli import app
+    from beadflow.maps import read_table
+
+    res = CliRunner().invoke(app, ["map", "--plane", "n-S", "--P", "1000", "--out", str(tmp_path), "--resolution", "2",
+                                   "--n-range", "1,4", "--S-range", "1e7,1e8", "--executor", "serial"])
+    assert res.exit_code == 0, res.output
+    df, settings = read_table(tmp_path / "map.csv")
+    assert list(df["n"]) == [1.0, 1.0, 4.0, 4.0] and list(df["type"]) == ["type-2", "type-2", "type-1", "type-1"]
+    assert settings["plane"] == "n-S" and settings["P"] == 1000.0
+    assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = CliRunner().invoke(app, ["map", "--plane", "n-S", "--out", str(tmp_path / "b"), "--transects", "1"])
+    assert bad.exit_code == 2 and "--range, --transects" in bad.stderr
