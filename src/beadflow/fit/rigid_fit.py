@@ -31,7 +31,11 @@ How the fit is done (all with lmfit's own machinery):
 * **Identifiability**: warnings when no step departs from the Darcy line by much more than its error
   (then ``E_s`` cancels out of the data), when the two parameters are nearly degenerate, when the
   covariance cannot be estimated, or a parameter sits on a bound.
-* **Posterior** (optional): lmfit's ``emcee`` method, seeded.
+* **Posterior** (optional): lmfit's ``emcee`` method, seeded (the paper's closure only).
+* **Law** (``FitSettings.law``): ``mackenzie`` (the paper's closure), ``power`` (also the stiffness exponent
+  ``n`` of ``M = (4/9) phi^-n``) or ``power-both`` (also ``m`` of ``k = phi^m``): one lmfit model per law
+  (:mod:`~beadflow.fit.model`), the scan repeated at each of ``scan_n`` (and ``scan_m``), intervals and
+  bounds over every fitted parameter. ``n = 1`` with Kozeny-Carman is the paper's closure: the fits nest.
 
 The parts have modules of their own: :mod:`~beadflow.fit.settings` (:class:`FitSettings`),
 :mod:`~beadflow.fit.data` (:class:`RunData`, :func:`load_run`, :class:`Design`), :mod:`~beadflow.fit.model`
@@ -63,7 +67,8 @@ from beadflow.provenance import git_state, now, versions
 
 
 def fit_rigid(out_dirs, settings: FitSettings | None = None, *, progress=None, factors=None) -> RigidFit:
-    """Fit ``Phi`` and ``E_s`` on one or several rigid-wall ingest outputs.
+    """Fit ``Phi`` and ``E_s`` (and the law's exponents, ``settings.law``) on one or several rigid-wall ingest
+    outputs.
 
     Parameters
     ----------
