@@ -170,3 +170,20 @@ def test_recovery_of_n_over_seeds(tmp_path):
     lo, hi = binomial_bounds(8)
     assert lo <= s["covered95"] <= hi, s
     assert all(r["n_true"] == TRUE_N for r in rows)
+
+
+def test_predict_refuses_a_power_law_fit_in_one_line(power_fit, example, tmp_path):
+    """predict draws (Phi, E_s) only: from a power-law fit it says so, from Python and from the CLI, and
+    writes nothing (it would otherwise predict with the paper's closure at the wrong values)."""
+    from beadflow.cli import app
+    from beadflow.errors import InputError
+    from beadflow.fit import predict
+
+    with pytest.raises(InputError, match=r"fitted the power law \(n = 1\.5.*--law mackenzie"):
+        predict(power_fit, example[0]["flexible"], kind="flexible", n_samples=0)
+    folder = power_fit.save(tmp_path / "fit", figure=False)
+    r = CliRunner().invoke(app, ["predict", str(folder), str(example[0]["flexible"]), "--flexible",
+                                 "--out", str(tmp_path / "pred")])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert len(r.stderr.strip().splitlines()) == 1 and "--law mackenzie" in r.stderr
+    assert not (tmp_path / "pred").exists()

@@ -408,12 +408,18 @@ def predict(fit, out_dir, settings: PredictSettings | None = None, *, progress=N
     ------
     InputError
         The run is of the other kind, a flexible scene has no wall properties, the fit has no
-        covariance (use ``n_samples=0``) or no posterior for ``band="posterior"``, bad steps.
+        covariance (use ``n_samples=0``) or no posterior for ``band="posterior"``, bad steps; the fit
+        fitted a power law (its band would have to draw the exponents too: not built yet).
     """
     t0 = time.perf_counter()
     settings = replace(settings or PredictSettings(), **overrides)
     if not isinstance(fit, RigidFit):
         fit = RigidFit.load(fit)
+    if fit.law != "mackenzie":
+        exps = ", ".join(f"{k} = {v:.4g}" for k, v in fit.exponents.items())
+        raise InputError(f"predict takes a fit of the paper's closure (fit --law mackenzie); this fit fitted "
+                         f"the {fit.law} law ({exps}), whose band would have to draw the exponents too, which "
+                         f"predict does not do yet: refit with --law mackenzie to predict")
     run = _load(fit, out_dir, settings)
     warnings = []
     c = run.constants
