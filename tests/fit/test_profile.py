@@ -66,3 +66,49 @@ def test_a_profile_point_fits_the_other_parameters():
     assert p["a"].value == pytest.approx(np.mean(y - 2.5 * t), rel=1e-6)
     assert chi == pytest.approx(np.sum(((y - p["a"].value - 2.5 * t) / 0.1) ** 2), rel=1e-9)
     assert p["b"].value == 2.5 and res.params["b"].vary  # the best fit's parameters are left alone
+
+
+def test_shared_jacobian_profile_points_match_lmfit_fits_with_fewer_evaluations():
+    """Profile fits on one carried (Broyden-updated) Jacobian reach lmfit's own profile fits' chi-square at
+    the same points, with a fraction of the residual evaluations."""
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 3.0, 25)
+    sigma = 0.03
+    y = 2.0 * np.exp(-1.3 * t) + 0.4 + rng.normal(0.0, sigma, t.size)
+    count = [0]
+
+    def model(p, t):
+        count[0] += 1
+        return p["A"] * np.exp(-p["k"] * t) + p["c"]
+
+    residual, res = _fit(model, t, y, sigma, A=1.0, k=1.0, c=0.0)
+    from beadflow.fit.profile import SharedJacobian
+
+    fitter = SharedJacobian(residual, res)
+    k_hat, e = res.params["k"].value, res.params["k"].stderr
+    ours, theirs = 0, 0
+    for x in (k_hat - 2 * e, k_hat + 2 * e, k_hat + 4 * e, k_hat - 0.5 * e):
+        count[0] = 0
+        chi_l, p_l = profile_chi2(residual, res.params, "k", x)
+        theirs += count[0]
+        count[0] = 0
+        chi_s, p_s = fitter.fit("k", x)
+        ours += count[0]
+        assert chi_s == pytest.approx(chi_l, abs=5e-3)
+        assert chi_s >= res.chisqr and p_s["k"].value == x
+        assert p_s["A"].value == pytest.approx(p_l["A"].value, rel=1e-3)
+    assert fitter.evaluations == ours + 3  # the first Jacobian: one evaluation per parameter
+    assert ours < theirs / 2, (ours, theirs)
+
+
+def test_profile_limits_on_a_shared_jacobian_equal_the_lmfit_limits():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 3.0, 12)
+    y = 2.0 * np.exp(-1.3 * t) + rng.normal(0.0, 0.08, t.size)
+    residual, res = _fit(lambda p, t: p["A"] * np.exp(-p["k"] * t), t, y, 0.08, A=1.0, k=1.0)
+    from beadflow.fit.profile import SharedJacobian
+
+    ref = profile_limits(residual, res, "k", (0.6827, 0.95), tol=1e-3)["limits"]
+    out = profile_limits(residual, res, "k", (0.6827, 0.95), tol=1e-3, fitter=SharedJacobian(residual, res))["limits"]
+    for level in ref:
+        assert out[level] == pytest.approx(ref[level], rel=1e-3)

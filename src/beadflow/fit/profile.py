@@ -10,6 +10,15 @@ between the points that bracket them. lmfit's ``conf_interval`` does the same jo
 number of profile points; it is the independent check of :func:`profile_limits` in the tests. Each
 profile fit starts on the chi-square's valley as the covariance predicts it from the nearest point
 (``d theta_n / d x = C[n, x] / C[x, x]``), which matters where the parameters are strongly correlated.
+
+Each profile fit by lmfit (:func:`profile_chi2`) estimates its own Jacobian by finite differences, a few
+residual evaluations per iteration. Where one evaluation is a costly model run, :class:`SharedJacobian`
+fits every profile point with one Jacobian instead: estimated once at the best fit, carried from point to
+point and corrected after every evaluation by Broyden's rank-one update, renewed by finite differences
+only when a step fails. Its Levenberg-Marquardt steps cost one evaluation each, so a profile point takes
+two or three evaluations where an lmfit fit takes fifteen or more. The chi-square it returns is always an
+evaluated one (the Jacobian only chooses the steps), and it stops when a Gauss-Newton step on a
+renewed-or-updated Jacobian promises less than ``tol`` in chi-square.
 """
 from __future__ import annotations
 
@@ -43,8 +52,124 @@ def profile_chi2(residual, params, name: str, x: float, start=None, **minimize_k
     return float(r.chisqr), r.params
 
 
+class SharedJacobian:
+    """Profile fits of one least-squares problem sharing a Jacobian (see the module's notes).
+
+    Parameters
+    ----------
+    residual : callable
+        ``residual(params)`` of the fit (weighted residuals), lmfit Parameters in.
+    result : lmfit.minimizer.MinimizerResult
+        The best fit (its ``params``, ``residual`` and ``var_names``).
+    steps : dict, optional
+        Finite-difference step of each varied parameter (default: a third of its standard error, else
+        ``1e-3`` of its value or ``1e-3``).
+    tol : float
+        Stop a profile fit when a Gauss-Newton step promises a chi-square decrease below this.
+    max_nfev : int
+        Most residual evaluations of one profile fit.
+
+    Attributes
+    ----------
+    evaluations : int
+        Residual evaluations so far (the initial Jacobian's included).
+    fits : int
+        Profile fits made.
+    """
+
+    def __init__(self, residual, result, *, steps=None, tol: float = 2e-3, max_nfev: int = 40):
+        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
+        self.params = result.params
+        self.names = list(result.var_names)
+        p = result.params
+        self.lo = np.array([p[n].min for n in self.names], dtype=float)
+        self.hi = np.array([p[n].max for n in self.names], dtype=float)
+        theta = np.array([p[n].value for n in self.names], dtype=float)
+        steps = steps or {}
+        h = []
+        for n, v in zip(self.names, theta):
+            e = p[n].stderr
+            default = e / 3.0 if e is not None and np.isfinite(e) and e > 0 else 1e-3 * max(abs(v), 1.0)
+            h.append(float(steps.get(n, default)))
+        self.h = np.array(h)
+        self.evaluations = self.fits = 0
+        r = np.asarray(result.residual, dtype=float)
+        self.J = self._jacobian(theta, r, range(len(self.names)))
+        self.last = (theta, r)
+
+    def _eval(self, theta):
+        p = self.params.copy()
+        for n, v in zip(self.names, theta):
+            p[n].set(value=float(v))
+        self.evaluations += 1
+        return np.asarray(self.residual(p), dtype=float), p
+
+    def _jacobian(self, theta, r, cols, J=None):
+        """Forward differences in the columns ``cols`` (away from a bound), the rest of ``J`` kept."""
+        J = np.zeros((r.size, len(self.names))) if J is None else J.copy()
+        for j in cols:
+            step = self.h[j] if theta[j] + self.h[j] <= self.hi[j] else -self.h[j]
+            t = theta.copy()
+            t[j] += step
+            J[:, j] = (self._eval(t)[0] - r) / step
+        return J
+
+    def _update(self, t0, r0, t1, r1):
+        """Broyden's rank-one update for the move ``t0 -> t1`` (in units of the steps ``h``)."""
+        s = (t1 - t0) / self.h
+        ss = float(s @ s)
+        if ss > 0.0:
+            self.J += np.outer(r1 - r0 - self.J @ (t1 - t0), s / self.h) / ss
+
+    def fit(self, name: str, x: float, start=None):
+        """``(chi2, params)`` of the fit with ``name`` fixed at ``x``, the others from ``start`` (a dict of
+        values or Parameters; default the best fit's); as :func:`profile_chi2`."""
+        k = self.names.index(name)
+        free = np.array([i != k for i in range(len(self.names))])
+        theta = np.array([self.params[n].value for n in self.names], dtype=float)
+        if start is not None:
+            theta = np.array([float(start[n] if isinstance(start, dict) else start[n].value) if n in start
+                              else theta[i] for i, n in enumerate(self.names)])
+        theta = np.clip(theta, self.lo, self.hi)
+        theta[k] = x
+        r, p = self._eval(theta)
+        self._update(*self.last, theta, r)
+        chi, lam, fails, n = float(r @ r), 0.0, 0, 1
+        self.fits += 1
+        while n < self.max_nfev:
+            Jn = self.J[:, free]
+            A, g = Jn.T @ Jn, Jn.T @ r
+            try:
+                d = np.linalg.solve(A + lam * np.diag(np.diag(A)), -g)
+            except np.linalg.LinAlgError:
+                break
+            if lam == 0.0 and chi - float(np.sum((r + Jn @ d) ** 2)) <= self.tol:
+                break
+            t = theta.copy()
+            t[free] = np.clip(theta[free] + d, self.lo[free], self.hi[free])
+            if np.array_equal(t, theta):
+                break
+            r1, p1 = self._eval(t)
+            n += 1
+            self._update(theta, r, t, r1)
+            c1 = float(r1 @ r1)
+            if np.isfinite(c1) and c1 < chi:
+                theta, r, p, chi, lam, fails = t, r1, p1, c1, 0.0, 0
+                continue
+            fails += 1
+            lam = 1e-2 if lam == 0.0 else 10.0 * lam
+            if fails == 2 and n + free.sum() < self.max_nfev:  # the carried Jacobian misleads: renew it here
+                self.J = self._jacobian(theta, r, np.flatnonzero(free), self.J)
+                n += int(free.sum())
+                lam = 0.0
+            elif fails > 4:
+                break
+        self.last = (theta, r)
+        return chi, p
+
+
 def profile_limits(residual, result, name: str, levels, *, scale: float | None = None, tol: float = 0.02,
-                   max_points: int = 6, **minimize_kw) -> dict:
+                   max_points: int = 6, fitter=None, **minimize_kw) -> dict:
     """Profile-likelihood limits of the lmfit parameter ``name`` at the coverages ``levels``.
 
     Parameters
@@ -64,6 +189,8 @@ def profile_limits(residual, result, name: str, levels, *, scale: float | None =
         Accept a point whose ``|z|`` is within ``tol`` of ``sqrt(c)``.
     max_points : int
         Most profile points per side.
+    fitter : SharedJacobian, optional
+        Fits the profile points (default: an lmfit fit each, :func:`profile_chi2`).
     **minimize_kw
         Passed to every profile fit (``lmfit.minimize``, ``leastsq``).
 
@@ -95,7 +222,10 @@ def profile_limits(residual, result, name: str, levels, *, scale: float | None =
             x = min(max(x, lo_b), hi_b)
             near_x, _, near = min(mine, key=lambda p: abs(p[0] - x))
             start = {n: near[n].value + slope * (x - near_x) for n, slope in ridge.items()}  # along the ridge
-            chi, prm = profile_chi2(residual, result.params, name, x, start, **minimize_kw)
+            if fitter is not None:
+                chi, prm = fitter.fit(name, x, start)
+            else:
+                chi, prm = profile_chi2(residual, result.params, name, x, start, **minimize_kw)
             fits += 1
             z = side * math.sqrt(max(chi - chi_min, 0.0))
             mine.append((x, z, prm))
@@ -149,4 +279,4 @@ def _crossing(xs, zs, target, tol):
     return None
 
 
-__all__ = ["delta_chi2", "profile_chi2", "profile_limits"]
+__all__ = ["delta_chi2", "profile_chi2", "profile_limits", "SharedJacobian"]

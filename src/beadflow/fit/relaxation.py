@@ -43,7 +43,7 @@ from beadflow.errors import InputError, SolverError
 from beadflow.fit.checks import on_bounds
 from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
 from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
-from beadflow.fit.profile import delta_chi2, profile_chi2, profile_limits
+from beadflow.fit.profile import SharedJacobian, delta_chi2, profile_limits
 
 #: Bounds of ``log10 k_factor``: the prefactor within a factor 30 of Kozeny-Carman's.
 LOG10_K_BOUNDS = (-1.5, 1.5)
@@ -424,8 +424,7 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     z = None
     if stderr["k_factor"] is not None:
         z = (values["k_factor"] - 1.0) / stderr["k_factor"]
-    intervals, at_one = _profiles(residual, res, profiles, warnings, epsfcn=epsfcn, max_nfev=PROFILE_NFEV,
-                                  scale_covar=False)
+    intervals, at_one = _profiles(residual, res, profiles, warnings)
     consistent = None if not at_one else bool(at_one["delta_chi_square"] <= delta_chi2(LEVELS[VERDICT_LEVEL]))
     curves = []
     final = model(res.params, curves)
@@ -442,17 +441,19 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         evaluations=count[0])
 
 
-def _profiles(residual, res, names, warnings, **minimize_kw):
-    """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`)."""
+def _profiles(residual, res, names, warnings):
+    """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`):
+    every profile point fitted on one Jacobian (:class:`~beadflow.fit.profile.SharedJacobian`)."""
     from scipy.stats import chi2
 
+    fitter = SharedJacobian(residual, res, max_nfev=PROFILE_NFEV)
     intervals = {"method": "profile likelihood, Delta chi-square against chi-square(1), errors trusted "
                            "(beadflow.fit.profile)", "levels": dict(LEVELS)}
     starts = [(res.params["log10_k_factor"].value, res.params)]
     for key in names:
         name, to_value = PROFILED[key]
         try:
-            out = profile_limits(residual, res, name, LEVELS.values(), **minimize_kw)
+            out = profile_limits(residual, res, name, LEVELS.values(), fitter=fitter)
         except SolverError as exc:
             warnings.append(f"the profile of {key} could not be computed ({exc})")
             continue
@@ -467,7 +468,7 @@ def _profiles(residual, res, names, warnings, **minimize_kw):
                                 f"the parameter's bound): the data do not bound it there")
                 break
     start = min(starts, key=lambda p: abs(p[0]))[1]
-    chi1, _ = profile_chi2(residual, res.params, "log10_k_factor", 0.0, start, **minimize_kw)
+    chi1, _ = fitter.fit("log10_k_factor", 0.0, start)
     if chi1 < res.chisqr - 0.05:
         warnings.append(f"the profile at k_factor = 1 found a lower chi-square ({chi1:.4g}) than the fit "
                         f"({res.chisqr:.4g}): the fit stopped short of its minimum")

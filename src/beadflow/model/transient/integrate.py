@@ -30,6 +30,21 @@ MAX_STEPS = 20000
 MAX_CELLS, MAX_CELLS_COUPLED, MAX_TIMES = 4096, 1024, 200_000
 
 
+_BLAS = []
+
+
+def _one_blas_thread():
+    """A context of one BLAS thread (threadpoolctl's, restored on exit). The controller that finds the
+    loaded BLAS libraries (reading the process's memory map, about 6 ms) is made once and kept: a fit runs
+    the model a hundred times."""
+    if not _BLAS:
+        import scipy.linalg  # noqa: F401  (its BLAS loaded before the libraries are listed)
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
+
+
 def _settle_grid(ta, tb):
     span = tb - ta
     return np.unique(np.concatenate([ta + span * np.geomspace(1e-7, 1.0, SETTLE_GEOMETRIC),
@@ -247,12 +262,10 @@ def simulate(
     Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
     def run_at(N, tol, prog=None, settle=True):
-        from threadpoolctl import threadpool_limits
-
         col = _Column(N, g, wall_obj, closure)
         # one BLAS thread for the column's small dense solves (the coupled wall's): the same bits whatever the
         # caller's thread settings (a threaded LU rounds differently); restored on return
-        with threadpool_limits(limits=1, user_api="blas"), \
+        with _one_blas_thread(), \
                 np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
             run = _integrate(col, protocol, times, tol, progress=prog, settle=settle)
             hist = _histories(col, run, times, protocol)
