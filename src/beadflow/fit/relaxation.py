@@ -58,6 +58,9 @@ PROFILED = {"k_factor": ("log10_k_factor", lambda v: 10.0 ** v), "Phi": ("Phi", 
             "E_s_Pa": ("log10_E_s", lambda v: 10.0 ** v)}
 #: Most model evaluations of one profile point (a fit of the two other parameters).
 PROFILE_NFEV = 60
+#: MINPACK's relative tolerances of the fit on the chi-square and the parameters (lmfit's default 1.5e-8
+#: costs two more iterations for a chi-square change of about 1e-5; the profile needs 1e-2).
+FIT_TOL = 1e-5
 #: Fewest standard errors (root sum of squares over the bins) by which the relaxation must lift the bins
 #: above the steady flow for the factor to be identified at all.
 MIN_SIGNAL = 3.0
@@ -393,7 +396,8 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
                          f"relaxation is over before the first bin ({first:g} s after each change) or drowned in the "
                          f"balance noise. Ingest with a smaller --bin-first, or run slower beds or a faster, quieter "
                          f"balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
-    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False)
+    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False,
+                         ftol=FIT_TOL, xtol=FIT_TOL)
     keys = {"Phi": "Phi", "E_s_Pa": "E_s", "k_factor": "k_factor", "log10_E_s": "log10_E_s",
             "log10_k_factor": "log10_k_factor"}  # reported name: lmfit parameter
     values = {key: res.params[name].value for key, name in keys.items()}

@@ -31,6 +31,7 @@ class _Column:
         self.h = np.diff(self.zf)
         self.zx = np.concatenate([[0.0], self.zc, [1.0]])
         self.d = np.diff(self.zx)
+        self.neg_d = -self.d
         self.L, self.S, self.T, self.Phi = float(g.L), float(g.S), float(g.T), float(g.Phi)
         self.closure, self.wall = closure, wall
         self.G = float(closure.G(self.Phi))
@@ -140,7 +141,11 @@ class _Column:
             # first term x phi_b (the two never cancel each other: they have one sign for x < 0, and
             # x < 2 phi_b for x > 0), so Delta W keeps full relative precision
             x = dphi / (1.0 - phi_b)
-            return self.kappa * (x * phi_b + (np.log1p(x) - x))
+            w = np.log1p(x)
+            w -= x
+            w += x * phi_b
+            w *= self.kappa
+            return w
         s = phi_a[..., None] + dphi[..., None] * _GL8_T
         return dphi * np.sum(_GL8_W * cl.a(s, self.Phi), axis=-1)
 
@@ -155,16 +160,19 @@ class _Column:
         cl, Phi = self.closure, self.Phi
         ld = self.load(P) if load is None else load
         e = np.asarray(e, dtype=float)
-        delta = (1.0 - Phi) * e / (1.0 + e)  # phi - Phi
-        phi = Phi + delta
-        dx = np.zeros(e.shape[:-1] + (self.N + 2,))  # phi - Phi at the outlet, the centres and the inlet
+        dx = np.empty(e.shape[:-1] + (self.N + 2,))  # phi - Phi at the outlet, the centres and the inlet
         dx[..., 0] = ld.d_out
-        dx[..., 1:-1] = delta
+        dx[..., -1] = 0.0
+        delta = dx[..., 1:-1]
+        np.divide(e, 1.0 + e, out=delta)
+        delta *= 1.0 - Phi
+        phi = Phi + delta
         px = Phi + dx
         ddx = dx[..., 1:] - dx[..., :-1]
         dW = self.delta_W(px[..., :-1], px[..., 1:], ddx)
         if not self.deformable:
-            F = -dW / self.d
+            F = dW
+            F /= self.neg_d
             Ig = self.d
         else:
             _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
@@ -268,10 +276,11 @@ class _Segment:
         return self.e_base + self.s * y[..., 1:-1]
 
     def rhs(self, y, t):
-        F, _ = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed)
+        P = self.Pa if self.fixed is not None else self.P_of(t)
+        F, _ = self.col.fluxes(self.e_base + self.s * y[1:-1], P, load=self.fixed)
         out = np.empty(self.col.N + 2)
         out[0] = -F[0]
-        out[1:-1] = (F[:-1] - F[1:]) * self.inv
+        np.multiply(F[:-1] - F[1:], self.inv, out=out[1:-1])
         out[-1] = -F[-1]
         return out
 
