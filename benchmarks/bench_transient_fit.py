@@ -6,8 +6,9 @@ its resolution buys.
 Generates one SYNTHETIC run (the tests' paper set-up with 0.5 mm beads, six steps of 20 s from 20 to
 2000 mbar, a true permeability factor of 1.5, balance noise 2 mg; seed 2), ingests it and fits ``Phi``
 and ``E_s`` with the holds checked, once. Then, for each number of cells of the time-dependent model,
-the median wall time of :func:`beadflow.fit.relaxation.fit_relaxation` over ``--repeats`` runs, its
-model evaluations, the time per evaluation, and the fitted values' differences from a fit at
+the median wall and CPU time of :func:`beadflow.fit.relaxation.fit_relaxation` (with the profiles of all
+three parameters, as ``beadflow fit --transient``) over ``--repeats`` runs, the fit's own evaluations
+(``nfev``) and all model runs with the profiles, the CPU time per model run, and the fitted values' differences from a fit at
 ``--reference`` cells (in units of their standard errors: what the resolution costs in accuracy). Quote
 the machine load (printed) with the numbers.
 """
@@ -49,17 +50,20 @@ def main(argv=None):
         print(f"steady fit: {steady.headline()}")
         ref = fit_relaxation(steady, cells=args.reference, rtol=1e-7)
         print(f"reference ({args.reference} cells, rtol 1e-7): {ref.headline()} [{ref.elapsed_s:.1f} s, {ref.nfev} evaluations]")
-        print("cells  median_s  nfev  s/eval  dPhi/se  dE_s/se  dk/se   k_factor")
+        print("       " + "; ".join(ref.interval_lines()))
+        print("cells  median_s  cpu_s  nfev  runs  cpu s/run  dPhi/se  dE_s/se  dk/se   k_factor")
         for cells in (int(c) for c in args.cells.split(",")):
-            times, pf = [], None
+            times, cpus, pf = [], [], None
             for _ in range(args.repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 pf = fit_relaxation(steady, cells=cells)
                 times.append(time.perf_counter() - t0)
-            med = statistics.median(times)
+                cpus.append(time.process_time() - c0)
+            med, cpu = statistics.median(times), statistics.median(cpus)
             d = [(pf.values[k] - ref.values[k]) / ref.stderr[k] for k in ("Phi", "E_s_Pa", "k_factor")]
-            print(f"{cells:5d}  {med:8.2f}  {pf.nfev:4d}  {med / pf.nfev:6.3f}  {d[0]:+7.3f}  {d[1]:+7.3f}  {d[2]:+6.3f}"
-                  f"  {pf.k_factor:.4f} +/- {pf.stderr['k_factor']:.3f}")
+            print(f"{cells:5d}  {med:8.2f}  {cpu:5.2f}  {pf.nfev:4d}  {pf.evaluations:4d}  {cpu / pf.evaluations:9.3f}"
+                  f"  {d[0]:+7.3f}  {d[1]:+7.3f}  {d[2]:+6.3f}  {pf.k_factor:.4f} +/- {pf.stderr['k_factor']:.3f}")
+            print("       " + "; ".join(pf.interval_lines()))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

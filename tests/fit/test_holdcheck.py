@@ -64,3 +64,22 @@ def test_the_window_flow_is_the_least_squares_slope_of_the_collected_volume():
     q_ss = r.holds[1]["Q_steady"]
     # a decaying excess: the slope weighs the window's middle, the mean its large start more
     assert q_ss < slope[1] < mean
+
+
+def test_a_step_down_is_flagged_unloading_in_the_table():
+    """holds.csv's ``unloading``: the step down (the model draws water back in through the outlet, its outflow
+    negative somewhere in the hold), not the steps up; the flag is the model's sign of Q_out in that hold."""
+    from beadflow.fit.holdcheck import model_groups, run_protocol
+    from beadflow.model.transient import simulate
+
+    scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
+    E_s, Phi = 25e3, 0.15
+    table = steps_table([20.0, 20.0, 20.0], [10.0, 10.0, 10.0], [4000.0, 12000.0, 1000.0])
+    out = hold_check(scene, table, E_s, Phi, cells=48)
+    assert out["unloading"].tolist() == [False, False, True]
+    _, unit, starts, ends, proto = run_protocol(scene, table, E_s)
+    t = np.concatenate([a + np.geomspace(1e-6, 0.999, 200) * (b - a) for a, b in zip(starts, ends)])
+    r = simulate(proto, times=np.unique(np.minimum(t, proto.t_end)), cells=48, error_estimate=False,
+                 **model_groups(scene, E_s, Phi, "rigid"))
+    third = r.t > starts[2]
+    assert r.Q_out[third].min() < 0.0 and r.Q_out[~third].min() > 0.0

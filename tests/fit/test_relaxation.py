@@ -7,7 +7,7 @@ import pytest
 from beadflow.fit import FitSettings
 from beadflow.fit.flow import RunConstants, flow_rate
 from beadflow.fit.campaign import fit_campaign
-from beadflow.fit.relaxation import RelaxationFit, _Run, bin_model, fit_relaxation
+from beadflow.fit.relaxation import RelaxationFit, _Run, bin_model, fit_relaxation, permeability_reading
 from beadflow.lab.bins import step_bins
 from beadflow.lab.scene import Scene
 from tests.fit.conftest import EXAMPLE, TRUE_E_S, TRUE_PHI, generated
@@ -66,6 +66,23 @@ def test_the_verdict_follows_the_profile():
     assert "NOT consistent with 1" in far.verdict() and "Delta chi-square 9 at 1" in far.verdict()
     assert "cannot be judged" in none.verdict()
     assert near.interval_lines() == ["k_factor 1.3: 68% [1.1, 1.5], 95% [0.95, 1.75] (linear +/- 0.2)"]
+    read = RelaxationFit(consistent=True, intervals=spans, at_one=near.at_one, reading="f = 1.3 on ...", **base)
+    assert read.verdict() == near.verdict() + "; f = 1.3 on ..."
+    assert read.to_dict()["permeability_reading"] == "f = 1.3 on ..." and read.brief()["verdict"] == read.verdict()
+
+
+def test_the_factor_is_read_as_the_beds_permeability_constant():
+    """issue 19: "f = 3.4, i.e. Carman's constant" next to the factor; each run's scene reads it, one sentence
+    where the runs agree, one per run where their constants differ."""
+    from tests.lab.samples import tables
+
+    scene = Scene.from_dict(tables("rigid"), source="run.toml")
+    other = Scene.from_dict(tables("rigid", **{"bed.kozeny_carman": "carman"}), source="run.toml")
+    runs = [_Run(n, scene, None, None, "rigid") for n in ("a", "b")]
+    text = permeability_reading(runs, 150 / 45)
+    assert text == scene.permeability_reading(150 / 45) and "Carman" in text and "r_b^2/45" in text
+    mixed = permeability_reading(runs[:1] + [_Run("c", other, None, None, "rigid")], 1.0)
+    assert mixed.startswith("run a: f = 1 on the paper's") and "run c: f = 1 on Carman's" in mixed
 
 
 @pytest.mark.slow

@@ -132,7 +132,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         ``settling_01pct_s`` (NaN: not within the hold), ``Q_steady``, ``Q_window`` (model, dimensionless: the
         least-squares slope of the collected volume over the window, as ingest measures the data),
         ``window_bias`` (``Q_window/Q_steady - 1``), ``end_bias``, ``settled`` (0.1% reached before the
-        window opened) and ``flag`` (``"short hold"`` when the window bias exceeds ``bias_limit``).
+        window opened), ``unloading`` (the model's outflow turns negative in the hold: the decompacting bed
+        draws water back in through the outlet, which a free-draining outlet cannot supply) and ``flag`` (``"short hold"`` when the window bias exceeds ``bias_limit``).
         With ``flow_samples``: ``(that table, (t, q))``, the outflow ``q`` (m^3/s) at the times ``t`` (s on
         the pressure clock).
     """
@@ -156,7 +157,8 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
                          hold_s=(ends[k] - starts[k]) * unit, settle_s=(w0[k] - starts[k]) * unit,
                          settling_1pct_s=h["settling_time"]["1%"] * unit, settling_01pct_s=s01,
                          Q_steady=h["Q_steady"], Q_window=float(q_win[k]), window_bias=float(q_win[k]) / h["Q_steady"] - 1.0,
-                         end_bias=h["bias"], settled=bool(np.isfinite(s01) and s01 <= (w0[k] - starts[k]) * unit)))
+                         end_bias=h["bias"], settled=bool(np.isfinite(s01) and s01 <= (w0[k] - starts[k]) * unit),
+                         unloading=bool(h["unloading"])))
     out = pd.DataFrame(rows)
     out["flag"] = np.where(np.abs(out["window_bias"]) > bias_limit, "short hold", "")
     if flow_samples > 0:

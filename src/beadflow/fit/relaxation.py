@@ -139,6 +139,14 @@ def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> f
     return math.sqrt(total)
 
 
+def permeability_reading(runs, k_factor: float) -> str:
+    """The factor read as the bed's permeability constant by each run's scene; one sentence where they agree."""
+    readings = {r.name: r.scene.permeability_reading(k_factor) for r in runs}
+    if len(set(readings.values())) == 1:
+        return next(iter(readings.values()))
+    return "; ".join(f"run {name}: {text}" for name, text in readings.items())
+
+
 @dataclass(frozen=True)
 class RelaxationFit:
     """The relaxation fit: ``Phi``, ``E_s`` and the factor on ``k_bar``, their errors, the verdict on 1.
@@ -161,6 +169,10 @@ class RelaxationFit:
         ``Phi``, ``E_s_Pa``) ``{level: [lo, hi]}`` (None: beyond a bound, or not bracketed).
     at_one : dict
         The profile at ``k_factor = 1``: ``delta_chi_square``, ``p_value``, ``z`` (its signed root).
+    reading : str
+        The factor read as the bed's permeability constant (:meth:`beadflow.lab.scene.Scene.permeability_reading`,
+        e.g. "f = 3.4 on the paper's r_b^2/150: the bed's k = r_b^2/44, nearest Carman's ..."); one per run
+        (named) where the runs' scenes differ in their constant.
     elapsed_s : float
         Wall time of the fit and its profiles.
     evaluations : int
@@ -195,6 +207,7 @@ class RelaxationFit:
     intervals: dict = field(default_factory=dict)
     at_one: dict = field(default_factory=dict)
     evaluations: int = 0
+    reading: str = ""
 
     @property
     def k_factor(self) -> float:
@@ -205,7 +218,11 @@ class RelaxationFit:
         return (self.intervals.get(name) or {}).get(level)
 
     def verdict(self) -> str:
-        """One sentence on the factor: consistent with 1 or not, from the profile, with the linear error beside it."""
+        """One sentence on the factor: consistent with 1 or not, from the profile, with the linear error beside
+        it; then the factor read as a permeability constant (:attr:`reading`)."""
+        return self._judgement() + (f"; {self.reading}" if self.reading else "")
+
+    def _judgement(self) -> str:
         e = self.stderr.get("k_factor")
         lin = f"linear +/- {e:.2g}" if e is not None else "no linear error"
         if self.consistent is None:
@@ -223,7 +240,8 @@ class RelaxationFit:
         """The values and verdict that ``fit.json`` repeats (its ``permeability``)."""
         return {"k_factor": self.k_factor, "k_factor_stderr": self.stderr.get("k_factor"), "Phi": self.values["Phi"],
                 "E_s_Pa": self.values["E_s_Pa"], "consistent_with_1": self.consistent, "z": self.z,
-                "k_factor_interval": self.interval(), "verdict": self.verdict(), "file": FILES["summary"]}
+                "k_factor_interval": self.interval(), "verdict": self.verdict(),
+                "permeability_reading": self.reading, "file": FILES["summary"]}
 
     def headline(self) -> str:
         def pm(name):
@@ -256,6 +274,7 @@ class RelaxationFit:
             "dof": self.dof, "nfev": self.nfev, "success": self.success, "message": self.message,
             "intervals": self.intervals, "at_one": self.at_one,
             "consistent_with_1": self.consistent, "z": self.z, "verdict": self.verdict(),
+            "permeability_reading": self.reading,
             "consistency_rule": f"the profile's Delta chi-square at k_factor = 1 at most "
                                 f"{delta_chi2(LEVELS[VERDICT_LEVEL]):.3g} (1 inside the {VERDICT_LEVEL} profile interval)",
             "start": self.start, "settings": self.settings, "warnings": list(self.warnings),
@@ -308,7 +327,7 @@ class RelaxationFit:
                    consistent=d["consistent_with_1"], z=d["z"], bins=bins, start=d["start"], curve=curve,
                    settings=d.get("settings", {}), warnings=tuple(d.get("warnings", [])),
                    elapsed_s=d.get("elapsed_s", 0.0), intervals=d.get("intervals", {}), at_one=d.get("at_one", {}),
-                   evaluations=d.get("evaluations", 0))
+                   evaluations=d.get("evaluations", 0), reading=d.get("permeability_reading", ""))
 
 
 def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
@@ -442,7 +461,7 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         bins=table, start={"Phi": fit.Phi, "E_s_Pa": fit.E_s}, curve=pd.concat(curves, ignore_index=True),
         settings={"cells": cells, "rtol": rtol, "epsfcn": epsfcn, "samples_per_bin": SAMPLES, "gravity": gravity},
         warnings=tuple(warnings), elapsed_s=_time.perf_counter() - t_start, intervals=intervals, at_one=at_one,
-        evaluations=count[0])
+        evaluations=count[0], reading=permeability_reading(runs, values["k_factor"]))
 
 
 def _profiles(residual, res, names, warnings):
@@ -489,5 +508,5 @@ def _span(v) -> str:
     return f"[{'n/a' if lo is None else f'{lo:.4g}'}, {'n/a' if hi is None else f'{hi:.4g}'}]"
 
 
-__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "load_runs", "relaxation_signal", "FILES", "LEVELS",
+__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "permeability_reading", "load_runs", "relaxation_signal", "FILES", "LEVELS",
            "VERDICT_LEVEL", "MIN_SIGNAL"]
