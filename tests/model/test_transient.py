@@ -38,8 +38,9 @@ def test_the_collected_volume_is_the_time_integral_of_the_outflow(wall, S, cells
     quad = np.concatenate([[0.0], np.cumsum(0.5 * (Q[1:] + Q[:-1]) * np.diff(r.t))])
     assert np.all(np.isfinite(V))
     k = np.searchsorted(r.t, 1.0)  # from t = 1 on: the outflow right after the step is singular for the trapezoid
-    # rigid and membrane agree to 1e-4; the coupled wall's volume and outflow differ by 7e-4 of the volume
-    # over this step (measured; not yet explained), bounded here so that it cannot grow unseen
+    # rigid and membrane agree to 1e-6 (bounded at 1e-4). The coupled wall's differ by 7e-4 of the volume:
+    # the integration error of its collected volume (docs/transient.md, "Validation"): 2.4e-6 at rtol 1e-8,
+    # its outflow right to 5e-8 at rtol 1e-6; bounded here so that it cannot grow unseen
     tol = 2e-3 if wall == "coupled" else 1e-4
     assert np.max(np.abs((V[k:] - V[k]) - (quad[k:] - quad[k]))) < tol * (quad[-1] - quad[k])
 
