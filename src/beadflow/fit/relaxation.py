@@ -18,9 +18,13 @@ C_KC``) together with ``Phi`` and ``E_s``:
 * **Parameters**: ``Phi``, ``log10_E_s`` and ``log10_k_factor`` (``E_s`` and ``k_factor`` are lmfit
   expressions, their linear errors from the covariance, not rescaled: the bins' standard errors are
   trusted, as in the steady fit), started from the steady fit and ``k_factor = 1``; lmfit ``leastsq``
-  with a finite-difference step above the integrator's tolerance (``epsfcn``).
+  with a finite-difference step above the integrator's tolerance (``epsfcn``) and relative tolerances
+  :data:`FIT_TOL`.
 * **Intervals**: profile likelihood (:func:`~beadflow.fit.profile.profile_limits`) at 68% and 95%
-  (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. ``Phi``
+  (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. Every
+  profile point (and the verdict's, at 1) is fitted on one Jacobian carried from point to point
+  (:class:`~beadflow.fit.profile.SharedJacobian`): two to eight model runs a point where an lmfit fit of
+  the two other parameters took about eighteen. ``Phi``
   and the factor are strongly correlated (about -0.997 on six-step runs): along that ridge the chi-square
   is not quadratic and the linear errors are optimistic; the profile follows the ridge.
 * **Verdict**: from the profile: the factor is *consistent with 1* when the profile's ``Delta chi^2`` at
@@ -279,7 +283,8 @@ class RelaxationFit:
                                 f"{delta_chi2(LEVELS[VERDICT_LEVEL]):.3g} (1 inside the {VERDICT_LEVEL} profile interval)",
             "start": self.start, "settings": self.settings, "warnings": list(self.warnings),
             "elapsed_s": self.elapsed_s, "evaluations": self.evaluations,
-            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile); model: "
+            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile, the profile "
+                      "points fitted on one shared Jacobian); model: "
                       "beadflow.model.transient through the measured steps, least-squares slope of the collected "
                       "volume per bin",
             "files": FILES,
