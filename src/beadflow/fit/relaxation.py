@@ -120,11 +120,26 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
     """
     _, unit, _, _, proto = run_protocol(run.scene, run.steps, E_s, k_factor)
     t0 = float(run.steps["t_change_s"].min())
-    a = (run.bins["t_start_s"].to_numpy(float) - t0) / unit
-    b = np.minimum((run.bins["t_end_s"].to_numpy(float) - t0) / unit, proto.t_end)
+    ta, tb = bin_spans(run.bins)
+    a = (ta - t0) / unit
+    b = np.minimum((tb - t0) / unit, proto.t_end)
     slope, r = window_rates(proto, a, b, samples, cells=cells, rtol=rtol,
                             **model_groups(run.scene, E_s, Phi, run.wall, gravity))
     return k_factor * float(run.scene.flow_scale(E_s)) * slope, r, unit
+
+
+def bin_spans(bins):
+    """Per bin, the span ``(first, last)`` of the readings its rate was fitted to (s), where the model's rate is
+    taken: ``t_first_s`` and ``t_last_s`` of ``relaxation.csv``, or (a file from before those columns) the
+    bin's edges. The readings end one balance interval before ``t_end_s``; a model rate over the edges would
+    be taken later in a decaying relaxation than the data's (on generated runs of 0.5 mm beads the factor
+    then came out 0.5 standard errors low)."""
+    a, b = bins["t_start_s"].to_numpy(float), bins["t_end_s"].to_numpy(float)
+    if "t_first_s" in bins and "t_last_s" in bins:
+        f, l = bins["t_first_s"].to_numpy(float), bins["t_last_s"].to_numpy(float)
+        ok = np.isfinite(f) & np.isfinite(l) & (l > f)
+        a, b = np.where(ok, f, a), np.where(ok, l, b)
+    return a, b
 
 
 def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> float:
@@ -513,5 +528,5 @@ def _span(v) -> str:
     return f"[{'n/a' if lo is None else f'{lo:.4g}'}, {'n/a' if hi is None else f'{hi:.4g}'}]"
 
 
-__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "permeability_reading", "load_runs", "relaxation_signal", "FILES", "LEVELS",
+__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "bin_spans", "permeability_reading", "load_runs", "relaxation_signal", "FILES", "LEVELS",
            "VERDICT_LEVEL", "MIN_SIGNAL"]

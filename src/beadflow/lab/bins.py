@@ -20,7 +20,7 @@ import numpy as np
 
 #: Columns of ``relaxation.csv``.
 COLUMNS = ("step", "bin", "t_change_s", "t_start_s", "t_end_s", "q_m3_per_s", "q_stderr_m3_per_s", "n_samples",
-           "flags")
+           "flags", "t_first_s", "t_last_s")
 #: Flags that keep a bin out of a fit.
 EXCLUDING = ("too-few", "beaker-emptied", "overload")
 
@@ -79,7 +79,9 @@ def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: 
     Returns
     -------
     list of dict
-        Keys :data:`COLUMNS`; ``q`` in m^3/s (NaN without a rate).
+        Keys :data:`COLUMNS`; ``q`` in m^3/s (NaN without a rate); ``t_first_s``, ``t_last_s``: the first and
+        last reading the rate used (the span a model's rate must be taken over to match it: readings are
+        taken from ``t_start_s`` up to, not including, ``t_end_s``).
     """
     from beadflow.lab.steps import fit_rate
 
@@ -94,6 +96,7 @@ def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: 
             n = int(use.sum())
             flags = []
             q = se = np.nan
+            span = t_balance[i0:i1][use]
             labels = np.unique(seg[use])
             if n >= min_samples and n > labels.size + 1:
                 tt, mm, ss = t_balance[i0:i1][use], mass[i0:i1][use], seg[use]
@@ -108,7 +111,8 @@ def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: 
             if np.any(status_overload[i0:i1]):
                 flags.append("overload")
             rows.append(dict(step=k + 1, bin=j + 1, t_change_s=t_change, t_start_s=float(a), t_end_s=float(b),
-                             q_m3_per_s=q, q_stderr_m3_per_s=se, n_samples=n, flags=";".join(flags)))
+                             q_m3_per_s=q, q_stderr_m3_per_s=se, n_samples=n, flags=";".join(flags),
+                             t_first_s=float(span[0]) if n else np.nan, t_last_s=float(span[-1]) if n else np.nan))
     if noise:
         _pool_noise(rows, noise)
     return rows
