@@ -39,6 +39,37 @@ def test_late_bins_carry_k_times_the_steady_closed_form():
         assert q == pytest.approx(k * q_ss, rel=1e-6)
 
 
+def test_a_bins_model_rate_is_taken_over_its_readings_span():
+    """The model's rate of a bin is the least-squares slope of its volume over the readings the data's rate used
+    (t_first_s .. t_last_s), as the data's over the balance's readings: on a decaying relaxation the rate over
+    the bin's edges is lower. Checked against the slope of the model's volume at the readings themselves."""
+    from beadflow.fit.relaxation import bin_spans
+    from beadflow.lab.bins import ls_slope
+
+    scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")
+    p = np.array([3000.0, 9000.0])
+    edges = step_bins(40.0, 80.0, first=0.4)[:3]  # 0.4-0.8-1.6 s after the second change: still relaxing
+    bins = [(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    run = _run(scene, p, 40.0, bins)
+    read = [np.arange(a, b - 1e-9, 0.05) for a, b in bins]  # a 20 Hz balance from each bin's start
+    spanned = _Run("r", scene, run.steps, run.bins.assign(t_first_s=[r[0] for r in read], t_last_s=[r[-1] for r in read]),
+                   "rigid")
+    assert np.array_equal(bin_spans(run.bins)[1], run.bins["t_end_s"].to_numpy())  # no readings' span: the edges
+    q_span, tr, unit = bin_model(spanned, TRUE_PHI, TRUE_E_S, 1.0, cells=64, rtol=1e-9)
+    q_edges, _, _ = bin_model(run, TRUE_PHI, TRUE_E_S, 1.0, cells=64, rtol=1e-9)
+    from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
+
+    _, unit, _, _, proto = run_protocol(scene, run.steps, TRUE_E_S, 1.0)
+    for k, r in enumerate(read):
+        tt = r / unit
+        _, res = window_rates(proto, tt[:1], tt[-1:], 2, extra_times=tt, cells=64, rtol=1e-9,
+                              **model_groups(scene, TRUE_E_S, TRUE_PHI, "rigid"))
+        V = np.interp(tt, res.t, res.fluid_expelled)
+        truth = float(ls_slope(tt, V, 1)[0]) * float(scene.flow_scale(TRUE_E_S))
+        assert q_span[k] == pytest.approx(truth, rel=2e-3)
+        assert abs(q_edges[k] / truth - 1) > 5 * abs(q_span[k] / truth - 1)
+
+
 def test_the_factor_scales_time_and_flow_together():
     # q_k(t) = k q_1(k t): the bins [a, b] at k = 2 are half the bins [2a, 2b] at k = 1
     scene = Scene.load(EXAMPLE / "rigid-syringe" / "run.toml")

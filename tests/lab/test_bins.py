@@ -44,3 +44,8 @@ def test_rates_of_a_known_mass_record_across_an_emptying():
     assert flagged and all("beaker-emptied" in r["flags"] and r["t_start_s"] < 45 < r["t_end_s"] for r in flagged)
     ok = usable(pd.DataFrame(rows))
     assert ok.sum() == len(rows) - len(flagged)
+    # each rate's readings: the first at or after t_start_s, the last before t_end_s (a model's rate is
+    # taken over that span, beadflow.fit.relaxation.bin_spans)
+    for r in rows:
+        inside = t[(t >= r["t_start_s"]) & (t < r["t_end_s"])]
+        assert (r["t_first_s"], r["t_last_s"]) == (inside[0], inside[-1]) and r["t_last_s"] < r["t_end_s"]
