@@ -10,8 +10,9 @@ C_KC``) together with ``Phi`` and ``E_s``:
   measured steps (:func:`~beadflow.fit.holdcheck.run_protocol`: each step at its mean inlet pressure,
   from the steady state at the reservoir head), time unit ``mu l0^2 / (k_factor k_bar E_s)``, flow
   ``Q* = k_factor (k_bar E_s r0^2 / (mu l0)) Q``. Each bin's model rate is the least-squares slope of
-  the model's collected volume over the bin (:func:`~beadflow.fit.holdcheck.window_rates`, the hold check's
-  estimator, which is ingest's), the same estimator as the data's.
+  the model's collected volume over the span of the bin's readings (:func:`bin_spans`;
+  :func:`~beadflow.fit.holdcheck.window_rates`, the hold check's estimator, which is ingest's), the same
+  estimator as the data's.
 * **Data**: every usable bin of every run (no excluding flag, a positive standard error), weights
   ``1/sigma``. The bins cover each hold from ``bin_first`` after the change to its end, so the late bins
   carry the steady flow and the early ones its relaxation; the steady steps are not used again.
