@@ -10,17 +10,22 @@ C_KC``) together with ``Phi`` and ``E_s``:
   measured steps (:func:`~beadflow.fit.holdcheck.run_protocol`: each step at its mean inlet pressure,
   from the steady state at the reservoir head), time unit ``mu l0^2 / (k_factor k_bar E_s)``, flow
   ``Q* = k_factor (k_bar E_s r0^2 / (mu l0)) Q``. Each bin's model rate is the least-squares slope of
-  the model's collected volume over the bin (:func:`~beadflow.fit.holdcheck.window_rates`, the hold check's
-  estimator, which is ingest's), the same estimator as the data's.
+  the model's collected volume over the span of the bin's readings (:func:`bin_spans`;
+  :func:`~beadflow.fit.holdcheck.window_rates`, the hold check's estimator, which is ingest's), the same
+  estimator as the data's.
 * **Data**: every usable bin of every run (no excluding flag, a positive standard error), weights
   ``1/sigma``. The bins cover each hold from ``bin_first`` after the change to its end, so the late bins
   carry the steady flow and the early ones its relaxation; the steady steps are not used again.
 * **Parameters**: ``Phi``, ``log10_E_s`` and ``log10_k_factor`` (``E_s`` and ``k_factor`` are lmfit
   expressions, their linear errors from the covariance, not rescaled: the bins' standard errors are
   trusted, as in the steady fit), started from the steady fit and ``k_factor = 1``; lmfit ``leastsq``
-  with a finite-difference step above the integrator's tolerance (``epsfcn``).
+  with a finite-difference step above the integrator's tolerance (``epsfcn``) and relative tolerances
+  :data:`FIT_TOL`.
 * **Intervals**: profile likelihood (:func:`~beadflow.fit.profile.profile_limits`) at 68% and 95%
-  (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. ``Phi``
+  (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. Every
+  profile point (and the verdict's, at 1) is fitted on one Jacobian carried from point to point
+  (:class:`~beadflow.fit.profile.SharedJacobian`): two to eight model runs a point where an lmfit fit of
+  the two other parameters took about eighteen. ``Phi``
   and the factor are strongly correlated (about -0.997 on six-step runs): along that ridge the chi-square
   is not quadratic and the linear errors are optimistic; the profile follows the ridge.
 * **Verdict**: from the profile: the factor is *consistent with 1* when the profile's ``Delta chi^2`` at
@@ -43,7 +48,7 @@ from beadflow.errors import InputError, SolverError
 from beadflow.fit.checks import on_bounds
 from beadflow.fit.holdcheck import model_groups, run_protocol, window_rates
 from beadflow.fit.model import LOG10_E_S_BOUNDS, PHI_BOUNDS
-from beadflow.fit.profile import delta_chi2, profile_chi2, profile_limits
+from beadflow.fit.profile import SharedJacobian, delta_chi2, profile_limits
 
 #: Bounds of ``log10 k_factor``: the prefactor within a factor 30 of Kozeny-Carman's.
 LOG10_K_BOUNDS = (-1.5, 1.5)
@@ -58,6 +63,9 @@ PROFILED = {"k_factor": ("log10_k_factor", lambda v: 10.0 ** v), "Phi": ("Phi", 
             "E_s_Pa": ("log10_E_s", lambda v: 10.0 ** v)}
 #: Most model evaluations of one profile point (a fit of the two other parameters).
 PROFILE_NFEV = 60
+#: MINPACK's relative tolerances of the fit on the chi-square and the parameters (lmfit's default 1.5e-8
+#: costs two more iterations for a chi-square change of about 1e-5; the profile needs 1e-2).
+FIT_TOL = 1e-5
 #: Fewest standard errors (root sum of squares over the bins) by which the relaxation must lift the bins
 #: above the steady flow for the factor to be identified at all.
 MIN_SIGNAL = 3.0
@@ -113,11 +121,26 @@ def bin_model(run: _Run, Phi, E_s, k_factor, *, cells=32, rtol=1e-6, gravity=Tru
     """
     _, unit, _, _, proto = run_protocol(run.scene, run.steps, E_s, k_factor)
     t0 = float(run.steps["t_change_s"].min())
-    a = (run.bins["t_start_s"].to_numpy(float) - t0) / unit
-    b = np.minimum((run.bins["t_end_s"].to_numpy(float) - t0) / unit, proto.t_end)
+    ta, tb = bin_spans(run.bins)
+    a = (ta - t0) / unit
+    b = np.minimum((tb - t0) / unit, proto.t_end)
     slope, r = window_rates(proto, a, b, samples, cells=cells, rtol=rtol,
                             **model_groups(run.scene, E_s, Phi, run.wall, gravity))
     return k_factor * float(run.scene.flow_scale(E_s)) * slope, r, unit
+
+
+def bin_spans(bins):
+    """Per bin, the span ``(first, last)`` of the readings its rate was fitted to (s), where the model's rate is
+    taken: ``t_first_s`` and ``t_last_s`` of ``relaxation.csv``, or (a file from before those columns) the
+    bin's edges. The readings end one balance interval before ``t_end_s``; a model rate over the edges would
+    be taken later in a decaying relaxation than the data's (on generated runs of 0.5 mm beads the factor
+    then came out 0.5 standard errors low)."""
+    a, b = bins["t_start_s"].to_numpy(float), bins["t_end_s"].to_numpy(float)
+    if "t_first_s" in bins and "t_last_s" in bins:
+        f, l = bins["t_first_s"].to_numpy(float), bins["t_last_s"].to_numpy(float)
+        ok = np.isfinite(f) & np.isfinite(l) & (l > f)
+        a, b = np.where(ok, f, a), np.where(ok, l, b)
+    return a, b
 
 
 def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> float:
@@ -134,6 +157,14 @@ def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> f
         q_ss = q_ss * float(r.scene.flow_scale(E_s))
         total += float(np.sum(((q - q_ss) / r.bins["q_stderr_m3_per_s"].to_numpy(float)) ** 2))
     return math.sqrt(total)
+
+
+def permeability_reading(runs, k_factor: float) -> str:
+    """The factor read as the bed's permeability constant by each run's scene; one sentence where they agree."""
+    readings = {r.name: r.scene.permeability_reading(k_factor) for r in runs}
+    if len(set(readings.values())) == 1:
+        return next(iter(readings.values()))
+    return "; ".join(f"run {name}: {text}" for name, text in readings.items())
 
 
 @dataclass(frozen=True)
@@ -158,6 +189,10 @@ class RelaxationFit:
         ``Phi``, ``E_s_Pa``) ``{level: [lo, hi]}`` (None: beyond a bound, or not bracketed).
     at_one : dict
         The profile at ``k_factor = 1``: ``delta_chi_square``, ``p_value``, ``z`` (its signed root).
+    reading : str
+        The factor read as the bed's permeability constant (:meth:`beadflow.lab.scene.Scene.permeability_reading`,
+        e.g. "f = 3.4 on the paper's r_b^2/150: the bed's k = r_b^2/44, nearest Carman's ..."); one per run
+        (named) where the runs' scenes differ in their constant.
     elapsed_s : float
         Wall time of the fit and its profiles.
     evaluations : int
@@ -192,6 +227,7 @@ class RelaxationFit:
     intervals: dict = field(default_factory=dict)
     at_one: dict = field(default_factory=dict)
     evaluations: int = 0
+    reading: str = ""
 
     @property
     def k_factor(self) -> float:
@@ -202,7 +238,11 @@ class RelaxationFit:
         return (self.intervals.get(name) or {}).get(level)
 
     def verdict(self) -> str:
-        """One sentence on the factor: consistent with 1 or not, from the profile, with the linear error beside it."""
+        """One sentence on the factor: consistent with 1 or not, from the profile, with the linear error beside
+        it; then the factor read as a permeability constant (:attr:`reading`)."""
+        return self._judgement() + (f"; {self.reading}" if self.reading else "")
+
+    def _judgement(self) -> str:
         e = self.stderr.get("k_factor")
         lin = f"linear +/- {e:.2g}" if e is not None else "no linear error"
         if self.consistent is None:
@@ -220,7 +260,8 @@ class RelaxationFit:
         """The values and verdict that ``fit.json`` repeats (its ``permeability``)."""
         return {"k_factor": self.k_factor, "k_factor_stderr": self.stderr.get("k_factor"), "Phi": self.values["Phi"],
                 "E_s_Pa": self.values["E_s_Pa"], "consistent_with_1": self.consistent, "z": self.z,
-                "k_factor_interval": self.interval(), "verdict": self.verdict(), "file": FILES["summary"]}
+                "k_factor_interval": self.interval(), "verdict": self.verdict(),
+                "permeability_reading": self.reading, "file": FILES["summary"]}
 
     def headline(self) -> str:
         def pm(name):
@@ -253,11 +294,13 @@ class RelaxationFit:
             "dof": self.dof, "nfev": self.nfev, "success": self.success, "message": self.message,
             "intervals": self.intervals, "at_one": self.at_one,
             "consistent_with_1": self.consistent, "z": self.z, "verdict": self.verdict(),
+            "permeability_reading": self.reading,
             "consistency_rule": f"the profile's Delta chi-square at k_factor = 1 at most "
                                 f"{delta_chi2(LEVELS[VERDICT_LEVEL]):.3g} (1 inside the {VERDICT_LEVEL} profile interval)",
             "start": self.start, "settings": self.settings, "warnings": list(self.warnings),
             "elapsed_s": self.elapsed_s, "evaluations": self.evaluations,
-            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile); model: "
+            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile, the profile "
+                      "points fitted on one shared Jacobian); model: "
                       "beadflow.model.transient through the measured steps, least-squares slope of the collected "
                       "volume per bin",
             "files": FILES,
@@ -305,7 +348,7 @@ class RelaxationFit:
                    consistent=d["consistent_with_1"], z=d["z"], bins=bins, start=d["start"], curve=curve,
                    settings=d.get("settings", {}), warnings=tuple(d.get("warnings", [])),
                    elapsed_s=d.get("elapsed_s", 0.0), intervals=d.get("intervals", {}), at_one=d.get("at_one", {}),
-                   evaluations=d.get("evaluations", 0))
+                   evaluations=d.get("evaluations", 0), reading=d.get("permeability_reading", ""))
 
 
 def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 1e-5, max_nfev: int = 200,
@@ -393,7 +436,8 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
                          f"relaxation is over before the first bin ({first:g} s after each change) or drowned in the "
                          f"balance noise. Ingest with a smaller --bin-first, or run slower beds or a faster, quieter "
                          f"balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
-    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False)
+    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False,
+                         ftol=FIT_TOL, xtol=FIT_TOL)
     keys = {"Phi": "Phi", "E_s_Pa": "E_s", "k_factor": "k_factor", "log10_E_s": "log10_E_s",
             "log10_k_factor": "log10_k_factor"}  # reported name: lmfit parameter
     values = {key: res.params[name].value for key, name in keys.items()}
@@ -424,8 +468,7 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     z = None
     if stderr["k_factor"] is not None:
         z = (values["k_factor"] - 1.0) / stderr["k_factor"]
-    intervals, at_one = _profiles(residual, res, profiles, warnings, epsfcn=epsfcn, max_nfev=PROFILE_NFEV,
-                                  scale_covar=False)
+    intervals, at_one = _profiles(residual, res, profiles, warnings)
     consistent = None if not at_one else bool(at_one["delta_chi_square"] <= delta_chi2(LEVELS[VERDICT_LEVEL]))
     curves = []
     final = model(res.params, curves)
@@ -439,20 +482,22 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         bins=table, start={"Phi": fit.Phi, "E_s_Pa": fit.E_s}, curve=pd.concat(curves, ignore_index=True),
         settings={"cells": cells, "rtol": rtol, "epsfcn": epsfcn, "samples_per_bin": SAMPLES, "gravity": gravity},
         warnings=tuple(warnings), elapsed_s=_time.perf_counter() - t_start, intervals=intervals, at_one=at_one,
-        evaluations=count[0])
+        evaluations=count[0], reading=permeability_reading(runs, values["k_factor"]))
 
 
-def _profiles(residual, res, names, warnings, **minimize_kw):
-    """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`)."""
+def _profiles(residual, res, names, warnings):
+    """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`):
+    every profile point fitted on one Jacobian (:class:`~beadflow.fit.profile.SharedJacobian`)."""
     from scipy.stats import chi2
 
+    fitter = SharedJacobian(residual, res, max_nfev=PROFILE_NFEV)
     intervals = {"method": "profile likelihood, Delta chi-square against chi-square(1), errors trusted "
                            "(beadflow.fit.profile)", "levels": dict(LEVELS)}
     starts = [(res.params["log10_k_factor"].value, res.params)]
     for key in names:
         name, to_value = PROFILED[key]
         try:
-            out = profile_limits(residual, res, name, LEVELS.values(), **minimize_kw)
+            out = profile_limits(residual, res, name, LEVELS.values(), fitter=fitter)
         except SolverError as exc:
             warnings.append(f"the profile of {key} could not be computed ({exc})")
             continue
@@ -467,7 +512,7 @@ def _profiles(residual, res, names, warnings, **minimize_kw):
                                 f"the parameter's bound): the data do not bound it there")
                 break
     start = min(starts, key=lambda p: abs(p[0]))[1]
-    chi1, _ = profile_chi2(residual, res.params, "log10_k_factor", 0.0, start, **minimize_kw)
+    chi1, _ = fitter.fit("log10_k_factor", 0.0, start)
     if chi1 < res.chisqr - 0.05:
         warnings.append(f"the profile at k_factor = 1 found a lower chi-square ({chi1:.4g}) than the fit "
                         f"({res.chisqr:.4g}): the fit stopped short of its minimum")
@@ -484,5 +529,5 @@ def _span(v) -> str:
     return f"[{'n/a' if lo is None else f'{lo:.4g}'}, {'n/a' if hi is None else f'{hi:.4g}'}]"
 
 
-__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "load_runs", "relaxation_signal", "FILES", "LEVELS",
+__all__ = ["fit_relaxation", "RelaxationFit", "bin_model", "bin_spans", "permeability_reading", "load_runs", "relaxation_signal", "FILES", "LEVELS",
            "VERDICT_LEVEL", "MIN_SIGNAL"]
