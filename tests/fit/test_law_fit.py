@@ -187,3 +187,26 @@ def test_predict_refuses_a_power_law_fit_in_one_line(power_fit, example, tmp_pat
     assert r.exit_code == 2 and "Traceback" not in r.output
     assert len(r.stderr.strip().splitlines()) == 1 and "--law mackenzie" in r.stderr
     assert not (tmp_path / "pred").exists()
+
+
+def test_the_hold_check_runs_the_fitted_law(power_fit):
+    """check_holds of a power-law fit runs the time-dependent model with that law: each hold's steady flow is
+    the steady solver's with the law (not the paper's closure's, which differs by far more)."""
+    import beadflow
+    from beadflow.fit.holdcheck import check_holds
+
+    run, scene, table = check_holds(power_fit)[0]
+    p = table["p_inlet_Pa"].to_numpy(float)
+    inputs = scene.model_inputs(power_fit.E_s, p)
+    law = beadflow.solve(**inputs, Phi=power_fit.Phi, **power_fit.laws, profiles=False)
+    paper = beadflow.solve(**inputs, Phi=power_fit.Phi, profiles=False)
+    np.testing.assert_allclose(table["Q_steady"], law.Q, rtol=1e-6)
+    assert np.max(np.abs(paper.Q / law.Q - 1)) > 1e-2
+
+
+def test_the_relaxation_fit_refuses_a_power_law_fit(power_fit):
+    from beadflow.errors import InputError
+    from beadflow.fit.relaxation import fit_relaxation
+
+    with pytest.raises(InputError, match="paper's closure.*fitted the power law"):
+        fit_relaxation(power_fit)

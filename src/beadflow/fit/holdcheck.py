@@ -62,10 +62,11 @@ def run_protocol(scene, steps, E_s, k_factor: float = 1.0):
     return st, unit, starts, ends, Protocol(np.column_stack([starts, ends]).ravel(), np.repeat(P, 2), P0)
 
 
-def model_groups(scene, E_s, Phi, wall, gravity: bool = True) -> dict:
-    """Keyword arguments of :func:`beadflow.model.transient.simulate` for a scene at ``E_s`` and ``Phi``."""
+def model_groups(scene, E_s, Phi, wall, gravity: bool = True, laws: dict | None = None) -> dict:
+    """Keyword arguments of :func:`beadflow.model.transient.simulate` for a scene at ``E_s`` and ``Phi``
+    (and the closure ``laws``, ``{"elastic_law": ..., "permeability_law": ...}``; default the paper's)."""
     g = scene.groups(E_s)
-    kw = dict(L=g["L"], Phi=Phi, wall=wall, gravity="on" if gravity else "off")
+    kw = dict(L=g["L"], Phi=Phi, wall=wall, gravity="on" if gravity else "off", **(laws or {}))
     if wall != "rigid":
         kw.update(S=g["S"], T=g["T"])
     return kw
@@ -103,7 +104,8 @@ def window_rates(proto, a, b, samples: int, extra_times=(), **simulate_kw):
 
 
 def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96,
-               samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT, flow_samples: int = 0):
+               samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT, flow_samples: int = 0,
+               laws: dict | None = None):
     """Settling time, settle window and window bias of every step of an ingested run.
 
     Parameters
@@ -124,6 +126,9 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     flow_samples : int
         If positive, also return the model's outflow against time: at the window samples and at
         ``flow_samples`` log-spaced times between each change and its window (the same simulation; for a figure).
+    laws : dict, optional
+        The closure, ``{"elastic_law": ..., "permeability_law": ...}`` in the solver's spelling (a power-law
+        fit's :attr:`~beadflow.fit.result.RigidFit.laws`); default the paper's.
 
     Returns
     -------
@@ -149,7 +154,7 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     extra = [a + np.geomspace(1e-4 * (b - a), b - a, flow_samples)[:-1] for a, b in zip(starts, w0)] \
         if flow_samples > 0 else []
     q_win, r = window_rates(proto, w0, w1, samples, np.concatenate(extra) if extra else (), cells=cells,
-                            **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity))
+                            **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity, laws))
     rows = []
     for k, h in enumerate(r.holds):
         s01 = h["settling_time"]["0.1%"] * unit
@@ -167,7 +172,7 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
 
 
 def check_holds(fit, *, cells: int = 96) -> list:
-    """:func:`hold_check` on every run of the steady fit ``fit`` at its ``Phi`` and ``E_s``.
+    """:func:`hold_check` on every run of the steady fit ``fit`` at its ``Phi`` and ``E_s`` (and its law).
 
     Returns
     -------
@@ -176,10 +181,11 @@ def check_holds(fit, *, cells: int = 96) -> list:
     from beadflow.lab.ingest import load_steps
 
     out = []
+    laws = None if fit.law == "mackenzie" else fit.laws
     for r in fit.runs:
         scene, steps = load_steps(r.folder)
         out.append((r, scene, hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall,
-                                         gravity=fit.settings.gravity, cells=cells)))
+                                         gravity=fit.settings.gravity, cells=cells, laws=laws)))
     return out
 
 

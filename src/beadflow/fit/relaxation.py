@@ -380,11 +380,17 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     ------
     InputError
         No ``relaxation.csv``, too few usable bins, or bins that do not resolve the relaxation
-        (:func:`relaxation_signal` below :data:`MIN_SIGNAL`).
+        (:func:`relaxation_signal` below :data:`MIN_SIGNAL`); a steady fit of a power law (the relaxation
+        fit runs the paper's closure only).
     SolverError
         The time-dependent model failed at the start values, or the fit did not converge.
     """
     import lmfit
+
+    if fit.law != "mackenzie":
+        raise InputError(f"the relaxation fit takes a steady fit of the paper's closure (fit --law mackenzie); "
+                         f"this one fitted the {fit.law} law, whose exponents it would have to fit too, which it "
+                         f"does not do yet")
     import pandas as pd
 
 
