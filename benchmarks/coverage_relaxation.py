@@ -22,8 +22,6 @@ import os
 import statistics
 import sys
 import tempfile
-import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,20 +29,14 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from studies import append_rows, seeds_of  # noqa: E402
+
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, study_row  # noqa: E402
 
 
 FIELDS = ["factor", "seed", "k_factor", "k_stderr", "lo68", "hi68", "lo95", "hi95", "covered68", "covered95",
           "linear_covered95", "consistent_with_1", "delta_chi2_at_1", "z_Phi_steady", "z_E_s_steady", "z_Phi_relaxation",
           "z_E_s_relaxation", "relaxation_s", "relaxation_nfev", "relaxation_evaluations", "campaign_s", "holds_used", "error"]
-
-
-def seeds_of(text: str) -> list:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b or a) + 1))
-    return out
 
 
 def one(job):
@@ -104,22 +96,10 @@ def main(argv=None):
         profiles = tuple(p for p in args.profiles.split(",") if p)
         jobs = [(f, s, profiles) for s in seeds_of(args.seeds) for f in (float(x) for x in args.factors.split(","))
                 if (f, s) not in done]
-        t0 = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            for row in pool.map(one, jobs):
-                new = not args.out.exists()
-                fields = FIELDS if new else next(csv.reader(args.out.open()))  # a resumed study keeps its columns
-                with args.out.open("a", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-                    if new:
-                        w.writeheader()
-                    w.writerow(row)
-                rows.append({k: str(v) for k, v in row.items()})
-                print(f"factor {row['factor']:g} seed {row['seed']}: " + (row.get("error") or
-                      f"k = {row['k_factor']:.4f} 95% [{row['lo95']}, {row['hi95']}], consistent with 1: "
-                      f"{row['consistent_with_1']}, {row['relaxation_s']:.1f} s, {row['relaxation_nfev']} evaluations"),
-                      flush=True)
-        print(f"{len(jobs)} fit(s) in {time.perf_counter() - t0:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
+        append_rows(jobs, one, args.out, FIELDS, rows, lambda row: f"factor {row['factor']:g} seed {row['seed']}: " + (
+            row.get("error") or f"k = {row['k_factor']:.4f} 95% [{row['lo95']}, {row['hi95']}], consistent with 1: "
+                                f"{row['consistent_with_1']}, {row['relaxation_s']:.1f} s, "
+                                f"{row['relaxation_nfev']} evaluations"), args.jobs)
     print(table(rows))
 
 

@@ -20,8 +20,6 @@ import os
 import statistics
 import sys
 import tempfile
-import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,19 +27,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from studies import append_rows, seeds_of  # noqa: E402
+
 from tests.fit.law_runs import TRUE_N, study_row, summary  # noqa: E402
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval  # noqa: E402
 
 FIELDS = ["n_true", "seed", "n", "n_stderr", "lo95", "hi95", "covered95", "linear_covered95", "z_n", "z_Phi",
           "z_E_s", "n_steps", "fit_s", "warnings", "error"]
-
-
-def seeds_of(text: str) -> list:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b or a) + 1))
-    return out
 
 
 def one(job):
@@ -93,20 +85,9 @@ def main(argv=None):
         print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
         done = {(float(r["n_true"]), int(r["seed"])) for r in rows}
         jobs = [(args.n, s) for s in seeds_of(args.seeds) if (args.n, s) not in done]
-        t0 = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            for row in pool.map(one, jobs):
-                new = not args.out.exists()
-                with args.out.open("a", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
-                    if new:
-                        w.writeheader()
-                    w.writerow(row)
-                rows.append({k: str(v) for k, v in row.items()})
-                print(f"n {row['n_true']:g} seed {row['seed']}: " + (row.get("error") or
-                      f"n = {row['n']:.4f} +/- {row['n_stderr']:.2g}, 95% [{row['lo95']:.4f}, {row['hi95']:.4f}], "
-                      f"{row['fit_s']:.1f} s"), flush=True)
-        print(f"{len(jobs)} fit(s) in {time.perf_counter() - t0:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
+        append_rows(jobs, one, args.out, FIELDS, rows, lambda row: f"n {row['n_true']:g} seed {row['seed']}: " + (
+            row.get("error") or f"n = {row['n']:.4f} +/- {row['n_stderr']:.2g}, 95% [{row['lo95']:.4f}, "
+                                f"{row['hi95']:.4f}], {row['fit_s']:.1f} s"), args.jobs)
     print(table(rows))
 
 

@@ -553,6 +553,20 @@ def read_regular(path, expected: str = "a log file") -> bytes:
         raise InputError("cannot be read (permission denied)", path=path) from None
 
 
+def read_text(path, expected: str, not_text: str) -> str:
+    """:func:`read_regular`, decoded as UTF-8 (a BOM allowed); binary bytes (a NUL, or not UTF-8) are refused
+    with ``not_text``, which says what the file should hold."""
+    from beadflow.errors import InputError
+
+    data = read_regular(path, expected)
+    try:
+        if b"\0" in data:
+            raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(not_text, path=Path(path)) from None
+
+
 def write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (refused under raw data or over a file beadflow did not write)."""
     given = Path(path)

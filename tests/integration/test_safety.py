@@ -90,10 +90,13 @@ def run_readonly(ro: Path, argv, cwd) -> Proc:
 
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
-    """A campaign run once: a copy of the example with its stage outputs and report."""
+    """A campaign run once, as a process (as a user runs it, and as the tests below run theirs): a copy of the
+    example with its stage outputs and report. (Run inside this test process instead, the coupled wall's hold
+    checks in report.json come out up to 5e-9 relative apart in the window flows from any run as a process
+    (cause not found); every run as a process agrees with every other, whole or report alone.)"""
     path = make_campaign(tmp_path_factory.mktemp("done"))
-    res = runner.invoke(app, ["run", str(path)])
-    assert res.exit_code == 0, res.output
+    res = subprocess.run(beadflow_cmd("run", path), capture_output=True, text=True, env=ENV, timeout=900)
+    assert res.returncode == 0, res.stderr
     return path
 
 
@@ -309,8 +312,8 @@ def test_kill_9_at_several_moments_then_a_rerun_gives_the_same_report(done, tmp_
     for stage in ("ingest:silicone-sleeve", "fit", "predict:silicone-sleeve", "report"):
         lines = kill_inside(path, stage, env=ENV)
         assert f"{stage}: running" in "".join(lines)  # it had not run to the end before
-    res = runner.invoke(app, ["run", str(path)])
-    assert res.exit_code == 0, res.output
+    res = subprocess.run(beadflow_cmd("run", path), capture_output=True, text=True, env=ENV, timeout=900)
+    assert res.returncode == 0, res.stderr
     assert all(not stale for _, stale, _ in pipe.status(path))
     assert comparable(tmp_path / "reports" / "example" / "report.json") == \
         comparable(done.parent / "reports" / "example" / "report.json")

@@ -90,7 +90,10 @@ def test_no_pdf_text_lies_outside_the_page_or_its_margins(campaign):
 def test_every_section_title_is_whole_in_the_pdf(campaign):
     text = _text(campaign[1] / "report.pdf")
     titles = _section_titles(campaign)
-    assert len(titles) == len(asm.SECTIONS)
+    # every section but the law comparison, which is there only when the fit stage fitted a power law (the
+    # example's fits the paper's closure)
+    assert asm.laws_section in asm.SECTIONS and not any(t.startswith("Which law?") for t in titles)
+    assert len(titles) == len(asm.SECTIONS) - 1
     for k, title in enumerate(titles, 1):
         assert f"{k}. {title}" in text, title  # in the contents and as a heading, not cut
 

@@ -35,17 +35,11 @@ def read_protocol_csv(path: Path):
     """
     import csv
 
-    from beadflow.fileio import read_regular
+    from beadflow.fileio import read_text
 
     path = Path(path)
-    data = read_regular(path, "a protocol CSV")
-    try:
-        if b"\0" in data:
-            raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError("the protocol is not a text CSV (binary or not UTF-8); need a header 't,P' and rows of "
-                         "numbers", path=path) from None
+    text = read_text(path, "a protocol CSV", "the protocol is not a text CSV (binary or not UTF-8); need a header "
+                     "'t,P' and rows of numbers")
     lines = text.splitlines()
     if len(lines) - 1 > MAX_PROTOCOL_ROWS:
         raise InputError(f"the protocol has {len(lines) - 1} rows; at most {MAX_PROTOCOL_ROWS} are taken (resample "

@@ -48,17 +48,11 @@ def read_step_list(path, *, unit: str = "mbar") -> list:
     import re
     from pathlib import Path
 
-    from beadflow.fileio import read_regular
+    from beadflow.fileio import read_text
     from beadflow.units import unit_factor_to_si
 
     path = Path(path)
-    data = read_regular(path, "a step list")
-    try:
-        if b"\0" in data:
-            raise UnicodeDecodeError("utf-8", data, 0, 1, "NUL byte")
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InputError("the step list is not text; need lines 'set point<TAB>hold' (mbar, s)", path=path) from None
+    text = read_text(path, "a step list", "the step list is not text; need lines 'set point<TAB>hold' (mbar, s)")
     f = unit_factor_to_si(unit, "[pressure]")
     steps = []
     for n, line in enumerate(text.splitlines(), start=1):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from beadflow.maps.exponents import ExponentMap
-from beadflow.maps.plot_regime import _edges, draw_overlays
+from beadflow.maps.plot_regime import _edges, class_axes, draw_overlays
 from beadflow.maps.regime import CLASSES
-from beadflow.plotting import new_figure, plain_log_ticks
+from beadflow.plotting import plain_log_ticks
 
 
 def _linear_edges(v):
@@ -24,20 +24,10 @@ def plot_exponent_map(m: ExponentMap, ax=None, *, legend: bool = True, title: st
     magenta line: horizontal at ``n = m`` on the ``n-S`` plane (Kozeny-Carman: ``m = 3``), the diagonal on
     ``n-m``; type-1 media (no plateau, the flow grows without bound) lie above it.
     """
-    from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    if ax is None:
-        fig = new_figure(figsize=(7.6, 6.4) if legend else (6.4, 5.0))
-        ax = fig.add_axes([0.11, 0.235, 0.86, 0.715] if legend else [0.12, 0.1, 0.84, 0.82])
-    else:
-        fig = ax.figure
-    names = [c[0] for c in CLASSES]
-    cls = m.classes()
-    code = np.vectorize(names.index, otypes=[float])(cls)
-    cmap = ListedColormap([c[1] for c in CLASSES])
-    norm = BoundaryNorm(np.arange(len(CLASSES) + 1) - 0.5, cmap.N)
+    fig, ax, cls, code, cmap, norm = class_axes(m, ax, legend)
     log_x = m.plane == "n-S"
     xe = _edges(m.S) if log_x else _linear_edges(m.S)
     ye = _linear_edges(m.n)

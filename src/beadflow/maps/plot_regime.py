@@ -9,6 +9,24 @@ from beadflow.plotting import new_figure, plain_log_ticks
 
 
 # ---------------------------------------------------------------------------------------------- plot
+def class_axes(m, ax, legend: bool):
+    """The figure and axes of a class map (a fixed layout, with room for the legend below; constrained
+    layout would cost more than drawing the map), the cells' classes, their codes, colour map and norm."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    if ax is None:
+        fig = new_figure(figsize=(7.6, 6.4) if legend else (6.4, 5.0))
+        ax = fig.add_axes([0.11, 0.235, 0.86, 0.715] if legend else [0.12, 0.1, 0.84, 0.82])
+    else:
+        fig = ax.figure
+    names = [c[0] for c in CLASSES]
+    cls = m.classes()
+    code = np.vectorize(names.index, otypes=[float])(cls) if cls.size else np.zeros(cls.shape)
+    cmap = ListedColormap([c[1] for c in CLASSES])
+    norm = BoundaryNorm(np.arange(len(CLASSES) + 1) - 0.5, cmap.N)
+    return fig, ax, cls, code, cmap, norm
+
+
 def _edges(v):
     """Cell edges of a log-spaced axis (geometric midpoints, extended by half a step at the ends)."""
     lv = np.log10(v)
@@ -50,20 +68,10 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
     on its large-S / low-load side).
     """
     import matplotlib
-    from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    if ax is None:  # a fixed layout: constrained layout would cost more than drawing the map
-        fig = new_figure(figsize=(7.6, 6.4) if legend else (6.4, 5.0))
-        ax = fig.add_axes([0.11, 0.235, 0.86, 0.715] if legend else [0.12, 0.1, 0.84, 0.82])
-    else:
-        fig = ax.figure
-    names = [c[0] for c in CLASSES]
-    cls = m.classes()
-    code = np.vectorize(names.index, otypes=[float])(cls) if cls.size else np.zeros(m.shape)
-    cmap = ListedColormap([c[1] for c in CLASSES])
-    norm = BoundaryNorm(np.arange(len(CLASSES) + 1) - 0.5, cmap.N)
+    fig, ax, cls, code, cmap, norm = class_axes(m, ax, legend)
     ax.pcolormesh(_edges(m.S), _edges(m.load), code, cmap=cmap, norm=norm, shading="flat", rasterized=True)
     ax.set_xscale("log")
     ax.set_yscale("log")

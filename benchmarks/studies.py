@@ -1,0 +1,36 @@
+"""What the seed studies (``coverage_relaxation.py``, ``recovery_law.py``) share: the ``--seeds`` ranges and
+the resumable CSV, one row appended per finished fit (a rerun skips the rows already there)."""
+from __future__ import annotations
+
+import csv
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+
+def seeds_of(text: str) -> list:
+    """``"1-3,7"`` -> ``[1, 2, 3, 7]``."""
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def append_rows(jobs, one, out: Path, fields, rows: list, line, workers: int = 1) -> None:
+    """Run ``one(job)`` for every job on ``workers`` processes; append each row to ``out`` as it finishes
+    (a resumed study keeps its file's columns) and to ``rows``, and print ``line(row)``."""
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for row in pool.map(one, jobs):
+            new = not out.exists()
+            columns = fields if new else next(csv.reader(out.open()))
+            with out.open("a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+                if new:
+                    w.writeheader()
+                w.writerow(row)
+            rows.append({k: str(v) for k, v in row.items()})
+            print(line(row), flush=True)
+    print(f"{len(jobs)} fit(s) in {time.perf_counter() - t0:.0f} s; load average after: {os.getloadavg()[0]:.2f}")
