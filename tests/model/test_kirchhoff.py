@@ -1,11 +1,16 @@
 """The default method against independent truths: shooting, closed forms, limits, and the hard cases."""
+from functools import lru_cache
+
 import mpmath as mp
 import numpy as np
 import pytest
 
 import beadflow
 from beadflow.errors import SolverError
-from tests.model.reference import shooting_Q
+from tests.model.reference import shooting_Q as _shooting_Q
+
+#: the independent reference, once per point (three tolerance tests share the breakthrough case's)
+shooting_Q = lru_cache(maxsize=None)(_shooting_Q)
 
 mp.mp.dps = 40
 

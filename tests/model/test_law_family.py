@@ -179,9 +179,10 @@ def test_the_issues_false_proofs_are_ordinary_compacted_states():
         assert 0.0 < r.profiles["phi"].min() < r.profiles["phi"].max() <= PHI * (1 + 1e-12)
 
 
-@pytest.mark.parametrize("el, perm, n, m, S", [("power:n=1.5", "kozeny-carman", 1.5, None, 100.0),
-                                               ("power:n=3", "kozeny-carman", 3.0, None, 100.0),
-                                               ("power:n=0.5", "power:m=2", 0.5, 2.0, 30.0)])
+@pytest.mark.parametrize("el, perm, n, m, S", [
+    pytest.param("power:n=1.5", "kozeny-carman", 1.5, None, 100.0, marks=pytest.mark.slow),  # 9 s of shooting
+    ("power:n=3", "kozeny-carman", 3.0, None, 100.0),
+    pytest.param("power:n=0.5", "power:m=2", 0.5, 2.0, 30.0, marks=pytest.mark.slow)])  # 25 s
 def test_no_false_no_steady_state_each_claim_with_its_certificate(el, perm, n, m, S):
     law = Law(n, m)
     # up to chi ~ 3 (beyond, a type-1 bed's steady states have |eps_zz| > 10: the self-check discards them)
