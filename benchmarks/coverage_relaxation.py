@@ -21,7 +21,6 @@ import csv
 import os
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, seeds_of  # noqa: E402
 
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, study_row  # noqa: E402
 
@@ -41,11 +40,7 @@ FIELDS = ["factor", "seed", "k_factor", "k_stderr", "lo68", "hi68", "lo95", "hi9
 
 def one(job):
     factor, seed, profiles = job
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            return study_row(tmp, factor, seed, profiles)
-        except Exception as exc:  # a failed fit is a row too: it counts against the study
-            return dict(factor=factor, seed=seed, error=f"{type(exc).__name__}: {exc}")
+    return guarded_row(study_row, dict(factor=factor, seed=seed), factor, seed, profiles)
 
 
 def table(rows) -> str:

@@ -19,7 +19,6 @@ import csv
 import os
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, seeds_of  # noqa: E402
 
 from tests.fit.law_runs import TRUE_N, study_row, summary  # noqa: E402
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval  # noqa: E402
@@ -41,11 +40,7 @@ def one(job):
     import warnings
 
     warnings.simplefilter("ignore", RuntimeWarning)
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            return study_row(tmp, seed, n)
-        except Exception as exc:  # a failed fit is a row too: it counts against the study
-            return dict(n_true=n, seed=seed, error=f"{type(exc).__name__}: {exc}")
+    return guarded_row(study_row, dict(n_true=n, seed=seed), seed, n)
 
 
 def table(rows) -> str:

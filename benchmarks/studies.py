@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -16,6 +17,16 @@ def seeds_of(text: str) -> list:
         a, _, b = part.partition("-")
         out += list(range(int(a), int(b or a) + 1))
     return out
+
+
+def guarded_row(study_row, key: dict, *args) -> dict:
+    """``study_row(tmp, *args)`` in a temporary folder; a failed fit is a row too (``key`` and its error): it
+    counts against the study."""
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            return study_row(tmp, *args)
+        except Exception as exc:
+            return dict(key, error=f"{type(exc).__name__}: {exc}")
 
 
 def append_rows(jobs, one, out: Path, fields, rows: list, line, workers: int = 1) -> None:
