@@ -17,6 +17,14 @@ import numpy as np
 from beadflow.model import lawspec
 from beadflow.model.lawspec import ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, number  # noqa: F401 (re-exported)
 
+def _power(law: str, symbol: str, value) -> tuple[float, str]:
+    """A power law's exponent, checked (finite, > 0), and its spelling ``power:<symbol>=<value>``."""
+    x = float(value)
+    if not (np.isfinite(x) and x > 0.0):
+        raise ValueError(f"{law} needs a finite {symbol} > 0, not {symbol}={x!r}")
+    return x, f"power:{symbol}={number(x)}"
+
+
 class ElasticLaw:
     """Effective longitudinal modulus ``M(phi)`` and shear modulus ``G`` (both / E_s)."""
 
@@ -127,11 +135,7 @@ class PowerLawStiffness(ElasticLaw):
     """
 
     def __init__(self, n: float = 1.0):
-        n = float(n)
-        if not (np.isfinite(n) and n > 0.0):
-            raise ValueError(f"PowerLawStiffness needs a finite n > 0, not n={n!r}")
-        self.n = n
-        self.name = f"power:n={number(n)}"
+        self.n, self.name = _power(type(self).__name__, "n", n)
 
     @property
     def exponent(self) -> float:
@@ -232,11 +236,7 @@ class PowerLawPermeability(PermeabilityLaw):
     """``k = phi^m``, spelled ``power:m=<m>`` (:func:`parse_permeability`); any ``m > 0``."""
 
     def __init__(self, m: float = 3.0):
-        m = float(m)
-        if not (np.isfinite(m) and m > 0.0):
-            raise ValueError(f"PowerLawPermeability needs a finite m > 0, not m={m!r}")
-        self.m = m
-        self.name = f"power:m={number(m)}"
+        self.m, self.name = _power(type(self).__name__, "m", m)
 
     @property
     def exponent(self) -> float:
