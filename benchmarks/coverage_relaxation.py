@@ -17,7 +17,6 @@ model evaluations. Quote the machine load (printed) with the times.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import statistics
 import sys
@@ -28,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, guarded_row, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, read_rows, seeds_of  # noqa: E402
 
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, study_row  # noqa: E402
 
@@ -83,10 +82,8 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "coverage_relaxation.csv")
     ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
     args = ap.parse_args(argv)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = list(csv.DictReader(args.out.open())) if args.out.exists() else []
+    rows = read_rows(args.out)
     if not args.table_only:
-        print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
         done = {(float(r["factor"]), int(r["seed"])) for r in rows}
         profiles = tuple(p for p in args.profiles.split(",") if p)
         jobs = [(f, s, profiles) for s in seeds_of(args.seeds) for f in (float(x) for x in args.factors.split(","))

@@ -15,7 +15,6 @@ bounds, the counts a calibrated 95 % interval gives with probability 99 % (binom
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import statistics
 import sys
@@ -26,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, guarded_row, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, read_rows, seeds_of  # noqa: E402
 
 from tests.fit.law_runs import TRUE_N, study_row, summary  # noqa: E402
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval  # noqa: E402
@@ -74,10 +73,8 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "recovery_law.csv")
     ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
     args = ap.parse_args(argv)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = list(csv.DictReader(args.out.open())) if args.out.exists() else []
+    rows = read_rows(args.out)
     if not args.table_only:
-        print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
         done = {(float(r["n_true"]), int(r["seed"])) for r in rows}
         jobs = [(args.n, s) for s in seeds_of(args.seeds) if (args.n, s) not in done]
         append_rows(jobs, one, args.out, FIELDS, rows, lambda row: f"n {row['n_true']:g} seed {row['seed']}: " + (

@@ -19,6 +19,12 @@ def seeds_of(text: str) -> list:
     return out
 
 
+def read_rows(out: Path) -> list:
+    """The rows a study has written to ``out`` so far (none if it has not started); makes its folder."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return list(csv.DictReader(out.open())) if out.exists() else []
+
+
 def guarded_row(study_row, key: dict, *args) -> dict:
     """``study_row(tmp, *args)`` in a temporary folder; a failed fit is a row too (``key`` and its error): it
     counts against the study."""
@@ -32,6 +38,7 @@ def guarded_row(study_row, key: dict, *args) -> dict:
 def append_rows(jobs, one, out: Path, fields, rows: list, line, workers: int = 1) -> None:
     """Run ``one(job)`` for every job on ``workers`` processes; append each row to ``out`` as it finishes
     (a resumed study keeps its file's columns) and to ``rows``, and print ``line(row)``."""
+    print(f"load average before: {os.getloadavg()[0]:.2f}", flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for row in pool.map(one, jobs):
