@@ -181,11 +181,10 @@ def check_holds(fit, *, cells: int = 96) -> list:
     from beadflow.lab.ingest import load_steps
 
     out = []
-    laws = None if fit.law == "mackenzie" else fit.laws
     for r in fit.runs:
         scene, steps = load_steps(r.folder)
         out.append((r, scene, hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall,
-                                         gravity=fit.settings.gravity, cells=cells, laws=laws)))
+                                         gravity=fit.settings.gravity, cells=cells, laws=fit.laws)))
     return out
 
 
