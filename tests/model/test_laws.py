@@ -46,6 +46,25 @@ def test_rigid_flow_delta_W_is_stable_as_the_load_vanishes(load, Phi):
     assert float(cl.delta_W(load, Phi)) == pytest.approx(float(exact), rel=1e-13)
 
 
+@pytest.mark.parametrize("spread", [1e-12, 1e-6, 1e-3, 3e-2, 0.3, 3.0])
+@pytest.mark.parametrize("Phi", [0.001, 0.15, 0.4])
+def test_W_difference_of_close_and_far_porosities_matches_mpmath(spread, Phi):
+    # the transient's fluxes take W(b) - W(a) from both ends and their difference: neighbouring cells differ
+    # by a few 1e-3 (a short series), the first interval after a step by much more (the direct branch)
+    rng = np.random.default_rng(11)
+    a = np.concatenate([rng.uniform(1e-6, 0.9, 40), 10 ** rng.uniform(-9, -1, 40)])
+    d = a * rng.uniform(0.1, 1.0, a.size) * spread * rng.choice([-1.0, 1.0], a.size)
+    b = np.clip(a + d, 1e-3 * a, 0.99)
+    d = b - a
+    with mp.workdps(90):  # the difference of two logs of numbers within 1e-12 of each other
+        kappa = 4 * mp.pi * mp.mpf(Phi) / (9 * (1 - mp.mpf(Phi)) ** 2)
+        exact = np.array([float(kappa * (mp.log((1 - mp.mpf(x)) / (1 - mp.mpf(x) - mp.mpf(y))) - mp.mpf(y)))
+                          for x, y in zip(a, d)])
+    got = Closure().W_difference(a, b, d, Phi)
+    assert np.max(np.abs(got / exact - 1)) < 4e-15
+    assert Closure().W_difference(0.2, 0.2, 0.0, Phi) == 0.0
+
+
 def test_darcy_limit_of_delta_W():
     cl = Closure()
     P, Phi = 1e-10, 0.05

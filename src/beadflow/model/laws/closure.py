@@ -17,13 +17,15 @@ type-1 media), ``delta_W`` (the rigid flow), ``W_difference`` (between two poros
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from beadflow.model.laws.family import (ELASTIC_SPELLINGS, PERMEABILITY_SPELLINGS, ElasticLaw, KozenyCarman,
                                         Mackenzie, PermeabilityLaw, PowerLawStiffness, parse_elastic,
                                         parse_permeability)
 from beadflow.errors import OptionError
-from beadflow.model.laws.potential import (_GL_T, _GL_WT, PotentialTable, _h_log1p, _w_inverse_analytic, _w_small,
+from beadflow.model.laws.potential import (_ATANH_C, _GL_T, _GL_WT, PotentialTable, _h_log1p, _w_inverse_analytic, _w_small,
                                            c_of_W_table)
 
 #: Porosities above this mean the reduced model has no steady state (strains far beyond its validity).
@@ -233,6 +235,9 @@ class Closure:
         return c_of
 
 
+#: ``2/(2k + 3)``: the odd series ``2 (atanh u - u) = u^3 sum_k 2 u^(2k)/(2k + 3)`` (Delta W of the paper's closure).
+_ATANH_2C = tuple(float(c) for c in 2.0 * _ATANH_C)
+
 class PaperClosure(Closure):
     """The paper's closure: Mackenzie moduli ``M = 4/(9 phi)``, ``G = 1/3`` with Kozeny-Carman
     ``k = phi^3/(1-phi)^2``. Everything has a closed form: ``W = kappa (-phi - ln(1-phi))``,
@@ -284,11 +289,28 @@ class PaperClosure(Closure):
         return self.W(Phi, Phi)
 
     def W_difference(self, phi_a, phi_b, dphi, Phi):
-        # log1p(x) - x cancels for small x, but only down to the rounding of x itself, far below the first
-        # term x phi_b (the two never cancel each other: they have one sign for x < 0, and x < 2 phi_b for
-        # x > 0), so Delta W keeps full relative precision
-        x = dphi / (1.0 - phi_b)
-        return self.kappa(Phi) * (x * phi_b + _h_log1p(x))
+        # W(b) - W(a) = kappa [ln((1 - a)/(1 - b)) - (b - a)] = kappa [2 atanh u - dphi], u = dphi/(2 - a - b),
+        # = kappa [u (a + b) + 2 (atanh u - u)]: both terms have the sign of u, no cancellation. 2 (atanh u - u)
+        # by its odd series below |u| = 0.1, with as many terms as the largest u needs (the transient's flux
+        # function runs this per call, its neighbouring porosities close: a few terms), directly above (losing
+        # at most 3/u^2 <= 300 ulp of a term that is then at least a sixth of the sum)
+        ab = np.add(phi_a, phi_b)
+        u = dphi / (2.0 - ab)
+        v = u * u
+        v_max = float(np.maximum.reduce(v, axis=None))
+        small = v_max < 0.01
+        # the first term left out, v^n/(2n + 3), below 1e-17 of the first, 1/3
+        n = max(1, min(9, math.ceil(-17.0 / math.log10(v_max)))) if 0.0 < v_max and small else (1 if small else 9)
+        acc = v * _ATANH_2C[n - 1]
+        for k in _ATANH_2C[n - 2::-1] if n > 1 else ():
+            acc += k
+            acc *= v
+        acc *= u
+        if not small:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                acc = np.where(v >= 0.01, 2.0 * (np.arctanh(u) - u), acc)
+        acc += u * ab
+        return self.kappa(Phi) * acc
 
     def delta_W(self, load, Phi):
         load = np.asarray(load, dtype=float)

@@ -153,8 +153,8 @@ class _Column:
         delta = dx[..., 1:-1]
         np.divide(e, 1.0 + e, out=delta)
         delta *= 1.0 - Phi
-        phi = Phi + delta
         px = Phi + dx
+        phi = px[..., 1:-1]
         ddx = dx[..., 1:] - dx[..., :-1]
         dW = self.delta_W(px[..., :-1], px[..., 1:], ddx)
         if not self.deformable:
