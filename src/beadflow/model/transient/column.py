@@ -41,6 +41,8 @@ class _Column:
         self.W_in = float(closure.W(Phi, Phi))
         self.c_in = float(closure.c(Phi, Phi))
         self.warnings = []
+        # the integrator's ordering [V_out, cells, V_in]: where the volumes sit (more than one pair for a stack)
+        self.y_out, self.y_in, self.pin_in, self.pin_out = np.array([0]), np.array([N + 1]), None, None
         if not self.deformable:
             return
         gx, gw = np.polynomial.legendre.leggauss(6)
@@ -74,6 +76,48 @@ class _Column:
             Ih[np.arange(1, N), np.arange(1, N)] = 1.0 - w
             self.Ih = Ih
             self.hscale = 2.0 * self.G / (1.0 - Phi)
+
+    @classmethod
+    def stack(cls, cols):
+        """Independent columns of one closure, wall and groups side by side as one system, so that one
+        integration carries a run and its error estimate's rerun (one flux evaluation, one step sequence).
+
+        The state is the columns' states one after the other, ``[V_out, cells, V_in]`` each; in between, a
+        column's inlet and the next one's outlet are pinned cells (their porosities the boundary values, their
+        entries the two volumes), the interval joining them a dummy whose flux nothing uses. The Jacobian
+        stays tridiagonal. Not for the coupled wall (whose dense Jacobian would grow as the square).
+        """
+        first = cols[0]
+        if first.coupled:
+            raise ValueError("the coupled wall's columns are not stacked")
+        st = cls.__new__(cls)
+        st.__dict__.update({k: v for k, v in first.__dict__.items() if not isinstance(v, np.ndarray)})
+
+        def join(name, gap):
+            parts = []
+            for k, c in enumerate(cols):
+                if k:
+                    parts.append(np.broadcast_to(gap, getattr(c, name).shape[:-1] + (np.shape(gap)[-1],)))
+                parts.append(getattr(c, name))
+            return np.concatenate(parts, axis=-1)
+
+        st.N = sum(c.N for c in cols) + 2 * (len(cols) - 1)
+        st.h = join("h", np.ones(2))  # the pinned cells' widths: placeholders, their rates are the volumes'
+        st.d = join("d", np.ones(1))
+        st.neg_d = -st.d
+        sizes = np.array([c.N + 2 for c in cols])
+        st.y_out = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        st.y_in = np.cumsum(sizes) - 1
+        st.pin_in, st.pin_out = st.y_in[:-1], st.y_out[1:]  # positions in the porosities (outlet, cells, inlet)
+        if first.deformable:
+            st.tau = first.tau
+            st.qw = join("qw", first.qw[:, :1] / first.d[0])  # a unit interval: the dummy's int (1+chi)^-4 is 1
+            zero = np.zeros((first.qw.shape[0], 1))
+            for name in ("chiP_q", "chiL_q", "dchiP_q", "dchiL_q"):
+                setattr(st, name, join(name, zero))
+            st.chiP_x = np.concatenate([c.chiP_x for c in cols])
+            st.chiL_x = np.concatenate([c.chiL_x for c in cols])
+        return st
 
     # -- state conversions (the state is e = J - 1: J(Phi) = 1, so small compactions keep full precision)
     def phi_of_e(self, e):
@@ -153,6 +197,9 @@ class _Column:
         delta = dx[..., 1:-1]
         np.divide(e, 1.0 + e, out=delta)
         delta *= 1.0 - Phi
+        if self.pin_in is not None:
+            dx[..., self.pin_in] = 0.0
+            dx[..., self.pin_out] = ld.d_out
         px = Phi + dx
         phi = px[..., 1:-1]
         ddx = dx[..., 1:] - dx[..., :-1]
@@ -187,6 +234,10 @@ class _Column:
                 dVc = np.einsum("qf,qfk->fk", wc, self.dBq)  # dV/dh through chi'
                 dIg = np.einsum("qf,qfk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
+        if self.pin_in is not None:  # the pinned cells are no unknowns: no flux depends on them
+            for pins in (self.pin_in - 1, self.pin_out - 1):
+                lower[pins] = 0.0
+                upper[pins] = 0.0
         return F, phi, lower, upper, dense
 
     def outflow(self, e0, P):
@@ -261,9 +312,13 @@ class _Segment:
         P = self.Pa if self.fixed is not None else self.P_of(t)
         F, _ = self.col.fluxes(self.e_base + self.s * y[1:-1], P, load=self.fixed)
         out = np.empty(self.col.N + 2)
-        out[0] = -F[0]
         np.multiply(F[:-1] - F[1:], self.inv, out=out[1:-1])
-        out[-1] = -F[-1]
+        if self.col.pin_in is None:
+            out[0] = -F[0]
+            out[-1] = -F[-1]
+        else:
+            out[self.col.y_out] = -F[self.col.y_out]
+            out[self.col.y_in] = -F[self.col.y_in - 1]
         return out
 
     def jac(self, y, t):
@@ -284,8 +339,9 @@ class _Segment:
         ab[1, 1:-1] = (upper - lower) * inv * s
         ab[2, 1:N] = lower[:-1] * inv[1:] * s  # d rhs_i/d e_{i-1}, i = 1..N-1
         ab[0, 2:N + 1] = -upper[1:] * inv[:-1] * s  # d rhs_i/d e_{i+1}, i = 0..N-2
-        ab[0, 1] = -upper[0] * s  # V_out' = -F_0(e_0)
-        ab[2, N] = -lower[-1] * s  # V_in' = -F_N(e_{N-1})
+        y_out, y_in = self.col.y_out, self.col.y_in
+        ab[0, y_out + 1] = -upper[y_out] * s  # V_out' = -F_0(e_0)
+        ab[2, y_in - 1] = -lower[y_in - 2] * s  # V_in' = -F_N(e_{N-1})
         return ab
 
     def solve(self, M, b):

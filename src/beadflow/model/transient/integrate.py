@@ -28,6 +28,8 @@ RTOL_SHARE = 0.5
 MAX_STEPS = 20000
 #: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
 MAX_CELLS, MAX_CELLS_COUPLED, MAX_TIMES = 4096, 1024, 200_000
+#: The error estimate's rerun: this share of the cells, at this multiple of ``rtol``.
+ESTIMATE_CELLS, ESTIMATE_RTOL = 0.5, 10.0
 
 
 _BLAS = []
@@ -60,9 +62,12 @@ def _output_times(ta, t):
     return tt, np.clip(np.searchsorted(tt, t, side="right") - 1, 0, None)
 
 
-def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, settle=True):
-    """Integrate the protocol; returns the states at ``times`` and on every segment's settling grid (none
-    with ``settle=False``: the error estimate's rerun needs only the flows at ``times``).
+def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=True):
+    """Integrate the protocol on one column, or on several at once (a run and its error estimate's rerun at
+    fewer cells: :meth:`_Column.stack`, one flux evaluation and one step sequence for both; the coupled
+    wall's one after the other). Returns per column the states at ``times`` and on every segment's settling
+    grid (none with ``settle=False``, or for the coupled wall's rerun: the estimate needs only the flows at
+    ``times``).
 
     Time stepping is VODE's variable-order BDF (``scipy.integrate.ode``: error control, step and order
     selection and interpolation in compiled code) on the analytic Jacobian, banded for the rigid and
@@ -72,14 +77,22 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, set
 
     from scipy.integrate import ode
 
+    if len(cols) > 1 and cols[0].coupled:
+        return [_integrate([c], protocol, times, [tol], progress if k == 0 else None, settle and k == 0)[0]
+                for k, (c, tol) in enumerate(zip(cols, rtols))]
+    col = cols[0] if len(cols) == 1 else _Column.stack(cols)
     N = col.N
-    e0 = _steady_state(col, protocol.P0, _initial_profile(col, protocol.P0))
+    e0s = [_steady_state(c, protocol.P0, _initial_profile(c, protocol.P0)) for c in cols]
+    e0 = np.concatenate([x for k, e in enumerate(e0s) for x in ((np.zeros(2), e) if k else (e,))])
     # scale of the changes of e: the largest change of the outlet value over the protocol
     e_out = col.e_of_phi(col.outlet(np.concatenate([[protocol.P0], protocol.P]))[0])
     s = max(float(np.ptp(e_out)), 1e-3 * float(np.max(np.abs(e_out))), 1e-12)
     # every component under error control, the cumulative volumes too: left out of it (an atol of 1e300),
-    # VODE's Newton never corrects them on the coupled wall's full Jacobian and they come out as garbage
-    atol = np.full(N + 2, rtol)
+    # VODE's Newton never corrects them on the coupled wall's full Jacobian and they come out as garbage.
+    # VODE's error norm is the RMS over all components: a stacked column's share is scaled by sqrt(its
+    # size / the whole), so that the stack's norm is the root-sum-square of the columns' norms on their own
+    sizes = [c.N + 2 for c in cols]
+    tol = np.concatenate([np.full(m, RTOL_SHARE * r * np.sqrt(m / (N + 2))) for m, r in zip(sizes, rtols)])
     y = np.zeros(N + 2)
     out = np.full((len(times), N + 2), np.nan)
     t_grid, y_grid, P_grid = [], [], []
@@ -96,7 +109,7 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, set
         # jac[i, j] = df_i/dy_j it stalls; the banded layout it reads as documented): the coupled wall hands
         # it the transpose. tests/model/test_transient.py bounds the coupled wall's steps, which sees a change.
         r = ode(lambda t, y: sys.rhs(y, t), (lambda t, y: sys.jac(y, t)) if sys.banded else (lambda t, y: sys.jac(y, t).T))
-        r.set_integrator("vode", method="bdf", rtol=RTOL_SHARE * rtol, atol=RTOL_SHARE * atol, nsteps=MAX_STEPS, with_jacobian=True, **band)
+        r.set_integrator("vode", method="bdf", rtol=tol, atol=tol, nsteps=MAX_STEPS, with_jacobian=True, **band)
         r.set_initial_value(y, ta)
         Y = np.empty((tt.size, N + 2))
         Y[0] = y
@@ -124,7 +137,9 @@ def _integrate(col: _Column, protocol: Protocol, times, rtol, progress=None, set
         y = Y[-1].copy()
         if progress is not None:
             progress(k + 1, len(segs))
-    return dict(out=out, e_base=e0, s=s, t_steps=t_grid, y_steps=y_grid, P_steps=P_grid, segments=segs, stats=stats)
+    parts = [slice(a, b + 1) for a, b in zip(col.y_out, col.y_in)]
+    return [dict(out=out[:, p], e_base=e, s=s, t_steps=t_grid, y_steps=[x[:, p] for x in y_grid], P_steps=P_grid,
+                 segments=segs, stats=stats) for p, e in zip(parts, e0s)]
 
 
 def _histories(col: _Column, run, times, protocol, chunk=256):
@@ -261,17 +276,18 @@ def simulate(
 
     Q_steady_of = _steady_flows(protocol, g, wall_obj, opts, elastic_law, permeability_law)
 
-    def run_at(N, tol, prog=None, settle=True):
-        col = _Column(N, g, wall_obj, closure)
-        # one BLAS thread for the column's small dense solves (the coupled wall's): the same bits whatever the
-        # caller's thread settings (a threaded LU rounds differently); restored on return
-        with _one_blas_thread(), \
-                np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-            run = _integrate(col, protocol, times, tol, progress=prog, settle=settle)
-            hist = _histories(col, run, times, protocol)
-        return col, run, hist
-
-    col, run, hist = run_at(cells, rtol, progress)
+    col = _Column(cells, g, wall_obj, closure)
+    cols, tols = [col], [rtol]
+    if error_estimate:  # rerun at fewer cells and a looser tolerance, stacked with the run (one integration)
+        cols.append(_Column(max(int(cells * ESTIMATE_CELLS), 16), g, wall_obj, closure))
+        tols.append(min(ESTIMATE_RTOL * rtol, 0.05))
+    # one BLAS thread for the column's small dense solves (the coupled wall's): the same bits whatever the
+    # caller's thread settings (a threaded LU rounds differently); restored on return
+    with _one_blas_thread(), np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        runs = _integrate(cols, protocol, times, tols, progress=progress)
+        run = runs[0]
+        hist = _histories(col, run, times, protocol)
+        coarse = _histories(cols[1], runs[1], times, protocol) if error_estimate else None
     phi = hist["phi"]
     if not np.all(np.isfinite(phi)) or phi.min() <= 0.0 or phi.max() >= 1.0:
         raise SolverError(f"the porosity left (0, 1) (min {np.nanmin(phi):.3g}, max {np.nanmax(phi):.3g})",
@@ -283,7 +299,6 @@ def simulate(
         holds = _settling(col, run, protocol, Q_steady_of, levels)
     est = float("nan")
     if error_estimate:
-        _, _, coarse = run_at(max(cells // 2, 16), min(10.0 * rtol, 0.05), settle=False)
         # relative to the larger of the flow and the steady flows around its hold (Q_in passes through 0)
         qs = np.zeros(times.size)
         for h in holds:
