@@ -45,6 +45,45 @@ def test_the_collected_volume_is_the_time_integral_of_the_outflow(wall, S, cells
     assert np.max(np.abs((V[k:] - V[k]) - (quad[k:] - quad[k]))) < tol * (quad[-1] - quad[k])
 
 
+@pytest.mark.parametrize("wall", ["rigid", "membrane"])
+def test_the_end_flows_are_the_fluxes_end_intervals(wall):
+    # the histories and the settling analysis take Q_out and Q_in from the two end intervals alone
+    from beadflow.model.groups import make_groups
+    from beadflow.model.laws import make_closure
+    from beadflow.model.transient.column import _Column, _initial_profile, _steady_state
+    from beadflow.model.wall import make_wall
+
+    col = _Column(48, make_groups(1.0, 0.03, 100.0, 1e-4, PHI), make_wall(wall), make_closure())
+    e = _steady_state(col, 0.5, _initial_profile(col, 0.5))
+    E = e * (1.0 + 0.1 * np.random.default_rng(3).standard_normal((7, e.size)))
+    P = np.linspace(0.2, 3.0, 7)
+    F = col.fluxes(E, P)[0]
+    Q_out, Q_in = col.end_flows(E[:, 0], E[:, -1], P)
+    assert np.array_equal(Q_out, -F[:, 0]) and np.array_equal(Q_in, -F[:, -1])
+
+
+def test_a_stack_of_columns_is_the_columns_side_by_side():
+    # the error estimate's rerun rides in one integration with the run: the stacked right-hand side and
+    # Jacobian must be exactly the columns' own, one after the other (the pinned cells between them inert)
+    from beadflow.model.groups import make_groups
+    from beadflow.model.laws import make_closure
+    from beadflow.model.transient.column import _Column, _initial_profile, _Segment, _steady_state
+    from beadflow.model.wall import make_wall
+
+    rng = np.random.default_rng(5)
+    for wall in ("rigid", "membrane"):
+        g = make_groups(1.0, 0.03, 100.0, 1e-4, PHI)
+        cols = [_Column(n, g, make_wall(wall), make_closure()) for n in (40, 20)]
+        e0 = [_steady_state(c, 0.5, _initial_profile(c, 0.5)) for c in cols]
+        stack = _Column.stack(cols)
+        for seg in [(0.0, 1.0, 1.3, 1.3), (0.0, 1.0, 0.5, 2.0)]:
+            one = [_Segment(c, seg, e, 0.01) for c, e in zip(cols, e0)]
+            both = _Segment(stack, seg, np.concatenate([e0[0], [0.0, 0.0], e0[1]]), 0.01)
+            y = [rng.standard_normal(c.N + 2) for c in cols]
+            assert np.array_equal(both.rhs(np.concatenate(y), 0.3), np.concatenate([s.rhs(x, 0.3) for s, x in zip(one, y)]))
+            assert np.array_equal(both.jac(np.concatenate(y), 0.3), np.concatenate([s.jac(x, 0.3) for s, x in zip(one, y)], axis=1))
+
+
 def test_small_step_from_rest_follows_the_linear_consolidation_series():
     D = linear_diffusivity(PHI)
     assert D == pytest.approx(4 * PHI**2 / (9 * (1 - PHI) ** 2), rel=1e-14)

@@ -240,29 +240,38 @@ class _Column:
                 upper[pins] = 0.0
         return F, phi, lower, upper, dense
 
-    def outflow(self, e0, P):
-        """``-F_0``, the outflow, for many states at once from their first cells ``e0`` and pressures ``P``.
+    def end_flows(self, e_first, e_last, P):
+        """``(Q_out, Q_in) = (-F_0, -F_N)`` for many states at once from their first and last cells and
+        pressures ``P`` (one per state).
 
-        The first interval's flux needs only the first cell and the outlet (not for the coupled wall,
-        whose ``chi`` depends on the whole profile: None then).
+        The end intervals' fluxes need only the end cells and the boundary values (not for the coupled wall,
+        whose ``chi`` depends on the whole profile: None then); the terms are :meth:`fluxes`' own.
         """
         if self.coupled:
             return None
+        P = np.asarray(P, dtype=float)
+        _, d_out, _ = self.outlet(P)
+        ends = []
+        for j, e in ((0, e_first), (-1, e_last)):
+            d = np.divide(e, 1.0 + np.asarray(e, dtype=float))
+            d *= 1.0 - self.Phi
+            ends.append((j, d_out, d) if j == 0 else (j, d, np.zeros_like(d)))
+        return tuple(-self._end_flux(j, dl, dr, P) for j, dl, dr in ends)
+
+    def _end_flux(self, j, dl, dr, P):
+        """The flux across interval ``j`` from ``phi - Phi`` at its ends, for many states (rows)."""
         cl, Phi = self.closure, self.Phi
-        e0, P = np.asarray(e0, dtype=float), np.asarray(P, dtype=float)
-        d0 = (1.0 - Phi) * e0 / (1.0 + e0)
-        varphi, d_out, _ = self.outlet(P)
-        phi0 = Phi + d0
-        dW = self.delta_W(varphi, phi0, d0 - d_out)
+        ddx = dr - dl
+        pl = Phi + dl
+        dW = self.delta_W(pl, Phi + dr, ddx)
         if not self.deformable:
-            return dW / self.d[0]
-        tau = self.tau[:, 0]
-        pq = varphi[:, None] + (d0 - d_out)[:, None] * tau[None, :]
-        dchiq = P[:, None] * self.dchiP_q[:, 0] + self.L * self.dchiL_q[:, 0]
-        chiq = P[:, None] * self.chiP_q[:, 0] + self.L * self.chiL_q[:, 0]
-        V = np.sum(self.qw[:, 0] * cl.c(pq, Phi) * dchiq, axis=1)
-        Ig = np.sum(self.qw[:, 0] * _inverse_fourth(1.0 + chiq), axis=1)
-        return -(V - dW) / Ig
+            return dW / self.neg_d[j]
+        pq = pl[:, None] + ddx[:, None] * self.tau[:, 0]
+        dchiq = P[:, None] * self.dchiP_q[:, j] + self.L * self.dchiL_q[:, j]
+        chiq = P[:, None] * self.chiP_q[:, j] + self.L * self.chiL_q[:, j]
+        V = np.sum(self.qw[:, j] * cl.c(pq, Phi) * dchiq, axis=1)
+        Ig = np.sum(self.qw[:, j] * _inverse_fourth(1.0 + chiq), axis=1)
+        return (V - dW) / Ig
 
 
 class _Load:

@@ -157,8 +157,16 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
         at = np.flatnonzero(which == k)
         for a in range(0, at.size, chunk):
             rows = at[a:a + chunk]
-            F, phi = col.fluxes(run["e_base"] + run["s"] * Y[rows, 1:-1], P, load=ld)
-            Q_out[rows], Q_in[rows] = -F[:, 0], -F[:, -1]
+            e = run["e_base"] + run["s"] * Y[rows, 1:-1]
+            ends = col.end_flows(e[:, 0], e[:, -1], np.full(rows.size, P))  # the end intervals only
+            if ends is None:
+                F, phi = col.fluxes(e, P, load=ld)
+                ends = -F[:, 0], -F[:, -1]
+            else:
+                phi = np.divide(e, 1.0 + e)
+                phi *= 1.0 - col.Phi
+                phi += col.Phi
+            Q_out[rows], Q_in[rows] = ends
             chix = col.wall_state(P, phi, ld.varphi, ld)[0]
             eps = (phi - col.Phi) / (1.0 - col.Phi) - 2.0 * chix[..., 1:-1]
             Lc[rows] = eps @ col.h
