@@ -301,15 +301,15 @@ class PaperClosure(Closure):
         small = v_max < 0.01
         # the first term left out, v^n/(2n + 3), below 1e-17 of the first, 1/3
         n = max(1, min(9, math.ceil(-17.0 / math.log10(v_max)))) if 0.0 < v_max and small else (1 if small else 9)
-        acc = v * _ATANH_2C[n - 1]
+        acc = v * _ATANH_2C[n - 1]  # 2 (atanh u - u)/u
         for k in _ATANH_2C[n - 2::-1] if n > 1 else ():
             acc += k
             acc *= v
-        acc *= u
         if not small:
             with np.errstate(divide="ignore", invalid="ignore"):
-                acc = np.where(v >= 0.01, 2.0 * (np.arctanh(u) - u), acc)
-        acc += u * ab
+                acc = np.where(v >= 0.01, 2.0 * (np.arctanh(u) - u) / u, acc)
+        acc += ab
+        acc *= u
         return self.kappa(Phi) * acc
 
     def delta_W(self, load, Phi):

@@ -108,7 +108,10 @@ class _Column:
         sizes = np.array([c.N + 2 for c in cols])
         st.y_out = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         st.y_in = np.cumsum(sizes) - 1
-        st.pin_in, st.pin_out = st.y_in[:-1], st.y_out[1:]  # positions in the porosities (outlet, cells, inlet)
+        st.ends = tuple((int(o), int(i)) for o, i in zip(st.y_out, st.y_in))
+        # positions in the porosities (outlet, cells, inlet) of the pinned cells, as ints (a loop over a
+        # few ints is cheaper than fancy indexing, per flux evaluation)
+        st.pin_in, st.pin_out = tuple(int(i) for i in st.y_in[:-1]), tuple(int(i) for i in st.y_out[1:])
         if first.deformable:
             st.tau = first.tau
             st.qw = join("qw", first.qw[:, :1] / first.d[0])  # a unit interval: the dummy's int (1+chi)^-4 is 1
@@ -198,8 +201,9 @@ class _Column:
         np.divide(e, 1.0 + e, out=delta)
         delta *= 1.0 - Phi
         if self.pin_in is not None:
-            dx[..., self.pin_in] = 0.0
-            dx[..., self.pin_out] = ld.d_out
+            for i, o in zip(self.pin_in, self.pin_out):
+                dx[..., i] = 0.0
+                dx[..., o] = ld.d_out
         px = Phi + dx
         phi = px[..., 1:-1]
         ddx = dx[..., 1:] - dx[..., :-1]
@@ -213,8 +217,9 @@ class _Column:
             # int c chi' over the interval, phi linear between its ends
             pq = px[..., None, :-1] + ddx[..., None, :] * self.tau
             cq = cl.c(pq, Phi)
-            V = np.add.reduce((self.qw * dchiq if ld.wd is None else ld.wd) * cq, axis=-2)
-            F = (V - dW) / Ig
+            F = np.add.reduce((self.qw * dchiq if ld.wd is None else ld.wd) * cq, axis=-2)
+            F -= dW
+            F /= Ig
         if not jac:
             return F, phi
         dphi = (1.0 - phi) ** 2 / (1.0 - Phi)
@@ -235,9 +240,9 @@ class _Column:
                 dIg = np.einsum("qf,qfk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
         if self.pin_in is not None:  # the pinned cells are no unknowns: no flux depends on them
-            for pins in (self.pin_in - 1, self.pin_out - 1):
-                lower[pins] = 0.0
-                upper[pins] = 0.0
+            for pins in (self.pin_in, self.pin_out):
+                lower[np.array(pins) - 1] = 0.0
+                upper[np.array(pins) - 1] = 0.0
         return F, phi, lower, upper, dense
 
     def end_flows(self, e_first, e_last, P):
@@ -326,8 +331,9 @@ class _Segment:
             out[0] = -F[0]
             out[-1] = -F[-1]
         else:
-            out[self.col.y_out] = -F[self.col.y_out]
-            out[self.col.y_in] = -F[self.col.y_in - 1]
+            for o, i in self.col.ends:
+                out[o] = -F[o]
+                out[i] = -F[i - 1]
         return out
 
     def jac(self, y, t):
