@@ -207,6 +207,9 @@ class _Column:
         px = Phi + dx
         phi = px[..., 1:-1]
         ddx = dx[..., 1:] - dx[..., :-1]
+        if self.pin_in is not None:  # the dummy intervals joining the stacked columns: no jump (a cheap Delta W)
+            for i in self.pin_in:
+                ddx[..., i] = 0.0
         dW = self.delta_W(px[..., :-1], px[..., 1:], ddx)
         if not self.deformable:
             F = dW
