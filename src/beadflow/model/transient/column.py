@@ -387,7 +387,8 @@ def _steady_state(col: _Column, P, e_guess, max_iter=60):
             return e
         de = sys.solve(sys.jac(pad(e), 0.0), -f)
         lam = 1.0
-        for _ in range(30):
+        # at the rounding level of the fluxes' differences one full step is tried, not 30 halvings of it
+        for _ in range(1 if r0 <= 1e-10 * F_scale else 30):
             et = np.clip(e + lam * de, emin, emax)
             if resid(et) < r0:
                 break
