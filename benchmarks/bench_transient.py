@@ -10,9 +10,10 @@ Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s =
   Each repeat runs one child process per tree, alternated (this tree first, then the baseline); a child
   warms up on 32 cells, then times one run (wall and CPU). Medians over the repeats.
 * **Accuracy** (``--cells``): twelve pressures from 20 to 139 mbar, 30 s each; per number of cells the
-  median wall and CPU time without the error estimate, the time with it, the estimate, and the true error:
-  the largest relative difference of ``Q_out`` from a reference (512 cells, rtol 1e-8) at 1, 3, 10 and
-  29.9 s after every step, and of the per-step 0.1% settling times.
+  median wall and CPU time without the error estimate, the time with it, the estimate, the true error (the
+  largest relative difference of ``Q_out`` from a reference, 512 cells at rtol 1e-8, at 1, 3, 10 and 29.9 s
+  after every step), how many times the true error the estimate is, and the error of the per-step 0.1%
+  settling times.
 
 Quote the machine load (printed) with the numbers.
 """
@@ -100,7 +101,8 @@ def accuracy(cells, repeats: int) -> None:
     ref = simulate(proto, times=times, cells=512, rtol=1e-8, error_estimate=False, **kw)
     ref_st = np.array([h["settling_time"]["0.1%"] for h in ref.holds]) * unit
     print(f"reference (512 cells, rtol 1e-8): {ref.elapsed_s:.2f} s; 0.1% settling {ref_st.min():.3g} .. {ref_st.max():.3g} s")
-    print(f"{'cells':>5} {'median s':>9} {'cpu s':>7} {'w/ est. s':>9} {'estimate':>9} {'true err':>9} {'settle err':>10} {'steps':>6}")
+    print(f"{'cells':>5} {'median s':>9} {'cpu s':>7} {'w/ est. s':>9} {'estimate':>9} {'true err':>9} {'est/true':>8} "
+          f"{'settle err':>10} {'steps':>6}")
     for n in cells:
         t_plain, t_est, cpu = [], [], []
         for _ in range(repeats):
@@ -115,7 +117,8 @@ def accuracy(cells, repeats: int) -> None:
         err = float(np.max(np.abs(r.Q_out / ref.Q_out - 1)))
         st = np.array([h["settling_time"]["0.1%"] for h in r.holds]) * unit
         print(f"{n:>5} {statistics.median(t_plain):>9.3f} {statistics.median(cpu):>7.3f} {statistics.median(t_est):>9.3f} "
-              f"{re.estimated_rel_error:>9.1e} {err:>9.1e} {float(np.max(np.abs(st / ref_st - 1))):>10.1e} {r.diagnostics['steps']:>6}")
+              f"{re.estimated_rel_error:>9.1e} {err:>9.1e} {re.estimated_rel_error / err:>8.1f} "
+              f"{float(np.max(np.abs(st / ref_st - 1))):>10.1e} {r.diagnostics['steps']:>6}")
 
 
 def main(argv=None):
