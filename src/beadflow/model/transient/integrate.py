@@ -22,7 +22,7 @@ from beadflow.model.wall import make_wall
 #: start (where the fast part of a transient is), then uniform.
 SETTLE_GEOMETRIC, SETTLE_UNIFORM = 160, 80
 #: VODE's local error tolerance as a share of ``rtol``: its local control lets the global error of a long
-#: hold's late flow grow to a few ``rtol``; this share keeps it below ``rtol`` (tests/fit/test_transient_holds.py).
+#: hold's late flow grow to a few ``rtol``; this share keeps it below ``rtol`` (tests/fit/test_holdcheck.py).
 RTOL_SHARE = 0.5
 #: Integrator steps allowed between two consecutive output times (bounded work, a clear error beyond).
 MAX_STEPS = 20000
