@@ -241,7 +241,8 @@ def simulate(
     cells : int
         Finite-volume cells (faces at the Chebyshev nodes of this order).
     error_estimate : bool
-        Rerun at half the cells and ``10 rtol`` and report the largest relative difference of the flows.
+        Rerun at half the cells and ``10 rtol`` and report the largest relative difference of the flows
+        (the rerun integrated together with the run, one system, for the rigid and membrane walls).
     settling_levels : sequence of float
         Fractions of the steady flow, besides 1% and 0.1%, for the settling times (key ``f"{100 f:g}%"``).
 
