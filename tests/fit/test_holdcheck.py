@@ -83,3 +83,17 @@ def test_a_step_down_is_flagged_unloading_in_the_table():
                  **model_groups(scene, E_s, Phi, "rigid"))
     third = r.t > starts[2]
     assert r.Q_out[third].min() < 0.0 and r.Q_out[~third].min() > 0.0
+
+
+def test_settled_holds_on_the_coupled_wall_have_no_window_bias():
+    """The window flow is the slope of the collected volume, so the volume's integration error shows in it:
+    at the transient model's default rtol (1e-6) the example sleeve's settled 40 s holds on the coupled wall
+    came out 0.8e-3 to 1.4e-3 off their steady flows, random in sign, and some were flagged "short hold";
+    the hold check's own tolerance (HOLD_RTOL) leaves only the cells' error, far below the flag's limit."""
+    from beadflow.fit.holdcheck import BIAS_LIMIT
+
+    scene = Scene.load(EXAMPLE / "silicone-sleeve" / "run.toml")
+    table = steps_table([40.0] * 5, [20.0] * 5, [1000.0, 2000.0, 3000.0, 4000.0, 5000.0])
+    out = hold_check(scene, table, 25e3, 0.15, wall="coupled", cells=48)
+    assert out["settled"].all() and (out["flag"] == "").all()
+    assert np.max(np.abs(out["window_bias"])) < 0.1 * BIAS_LIMIT

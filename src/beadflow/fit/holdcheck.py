@@ -26,6 +26,13 @@ BIAS_LIMIT = 1e-3
 NEEDED = ("t_change_s", "t_start_s", "t_end_s", "p_inlet_Pa")
 #: Samples of the model's collected volume per window (hold check) for its least-squares slope.
 WINDOW_SAMPLES = 64
+#: Time-integration tolerance of the hold check. A window's flow is the slope of the collected volume, so
+#: the volume's integration error over the run shows in it: on the example sleeve's coupled wall the
+#: transient model's default (1e-6) puts the window flows up to 2e-3 off, random in sign from step to step
+#: (above :data:`BIAS_LIMIT`: 5 of its 18 steps were flagged for it); at 1e-8 they vary smoothly and what is
+#: left is the cells' error (up to 6e-4 at 64 cells, 1.5e-4 at 128), at the same cost there. A rigid run's
+#: window flows are within 2e-7 of the steady flow either way (1e-8 costs it about 0.2 s more).
+HOLD_RTOL = 1e-8
 
 
 def run_protocol(scene, steps, E_s, k_factor: float = 1.0):
@@ -105,7 +112,7 @@ def window_rates(proto, a, b, samples: int, extra_times=(), **simulate_kw):
 
 def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells: int = 96,
                samples: int = WINDOW_SAMPLES, bias_limit: float = BIAS_LIMIT, flow_samples: int = 0,
-               laws: dict | None = None):
+               laws: dict | None = None, rtol: float = HOLD_RTOL):
     """Settling time, settle window and window bias of every step of an ingested run.
 
     Parameters
@@ -129,6 +136,9 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     laws : dict, optional
         The closure, ``{"elastic_law": ..., "permeability_law": ...}`` in the solver's spelling (a power-law
         fit's :attr:`~beadflow.fit.result.RigidFit.laws`); default the paper's.
+    rtol : float
+        Tolerance of the time integration (:data:`HOLD_RTOL`: the window flows are slopes of the
+        collected volume, which needs it).
 
     Returns
     -------
@@ -153,7 +163,7 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
         raise InputError("every step needs a window that ends after it starts (t_start_s < t_end_s)")
     extra = [a + np.geomspace(1e-4 * (b - a), b - a, flow_samples)[:-1] for a, b in zip(starts, w0)] \
         if flow_samples > 0 else []
-    q_win, r = window_rates(proto, w0, w1, samples, np.concatenate(extra) if extra else (), cells=cells,
+    q_win, r = window_rates(proto, w0, w1, samples, np.concatenate(extra) if extra else (), cells=cells, rtol=rtol,
                             **model_groups(scene, E_s, Phi, wall or scene.model_wall, gravity, laws))
     rows = []
     for k, h in enumerate(r.holds):
@@ -284,5 +294,5 @@ class HoldCheck:
         return pd.DataFrame(list(self.steps))
 
 
-__all__ = ["BIAS_LIMIT", "WINDOW_SAMPLES", "run_protocol", "model_groups", "window_rates", "hold_check", "check_holds",
+__all__ = ["BIAS_LIMIT", "WINDOW_SAMPLES", "HOLD_RTOL", "run_protocol", "model_groups", "window_rates", "hold_check", "check_holds",
            "decision_rows", "window_factors", "short_hold_warnings", "HoldCheck"]

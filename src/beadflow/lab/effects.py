@@ -16,6 +16,10 @@ from beadflow.model.options import DEFAULT_RTOL, EFFECTS, OPTIONS, SETTINGS, Opt
 #: ``auto`` keeps an effect when it changes Q by more than ``SAFETY * tolerance`` at a probe pressure
 #: (probes are a subset of the scene's pressures: the margin covers the pressures in between).
 SAFETY = 0.5
+#: The probes' solver accuracy, as a share of ``tolerance`` (when not given): each of the two flows of an
+#: influence is then within ``PROBE_RTOL_SHARE * tolerance`` of its exact value, so an influence is known
+#: to ``2e-3`` of the tolerance, far inside the margin ``SAFETY * tolerance`` of the decision.
+PROBE_RTOL_SHARE = 1e-3
 
 _RULES = {
     "wall_compliance": "elastic sleeve (membrane model) instead of a rigid tube, where |Q_membrane - Q_rigid|/Q "
@@ -203,7 +207,7 @@ def transient_decision(rows, setting="auto", tolerance=1e-3, *, unit="s", probes
                           [dict(r) for r in rows])
 
 
-def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=1e-8, probes=5,
+def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance=1e-3, rtol=None, probes=5,
                    holds: Holds | None = None):
     """Decide which optional effects a scene needs, and record why.
 
@@ -218,8 +222,10 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
         ``{effect: "auto" | "on" | "off"}`` for the effects in :data:`EFFECTS` (default all ``auto``).
     tolerance : float
         Relative change of Q below which ``auto`` leaves an effect out.
-    rtol : float
-        Solver tolerance for the probes (far below ``tolerance``).
+    rtol : float, optional
+        Solver tolerance for the probes; default :data:`PROBE_RTOL_SHARE` ``* tolerance`` (1e-6 at the
+        default tolerance), the accuracy the decision needs (the ``bending`` rule's ``T -> 0`` membrane
+        costs about four times more at 1e-8).
     holds : Holds, optional
         The run's steps in model time with their averaging windows. The ``transient`` rule runs the
         time-dependent model through them (with the wall and gravity decided) and keeps the effect when
@@ -243,6 +249,7 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     setting = {e: policy.get(e, "auto") for e in EFFECTS}
     if not 0 < tolerance < 1:
         raise OptionError("tolerance", tolerance, message=f"tolerance={tolerance:g} must be in (0, 1)")
+    rtol = PROBE_RTOL_SHARE * tolerance if rtol is None else rtol
     Pp = _probe_pressures(P, probes)
     has_wall = S is not None and np.isfinite(S) and S > 0
     T = 1e-4 if T is None else T
