@@ -9,7 +9,8 @@ Reported: the median wall time and CPU seconds of the whole process (user + syst
 child it waited for, from ``getrusage``: work done in forked children counts), the CPU seconds of each
 stage in the main process (imports a stage triggers count in that stage), and the second, skipping run.
 ``--against`` alternates every repeat with the same run on another source tree (e.g. ``git archive`` of an
-older commit unpacked, its ``src/``), so both see the same machine load; ``uptime`` is printed. The stage
+older commit unpacked, its ``src/``; its example campaign, or this tree's when it has none), so both see the
+same machine load; ``uptime`` is printed. The stage
 table is printed as Markdown (docs/pipeline.md quotes it).
 """
 from __future__ import annotations
@@ -105,7 +106,9 @@ def main() -> None:
     print(_uptime())
     for _ in range(args.repeats):
         for key, src in trees.items():
-            root = src.parent
+            # the other tree's own example, or this one's when it has none (a `git archive` of src/ only; the
+            # example's raw data and pipeline.toml are the same since f1eba80)
+            root = src.parent if (src.parent / "pipeline.toml").exists() else ROOT
             rec = one_run(src, root)
             again = one_run(src, root, force=False, where=rec["dir"])
             rec["again_wall"] = again["wall"]

@@ -25,6 +25,15 @@ def test_long_holds_leave_the_effect_off_and_the_fit_unchanged(tmp_path):
     fit.save(tmp_path / "fit", figure=False)
     assert len(pd.read_csv(tmp_path / "fit" / "holds.csv")) == 4
     assert json.loads((tmp_path / "fit" / "fit.json").read_text())["holds"]["effect"]["effect"] == "transient"
+    # the check's model outflow and how it was made survive the fit folder, to the bit (the report draws them)
+    from beadflow.fit.result import CampaignFit
+
+    back = CampaignFit.load(tmp_path / "fit").holds
+    (name, (t, q)), = fit.holds.flows.items()
+    assert np.array_equal(back.flows[name][0], t) and np.array_equal(back.flows[name][1], q)
+    assert back.models == fit.holds.models and back.models[name]["wall"] == "rigid"
+    assert back.models[name]["Phi"] == fit.steady.Phi and back.models[name]["cells"] == 96
+    pd.testing.assert_frame_equal(back.run_table(name), fit.holds.run_table(name))
 
 
 @pytest.mark.slow

@@ -260,3 +260,30 @@ def test_another_unit_system_reaches_every_table(campaign, tmp_path):
     before = json.loads((out / "report.json").read_text())
     assert data["units"] == {"flow": "uL/h", "pressure": "kPa", "modulus": "MPa"}
     assert data["fit"] == before["fit"] and data["predictions"] == before["predictions"]  # SI numbers unchanged
+
+
+def test_the_rigid_runs_hold_check_is_the_fits_not_run_again(campaign):
+    """The fit stage checked the rigid run's holds on the model the report runs for it (rigid wall, gravity,
+    the fitted values): the report takes that check and its outflow from the fit folder, which equal a check
+    run afresh with the fit's settings; the sleeve, modelled on a wall the fit did not run, is left to the
+    report's own check."""
+    from beadflow.fit.holdcheck import hold_check
+    from beadflow.lab.ingest import load_steps
+    from beadflow.pipeline.config import load
+
+    path, out = campaign
+    pl = load(path)
+    ingest = {d.name: pl.processed / "ingest" / d.name for d in pl.rigid_runs + pl.flexible_runs}
+    predicted = [pl.processed / "predict" / d.name for d in pl.flexible_runs + pl.rigid_runs]
+    c = asm.read_campaign(pl, ingest, pl.processed / "fit", predicted)
+    assert set(c._holds) == {"rigid-syringe"}
+    table, (t, q), model = c._holds["rigid-syringe"]
+    assert model == {"wall": "rigid", "gravity": True}
+    made = c.fit["holds"]["models"]["rigid-syringe"]
+    scene, steps = load_steps(ingest["rigid-syringe"])
+    fresh, (t2, q2) = hold_check(scene, steps, c.fit["E_s_Pa"], c.fit["Phi"], wall="rigid", gravity=True,
+                                 cells=made["cells"], rtol=made["rtol"], flow_samples=40)
+    pd.testing.assert_frame_equal(table, fresh, rtol=1e-10)
+    assert np.array_equal(t, t2) and q == pytest.approx(q2, rel=1e-10)
+    shown = json.loads((out / "report.json").read_text())["transient"]["runs"]["rigid-syringe"]
+    assert [r["settling_01pct_s"] for r in shown] == pytest.approx(list(fresh["settling_01pct_s"]), rel=1e-10)

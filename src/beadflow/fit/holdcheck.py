@@ -15,7 +15,7 @@ fit folder (``fit.json``'s ``holds``, ``holds.csv``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,6 +33,12 @@ WINDOW_SAMPLES = 64
 #: left is the cells' error (up to 6e-4 at 64 cells, 1.5e-4 at 128), at the same cost there. A rigid run's
 #: window flows are within 2e-7 of the steady flow either way (1e-8 costs it about 0.2 s more).
 HOLD_RTOL = 1e-8
+#: Log-spaced times of the model's outflow between each change and its window in a fit's hold check (the
+#: same simulation; the report draws this trace).
+FLOW_SAMPLES = 40
+#: The columns of :func:`hold_check`'s table, in order.
+COLUMNS = ("step", "p_inlet_Pa", "hold_s", "settle_s", "settling_1pct_s", "settling_01pct_s", "Q_steady", "Q_window",
+           "window_bias", "end_bias", "settled", "unloading", "flag")
 
 
 def run_protocol(scene, steps, E_s, k_factor: float = 1.0):
@@ -181,20 +187,40 @@ def hold_check(scene, steps, E_s, Phi, *, wall=None, gravity: bool = True, cells
     return out
 
 
-def check_holds(fit, *, cells: int = 96) -> list:
-    """:func:`hold_check` on every run of the steady fit ``fit`` at its ``Phi`` and ``E_s`` (and its law).
+class CheckedRun(tuple):
+    """``(run, scene, table)`` of one run's hold check, with ``model`` (how it was made: ``wall``, ``gravity``,
+    ``law``, ``laws``, ``cells``, ``rtol``, ``Phi``, ``E_s_Pa``) and ``flow``, the model's outflow ``(t, q)`` (s
+    on the pressure clock, m^3/s) from the same simulation, or None."""
+
+    def __new__(cls, run, scene, table, model=None, flow=None):
+        self = super().__new__(cls, (run, scene, table))
+        self.model, self.flow = model, flow
+        return self
+
+    def __reduce__(self):
+        return CheckedRun, (*self, self.model, self.flow)
+
+
+def check_holds(fit, *, cells: int = 96, flow_samples: int = FLOW_SAMPLES) -> list:
+    """:func:`hold_check` on every run of the steady fit ``fit`` at its ``Phi`` and ``E_s`` (and its law),
+    with the model's outflow at ``flow_samples`` log-spaced times between each change and its window.
 
     Returns
     -------
-    list of (RunData, Scene, pandas.DataFrame)
+    list of CheckedRun
+        ``(RunData, Scene, pandas.DataFrame)`` per run, with its ``model`` and ``flow``.
     """
     from beadflow.lab.ingest import load_steps
 
     out = []
     for r in fit.runs:
         scene, steps = load_steps(r.folder)
-        out.append((r, scene, hold_check(scene, steps, fit.E_s, fit.Phi, wall=r.constants.wall,
-                                         gravity=fit.settings.gravity, cells=cells, laws=fit.laws)))
+        model = dict(wall=r.constants.wall, gravity=bool(fit.settings.gravity), law=fit.law, laws=dict(fit.laws),
+                     cells=int(cells), rtol=HOLD_RTOL, Phi=float(fit.Phi), E_s_Pa=float(fit.E_s))
+        held = hold_check(scene, steps, fit.E_s, fit.Phi, wall=model["wall"], gravity=model["gravity"], cells=cells,
+                          laws=fit.laws, flow_samples=flow_samples)
+        table, flow = held if flow_samples > 0 else (held, None)
+        out.append(CheckedRun(r, scene, table, model, flow))
     return out
 
 
@@ -253,6 +279,12 @@ class HoldCheck:
     steps : tuple of dict
         Per run and step: :func:`hold_check`'s columns, ``factor`` (the model's window flow over its steady
         flow, in the fit; 1 with the effect off) and ``used_in_fit``.
+    models : dict
+        Per run, how its check was made (:func:`check_holds`: wall, gravity, law, laws, cells, rtol, Phi,
+        E_s_Pa).
+    flows : dict
+        Per run, the model's outflow ``(t, q)`` (s on the pressure clock, m^3/s) of that check
+        (``holds_flow.csv``); the report draws it instead of running the check again.
     """
 
     effect: dict
@@ -260,6 +292,8 @@ class HoldCheck:
     max_factor_change: float
     method: str
     steps: tuple
+    models: dict = field(default_factory=dict)
+    flows: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def used(self) -> bool:
@@ -267,25 +301,36 @@ class HoldCheck:
 
     @classmethod
     def from_tables(cls, checked, decision, iterations: int, change: float) -> "HoldCheck":
-        steps = []
-        for r, _, table in checked:
+        steps, models, flows = [], {}, {}
+        for item in checked:
+            r, _, table = item
+            if getattr(item, "model", None) is not None:
+                models[r.name] = dict(item.model)
+            if getattr(item, "flow", None) is not None:
+                flows[r.name] = tuple(np.asarray(x, dtype=float) for x in item.flow)
             used = set(int(s) for s in r.steps["step"])
             for row in table.to_dict("records"):
                 row = {"run": r.name, **row, "factor": 1.0 + row["window_bias"] if decision.used else 1.0,
                        "used_in_fit": int(row["step"]) in used}
                 steps.append({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()})
         return cls(effect=decision.to_dict(), iterations=iterations, max_factor_change=change,
-                   method="fixed point on the window-mean factors" if decision.used else "steady", steps=tuple(steps))
+                   method="fixed point on the window-mean factors" if decision.used else "steady", steps=tuple(steps),
+                   models=models, flows=flows)
 
     def to_dict(self) -> dict:
-        """``fit.json``'s ``holds``."""
+        """``fit.json``'s ``holds`` (the flows are in :meth:`flow_table`)."""
         return {"effect": self.effect, "iterations": self.iterations, "max_factor_change": self.max_factor_change,
-                "method": self.method, "steps": list(self.steps)}
+                "method": self.method, "steps": list(self.steps), "models": dict(self.models)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "HoldCheck":
+    def from_dict(cls, d: dict, flows=None) -> "HoldCheck":
+        """From ``fit.json``'s ``holds`` and, if given, the :meth:`flow_table` (``holds_flow.csv``)."""
+        got = {}
+        if flows is not None:
+            for run, part in flows.groupby("run", sort=False):
+                got[run] = (part["t_s"].to_numpy(float), part["q_out_m3_per_s"].to_numpy(float))
         return cls(effect=d["effect"], iterations=d["iterations"], max_factor_change=d["max_factor_change"],
-                   method=d["method"], steps=tuple(d["steps"]))
+                   method=d["method"], steps=tuple(d["steps"]), models=dict(d.get("models") or {}), flows=got)
 
     def table(self):
         """The steps as a table (``holds.csv``)."""
@@ -293,6 +338,28 @@ class HoldCheck:
 
         return pd.DataFrame(list(self.steps))
 
+    def flow_table(self):
+        """The model's outflow of every run's check, ``run, t_s, q_out_m3_per_s`` (``holds_flow.csv``), or
+        None without them."""
+        import pandas as pd
 
-__all__ = ["BIAS_LIMIT", "WINDOW_SAMPLES", "HOLD_RTOL", "run_protocol", "model_groups", "window_rates", "hold_check", "check_holds",
-           "decision_rows", "window_factors", "short_hold_warnings", "HoldCheck"]
+        if not self.flows:
+            return None
+        return pd.concat([pd.DataFrame({"run": run, "t_s": t, "q_out_m3_per_s": q}) for run, (t, q) in self.flows.items()],
+                         ignore_index=True)
+
+    def run_table(self, run: str):
+        """Run ``run``'s steps as :func:`hold_check` returned them (its columns, NaN where not within the hold)."""
+        import pandas as pd
+
+        rows = [{k: r.get(k) for k in COLUMNS} for r in self.steps if r.get("run") == run]
+        out = pd.DataFrame(rows, columns=list(COLUMNS))
+        for k in COLUMNS:
+            if k not in ("step", "settled", "unloading", "flag"):
+                out[k] = out[k].astype(float)
+        return out
+
+
+__all__ = ["BIAS_LIMIT", "WINDOW_SAMPLES", "HOLD_RTOL", "FLOW_SAMPLES", "COLUMNS", "run_protocol", "model_groups",
+           "window_rates", "hold_check", "CheckedRun", "check_holds", "decision_rows", "window_factors",
+           "short_hold_warnings", "HoldCheck"]

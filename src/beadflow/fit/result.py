@@ -31,6 +31,8 @@ FILES = {"summary": "fit.json", "modelresult": "modelresult.json", "report": "fi
          "steps": "fit_steps.csv", "curve": "fit_curve.csv", "scan": "scan.csv", "posterior": "posterior.csv",
          "figure": "fit.png"}
 HOLDS_FILE = "holds.csv"
+#: The model's outflow of the hold check (:meth:`beadflow.fit.holdcheck.HoldCheck.flow_table`).
+HOLDS_FLOW_FILE = "holds_flow.csv"
 
 
 @dataclass(frozen=True)
@@ -442,7 +444,8 @@ class CampaignFit:
         Files: ``fit.json`` (summary), ``modelresult.json`` (lmfit's ``ModelResult.dumps``, see
         :func:`modelresult_json`), ``fit_report.txt``, ``fit_steps.csv`` (data, fit, residuals),
         ``fit_curve.csv`` (dense curve with its 1-sigma band), ``scan.csv``, ``posterior.csv`` (with a
-        posterior), ``fit.png``; ``holds.csv`` with the hold check; the relaxation fit's files with it.
+        posterior), ``fit.png``; ``holds.csv`` and ``holds_flow.csv`` (the model's outflow) with the hold check; the
+        relaxation fit's files with it.
         """
         out_dir = Path(out_dir)
         prepare_out_dir(out_dir, FILES["summary"], "fit output", [r.folder for r in self.runs])
@@ -450,6 +453,9 @@ class CampaignFit:
             self.steady.write(tmp, figure=figure)
             if self.holds is not None:
                 self.holds.table().to_csv(tmp / HOLDS_FILE, index=False)
+                flows = self.holds.flow_table()
+                if flows is not None:
+                    flows.to_csv(tmp / HOLDS_FLOW_FILE, index=False, float_format="%.17g")
             if self.relaxation is not None:
                 self.relaxation.write(tmp, figure=figure)
             write_text(tmp / FILES["report"], self.report())
@@ -462,7 +468,10 @@ class CampaignFit:
         fit_dir = Path(fit_dir)
         s = read_json(fit_dir / FILES["summary"], SCHEMA, "no fit.json (not a beadflow fit output folder?)")
         steady = RigidFit.read(fit_dir, s, s["warnings"])
-        holds = HoldCheck.from_dict(s["holds"]) if s.get("holds") is not None else None
+        holds = None
+        if s.get("holds") is not None:
+            flow = fit_dir / HOLDS_FLOW_FILE
+            holds = HoldCheck.from_dict(s["holds"], pd.read_csv(flow) if flow.is_file() else None)
         relaxation = RelaxationFit.load(fit_dir) if s.get("permeability") is not None else None
         return cls(steady, holds=holds, relaxation=relaxation, warnings=tuple(s["warnings"]))
 
@@ -501,4 +510,4 @@ def _chi2_sf(x: float, dof: int) -> float | None:
     return float(chi2.sf(x, dof)) if dof > 0 else None
 
 
-__all__ = ["SCHEMA", "FILES", "HOLDS_FILE", "RigidFit", "CampaignFit", "modelresult_json"]
+__all__ = ["SCHEMA", "FILES", "HOLDS_FILE", "HOLDS_FLOW_FILE", "RigidFit", "CampaignFit", "modelresult_json"]

@@ -68,6 +68,9 @@ class Campaign:
     ingests: dict  # run name -> Ingest
     data: dict = field(default_factory=dict)  # report.json
     provenance: dict = field(default_factory=dict)
+    #: run name -> its hold check ``(table, (t, q), model)`` (:func:`beadflow.report.transient.hold_results`
+    #: keeps them here; :func:`read_campaign` puts in the fit stage's where it ran the report's model)
+    _holds: dict = field(default_factory=dict)
 
     @property
     def settings(self) -> dict:
@@ -98,7 +101,36 @@ def read_campaign(pl, ingest_out: dict, fit_out: Path, predicted: list) -> Campa
     c.data = {"campaign": pl.settings["campaign"]["name"], "fit": _fit_numbers(c.fit), "predictions": {},
               "ingest": {}, "effects": {"fit": c.fit_effects}, "units": units.to_dict()}
     c.provenance = record(pl.root)
+    c._holds.update(fit_holds(c))
     return c
+
+
+def fit_holds(c: Campaign) -> dict:
+    """The fit stage's hold check of every run whose report model it is (the wall and gravity the run is
+    modelled with, the fitted values, the paper's closure, the same steps), with its outflow
+    (``holds_flow.csv``): ``{run: (table, (t, q), model)}`` as :func:`beadflow.report.transient.hold_results`
+    keeps them, so the report draws the check the fit made instead of running it again."""
+    from beadflow.fit.holdcheck import HoldCheck
+    from beadflow.fit.result import HOLDS_FLOW_FILE
+    from beadflow.report.transient import run_model
+
+    flow = c.fit_out / HOLDS_FLOW_FILE
+    if not c.fit.get("holds") or not flow.is_file():
+        return {}
+    check = HoldCheck.from_dict(c.fit["holds"], pd.read_csv(flow))
+    out = {}
+    for name, made in check.models.items():
+        if name not in c.ingests or name not in check.flows:
+            continue
+        model = run_model(c, name)
+        same = (made.get("wall"), made.get("gravity"), made.get("law"), made.get("Phi"), made.get("E_s_Pa")) == \
+            (model["wall"], model["gravity"], "mackenzie", float(c.fit["Phi"]), float(c.fit["E_s_Pa"]))
+        steps = c.ingests[name].steps
+        steps = steps[np.isfinite(steps["p_inlet_Pa"].to_numpy(float))]
+        table = check.run_table(name)
+        if same and sorted(table["step"].astype(int)) == sorted(steps["step"].astype(int)):
+            out[name] = (table, check.flows[name], model)
+    return out
 
 
 # ------------------------------------------------------------------------------------------- sections
