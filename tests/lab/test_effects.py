@@ -100,3 +100,19 @@ def test_options_table_lists_allowed_values():
     with pytest.raises(OptionError, match="allowed: wall, method"):
         Options(walls="rigid")
     assert Options()["wall"] == "membrane"
+
+
+def test_the_probes_are_solved_at_the_accuracy_the_decision_needs():
+    """By default the probes' rtol is PROBE_RTOL_SHARE of the tolerance (each influence known to 2e-3 of it):
+    the influences agree with probes at rtol 1e-9 to far inside the decision's margin, and a tolerance so
+    small that the share would be below the solver's finest rtol still decides."""
+    from beadflow.lab.effects import PROBE_RTOL_SHARE
+
+    P, L, S, T, Phi = np.array([0.1, 1.0]), 0.0356, 8.4, 1.6e-7, 0.15
+    pol = {"bending": "auto", "coupling": "off"}
+    quick, fine = decide_effects(P, L, S, T, Phi, policy=pol), decide_effects(P, L, S, T, Phi, policy=pol, rtol=1e-9)
+    for a, b in zip(quick.decisions, fine.decisions):
+        assert a.used == b.used
+        if a.influence is not None:
+            assert abs(a.influence - b.influence) <= 2 * PROBE_RTOL_SHARE * a.tolerance
+    assert decide_effects(P, L, None, None, Phi, tolerance=1e-11).used("gravity")

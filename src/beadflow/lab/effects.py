@@ -249,7 +249,7 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     setting = {e: policy.get(e, "auto") for e in EFFECTS}
     if not 0 < tolerance < 1:
         raise OptionError("tolerance", tolerance, message=f"tolerance={tolerance:g} must be in (0, 1)")
-    rtol = PROBE_RTOL_SHARE * tolerance if rtol is None else rtol
+    rtol = max(PROBE_RTOL_SHARE * tolerance, 1e-13) if rtol is None else rtol  # the solver's finest is 1e-13
     Pp = _probe_pressures(P, probes)
     has_wall = S is not None and np.isfinite(S) and S > 0
     T = 1e-4 if T is None else T
