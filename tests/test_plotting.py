@@ -34,3 +34,12 @@ def test_a_failed_child_falls_back_to_rendering_here(monkeypatch):
     monkeypatch.setattr(forked, "_child", lambda send, *a: os._exit(3))
     fig = _figure()
     assert plotting.render_in_background(fig, "svg")() == plotting.figure_bytes(fig, "svg")
+
+
+def test_a_png_carries_its_drawing_tag_and_only_a_png_has_one():
+    fig = _figure()
+    png = plotting.figure_bytes(fig, "png", dpi=40, tag="fit; pressure in mbar; é")
+    assert plotting.png_tag(png) == "fit; pressure in mbar; é"
+    assert plotting.png_tag(plotting.figure_bytes(fig, "png", dpi=40)) is None
+    assert plotting.png_tag(plotting.figure_bytes(fig, "svg")) is None
+    assert plotting.png_tag(png[:40]) is None  # cut short: no tag read past the end

@@ -36,33 +36,61 @@ def subplots(nrows=1, ncols=1, *, figsize=(6.4, 4.8), layout=None, squeeze=True,
     return fig, fig.subplots(nrows, ncols, squeeze=squeeze, **kwargs)
 
 
-def figure_metadata(suffix: str):
-    """Metadata that keeps saved figures byte-identical between reruns (no creation dates)."""
+#: The PNG text key of a figure's drawing tag (:func:`save_figure`'s ``tag``, read by :func:`png_tag`).
+TAG_KEY = "beadflow-figure"
+
+
+def figure_metadata(suffix: str, tag: str | None = None):
+    """Metadata that keeps saved figures byte-identical between reruns (no creation dates); a PNG also
+    carries ``tag`` (what drew it, :data:`TAG_KEY`) when one is given."""
     suffix = suffix if suffix.startswith(".") else "." + suffix
     if suffix == ".svg":
         return {"Date": None}
     if suffix == ".png":
-        return {"Software": "beadflow (matplotlib)"}
+        return {"Software": "beadflow (matplotlib)", **({TAG_KEY: tag} if tag else {})}
     if suffix == ".pdf":
         return {"CreationDate": None, "ModDate": None}
     return None
 
 
-def figure_bytes(fig, fmt: str = "png", dpi: int = 150) -> bytes:
-    """The figure rendered to ``fmt`` (``png``, ``svg``, ``pdf``) as bytes, reproducibly."""
+def figure_bytes(fig, fmt: str = "png", dpi: int = 150, tag: str | None = None) -> bytes:
+    """The figure rendered to ``fmt`` (``png``, ``svg``, ``pdf``) as bytes, reproducibly (a PNG carries
+    ``tag``, see :func:`png_tag`)."""
     import matplotlib
 
     buf = io.BytesIO()
     # SVG element ids are hashes salted with a random uuid unless a salt is set: fixed, they repeat
     with matplotlib.rc_context({"svg.hashsalt": "beadflow"}):
-        fig.savefig(buf, format=fmt, dpi=dpi, metadata=figure_metadata(fmt))
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=figure_metadata(fmt, tag))
     return buf.getvalue()
 
 
-def save_figure(fig, path, dpi: int = 150) -> Path:
-    """Save a figure atomically (format from the suffix); returns the path."""
+def save_figure(fig, path, dpi: int = 150, tag: str | None = None) -> Path:
+    """Save a figure atomically (format from the suffix); returns the path. ``tag`` (PNG only) says what
+    drew the figure, so that a later reader can use the file instead of drawing it again (:func:`png_tag`)."""
     path = Path(path)
-    return write_bytes(path, figure_bytes(fig, path.suffix.lstrip("."), dpi))
+    return write_bytes(path, figure_bytes(fig, path.suffix.lstrip("."), dpi, tag))
+
+
+def png_tag(png: bytes) -> str | None:
+    """The drawing tag a PNG was saved with (:func:`save_figure`), or None (no tag, or not a PNG)."""
+    import struct
+    import zlib
+
+    if not png.startswith(b"\x89PNG\r\n\x1a\n"):
+        return None
+    k, key = 8, TAG_KEY.encode("latin-1") + b"\0"
+    while k + 8 <= len(png):
+        (n,), kind = struct.unpack(">I", png[k:k + 4]), png[k + 4:k + 8]
+        data = png[k + 8:k + 8 + n]
+        if kind == b"tEXt" and data.startswith(key):
+            return data[len(key):].decode("latin-1")
+        if kind == b"zTXt" and data.startswith(key):
+            return zlib.decompress(data[len(key) + 1:]).decode("latin-1")
+        if kind in (b"IDAT", b"IEND"):
+            return None
+        k += 12 + n
+    return None
 
 
 def render_in_background(fig, fmt: str = "svg", dpi: int = 150):

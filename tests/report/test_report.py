@@ -1,4 +1,5 @@
 """The whole report of a prepared campaign (tests/report/conftest.py), read as a lab would read it."""
+import base64
 import copy
 import html.parser
 import io
@@ -260,3 +261,37 @@ def test_another_unit_system_reaches_every_table(campaign, tmp_path):
     before = json.loads((out / "report.json").read_text())
     assert data["units"] == {"flow": "uL/h", "pressure": "kPa", "modulus": "MPa"}
     assert data["fit"] == before["fit"] and data["predictions"] == before["predictions"]  # SI numbers unchanged
+
+
+def _report_images(out) -> dict:
+    page = (out / "report.html").read_text(encoding="utf-8")
+    return {html.unescape(k): base64.b64decode(v) for k, v in
+            re.findall(r"<figure data-key='([^']+)'><img alt='[^']*' src='data:image/png;base64,([^']+)'>", page)}
+
+
+def test_the_report_shows_a_stage_figure_only_where_it_is_the_same_drawing(campaign, tmp_path):
+    """The fit and prediction figures are the stages' own PNGs (same drawing code, units and run); a file
+    drawn otherwise (another tag, other units, no file) is drawn again by the report."""
+    from beadflow import plotting
+    from beadflow.report import figures as rf
+
+    path, out = campaign
+    proc = path.parent / "data/processed/example"
+    shown = _report_images(out)
+    assert shown["fit"] == (proc / "fit" / "fit.png").read_bytes()
+    assert shown["prediction-rigid-syringe"] == (proc / "predict" / "rigid-syringe" / "prediction.png").read_bytes()
+    # the predict stage titles the sleeve's figure with its run id, the report with its folder: drawn again
+    assert plotting.png_tag((proc / "predict" / SLEEVE / "prediction.png").read_bytes()).startswith(f"prediction of {HOSTILE};")
+    assert plotting.png_tag(shown[f"prediction-{SLEEVE}"]) is None
+    steps, curve = pd.read_csv(proc / "fit" / "fit_steps.csv"), pd.read_csv(proc / "fit" / "fit_curve.csv")
+    other = tmp_path / "fit.png"
+    plotting.save_figure(draw_fit(steps, curve), other, dpi=50, tag="fit; pressure in mbar; flow in mL/min; drawn by x")
+    for drawn, units in ((other, DisplayUnits()), (proc / "fit" / "fit.png", DisplayUnits(flow_unit="uL/h")),
+                         (tmp_path / "none.png", DisplayUnits())):
+        fig = rf.fit_figure(steps, curve, units, drawn=drawn)
+        assert fig.png.startswith(b"\x89PNG") and plotting.png_tag(fig.png) is None  # drawn here, untagged
+    pj = json.loads((proc / "predict" / "rigid-syringe" / "prediction.json").read_text())
+    table = pd.read_csv(proc / "predict" / "rigid-syringe" / "prediction.csv")
+    elsewhere = rf.prediction_figure("another-run", table, pj, DisplayUnits(),
+                                     drawn=proc / "predict" / "rigid-syringe" / "prediction.png")
+    assert plotting.png_tag(elsewhere.png) is None  # the syringe's file is not another run's figure

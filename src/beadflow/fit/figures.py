@@ -7,6 +7,9 @@ tables stay in SI. The report draws its fit and prediction figures with these sa
 """
 from __future__ import annotations
 
+import functools
+from pathlib import Path
+
 import numpy as np
 
 from beadflow.model.result import STRAIN_LIMIT
@@ -210,15 +213,50 @@ def _residual_axes(axes, u, series):
             ax.set_xlim(left=0)
 
 
+def drawing_tag(what: str, units=None) -> str:
+    """What a saved figure shows and how it was drawn: ``what`` (``fit``, ``prediction of NAME``), the units
+    of its axes, and a digest of the drawing code (this module, :mod:`beadflow.plotting`) and matplotlib's
+    version. The CLI's figures carry it (:func:`beadflow.plotting.png_tag`); a figure whose tag equals the
+    one it would be drawn with now is the same picture, so the report uses the file (:func:`drawn_png`)."""
+    u = units or LabUnits()
+    return f"{what}; pressure in {u.pressure_unit}; flow in {u.flow_unit}; drawn by {_code_digest()}"
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    import hashlib
+
+    import matplotlib
+
+    import beadflow.plotting
+
+    h = hashlib.sha256(matplotlib.__version__.encode())
+    for source in (__file__, beadflow.plotting.__file__):
+        h.update(Path(source).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def drawn_png(path, what: str, units=None) -> bytes | None:
+    """The bytes of the figure at ``path`` if it was saved with :func:`drawing_tag` ``(what, units)``, that
+    is, drawn by this code from the same stage outputs in these units; None otherwise (draw it)."""
+    from beadflow.plotting import png_tag
+
+    try:
+        png = Path(path).read_bytes()
+    except OSError:
+        return None
+    return png if png_tag(png) == drawing_tag(what, units) else None
+
+
 def fit_figure(fit, steps, curve, path) -> None:
     """``fit.png`` of ``beadflow fit``: :func:`draw_fit` in the lab's units."""
-    save_figure(draw_fit(steps, curve), path, dpi=DPI)
+    save_figure(draw_fit(steps, curve), path, dpi=DPI, tag=drawing_tag("fit"))
 
 
 def prediction_figure(pred, path) -> None:
     """``prediction.png`` of ``beadflow predict``: :func:`draw_prediction` in the lab's units."""
     save_figure(draw_prediction(pred.run.name, pred.table, pred.summary(), None, pred.fit_steps, pred.fit_curve), path,
-                dpi=DPI)
+                dpi=DPI, tag=drawing_tag(f"prediction of {pred.run.name}"))
 
 
 def _axes(ncols=2, height=4.2):

@@ -163,7 +163,7 @@ def fit_section(c: Campaign) -> Section:
     fit, u = c.fit, c.units
     sec = Section("Fit of the porosity and the skeleton modulus (rigid runs)", anchor="fit")
     if c.fit_steps is not None and c.fit_curve is not None:
-        sec.add(figures.fit_figure(c.fit_steps, c.fit_curve, u))
+        sec.add(figures.fit_figure(c.fit_steps, c.fit_curve, u, drawn=c.fit_out / "fit.png"))
     else:  # an older fit stage without its tables: its own figure, whose caption promises no residual panel
         sec.add(figure_from_file(c.fit_out / "fit.png", "fit", "Rigid-wall data with error bars, the fitted model, "
                                  "the Darcy line and the plateau level (the fit stage's own figure, mbar and mL/min)."))
@@ -390,7 +390,8 @@ def _interval(fit, name, scale) -> str:
 
 def _prediction_figure(c: Campaign, name):
     p = c.preds[name]
-    return figures.prediction_figure(name, p.table, p.summary, c.units, c.fit_steps, c.fit_curve)
+    return figures.prediction_figure(name, p.table, p.summary, c.units, c.fit_steps, c.fit_curve,
+                                     drawn=p.dir / "prediction.png")
 
 
 def _prediction_table(steps, u: DisplayUnits, level):

@@ -9,24 +9,28 @@ import numpy as np
 
 from beadflow.fit.figures import (  # noqa: F401  (drawn here too; the names stay importable from here)
     FLEX_COLOUR, LIMIT_COLOUR, REF_COLOUR, RIGID_COLOUR, RUN_COLOURS, _plain, _plain_log_ticks, draw_fit,
-    draw_prediction, strain_limit_pressure)
+    draw_prediction, drawn_png, strain_limit_pressure)
 from beadflow.model.result import STRAIN_LIMIT
 from beadflow.plotting import subplots
-from beadflow.report.build import figure_from_matplotlib
+from beadflow.report.build import Figure, figure_from_matplotlib
 from beadflow.report.format import DisplayUnits, number
 
-def fit_figure(steps, curve, units: DisplayUnits):
-    """The rigid fit (:func:`draw_fit`) with its caption."""
-    return figure_from_matplotlib(draw_fit(steps, curve, units), "fit", "Rigid-wall data with two-standard-error "
-                                  "bars, the fitted model with its band, the Darcy line and the plateau level (left "
-                                  "linear, right log-log); below, each step's residual in standard errors (dashed: "
-                                  "+/- 2).")
+def fit_figure(steps, curve, units: DisplayUnits, drawn=None):
+    """The rigid fit (:func:`draw_fit`) with its caption; ``drawn``: the fit stage's ``fit.png``, used as it
+    is when it is this very figure (:func:`~beadflow.fit.figures.drawn_png`: same code, same units)."""
+    caption = ("Rigid-wall data with two-standard-error bars, the fitted model with its band, the Darcy line and the "
+               "plateau level (left linear, right log-log); below, each step's residual in standard errors (dashed: "
+               "+/- 2).")
+    png = drawn_png(drawn, "fit", units) if drawn is not None else None
+    if png is not None:
+        return Figure("fit", png, caption)
+    return figure_from_matplotlib(draw_fit(steps, curve, units), "fit", caption)
 
 
-def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_curve=None):
-    """A predicted run (:func:`draw_prediction`) with a caption that says where small strain ends."""
+def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_curve=None, drawn=None):
+    """A predicted run (:func:`draw_prediction`) with a caption that says where small strain ends; ``drawn``:
+    the predict stage's ``prediction.png``, used as it is when it is this very figure (as in :func:`fit_figure`)."""
     u = units
-    fig = draw_prediction(name, table, pj, units, fit_steps, fit_curve)
     grid = table[table["point"] == "grid"]
     p_lim = strain_limit_pressure(grid)
     band = pj.get("band", {})
@@ -46,7 +50,11 @@ def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_
                f"parameters, against the data (two-standard-error bars); the Darcy line and the plateau level for "
                f"reference; left linear, right log-log; below, each step's residual in standard errors of the "
                f"measurement and the band (dashed: +/- 2).{rigid} {where}")
-    return figure_from_matplotlib(fig, f"prediction-{name}", caption)
+    png = drawn_png(drawn, f"prediction of {name}", units) if drawn is not None else None
+    if png is not None:
+        return Figure(f"prediction-{name}", png, caption)
+    return figure_from_matplotlib(draw_prediction(name, table, pj, units, fit_steps, fit_curve), f"prediction-{name}",
+                                  caption)
 
 
 def validity_figure(tables: dict, units: DisplayUnits, walls: dict | None = None):
