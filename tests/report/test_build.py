@@ -8,9 +8,11 @@ import subprocess
 import pytest
 
 from beadflow.plotting import subplots
+from beadflow.report import build
 from beadflow.report.build import (
     A4,
     MARGIN,
+    PageText,
     Figure,
     Heading,
     Pre,
@@ -87,7 +89,8 @@ def _text_boxes(fig):
 
     w, h = fig.get_size_inches()
     renderer = RendererPdf(PdfFile(io.BytesIO()), 72, h * 72, w * 72)
-    for t in fig.texts + [t for ax in fig.axes for t in ax.texts]:
+    drawn = [t for a in fig.artists if isinstance(a, PageText) for t in a.texts()]  # the page's lines, as placed
+    for t in drawn + fig.texts + [t for ax in fig.axes for t in ax.texts]:
         if t.get_text().strip():
             yield t.get_text(), t.get_window_extent(renderer)
 
@@ -148,3 +151,34 @@ def test_pdftotext_reads_the_title_and_finds_no_word_off_the_page(tmp_path):
     for w, pg in words:
         W, H = float(pg["width"]), float(pg["height"])
         assert 0 <= float(w["xmin"]) and float(w["xmax"]) <= W and 0 <= float(w["ymin"]) and float(w["ymax"]) <= H, w
+
+
+def test_page_text_lines_sit_where_top_anchored_texts_would():
+    """A page's lines (one artist, drawn straight through the renderer) against matplotlib Texts with
+    ``va="top"`` at the same tops, measured by the PDF renderer: tops within 0.3 pt, and a right-aligned
+    cell's right end within 0.3 pt of a ``ha="right"`` Text's."""
+    from matplotlib.backends.backend_pdf import PdfFile, RendererPdf
+
+    title, sections, subtitle = document()
+    fig = layout_pdf(title, sections, subtitle)[0]
+    fig.set_dpi(72)
+    words = next(a for a in fig.artists if isinstance(a, PageText))
+    renderer = RendererPdf(PdfFile(io.BytesIO()), 72, A4[1] * 72, A4[0] * 72)
+    checked = 0
+    for (x, top, text, size, family, weight, _), placed in zip(words.items, words.texts()):
+        if not text.strip():
+            continue
+        ref = fig.text(x / A4[0], top / A4[1], text, fontsize=size, family=family, weight=weight, va="top",
+                       parse_math=False)
+        a, b = placed.get_window_extent(renderer), ref.get_window_extent(renderer)
+        assert abs(a.y1 - b.y1) <= 0.3 and abs(a.x0 - b.x0) <= 0.3, (text, a, b)
+        ref.remove()
+        checked += 1
+    assert checked > 20
+    pg = build._Pages()
+    for cell in ("0.149983 ± 0.000024", "1.234e-05", "rigid-syringe (rigid)"):
+        pg.put(5.0, cell, 7.5, ha="right")
+        (x, top, *_), = pg.words.items[-1:]
+        ref = pg.fig.text(5.0 / A4[0], top / A4[1], cell, fontsize=7.5, ha="right", va="top", parse_math=False)
+        pg.fig.set_dpi(72)
+        assert abs(pg.words.texts()[-1].get_window_extent(renderer).x1 - ref.get_window_extent(renderer).x1) <= 0.3

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from matplotlib.artist import Artist
 
 from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.lab.outputs import jsonable
@@ -214,6 +215,7 @@ class _Pages:
 
     def _new_page(self):
         self.fig = new_figure(A4)
+        self.words = self.fig.add_artist(PageText())
         self.pages.append(self.fig)
         self.y = A4[1] - MARGIN  # inches from the bottom
 
@@ -287,10 +289,13 @@ class _Pages:
         if self.y - height < MARGIN:
             self._new_page()
 
-    def put(self, x: float, text: str, size: float, **kw):
-        """One line of text with its top at the cursor, ``x`` inches from the left edge."""
-        self.fig.text(x / A4[0], self.y / A4[1], text, fontsize=size, va="top", ha=kw.pop("ha", "left"),
-                      parse_math=False, **kw)
+    def put(self, x: float, text: str, size: float, top: float | None = None, ha="left", family="sans-serif",
+            weight="normal", color="black"):
+        """One line of text with its top at ``top`` (default: the cursor), inches from the bottom; its left end
+        (``ha="right"``: its right end) ``x`` inches from the left edge."""
+        if ha == "right":
+            x -= self.text_width(text, size, family, weight) / 1.01
+        self.words.add(x, self.y if top is None else top, text, size, family, weight, color)
 
     def lines(self, lines, size, x=MARGIN, gap=0.3, **kw):
         h = 1.3 * size * PT
@@ -324,9 +329,8 @@ class _Pages:
             for c, lines, w in zip(t.columns, cl, widths):
                 right = c not in t.left
                 for k, ln in enumerate(lines):
-                    xx = x0 + w - pad if right else x0 + pad
-                    self.fig.text(xx / A4[0], (top - pad - k * h) / A4[1], ln, fontsize=size, va="top",
-                                  ha="right" if right else "left", weight=weight, parse_math=False)
+                    self.put(x0 + w - pad if right else x0 + pad, ln, size, top=top - pad - k * h,
+                             ha="right" if right else "left", weight=weight)
                 x0 += w
             self.fig.add_artist(_hline(MARGIN, MARGIN + sum(widths), top - rows_h, self.fig))
             self.y = top - rows_h
@@ -362,11 +366,10 @@ class _Pages:
         return s, [m + spare * e / sum(extra) for m, e in zip(words, extra)]
 
     def figure(self, f: Figure, size=8.0):
-        import matplotlib.image as mpimg
+        from PIL import Image
 
-        img = mpimg.imread(io.BytesIO(f.png), format="png")
-        if img.dtype != np.uint8:  # 8-bit RGB embeds several times faster than float RGBA, same pixels
-            img = np.round(img[..., :3] * 255).astype(np.uint8)
+        with Image.open(io.BytesIO(f.png)) as im:  # 8-bit RGB: embeds several times faster than float RGBA
+            img = np.asarray(im.convert("RGB"))
         h_px, w_px = img.shape[:2]
         cap = self.wrap(f.caption, self.width, size)
         cap_h = len(cap) * 1.3 * size * PT + 0.1
@@ -387,6 +390,70 @@ class _Pages:
         self.y -= h + 0.08
         self.lines(cap, size, color="#51606d")
         self.y -= 0.1
+
+
+class PageText(Artist):
+    """Every line of text on one PDF page, drawn by one artist straight through the renderer.
+
+    A page holds about a thousand short lines (table cells mostly) whose widths the layout has measured
+    already (:meth:`_Pages.text_width`); as :class:`matplotlib.text.Text` each would be measured again and
+    laid out at every drawing. Here each line is given by its left end and its top (inches from the page's
+    bottom-left corner) and drawn with its baseline one font ascent below the top, where a ``va="top"``
+    Text puts it (the font's typographic ascender, as :meth:`matplotlib.text.Text._get_layout` takes it).
+    :meth:`texts` gives the same lines as Text objects placed alike (for checks, not for drawing).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.items = []
+        self._ascents = {}
+
+    def add(self, x, top, text, size, family="sans-serif", weight="normal", color="black"):
+        self.items.append((x, top, str(text), size, family, weight, color))
+        self.stale = True
+
+    def _font(self, size, family, weight):
+        """``(FontProperties, ascent in points)`` of a font: its typographic ascender at ``size``."""
+        from matplotlib import font_manager
+
+        key = (size, family, weight)
+        if key not in self._ascents:
+            prop = font_manager.FontProperties(family=family, size=size, weight=weight)
+            font = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+            table = font.get_sfnt_table("OS/2")
+            ascent = table["sTypoAscender"] if table else font.get_sfnt_table("hhea")["ascent"]
+            self._ascents[key] = (prop, ascent / font.get_sfnt_table("head")["unitsPerEm"] * size)
+        return self._ascents[key]
+
+    def draw(self, renderer):
+        if not self.get_visible() or not self.items:
+            return
+        dpi = self.get_figure(root=True).dpi
+        renderer.open_group("page text", gid=self.get_gid())
+        gc = renderer.new_gc()
+        for x, top, text, size, family, weight, color in self.items:
+            if not text:
+                continue
+            prop, ascent = self._font(size, family, weight)
+            gc.set_foreground(color)
+            renderer.draw_text(gc, x * dpi, top * dpi - ascent * dpi / 72, text, prop, 0.0, ismath=False)
+        gc.restore()
+        renderer.close_group("page text")
+        self.stale = False
+
+    def texts(self) -> list:
+        """The lines as :class:`matplotlib.text.Text` objects at the same places (baseline-anchored)."""
+        from matplotlib.text import Text
+
+        fig = self.get_figure(root=True)
+        out = []
+        for x, top, text, size, family, weight, color in self.items:
+            _, ascent = self._font(size, family, weight)
+            t = Text(x / A4[0], (top - ascent / 72) / A4[1], text, fontsize=size, family=family, weight=weight,
+                     color=color, va="baseline", ha="left", parse_math=False, transform=fig.transFigure)
+            t.set_figure(fig)
+            out.append(t)
+        return out
 
 
 def _rect(x, y, w, h, fig):
