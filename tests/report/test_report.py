@@ -4,6 +4,7 @@ import copy
 import html.parser
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -286,8 +287,9 @@ def test_the_report_shows_a_stage_figure_only_where_it_is_the_same_drawing(campa
     steps, curve = pd.read_csv(proc / "fit" / "fit_steps.csv"), pd.read_csv(proc / "fit" / "fit_curve.csv")
     other = tmp_path / "fit.png"
     plotting.save_figure(draw_fit(steps, curve), other, dpi=50, tag="fit; pressure in mbar; flow in mL/min; drawn by x")
+    os.mkfifo(tmp_path / "fifo.png")  # not waited on: drawn
     for drawn, units in ((other, DisplayUnits()), (proc / "fit" / "fit.png", DisplayUnits(flow_unit="uL/h")),
-                         (tmp_path / "none.png", DisplayUnits())):
+                         (tmp_path / "none.png", DisplayUnits()), (tmp_path / "fifo.png", DisplayUnits())):
         fig = rf.fit_figure(steps, curve, units, drawn=drawn)
         assert fig.png.startswith(b"\x89PNG") and plotting.png_tag(fig.png) is None  # drawn here, untagged
     pj = json.loads((proc / "predict" / "rigid-syringe" / "prediction.json").read_text())

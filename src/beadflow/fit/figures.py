@@ -224,15 +224,20 @@ def drawing_tag(what: str, units=None) -> str:
 
 @functools.lru_cache(maxsize=1)
 def _code_digest() -> str:
+    """A digest of what draws the figures (this module's and :mod:`beadflow.plotting`'s source, the small-strain
+    limit they mark, matplotlib's version); empty when a source cannot be read (then no file is ever reused)."""
     import hashlib
 
     import matplotlib
 
     import beadflow.plotting
 
-    h = hashlib.sha256(matplotlib.__version__.encode())
-    for source in (__file__, beadflow.plotting.__file__):
-        h.update(Path(source).read_bytes())
+    h = hashlib.sha256(f"{matplotlib.__version__} {STRAIN_LIMIT!r}".encode())
+    try:
+        for source in (__file__, beadflow.plotting.__file__):
+            h.update(Path(source).read_bytes())
+    except (OSError, TypeError):
+        return ""
     return h.hexdigest()[:16]
 
 
@@ -241,9 +246,14 @@ def drawn_png(path, what: str, units=None) -> bytes | None:
     is, drawn by this code from the same stage outputs in these units; None otherwise (draw it)."""
     from beadflow.plotting import png_tag
 
-    try:
-        png = Path(path).read_bytes()
-    except OSError:
+    from beadflow.errors import InputError
+    from beadflow.fileio import read_regular
+
+    if not _code_digest():
+        return None
+    try:  # a regular file only (a FIFO or a folder there is not waited on, nor read): else it is drawn
+        png = read_regular(path, "a figure")
+    except (InputError, OSError):
         return None
     return png if png_tag(png) == drawing_tag(what, units) else None
 

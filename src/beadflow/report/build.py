@@ -428,7 +428,7 @@ class PageText(Artist):
     def draw(self, renderer):
         if not self.get_visible() or not self.items:
             return
-        dpi = self.get_figure(root=True).dpi
+        dpi = self.figure.dpi
         renderer.open_group("page text", gid=self.get_gid())
         gc = renderer.new_gc()
         for x, top, text, size, family, weight, color in self.items:
@@ -445,7 +445,7 @@ class PageText(Artist):
         """The lines as :class:`matplotlib.text.Text` objects at the same places (baseline-anchored)."""
         from matplotlib.text import Text
 
-        fig = self.get_figure(root=True)
+        fig = self.figure
         out = []
         for x, top, text, size, family, weight, color in self.items:
             _, ascent = self._font(size, family, weight)
