@@ -151,6 +151,18 @@ def test_transects_are_solved_at_exactly_their_S(ps):
     assert float(np.asarray(t.Q)[i, 0]) == pytest.approx(d.Q, rel=1e-5)
 
 
+def test_cells_next_to_the_edge_at_small_S_solve_as_alone():
+    """The example report's map (T = 1.6e-7): cells at 0.77-0.83 of the edge at small S, and cells that need
+    512 Chebyshev nodes, converge on the map as they do alone (once ``not-converged``: the edge as a
+    ``P_edge`` hint sent them to Kirchhoff, and the cap was 256)."""
+    g = dict(L=0.035602993799632034, T=1.620286901965736e-07, Phi=0.14998267907309687)
+    m = compute_map("P-S", **g, resolution=(2, 3), load_range=(0.45815977, 0.70381356), S_range=(1e-2, 1.66e-1),
+                    executor="serial")
+    assert np.all(m.status == "ok"), m.status
+    alone = beadflow.solve(m.load[:, None], S=m.S[None, :], **g, rtol=1e-6)
+    assert np.allclose(np.asarray(m.result.Q), np.asarray(alone.Q), rtol=1e-5, atol=0)
+
+
 def test_files_round_trip(ps, tmp_path):
     paths = write_map(ps, tmp_path, marks=[Mark(S=1e4, load=890.0, label="a star")])
     for kind in ("png", "svg", "csv", "json"):

@@ -41,19 +41,19 @@ LOAD_RANGE = (1e-5, 1e6)
 S_RANGE = (1e-2, 1e7)
 
 
-#: Solver settings for maps: enough for the 0.1 % / 2.5 % thresholds, and a cap on the hard points.
+#: Solver settings for maps: enough for the 0.1 % / 2.5 % thresholds, and a cap on the hard points (512: the
+#: example report's map, T = 1.6e-7, has cells at small S that need 512 Chebyshev nodes; 256 left them
+#: ``not-converged``).
 MAP_RTOL = 1e-6
 
 
-MAP_MAX_NODES = 256
+MAP_MAX_NODES = 512
 
 
 STRAIN_LEVELS = (0.01, 0.05, 0.10)
 #: The edge of existence per column, to this accuracy (the drawn line; far finer than the grid; the
-#: solver's own, :data:`beadflow.model.edge.limit.EDGE_RTOL`, so that its workers reuse them) ...
+#: solver's own, :data:`beadflow.model.edge.limit.EDGE_RTOL`, so that its workers reuse them).
 EDGE_RTOL = 1e-4
-#: ... and points up to this far above it are still solved (the solver itself then decides).
-EDGE_BAND = 1e-2
 
 
 #: Long-form table columns, in order (one row per grid point, load-major).
@@ -243,13 +243,16 @@ def compute_map(plane: str = "P-S", *, P=None, L=None, T: float = 1e-4, Phi: flo
     S_all = np.concatenate([S, tS])
     edge = known = None
     if plane == "P-S":
-        # the edge once per column: the solver skips the points above it (no steady state); on two
-        # cores half the columns' edges are located in a forked child meanwhile
+        # the edge once per column, handed to the solver as located edges: it skips the points above them
+        # (no steady state) and routes the others as it would alone. (Not as a ``P_edge`` hint: that
+        # routes only points above 0.92 of the edge to the u form, and Kirchhoff then fails some between
+        # 0.77 and 0.92 of it at small S that the solver alone sends to the u form.) On two cores half the
+        # columns' edges are located in a forked child meanwhile.
         split = executor == "process" and int(workers or os.cpu_count() or 1) > 1
         edge, known = _column_edges(S_all, T, Phi, fixed["L"], wall, split=split)
     both = sweep(groups["P"], L=groups["L"], S=S_all[None, :], T=T, Phi=Phi, wall=wall, rtol=rtol,
                  max_nodes=max_nodes, executor=executor, workers=workers, scheduler=scheduler, progress=progress,
-                 P_edge=None if edge is None else edge[None, :] * (1.0 + EDGE_BAND), edges=known)
+                 edges=known)
     r = both[:, :n_S]
     r.elapsed_s = both.elapsed_s
     m = RegimeMap(plane=plane, load=load, S=S, fixed={**fixed, "T": float(T), "Phi": float(Phi)}, result=r,
