@@ -45,7 +45,7 @@ def test_the_collected_volume_is_the_time_integral_of_the_outflow(wall, S, cells
     assert np.max(np.abs((V[k:] - V[k]) - (quad[k:] - quad[k]))) < tol * (quad[-1] - quad[k])
 
 
-@pytest.mark.parametrize("wall", ["rigid", "membrane"])
+@pytest.mark.parametrize("wall", ["rigid", "membrane", "coupled"])
 def test_the_end_flows_are_the_fluxes_end_intervals(wall):
     # the histories and the settling analysis take Q_out and Q_in from the two end intervals alone
     from beadflow.model.groups import make_groups
@@ -58,8 +58,16 @@ def test_the_end_flows_are_the_fluxes_end_intervals(wall):
     E = e * (1.0 + 0.1 * np.random.default_rng(3).standard_normal((7, e.size)))
     P = np.linspace(0.2, 3.0, 7)
     F = col.fluxes(E, P)[0]
-    Q_out, Q_in = col.end_flows(E[:, 0], E[:, -1], P)
-    assert np.array_equal(Q_out, -F[:, 0]) and np.array_equal(Q_in, -F[:, -1])
+    Q_out, Q_in = col.end_flows(E, P)
+    if wall == "coupled":  # the porosity response summed over the end intervals' points alone: rounding apart
+        assert np.allclose(Q_out, -F[:, 0], rtol=1e-12, atol=0) and np.allclose(Q_in, -F[:, -1], rtol=1e-12, atol=0)
+        E2 = E.copy()
+        E2[:, 3] *= 3.0  # a cell off the end interval: the coupled wall's outflow sees it through chi
+        Q2 = col.end_flows(E2, P)[0]
+        assert np.allclose(Q2, -col.fluxes(E2, P)[0][:, 0], rtol=1e-12, atol=0)
+        assert not np.allclose(Q2, Q_out, rtol=1e-9, atol=0)
+    else:
+        assert np.array_equal(Q_out, -F[:, 0]) and np.array_equal(Q_in, -F[:, -1])
 
 
 def test_a_stack_of_columns_is_the_columns_side_by_side():

@@ -248,26 +248,32 @@ class _Column:
                 upper[np.array(pins) - 1] = 0.0
         return F, phi, lower, upper, dense
 
-    def end_flows(self, e_first, e_last, P):
-        """``(Q_out, Q_in) = (-F_0, -F_N)`` for many states at once from their first and last cells and
-        pressures ``P`` (one per state).
+    def end_flows(self, e, P):
+        """``(Q_out, Q_in) = (-F_0, -F_N)`` for many states at once (the rows of ``e``) at pressures ``P`` (one
+        per state).
 
-        The end intervals' fluxes need only the end cells and the boundary values (not for the coupled wall,
-        whose ``chi`` depends on the whole profile: None then); the terms are :meth:`fluxes`' own.
+        The end intervals' fluxes need only the end cells and the boundary values, and for the coupled wall its
+        porosity response to the whole profile at those intervals' quadrature points alone; the terms are
+        :meth:`fluxes`' own.
         """
-        if self.coupled:
-            return None
+        e = np.asarray(e, dtype=float)
         P = np.asarray(P, dtype=float)
-        _, d_out, _ = self.outlet(P)
+        varphi, d_out, _ = self.outlet(P)
+        hf = None
+        if self.coupled:
+            delta = np.divide(e, 1.0 + e)
+            delta *= 1.0 - self.Phi
+            hf = self.forcing(self.Phi + delta, varphi)
         ends = []
-        for j, e in ((0, e_first), (-1, e_last)):
-            d = np.divide(e, 1.0 + np.asarray(e, dtype=float))
+        for j, ej in ((0, e[..., 0]), (-1, e[..., -1])):
+            d = np.divide(ej, 1.0 + ej)
             d *= 1.0 - self.Phi
             ends.append((j, d_out, d) if j == 0 else (j, d, np.zeros_like(d)))
-        return tuple(-self._end_flux(j, dl, dr, P) for j, dl, dr in ends)
+        return tuple(-self._end_flux(j, dl, dr, P, hf) for j, dl, dr in ends)
 
-    def _end_flux(self, j, dl, dr, P):
-        """The flux across interval ``j`` from ``phi - Phi`` at its ends, for many states (rows)."""
+    def _end_flux(self, j, dl, dr, P, hf=None):
+        """The flux across interval ``j`` from ``phi - Phi`` at its ends, for many states (rows); ``hf``: the
+        coupled wall's forcing at the faces (rows alike)."""
         cl, Phi = self.closure, self.Phi
         ddx = dr - dl
         pl = Phi + dl
@@ -277,6 +283,9 @@ class _Column:
         pq = pl[:, None] + ddx[:, None] * self.tau[:, 0]
         dchiq = P[:, None] * self.dchiP_q[:, j] + self.L * self.dchiL_q[:, j]
         chiq = P[:, None] * self.chiP_q[:, j] + self.L * self.chiL_q[:, j]
+        if hf is not None:
+            chiq += hf @ self.Bq[:, j, :].T
+            dchiq += hf @ self.dBq[:, j, :].T
         V = np.sum(self.qw[:, j] * cl.c(pq, Phi) * dchiq, axis=1)
         Ig = np.sum(self.qw[:, j] * _inverse_fourth(1.0 + chiq), axis=1)
         return (V - dW) / Ig

@@ -158,15 +158,10 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
         for a in range(0, at.size, chunk):
             rows = at[a:a + chunk]
             e = run["e_base"] + run["s"] * Y[rows, 1:-1]
-            ends = col.end_flows(e[:, 0], e[:, -1], np.full(rows.size, P))  # the end intervals only
-            if ends is None:
-                F, phi = col.fluxes(e, P, load=ld)
-                ends = -F[:, 0], -F[:, -1]
-            else:
-                phi = np.divide(e, 1.0 + e)
-                phi *= 1.0 - col.Phi
-                phi += col.Phi
-            Q_out[rows], Q_in[rows] = ends
+            Q_out[rows], Q_in[rows] = col.end_flows(e, np.full(rows.size, P))  # the end intervals only
+            phi = np.divide(e, 1.0 + e)
+            phi *= 1.0 - col.Phi
+            phi += col.Phi
             chix = col.wall_state(P, phi, ld.varphi, ld)[0]
             eps = (phi - col.Phi) / (1.0 - col.Phi) - 2.0 * chix[..., 1:-1]
             Lc[rows] = eps @ col.h

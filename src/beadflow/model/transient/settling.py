@@ -31,8 +31,7 @@ def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
         sel = np.flatnonzero((seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb))
         tt = t_steps[sel]
         e = run["e_base"] + run["s"] * y_steps[sel, 1:-1]
-        Q = col.end_flows(e[:, 0], e[:, -1], P_steps[sel])
-        Q = -col.fluxes(e, P_steps[sel])[0][:, 0] if Q is None else Q[0]
+        Q = col.end_flows(e, P_steps[sel])[0]
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
         st, ok = {}, {}
