@@ -87,20 +87,3 @@ def test_importing_beadflow_leaves_pints_application_registry_alone():
              "assert u.to_si('50 mbar', '[pressure]') == 5000.0; print('ok')")
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
-
-
-def test_the_cached_registry_is_the_registry_and_a_broken_cache_is_passed_over(tmp_path):
-    import pint
-
-    from beadflow.units import _registry
-
-    plain = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
-    units = ("mbar", "µl/min", "mL/min", "degC", "mPa*s", "psi", "inH2O", "g/min", "kg/m^3", "Hz")
-    first = _registry(tmp_path)  # writes pint's cache there
-    assert list(tmp_path.glob("*.pickle"))
-    for p in tmp_path.glob("*.pickle"):
-        p.write_bytes(p.read_bytes()[:50])  # a cache cut short (e.g. another process still writing it)
-    (tmp_path / "file.txt").write_text("not a folder")
-    for reg in (first, _registry(tmp_path), _registry(tmp_path / "file.txt" / "below-a-file")):
-        for u in units:
-            assert reg.Quantity(2.5, u).to_base_units().magnitude == plain.Quantity(2.5, u).to_base_units().magnitude, u

@@ -11,19 +11,7 @@ import pint
 
 from beadflow.errors import InputError
 
-
-def _registry(cache_folder=":auto:"):
-    """pint's registry, its parsed definitions from pint's own disk cache (``cache_folder``; ``:auto:`` is the
-    user's cache folder, where pint keeps them by the definition file's hash): 0.07 s instead of 0.4 s a process.
-    Without the cache (not writable, unreadable, written by another process meanwhile) it is built from the
-    definitions as before; either way the same registry."""
-    try:
-        return pint.UnitRegistry(autoconvert_offset_to_baseunit=True, cache_folder=cache_folder)
-    except Exception:
-        return pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
-
-
-ureg = _registry()
+ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 #: The two dimensions beadflow names that pint's default registry does not (the others are pint's own).
 ureg.define("[flow] = [length] ** 3 / [time]")
 ureg.define("[mass_flow] = [mass] / [time]")
