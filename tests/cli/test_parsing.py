@@ -31,3 +31,16 @@ def test_one_line_naming_the_option(call, fragments):
         call()
     text = str(err.value)
     assert "\n" not in text and all(f in text for f in fragments), text
+
+
+def test_the_map_commands_solver_defaults_are_the_maps_own():
+    """`beadflow map` spells its defaults without importing the map module (no numpy for --help): they must be
+    the module's constants, or the CLI's map differs from `compute_map`'s (3 cells near the edge need 512 nodes)."""
+    import inspect
+
+    from beadflow.cli import cmd_map
+    from beadflow.maps.regime import MAP_MAX_NODES, MAP_RTOL
+
+    defaults = {k: p.default.default for k, p in inspect.signature(cmd_map.map_cmd).parameters.items()}
+    assert defaults["max_nodes"] == MAP_MAX_NODES
+    assert defaults["rtol"] == MAP_RTOL

@@ -70,7 +70,7 @@ def map_cmd(
                                           "('25 kPa')."),
     wall: str = Option("membrane", "--wall", help="membrane (the paper's simplified wall) or coupled."),
     rtol: float = Option(1e-6, "--rtol", help="Solver accuracy (ample for the 0.1%/2.5% class thresholds)."),
-    max_nodes: int = Option(256, "--max-nodes", help="Resolution cap per point; points that need more are "
+    max_nodes: int = Option(512, "--max-nodes", help="Resolution cap per point; points that need more are "
                                                      "'not converged' (only on the edge of existence)."),
     executor: str = EXECUTOR,
     scheduler: str = SCHEDULER,
