@@ -49,3 +49,24 @@ def test_rates_of_a_known_mass_record_across_an_emptying():
     for r in rows:
         inside = t[(t >= r["t_start_s"]) & (t < r["t_end_s"])]
         assert (r["t_first_s"], r["t_last_s"]) == (inside[0], inside[-1]) and r["t_last_s"] < r["t_end_s"]
+
+
+def test_standard_errors_are_one_pooled_noise_times_each_bins_design():
+    # white balance noise of known sigma on two steps of a 10 Hz record: every bin's standard error is the
+    # run's one Huber noise level times its own sqrt(1/Sxx) (not its own scatter, which ten readings
+    # estimate to some 25 %), and that noise level is sigma to within the Huber and lag-1 factors
+    rng = np.random.default_rng(3)
+    sigma = 2e-6  # kg
+    t = np.arange(0.0, 40.0, 0.1)
+    mass = np.where(t < 20, 2e-5 * t, 4e-4 + 5e-5 * (t - 20)) + rng.normal(0.0, sigma, t.size)
+    steps = Steps(start=np.array([0, 200]), stop=np.array([200, 400]), t_change=np.array([0.0, 20.0]),
+                  t_stop=np.array([20.0, 40.0]), p_set=np.array([1e3, 2e3]), source="target")
+    stitched = Stitched(segment=np.zeros(t.size, dtype=int), cumulative=mass, events=[])
+    rows = [r for r in bin_rates(steps, t, mass, stitched, np.zeros(t.size, bool), RHO) if np.isfinite(r["q_m3_per_s"])]
+    noise = []
+    for r in rows:
+        inside = t[(t >= r["t_start_s"]) & (t < r["t_end_s"])]
+        noise.append(r["q_stderr_m3_per_s"] * RHO * np.sqrt(np.sum((inside - inside.mean()) ** 2)))
+    assert len(rows) == 10 and {r["n_samples"] for r in rows} == {10, 20, 40, 80}
+    assert np.ptp(noise) <= 1e-9 * noise[0]
+    assert 0.95 * sigma <= noise[0] <= 1.3 * sigma
