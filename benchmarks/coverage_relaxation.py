@@ -17,6 +17,7 @@ model evaluations. Quote the machine load (printed) with the times.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import sys
@@ -34,7 +35,8 @@ from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, stud
 
 FIELDS = ["factor", "seed", "k_factor", "k_stderr", "lo68", "hi68", "lo95", "hi95", "covered68", "covered95",
           "linear_covered95", "consistent_with_1", "delta_chi2_at_1", "z_Phi_steady", "z_E_s_steady", "z_Phi_relaxation",
-          "z_E_s_relaxation", "relaxation_s", "relaxation_nfev", "relaxation_evaluations", "campaign_s", "holds_used", "error"]
+          "z_E_s_relaxation", "relaxation_s", "relaxation_nfev", "relaxation_evaluations", "campaign_s", "holds_used", "chi_square", "dof",
+          "error"]
 
 
 def one(job):
@@ -69,6 +71,28 @@ def table(rows) -> str:
     return "\n".join(lines)
 
 
+def calibration(rows) -> str:
+    """Per factor, the distributions a calibrated fit gives exactly: the linear z-score ``(k - true)/stderr`` and
+    the signed root of the profile's ``Delta chi^2`` at the truth where the truth is 1 (both mean 0, standard
+    deviation 1), and (rows that have it) the mean chi-square over its degrees of freedom."""
+    out = []
+    for factor in sorted({float(r["factor"]) for r in rows}):
+        ok = [r for r in rows if float(r["factor"]) == factor and not r.get("error")]
+        if len(ok) < 2:
+            continue
+        z = [(float(r["k_factor"]) - factor) / float(r["k_stderr"]) for r in ok if r.get("k_stderr")]
+        line = (f"factor {factor:g}: z = (k - true)/stderr mean {statistics.fmean(z):+.2f}, sd {statistics.stdev(z):.2f} "
+                f"(n = {len(z)})")
+        if factor == 1.0:
+            root = [math.copysign(math.sqrt(max(float(r["delta_chi2_at_1"]), 0.0)), float(r["k_factor"]) - 1.0) for r in ok]
+            line += f"; signed root of the profile's Delta chi2 at 1 mean {statistics.fmean(root):+.2f}, sd {statistics.stdev(root):.2f}"
+        chi = [(float(r["chi_square"]), float(r["dof"])) for r in ok if r.get("chi_square") and r.get("dof")]
+        if chi:
+            line += f"; mean chi-square {statistics.fmean(c for c, _ in chi):.1f} on {statistics.fmean(d for _, d in chi):.0f} dof"
+        out.append(line)
+    return "\n".join(out)
+
+
 def _true(v) -> bool:
     return v is True or str(v) == "True"
 
@@ -93,6 +117,7 @@ def main(argv=None):
                                 f"{row['consistent_with_1']}, {row['relaxation_s']:.1f} s, "
                                 f"{row['relaxation_nfev']} evaluations"), args.jobs)
     print(table(rows))
+    print(calibration(rows))
 
 
 if __name__ == "__main__":

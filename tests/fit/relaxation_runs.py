@@ -44,7 +44,8 @@ def study_row(tmp, factor: float, seed: int, profiles=("k_factor",)) -> dict:
                 z_Phi_steady=(s.Phi - TRUE_PHI) / s.Phi_stderr, z_E_s_steady=(s.E_s - TRUE_E_S) / s.E_s_stderr,
                 z_Phi_relaxation=(r.values["Phi"] - TRUE_PHI) / r.stderr["Phi"],
                 z_E_s_relaxation=(r.values["E_s_Pa"] - TRUE_E_S) / r.stderr["E_s_Pa"],
-                relaxation_s=r.elapsed_s, relaxation_nfev=r.nfev, relaxation_evaluations=r.evaluations, campaign_s=total, holds_used=campaign.holds.used)
+                relaxation_s=r.elapsed_s, relaxation_nfev=r.nfev, relaxation_evaluations=r.evaluations, campaign_s=total,
+                holds_used=campaign.holds.used, chi_square=r.chi_square, dof=r.dof)
 
 
 def binomial_bounds(n: int, p: float = 0.95, alpha: float = 0.01) -> tuple:
