@@ -234,3 +234,26 @@ def test_the_answer_does_not_depend_on_the_callers_blas_threads():
     with threadpool_limits(limits=1):
         b = step(0.5, 1.5, 5.0, wall="coupled", S=100.0, T=1e-4, Phi=PHI, cells=64, error_estimate=False)
     assert np.array_equal(a.Q_out, b.Q_out) and np.array_equal(a.fluid_expelled, b.fluid_expelled)
+
+
+def test_the_error_estimate_leaves_out_the_jump_instants_within_rounding():
+    """Knots summed from holds of 347.437... land an ulp beside the uniform output grid's ``t_end k/n``: that
+    output time is the jump's instant, where the outflow is unbounded (the estimate said 0.75 there, on a run
+    accurate to 6e-5). Such times are neither default output times nor in the estimate, which still bounds the
+    error against a fine run."""
+    from beadflow.model.transient.integrate import _at_jumps, _default_times
+
+    hold = 347.4372147882603
+    proto = Protocol.from_steps([(P, hold) for P in (0.158, 0.192, 0.240, 0.309, 0.398, 0.535)])
+    grid = np.linspace(0.0, proto.t_end, 241)  # the default times' uniform part
+    knots = proto.jump_times()
+    assert np.any([np.any((g != knots) & (np.abs(g - knots) <= 1e-12 * g)) for g in grid])  # the case exists
+    times = _default_times(proto)
+    assert not np.any(_at_jumps(times, proto))
+    assert np.all(_at_jumps(knots * (1 + 2e-16), proto)) and not np.any(_at_jumps(knots[1:] * (1 + 1e-9), proto))
+    kw = dict(L=0.0356, S=8.4, T=1.6e-7, Phi=0.15, wall="membrane")
+    r = simulate(proto, **kw)
+    fine = simulate(proto, cells=512, rtol=1e-8, error_estimate=False, **kw)
+    scale = np.maximum(np.maximum(np.abs(r.Q_out), np.abs(r.Q_in)), min(abs(h["Q_steady"]) for h in r.holds))
+    true = float(np.max(np.maximum(np.abs(r.Q_out - fine.Q_out), np.abs(r.Q_in - fine.Q_in)) / scale))
+    assert true <= r.estimated_rel_error <= 1e-3

@@ -189,6 +189,17 @@ def _steady_flows(protocol: Protocol, g, wall_obj, opts, elastic_law, permeabili
     return table.__getitem__
 
 
+def _at_jumps(times, protocol: Protocol):
+    """Which of ``times`` are a jump's instant, within rounding (a uniform grid's ``t_end k/n`` lands an ulp or
+    two beside a knot summed from the holds): there the outflow is unbounded in the continuum model."""
+    jumps = protocol.jump_times()
+    if jumps.size == 0:
+        return np.zeros(np.shape(times), dtype=bool)
+    k = np.clip(np.searchsorted(jumps, times), 1, jumps.size) - 1
+    near = np.minimum(np.abs(times - jumps[k]), np.abs(times - jumps[np.minimum(k + 1, jumps.size - 1)]))
+    return near <= 1e-12 * np.maximum(np.abs(times), 1.0)
+
+
 def _default_times(protocol: Protocol, n_per_hold: int = 60):
     """Log-spaced times after every knot (where the fast part of a transient is) and uniform ones."""
     ts = [np.linspace(0.0, protocol.t_end, 4 * n_per_hold + 1)]
@@ -197,7 +208,7 @@ def _default_times(protocol: Protocol, n_per_hold: int = 60):
         ts.append(ta + np.geomspace(1e-4 * span, span, n_per_hold))
     t = np.unique(np.concatenate(ts))
     t = t[(t >= 0) & (t <= protocol.t_end)]
-    return t[~np.isin(t, protocol.jump_times())]
+    return t[~_at_jumps(t, protocol)]
 
 
 def simulate(
@@ -311,7 +322,7 @@ def simulate(
         scale = np.maximum(np.maximum(np.abs(hist["Q_out"]), np.abs(hist["Q_in"])), qs)
         floor = 1e-300
         d = np.maximum(np.abs(hist["Q_out"] - coarse["Q_out"]), np.abs(hist["Q_in"] - coarse["Q_in"]))
-        d[np.isin(times, protocol.jump_times())] = 0.0  # the instant of a jump: Q_out is unbounded there
+        d[_at_jumps(times, protocol)] = 0.0  # the instant of a jump: Q_out is unbounded there
         est = float(np.max(d / np.maximum(scale, floor)))
     unloading = [k + 1 for k, h in enumerate(holds) if h["unloading"]]
     bal = hist["volume_change"] - (hist["fluid_in"] - hist["fluid_expelled"])
