@@ -99,11 +99,10 @@ def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: 
             span = t_balance[i0:i1][use]
             labels = np.unique(seg[use])
             if n >= min_samples and n > labels.size + 1:
-                tt, mm, ss = t_balance[i0:i1][use], mass[i0:i1][use], seg[use]
+                tt, mm, ss = span, mass[i0:i1][use], seg[use]
                 fit = fit_rate(tt, mm, ss)
                 q, se = fit.slope / rho, fit.stderr / rho
-                r = mm - fit.slope * tt - fit.intercepts[np.searchsorted(labels, ss)]
-                noise.append((len(rows), *huber_sums(r, fit.scale), n - 1 - labels.size, (1 + fit.rho) / (1 - fit.rho)))
+                noise.append((len(rows), fit))
             else:
                 flags.append("too-few")
             if stitched.emptied(seg[use], a, b):
@@ -118,20 +117,6 @@ def bin_rates(steps, t_balance, mass, stitched, status_overload, rho, *, first: 
     return rows
 
 
-def huber_sums(r, scale, c: float | None = None) -> tuple:
-    """``(sum psi(r)^2, points inside the Huber corner, points)`` of one fit's residuals ``r`` (psi clips at
-    ``c * scale``; all inside for a zero scale): the pieces of :func:`beadflow.lab.steps.fit_rate`'s noise
-    variance ``sum psi^2 / dof / (inside / points)^2``, which :func:`_pool_noise` pools over the bins."""
-    from beadflow.lab.steps import HUBER_C
-
-    r = np.asarray(r, dtype=float)
-    if not scale > 0:
-        return float(r @ r), r.size, r.size
-    cut = (HUBER_C if c is None else c) * scale
-    e = np.clip(r, -cut, cut)
-    return float(e @ e), int(np.sum(np.abs(r) <= cut)), r.size
-
-
 def _pool_noise(rows, noise):
     """One noise level per run: each bin's standard error is the run's pooled noise times the bin's own design
     factor. :func:`~beadflow.lab.steps.fit_rate` gives a bin ``sqrt(s2 (X'X)^-1 a)`` with its own Huber variance
@@ -140,17 +125,14 @@ def _pool_noise(rows, noise):
     median. A bin of ten readings estimates its own scatter to some 25% (and its Huber corner's share in steps of
     a tenth): weights that noisy let a fit chase the bins whose scatter happened to come out small, and make
     its chi-square and profile too large."""
-    psi2 = np.array([x[1] for x in noise])
-    inside = np.array([x[2] for x in noise], dtype=float)
-    points = np.array([x[3] for x in noise], dtype=float)
-    dof = np.array([x[4] for x in noise], dtype=float)
-    ar = np.array([x[5] for x in noise])
+    fits = [fit for _, fit in noise]
+    psi2, inside, points, dof = (np.array([getattr(f, k) for f in fits], dtype=float) for k in ("psi2", "inside", "n", "dof"))
     s2_pool = psi2.sum() / dof.sum() / (inside.sum() / points.sum()) ** 2
+    ar = [(1 + f.rho) / (1 - f.rho) for f in fits]
     ar_pool = float(np.median(ar))
-    for (i, s, k, n, d, a) in noise:
-        s2 = s / d / max(k / n, 1.0 / n) ** 2
-        if s2 > 0 and s2_pool > 0:
-            rows[i]["q_stderr_m3_per_s"] *= float(np.sqrt(s2_pool / s2 * ar_pool / a))
+    for (i, fit), a in zip(noise, ar):
+        if fit.s2 > 0 and s2_pool > 0:
+            rows[i]["q_stderr_m3_per_s"] *= float(np.sqrt(s2_pool / fit.s2 * ar_pool / a))
 
 
 def usable(table) -> np.ndarray:
@@ -183,4 +165,4 @@ def ls_slope(t, V, groups: int) -> np.ndarray:
     return np.sum(dt * (V - V.mean(axis=1, keepdims=True)), axis=1) / np.sum(dt * dt, axis=1)
 
 
-__all__ = ["COLUMNS", "EXCLUDING", "step_bins", "bin_rates", "huber_sums", "usable", "ls_slope"]
+__all__ = ["COLUMNS", "EXCLUDING", "step_bins", "bin_rates", "usable", "ls_slope"]

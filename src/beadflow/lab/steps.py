@@ -314,6 +314,12 @@ class RateFit:
         Robust (MAD) scale of the residuals.
     rho : float
         Lag-1 autocorrelation of the residuals, which widens ``stderr`` by ``sqrt((1 + rho)/(1 - rho))``.
+    psi2, inside, dof : float, int, int
+        The pieces of the noise variance ``s2 = psi2 / dof / max(inside / n, 1 / n)^2``: the sum of the clipped
+        residuals' squares, the points inside the Huber corner and ``n`` less the fitted parameters (a zero
+        scale: the plain sum of squares, every point inside). :func:`beadflow.lab.bins.bin_rates` pools them.
+    s2 : float
+        That noise variance (``stderr^2 = s2 (X'X)^-1 (1 + rho)/(1 - rho)``).
     """
 
     slope: float
@@ -322,6 +328,10 @@ class RateFit:
     n: int
     scale: float
     rho: float
+    psi2: float
+    inside: int
+    dof: int
+    s2: float
 
 
 def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 50) -> RateFit:
@@ -367,18 +377,16 @@ def fit_rate(t, y, segment=None, *, c: float = HUBER_C, max_iter: int = 50) -> R
         w = w_new
         if done:
             break
-    if scale > 0:
-        e = np.clip(r, -c * scale, c * scale)
-        dpsi = max(float(np.mean(np.abs(r) <= c * scale)), 1.0 / n)
-        s2 = float(e @ e) / (n - p) / dpsi**2
-    else:
-        e = r
-        s2 = float(r @ r) / (n - p)
+    e = np.clip(r, -c * scale, c * scale) if scale > 0 else r
+    inside = int(np.sum(np.abs(r) <= c * scale)) if scale > 0 else n
+    psi2 = float(e @ e)
+    s2 = psi2 / (n - p) / max(inside / n, 1.0 / n) ** 2
     cov = np.linalg.pinv(X.T @ X)
     rho = _lag1(e, inv)
     stderr = float(np.sqrt(max(s2 * cov[0, 0] * (1.0 + rho) / (1.0 - rho), 0.0)))
     intercepts = beta[1:] - beta[0] * t0
-    return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, rho=rho)
+    return RateFit(slope=float(beta[0]), stderr=stderr, intercepts=intercepts, n=n, scale=scale, rho=rho, psi2=psi2,
+                   inside=inside, dof=n - p, s2=s2)
 
 
 def _weighted_ls(X, y, w):
