@@ -123,8 +123,12 @@ class _Column:
         return st
 
     # -- state conversions (the state is e = J - 1: J(Phi) = 1, so small compactions keep full precision)
-    def phi_of_e(self, e):
-        return self.Phi + (1.0 - self.Phi) * e / (1.0 + e)
+    def delta_of_e(self, e, out=None):
+        """``phi - Phi = (1 - Phi) e/(1 + e)`` (into ``out`` if given): the one conversion the fluxes, the end
+        flows and the histories share (the same operations, so their porosities agree to the bit)."""
+        out = np.divide(e, 1.0 + e, out=out)
+        out *= 1.0 - self.Phi
+        return out
 
     def e_of_phi(self, phi):
         return (phi - self.Phi) / (1.0 - phi)
@@ -197,9 +201,7 @@ class _Column:
         dx = np.empty(e.shape[:-1] + (self.N + 2,))  # phi - Phi at the outlet, the centres and the inlet
         dx[..., 0] = ld.d_out
         dx[..., -1] = 0.0
-        delta = dx[..., 1:-1]
-        np.divide(e, 1.0 + e, out=delta)
-        delta *= 1.0 - Phi
+        self.delta_of_e(e, out=dx[..., 1:-1])
         if self.pin_in is not None:
             for i, o in zip(self.pin_in, self.pin_out):
                 dx[..., i] = 0.0
@@ -259,17 +261,12 @@ class _Column:
         e = np.asarray(e, dtype=float)
         P = np.asarray(P, dtype=float)
         varphi, d_out, _ = self.outlet(P)
-        hf = None
         if self.coupled:
-            delta = np.divide(e, 1.0 + e)
-            delta *= 1.0 - self.Phi
-            hf = self.forcing(self.Phi + delta, varphi)
-        ends = []
-        for j, ej in ((0, e[..., 0]), (-1, e[..., -1])):
-            d = np.divide(ej, 1.0 + ej)
-            d *= 1.0 - self.Phi
-            ends.append((j, d_out, d) if j == 0 else (j, d, np.zeros_like(d)))
-        return tuple(-self._end_flux(j, dl, dr, P, hf) for j, dl, dr in ends)
+            delta = self.delta_of_e(e)
+            first, last, hf = delta[..., 0], delta[..., -1], self.forcing(self.Phi + delta, varphi)
+        else:
+            first, last, hf = self.delta_of_e(e[..., 0]), self.delta_of_e(e[..., -1]), None
+        return -self._end_flux(0, d_out, first, P, hf), -self._end_flux(-1, last, np.zeros_like(last), P, hf)
 
     def _end_flux(self, j, dl, dr, P, hf=None):
         """The flux across interval ``j`` from ``phi - Phi`` at its ends, for many states (rows); ``hf``: the
