@@ -73,24 +73,14 @@ def save_figure(fig, path, dpi: int = 150, tag: str | None = None) -> Path:
 
 
 def png_tag(png: bytes) -> str | None:
-    """The drawing tag a PNG was saved with (:func:`save_figure`), or None (no tag, or not a PNG)."""
-    import struct
-    import zlib
+    """The drawing tag a PNG was saved with (:func:`save_figure`), or None (no tag, not a PNG, or cut short)."""
+    from PIL import Image, UnidentifiedImageError
 
-    if not png.startswith(b"\x89PNG\r\n\x1a\n"):
+    try:
+        with Image.open(io.BytesIO(png)) as im:  # reads the header and text chunks, not the pixels
+            return im.info.get(TAG_KEY) if im.format == "PNG" else None
+    except (OSError, SyntaxError, ValueError, UnidentifiedImageError):
         return None
-    k, key = 8, TAG_KEY.encode("latin-1") + b"\0"
-    while k + 8 <= len(png):
-        (n,), kind = struct.unpack(">I", png[k:k + 4]), png[k + 4:k + 8]
-        data = png[k + 8:k + 8 + n]
-        if kind == b"tEXt" and data.startswith(key):
-            return data[len(key):].decode("latin-1")
-        if kind == b"zTXt" and data.startswith(key):
-            return zlib.decompress(data[len(key) + 1:]).decode("latin-1")
-        if kind in (b"IDAT", b"IEND"):
-            return None
-        k += 12 + n
-    return None
 
 
 def render_in_background(fig, fmt: str = "svg", dpi: int = 150):
