@@ -16,7 +16,6 @@ model evaluations. Quote the machine load (printed) with the times.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import statistics
@@ -28,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, guarded_row, read_rows, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, parser, read_rows, seeds_of  # noqa: E402
 
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval, study_row  # noqa: E402
 
@@ -98,13 +97,9 @@ def _true(v) -> bool:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default="1-100")
+    ap = parser(__doc__, "1-100", ROOT / "bench-out" / "coverage_relaxation.csv")
     ap.add_argument("--factors", default="1.0,1.5")
-    ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--profiles", default="k_factor", help="profiled parameters (k_factor,Phi,E_s_Pa)")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "coverage_relaxation.csv")
-    ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
     args = ap.parse_args(argv)
     rows = read_rows(args.out)
     if not args.table_only:

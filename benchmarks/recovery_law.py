@@ -14,7 +14,6 @@ bounds, the counts a calibrated 95 % interval gives with probability 99 % (binom
 """
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
@@ -25,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from studies import append_rows, guarded_row, read_rows, seeds_of  # noqa: E402
+from studies import append_rows, guarded_row, parser, read_rows, seeds_of  # noqa: E402
 
 from tests.fit.law_runs import TRUE_N, study_row, summary  # noqa: E402
 from tests.fit.relaxation_runs import binomial_bounds, proportion_interval  # noqa: E402
@@ -66,12 +65,8 @@ def table(rows) -> str:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default="1-60")
+    ap = parser(__doc__, "1-60", ROOT / "bench-out" / "recovery_law.csv")
     ap.add_argument("--n", type=float, default=TRUE_N, help="true stiffness exponent")
-    ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--out", type=Path, default=ROOT / "bench-out" / "recovery_law.csv")
-    ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
     args = ap.parse_args(argv)
     rows = read_rows(args.out)
     if not args.table_only:

@@ -2,6 +2,7 @@
 the resumable CSV, one row appended per finished fit (a rerun skips the rows already there)."""
 from __future__ import annotations
 
+import argparse
 import csv
 import os
 import tempfile
@@ -17,6 +18,17 @@ def seeds_of(text: str) -> list:
         a, _, b = part.partition("-")
         out += list(range(int(a), int(b or a) + 1))
     return out
+
+
+def parser(doc: str, seeds: str, out: Path) -> argparse.ArgumentParser:
+    """The options every seed study takes: ``--seeds`` (default ``seeds``), ``--jobs``, ``--out`` (its CSV,
+    default ``out``) and ``--table-only``; a study adds its own."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--seeds", default=seeds)
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=out)
+    ap.add_argument("--table-only", action="store_true", help="print the table of the rows in --out")
+    return ap
 
 
 def read_rows(out: Path) -> list:
