@@ -182,3 +182,63 @@ def test_page_text_lines_sit_where_top_anchored_texts_would():
         ref = pg.fig.text(5.0 / A4[0], top / A4[1], cell, fontsize=7.5, ha="right", va="top", parse_math=False)
         pg.fig.set_dpi(72)
         assert abs(pg.words.texts()[-1].get_window_extent(renderer).x1 - ref.get_window_extent(renderer).x1) <= 0.3
+
+
+#: Characters the report's text carries beyond ASCII (units, uncertainties, the paper's symbols).
+SYMBOLS = "χ² ± Φ Δ ≤ ≥ φ μ κ σ ε · × ° − √ ≈ → Å ü"
+
+
+def _symbol_document():
+    rows = [[f"Φ = 0.15 ± 0.01 ({k})", "χ²/ν ≤ 1.2", "Δp = 50 mbar", "yes"] for k in range(3)]
+    rows += [["Φ = 0.15 ± 0.01 (0)", "χ²/ν ≤ 1.2", "Δp = 50 mbar", "no"]] * 30  # lines drawn many times
+    s = Section("Symbols Φ, χ² and Δ", anchor="symbols")
+    s.add(Text(f"every symbol: {SYMBOLS}")).add(Text(f"{SYMBOLS} again", flag="warning:"))
+    s.add(Heading(f"heading {SYMBOLS}")).add(Pre(f"mono {SYMBOLS}\n" * 3))
+    s.add(Table(["quantity (Φ)", "χ² test", "Δp", "ok"], rows, left=("quantity (Φ)",), marked=("ok",)))
+    s.add(Table(["Φ"] * 12, [["0.149983 ± 0.000024"] * 12] * 3))  # a table set at a smaller size
+    return f"Report {SYMBOLS}", [s], f"campaign {SYMBOLS}"
+
+
+def _pdf_of(pages) -> bytes:
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    buf = io.BytesIO()
+    with PdfPages(buf, metadata={"CreationDate": None, "ModDate": None}) as pdf:
+        for fig in pages:
+            pdf.savefig(fig)
+    return buf.getvalue()
+
+
+def test_replayed_lines_write_the_bytes_the_pdf_backend_writes():
+    """A line drawn again by its recorded operators: the whole PDF byte for byte as when the PDF backend
+    draws every line itself (replays off), with symbols from several font subsets, bold, monospace, colours."""
+    doc = _symbol_document()
+    replayed = layout_pdf(*doc)
+    plain = layout_pdf(*doc)
+    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
+    for a in texts:
+        a.replays = None
+    lines = [it[2:6] for a in texts for it in a.items]
+    assert len(lines) - len(set(lines)) > 50  # the document repeats lines, in several sizes
+    pdf = _pdf_of(replayed)
+    assert pdf == _pdf_of(plain)
+    tails = replayed[0].artists[0].replays.tails
+    assert len(tails) == len({ln for ln in lines if ln[0]}) and all(tails.values())  # every line replayable
+
+
+@pytest.mark.skipif(shutil.which("pdftotext") is None, reason="pdftotext (poppler-utils) is not installed")
+def test_pdftotext_reads_every_symbol_of_every_line(tmp_path):
+    """Each line's text, Greek letters, ±, ², ≤ and the rest, comes back from the PDF as it was given,
+    also where a line is a replay (the table's repeated rows)."""
+    title, sections, subtitle = _symbol_document()
+    path = tmp_path / "s.pdf"
+    path.write_bytes(render_pdf(title, sections, subtitle))
+    out = subprocess.run(["pdftotext", "-layout", str(path), "-"], capture_output=True, text=True,
+                         check=True).stdout
+    flat = _flat(out)
+    for needle in (f"Report {SYMBOLS}", f"every symbol: {SYMBOLS}", f"warning: {SYMBOLS} again",
+                   f"heading {SYMBOLS}", f"mono {SYMBOLS}", "Δp = 50 mbar", "0.149983 ± 0.000024"):
+        assert needle in flat, needle
+    assert out.count("χ²/ν ≤ 1.2") == 33 and out.count("Φ = 0.15 ± 0.01 (0)") == 31
+    fonts = subprocess.run(["pdffonts", str(path)], capture_output=True, text=True, check=True).stdout
+    assert "DejaVuSans" in fonts and "DejaVuSans-Bold" in fonts and "DejaVuSansMono" in fonts

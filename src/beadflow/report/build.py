@@ -211,11 +211,13 @@ class _Pages:
         self.pages = []
         self.width = A4[0] - 2 * MARGIN
         self._widths = {}
+        self._fonts = {}
+        self.replays = _Replays()
         self._new_page()
 
     def _new_page(self):
         self.fig = new_figure(A4)
-        self.words = self.fig.add_artist(PageText())
+        self.words = self.fig.add_artist(PageText(self.replays))
         self.pages.append(self.fig)
         self.y = A4[1] - MARGIN  # inches from the bottom
 
@@ -229,18 +231,27 @@ class _Pages:
         return 1.01 * em * size * PT
 
     def _word_width(self, word: str, family, weight) -> float:
-        """Width of ``word`` in ems (cached on the pages)."""
+        """Width of ``word`` in ems (cached on the pages, as is the font of each family and weight)."""
         key = (word, family, weight)
         if key not in self._widths:
-            from matplotlib import font_manager, ft2font
+            from matplotlib import ft2font
 
-            prop = font_manager.FontProperties(family=family, size=REF_SIZE, weight=weight)
-            font = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+            font = self._font(family, weight)
             font.clear()
             font.set_size(REF_SIZE, 72)
             font.set_text(word or " ", 0.0, flags=ft2font.LoadFlags.NO_HINTING)
             self._widths[key] = font.get_width_height()[0] / 64 / REF_SIZE
         return self._widths[key]
+
+    def _font(self, family, weight):
+        """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
+        key = (family, weight)
+        if key not in self._fonts:
+            from matplotlib import font_manager
+
+            prop = font_manager.FontProperties(family=family, size=REF_SIZE, weight=weight)
+            self._fonts[key] = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+        return self._fonts[key]
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
         """Greedy word wrap to ``width`` inches (measured); over-long words are broken by characters."""
@@ -401,12 +412,15 @@ class PageText(Artist):
     bottom-left corner) and drawn with its baseline one font ascent below the top, where a ``va="top"``
     Text puts it (the font's typographic ascender, as :meth:`matplotlib.text.Text._get_layout` takes it).
     :meth:`texts` gives the same lines as Text objects placed alike (for checks, not for drawing).
+    In a PDF, ``replays`` (shared by a document's pages) writes each line the PDF backend has drawn once
+    again by its bytes (see :class:`_Replays`).
     """
 
-    def __init__(self):
+    def __init__(self, replays: "_Replays | None" = None):
         super().__init__()
         self.items = []
         self._ascents = {}
+        self.replays = replays
 
     def add(self, x, top, text, size, family="sans-serif", weight="normal", color="black"):
         self.items.append((x, top, str(text), size, family, weight, color))
@@ -431,12 +445,17 @@ class PageText(Artist):
         dpi = self.figure.dpi
         renderer.open_group("page text", gid=self.get_gid())
         gc = renderer.new_gc()
+        pdf = self.replays is not None and _is_pdf(renderer)
         for x, top, text, size, family, weight, color in self.items:
             if not text:
                 continue
             prop, ascent = self._font(size, family, weight)
             gc.set_foreground(color)
-            renderer.draw_text(gc, x * dpi, top * dpi - ascent * dpi / 72, text, prop, 0.0, ismath=False)
+            at = (x * dpi, top * dpi - ascent * dpi / 72)
+            if pdf:
+                self.replays.draw(renderer, gc, at, text, (size, family, weight), prop)
+            else:
+                renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
         gc.restore()
         renderer.close_group("page text")
         self.stale = False
@@ -454,6 +473,71 @@ class PageText(Artist):
             t.set_figure(fig)
             out.append(t)
         return out
+
+
+def _is_pdf(renderer) -> bool:
+    from matplotlib.backends.backend_pdf import PdfFile
+
+    return isinstance(getattr(renderer, "file", None), PdfFile)
+
+
+class _Tape:
+    """A stand-in for a PDF file's current stream that keeps what is written to it."""
+
+    def __init__(self):
+        self.parts = []
+
+    def write(self, data):
+        self.parts.append(data)
+
+    def take(self) -> bytes:
+        out, self.parts = b"".join(self.parts), []
+        return out
+
+
+class _Replays:
+    """The PDF operators of each line of text the PDF backend has drawn, kept per PDF file to be written
+    again where the same line (text, size, font) comes back, at another place.
+
+    :meth:`RendererPdf.draw_text` lays a line out glyph by glyph (most of a report's PDF time) and writes
+    ``q``, the line's placement ``1 0 -0 1 x y cm``, then operators that do not depend on the place (the
+    font, glyph codes and kerns, relative to that matrix; the glyphs' subset codes and font names are fixed
+    for the file once used). The first drawing of a line is the backend's own, recorded; a later one writes
+    the backend's placement for its place and the recorded rest, the bytes ``draw_text`` would write there.
+    A recording that does not start with that placement (another backend version) is not replayed.
+    """
+
+    def __init__(self):
+        self.file = None
+        self.tails = {}
+
+    def draw(self, renderer, gc, at, text, key, prop):
+        from matplotlib.backends.backend_pdf import Op
+
+        file = renderer.file
+        if file is not self.file:
+            self.file, self.tails = file, {}
+        renderer.check_gc(gc, gc.get_rgb())  # what draw_text does first: its own check then writes nothing
+        tail = self.tails.get((text, key))
+        if tail is None:
+            tape, stream = _Tape(), file.currentstream
+            file.currentstream = tape
+            try:
+                file.output(Op.gsave)
+                file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+                head = tape.take()
+                renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
+            finally:
+                file.currentstream = stream
+            drawn = tape.take()
+            file.write(drawn)
+            self.tails[(text, key)] = drawn[len(head):] if drawn.startswith(head) else False
+        elif tail is False:
+            renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
+        else:
+            file.output(Op.gsave)
+            file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+            file.write(tail)
 
 
 def _rect(x, y, w, h, fig):
