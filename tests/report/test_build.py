@@ -5,6 +5,7 @@ import io
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from beadflow.plotting import subplots
@@ -12,6 +13,7 @@ from beadflow.report import build
 from beadflow.report.build import (
     A4,
     MARGIN,
+    PageImage,
     PageText,
     Figure,
     Heading,
@@ -98,7 +100,7 @@ def _text_boxes(fig):
 def test_pdf_pages_keep_every_text_inside_the_page():
     pages = layout_pdf(*document())
     assert len(pages) >= 2
-    n = 0
+    n = images = 0
     for fig in pages:
         assert tuple(fig.get_size_inches()) == pytest.approx(A4)
         fig.set_dpi(72)  # as the PDF backend draws it
@@ -108,10 +110,11 @@ def test_pdf_pages_keep_every_text_inside_the_page():
             n += 1
             assert bb.x0 >= MARGIN * dpi - tol and bb.x1 <= box.x1 - MARGIN * dpi + tol, (text, bb, box)
             assert bb.y0 >= box.y0 and bb.y1 <= box.y1, (text, bb, box)
-        for ax in fig.axes:  # the figures too
-            bb = ax.get_window_extent()
+        for im in [a for a in fig.artists if isinstance(a, PageImage)]:  # the figures too
+            bb = im.get_window_extent()
             assert box.x0 - 0.5 <= bb.x0 and bb.x1 <= box.x1 + 0.5 and box.y0 - 0.5 <= bb.y0 and bb.y1 <= box.y1 + 0.5
-    assert n > 30
+            images += 1
+    assert n > 30 and images == 1
 
 
 def _pdf_text(pdf: bytes) -> str:
@@ -242,3 +245,78 @@ def test_pdftotext_reads_every_symbol_of_every_line(tmp_path):
     assert out.count("χ²/ν ≤ 1.2") == 33 and out.count("Φ = 0.15 ± 0.01 (0)") == 31
     fonts = subprocess.run(["pdffonts", str(path)], capture_output=True, text=True, check=True).stdout
     assert "DejaVuSans" in fonts and "DejaVuSans-Bold" in fonts and "DejaVuSansMono" in fonts
+
+
+def _flag_png() -> bytes:
+    """A 60 x 40 pixel image that shows its orientation: red above blue, a green block at the top left."""
+    from PIL import Image
+
+    px = np.zeros((40, 60, 3), np.uint8)
+    px[:20] = (220, 30, 30)
+    px[20:] = (30, 30, 220)
+    px[:10, :10] = (30, 200, 30)
+    buf = io.BytesIO()
+    Image.fromarray(px).save(buf, format="png")
+    return buf.getvalue(), px
+
+
+def _flag_document():
+    png, px = _flag_png()
+    s = Section("Image", anchor="image").add(Text("above the image")).add(Figure("flag", png, "the flag"))
+    return ("Images", [s], ""), px
+
+
+def _page_box(fig, dpi):
+    """The page image's rectangle in pixels of a ``dpi`` rendering, rows from the top: (top, bottom, left, right)."""
+    (im,) = [a for a in fig.artists if isinstance(a, PageImage)]
+    x, y, w, h = im.box
+    return round((A4[1] - y - h) * dpi), round((A4[1] - y) * dpi), round(x * dpi), round((x + w) * dpi)
+
+
+def _check_flag(page, box, where):
+    top, bottom, left, right = box
+    h, w = bottom - top, right - left
+    assert h > 100 and w > 100, where
+
+    def at(fy, fx):  # the page's colour at a fraction of the image's height and width
+        return tuple(int(c) for c in page[top + int(fy * h), left + int(fx * w)][:3])
+
+    def near(c, ref):
+        return max(abs(a - b) for a, b in zip(c, ref)) <= 12
+
+    assert near(at(0.05, 0.05), (30, 200, 30)), (where, at(0.05, 0.05))  # green: top left
+    assert near(at(0.3, 0.8), (220, 30, 30)) and near(at(0.05, 0.5), (220, 30, 30)), where  # red: top
+    assert near(at(0.7, 0.2), (30, 30, 220)) and near(at(0.95, 0.95), (30, 30, 220)), where  # blue: bottom
+    assert near(tuple(int(c) for c in page[max(top - 6, 0), left + w // 2][:3]), (255, 255, 255)), where
+    assert near(tuple(int(c) for c in page[bottom + 6, left + w // 2][:3]), (255, 255, 255)), where
+
+
+@pytest.mark.skipif(shutil.which("pdfimages") is None or shutil.which("pdftoppm") is None,
+                    reason="pdfimages and pdftoppm (poppler-utils) are not installed")
+def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path):
+    """The PDF holds the figure's own pixels (pdfimages gives them back unchanged) and poppler paints them
+    over the rectangle the layout gave, the right way up: green top left, red above blue, margins white."""
+    from PIL import Image
+
+    doc, px = _flag_document()
+    path = tmp_path / "f.pdf"
+    path.write_bytes(render_pdf(*doc))
+    subprocess.run(["pdfimages", "-png", str(path), str(tmp_path / "img")], check=True)
+    (embedded,) = sorted(tmp_path.glob("img-*.png"))
+    # stored bottom row first under a matrix that flips it, as matplotlib's PDF backend stores every image
+    assert np.array_equal(np.asarray(Image.open(embedded).convert("RGB")), px[::-1])
+    subprocess.run(["pdftoppm", "-r", "72", "-png", "-singlefile", str(path), str(tmp_path / "page")], check=True)
+    page = np.asarray(Image.open(tmp_path / "page.png").convert("RGB"))
+    _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), "pdf")
+
+
+def test_a_page_drawn_by_agg_shows_the_figure_upright_where_the_pdf_does():
+    """A renderer that does not scale images (Agg) gets the figure resampled, in the same place and way up."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    doc, _ = _flag_document()
+    fig = layout_pdf(*doc)[0]
+    fig.set_dpi(50)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    _check_flag(np.asarray(canvas.buffer_rgba()), _page_box(fig, 50), "agg")

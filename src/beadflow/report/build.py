@@ -211,6 +211,7 @@ class _Pages:
         self.pages = []
         self.width = A4[0] - 2 * MARGIN
         self._widths = {}
+        self._ems = {}
         self._fonts = {}
         self.replays = _Replays()
         self._new_page()
@@ -224,10 +225,14 @@ class _Pages:
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
         """Width in inches of ``text`` at ``size`` points, as the PDF draws it: the sum of its words' widths,
         each measured once per font (unhinted, as the PDF backend lays text out, with its font fallbacks)
-        at :data:`REF_SIZE` and scaled to ``size`` (unhinted widths are proportional to the size), plus 1%."""
-        words = str(text).split(" ")
-        em = (sum(self._word_width(w, family, weight) for w in words)
-              + (len(words) - 1) * self._word_width(" ", family, weight))
+        at :data:`REF_SIZE` and scaled to ``size`` (unhinted widths are proportional to the size), plus 1%.
+        The sum (in ems) is kept per text and font."""
+        key = (text, family, weight)
+        em = self._ems.get(key)
+        if em is None:
+            words = str(text).split(" ")
+            em = self._ems[key] = (sum(self._word_width(w, family, weight) for w in words)
+                                   + (len(words) - 1) * self._word_width(" ", family, weight))
         return 1.01 * em * size * PT
 
     def _word_width(self, word: str, family, weight) -> float:
@@ -395,9 +400,7 @@ class _Pages:
                 w, h = w * h2 / h, h2
             else:
                 self._new_page()
-        ax = self.fig.add_axes([(MARGIN + (self.width - w) / 2) / A4[0], (self.y - h) / A4[1], w / A4[0], h / A4[1]])
-        ax.imshow(img, interpolation="none")
-        ax.set_axis_off()
+        self.fig.add_artist(PageImage(img, (MARGIN + (self.width - w) / 2, self.y - h, w, h)))
         self.y -= h + 0.08
         self.lines(cap, size, color="#51606d")
         self.y -= 0.1
@@ -473,6 +476,48 @@ class PageText(Artist):
             t.set_figure(fig)
             out.append(t)
         return out
+
+
+class PageImage(Artist):
+    """A report figure's pixels on a page: ``rgb`` (rows from the top, 8-bit RGB) over the rectangle ``box``
+    = (left, bottom, width, height), inches from the page's bottom-left corner.
+
+    A renderer that scales images (the PDF's) gets the pixels as they are, every one kept, under the matrix
+    that stretches them over the rectangle, as an ``imshow(rgb, interpolation="none")`` on axes filling the
+    rectangle would draw them, without building the axes. Another (Agg) gets them resampled to its pixels
+    (nearest pixel).
+    """
+
+    def __init__(self, rgb, box):
+        super().__init__()
+        self.rgb = rgb
+        self.box = tuple(box)
+
+    def get_window_extent(self, renderer=None):
+        from matplotlib.transforms import Bbox
+
+        x, y, w, h = (v * self.figure.dpi for v in self.box)
+        return Bbox.from_bounds(x, y, w, h)
+
+    def draw(self, renderer):
+        if not self.get_visible():
+            return
+        from matplotlib.transforms import Affine2D
+
+        x, y, w, h = (v * self.figure.dpi for v in self.box)
+        gc = renderer.new_gc()
+        if renderer.option_scale_image():  # the unit square onto the rectangle, first row at the top
+            renderer.draw_image(gc, x, y, self.rgb, Affine2D(np.array([[w, 0, 0], [0, -h, h], [0, 0, 1.0]])))
+        else:
+            x0, y0 = round(x), round(y)
+            nx, ny = max(round(x + w) - x0, 1), max(round(y + h) - y0, 1)
+            rows = ((np.arange(ny) + 0.5) * self.rgb.shape[0] / ny).astype(int)
+            cols = ((np.arange(nx) + 0.5) * self.rgb.shape[1] / nx).astype(int)
+            px = self.rgb[rows[::-1]][:, cols]  # rows from the bottom, as draw_image takes them without a matrix
+            rgba = np.concatenate([px, np.full(px.shape[:2] + (1,), 255, np.uint8)], axis=2)
+            renderer.draw_image(gc, x0, y0, rgba)
+        gc.restore()
+        self.stale = False
 
 
 def _is_pdf(renderer) -> bool:
