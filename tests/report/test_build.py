@@ -229,6 +229,31 @@ def test_replayed_lines_write_the_bytes_the_pdf_backend_writes():
     assert len(tails) == len({ln for ln in lines if ln[0]}) and all(tails.values())  # every line replayable
 
 
+def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
+    """Where draw_text does not start a line with ``q`` and the line's placement (another matplotlib), every
+    line is the backend's own drawing: as many draw_text calls as lines, the PDF as with replays off."""
+    from matplotlib.backends.backend_pdf import Op, RendererPdf
+
+    real, calls = RendererPdf.draw_text, []
+
+    def other(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        calls.append(s)
+        self.check_gc(gc, gc.get_rgb())
+        self.file.output(Op.gsave, Op.grestore)  # an empty group first: not the placement replays expect
+        return real(self, gc, x, y, s, prop, angle, ismath, mtext)
+
+    monkeypatch.setattr(RendererPdf, "draw_text", other)
+    doc = _symbol_document()
+    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
+    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
+    for a in texts:
+        a.replays = None
+    assert _pdf_of(replayed) == _pdf_of(plain)
+    drawn = sum(1 for a in texts for it in a.items if it[2])
+    assert len(calls) == 2 * drawn + 2 * len(plain)  # every line of both documents, and the page numbers
+    assert not any(replayed[0].artists[0].replays.tails.values())
+
+
 @pytest.mark.skipif(shutil.which("pdftotext") is None, reason="pdftotext (poppler-utils) is not installed")
 def test_pdftotext_reads_every_symbol_of_every_line(tmp_path):
     """Each line's text, Greek letters, ±, ², ≤ and the rest, comes back from the PDF as it was given,
