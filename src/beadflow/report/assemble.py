@@ -20,6 +20,7 @@ from urllib.parse import urlsplit, urlunsplit
 import numpy as np
 import pandas as pd
 
+from beadflow.model.options import DEFAULT_RTOL
 from beadflow.model.result import STRAIN_LIMIT
 from beadflow.provenance import record, strip_volatile
 from beadflow.report import figures
@@ -321,9 +322,18 @@ def solver_section(c: Campaign) -> Section:
     sec.add(Text(f"The predicted curves were solved with the kirchhoff method at a requested relative accuracy of "
                  f"{number(c.settings['solver']['rtol'], 2)} ([solver] rtol). Re-solving the best-fit curve of each "
                  f"predicted run: largest estimated relative error {number(solver['max_estimated_rel_error'], 2)}, "
-                 f"largest difference from the paper's finite-difference scheme (newton-fd, its own tolerance 1e-4) "
-                 f"{number(solver['max_diff_newton_fd'], 2)}; {number(solver['elapsed_s']['per_point_ms'], 3)} ms a "
-                 f"point ({solver['n_points']} points, one solve each)."))
+                 f"{number(solver['elapsed_s']['per_point_ms'], 3)} ms a point ({solver['n_points']} points, one solve "
+                 f"each). The paper's finite-difference scheme (newton-fd, its own tolerance "
+                 f"{number(NEWTON_FD_TOL, 2)}) re-solves {solver['n_points_newton_fd']} of them, where either method "
+                 "works hardest (each curve's lowest, middle and highest pressure, and the point of largest estimated "
+                 "error at each resolution the kirchhoff solve used): largest difference "
+                 f"{number(solver['max_diff_newton_fd'], 2)}."))
+    worst = solver.get("worst_newton_fd")
+    if worst and worst["difference"] > DISAGREEMENT:
+        sec.add(Text(f"the two methods disagree: {worst['run']} at {number(float(c.units.pressure(worst['p_inlet_Pa'])), 4)} "
+                     f"{c.units.pressure_unit} differs by {number(worst['difference'], 2)}, more than "
+                     f"{number(DISAGREEMENT, 2)} (ten times newton-fd's tolerance); the prediction's flow rates may be "
+                     "wrong there.", flag="warning:"))
     return sec
 
 
@@ -575,14 +585,42 @@ def reproduce_commands(pl, git: dict) -> str:
     return "\n".join(lines)
 
 
+#: newton-fd's own tolerance in the solver check (its default grid tolerance on the L1 change of phi, 1e-4):
+#: the difference it leaves from an exact answer is its discretisation error, up to about that in Q.
+NEWTON_FD_TOL = DEFAULT_RTOL["newton-fd"]
+#: The solver check calls the two methods in disagreement where their flow rates differ by more than this
+#: (ten times newton-fd's own tolerance).
+DISAGREEMENT = 10 * NEWTON_FD_TOL
+
+
+def check_points(P, est, nodes) -> np.ndarray:
+    """The points of a curve the solver check re-solves with newton-fd (sorted indices): the lowest, middle
+    and highest pressure, and at each resolution the Kirchhoff solve used (``nodes``) its point of largest
+    estimated error ``est``, the hardest for that method.
+
+    A disagreement of the two methods comes from one of them going wrong where it works hardest (newton-fd:
+    the steepest profile, at the highest pressure; Kirchhoff: the largest error estimate at a resolution,
+    just before it needs the next one) or from a difference in the model they solve, which shows at every
+    pressure; the points in between lie on the same smooth curve of both."""
+    P, est, nodes = (np.asarray(x, dtype=float).ravel() for x in (P, est, nodes))
+    order = np.argsort(P, kind="stable")
+    pick = {int(order[0]), int(order[P.size // 2]), int(order[-1])}
+    for level in np.unique(nodes[np.isfinite(nodes)]):
+        at = np.flatnonzero((nodes == level) & np.isfinite(est))
+        if at.size:
+            pick.add(int(at[np.argmax(est[at])]))
+    return np.array(sorted(pick), dtype=int)
+
+
 def solver_check(c: Campaign) -> dict:
-    """Re-solve each predicted run's best-fit curve: error estimates, newton-fd difference, time."""
+    """Re-solve each predicted run's best-fit curve: error estimates and time (every step), and the
+    difference from newton-fd, the paper's scheme, at the steps :func:`check_points` picks."""
     from beadflow.lab.scene import Scene
     from beadflow.model.solve import solve
 
     fit, rtol = c.fit, c.settings["solver"]["rtol"]
-    errs, diffs, n, times = [], [], 0, []
-    for p in c.preds.values():
+    errs, diffs, n, n_fd, times, worst = [], [], 0, 0, [], None
+    for name, p in c.preds.items():
         scene = Scene.load(Path(p.summary["run"]["folder"]) / "run.toml")
         pr = p.table.loc[p.table["point"] == "step", "p_inlet_Pa"].to_numpy(float)
         opts = p.effects["ledgers"][0]["solve_options"]
@@ -596,14 +634,23 @@ def solver_check(c: Campaign) -> dict:
         r = solve(rtol=rtol, **kw)
         times.append(time.perf_counter() - t0)
         ok = np.asarray(r.status) == "ok"
-        errs.append(float(np.nanmax(np.asarray(r.estimated_rel_error)[ok])) if ok.any() else float("nan"))
-        if kw.get("bending", "on") == "on":
-            fd = solve(method="newton-fd", **kw)
-            both = ok & (np.asarray(fd.status) == "ok")
+        est = np.asarray(r.estimated_rel_error, dtype=float)
+        errs.append(float(np.nanmax(est[ok])) if ok.any() else float("nan"))
+        if kw.get("bending", "on") == "on" and ok.any():
+            at = np.flatnonzero(ok)[check_points(pr[ok], est[ok], np.asarray(r.nodes, dtype=float)[ok])]
+            sub = {k: (np.asarray(v)[at] if np.ndim(v) else v) for k, v in kw.items()}
+            fd = solve(method="newton-fd", rtol=NEWTON_FD_TOL, **sub)
+            both = np.asarray(fd.status) == "ok"
+            n_fd += int(at.size)
             if both.any():
-                diffs.append(float(np.max(np.abs(np.asarray(fd.Q)[both] / np.asarray(r.Q)[both] - 1))))
+                d = np.abs(np.asarray(fd.Q, dtype=float)[both] / np.asarray(r.Q, dtype=float)[at][both] - 1)
+                diffs.append(float(np.max(d)))
+                k = int(np.argmax(d))
+                if worst is None or d[k] > worst["difference"]:
+                    worst = {"run": name, "p_inlet_Pa": float(pr[at][both][k]), "difference": float(d[k])}
         n += int(np.size(pr))
     total = float(np.sum(times))
     return {"rtol": rtol, "max_estimated_rel_error": float(np.nanmax(errs)),
             "max_diff_newton_fd": float(np.max(diffs)) if diffs else float("nan"), "n_points": n,
+            "n_points_newton_fd": n_fd, "worst_newton_fd": worst,
             "elapsed_s": {"total": total, "per_point_ms": 1e3 * total / max(n, 1)}}
