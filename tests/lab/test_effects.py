@@ -103,7 +103,7 @@ def test_options_table_lists_allowed_values():
 
 
 def test_the_probes_are_solved_at_the_accuracy_the_decision_needs():
-    """By default the probes' rtol is PROBE_RTOL_SHARE of the tolerance (each influence known to 2e-3 of it):
+    """By default the probes' rtol is PROBE_RTOL_SHARE of the tolerance (each influence known to 2e-2 of it):
     the influences agree with probes at rtol 1e-9 to far inside the decision's margin, and a tolerance so
     small that the share would be below the solver's finest rtol still decides."""
     from beadflow.lab.effects import PROBE_RTOL_SHARE

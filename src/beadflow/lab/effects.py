@@ -18,8 +18,11 @@ from beadflow.model.options import DEFAULT_RTOL, EFFECTS, OPTIONS, SETTINGS, Opt
 SAFETY = 0.5
 #: The probes' solver accuracy, as a share of ``tolerance`` (when not given): each of the two flows of an
 #: influence is then within ``PROBE_RTOL_SHARE * tolerance`` of its exact value, so an influence is known
-#: to ``2e-3`` of the tolerance, far inside the margin ``SAFETY * tolerance`` of the decision.
-PROBE_RTOL_SHARE = 1e-3
+#: to ``2e-2`` of the tolerance, far inside the margin ``SAFETY * tolerance`` of the decision. (At the
+#: default tolerance, rtol 1e-5: the example sleeve's influences are then within 1.2e-11 relative of those at
+#: 1e-6, and its ``T -> 0`` membrane of the bending rule, whose layer maps converge to ``1e-3 rtol``, costs
+#: half as much.)
+PROBE_RTOL_SHARE = 1e-2
 
 _RULES = {
     "wall_compliance": "elastic sleeve (membrane model) instead of a rigid tube, where |Q_membrane - Q_rigid|/Q "
@@ -223,9 +226,9 @@ def decide_effects(P, L=0.0, S=None, T=None, Phi=0.05, *, policy=None, tolerance
     tolerance : float
         Relative change of Q below which ``auto`` leaves an effect out.
     rtol : float, optional
-        Solver tolerance for the probes; default :data:`PROBE_RTOL_SHARE` ``* tolerance`` (1e-6 at the
+        Solver tolerance for the probes; default :data:`PROBE_RTOL_SHARE` ``* tolerance`` (1e-5 at the
         default tolerance), the accuracy the decision needs (the ``bending`` rule's ``T -> 0`` membrane
-        costs about four times more at 1e-8).
+        costs about twice as much at 1e-6 and five times at 1e-8).
     holds : Holds, optional
         The run's steps in model time with their averaging windows. The ``transient`` rule runs the
         time-dependent model through them (with the wall and gravity decided) and keeps the effect when
