@@ -42,12 +42,10 @@ def _ledger_json(name, ledger, Phi, E_s) -> dict:
 
 def fit_takes_rtol() -> bool:
     """Whether the fit has a solver tolerance of its own (``FitSettings.rtol``): then ``[solver] rtol``
-    reaches it (and is part of its cache key)."""
-    import dataclasses
-
-    from beadflow.fit import FitSettings
-
-    return "rtol" in {f.name for f in dataclasses.fields(FitSettings)}
+    reaches it (and is part of its cache key). It has: a constant, so that building the stages does not
+    import the fit (about 0.4 s, which a run that skips the fit stage would pay for nothing);
+    tests/pipeline/test_stages.py checks it against ``FitSettings``."""
+    return True
 
 
 def _with_progress(fn, progress) -> dict:
