@@ -270,8 +270,10 @@ class Prediction:
 # ------------------------------------------------------------------------------------------ predict
 #: Points per solve call of a prediction: the progress callback hears after each (the solver's own chunks
 #: are 8192 points, which left a bar still for most of a prediction; with the band's surrogate a sleeve's
-#: prediction is some 800 points, a few slices).
-SOLVE_SLICE = 256
+#: prediction is some 800 points, two slices). The solver iterates a slice's points together, so fewer,
+#: larger slices cost less: the example sleeve's 788 coupled-wall points take 0.83 s in slices of 512
+#: against 0.96 s in slices of 256 (and 0.89 s in one).
+SOLVE_SLICE = 512
 _SOLVED = ("Q", "status", "regime", "max_strain", "valid_small_strain", "contact_ok", "compacted")
 
 
