@@ -85,17 +85,108 @@ class SharedJacobian:
         self.lo = np.array([p[n].min for n in self.names], dtype=float)
         self.hi = np.array([p[n].max for n in self.names], dtype=float)
         theta = np.array([p[n].value for n in self.names], dtype=float)
-        steps = steps or {}
+        self.h = self._steps(p, theta, steps or {})
+        self.evaluations = self.fits = 0
+        r = np.asarray(result.residual, dtype=float)
+        self.J = self._jacobian(theta, r, range(len(self.names)))
+        self.last = (theta, r)
+
+    def _steps(self, p, theta, steps):
         h = []
         for n, v in zip(self.names, theta):
             e = p[n].stderr
             default = e / 3.0 if e is not None and np.isfinite(e) and e > 0 else 1e-3 * max(abs(v), 1.0)
             h.append(float(steps.get(n, default)))
-        self.h = np.array(h)
+        return np.array(h)
+
+    @classmethod
+    def least_squares(cls, residual, params, *, steps=None, tol: float = 1e-3, max_nfev: int = 200,
+                      profile_tol: float | None = None, profile_nfev: int = 40):
+        """The best fit of ``params``' varied parameters by the same steps, and a fitter for its profiles.
+
+        Forward differences at the start (``steps``, default ``1e-3`` of each value or ``1e-3``), then
+        Levenberg-Marquardt steps of one evaluation each on the Broyden-updated Jacobian until a step gains
+        less than ``tol`` in chi-square or a Gauss-Newton step promises less. There the Jacobian is renewed
+        by forward differences (a third of each standard error of the carried one): the covariance is the
+        inverse of ``J^T J`` on it (the residuals' errors trusted, not rescaled), and where a Gauss-Newton
+        step on it still promises more than ``tol`` the fit goes on from there (renewed again at its end).
+        The fitter returned carries that Jacobian to the profile fits (``profile_tol``, ``profile_nfev``:
+        their ``tol`` and ``max_nfev``; default ``tol`` and 40).
+
+        Returns
+        -------
+        (SharedJacobian, lmfit.minimizer.MinimizerResult)
+            The fitter and the fit: ``params`` (values, ``stderr``, ``correl``; expressions evaluated),
+            ``chisqr``, ``redchi``, ``nfree``, ``ndata``, ``nvarys``, ``nfev`` (evaluations of the fit, the
+            last Jacobian's included), ``covar``, ``var_names``, ``residual``, ``success``, ``message``.
+        """
+        from lmfit.minimizer import MinimizerResult
+
+        self = cls.__new__(cls)
+        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
+        self.params = params.copy()
+        self.names = [n for n, par in params.items() if par.vary]
+        self.lo = np.array([params[n].min for n in self.names], dtype=float)
+        self.hi = np.array([params[n].max for n in self.names], dtype=float)
+        theta = np.clip(np.array([params[n].value for n in self.names], dtype=float), self.lo, self.hi)
+        self.h = self._steps(params, theta, steps or {})
         self.evaluations = self.fits = 0
-        r = np.asarray(result.residual, dtype=float)
+        free = np.ones(len(self.names), dtype=bool)
+        r, p = self._eval(theta)
         self.J = self._jacobian(theta, r, range(len(self.names)))
+        converged = False
+        for _ in range(3):
+            theta, r, p, chi, n = self._lm(theta, r, p, free, max_nfev - self.evaluations, rescue=True)
+            covar = self._covariance()
+            if covar is not None:
+                self.h = np.sqrt(np.diag(covar)) / 3.0
+            if self.evaluations + len(self.names) > max_nfev:
+                break
+            self.J = self._jacobian(theta, r, range(len(self.names)), self.J)
+            converged = self._promise(r, free) <= self.tol
+            if converged:
+                break
+        covar = self._covariance()
         self.last = (theta, r)
+        self.params = p
+        self.tol = float(profile_tol if profile_tol is not None else tol)
+        self.max_nfev = int(profile_nfev)
+        out = p.copy()
+        for n in out:
+            out[n].stderr, out[n].correl = None, None
+        if covar is not None:
+            e = np.sqrt(np.diag(covar))
+            for i, n in enumerate(self.names):
+                out[n].stderr = float(e[i])
+                out[n].correl = {m: float(covar[i, j] / (e[i] * e[j])) for j, m in enumerate(self.names) if j != i}
+            _propagate(out, self.names, covar)
+        chi = float(r @ r)
+        nfree = r.size - len(self.names)
+        message = ("converged: a Gauss-Newton step on a fresh Jacobian promises less than "
+                   f"{tol:g} in chi-square" if converged else f"stopped after {self.evaluations} evaluations "
+                   f"(max_nfev {max_nfev}) before a fresh Jacobian confirmed the minimum")
+        result = MinimizerResult(params=out, chisqr=chi, redchi=chi / nfree if nfree > 0 else float("nan"),
+                                 nfree=nfree, ndata=int(r.size), nvarys=len(self.names), nfev=self.evaluations,
+                                 covar=covar, var_names=list(self.names), residual=r, success=bool(converged),
+                                 message=message, method="shared-jacobian Levenberg-Marquardt")
+        return self, result
+
+    def _covariance(self):
+        A = self.J.T @ self.J
+        try:
+            c = np.linalg.inv(A)
+        except np.linalg.LinAlgError:
+            return None
+        return c if np.all(np.isfinite(c)) and np.all(np.diag(c) > 0) else None
+
+    def _promise(self, r, free):
+        """The chi-square decrease a Gauss-Newton step on the current Jacobian promises."""
+        Jn = self.J[:, free]
+        try:
+            d = np.linalg.solve(Jn.T @ Jn, -(Jn.T @ r))
+        except np.linalg.LinAlgError:
+            return 0.0
+        return float(r @ r) - float(np.sum((r + Jn @ d) ** 2))
 
     def _eval(self, theta):
         p = self.params.copy()
@@ -134,9 +225,18 @@ class SharedJacobian:
         theta[k] = x
         r, p = self._eval(theta)
         self._update(*self.last, theta, r)
-        chi, lam, fails, n = float(r @ r), 0.0, 0, 1
         self.fits += 1
-        while n < self.max_nfev:
+        theta, r, p, chi, _ = self._lm(theta, r, p, free, self.max_nfev)
+        self.last = (theta, r)
+        return chi, p
+
+    def _lm(self, theta, r, p, free, max_nfev, rescue=False):
+        """Levenberg-Marquardt steps in the ``free`` parameters from ``theta`` (its residuals ``r`` evaluated):
+        one evaluation a step, the Jacobian Broyden-updated after each and renewed by forward differences
+        after two failed steps in a row. Stops when a Gauss-Newton step promises, or an accepted step gains,
+        less than ``tol``. Returns ``(theta, r, params, chi2, evaluations)``, the best point evaluated."""
+        chi, lam, fails, n = float(r @ r), 0.0, 0, 1
+        while n < max_nfev:
             Jn = self.J[:, free]
             A, g = Jn.T @ Jn, Jn.T @ r
             try:
@@ -154,18 +254,66 @@ class SharedJacobian:
             self._update(theta, r, t, r1)
             c1 = float(r1 @ r1)
             if np.isfinite(c1) and c1 < chi:
-                theta, r, p, chi, lam, fails = t, r1, p1, c1, 0.0, 0
+                small = chi - c1 <= self.tol
+                theta, r, p, chi, fails = t, r1, p1, c1, 0
+                lam = 0.0 if lam <= 1e-3 else lam / 10.0
+                if small:
+                    break
                 continue
+            if lam == 0.0 and rescue and c1 > chi + 1.0 and n + free.sum() + 1 < max_nfev:
+                # a full Gauss-Newton step that overshot the floor of a narrow valley lands near the minimum
+                # all the same: a Gauss-Newton step from there on a Jacobian renewed there goes down to it
+                self.J = self._jacobian(t, r1, np.flatnonzero(free), self.J)
+                n += int(free.sum())
+                Jn = self.J[:, free]
+                try:
+                    d2 = np.linalg.solve(Jn.T @ Jn, -(Jn.T @ r1))
+                except np.linalg.LinAlgError:
+                    d2 = None
+                if d2 is not None:
+                    t2 = t.copy()
+                    t2[free] = np.clip(t[free] + d2, self.lo[free], self.hi[free])
+                    r2, p2 = self._eval(t2)
+                    n += 1
+                    self._update(t, r1, t2, r2)
+                    c2 = float(r2 @ r2)
+                    if np.isfinite(c2) and c2 < chi:
+                        small = chi - c2 <= self.tol
+                        theta, r, p, chi, fails = t2, r2, p2, c2, 0
+                        if small:
+                            break
+                        continue
             fails += 1
-            lam = 1e-2 if lam == 0.0 else 10.0 * lam
-            if fails == 2 and n + free.sum() < self.max_nfev:  # the carried Jacobian misleads: renew it here
+            lam = 1e-3 if lam == 0.0 else 10.0 * lam
+            if fails == 2 and rescue:  # the fit's caller renews the Jacobian here and goes on if it must
+                break
+            if fails == 2 and n + free.sum() < max_nfev:  # the carried Jacobian misleads: renew it here
                 self.J = self._jacobian(theta, r, np.flatnonzero(free), self.J)
                 n += int(free.sum())
                 lam = 0.0
             elif fails > 4:
                 break
-        self.last = (theta, r)
-        return chi, p
+        return theta, r, p, chi, n
+
+
+def _propagate(params, names, covar):
+    """Linear errors of the expression parameters (``10**log10_E_s``...) from the covariance of ``names``, by
+    central differences of each expression in the varied parameters."""
+    for n, par in params.items():
+        if par.expr is None:
+            continue
+        grad = np.zeros(len(names))
+        for j, m in enumerate(names):
+            v, step = params[m].value, 1e-6 * max(abs(params[m].value), 1e-3)
+            vals = []
+            for sgn in (1.0, -1.0):
+                q = params.copy()
+                q[m].set(value=v + sgn * step)
+                q.update_constraints()
+                vals.append(q[n].value)
+            grad[j] = (vals[0] - vals[1]) / (2.0 * step)
+        var = float(grad @ covar @ grad)
+        par.stderr = math.sqrt(var) if var > 0 else None
 
 
 def profile_limits(residual, result, name: str, levels, *, scale: float | None = None, tol: float = 0.02,

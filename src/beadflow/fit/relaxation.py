@@ -63,9 +63,13 @@ PROFILED = {"k_factor": ("log10_k_factor", lambda v: 10.0 ** v), "Phi": ("Phi", 
             "E_s_Pa": ("log10_E_s", lambda v: 10.0 ** v)}
 #: Most model evaluations of one profile point (a fit of the two other parameters).
 PROFILE_NFEV = 60
-#: MINPACK's relative tolerances of the fit on the chi-square and the parameters (lmfit's default 1.5e-8
-#: costs two more iterations for a chi-square change of about 1e-5; the profile needs 1e-2).
-FIT_TOL = 1e-5
+#: The fit stops where a step gains, or a Gauss-Newton step on a fresh Jacobian promises, less than this in
+#: chi-square (:meth:`~beadflow.fit.profile.SharedJacobian.least_squares`): every ``Delta chi^2`` of the
+#: profiles is taken from its minimum.
+FIT_TOL = 1e-3
+#: The same for a profile point: ``1e-2`` in chi-square is ``2.5e-3`` in the signed root ``z`` at the 95%
+#: limit, an eighth of the profile's tolerance on ``z`` (:func:`~beadflow.fit.profile.profile_limits`, 0.02).
+PROFILE_TOL = 1e-2
 #: Fewest standard errors (root sum of squares over the bins) by which the relaxation must lift the bins
 #: above the steady flow for the factor to be identified at all.
 MIN_SIGNAL = 3.0
@@ -143,15 +147,17 @@ def bin_spans(bins):
     return a, b
 
 
-def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True) -> float:
+def relaxation_signal(runs, Phi, E_s, *, cells=32, rtol=1e-6, gravity=True, evaluated=None) -> float:
     """How visible the relaxation is in the bins: ``sqrt(sum(((q_model - q_steady) / sigma)^2))`` at ``k_factor = 1``.
 
     ``q_steady`` is each bin's step's steady flow (the model's, at the step's pressure): the bins as they
     would be if the bed settled at once. Below :data:`MIN_SIGNAL` the data cannot tell the factor.
+    ``evaluated``: the runs' :func:`bin_model` at ``(Phi, E_s, 1)`` when already computed (else run here).
     """
     total = 0.0
-    for r in runs:
-        q, tr, _ = bin_model(r, Phi, E_s, 1.0, cells=cells, rtol=rtol, gravity=gravity)
+    if evaluated is None:
+        evaluated = [bin_model(r, Phi, E_s, 1.0, cells=cells, rtol=rtol, gravity=gravity) for r in runs]
+    for r, (q, tr, _) in zip(runs, evaluated):
         steps = r.steps.sort_values("t_change_s")["step"].astype(int).tolist()
         q_ss = np.array([tr.holds[steps.index(int(s))]["Q_steady"] for s in r.bins["step"]])
         q_ss = q_ss * float(r.scene.flow_scale(E_s))
@@ -406,30 +412,30 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     params.add("E_s", expr="10**log10_E_s")
     params.add("k_factor", expr="10**log10_k_factor")
     count = [0]
+    runs_at = {}  # (Phi, E_s, k_factor) -> the runs' bin_model there: no point is run twice
 
-    def model(p, curves=None):
-        Phi, E_s, k = p["Phi"].value, 10.0 ** p["log10_E_s"].value, 10.0 ** p["log10_k_factor"].value
-        out = []
-        for r in runs:
-            qb, tr, unit = bin_model(r, Phi, E_s, k, cells=cells, rtol=rtol, gravity=gravity)
-            out.append(qb)
-            if curves is not None:
-                curves.append(pd.DataFrame({"run": r.name, "t_s": tr.t * unit,
-                                            "q_out_m3_per_s": tr.Q_out * k * float(r.scene.flow_scale(E_s))}))
-        return np.concatenate(out)
+    def evaluate(Phi, E_s, k):
+        key = (float(Phi), float(E_s), float(k))
+        if key not in runs_at:
+            count[0] += 1
+            runs_at[key] = [bin_model(r, Phi, E_s, k, cells=cells, rtol=rtol, gravity=gravity) for r in runs]
+        return runs_at[key]
+
+    def values_of(p):
+        return p["Phi"].value, 10.0 ** p["log10_E_s"].value, 10.0 ** p["log10_k_factor"].value
 
     def residual(p):
-        count[0] += 1
         try:
-            m = model(p)
+            m = np.concatenate([qb for qb, _, _ in evaluate(*values_of(p))])
         except SolverError:
             m = np.zeros_like(q)  # a region of parameters where the model fails is penalised, not undefined
         if progress is not None:
             progress(count[0], max(count[0] + 4, 40))
         return (q - m) / sigma
 
+    Phi0, E_s0 = values_of(params)[:2]  # the fit's first point: the signal's run is its first evaluation
     try:
-        signal = relaxation_signal(runs, fit.Phi, fit.E_s, cells=cells, rtol=rtol, gravity=gravity)
+        signal = relaxation_signal(runs, Phi0, E_s0, evaluated=evaluate(Phi0, E_s0, 1.0))
     except SolverError as exc:
         raise SolverError(f"the time-dependent model failed at the steady fit's values (Phi = {fit.Phi:.4g}, E_s = "
                           f"{fit.E_s:.4g} Pa): {exc}", regime="transient fit",
@@ -442,8 +448,10 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
                          f"relaxation is over before the first bin ({first:g} s after each change) or drowned in the "
                          f"balance noise. Ingest with a smaller --bin-first, or run slower beds or a faster, quieter "
                          f"balance", path=Path(fit.runs[0].folder) / "relaxation.csv")
-    res = lmfit.minimize(residual, params, method="leastsq", epsfcn=epsfcn, max_nfev=max_nfev, scale_covar=False,
-                         ftol=FIT_TOL, xtol=FIT_TOL)
+    h = math.sqrt(epsfcn)
+    steps = {"Phi": h * params["Phi"].value, "log10_E_s": h / math.log(10.0), "log10_k_factor": h / math.log(10.0)}
+    fitter, res = SharedJacobian.least_squares(residual, params, steps=steps, tol=FIT_TOL, max_nfev=max_nfev,
+                                               profile_tol=PROFILE_TOL, profile_nfev=PROFILE_NFEV)
     keys = {"Phi": "Phi", "E_s_Pa": "E_s", "k_factor": "k_factor", "log10_E_s": "log10_E_s",
             "log10_k_factor": "log10_k_factor"}  # reported name: lmfit parameter
     values = {key: res.params[name].value for key, name in keys.items()}
@@ -458,7 +466,7 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
         corr = (c / np.outer(d, d)).tolist()
     warnings = []
     if not res.success:
-        warnings.append(f"lmfit did not report success: {res.message}")
+        warnings.append(f"the fit did not converge: {res.message}")
     if stderr["k_factor"] is None:
         warnings.append("the covariance could not be estimated: the relaxations do not constrain the three "
                         "parameters (holds much longer than the relaxation, or too few bins)")
@@ -474,29 +482,33 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     z = None
     if stderr["k_factor"] is not None:
         z = (values["k_factor"] - 1.0) / stderr["k_factor"]
-    intervals, at_one = _profiles(residual, res, profiles, warnings)
+    fit_nfev = count[0]
+    intervals, at_one = _profiles(residual, res, fitter, profiles, warnings)
     consistent = None if not at_one else bool(at_one["delta_chi_square"] <= delta_chi2(LEVELS[VERDICT_LEVEL]))
-    curves = []
-    final = model(res.params, curves)
+    Phi, E_s, k = values_of(res.params)
+    best = evaluate(Phi, E_s, k)
+    final = np.concatenate([qb for qb, _, _ in best])
+    curves = [pd.DataFrame({"run": r.name, "t_s": tr.t * unit, "q_out_m3_per_s": tr.Q_out * k * float(r.scene.flow_scale(E_s))})
+              for r, (_, tr, unit) in zip(runs, best)]
     table = pd.concat([r.bins.assign(run=r.name) for r in runs], ignore_index=True)
     table = table[["run", "step", "bin", "t_change_s", "t_start_s", "t_end_s", "q_m3_per_s", "q_stderr_m3_per_s"]]
     table = table.assign(q_model_m3_per_s=final, residual=(q - final) / sigma)
     return RelaxationFit(
         values={k: float(v) for k, v in values.items()}, stderr=stderr, correlation=corr,
         chi_square=float(res.chisqr), reduced_chi_square=float(res.redchi), n_bins=int(q.size), dof=int(res.nfree),
-        nfev=int(res.nfev), success=bool(res.success), message=str(res.message), consistent=consistent, z=z,
+        nfev=int(fit_nfev), success=bool(res.success), message=str(res.message), consistent=consistent, z=z,
         bins=table, start={"Phi": fit.Phi, "E_s_Pa": fit.E_s}, curve=pd.concat(curves, ignore_index=True),
         settings={"cells": cells, "rtol": rtol, "epsfcn": epsfcn, "samples_per_bin": SAMPLES, "gravity": gravity},
         warnings=tuple(warnings), elapsed_s=_time.perf_counter() - t_start, intervals=intervals, at_one=at_one,
         evaluations=count[0], reading=permeability_reading(runs, values["k_factor"]))
 
 
-def _profiles(residual, res, names, warnings):
+def _profiles(residual, res, fitter, names, warnings):
     """The profile intervals of ``names`` and the profile at ``k_factor = 1`` (see :func:`fit_relaxation`):
-    every profile point fitted on one Jacobian (:class:`~beadflow.fit.profile.SharedJacobian`)."""
+    every profile point fitted on the fit's Jacobian (:class:`~beadflow.fit.profile.SharedJacobian`); the fit
+    at 1 starts on the line through the best fit and the factor's profile point nearest 1."""
     from scipy.stats import chi2
 
-    fitter = SharedJacobian(residual, res, max_nfev=PROFILE_NFEV)
     intervals = {"method": "profile likelihood, Delta chi-square against chi-square(1), errors trusted "
                            "(beadflow.fit.profile)", "levels": dict(LEVELS)}
     starts = [(res.params["log10_k_factor"].value, res.params)]
@@ -517,8 +529,7 @@ def _profiles(residual, res, names, warnings):
                                 f"{'low' if lo is None else 'high'} side (the profile stays below the level up to "
                                 f"the parameter's bound): the data do not bound it there")
                 break
-    start = min(starts, key=lambda p: abs(p[0]))[1]
-    chi1, _ = fitter.fit("log10_k_factor", 0.0, start)
+    chi1, _ = fitter.fit("log10_k_factor", 0.0, _toward(starts, res.params, "log10_k_factor", 0.0))
     if chi1 < res.chisqr - 0.05:
         warnings.append(f"the profile at k_factor = 1 found a lower chi-square ({chi1:.4g}) than the fit "
                         f"({res.chisqr:.4g}): the fit stopped short of its minimum")
@@ -526,6 +537,19 @@ def _profiles(residual, res, names, warnings):
     at_one = {"delta_chi_square": d, "p_value": float(chi2.sf(d, 1)),
               "z": math.copysign(math.sqrt(d), res.params["log10_k_factor"].value)}
     return intervals, at_one
+
+
+def _toward(points, best, name: str, x: float) -> dict:
+    """Start values of the parameters other than ``name`` at ``name = x``: on the line through the best fit
+    and the profile point (``points``: ``(x, Parameters)``) nearest ``x`` (that point's values where it is
+    the best fit)."""
+    x_hat = best[name].value
+    near_x, near = min(points, key=lambda p: abs(p[0] - x))
+    others = [n for n, par in best.items() if par.vary and n != name]
+    if near_x == x_hat:
+        return {n: near[n].value for n in others}
+    w = (x - near_x) / (near_x - x_hat)
+    return {n: near[n].value + w * (near[n].value - best[n].value) for n in others}
 
 
 def _span(v) -> str:
