@@ -112,3 +112,58 @@ def test_profile_limits_on_a_shared_jacobian_equal_the_lmfit_limits():
     out = profile_limits(residual, res, "k", (0.6827, 0.95), tol=1e-3, fitter=SharedJacobian(residual, res))["limits"]
     for level in ref:
         assert out[level] == pytest.approx(ref[level], rel=1e-3)
+
+
+def test_least_squares_on_the_shared_jacobian_matches_lmfits_fit_and_errors():
+    """The fit itself on the carried Jacobian: lmfit's leastsq minimum, its (unscaled) covariance and the
+    linear error of an expression, with the fitter left ready for the profiles."""
+    from beadflow.fit.profile import SharedJacobian
+
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 3.0, 25)
+    sigma = 0.03
+    y = 2.0 * np.exp(-1.3 * t) + 0.4 + rng.normal(0.0, sigma, t.size)
+    count = [0]
+
+    def model(p, t):
+        count[0] += 1
+        return p["A"] * np.exp(-p["k"] * t) + p["c"]
+
+    residual, ref = _fit(model, t, y, sigma, A=1.0, k=1.0, c=0.0)
+    params = lmfit.Parameters()
+    for k, v in dict(A=1.0, k=1.0, c=0.0).items():
+        params.add(k, value=v)
+    params.add("half_life", expr="log(2)/k")
+    ref = lmfit.minimize(residual, params, method="leastsq", scale_covar=False)
+    count[0] = 0
+    fitter, res = SharedJacobian.least_squares(residual, params, tol=1e-4)
+    assert res.success and res.nfev == count[0] == fitter.evaluations
+    assert res.chisqr == pytest.approx(ref.chisqr, abs=1e-3) and res.chisqr >= ref.chisqr - 1e-6
+    assert res.nfree == t.size - 3 and res.var_names == ["A", "k", "c"]
+    for n in ("A", "k", "c", "half_life"):
+        assert res.params[n].value == pytest.approx(ref.params[n].value, rel=1e-3)
+        assert res.params[n].stderr == pytest.approx(ref.params[n].stderr, rel=0.02)
+    assert res.params["A"].correl["k"] == pytest.approx(ref.params["A"].correl["k"], abs=0.01)
+    scale = np.sqrt(np.outer(np.diag(ref.covar), np.diag(ref.covar)))
+    assert np.all(np.abs(res.covar - ref.covar) <= 0.02 * scale)  # as correlations, to 0.02
+    assert params["A"].value == 1.0 and params["A"].stderr is None  # the start is left alone
+    chi, p = fitter.fit("k", res.params["k"].value + 2 * res.params["k"].stderr)  # the profiles go on from it
+    assert chi - res.chisqr == pytest.approx(4.0, abs=0.5)
+
+
+def test_least_squares_goes_down_a_narrow_curved_valley():
+    """Rosenbrock's valley as least squares, ``(10 (y - x^2), 1 - x)`` from ``(-1.2, 1)``: the minimum (1, 1)
+    with chi-square 0, where full Gauss-Newton steps overshoot the valley's floor."""
+    from beadflow.fit.profile import SharedJacobian
+
+    params = lmfit.Parameters()
+    params.add("x", value=-1.2, min=-5.0, max=5.0)
+    params.add("y", value=1.0, min=-5.0, max=5.0)
+
+    def residual(p):
+        return np.array([10.0 * (p["y"].value - p["x"].value ** 2), 1.0 - p["x"].value])
+
+    fitter, res = SharedJacobian.least_squares(residual, params, tol=1e-10, max_nfev=300)
+    assert res.success, res.message
+    assert res.params["x"].value == pytest.approx(1.0, abs=1e-4) and res.params["y"].value == pytest.approx(1.0, abs=2e-4)
+    assert res.chisqr < 1e-8 and res.nfev <= 300

@@ -18,7 +18,10 @@ point and corrected after every evaluation by Broyden's rank-one update, renewed
 only when a step fails. Its Levenberg-Marquardt steps cost one evaluation each, so a profile point takes
 two or three evaluations where an lmfit fit takes fifteen or more. The chi-square it returns is always an
 evaluated one (the Jacobian only chooses the steps), and it stops when a Gauss-Newton step on a
-renewed-or-updated Jacobian promises less than ``tol`` in chi-square.
+renewed-or-updated Jacobian promises, or an accepted step gains, less than ``tol`` in chi-square.
+:meth:`SharedJacobian.least_squares` makes the best fit itself with the same steps (one evaluation each
+where MINPACK's ``leastsq`` spends one per parameter more on its Jacobian), then renews the Jacobian at the
+best fit: its covariance, and the Jacobian the profiles start from.
 """
 from __future__ import annotations
 

@@ -18,14 +18,18 @@ C_KC``) together with ``Phi`` and ``E_s``:
   carry the steady flow and the early ones its relaxation; the steady steps are not used again.
 * **Parameters**: ``Phi``, ``log10_E_s`` and ``log10_k_factor`` (``E_s`` and ``k_factor`` are lmfit
   expressions, their linear errors from the covariance, not rescaled: the bins' standard errors are
-  trusted, as in the steady fit), started from the steady fit and ``k_factor = 1``; lmfit ``leastsq``
-  with a finite-difference step above the integrator's tolerance (``epsfcn``) and relative tolerances
-  :data:`FIT_TOL`.
+  trusted, as in the steady fit), started from the steady fit and ``k_factor = 1``. The fit is
+  Levenberg-Marquardt on one Jacobian carried from step to step
+  (:meth:`~beadflow.fit.profile.SharedJacobian.least_squares`: forward differences at the start with
+  relative steps ``sqrt(epsfcn)``, Broyden-updated after every model run, renewed where a step fails), to
+  :data:`FIT_TOL` in chi-square; its covariance is from forward differences at the best fit. No point is
+  run twice: the signal's run (:func:`relaxation_signal`) is the fit's first, the bins' and the curve's
+  model the best fit's.
 * **Intervals**: profile likelihood (:func:`~beadflow.fit.profile.profile_limits`) at 68% and 95%
   (``Delta chi^2`` 0.99 and 3.84) for the factor, ``Phi`` and ``E_s``, next to the linear errors. Every
-  profile point (and the verdict's, at 1) is fitted on one Jacobian carried from point to point
-  (:class:`~beadflow.fit.profile.SharedJacobian`): two to eight model runs a point where an lmfit fit of
-  the two other parameters took about eighteen. ``Phi``
+  profile point (and the verdict's, at 1) is fitted on the fit's Jacobian, carried on from point to point,
+  to :data:`PROFILE_TOL` in chi-square: one to five model runs a point where an lmfit fit of the two
+  other parameters took about eighteen. ``Phi``
   and the factor are strongly correlated (about -0.997 on six-step runs): along that ridge the chi-square
   is not quadratic and the linear errors are optimistic; the profile follows the ridge.
 * **Verdict**: from the profile: the factor is *consistent with 1* when the profile's ``Delta chi^2`` at
@@ -202,7 +206,8 @@ class RelaxationFit:
     elapsed_s : float
         Wall time of the fit and its profiles.
     evaluations : int
-        Model evaluations of the fit and its profiles (``nfev``: of the fit alone).
+        Model runs of the fit and its profiles, each at a point of its own (``nfev``: of the fit alone, the
+        signal's run included).
     bins : pandas.DataFrame
         Per bin: ``run, step, bin, t_change_s, t_start_s, t_end_s, q_m3_per_s, q_stderr_m3_per_s, q_model_m3_per_s,
         residual`` (in standard errors).
@@ -305,8 +310,9 @@ class RelaxationFit:
                                 f"{delta_chi2(LEVELS[VERDICT_LEVEL]):.3g} (1 inside the {VERDICT_LEVEL} profile interval)",
             "start": self.start, "settings": self.settings, "warnings": list(self.warnings),
             "elapsed_s": self.elapsed_s, "evaluations": self.evaluations,
-            "method": "lmfit minimize, leastsq, errors trusted; profile likelihood (beadflow.fit.profile, the profile "
-                      "points fitted on one shared Jacobian); model: "
+            "method": "Levenberg-Marquardt on one shared, Broyden-updated Jacobian (beadflow.fit.profile.SharedJacobian), "
+                      "errors trusted, covariance from forward differences at the best fit; profile likelihood "
+                      "(beadflow.fit.profile, the profile points fitted on the same Jacobian); model: "
                       "beadflow.model.transient through the measured steps, least-squares slope of the collected "
                       "volume per bin",
             "files": FILES,
@@ -368,8 +374,9 @@ def fit_relaxation(fit, *, cells: int = 32, rtol: float = 1e-6, epsfcn: float = 
     cells, rtol : int, float
         Resolution and time tolerance of the time-dependent model at each evaluation.
     epsfcn : float
-        lmfit/MINPACK's finite-difference variable: relative steps of about ``sqrt(epsfcn)`` in the
-        (internal) parameters, well above the integrator's noise ``rtol``.
+        The first Jacobian's forward differences: relative steps ``sqrt(epsfcn)`` in ``Phi``, ``E_s`` and the
+        factor, well above the integrator's noise ``rtol`` (MINPACK's convention; the Jacobian at the best
+        fit, for the covariance and the profiles, steps a third of each standard error).
     max_nfev : int
         Most model evaluations of the fit (each profile point has :data:`PROFILE_NFEV`).
     profiles : sequence of str
