@@ -19,6 +19,21 @@ def _fit(model, t, y, sigma, **start):
     return residual, lmfit.minimize(residual, params, method="leastsq", scale_covar=False)
 
 
+def _decay(seed: int):
+    """A decay on a baseline, ``2 exp(-1.3 t) + 0.4`` with noise 0.03 at 25 times, and its model counting its calls."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 3.0, 25)
+    sigma = 0.03
+    y = 2.0 * np.exp(-1.3 * t) + 0.4 + rng.normal(0.0, sigma, t.size)
+    count = [0]
+
+    def model(p, t):
+        count[0] += 1
+        return p["A"] * np.exp(-p["k"] * t) + p["c"]
+
+    return t, y, sigma, model, count
+
+
 def test_a_linear_model_has_the_linear_limits():
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 1.0, 30)
@@ -71,16 +86,7 @@ def test_a_profile_point_fits_the_other_parameters():
 def test_shared_jacobian_profile_points_match_lmfit_fits_with_fewer_evaluations():
     """Profile fits on one carried (Broyden-updated) Jacobian reach lmfit's own profile fits' chi-square at
     the same points, with a fraction of the residual evaluations."""
-    rng = np.random.default_rng(7)
-    t = np.linspace(0.0, 3.0, 25)
-    sigma = 0.03
-    y = 2.0 * np.exp(-1.3 * t) + 0.4 + rng.normal(0.0, sigma, t.size)
-    count = [0]
-
-    def model(p, t):
-        count[0] += 1
-        return p["A"] * np.exp(-p["k"] * t) + p["c"]
-
+    t, y, sigma, model, count = _decay(7)
     residual, res = _fit(model, t, y, sigma, A=1.0, k=1.0, c=0.0)
     from beadflow.fit.profile import SharedJacobian
 
@@ -119,17 +125,8 @@ def test_least_squares_on_the_shared_jacobian_matches_lmfits_fit_and_errors():
     linear error of an expression, with the fitter left ready for the profiles."""
     from beadflow.fit.profile import SharedJacobian
 
-    rng = np.random.default_rng(11)
-    t = np.linspace(0.0, 3.0, 25)
-    sigma = 0.03
-    y = 2.0 * np.exp(-1.3 * t) + 0.4 + rng.normal(0.0, sigma, t.size)
-    count = [0]
-
-    def model(p, t):
-        count[0] += 1
-        return p["A"] * np.exp(-p["k"] * t) + p["c"]
-
-    residual, ref = _fit(model, t, y, sigma, A=1.0, k=1.0, c=0.0)
+    t, y, sigma, model, count = _decay(11)
+    residual, _ = _fit(model, t, y, sigma, A=1.0, k=1.0, c=0.0)
     params = lmfit.Parameters()
     for k, v in dict(A=1.0, k=1.0, c=0.0).items():
         params.add(k, value=v)

@@ -141,8 +141,8 @@ class SharedJacobian:
         for _ in range(3):
             theta, r, p, chi, n = self._lm(theta, r, p, free, max_nfev - self.evaluations, rescue=True)
             covar = self._covariance()
-            if covar is not None:
-                self.h = np.sqrt(np.diag(covar)) / 3.0
+            if covar is not None:  # a third of each standard error, within a quarter of the bounds' span
+                self.h = np.minimum(np.sqrt(np.diag(covar)) / 3.0, (self.hi - self.lo) / 4.0)
             if self.evaluations + len(self.names) > max_nfev:
                 break
             self.J = self._jacobian(theta, r, range(len(self.names)), self.J)
@@ -184,12 +184,21 @@ class SharedJacobian:
 
     def _promise(self, r, free):
         """The chi-square decrease a Gauss-Newton step on the current Jacobian promises."""
+        return self._trial(np.zeros(len(self.names)), r, free, 0.0)[1]
+
+    def _trial(self, theta, r, free, lam):
+        """The Levenberg-Marquardt step from ``theta`` (residuals ``r``) in the ``free`` parameters, damped by
+        ``lam``: ``(trial point within the bounds, chi-square decrease the Jacobian promises)``, or ``(None,
+        0)`` on a singular system."""
         Jn = self.J[:, free]
+        A = Jn.T @ Jn
         try:
-            d = np.linalg.solve(Jn.T @ Jn, -(Jn.T @ r))
+            d = np.linalg.solve(A + lam * np.diag(np.diag(A)), -(Jn.T @ r))
         except np.linalg.LinAlgError:
-            return 0.0
-        return float(r @ r) - float(np.sum((r + Jn @ d) ** 2))
+            return None, 0.0
+        t = theta.copy()
+        t[free] = np.clip(theta[free] + d, self.lo[free], self.hi[free])
+        return t, float(r @ r) - float(np.sum((r + Jn @ d) ** 2))
 
     def _eval(self, theta):
         p = self.params.copy()
@@ -239,23 +248,26 @@ class SharedJacobian:
         after two failed steps in a row. Stops when a Gauss-Newton step promises, or an accepted step gains,
         less than ``tol``. Returns ``(theta, r, params, chi2, evaluations)``, the best point evaluated."""
         chi, lam, fails, n = float(r @ r), 0.0, 0, 1
+        nfree = int(free.sum())
         while n < max_nfev:
-            Jn = self.J[:, free]
-            A, g = Jn.T @ Jn, Jn.T @ r
-            try:
-                d = np.linalg.solve(A + lam * np.diag(np.diag(A)), -g)
-            except np.linalg.LinAlgError:
-                break
-            if lam == 0.0 and chi - float(np.sum((r + Jn @ d) ** 2)) <= self.tol:
-                break
-            t = theta.copy()
-            t[free] = np.clip(theta[free] + d, self.lo[free], self.hi[free])
-            if np.array_equal(t, theta):
+            t, promise = self._trial(theta, r, free, lam)
+            if t is None or (lam == 0.0 and promise <= self.tol) or np.array_equal(t, theta):
                 break
             r1, p1 = self._eval(t)
             n += 1
             self._update(theta, r, t, r1)
             c1 = float(r1 @ r1)
+            if lam == 0.0 and rescue and c1 > chi + 1.0 and n + nfree + 1 < max_nfev:
+                # a full Gauss-Newton step that overshot the floor of a narrow valley lands near the minimum
+                # all the same: a Gauss-Newton step from there on a Jacobian renewed there goes down to it
+                self.J = self._jacobian(t, r1, np.flatnonzero(free), self.J)
+                n += nfree
+                t2, _ = self._trial(t, r1, free, 0.0)
+                if t2 is not None:
+                    r2, p2 = self._eval(t2)
+                    n += 1
+                    self._update(t, r1, t2, r2)
+                    t, r1, p1, c1 = t2, r2, p2, float(r2 @ r2)
             if np.isfinite(c1) and c1 < chi:
                 small = chi - c1 <= self.tol
                 theta, r, p, chi, fails = t, r1, p1, c1, 0
@@ -263,36 +275,13 @@ class SharedJacobian:
                 if small:
                     break
                 continue
-            if lam == 0.0 and rescue and c1 > chi + 1.0 and n + free.sum() + 1 < max_nfev:
-                # a full Gauss-Newton step that overshot the floor of a narrow valley lands near the minimum
-                # all the same: a Gauss-Newton step from there on a Jacobian renewed there goes down to it
-                self.J = self._jacobian(t, r1, np.flatnonzero(free), self.J)
-                n += int(free.sum())
-                Jn = self.J[:, free]
-                try:
-                    d2 = np.linalg.solve(Jn.T @ Jn, -(Jn.T @ r1))
-                except np.linalg.LinAlgError:
-                    d2 = None
-                if d2 is not None:
-                    t2 = t.copy()
-                    t2[free] = np.clip(t[free] + d2, self.lo[free], self.hi[free])
-                    r2, p2 = self._eval(t2)
-                    n += 1
-                    self._update(t, r1, t2, r2)
-                    c2 = float(r2 @ r2)
-                    if np.isfinite(c2) and c2 < chi:
-                        small = chi - c2 <= self.tol
-                        theta, r, p, chi, fails = t2, r2, p2, c2, 0
-                        if small:
-                            break
-                        continue
             fails += 1
             lam = 1e-3 if lam == 0.0 else 10.0 * lam
             if fails == 2 and rescue:  # the fit's caller renews the Jacobian here and goes on if it must
                 break
-            if fails == 2 and n + free.sum() < max_nfev:  # the carried Jacobian misleads: renew it here
+            if fails == 2 and n + nfree < max_nfev:  # the carried Jacobian misleads: renew it here
                 self.J = self._jacobian(theta, r, np.flatnonzero(free), self.J)
-                n += int(free.sum())
+                n += nfree
                 lam = 0.0
             elif fails > 4:
                 break
