@@ -18,7 +18,10 @@ point and corrected after every evaluation by Broyden's rank-one update, renewed
 only when a step fails. Its Levenberg-Marquardt steps cost one evaluation each, so a profile point takes
 two or three evaluations where an lmfit fit takes fifteen or more. The chi-square it returns is always an
 evaluated one (the Jacobian only chooses the steps), and it stops when a Gauss-Newton step on a
-renewed-or-updated Jacobian promises less than ``tol`` in chi-square.
+renewed-or-updated Jacobian promises, or an accepted step gains, less than ``tol`` in chi-square.
+:meth:`SharedJacobian.least_squares` makes the best fit itself with the same steps (one evaluation each
+where MINPACK's ``leastsq`` spends one per parameter more on its Jacobian), then renews the Jacobian at the
+best fit: its covariance, and the Jacobian the profiles start from.
 """
 from __future__ import annotations
 
@@ -85,17 +88,117 @@ class SharedJacobian:
         self.lo = np.array([p[n].min for n in self.names], dtype=float)
         self.hi = np.array([p[n].max for n in self.names], dtype=float)
         theta = np.array([p[n].value for n in self.names], dtype=float)
-        steps = steps or {}
+        self.h = self._steps(p, theta, steps or {})
+        self.evaluations = self.fits = 0
+        r = np.asarray(result.residual, dtype=float)
+        self.J = self._jacobian(theta, r, range(len(self.names)))
+        self.last = (theta, r)
+
+    def _steps(self, p, theta, steps):
         h = []
         for n, v in zip(self.names, theta):
             e = p[n].stderr
             default = e / 3.0 if e is not None and np.isfinite(e) and e > 0 else 1e-3 * max(abs(v), 1.0)
             h.append(float(steps.get(n, default)))
-        self.h = np.array(h)
+        return np.array(h)
+
+    @classmethod
+    def least_squares(cls, residual, params, *, steps=None, tol: float = 1e-3, max_nfev: int = 200,
+                      profile_tol: float | None = None, profile_nfev: int = 40):
+        """The best fit of ``params``' varied parameters by the same steps, and a fitter for its profiles.
+
+        Forward differences at the start (``steps``, default ``1e-3`` of each value or ``1e-3``), then
+        Levenberg-Marquardt steps of one evaluation each on the Broyden-updated Jacobian until a step gains
+        less than ``tol`` in chi-square or a Gauss-Newton step promises less. There the Jacobian is renewed
+        by forward differences (a third of each standard error of the carried one): the covariance is the
+        inverse of ``J^T J`` on it (the residuals' errors trusted, not rescaled), and where a Gauss-Newton
+        step on it still promises more than ``tol`` the fit goes on from there (renewed again at its end).
+        The fitter returned carries that Jacobian to the profile fits (``profile_tol``, ``profile_nfev``:
+        their ``tol`` and ``max_nfev``; default ``tol`` and 40).
+
+        Returns
+        -------
+        (SharedJacobian, lmfit.minimizer.MinimizerResult)
+            The fitter and the fit: ``params`` (values, ``stderr``, ``correl``; expressions evaluated),
+            ``chisqr``, ``redchi``, ``nfree``, ``ndata``, ``nvarys``, ``nfev`` (evaluations of the fit, the
+            last Jacobian's included), ``covar``, ``var_names``, ``residual``, ``success``, ``message``.
+        """
+        from lmfit.minimizer import MinimizerResult
+
+        self = cls.__new__(cls)
+        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
+        self.params = params.copy()
+        self.names = [n for n, par in params.items() if par.vary]
+        self.lo = np.array([params[n].min for n in self.names], dtype=float)
+        self.hi = np.array([params[n].max for n in self.names], dtype=float)
+        theta = np.clip(np.array([params[n].value for n in self.names], dtype=float), self.lo, self.hi)
+        self.h = self._steps(params, theta, steps or {})
         self.evaluations = self.fits = 0
-        r = np.asarray(result.residual, dtype=float)
+        free = np.ones(len(self.names), dtype=bool)
+        r, p = self._eval(theta)
         self.J = self._jacobian(theta, r, range(len(self.names)))
+        converged = False
+        for _ in range(3):
+            theta, r, p, chi, n = self._lm(theta, r, p, free, max_nfev - self.evaluations, rescue=True)
+            covar = self._covariance()
+            if covar is not None:  # a third of each standard error, within a quarter of the bounds' span
+                self.h = np.minimum(np.sqrt(np.diag(covar)) / 3.0, (self.hi - self.lo) / 4.0)
+            if self.evaluations + len(self.names) > max_nfev:
+                break
+            self.J = self._jacobian(theta, r, range(len(self.names)), self.J)
+            converged = self._promise(r, free) <= self.tol
+            if converged:
+                break
+        covar = self._covariance()
         self.last = (theta, r)
+        self.params = p
+        self.tol = float(profile_tol if profile_tol is not None else tol)
+        self.max_nfev = int(profile_nfev)
+        out = p.copy()
+        for n in out:
+            out[n].stderr, out[n].correl = None, None
+        if covar is not None:
+            e = np.sqrt(np.diag(covar))
+            for i, n in enumerate(self.names):
+                out[n].stderr = float(e[i])
+                out[n].correl = {m: float(covar[i, j] / (e[i] * e[j])) for j, m in enumerate(self.names) if j != i}
+            _propagate(out, self.names, covar)
+        chi = float(r @ r)
+        nfree = r.size - len(self.names)
+        message = ("converged: a Gauss-Newton step on a fresh Jacobian promises less than "
+                   f"{tol:g} in chi-square" if converged else f"stopped after {self.evaluations} evaluations "
+                   f"(max_nfev {max_nfev}) before a fresh Jacobian confirmed the minimum")
+        result = MinimizerResult(params=out, chisqr=chi, redchi=chi / nfree if nfree > 0 else float("nan"),
+                                 nfree=nfree, ndata=int(r.size), nvarys=len(self.names), nfev=self.evaluations,
+                                 covar=covar, var_names=list(self.names), residual=r, success=bool(converged),
+                                 message=message, method="shared-jacobian Levenberg-Marquardt")
+        return self, result
+
+    def _covariance(self):
+        A = self.J.T @ self.J
+        try:
+            c = np.linalg.inv(A)
+        except np.linalg.LinAlgError:
+            return None
+        return c if np.all(np.isfinite(c)) and np.all(np.diag(c) > 0) else None
+
+    def _promise(self, r, free):
+        """The chi-square decrease a Gauss-Newton step on the current Jacobian promises."""
+        return self._trial(np.zeros(len(self.names)), r, free, 0.0)[1]
+
+    def _trial(self, theta, r, free, lam):
+        """The Levenberg-Marquardt step from ``theta`` (residuals ``r``) in the ``free`` parameters, damped by
+        ``lam``: ``(trial point within the bounds, chi-square decrease the Jacobian promises)``, or ``(None,
+        0)`` on a singular system."""
+        Jn = self.J[:, free]
+        A = Jn.T @ Jn
+        try:
+            d = np.linalg.solve(A + lam * np.diag(np.diag(A)), -(Jn.T @ r))
+        except np.linalg.LinAlgError:
+            return None, 0.0
+        t = theta.copy()
+        t[free] = np.clip(theta[free] + d, self.lo[free], self.hi[free])
+        return t, float(r @ r) - float(np.sum((r + Jn @ d) ** 2))
 
     def _eval(self, theta):
         p = self.params.copy()
@@ -134,38 +237,75 @@ class SharedJacobian:
         theta[k] = x
         r, p = self._eval(theta)
         self._update(*self.last, theta, r)
-        chi, lam, fails, n = float(r @ r), 0.0, 0, 1
         self.fits += 1
-        while n < self.max_nfev:
-            Jn = self.J[:, free]
-            A, g = Jn.T @ Jn, Jn.T @ r
-            try:
-                d = np.linalg.solve(A + lam * np.diag(np.diag(A)), -g)
-            except np.linalg.LinAlgError:
-                break
-            if lam == 0.0 and chi - float(np.sum((r + Jn @ d) ** 2)) <= self.tol:
-                break
-            t = theta.copy()
-            t[free] = np.clip(theta[free] + d, self.lo[free], self.hi[free])
-            if np.array_equal(t, theta):
+        theta, r, p, chi, _ = self._lm(theta, r, p, free, self.max_nfev)
+        self.last = (theta, r)
+        return chi, p
+
+    def _lm(self, theta, r, p, free, max_nfev, rescue=False):
+        """Levenberg-Marquardt steps in the ``free`` parameters from ``theta`` (its residuals ``r`` evaluated):
+        one evaluation a step, the Jacobian Broyden-updated after each and renewed by forward differences
+        after two failed steps in a row. Stops when a Gauss-Newton step promises, or an accepted step gains,
+        less than ``tol``. Returns ``(theta, r, params, chi2, evaluations)``, the best point evaluated."""
+        chi, lam, fails, n = float(r @ r), 0.0, 0, 1
+        nfree = int(free.sum())
+        while n < max_nfev:
+            t, promise = self._trial(theta, r, free, lam)
+            if t is None or (lam == 0.0 and promise <= self.tol) or np.array_equal(t, theta):
                 break
             r1, p1 = self._eval(t)
             n += 1
             self._update(theta, r, t, r1)
             c1 = float(r1 @ r1)
+            if lam == 0.0 and rescue and c1 > chi + 1.0 and n + nfree + 1 < max_nfev:
+                # a full Gauss-Newton step that overshot the floor of a narrow valley lands near the minimum
+                # all the same: a Gauss-Newton step from there on a Jacobian renewed there goes down to it
+                self.J = self._jacobian(t, r1, np.flatnonzero(free), self.J)
+                n += nfree
+                t2, _ = self._trial(t, r1, free, 0.0)
+                if t2 is not None:
+                    r2, p2 = self._eval(t2)
+                    n += 1
+                    self._update(t, r1, t2, r2)
+                    t, r1, p1, c1 = t2, r2, p2, float(r2 @ r2)
             if np.isfinite(c1) and c1 < chi:
-                theta, r, p, chi, lam, fails = t, r1, p1, c1, 0.0, 0
+                small = chi - c1 <= self.tol
+                theta, r, p, chi, fails = t, r1, p1, c1, 0
+                lam = 0.0 if lam <= 1e-3 else lam / 10.0
+                if small:
+                    break
                 continue
             fails += 1
-            lam = 1e-2 if lam == 0.0 else 10.0 * lam
-            if fails == 2 and n + free.sum() < self.max_nfev:  # the carried Jacobian misleads: renew it here
+            lam = 1e-3 if lam == 0.0 else 10.0 * lam
+            if fails == 2 and rescue:  # the fit's caller renews the Jacobian here and goes on if it must
+                break
+            if fails == 2 and n + nfree < max_nfev:  # the carried Jacobian misleads: renew it here
                 self.J = self._jacobian(theta, r, np.flatnonzero(free), self.J)
-                n += int(free.sum())
+                n += nfree
                 lam = 0.0
             elif fails > 4:
                 break
-        self.last = (theta, r)
-        return chi, p
+        return theta, r, p, chi, n
+
+
+def _propagate(params, names, covar):
+    """Linear errors of the expression parameters (``10**log10_E_s``...) from the covariance of ``names``, by
+    central differences of each expression in the varied parameters."""
+    for n, par in params.items():
+        if par.expr is None:
+            continue
+        grad = np.zeros(len(names))
+        for j, m in enumerate(names):
+            v, step = params[m].value, 1e-6 * max(abs(params[m].value), 1e-3)
+            vals = []
+            for sgn in (1.0, -1.0):
+                q = params.copy()
+                q[m].set(value=v + sgn * step)
+                q.update_constraints()
+                vals.append(q[n].value)
+            grad[j] = (vals[0] - vals[1]) / (2.0 * step)
+        var = float(grad @ covar @ grad)
+        par.stderr = math.sqrt(var) if var > 0 else None
 
 
 def profile_limits(residual, result, name: str, levels, *, scale: float | None = None, tol: float = 0.02,
