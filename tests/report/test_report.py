@@ -324,3 +324,50 @@ def test_the_report_shows_a_stage_figure_only_where_it_is_the_same_drawing(campa
     elsewhere = rf.prediction_figure("another-run", table, pj, DisplayUnits(),
                                      drawn=proc / "predict" / "rigid-syringe" / "prediction.png")
     assert plotting.png_tag(elsewhere.png) is None  # the syringe's file is not another run's figure
+
+
+def _without_volatile(x):
+    volatile = {"created_utc", "elapsed_s", "git", "seconds", "when"}
+    if isinstance(x, dict):
+        return {k: _without_volatile(v) for k, v in x.items() if k not in volatile}
+    if isinstance(x, list):
+        return [_without_volatile(v) for v in x]
+    return x
+
+
+def test_the_report_is_the_same_built_on_one_core_or_two(campaign, tmp_path, monkeypatch):
+    """assemble hands the later builders (asm.LATER) to a forked child while it builds the others: the report's
+    numbers, key order and text are those of the same report built in one process, in order."""
+    from beadflow import forked
+    from beadflow.pipeline.config import load
+
+    path, _ = campaign
+    pl = load(path)
+    pl.settings = copy.deepcopy(pl.settings)
+    pl.settings["report"]["pdf"] = False
+    proc = path.parent / "data/processed/example"
+    names = pl.settings["runs"]["rigid"] + pl.settings["runs"]["flexible"]
+    args = ({n: proc / "ingest" / n for n in names}, proc / "fit",
+            [proc / "predict" / n for n in pl.settings["runs"]["flexible"] + pl.settings["runs"]["rigid"]])
+    children = []
+    real_start = forked.start
+
+    def start(fn, *a):
+        children.append(forked.can_fork())
+        return real_start(fn, *a)
+
+    monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads pytest runs
+    monkeypatch.setattr(forked, "start", start)
+    asm.assemble(pl, *args, tmp_path / "two")
+    monkeypatch.setattr(asm, "LATER", ())
+    asm.assemble(pl, *args, tmp_path / "one")
+    assert children == [True]  # the first build forked its child, the second none
+    two, one = (json.loads((tmp_path / d / "report.json").read_text(), object_pairs_hook=list) for d in ("two", "one"))
+    assert [k for k, _ in two] == [k for k, _ in one]
+    two, one = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("two", "one"))
+    assert "transient" in two and "solver" in two
+    assert _without_volatile(two) == _without_volatile(one)
+    def strip(page):  # the solver's and the run's times, the time of the report
+        return re.sub(r"\d{4}-\d\d-\d\dT[\d:]+(\+\d\d:\d\d)?|\d+(\.\d+)? (ms|s)\b", "", page)
+
+    assert strip((tmp_path / "two/report.html").read_text()) == strip((tmp_path / "one/report.html").read_text())

@@ -8,6 +8,9 @@ from pathlib import Path
 
 from beadflow.cli import Argument, Option, command, echo
 
+#: Seconds between two redraws of a stage's progress bar (it is redrawn on its ticks).
+REFRESH_S = 0.1
+
 PIPELINE_ARG = Argument(None, help="pipeline.toml (default: ./pipeline.toml, the bundled example campaign).")
 WAIT_OPT = Option(600.0, "--wait", help="Seconds to wait for another `beadflow run` in the same project "
                                         "before giving up.")
@@ -35,15 +38,22 @@ def _stage_progress():
 
     @contextlib.contextmanager
     def progress(stage: str):
+        # refreshed by the ticks, not by rich's refresh thread: a stage with no other thread can fork its
+        # second core's work (beadflow.forked), which it does only while it runs a single thread
         bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), _Rate(),
                        TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), transient=True,
-                       console=Console(stderr=True))
+                       console=Console(stderr=True), auto_refresh=False)
         task = bar.add_task(stage, total=None, visible=False)
         t0 = time.monotonic()
+        shown = [0.0]
 
         def tick(done, total, what=None):
-            bar.update(task, completed=done, total=total, visible=time.monotonic() - t0 > 1.0,
+            now = time.monotonic()
+            bar.update(task, completed=done, total=total, visible=now - t0 > 1.0,
                        description=f"{stage}: {what}" if what else stage)
+            if now - shown[0] >= REFRESH_S or (total is not None and done >= total):
+                shown[0] = now
+                bar.refresh()
 
         with bar:
             yield tick

@@ -380,6 +380,23 @@ def reproduce_section(c: Campaign) -> Section:
 SECTIONS = [summary_section, runs_section, prediction_section, fit_section, laws_section, validity_section,
             regime_map_section,
             effects_section, ingest_section, transient_section, solver_section, provenance_section, reproduce_section]
+#: The builders :func:`assemble` hands to a forked child (:mod:`beadflow.forked`: a second core's worth) while it
+#: builds the others: the sleeve's hold check (the effects ledger's and the transient section's) and the solver
+#: check, which read only the stage outputs and write their own keys of ``report.json``. The report is the same
+#: either way (tests/report/test_report.py builds it both ways).
+LATER = (effects_section, transient_section, solver_section)
+
+
+def _build(c: Campaign, builders) -> list:
+    """``(section, what it added to or changed in campaign.data)`` of each builder in turn, on ``c``."""
+    import pickle
+
+    out = []
+    for b in builders:
+        before = {k: pickle.dumps(v) for k, v in c.data.items()}
+        sec = b(c)
+        out.append((sec, {k: v for k, v in c.data.items() if before.get(k) != pickle.dumps(v)}))
+    return out
 
 
 def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *, sections=None,
@@ -389,13 +406,25 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *,
     ``sections`` (default :data:`SECTIONS`) are the builders called in order; returns the written paths.
     ``progress(done, total, what)``, if given, is called after each section and after the files are written.
     """
+    from beadflow import forked
+
     builders = SECTIONS if sections is None else sections
     total = len(builders) + 1
     tick = progress or (lambda done, total, what=None: None)
     c = read_campaign(pl, ingest_out, fit_out, predicted)
+    later = [b for b in builders if b in LATER]
+    done_later = forked.start(_build, c, later) if later else None
+    from_later = {}
     built = []
     for k, b in enumerate(builders):
-        built.append(b(c))
+        if b in LATER:
+            if not from_later:
+                from_later = dict(zip(later, done_later()))
+            sec, data = from_later[b]
+            c.data.update(data)
+            built.append(sec)
+        else:
+            built.append(b(c))
         tick(k + 1, total, getattr(b, "__name__", "section").removesuffix("_section").replace("_", " "))
     s, rec = pl.settings, c.provenance
     title = s["report"]["title"] or f"beadflow report: {s['campaign']['name']}"
