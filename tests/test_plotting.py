@@ -43,3 +43,115 @@ def test_a_png_carries_its_drawing_tag_and_only_a_png_has_one():
     assert plotting.png_tag(plotting.figure_bytes(fig, "png", dpi=40)) is None
     assert plotting.png_tag(plotting.figure_bytes(fig, "svg")) is None
     assert plotting.png_tag(png[:40]) is None  # cut short: no tag read past the end
+
+
+# ------------------------------------------------------------------------------------------ the margins layout
+def _panels(layout):
+    """A 2 x 2 grid as the fit and prediction figures are: titles, labels, a log-log panel, negative ticks,
+    long tick labels, a legend below the figure."""
+    fig, axes = plotting.subplots(2, 2, figsize=(8, 5), layout=layout, height_ratios=[1, 0.45])
+    x = np.geomspace(20, 2100, 40)
+    for k, ax in enumerate(axes.flat):
+        ax.plot(x, 1e4 / (1 + x / 300.0) * (1 if k < 2 else 1e-4) - (0 if k < 2 else 0.5), "o-", label=f"series {k}")
+        ax.set_xlabel("inlet pressure above the outlet (mbar)")
+        ax.set_ylabel("flow rate (mL/min)" if k < 2 else "residual")
+    axes[0, 0].set_title("a title as long as a run's name and its verdicts together", fontsize=9)
+    axes[0, 1].set_xscale("log")
+    axes[0, 1].set_yscale("log")
+    axes[1, 1].set_xscale("log")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles * 5, [f"{t} {k}" for k in range(5) for t in labels], loc="outside lower center", ncols=4)
+    return fig
+
+
+def _drawn(fig, dpi=100):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.set_dpi(dpi)
+    FigureCanvasAgg(fig).draw()
+    return fig.canvas.get_renderer()
+
+
+def _texts(fig):
+    for ax in fig.axes:
+        yield from (ax.title, ax.xaxis.label, ax.yaxis.label)
+        for axis in (ax.xaxis, ax.yaxis):
+            yield from (t.label1 for t in axis.get_major_ticks() + axis.get_minor_ticks())
+    yield from fig.legends
+
+
+def test_the_margins_layout_keeps_every_text_inside_the_figure_and_off_the_other_panels():
+    fig = _panels("margins")
+    r = _drawn(fig)
+    boxes = [ax.get_window_extent(r) for ax in fig.axes]
+    for t in _texts(fig):
+        if not t.get_visible() or (hasattr(t, "get_text") and not t.get_text()):
+            continue
+        b = t.get_window_extent(r)
+        assert fig.bbox.x0 <= b.x0 and b.x1 <= fig.bbox.x1 and fig.bbox.y0 <= b.y0 and b.y1 <= fig.bbox.y1, t
+        mine = t.axes.get_window_extent(r) if getattr(t, "axes", None) is not None else None
+        for box in boxes:  # a tick label or title never over another panel (nor a legend over any)
+            if box != mine:
+                assert not box.overlaps(b), t
+    legend = fig.legends[0].get_window_extent(r)
+    assert all(legend.y1 < min(t.get_window_extent(r).y0 for t in ax.get_xticklabels() if t.get_text())
+               for ax in fig.axes[2:])
+
+
+def test_the_margins_layout_places_the_panels_as_constrained_layout_does():
+    """Two methods, one answer: the panels where constrained layout puts them, to within a few points."""
+    mine, theirs = _panels("margins"), _panels("constrained")
+    _drawn(mine), _drawn(theirs)
+    W, H = mine.get_size_inches() * 72  # points
+    for a, b in zip(mine.axes, theirs.axes):
+        ea, eb = a.get_position().extents, b.get_position().extents
+        assert np.allclose(ea * [W, H, W, H], eb * [W, H, W, H], atol=8.0), (ea, eb)
+
+
+def test_a_png_laid_out_before_drawing_has_the_pixels_of_a_dry_drawing_layout():
+    """figure_bytes lays a margins figure out itself and saves it without the engine (one drawing, not two)
+    and with its ticks limited to the view: the pixels of matplotlib's own way (the engine run in a dry
+    drawing, every tick the locators give)."""
+    import io
+
+    from PIL import Image
+
+    fast = plotting.figure_bytes(_panels("margins"), "png", dpi=80)
+    fig = _panels("margins")
+
+    class Slow(type(fig.get_layout_engine())):  # the layout alone, without ticks_in_view
+        def execute(self, f, renderer=None):
+            plotting.fit_margins(f, self._params["pad"], renderer)
+
+    fig.set_layout_engine(Slow())
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80, metadata=plotting.figure_metadata("png"))
+    a, b = (np.asarray(Image.open(io.BytesIO(png))) for png in (fast, buf.getvalue()))
+    assert a.shape == b.shape and (a == b).all()
+    assert plotting.figure_bytes(fig, "png", dpi=80) == fast  # and the figure is left as it was: the same again
+
+
+def test_ticks_in_view_give_the_locations_inside_the_view_only():
+    fig, ax = plotting.subplots()
+    ax.loglog([22.3, 2624.0], [6.5, 36.6])
+    base = ax.xaxis.get_minor_locator()
+    everywhere = base()
+    plotting.ticks_in_view(fig)
+    plotting.ticks_in_view(fig)  # once is enough: not wrapped twice
+    inside = ax.xaxis.get_minor_locator()()
+    lo, hi = ax.get_xlim()
+    assert set(inside) == {x for x in everywhere if lo <= x <= hi} and len(inside) < len(everywhere)
+    assert ax.xaxis.get_minor_locator().base is base
+    assert ax.xaxis.get_minor_locator().nonsingular(1.0, 1.0) == base.nonsingular(1.0, 1.0)
+
+
+def test_a_figure_off_the_grid_is_left_to_constrained_layout():
+    fig, ax = plotting.subplots(layout="margins")
+    ax.plot([0, 1], [0, 1])
+    fig.add_axes((0.6, 0.6, 0.2, 0.2))  # an inset: not a cell of the grid
+    assert plotting.fit_margins(fig) is False
+    theirs, ax2 = plotting.subplots(layout="constrained")
+    ax2.plot([0, 1], [0, 1])
+    theirs.add_axes((0.6, 0.6, 0.2, 0.2))
+    _drawn(fig), _drawn(theirs)
+    assert np.allclose(fig.axes[0].get_position().extents, theirs.axes[0].get_position().extents)

@@ -95,7 +95,7 @@ def draw_fit(steps, curve, units=None):
     the plateau level (linear and log-log), and the residuals in standard errors below (``fit_steps.csv``,
     ``fit_curve.csv``); a :class:`matplotlib.figure.Figure`."""
     u = units or LabUnits()
-    fig, axes = subplots(2, 2, figsize=(11.2, 6.6), layout="constrained", height_ratios=[1, 0.45])
+    fig, axes = subplots(2, 2, figsize=(11.2, 6.6), layout="margins", height_ratios=[1, 0.45])
     top, res = axes[0], axes[1]
     res[1].sharex(top[1])
     series = []
@@ -144,7 +144,7 @@ def draw_prediction(name, table, pj, units=None, fit_steps=None, fit_curve=None)
     region beyond it shaded; below, each step's residual in standard errors (measurement and band). A
     :class:`matplotlib.figure.Figure`."""
     u, name = units or LabUnits(), _plain(name)
-    fig, grid_axes = subplots(2, 2, figsize=(11.2, 6.4), layout="constrained", height_ratios=[1, 0.42])
+    fig, grid_axes = subplots(2, 2, figsize=(11.2, 6.4), layout="margins", height_ratios=[1, 0.42])
     axes, res = grid_axes[0], grid_axes[1]
     res[0].sharex(axes[0])
     res[1].sharex(axes[1])
@@ -270,7 +270,7 @@ def prediction_figure(pred, path) -> None:
 
 
 def _axes(ncols=2, height=4.2):
-    fig, axes = subplots(1, ncols, figsize=(5.6 * ncols, height), layout="constrained")
+    fig, axes = subplots(1, ncols, figsize=(5.6 * ncols, height), layout="margins")
     return fig, np.atleast_1d(axes)
 
 

@@ -22,7 +22,7 @@ def qc_figure(analysis, path) -> None:
     from matplotlib.collections import LineCollection, PolyCollection
 
     a = analysis
-    fig = plotting.new_figure((10, 9.5), layout="constrained", dpi=100)
+    fig = plotting.new_figure((10, 9.5), layout="margins", dpi=100)
     ax_m, ax_p, ax_q = fig.subplots(3, 1, height_ratios=[1, 1, 0.9])
     ax_p.sharex(ax_m)
     ok = np.isfinite(a.stitched.cumulative)

@@ -107,9 +107,12 @@ def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
     """A :class:`Figure` from a matplotlib figure (rendered reproducibly). A figure with a layout engine
     (constrained layout) is drawn once as laid out; one without is cropped to its tight bounding box (a
     second drawing)."""
+    if fig.get_layout_engine() is not None:  # as beadflow.plotting saves every figure (the same metadata)
+        from beadflow.plotting import figure_bytes
+
+        return Figure(key, figure_bytes(fig, "png", dpi), caption)
     buf = io.BytesIO()
-    tight = None if fig.get_layout_engine() is not None else "tight"
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight, metadata={"Software": "beadflow (matplotlib)"})
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": "beadflow (matplotlib)"})
     return Figure(key, buf.getvalue(), caption)
 
 

@@ -61,7 +61,7 @@ def validity_figure(tables: dict, units: DisplayUnits, walls: dict | None = None
     """Max strain along each predicted curve against the inlet pressure, and the three validity flags."""
     u = units
     walls = walls or {}
-    fig, (ax, ax2) = subplots(1, 2, figsize=(11.2, 3.9), layout="constrained")
+    fig, (ax, ax2) = subplots(1, 2, figsize=(11.2, 3.9), layout="margins")
     labels = []
     bulging = []
     for y, (name, t) in enumerate(tables.items()):
@@ -104,7 +104,7 @@ def parity_figure(preds: dict, units: DisplayUnits):
     """Measured against predicted flow for every predicted run (two-standard-error bars, the 1:1 line), and
     the relative residual against the predicted flow with the band's half-width."""
     u = units
-    fig, (ax, ax2) = subplots(1, 2, figsize=(11.2, 4.2), layout="constrained")
+    fig, (ax, ax2) = subplots(1, 2, figsize=(11.2, 4.2), layout="margins")
     lo_hi = []
     for k, (name, (table_, wall)) in enumerate(preds.items()):
         colour = RUN_COLOURS[k % len(RUN_COLOURS)]

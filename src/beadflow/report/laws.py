@@ -89,7 +89,7 @@ def residual_figure(fits, units):
     """Each law's residuals (data minus model, in standard errors) against the inlet pressure, one panel per
     law, the same axes; dashed: +/- 2. ``units``: the report's :class:`~beadflow.report.format.DisplayUnits`."""
     fits = list(fits)
-    fig, axes = subplots(1, len(fits), figsize=(4.2 * len(fits), 3.2), layout="constrained", sharey=True, squeeze=False)
+    fig, axes = subplots(1, len(fits), figsize=(4.2 * len(fits), 3.2), layout="margins", sharey=True, squeeze=False)
     top = 2.5
     for ax, f in zip(axes[0], fits):
         t = f.steps_table()

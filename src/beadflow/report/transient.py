@@ -47,7 +47,7 @@ def profile_indices(t, n):
 
 def figure(r, *, time_label: str = "t  [mu l0^2 / (k_bar E_s)]", flow_label: str = "|Q|  (dimensionless)"):
     """Flow at the outlet and inlet against time with the steady flows, and porosity profiles."""
-    fig, (ax1, ax2) = subplots(1, 2, figsize=(10.0, 4.0), layout="constrained")
+    fig, (ax1, ax2) = subplots(1, 2, figsize=(10.0, 4.0), layout="margins")
     pos = r.t > 0
     ax1.plot(r.t[pos], r.Q_out[pos], label="Q_out (balance)")
     ax1.plot(r.t[pos], r.Q_in[pos], label="Q_in", ls="--")
@@ -87,7 +87,7 @@ def run_holds(scene, steps, E_s, Phi, *, wall, gravity: bool = True):
 def draw_run(name, steps, t, q, units, wall):
     """Measured step flows (over their windows, two standard errors) and the model's outflow against time."""
     u = units
-    fig, ax = subplots(1, 1, figsize=(10.0, 3.8), layout="constrained")
+    fig, ax = subplots(1, 1, figsize=(10.0, 3.8), layout="margins")
     ax.plot(t, u.flow(q), color="C0", lw=1.0, label=f"model outflow ({wall} wall, fitted Phi and E_s)")
     qm = u.flow(steps["q_m3_per_s"].to_numpy(float))
     dq = 2.0 * u.flow(steps["q_stderr_m3_per_s"].to_numpy(float))
