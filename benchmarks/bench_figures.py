@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/bench_figures.py [--repeats 5] [--against OTHER/src] [--campaign DIR]
 
 The example campaign is run once (this tree, into a temporary folder; or ``--campaign``: a folder where it
-ran) for the stage outputs; then each repeat is a fresh process that draws every figure once untimed (fonts,
-caches) and once timed, and prints the CPU seconds (``time.process_time``) of each figure function: the
+ran) for the stage outputs; then each repeat is a fresh process that draws every figure twice, in the order
+the campaign does, and prints the CPU seconds (``time.process_time``) of each figure function, both drawings
+(the first pays for the fonts and caches it is first to use, the second is the figure's own cost): the
 ingest QC figures, the fit and prediction figures of the CLI, the report's own figures (validity, parity,
 regime map drawing without its computation, the transients). ``--against`` alternates every repeat with
 the same drawing on another source tree (its ``src/``), so both see the same machine load; medians and
@@ -85,9 +86,13 @@ jobs["report validity_figure"] = lambda: keep(rf.validity_figure({n: p.table for
 jobs["report parity_figure"] = lambda: keep(rf.parity_figure({n: (p.table, p.summary["wall"])
                                                               for n, p in c.preds.items()}, u))
 wall = c.preds[c.flexible[0]].summary["wall"]
-jobs["report regime_map_figure (drawing)"] = lambda: keep(rf.regime_map_figure(
-    c.pl, {n: i.dir for n, i in c.ingests.items()}, c.fit, u, resolution=c.settings["report"]["map_resolution"],
-    wall=wall)[0])
+regime_map = lambda: rf.regime_map_figure(c.pl, {n: i.dir for n, i in c.ingests.items()}, c.fit, u,
+                                          resolution=c.settings["report"]["map_resolution"], wall=wall)
+drawing = maps.plot_map, rf.figure_from_matplotlib
+maps.plot_map = rf.figure_from_matplotlib = lambda *a, **k: None
+regime_map()  # the map computed (and kept) here: what is timed is its drawing
+maps.plot_map, rf.figure_from_matplotlib = drawing
+jobs["report regime_map_figure (drawing)"] = lambda: keep(regime_map()[0])
 for name in c.ingests:
     held = hold_results(c, name)
     if isinstance(held, str):
@@ -97,9 +102,11 @@ for name in c.ingests:
     steps = steps[np.isfinite(steps["p_inlet_Pa"].to_numpy(float))]
     jobs[f"report draw_run {name}"] = lambda name=name, steps=steps, t=t, q=q, w=model["wall"]: keep(
         figure_from_matplotlib(draw_run(name, steps, t, q, u, w), f"transient-{name}", ""))
-for job in jobs.values():
-    job()
 cpu = {}
+for what, job in jobs.items():  # in the order the campaign draws them: the first drawing pays for fonts, caches
+    c0 = time.process_time()
+    job()
+    cpu[f"{what} (first)"] = time.process_time() - c0
 for what, job in jobs.items():
     c0 = time.process_time()
     job()
@@ -146,11 +153,13 @@ def main(argv=None) -> None:
         names = list(times["this tree"][0])
         med = {k: {n: statistics.median(t[n] for t in runs if n in t) for n in names if n in runs[0]}
                for k, runs in times.items()}
-        head = "| figure | " + " | ".join(f"{k} (CPU s)" for k in trees) + (" | ratio |" if a.against else "")
+        head = "| figure | " + " | ".join(f"{k} (CPU s)" for k in trees) + (" | ratio |" if a.against else " |")
         print(f"medians of {a.repeats} repeats\n" + head)
         print("|---" * (len(trees) + 1 + bool(a.against)) + "|")
-        for n in names + ["total"]:
-            v = {k: (sum(m.values()) if n == "total" else m.get(n)) for k, m in med.items()}
+        for n in names + ["total (first)", "total"]:
+            first = n.endswith("(first)")
+            v = {k: (sum(x for name, x in m.items() if name.endswith("(first)") == first) if n.startswith("total")
+                     else m.get(n)) for k, m in med.items()}
             cells = " | ".join("n/a" if x is None else f"{x:.3f}" for x in v.values())
             ratio = f" | {v['against'] / v['this tree']:.2f}" if a.against and v.get("against") else ""
             print(f"| {n} | {cells}{ratio} |")

@@ -155,3 +155,13 @@ def test_a_figure_off_the_grid_is_left_to_constrained_layout():
     theirs.add_axes((0.6, 0.6, 0.2, 0.2))
     _drawn(fig), _drawn(theirs)
     assert np.allclose(fig.axes[0].get_position().extents, theirs.axes[0].get_position().extents)
+
+
+def test_a_margins_figure_pickles_and_draws_the_same_after():
+    import pickle
+
+    fig = _panels("margins")
+    png = plotting.figure_bytes(fig, "png", dpi=60)
+    again = pickle.loads(pickle.dumps(fig))
+    assert type(again.get_layout_engine()) is type(fig.get_layout_engine())
+    assert plotting.figure_bytes(again, "png", dpi=60) == png

@@ -72,6 +72,10 @@ def ticks_in_view(fig) -> None:
                     ticker.locator = wrap(ticker.locator, axis)
 
 
+def _in_view(base, axis):
+    return _matplotlib_parts()["InView"](base, axis)
+
+
 @functools.lru_cache(maxsize=1)
 def _matplotlib_parts() -> dict:
     """The classes that subclass matplotlib's (defined at first use: importing this module does not import
@@ -92,6 +96,9 @@ def _matplotlib_parts() -> dict:
             if pad is not None:
                 self._params["pad"] = pad
 
+        def __reduce__(self):  # picklable (a figure pickles its engine), though defined in a function
+            return margins_layout, (self._params["pad"],)
+
         def execute(self, fig, renderer=None):
             ticks_in_view(fig)
             if not fit_margins(fig, self._params["pad"], renderer):
@@ -103,6 +110,9 @@ def _matplotlib_parts() -> dict:
         def __init__(self, base, axis):
             self.base = base
             self.set_axis(axis)
+
+        def __reduce__(self):
+            return _in_view, (self.base, self.axis)
 
         def set_axis(self, axis):
             self.axis = axis
