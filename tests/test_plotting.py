@@ -165,3 +165,11 @@ def test_a_margins_figure_pickles_and_draws_the_same_after():
     again = pickle.loads(pickle.dumps(fig))
     assert type(again.get_layout_engine()) is type(fig.get_layout_engine())
     assert plotting.figure_bytes(again, "png", dpi=60) == png
+
+
+def test_text_shown_as_written_is_measured_as_written():
+    """A title with parse_math off (a run's name with a '$') is laid out as the literal text it is drawn as."""
+    fig, ax = plotting.subplots(layout="margins")
+    ax.set_title(r"$\\frac{a$ run", parse_math=False)
+    png = plotting.figure_bytes(fig, "png", dpi=50)
+    assert png[:4] == b"\x89PNG"

@@ -328,6 +328,7 @@ class _TextBoxes:
                 t = Text()
                 t.update_from(like)
                 t.set_rotation_mode(like.get_rotation_mode())
+                t.set_parse_math(like.get_parse_math())  # run text shown as written is measured as written
                 t.set_transform(IdentityTransform())
                 t.set_figure(self.fig)
                 self.copies[id(like)] = (t, like)  # the artist is kept: its id is not reused meanwhile
