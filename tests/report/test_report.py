@@ -353,19 +353,21 @@ def test_the_report_is_the_same_built_on_one_core_or_two(campaign, tmp_path, mon
     real_start = forked.start
 
     def start(fn, *a):
-        children.append(forked.can_fork())
+        if fn is asm._build:
+            children.append(forked.can_fork())
         return real_start(fn, *a)
 
     monkeypatch.setattr(forked, "can_fork", lambda: True)  # whatever threads pytest runs
     monkeypatch.setattr(forked, "start", start)
     asm.assemble(pl, *args, tmp_path / "two")
+    groups = asm.LATER
     monkeypatch.setattr(asm, "LATER", ())
     asm.assemble(pl, *args, tmp_path / "one")
-    assert children == [True]  # the first build forked its child, the second none
+    assert children == [True] * len(groups)  # the first build forked its children, the second none
     two, one = (json.loads((tmp_path / d / "report.json").read_text(), object_pairs_hook=list) for d in ("two", "one"))
     assert [k for k, _ in two] == [k for k, _ in one]
     two, one = (json.loads((tmp_path / d / "report.json").read_text()) for d in ("two", "one"))
-    assert "transient" in two and "solver" in two
+    assert {"regime_map", "transient", "solver"} <= set(two)
     assert _without_volatile(two) == _without_volatile(one)
     def strip(page):  # the solver's and the run's times, the time of the report
         return re.sub(r"\d{4}-\d\d-\d\dT[\d:]+(\+\d\d:\d\d)?|\d+(\.\d+)? (ms|s)\b", "", page)

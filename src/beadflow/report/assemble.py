@@ -380,11 +380,11 @@ def reproduce_section(c: Campaign) -> Section:
 SECTIONS = [summary_section, runs_section, prediction_section, fit_section, laws_section, validity_section,
             regime_map_section,
             effects_section, ingest_section, transient_section, solver_section, provenance_section, reproduce_section]
-#: The builders :func:`assemble` hands to a forked child (:mod:`beadflow.forked`: a second core's worth) while it
-#: builds the others: the sleeve's hold check (the effects ledger's and the transient section's) and the solver
-#: check, which read only the stage outputs and write their own keys of ``report.json``. The report is the same
-#: either way (tests/report/test_report.py builds it both ways).
-LATER = (effects_section, transient_section, solver_section)
+#: Groups of builders :func:`assemble` hands each to a forked child (:mod:`beadflow.forked`: a second core's worth)
+#: while it builds the others: the regime map, and the sleeve's hold check (the effects ledger's and the
+#: transient section's) with the solver check. They read only the stage outputs and write their own keys of
+#: ``report.json``; the report is the same either way (tests/report/test_report.py builds it both ways).
+LATER = ((regime_map_section,), (effects_section, transient_section, solver_section))
 
 
 def _build(c: Campaign, builders) -> list:
@@ -412,15 +412,20 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *,
     total = len(builders) + 1
     tick = progress or (lambda done, total, what=None: None)
     c = read_campaign(pl, ingest_out, fit_out, predicted)
-    later = [b for b in builders if b in LATER]
-    done_later = forked.start(_build, c, later) if later else None
-    from_later = {}
+    groups = [[b for b in builders if b in group] for group in LATER]
+    pending = {}
+    for g in groups:
+        if g:
+            result = forked.start(_build, c, g)
+            pending.update((b, (g, result)) for b in g)
+    done = {}
     built = []
     for k, b in enumerate(builders):
-        if b in LATER:
-            if not from_later:
-                from_later = dict(zip(later, done_later()))
-            sec, data = from_later[b]
+        if b in pending:
+            group, result = pending[b]
+            if b not in done:
+                done.update(zip(group, result()))
+            sec, data = done[b]
             c.data.update(data)
             built.append(sec)
         else:
