@@ -34,6 +34,7 @@ class _Column:
         self.neg_d = -self.d
         self.L, self.S, self.T, self.Phi = float(g.L), float(g.S), float(g.T), float(g.Phi)
         self.closure, self.wall = closure, wall
+        self._Phi, self._omPhi = np.array(self.Phi), np.array(1.0 - self.Phi)  # 0-d: cheaper ufunc operands
         self.G = float(closure.G(self.Phi))
         self.coupled = wall.coupled
         self.deformable = wall.deformable
@@ -56,6 +57,7 @@ class _Column:
         sP = wall.shape(z_all, one, 0 * one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
         sL = wall.shape(z_all, 0 * one, one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
         self.tau = 0.5 * (gx + 1.0)[:, None]  # position of the quadrature points in their interval (6, 1)
+        self.tau_q = np.repeat(self.tau, N + 1, axis=1)  # the same for every interval (a broadcast costs a copy)
         self.chiP_x, self.chiP_q = sP.chi[0, :nx], sP.chi[0, nx:].reshape(self.zq.shape)
         self.chiL_x, self.chiL_q = sL.chi[0, :nx], sL.chi[0, nx:].reshape(self.zq.shape)
         self.dchiP_q, self.dchiL_q = sP.dchi[0, nx:].reshape(self.zq.shape), sL.dchi[0, nx:].reshape(self.zq.shape)
@@ -91,7 +93,7 @@ class _Column:
         if first.coupled:
             raise ValueError("the coupled wall's columns are not stacked")
         st = cls.__new__(cls)
-        st.__dict__.update({k: v for k, v in first.__dict__.items() if not isinstance(v, np.ndarray)})
+        st.__dict__.update({k: v for k, v in first.__dict__.items() if not isinstance(v, np.ndarray) or v.ndim == 0})
 
         def join(name, gap):
             parts = []
@@ -114,6 +116,7 @@ class _Column:
         st.pin_in, st.pin_out = tuple(int(i) for i in st.y_in[:-1]), tuple(int(i) for i in st.y_out[1:])
         if first.deformable:
             st.tau = first.tau
+            st.tau_q = np.repeat(first.tau, st.N + 1, axis=1)
             st.qw = join("qw", first.qw[:, :1] / first.d[0])  # a unit interval: the dummy's int (1+chi)^-4 is 1
             zero = np.zeros((first.qw.shape[0], 1))
             for name in ("chiP_q", "chiL_q", "dchiP_q", "dchiL_q"):
@@ -123,11 +126,12 @@ class _Column:
         return st
 
     # -- state conversions (the state is e = J - 1: J(Phi) = 1, so small compactions keep full precision)
-    def delta_of_e(self, e, out=None):
-        """``phi - Phi = (1 - Phi) e/(1 + e)`` (into ``out`` if given): the one conversion the fluxes, the end
-        flows and the histories share (the same operations, so their porosities agree to the bit)."""
-        out = np.divide(e, 1.0 + e, out=out)
-        out *= 1.0 - self.Phi
+    def delta_of_e(self, e, out=None, tmp=None):
+        """``phi - Phi = (1 - Phi) e/(1 + e)`` (into ``out`` if given, ``1 + e`` into ``tmp``): the one conversion
+        the fluxes, the end flows and the histories share (the same operations, so their porosities agree to the
+        bit)."""
+        out = np.divide(e, np.add(e, _ONE, out=tmp), out=out)
+        out *= self._omPhi
         return out
 
     def e_of_phi(self, phi):
@@ -187,42 +191,45 @@ class _Column:
         """``W(phi_b) - W(phi_a)`` from the endpoints and their difference ``dphi`` (no cancellation)."""
         return self.closure.W_difference(phi_a, phi_b, dphi, self.Phi)
 
-    def fluxes(self, e, P, *, load=None, jac=False):
+    def fluxes(self, e, P, *, load=None, jac=False, work=None):
         """Signed interval fluxes ``F`` (N+1; negative: towards the outlet) and, if asked, ``dF/de``.
 
         ``e`` is one state (N) or a batch (K, N) with ``P`` scalar or one per row; ``load`` (from
-        :meth:`load`) saves recomputing what ``P`` alone fixes. The Jacobian is for one state only:
+        :meth:`load`) saves recomputing what ``P`` alone fixes; ``work`` (a :class:`_Work` of ``e``'s shape)
+        holds the intermediate arrays, reused from call to call (then ``F`` and ``phi`` are its buffers,
+        overwritten by the next call). The Jacobian is for one state only:
         ``(F, phi, lower, upper, dense)`` with ``lower[k] = dF_{k+1}/de_k``, ``upper[k] = dF_k/de_k``
         and ``dense`` the coupled wall's full ``dF/de`` through ``chi`` (None otherwise).
         """
         cl, Phi = self.closure, self.Phi
         ld = self.load(P) if load is None else load
         e = np.asarray(e, dtype=float)
-        dx = np.empty(e.shape[:-1] + (self.N + 2,))  # phi - Phi at the outlet, the centres and the inlet
+        w = _Work(self, e.shape[:-1]) if work is None else work
+        dx, ddx = w.dx, w.ddx  # dx: phi - Phi at the outlet, the centres and the inlet
         dx[..., 0] = ld.d_out
-        dx[..., -1] = 0.0
-        self.delta_of_e(e, out=dx[..., 1:-1])
+        self.delta_of_e(e, out=w.dx_c, tmp=w.tmp)
         if self.pin_in is not None:
             for i, o in zip(self.pin_in, self.pin_out):
                 dx[..., i] = 0.0
                 dx[..., o] = ld.d_out
-        px = Phi + dx
-        phi = px[..., 1:-1]
-        ddx = dx[..., 1:] - dx[..., :-1]
+        px = np.add(dx, self._Phi, out=w.px)
+        phi = w.phi
+        np.subtract(w.dx_r, w.dx_l, out=ddx)
         if self.pin_in is not None:  # the dummy intervals joining the stacked columns: no jump (a cheap Delta W)
             for i in self.pin_in:
                 ddx[..., i] = 0.0
-        dW = self.delta_W(px[..., :-1], px[..., 1:], ddx)
+        dW = self.delta_W(w.px_l, w.px_r, ddx)
         if not self.deformable:
-            F = dW
-            F /= self.neg_d
+            F = np.divide(dW, self.neg_d, out=w.F)
             Ig = self.d
         else:
             _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
             # int c chi' over the interval, phi linear between its ends
-            pq = px[..., None, :-1] + ddx[..., None, :] * self.tau
+            pq = np.multiply(w.ddx_q, self.tau_q, out=w.pq)
+            pq += w.px_lq
             cq = cl.c(pq, Phi)
-            F = np.add.reduce((self.qw * dchiq if ld.wd is None else ld.wd) * cq, axis=-2)
+            cq *= self.qw * dchiq if ld.wd is None else ld.wd
+            F = np.add.reduce(cq, axis=-2, out=w.F)
             F -= dW
             F /= Ig
         if not jac:
@@ -240,7 +247,7 @@ class _Column:
             upper += dV_right[:-1] * dphi / Ig[:-1]
             if self.coupled:
                 dh = self.hscale * self.Ih * dphi[None, :]  # dh/de (faces x cells)
-                wc = self.qw * cq
+                wc = self.qw * cl.c(pq, Phi)  # cq was weighted in place
                 dVc = np.einsum("qf,qfk->fk", wc, self.dBq)  # dV/dh through chi'
                 dIg = np.einsum("qf,qfk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
@@ -298,6 +305,32 @@ class _Load:
         self.chix, self.chiq, self.dchiq, self.gq, self.Ig, self.wd = chix, chiq, dchiq, gq, Ig, wd
 
 
+class _Work:
+    """The intermediate arrays of :meth:`_Column.fluxes` for states of one shape, and views of them, made once
+    and reused by every evaluation of a segment (a flux evaluation is some 35 numpy calls on a few hundred
+    numbers: allocating and slicing are a good part of its cost)."""
+
+    def __init__(self, col: _Column, lead=()):
+        N = col.N
+        self.e = np.empty(lead + (N,))
+        self.tmp = np.empty(lead + (N,))
+        self.dx = np.empty(lead + (N + 2,))
+        self.dx[..., -1] = 0.0  # the inlet: phi = Phi
+        self.dx_c, self.dx_l, self.dx_r = self.dx[..., 1:-1], self.dx[..., :-1], self.dx[..., 1:]
+        self.px = np.empty(lead + (N + 2,))
+        self.phi, self.px_l, self.px_r = self.px[..., 1:-1], self.px[..., :-1], self.px[..., 1:]
+        self.ddx = np.empty(lead + (N + 1,))
+        # the fluxes with a zero either side: the rates of every entry of the state are then one difference
+        self.Fx = np.zeros(lead + (N + 3,))
+        self.F, self.Fx_l, self.Fx_r = self.Fx[..., 1:-1], self.Fx[..., :-1], self.Fx[..., 1:]
+        if col.deformable:
+            self.pq = np.empty(lead + col.qw.shape)
+            self.ddx_q, self.px_lq = self.ddx[..., None, :], self.px_l[..., None, :]
+
+
+_ONE = np.array(1.0)
+
+
 def _inverse_fourth(x):
     """``x**-4`` by two squarings (numpy's ``**`` with that exponent calls ``pow``, about 20 times slower)."""
     r = 1.0 / x
@@ -320,7 +353,13 @@ class _Segment:
         self.slope = (Pb - Pa) / (tb - ta) if tb > ta else 0.0
         self.fixed = col.load(Pa) if self.slope == 0.0 else None  # a hold: the wall is fixed for the segment
         self.inv = 1.0 / (np.pi * col.h * s)
+        # V_out' = -F_0 and V_in' = -F_N: the net inflows at a column's ends (the interval joining two stacked
+        # columns carries no flux) times 1 and -1
+        self.rate = np.concatenate([[1.0], self.inv, [-1.0]])
+        self.rate[col.y_out], self.rate[col.y_in] = 1.0, -1.0
         self.banded = not col.coupled
+        self._s = np.array(s)
+        self.work = _Work(col)
 
     def P_of(self, t):
         if self.fixed is not None and np.ndim(t) == 0:
@@ -333,22 +372,19 @@ class _Segment:
 
     def rhs(self, y, t):
         P = self.Pa if self.fixed is not None else self.P_of(t)
-        F, _ = self.col.fluxes(self.e_base + self.s * y[1:-1], P, load=self.fixed)
-        out = np.empty(self.col.N + 2)
-        np.multiply(F[:-1] - F[1:], self.inv, out=out[1:-1])
-        if self.col.pin_in is None:
-            out[0] = -F[0]
-            out[-1] = -F[-1]
-        else:
-            for o, i in self.col.ends:
-                out[o] = -F[o]
-                out[i] = -F[i - 1]
+        w = self.work
+        e = np.multiply(y[1:-1], self._s, out=w.e)
+        e += self.e_base
+        self.col.fluxes(e, P, load=self.fixed, work=w)
+        out = np.subtract(w.Fx_l, w.Fx_r)  # a cell's net inflow; at a column's ends -F_0 and F_N
+        out *= self.rate
         return out
 
     def jac(self, y, t):
         """``d rhs/dy``: banded storage ``ab[1 + i - j, j]`` (3 rows), or the full matrix for the coupled wall."""
         N, s, inv = self.col.N, self.s, self.inv
-        F, phi, lower, upper, dense = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed, jac=True)
+        F, phi, lower, upper, dense = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed, jac=True,
+                                                      work=self.work)
         if dense is not None:
             dF = dense.copy()
             dF[np.arange(N), np.arange(N)] += upper
