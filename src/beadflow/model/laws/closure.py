@@ -235,8 +235,9 @@ class Closure:
         return c_of
 
 
-#: ``2/(2k + 3)``: the odd series ``2 (atanh u - u) = u^3 sum_k 2 u^(2k)/(2k + 3)`` (Delta W of the paper's closure).
-_ATANH_2C = tuple(float(c) for c in 2.0 * _ATANH_C)
+#: ``2/(2k + 3)``: the odd series ``2 (atanh u - u) = u^3 sum_k 2 u^(2k)/(2k + 3)`` (Delta W of the paper's closure),
+#: and 1 and 2, as 0-d arrays: a ufunc takes those faster than Python floats (the same bits).
+_ATANH_2C, _ONE, _TWO = tuple(np.array(c) for c in 2.0 * _ATANH_C), np.array(1.0), np.array(2.0)
 
 class PaperClosure(Closure):
     """The paper's closure: Mackenzie moduli ``M = 4/(9 phi)``, ``G = 1/3`` with Kozeny-Carman
@@ -249,7 +250,12 @@ class PaperClosure(Closure):
         return True
 
     def c(self, phi, Phi):
-        return 4.0 * np.pi * (phi * phi * phi) / (3.0 * (1.0 - phi) * (1.0 - Phi))  # phi**3 would call pow
+        # phi**3 would call pow; the constant apart, on temporaries (the transient's flux function runs this on
+        # six points of every interval per call)
+        r = phi * phi
+        r *= phi
+        r /= np.subtract(_ONE, phi)
+        return r * (4.0 * np.pi / (3.0 * (1.0 - Phi)))
 
     def dc(self, phi, Phi):
         return 4.0 * np.pi * phi**2 * (3.0 - 2.0 * phi) / (3.0 * (1.0 - phi) ** 2 * (1.0 - Phi))
@@ -295,7 +301,7 @@ class PaperClosure(Closure):
         # function runs this per call, its neighbouring porosities close: a few terms), directly above (losing
         # at most 3/u^2 <= 300 ulp of a term that is then at least a sixth of the sum)
         ab = np.add(phi_a, phi_b)
-        u = dphi / (2.0 - ab)
+        u = dphi / np.subtract(_TWO, ab)
         v = u * u
         v_max = float(np.maximum.reduce(v, axis=None))
         small = v_max < 0.01
