@@ -22,16 +22,31 @@ def can_fork() -> bool:
 
 
 def start(fn, *args):
-    """Start ``fn(*args)`` in a forked child; returns a function of no argument that gives its result."""
+    """Start ``fn(*args)`` in a forked child; returns a function of no argument that gives its result.
+
+    The function's ``cancel()`` stops a child whose result will not be asked for (a caller leaving on an
+    error): it would otherwise compute on, holding the caller's open files (a run lock among them) until it
+    is done. A child whose caller died stops when it has computed (its result cannot be sent).
+    """
     if not can_fork():
-        return lambda: fn(*args)
+        def inline():
+            return fn(*args)
+
+        inline.cancel = lambda: None
+        return inline
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
+    child = ctx.Process(target=_child, args=(send, fn, args, recv), daemon=True)
     child.start()
     send.close()
+
+    def cancel():
+        if child.is_alive():
+            child.terminate()
+        child.join()
+        recv.close()
 
     def result():
         try:
@@ -45,12 +60,16 @@ def start(fn, *args):
             return fn(*args)
         return pickle.loads(data)
 
+    result.cancel = cancel
     return result
 
 
-def _child(send, fn, args):
+def _child(send, fn, args, recv):
     """In the child: compute, send, and leave at once (no exit handlers, no flush of the parent's buffered
-    output, no traceback: on any failure the parent computes the result itself)."""
+    output, no traceback: on any failure the parent computes the result itself). The child closes its copy
+    of the pipe's reading end first: were the parent gone, sending would then fail at once instead of
+    waiting for ever on a pipe only the child itself could read."""
+    recv.close()
     code = 1
     try:
         send.send_bytes(pickle.dumps(fn(*args), protocol=pickle.HIGHEST_PROTOCOL))

@@ -420,17 +420,22 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *,
             pending.update((b, (g, result)) for b in g)
     done = {}
     built = []
-    for k, b in enumerate(builders):
-        if b in pending:
-            group, result = pending[b]
-            if b not in done:
-                done.update(zip(group, result()))
-            sec, data = done[b]
-            c.data.update(data)
-            built.append(sec)
-        else:
-            built.append(b(c))
-        tick(k + 1, total, getattr(b, "__name__", "section").removesuffix("_section").replace("_", " "))
+    try:
+        for k, b in enumerate(builders):
+            if b in pending:
+                group, result = pending[b]
+                if b not in done:
+                    done.update(zip(group, result()))
+                sec, data = done[b]
+                c.data.update(data)
+                built.append(sec)
+            else:
+                built.append(b(c))
+            tick(k + 1, total, getattr(b, "__name__", "section").removesuffix("_section").replace("_", " "))
+    finally:  # leaving on an error: no child computes on for a result nobody reads
+        for g in groups:
+            if g and g[0] not in done:
+                pending[g[0]][1].cancel()
     s, rec = pl.settings, c.provenance
     title = s["report"]["title"] or f"beadflow report: {s['campaign']['name']}"
     subtitle = f"campaign {s['campaign']['name']} · beadflow {rec['versions']['beadflow']} · {rec['when']}"
