@@ -81,26 +81,28 @@ class SharedJacobian:
     """
 
     def __init__(self, residual, result, *, steps=None, tol: float = 2e-3, max_nfev: int = 40):
-        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
-        self.params = result.params
-        self.names = list(result.var_names)
-        p = result.params
-        self.lo = np.array([p[n].min for n in self.names], dtype=float)
-        self.hi = np.array([p[n].max for n in self.names], dtype=float)
-        theta = np.array([p[n].value for n in self.names], dtype=float)
-        self.h = self._steps(p, theta, steps or {})
-        self.evaluations = self.fits = 0
+        theta = self._begin(residual, result.params, list(result.var_names), steps, tol, max_nfev)
         r = np.asarray(result.residual, dtype=float)
         self.J = self._jacobian(theta, r, range(len(self.names)))
         self.last = (theta, r)
 
-    def _steps(self, p, theta, steps):
+    def _begin(self, residual, params, names, steps, tol, max_nfev):
+        """Set what both starts (a fit's result, :meth:`least_squares`) set; returns the varied values, within
+        their bounds."""
+        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
+        self.params, self.names = params, names
+        self.lo = np.array([params[n].min for n in names], dtype=float)
+        self.hi = np.array([params[n].max for n in names], dtype=float)
+        theta = np.clip(np.array([params[n].value for n in names], dtype=float), self.lo, self.hi)
+        steps = steps or {}
         h = []
-        for n, v in zip(self.names, theta):
-            e = p[n].stderr
+        for n, v in zip(names, theta):
+            e = params[n].stderr
             default = e / 3.0 if e is not None and np.isfinite(e) and e > 0 else 1e-3 * max(abs(v), 1.0)
             h.append(float(steps.get(n, default)))
-        return np.array(h)
+        self.h = np.array(h)
+        self.evaluations = self.fits = 0
+        return theta
 
     @classmethod
     def least_squares(cls, residual, params, *, steps=None, tol: float = 1e-3, max_nfev: int = 200,
@@ -126,14 +128,8 @@ class SharedJacobian:
         from lmfit.minimizer import MinimizerResult
 
         self = cls.__new__(cls)
-        self.residual, self.tol, self.max_nfev = residual, float(tol), int(max_nfev)
-        self.params = params.copy()
-        self.names = [n for n, par in params.items() if par.vary]
-        self.lo = np.array([params[n].min for n in self.names], dtype=float)
-        self.hi = np.array([params[n].max for n in self.names], dtype=float)
-        theta = np.clip(np.array([params[n].value for n in self.names], dtype=float), self.lo, self.hi)
-        self.h = self._steps(params, theta, steps or {})
-        self.evaluations = self.fits = 0
+        theta = self._begin(residual, params.copy(), [n for n, par in params.items() if par.vary], steps, tol,
+                            max_nfev)
         free = np.ones(len(self.names), dtype=bool)
         r, p = self._eval(theta)
         self.J = self._jacobian(theta, r, range(len(self.names)))
@@ -162,7 +158,7 @@ class SharedJacobian:
             for i, n in enumerate(self.names):
                 out[n].stderr = float(e[i])
                 out[n].correl = {m: float(covar[i, j] / (e[i] * e[j])) for j, m in enumerate(self.names) if j != i}
-            _propagate(out, self.names, covar)
+            out.create_uvars(covar=covar)  # lmfit's propagation onto the expressions (10**log10_E_s...)
         chi = float(r @ r)
         nfree = r.size - len(self.names)
         message = ("converged: a Gauss-Newton step on a fresh Jacobian promises less than "
@@ -286,26 +282,6 @@ class SharedJacobian:
             elif fails > 4:
                 break
         return theta, r, p, chi, n
-
-
-def _propagate(params, names, covar):
-    """Linear errors of the expression parameters (``10**log10_E_s``...) from the covariance of ``names``, by
-    central differences of each expression in the varied parameters."""
-    for n, par in params.items():
-        if par.expr is None:
-            continue
-        grad = np.zeros(len(names))
-        for j, m in enumerate(names):
-            v, step = params[m].value, 1e-6 * max(abs(params[m].value), 1e-3)
-            vals = []
-            for sgn in (1.0, -1.0):
-                q = params.copy()
-                q[m].set(value=v + sgn * step)
-                q.update_constraints()
-                vals.append(q[n].value)
-            grad[j] = (vals[0] - vals[1]) / (2.0 * step)
-        var = float(grad @ covar @ grad)
-        par.stderr = math.sqrt(var) if var > 0 else None
 
 
 def profile_limits(residual, result, name: str, levels, *, scale: float | None = None, tol: float = 0.02,
