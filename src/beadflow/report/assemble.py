@@ -658,7 +658,7 @@ def solver_check(c: Campaign) -> dict:
     from beadflow.model.solve import solve
 
     fit, rtol = c.fit, c.settings["solver"]["rtol"]
-    errs, diffs, n, n_fd, times, worst = [], [], 0, 0, [], None
+    errs, n, n_fd, times, worst = [], 0, 0, [], None
     for name, p in c.preds.items():
         scene = Scene.load(Path(p.summary["run"]["folder"]) / "run.toml")
         pr = p.table.loc[p.table["point"] == "step", "p_inlet_Pa"].to_numpy(float)
@@ -683,13 +683,12 @@ def solver_check(c: Campaign) -> dict:
             n_fd += int(at.size)
             if both.any():
                 d = np.abs(np.asarray(fd.Q, dtype=float)[both] / np.asarray(r.Q, dtype=float)[at][both] - 1)
-                diffs.append(float(np.max(d)))
                 k = int(np.argmax(d))
                 if worst is None or d[k] > worst["difference"]:
                     worst = {"run": name, "p_inlet_Pa": float(pr[at][both][k]), "difference": float(d[k])}
         n += int(np.size(pr))
     total = float(np.sum(times))
     return {"rtol": rtol, "max_estimated_rel_error": float(np.nanmax(errs)),
-            "max_diff_newton_fd": float(np.max(diffs)) if diffs else float("nan"), "n_points": n,
+            "max_diff_newton_fd": worst["difference"] if worst else float("nan"), "n_points": n,
             "n_points_newton_fd": n_fd, "worst_newton_fd": worst,
             "elapsed_s": {"total": total, "per_point_ms": 1e3 * total / max(n, 1)}}
