@@ -21,7 +21,7 @@ from matplotlib.artist import Artist
 
 from beadflow.fileio import write_bytes, write_json, write_text
 from beadflow.lab.outputs import jsonable
-from beadflow.plotting import new_figure
+from beadflow.plotting import figure_bytes, figure_metadata, new_figure
 from beadflow.provenance import VOLATILE_KEYS, strip_volatile
 
 VOLATILE = VOLATILE_KEYS
@@ -108,11 +108,9 @@ def figure_from_matplotlib(fig, key, caption, dpi=110) -> Figure:
     (constrained layout) is drawn once as laid out; one without is cropped to its tight bounding box (a
     second drawing)."""
     if fig.get_layout_engine() is not None:  # as beadflow.plotting saves every figure (the same metadata)
-        from beadflow.plotting import figure_bytes
-
         return Figure(key, figure_bytes(fig, "png", dpi), caption)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": "beadflow (matplotlib)"})
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata=figure_metadata("png"))
     return Figure(key, buf.getvalue(), caption)
 
 
@@ -255,10 +253,7 @@ class _Pages:
         """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
         key = (family, weight)
         if key not in self._fonts:
-            from matplotlib import font_manager
-
-            prop = font_manager.FontProperties(family=family, size=REF_SIZE, weight=weight)
-            self._fonts[key] = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+            self._fonts[key] = _ft2font(family, weight)
         return self._fonts[key]
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
@@ -439,7 +434,7 @@ class PageText(Artist):
         key = (size, family, weight)
         if key not in self._ascents:
             prop = font_manager.FontProperties(family=family, size=size, weight=weight)
-            font = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+            font = _ft2font(family, weight)
             table = font.get_sfnt_table("OS/2")
             ascent = table["sTypoAscender"] if table else font.get_sfnt_table("hhea")["ascent"]
             self._ascents[key] = (prop, ascent / font.get_sfnt_table("head")["unitsPerEm"] * size)
@@ -521,6 +516,14 @@ class PageImage(Artist):
             renderer.draw_image(gc, x0, y0, rgba)
         gc.restore()
         self.stale = False
+
+
+def _ft2font(family, weight):
+    """The FT2Font matplotlib draws ``family`` and ``weight`` with, at any size (its font fallbacks included)."""
+    from matplotlib import font_manager
+
+    prop = font_manager.FontProperties(family=family, weight=weight)
+    return font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
 
 
 def _is_pdf(renderer) -> bool:
