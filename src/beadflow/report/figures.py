@@ -21,10 +21,16 @@ def fit_figure(steps, curve, units: DisplayUnits, drawn=None):
     caption = ("Rigid-wall data with two-standard-error bars, the fitted model with its band, the Darcy line and the "
                "plateau level (left linear, right log-log); below, each step's residual in standard errors (dashed: "
                "+/- 2).")
-    png = drawn_png(drawn, "fit", units) if drawn is not None else None
+    return _stage_or_drawn(drawn, "fit", units, "fit", caption, lambda: draw_fit(steps, curve, units))
+
+
+def _stage_or_drawn(path, what, units, key, caption, draw):
+    """The stage's own PNG at ``path`` where it is this very figure (:func:`~beadflow.fit.figures.drawn_png`),
+    else ``draw()`` rendered."""
+    png = drawn_png(path, what, units) if path is not None else None
     if png is not None:
-        return Figure("fit", png, caption)
-    return figure_from_matplotlib(draw_fit(steps, curve, units), "fit", caption)
+        return Figure(key, png, caption)
+    return figure_from_matplotlib(draw(), key, caption)
 
 
 def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_curve=None, drawn=None):
@@ -50,11 +56,8 @@ def prediction_figure(name, table, pj, units: DisplayUnits, fit_steps=None, fit_
                f"parameters, against the data (two-standard-error bars); the Darcy line and the plateau level for "
                f"reference; left linear, right log-log; below, each step's residual in standard errors of the "
                f"measurement and the band (dashed: +/- 2).{rigid} {where}")
-    png = drawn_png(drawn, f"prediction of {name}", units) if drawn is not None else None
-    if png is not None:
-        return Figure(f"prediction-{name}", png, caption)
-    return figure_from_matplotlib(draw_prediction(name, table, pj, units, fit_steps, fit_curve), f"prediction-{name}",
-                                  caption)
+    return _stage_or_drawn(drawn, f"prediction of {name}", units, f"prediction-{name}", caption,
+                           lambda: draw_prediction(name, table, pj, units, fit_steps, fit_curve))
 
 
 def validity_figure(tables: dict, units: DisplayUnits, walls: dict | None = None):
