@@ -83,3 +83,27 @@ def test_a_result_is_the_same_forked_or_not(monkeypatch):
     inline = forked.start(sum, [1, 2, 3])
     assert inline() == 6
     inline.cancel()  # nothing to stop
+
+
+def _frozen_and_collected():
+    import gc
+
+    return gc.get_freeze_count(), gc.collect()
+
+
+def test_the_child_collects_only_what_it_makes():
+    """The parent's heap is frozen in the child: it holds objects, and the child's full collection finds none of
+    the parent's cycles (this process's garbage cycle is still there for its own collector)."""
+    import gc
+
+    class Cycle:
+        pass
+
+    a = Cycle()
+    a.me = a
+    del a
+    frozen, found = forked.start(_frozen_and_collected)()
+    assert frozen > 1000
+    assert found == 0
+    assert gc.get_freeze_count() == 0
+    assert gc.collect() >= 1

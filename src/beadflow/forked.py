@@ -68,8 +68,13 @@ def _child(send, fn, args, recv):
     """In the child: compute, send, and leave at once (no exit handlers, no flush of the parent's buffered
     output, no traceback: on any failure the parent computes the result itself). The child closes its copy
     of the pipe's reading end first: were the parent gone, sending would then fail at once instead of
-    waiting for ever on a pipe only the child itself could read."""
+    waiting for ever on a pipe only the child itself could read. The inherited objects are frozen
+    (``gc.freeze``): the child's collections do not walk the parent's heap (some 0.3 s in a report's
+    child), nor write to its pages (which the fork shares until written)."""
+    import gc
+
     recv.close()
+    gc.freeze()  # the parent's heap is not the child's to collect: its collections see only what it makes
     code = 1
     try:
         send.send_bytes(pickle.dumps(fn(*args), protocol=pickle.HIGHEST_PROTOCOL))

@@ -49,3 +49,19 @@ def test_solve_loads_its_command_only_and_no_heavy_library():
 def test_a_command_defined_in_another_module_is_found():
     mods = imported("status", "--help")  # status lives in cmd_run
     assert "beadflow.cli.cmd_run" in mods
+
+
+def test_the_cli_process_sets_the_collectors_threshold(monkeypatch):
+    import gc
+
+    import beadflow.cli as cli
+
+    seen = []
+    monkeypatch.setattr(cli, "app", lambda: seen.append(gc.get_threshold()))
+    before = gc.get_threshold()
+    try:
+        cli.main()
+    finally:
+        gc.set_threshold(*before)
+    assert seen == [(cli.GC_THRESHOLD, *before[1:])]
+    assert cli.GC_THRESHOLD > before[0]

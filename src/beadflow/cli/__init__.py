@@ -269,6 +269,17 @@ def _internal(exc: BaseException):
          "for the traceback)", 1)
 
 
+#: The collector's first threshold in a ``beadflow`` process (Python's default is 700). A campaign holds a
+#: large heap (pandas, matplotlib, lmfit); at the default, full collections of it (some 0.1 s each) and
+#: frequent young ones cost about 0.8 s CPU of the example's ``run`` (measured with ``gc.callbacks``), at this
+#: one about 0.3 s. Cyclic garbage is still collected, a little later.
+GC_THRESHOLD = 10_000
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point (the process is the CLI's: it sets the garbage collector's threshold,
+    :data:`GC_THRESHOLD`)."""
+    import gc
+
+    gc.set_threshold(GC_THRESHOLD, *gc.get_threshold()[1:])
     app()
