@@ -309,9 +309,13 @@ def test_two_runs_at_once_in_one_folder(done, tmp_path):
 @pytest.mark.slow
 def test_kill_9_at_several_moments_then_a_rerun_gives_the_same_report(done, tmp_path):
     path = make_campaign(tmp_path)
-    for stage in ("ingest:silicone-sleeve", "fit", "predict:silicone-sleeve", "report"):
+    # the first ingest and the first prediction each have a second stage running beside them, in a forked
+    # child: killed with the process, that one computes on, holding the run lock, and the next run waits for it
+    for stage in ("ingest:rigid-syringe", "fit", "predict:silicone-sleeve", "report"):
         lines = kill_inside(path, stage, env=ENV)
         assert f"{stage}: running" in "".join(lines)  # it had not run to the end before
+        if stage.startswith(("ingest", "predict")):
+            assert ", beside " + stage in "".join(lines)
     res = subprocess.run(beadflow_cmd("run", path), capture_output=True, text=True, env=ENV, timeout=900)
     assert res.returncode == 0, res.stderr
     assert all(not stale for _, stale, _ in pipe.status(path))

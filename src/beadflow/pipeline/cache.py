@@ -34,6 +34,8 @@ class Stage:
     #: the hashes taken before it ran, key the cache: a file changed while it was read and later restored
     #: then makes the stage stale)
     read: Callable[[Path], dict] | None = None
+    #: modules its body imports: imported before it is forked beside another stage (see ``engine.execute``)
+    warm: tuple = ()
 
     def key(self, input_hashes: dict) -> str:
         blob = json.dumps({"stage": self.name, "inputs": input_hashes, "params": self.params,

@@ -9,13 +9,14 @@ every output folder is checked (not raw data, beadflow's own, writable); one ``r
 from __future__ import annotations
 
 import contextlib
+import importlib
 import inspect
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from beadflow import fileio
+from beadflow import fileio, forked
 from beadflow.errors import InputError
 from beadflow.fileio import atomic_dir, sha256_file
 from beadflow.pipeline import stages as bodies
@@ -26,6 +27,10 @@ from beadflow.provenance import code_hash, package_version
 #: seconds a second ``beadflow run`` waits for the first one by default
 WAIT = 600.0
 RUN_LOCK = ".pipeline.run.lock"
+#: What a stage's body imports, imported before a second stage of its kind is forked beside it (once for both
+#: processes, not once in each: matplotlib and pandas are most of a first ingest's second)
+INGEST_WARM = ("beadflow.lab.ingest", "beadflow.lab.qc", "matplotlib.figure", "matplotlib.backends.backend_agg")
+PREDICT_WARM = ("beadflow.fit.predict", "beadflow.fit.figures", "matplotlib.figure", "matplotlib.backends.backend_agg")
 
 
 @dataclass
@@ -99,23 +104,32 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
     stage that depends on them and is stale as a result; a selected stage built on stale stages
     outside the selection is reported (``StageReport.stale_inputs`` and a warning through ``say``).
     ``progress(stage_name)`` is a context manager yielding ``callback(done, total, what=None)`` or None.
+
+    Two stages of one kind that both run (two ingests, two predictions: neither reads the other's outputs)
+    run at once, the second in a forked child (:func:`beadflow.forked.start`) that writes only into its
+    own staging folder; this process moves both into place and records them, in order. Where nothing can
+    fork, they run one after the other, with the same outputs.
     """
     progress = progress or _no_progress
     chosen = {st.name for st in stages if only is None or st.kind == only or st.name == only}
     selected = _downstream(stages, chosen) if only is not None else chosen
-    reports = []
+    reports: dict = {}
     stale_outs: dict = {}
-    for st in stages:
+    decided: set = set()
+
+    def decide(st):
+        """``(reasons, upstream)`` if ``st`` runs; None (said, reported) if it does not."""
+        decided.add(st.name)
         stale, reasons, _ = staleness(st, lock, base)
         upstream = _upstream_stale(st, stale_outs)
         if st.name not in selected:
             if stale or upstream:
                 stale_outs[st.out] = st.name
-            continue
+            return None
         if reasons == ["its inputs do not exist yet"] and st.name not in chosen:
             say(f"{st.name}: skipped, its inputs do not exist yet (run the stages before it)")
             stale_outs[st.out] = st.name
-            continue
+            return None
         if force and st.name in chosen:
             stale, reasons = True, ["--force"]
         if upstream:
@@ -123,29 +137,72 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
                 "`beadflow run` brings every stage up to date")
         if not stale:
             say(f"{st.name}: up to date, skipped")
-            reports.append(StageReport(st.name, False, [], stale_inputs=upstream))
+            reports[st.name] = StageReport(st.name, False, [], stale_inputs=upstream)
             if upstream:
                 stale_outs[st.out] = st.name
-            continue
-        say(f"{st.name}: running ({'; '.join(reasons)})")
-        t0 = time.perf_counter()
-        inputs = _hash_inputs(st, base)
-        with atomic_dir(st.out) as tmp, progress(st.name) as tick:
-            if tick is not None and _accepts(st.body, "progress"):
-                st.body(tmp, progress=tick)
-            else:
-                st.body(tmp)
-            if st.read is not None:  # the hashes of the bytes the stage parsed, whatever the files hold now
-                inputs = {**inputs, **{_rel(p, base): h for p, h in st.read(tmp).items()}}
+            return None
+        return reasons, upstream
+
+    def record(st, tmp, inputs):
+        if st.read is not None:  # the hashes of the bytes the stage parsed, whatever the files hold now
+            inputs = {**inputs, **{_rel(p, base): h for p, h in st.read(tmp).items()}}
+        return inputs
+
+    def commit(st, inputs, reasons, upstream, dt):
         outputs = {_rel(p, base): sha256_file(p) for p in _files_of(st.out)}
         lock.set(st.name, {"key": st.key(inputs), "inputs": inputs, "params": st.params,
                            "version": package_version(), "code": code_hash(), "outputs": outputs})
-        dt = time.perf_counter() - t0
         say(f"{st.name}: done in {dt:.1f} s")
-        reports.append(StageReport(st.name, True, reasons, dt, stale_inputs=upstream))
+        reports[st.name] = StageReport(st.name, True, reasons, dt, stale_inputs=upstream)
         if upstream:
             stale_outs[st.out] = st.name
-    return reports
+
+    for k, st in enumerate(stages):
+        if st.name in decided:
+            continue
+        plan = decide(st)
+        if plan is None:
+            continue
+        beside = None
+        for other in stages[k + 1:] if forked.can_fork() else ():
+            if other.kind != st.kind:
+                break
+            if other.name not in decided and (p := decide(other)) is not None:
+                beside = (other, p)
+                break
+        say(f"{st.name}: running ({'; '.join(plan[0])})")
+        t0 = time.perf_counter()
+        inputs = _hash_inputs(st, base)
+        with contextlib.ExitStack() as later:
+            if beside is not None:
+                other, (o_reasons, o_upstream) = beside
+                say(f"{other.name}: running ({'; '.join(o_reasons)}), beside {st.name}")
+                o_inputs = _hash_inputs(other, base)
+                o_tmp = later.enter_context(atomic_dir(other.out))
+                for name in other.warm:  # imported here, before the fork: once for both processes
+                    importlib.import_module(name)
+                o_result = forked.start(_timed, other.body, o_tmp)
+                later.callback(o_result.cancel)
+            with atomic_dir(st.out) as tmp, progress(st.name) as tick:
+                if tick is not None and _accepts(st.body, "progress"):
+                    st.body(tmp, progress=tick)
+                else:
+                    st.body(tmp)
+                inputs = record(st, tmp, inputs)
+            commit(st, inputs, *plan, time.perf_counter() - t0)
+            if beside is not None:
+                o_dt = o_result()
+                o_inputs = record(other, o_tmp, o_inputs)
+                later.close()  # its staging folder moves into place
+                commit(other, o_inputs, o_reasons, o_upstream, o_dt)
+    return [reports[st.name] for st in stages if st.name in reports]
+
+
+def _timed(body, tmp: Path) -> float:
+    """``body(tmp)`` and the seconds it took (in the process that ran it)."""
+    t0 = time.perf_counter()
+    body(tmp)
+    return time.perf_counter() - t0
 
 
 @contextlib.contextmanager
@@ -233,7 +290,7 @@ def build_stages(pl: Pipeline) -> list[Stage]:
         out = proc / "ingest" / name
         ingest_out[name] = out
         stages.append(Stage(f"ingest:{name}", "ingest", _run_inputs(run), {"ingest": s["ingest"]}, out,
-                            _ingest_body(run, s["ingest"]), read=_ingest_read(run)))
+                            _ingest_body(run, s["ingest"]), read=_ingest_read(run), warm=INGEST_WARM))
     rigid = [ingest_out[_run_name(r)] for r in pl.rigid_runs]
     flexible = [ingest_out[_run_name(r)] for r in pl.flexible_runs]
     fit_out = proc / "fit"
@@ -246,7 +303,7 @@ def build_stages(pl: Pipeline) -> list[Stage]:
         predicted.append(out)
         params = {t: s[t] for t in STAGE_TABLES["predict"]}
         stages.append(Stage(f"predict:{d.name}", "predict", [fit_out, d], params, out,
-                            bodies.predict_body(fit_out, d, kind, s)))
+                            bodies.predict_body(fit_out, d, kind, s), warm=PREDICT_WARM))
     report_out = pl.reports / s["campaign"]["name"]
     params = {t: s[t] for t in STAGE_TABLES["report"]}
     stages.append(Stage("report", "report", [pl.path, *ingest_out.values(), fit_out, *predicted], params, report_out,
