@@ -4,8 +4,10 @@
 arguments are not pickled) and returns a function that gives its result, sent back pickled through a
 pipe. Where forking is not safe (another thread is running, or the platform has no ``fork``) or the
 child fails, ``fn(*args)`` runs in this process when the result is asked for, so the caller gets the
-same answer either way, and any error is raised here, in the caller's process. The child writes no
-file and prints nothing: whatever it computes, this process writes.
+same answer either way, and any error is raised here, in the caller's process. The child prints
+nothing and writes no file, but into a staging folder its caller made for it and then moves into place or
+removes (a pipeline stage run beside another: :func:`beadflow.pipeline.engine.execute`); whatever else it
+computes, this process writes.
 """
 from __future__ import annotations
 
