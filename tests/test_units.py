@@ -1,5 +1,8 @@
 """beadflow.units: quantities at the boundary, checked with pint's own dimensionality, converted to SI."""
+import importlib.util
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -87,3 +90,11 @@ def test_importing_beadflow_leaves_pints_application_registry_alone():
              "assert u.to_si('50 mbar', '[pressure]') == 5000.0; print('ok')")
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("dask") is None, reason="dask is not installed: pint cannot import it")
+def test_the_registry_comes_without_dask_which_stays_importable():
+    code = ("import sys; import beadflow.units as u; print('dask' in sys.modules, u.pint.compat.HAS_DASK); "
+            "import dask; print(dask.__name__); print(u.to_si('50 mbar', '[pressure]'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[:3] == ["False False", "dask", "5000.0"]

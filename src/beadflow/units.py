@@ -6,10 +6,28 @@ beadflow's own: importing beadflow leaves pint's application registry (the calle
 from __future__ import annotations
 
 import math
-
-import pint
+import sys
 
 from beadflow.errors import InputError
+
+
+def _import_pint():
+    """pint, imported without its dask support. pint (0.25) imports ``dask.base`` whenever dask is installed
+    (beadflow's ``dask`` extra installs it), some 0.3-0.5 s a process, for quantities wrapping dask arrays,
+    which beadflow never makes: its quantities are converted at the boundary. ``dask`` is hidden from that
+    one import, then importable as before (``beadflow sweep --executor dask``)."""
+    hide = "dask" not in sys.modules
+    if hide:
+        sys.modules["dask"] = None  # importlib.util.find_spec then says "not installed"
+    try:
+        import pint
+    finally:
+        if hide and sys.modules.get("dask", 0) is None:
+            del sys.modules["dask"]
+    return pint
+
+
+pint = _import_pint()
 
 ureg = pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 #: The two dimensions beadflow names that pint's default registry does not (the others are pint's own).
