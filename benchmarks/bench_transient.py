@@ -1,7 +1,7 @@
 """Time the time-dependent model: a six-step protocol at the defaults against another source tree (same
 run, alternated), and the accuracy each number of cells buys against a fine reference.
 
-    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--baseline /tmp/tbase/src] [--cells 64,128,256]
+    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--baseline /tmp/tbase/src] [--cells 64,128,256] [--coupled]
 
 Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s = 25 kPa`` (membrane wall).
 
@@ -9,6 +9,9 @@ Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s =
   run) held 30 s each, from rest, ``simulate`` at its defaults (256 cells, rtol 1e-6, error estimate on).
   Each repeat runs one child process per tree, alternated (this tree first, then the baseline); a child
   warms up on 32 cells, then times one run (wall and CPU). Medians over the repeats.
+* **The coupled wall** (``--baseline`` with ``--coupled``): twelve steps (20 to 139 mbar, 30 s each), the coupled
+  wall as the report's hold check runs it (64 cells, rtol 1e-8, no estimate; the window and log-spaced output
+  times), alternated the same way.
 * **Accuracy** (``--cells``): twelve pressures from 20 to 139 mbar, 30 s each; per number of cells the
   median wall and CPU time without the error estimate, the time with it, the estimate, the true error (the
   largest relative difference of ``Q_out`` from a reference, 512 cells at rtol 1e-8, at 1, 3, 10 and 29.9 s
@@ -54,20 +57,50 @@ print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c
 """
 
 
-def child(src: str) -> dict:
+#: The coupled wall as the report's hold check runs it (fit/holdcheck.py, report/transient.py): 64 cells,
+#: rtol 1e-8, no error estimate, 64 samples in the second half of every hold and 40 log-spaced before it.
+CHILD_COUPLED = r"""
+import json, sys, time
+import numpy as np
+from beadflow.lab.protocol import step_protocol
+from beadflow.lab.scene import Scene
+from beadflow.model.transient import simulate
+scene = Scene.load(sys.argv[1])
+p = np.array(json.loads(sys.argv[2])) * 100.0 + scene.head_pressure(scene.level0)
+proto = step_protocol(scene, float(sys.argv[3]), p, "30 s")
+g = scene.groups(float(sys.argv[3]))
+kw = dict(L=g["L"], S=g["S"], T=g["T"], Phi=float(sys.argv[4]), wall="coupled", rtol=1e-8, error_estimate=False)
+segs = proto.segments()
+times = np.unique(np.concatenate([np.linspace(a + 0.5 * (b - a), b * (1 - 1e-12), 64) for a, b, *_ in segs]
+                                 + [a + np.geomspace(1e-4 * (b - a), 0.5 * (b - a), 40) for a, b, *_ in segs]))
+simulate(proto, times=times, cells=16, **kw)
+t0, c0 = time.perf_counter(), time.process_time()
+r = simulate(proto, times=times, cells=64, **kw)
+print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0, steps=r.diagnostics["steps"],
+                      est=r.estimated_rel_error, Q_end=[h["Q_end"] for h in r.holds],
+                      settling=[h["settling_time"]["0.1%"] for h in r.holds])))
+"""
+
+
+def child(src: str, coupled: bool = False) -> dict:
     env = dict(os.environ, PYTHONPATH=src)
-    args = [sys.executable, "-c", CHILD, str(SCENE), json.dumps(P_MBAR[::2]), str(E_S), str(PHI)]
+    args = [sys.executable, "-c", CHILD_COUPLED if coupled else CHILD, str(SCENE),
+            json.dumps(P_MBAR if coupled else P_MBAR[::2]), str(E_S), str(PHI)]
     out = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def speed(baseline: str, repeats: int) -> None:
+def speed(baseline: str, repeats: int, coupled: bool = False) -> None:
     here = str(ROOT / "src")
     runs = {here: [], baseline: []}
     for _ in range(repeats):
         for src in (here, baseline):
-            runs[src].append(child(src))
-    print(f"six steps (P = {P_MBAR[::2]} mbar + head, 30 s each), membrane, defaults; {repeats} alternated runs")
+            runs[src].append(child(src, coupled))
+    if coupled:
+        print(f"twelve steps (P = {P_MBAR} mbar + head, 30 s each), coupled wall as the report's hold check "
+              f"(64 cells, rtol 1e-8, no estimate); {repeats} alternated runs")
+    else:
+        print(f"six steps (P = {P_MBAR[::2]} mbar + head, 30 s each), membrane, defaults; {repeats} alternated runs")
     print(f"{'tree':>30} {'median wall s':>14} {'median cpu s':>13} {'steps':>6} {'estimate':>9}")
     med = {}
     for src, rs in runs.items():
@@ -126,10 +159,11 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--baseline", help="another tree's src/ (e.g. a worktree of the start of the round)")
     ap.add_argument("--cells", default="", help="comma-separated cell counts for the accuracy table (default: none)")
+    ap.add_argument("--coupled", action="store_true", help="time the coupled wall as the report's hold check runs it")
     args = ap.parse_args(argv)
     print("load average before (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.baseline:
-        speed(args.baseline, args.repeats)
+        speed(args.baseline, args.repeats, args.coupled)
     if args.cells:
         accuracy([int(x) for x in args.cells.split(",")], args.repeats)
     print("load average after (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))

@@ -69,14 +69,23 @@ class _Column:
             chi_b, dchi_b = bending_response(I, np.full(N + 1, self.S), np.full(N + 1, self.T), self.G)
             B, dB = chi_b.T, dchi_b.T  # chi, chi' at the faces = B @ h, dB @ h
             Eq = cheb.interpolation_matrix(N, self.zq.ravel())
-            self.Bx = cheb.interpolation_matrix(N, self.zx) @ B  # (N+2, N+1)
-            self.Bq = (Eq @ B).reshape(self.zq.shape + (N + 1,))
-            self.dBq = (Eq @ dB).reshape(self.zq.shape + (N + 1,))
+            nq = self.zq.size
+            # chi at zx, chi and chi' at the quadrature points from h in one matrix product (h @ BT), and
+            # the blocks as views of it: (N+2, N+1) and (6, N+1, N+1) indexed [point, interval, face]
+            BT = np.empty((N + 1, nx + 2 * nq))
+            BT[:, :nx] = (cheb.interpolation_matrix(N, self.zx) @ B).T
+            BT[:, nx:nx + nq] = (Eq @ B).T
+            BT[:, nx + nq:] = (Eq @ dB).T
+            self.BT = BT
+            self.Bx = BT[:, :nx].T
+            self.Bq = BT[:, nx:nx + nq].reshape(N + 1, *self.zq.shape).transpose(1, 2, 0)
+            self.dBq = BT[:, nx + nq:].reshape(N + 1, *self.zq.shape).transpose(1, 2, 0)
             Ih = np.zeros((N + 1, N))
             w = (self.zc[1:] - self.zf[1:-1]) / np.diff(self.zc)
             Ih[np.arange(1, N), np.arange(0, N - 1)] = w
             Ih[np.arange(1, N), np.arange(1, N)] = 1.0 - w
-            self.Ih = Ih
+            self.Ih = Ih  # the interpolation to the interior faces as a matrix (the Jacobian's dh/dphi)
+            self.w_face = (w, 1.0 - w)
             self.hscale = 2.0 * self.G / (1.0 - Phi)
 
     @classmethod
@@ -165,8 +174,15 @@ class _Column:
         return _Load(P, varphi, d_out, chix, chiq, dchiq, gq, Ig, None if self.coupled else self.qw * dchiq)
 
     def forcing(self, phi, varphi):
-        """The coupled wall's forcing ``h = 2G (phi - Phi)/(1 - Phi)`` at the faces (rows of a batch alike)."""
-        hf = self.hscale * (phi @ self.Ih.T - self.Phi)
+        """The coupled wall's forcing ``h = 2G (phi - Phi)/(1 - Phi)`` at the faces (rows of a batch alike):
+        ``phi`` linear between the centres at the interior faces (:attr:`Ih`), ``varphi`` and ``Phi`` at the ends."""
+        wl, wr = self.w_face
+        hf = np.empty(np.shape(phi)[:-1] + (self.N + 1,))
+        inner = hf[..., 1:-1]
+        np.multiply(phi[..., :-1], wl, out=inner)
+        inner += wr * phi[..., 1:]
+        inner -= self.Phi
+        inner *= self.hscale
         hf[..., 0] = self.hscale * (varphi - self.Phi)
         hf[..., -1] = 0.0
         return hf
@@ -180,12 +196,13 @@ class _Column:
         if not self.coupled:
             return ld.chix, ld.chiq, ld.dchiq, ld.gq, ld.Ig
         hf = self.forcing(phi, varphi)
-        nq = self.zq.size
-        chix = ld.chix + hf @ self.Bx.T
-        chiq = ld.chiq + (hf @ self.Bq.reshape(nq, -1).T).reshape(hf.shape[:-1] + self.zq.shape)
-        dchiq = ld.dchiq + (hf @ self.dBq.reshape(nq, -1).T).reshape(hf.shape[:-1] + self.zq.shape)
+        nx, nq = self.N + 2, self.zq.size
+        X = hf @ self.BT
+        chix = ld.chix + X[..., :nx]
+        chiq = ld.chiq + X[..., nx:nx + nq].reshape(hf.shape[:-1] + self.zq.shape)
+        dchiq = ld.dchiq + X[..., nx + nq:].reshape(hf.shape[:-1] + self.zq.shape)
         gq = _inverse_fourth(1.0 + chiq)
-        return chix, chiq, dchiq, gq, np.sum(self.qw * gq, axis=-2)
+        return chix, chiq, dchiq, gq, np.add.reduce(self.qw * gq, axis=-2)
 
     def delta_W(self, phi_a, phi_b, dphi):
         """``W(phi_b) - W(phi_a)`` from the endpoints and their difference ``dphi`` (no cancellation)."""
@@ -248,8 +265,9 @@ class _Column:
             if self.coupled:
                 dh = self.hscale * self.Ih * dphi[None, :]  # dh/de (faces x cells)
                 wc = self.qw * cl.c(pq, Phi)  # cq was weighted in place
-                dVc = np.einsum("qf,qfk->fk", wc, self.dBq)  # dV/dh through chi'
-                dIg = np.einsum("qf,qfk->fk", -4.0 * self.qw * gq / (1.0 + chiq), self.Bq)  # dIg/dh
+                # sums over the points of products with the (6, N+1, N+1) blocks (einsum's loop is ten times slower)
+                dVc = np.add.reduce(wc[:, :, None] * self.dBq, axis=0)  # dV/dh through chi'
+                dIg = np.add.reduce((-4.0 * self.qw * gq / (1.0 + chiq))[:, :, None] * self.Bq, axis=0)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
         if self.pin_in is not None:  # the pinned cells are no unknowns: no flux depends on them
             for pins in (self.pin_in, self.pin_out):

@@ -142,9 +142,9 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
                  segments=segs, stats=stats) for p, e in zip(parts, e0s)]
 
 
-def _histories(col: _Column, run, times, protocol, chunk=256):
+def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
     """Fluxes, volumes, profiles at the output times from the integrated states (batched over the times
-    of one pressure)."""
+    of one pressure); with ``flows_only`` the end flows alone (what the error estimate compares)."""
     N = col.N
     Y = run["out"]
     Pt = protocol.pressure(times)
@@ -159,6 +159,8 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
             rows = at[a:a + chunk]
             e = run["e_base"] + run["s"] * Y[rows, 1:-1]
             Q_out[rows], Q_in[rows] = col.end_flows(e, np.full(rows.size, P))  # the end intervals only
+            if flows_only:
+                continue
             phi = col.delta_of_e(e)
             phi += col.Phi
             chix = col.wall_state(P, phi, ld.varphi, ld)[0]
@@ -166,6 +168,8 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
             Lc[rows] = eps @ col.h
             max_strain = max(max_strain, float(np.max(np.abs(eps))))
             phi_prof[rows, 0], phi_prof[rows, 1:-1], phi_prof[rows, -1] = ld.varphi, phi, col.Phi
+    if flows_only:
+        return dict(Q_out=Q_out, Q_in=Q_in)
     vol = np.pi * run["s"] * (Y[:, 1:-1] @ col.h)
     return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, 0], fluid_in=Y[:, -1],
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
@@ -301,7 +305,7 @@ def simulate(
         runs = _integrate(cols, protocol, times, tols, progress=progress)
         run = runs[0]
         hist = _histories(col, run, times, protocol)
-        coarse = _histories(cols[1], runs[1], times, protocol) if error_estimate else None
+        coarse = _histories(cols[1], runs[1], times, protocol, flows_only=True) if error_estimate else None
     phi = hist["phi"]
     if not np.all(np.isfinite(phi)) or phi.min() <= 0.0 or phi.max() >= 1.0:
         raise SolverError(f"the porosity left (0, 1) (min {np.nanmin(phi):.3g}, max {np.nanmax(phi):.3g})",
