@@ -258,8 +258,8 @@ class _Column:
         dense = None
         if self.deformable:
             wdc = self.qw * cl.dc(pq, Phi) * dchiq  # dV/dphi at the quadrature points
-            dV_right = np.sum(wdc * self.tau, axis=0)
-            dV_left = np.sum(wdc, axis=0) - dV_right
+            dV_right = np.add.reduce(wdc * self.tau, axis=0)
+            dV_left = np.add.reduce(wdc, axis=0) - dV_right
             lower += dV_left[1:] * dphi / Ig[1:]
             upper += dV_right[:-1] * dphi / Ig[:-1]
             if self.coupled:

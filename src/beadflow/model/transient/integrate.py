@@ -28,6 +28,10 @@ RTOL_SHARE = 0.5
 MAX_STEPS = 20000
 #: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
 MAX_CELLS, MAX_CELLS_COUPLED, MAX_TIMES = 4096, 1024, 200_000
+#: The steady solver's tolerance for the holds' steady flows: 1000 times below the transient's default rtol and
+#: 10 times below the hold check's (1e-10 gave the example sleeve's flows within 6e-15, membrane and coupled, at
+#: about 1.3 times the cost).
+STEADY_RTOL = 1e-9
 #: The error estimate's rerun: this share of the cells, at this multiple of ``rtol``.
 ESTIMATE_CELLS, ESTIMATE_RTOL = 0.5, 10.0
 
@@ -186,7 +190,7 @@ def _steady_flows(protocol: Protocol, g, wall_obj, opts, elastic_law, permeabili
     if np.any(live):
         r = solve(P[live], L=float(g.L), S=float(g.S) if wall_obj.deformable else None, T=float(g.T), Phi=float(g.Phi),
                   wall=opts["wall"], chi_form=opts["chi_form"], elastic_law=elastic_law,
-                  permeability_law=permeability_law, rtol=1e-10, profiles=False)
+                  permeability_law=permeability_law, rtol=STEADY_RTOL, profiles=False)
         Q[live] = np.asarray(r.Q, dtype=float)
     table = dict(zip(P.tolist(), Q.tolist()))
     return table.__getitem__
