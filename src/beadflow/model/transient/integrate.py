@@ -28,6 +28,10 @@ RTOL_SHARE = 0.5
 MAX_STEPS = 20000
 #: Most cells (the coupled wall's dense matrices are cells^2) and most output times (each keeps a profile).
 MAX_CELLS, MAX_CELLS_COUPLED, MAX_TIMES = 4096, 1024, 200_000
+#: The steady solver's tolerance for the holds' steady flows: 1000 times below the transient's default rtol and
+#: 10 times below the hold check's (1e-10 gave the example sleeve's flows within 6e-15, membrane and coupled, at
+#: about 1.3 times the cost).
+STEADY_RTOL = 1e-9
 #: The error estimate's rerun: this share of the cells, at this multiple of ``rtol``.
 ESTIMATE_CELLS, ESTIMATE_RTOL = 0.5, 10.0
 
@@ -142,9 +146,9 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
                  segments=segs, stats=stats) for p, e in zip(parts, e0s)]
 
 
-def _histories(col: _Column, run, times, protocol, chunk=256):
+def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
     """Fluxes, volumes, profiles at the output times from the integrated states (batched over the times
-    of one pressure)."""
+    of one pressure); with ``flows_only`` the end flows alone (what the error estimate compares)."""
     N = col.N
     Y = run["out"]
     Pt = protocol.pressure(times)
@@ -159,6 +163,8 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
             rows = at[a:a + chunk]
             e = run["e_base"] + run["s"] * Y[rows, 1:-1]
             Q_out[rows], Q_in[rows] = col.end_flows(e, np.full(rows.size, P))  # the end intervals only
+            if flows_only:
+                continue
             phi = col.delta_of_e(e)
             phi += col.Phi
             chix = col.wall_state(P, phi, ld.varphi, ld)[0]
@@ -166,6 +172,8 @@ def _histories(col: _Column, run, times, protocol, chunk=256):
             Lc[rows] = eps @ col.h
             max_strain = max(max_strain, float(np.max(np.abs(eps))))
             phi_prof[rows, 0], phi_prof[rows, 1:-1], phi_prof[rows, -1] = ld.varphi, phi, col.Phi
+    if flows_only:
+        return dict(Q_out=Q_out, Q_in=Q_in)
     vol = np.pi * run["s"] * (Y[:, 1:-1] @ col.h)
     return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, 0], fluid_in=Y[:, -1],
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
@@ -182,7 +190,7 @@ def _steady_flows(protocol: Protocol, g, wall_obj, opts, elastic_law, permeabili
     if np.any(live):
         r = solve(P[live], L=float(g.L), S=float(g.S) if wall_obj.deformable else None, T=float(g.T), Phi=float(g.Phi),
                   wall=opts["wall"], chi_form=opts["chi_form"], elastic_law=elastic_law,
-                  permeability_law=permeability_law, rtol=1e-10, profiles=False)
+                  permeability_law=permeability_law, rtol=STEADY_RTOL, profiles=False)
         Q[live] = np.asarray(r.Q, dtype=float)
     table = dict(zip(P.tolist(), Q.tolist()))
     return table.__getitem__
@@ -301,7 +309,7 @@ def simulate(
         runs = _integrate(cols, protocol, times, tols, progress=progress)
         run = runs[0]
         hist = _histories(col, run, times, protocol)
-        coarse = _histories(cols[1], runs[1], times, protocol) if error_estimate else None
+        coarse = _histories(cols[1], runs[1], times, protocol, flows_only=True) if error_estimate else None
     phi = hist["phi"]
     if not np.all(np.isfinite(phi)) or phi.min() <= 0.0 or phi.max() >= 1.0:
         raise SolverError(f"the porosity left (0, 1) (min {np.nanmin(phi):.3g}, max {np.nanmax(phi):.3g})",
