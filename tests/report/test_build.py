@@ -225,8 +225,36 @@ def test_replayed_lines_write_the_bytes_the_pdf_backend_writes():
     assert len(lines) - len(set(lines)) > 50  # the document repeats lines, in several sizes
     pdf = _pdf_of(replayed)
     assert pdf == _pdf_of(plain)
-    tails = replayed[0].artists[0].replays.tails
-    assert len(tails) == len({ln for ln in lines if ln[0]}) and all(tails.values())  # every line replayable
+    replays = replayed[0].artists[0].replays
+    assert len(replays.tails) == len({ln for ln in lines if ln[0]}) and all(replays.tails.values())  # replayable
+    assert replays.own  # first drawings written from the line's layout: the bytes draw_text writes
+
+
+def test_lines_are_drawn_by_the_backend_where_it_writes_them_otherwise(monkeypatch):
+    """A draw_text that writes a line's operators otherwise after the placement (another matplotlib): the
+    file's first line, drawn by both, differs, and every first drawing is draw_text's (as many calls as
+    distinct lines), replayed where it comes back; the PDF as with replays off."""
+    from matplotlib.backends.backend_pdf import RendererPdf
+
+    real, calls = RendererPdf.draw_text, []
+
+    def other(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        calls.append(s)
+        real(self, gc, x, y, s, prop, angle, ismath, mtext)
+        self.file.output(b"% drawn otherwise")
+
+    monkeypatch.setattr(RendererPdf, "draw_text", other)
+    doc = _symbol_document()
+    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
+    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
+    for a in texts:
+        a.replays = None
+    pdf = _pdf_of(replayed)
+    assert pdf == _pdf_of(plain)
+    replays = replayed[0].artists[0].replays
+    assert replays.own is False and all(replays.tails.values())
+    drawn = sum(1 for a in texts for it in a.items if it[2])
+    assert len(calls) == len(replays.tails) + drawn + 2 * len(plain)  # the first drawings, the plain document
 
 
 def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
@@ -251,7 +279,8 @@ def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
     assert _pdf_of(replayed) == _pdf_of(plain)
     drawn = sum(1 for a in texts for it in a.items if it[2])
     assert len(calls) == 2 * drawn + 2 * len(plain)  # every line of both documents, and the page numbers
-    assert not any(replayed[0].artists[0].replays.tails.values())
+    replays = replayed[0].artists[0].replays
+    assert not any(replays.tails.values()) and replays.own is False
 
 
 @pytest.mark.skipif(shutil.which("pdftotext") is None, reason="pdftotext (poppler-utils) is not installed")

@@ -547,48 +547,127 @@ class _Tape:
 
 
 class _Replays:
-    """The PDF operators of each line of text the PDF backend has drawn, kept per PDF file to be written
-    again where the same line (text, size, font) comes back, at another place.
+    """The PDF operators of each line of text on a document's pages, written once per PDF file and again by
+    their bytes where the same line (text, size, font) comes back, at another place.
 
-    :meth:`RendererPdf.draw_text` lays a line out glyph by glyph (most of a report's PDF time) and writes
-    ``q``, the line's placement ``1 0 -0 1 x y cm``, then operators that do not depend on the place (the
-    font, glyph codes and kerns, relative to that matrix; the glyphs' subset codes and font names are fixed
-    for the file once used). The first drawing of a line is the backend's own, recorded; a later one writes
-    the backend's placement for its place and the recorded rest, the bytes ``draw_text`` would write there.
-    A recording that does not start with that placement (another backend version) is not replayed.
+    :meth:`RendererPdf.draw_text` writes ``q``, the line's placement ``1 0 -0 1 x y cm``, then operators that
+    do not depend on the place (the font, glyph codes and kerns, relative to that matrix; the glyphs' subset
+    codes and font names are fixed for the file once used); it lays the line out glyph by glyph and loads
+    every glyph (most of a report's PDF time). A later drawing of a line writes the placement for its place
+    and the recorded rest: the bytes ``draw_text`` would write there. A line's first drawing is written by
+    :meth:`_write_line` from one layout of the line (the font's own, as ``draw_text`` takes it), with the
+    calls ``draw_text`` makes; the file's first line is drawn by ``draw_text`` too and the two compared, and
+    a file where they differ (another backend version) gets every first drawing from ``draw_text``. A
+    recording that does not start with the placement is not replayed.
     """
 
     def __init__(self):
         self.file = None
         self.tails = {}
+        self.own = None  # this file's first drawings by _write_line (None: not yet compared with draw_text)
+        self._fonts = {}
 
     def draw(self, renderer, gc, at, text, key, prop):
-        from matplotlib.backends.backend_pdf import Op
-
         file = renderer.file
         if file is not self.file:
-            self.file, self.tails = file, {}
+            self.file, self.tails, self.own = file, {}, None
         renderer.check_gc(gc, gc.get_rgb())  # what draw_text does first: its own check then writes nothing
         tail = self.tails.get((text, key))
         if tail is None:
-            tape, stream = _Tape(), file.currentstream
-            file.currentstream = tape
-            try:
-                file.output(Op.gsave)
-                file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
-                head = tape.take()
-                renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
-            finally:
-                file.currentstream = stream
-            drawn = tape.take()
+            head = _taped(file, lambda: _place(file, at))
+            if self.own:
+                tail = _taped(file, lambda: self._write_line(renderer, text, key, prop))
+                drawn = head + tail
+            else:
+                drawn = _taped(file, lambda: renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False))
+                tail = drawn[len(head):] if drawn.startswith(head) else False
+                if self.own is None:
+                    self.own = tail is not False and self._writes_as_backend(renderer, text, key, prop, tail)
             file.write(drawn)
-            self.tails[(text, key)] = drawn[len(head):] if drawn.startswith(head) else False
+            self.tails[(text, key)] = tail
         elif tail is False:
             renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
         else:
-            file.output(Op.gsave)
-            file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+            _place(file, at)
             file.write(tail)
+
+    def _writes_as_backend(self, renderer, text, key, prop, tail) -> bool:
+        """Whether :meth:`_write_line` writes ``tail``, what ``draw_text`` wrote for the line (its glyphs'
+        codes and fonts are the file's now: writing them again changes nothing)."""
+        try:
+            return _taped(renderer.file, lambda: self._write_line(renderer, text, key, prop)) == tail
+        except (AttributeError, TypeError, ImportError):  # a matplotlib without the internals it calls
+            return False
+
+    def _write_line(self, renderer, text, key, prop):
+        """A line's operators after its placement, as ``draw_text`` writes them for horizontal text in an
+        embedded TrueType font: one text object; per run of glyphs of one font subset, the font and the
+        run's offset, then its glyph codes with the kerns between them."""
+        from itertools import groupby
+
+        import matplotlib as mpl
+        from matplotlib.backends.backend_pdf import Op
+        from matplotlib.font_manager import FontPath
+        from matplotlib.ft2font import LoadFlags
+
+        file, size = renderer.file, prop.get_size_in_points()
+        fonttype = mpl.rcParams["pdf.fonttype"]
+        font = self._font(key, prop)
+        font.clear()
+        font.set_size(size, 72)
+        track, output = file._character_tracker.track_glyph, file.output
+        chunk, prev_font, prev_x = [], None, 0
+
+        def flush():
+            if chunk:
+                output([(-1000 * next(group) / size) if tp == float else renderer._encode_glyphs(group, fonttype)
+                        for tp, group in groupby(chunk, type)], Op.showkern)
+                chunk.clear()
+
+        output(Op.begin_text)
+        for item in font._layout(text, LoadFlags.NO_HINTING):
+            if item.y:
+                raise TypeError("a glyph off the baseline: drawn by draw_text")
+            subset, code = track(item.ft_object, item.char, item.glyph_index)
+            if (item.ft_object, subset) != prev_font:
+                flush()
+                output(file.fontName(FontPath(item.ft_object.fname, item.ft_object.face_index), subset), size,
+                       Op.selectfont)
+                output(item.x - prev_x, 0, Op.textpos)
+                prev_font, prev_x = (item.ft_object, subset), item.x
+            if item.prev_kern:
+                chunk.append(item.prev_kern)
+            chunk.append(code)
+        flush()
+        output(Op.end_text)
+        output(Op.grestore)
+
+    def _font(self, key, prop):
+        """The FT2Font ``draw_text`` lays ``prop`` out with (found once per font of ``key``)."""
+        if key[1:] not in self._fonts:
+            from matplotlib import font_manager
+
+            self._fonts[key[1:]] = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
+        return self._fonts[key[1:]]
+
+
+def _place(file, at):
+    """``q`` and the placement ``draw_text`` writes for horizontal text at ``at``."""
+    from matplotlib.backends.backend_pdf import Op
+
+    file.output(Op.gsave)
+    file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+
+
+def _taped(file, write) -> bytes:
+    """What ``write()`` writes to ``file``'s current stream, kept from it."""
+    tape, stream = _Tape(), file.currentstream
+    file.currentstream = tape
+    try:
+        write()
+    finally:
+        file.currentstream = stream
+    return tape.take()
 
 
 def _rect(x, y, w, h, fig):
