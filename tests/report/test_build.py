@@ -301,8 +301,9 @@ def test_pdftotext_reads_every_symbol_of_every_line(tmp_path):
     assert "DejaVuSans" in fonts and "DejaVuSans-Bold" in fonts and "DejaVuSansMono" in fonts
 
 
-def _flag_png() -> bytes:
-    """A 60 x 40 pixel image that shows its orientation: red above blue, a green block at the top left."""
+def _flag_png(mode="RGB") -> bytes:
+    """A 60 x 40 pixel image that shows its orientation: red above blue, a green block at the top left (as an
+    RGB PNG, or with ``mode="RGBA"`` one with an opaque alpha channel, as matplotlib writes them)."""
     from PIL import Image
 
     px = np.zeros((40, 60, 3), np.uint8)
@@ -310,12 +311,12 @@ def _flag_png() -> bytes:
     px[20:] = (30, 30, 220)
     px[:10, :10] = (30, 200, 30)
     buf = io.BytesIO()
-    Image.fromarray(px).save(buf, format="png")
+    Image.fromarray(px).convert(mode).save(buf, format="png")
     return buf.getvalue(), px
 
 
-def _flag_document():
-    png, px = _flag_png()
+def _flag_document(mode="RGB"):
+    png, px = _flag_png(mode)
     s = Section("Image", anchor="image").add(Text("above the image")).add(Figure("flag", png, "the flag"))
     return ("Images", [s], ""), px
 
@@ -347,21 +348,40 @@ def _check_flag(page, box, where):
 
 @pytest.mark.skipif(shutil.which("pdfimages") is None or shutil.which("pdftoppm") is None,
                     reason="pdfimages and pdftoppm (poppler-utils) are not installed")
-def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path):
-    """The PDF holds the figure's own pixels (pdfimages gives them back unchanged) and poppler paints them
-    over the rectangle the layout gave, the right way up: green top left, red above blue, margins white."""
+@pytest.mark.parametrize("mode", ["RGB", "RGBA"])
+def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path, mode):
+    """The PDF holds the figure's own pixels, rows from the top (pdfimages gives them back unchanged; an RGB
+    PNG's compressed rows are in the file as they are in the PNG) and poppler paints them over the rectangle
+    the layout gave, the right way up: green top left, red above blue, margins white."""
     from PIL import Image
 
-    doc, px = _flag_document()
+    doc, px = _flag_document(mode)
     path = tmp_path / "f.pdf"
     path.write_bytes(render_pdf(*doc))
     subprocess.run(["pdfimages", "-png", str(path), str(tmp_path / "img")], check=True)
     (embedded,) = sorted(tmp_path.glob("img-*.png"))
-    # stored bottom row first under a matrix that flips it, as matplotlib's PDF backend stores every image
-    assert np.array_equal(np.asarray(Image.open(embedded).convert("RGB")), px[::-1])
+    assert np.array_equal(np.asarray(Image.open(embedded).convert("RGB")), px)
+    png = doc[1][0].parts[1].png
+    idat = b"".join(data for kind, data in build._png_chunks(png) if kind == b"IDAT")
+    assert (idat in path.read_bytes()) == (mode == "RGB")  # the RGBA PNG's pixels are decoded, then compressed
     subprocess.run(["pdftoppm", "-r", "72", "-png", "-singlefile", str(path), str(tmp_path / "page")], check=True)
     page = np.asarray(Image.open(tmp_path / "page.png").convert("RGB"))
     _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), "pdf")
+
+
+@pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="pdftoppm (poppler-utils) is not installed")
+def test_a_plain_pdf_of_the_pages_shows_the_figure_as_the_report_pdf_does(tmp_path):
+    """The pages saved by matplotlib's own PdfPages (no report file: the figure as matplotlib embeds pixels)
+    look as in the report's PDF."""
+    from PIL import Image
+
+    doc, _ = _flag_document()
+    for name, pdf in (("own", render_pdf(*doc)), ("plain", _pdf_of(layout_pdf(*doc)))):
+        (tmp_path / f"{name}.pdf").write_bytes(pdf)
+        subprocess.run(["pdftoppm", "-r", "72", "-png", "-singlefile", str(tmp_path / f"{name}.pdf"),
+                        str(tmp_path / name)], check=True)
+        page = np.asarray(Image.open(tmp_path / f"{name}.png").convert("RGB"))
+        _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), name)
 
 
 def test_a_page_drawn_by_agg_shows_the_figure_upright_where_the_pdf_does():

@@ -10,6 +10,7 @@ identical reruns are listed in :data:`VOLATILE` (timestamps and timings).
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import io
 import json
@@ -380,11 +381,7 @@ class _Pages:
         return s, [m + spare * e / sum(extra) for m, e in zip(words, extra)]
 
     def figure(self, f: Figure, size=8.0):
-        from PIL import Image
-
-        with Image.open(io.BytesIO(f.png)) as im:  # 8-bit RGB: embeds several times faster than float RGBA
-            img = np.asarray(im.convert("RGB"))
-        h_px, w_px = img.shape[:2]
+        w_px, h_px = _png_size(f.png)
         cap = self.wrap(f.caption, self.width, size)
         cap_h = len(cap) * 1.3 * size * PT + 0.1
         w = self.width
@@ -398,7 +395,7 @@ class _Pages:
                 w, h = w * h2 / h, h2
             else:
                 self._new_page()
-        self.fig.add_artist(PageImage(img, (MARGIN + (self.width - w) / 2, self.y - h, w, h)))
+        self.fig.add_artist(PageImage(f.png, (MARGIN + (self.width - w) / 2, self.y - h, w, h)))
         self.y -= h + 0.08
         self.lines(cap, size, color="#51606d")
         self.y -= 0.1
@@ -477,19 +474,29 @@ class PageText(Artist):
 
 
 class PageImage(Artist):
-    """A report figure's pixels on a page: ``rgb`` (rows from the top, 8-bit RGB) over the rectangle ``box``
-    = (left, bottom, width, height), inches from the page's bottom-left corner.
+    """A report figure on a page: the PNG ``png`` over the rectangle ``box`` = (left, bottom, width, height),
+    inches from the page's bottom-left corner.
 
-    A renderer that scales images (the PDF's) gets the pixels as they are, every one kept, under the matrix
-    that stretches them over the rectangle, as an ``imshow(rgb, interpolation="none")`` on axes filling the
-    rectangle would draw them, without building the axes. Another (Agg) gets them resampled to its pixels
-    (nearest pixel).
+    In a report's PDF (:func:`render_pdf`) the figure is one image object of the file (:func:`_pdf_classes`):
+    an 8-bit RGB PNG's own compressed rows (its IDAT data; nothing decoded or encoded again), another PNG's
+    pixels as 8-bit RGB. Another renderer that scales images (a plain PDF) gets the RGB pixels, every one kept,
+    under the matrix that stretches them over the rectangle, as an ``imshow(rgb, interpolation="none")`` on
+    axes filling the rectangle would draw them, without building the axes. Another (Agg) gets them resampled
+    to its pixels (nearest pixel).
     """
 
-    def __init__(self, rgb, box):
+    def __init__(self, png: bytes, box):
         super().__init__()
-        self.rgb = rgb
+        self.png = png
         self.box = tuple(box)
+        self._rgb = None
+
+    @property
+    def rgb(self):
+        """The pixels, rows from the top, as 8-bit RGB (decoded once)."""
+        if self._rgb is None:
+            self._rgb = _png_rgb(self.png)
+        return self._rgb
 
     def get_window_extent(self, renderer=None):
         from matplotlib.transforms import Bbox
@@ -504,7 +511,14 @@ class PageImage(Artist):
 
         x, y, w, h = (v * self.figure.dpi for v in self.box)
         gc = renderer.new_gc()
-        if renderer.option_scale_image():  # the unit square onto the rectangle, first row at the top
+        file = getattr(renderer, "file", None)
+        if isinstance(file, _pdf_classes()[1]):  # the PNG as an image of the file, its first row at the top
+            from matplotlib.backends.backend_pdf import Op
+
+            renderer.check_gc(gc)
+            file.output(Op.gsave, w, 0, 0, h, x, y, Op.concat_matrix, file.png_image(self.png), Op.use_xobject,
+                        Op.grestore)
+        elif renderer.option_scale_image():  # the unit square onto the rectangle, first row at the top
             renderer.draw_image(gc, x, y, self.rgb, Affine2D(np.array([[w, 0, 0], [0, -h, h], [0, 0, 1.0]])))
         else:
             x0, y0 = round(x), round(y)
@@ -516,6 +530,95 @@ class PageImage(Artist):
             renderer.draw_image(gc, x0, y0, rgba)
         gc.restore()
         self.stale = False
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunks(png: bytes):
+    """``(type, data)`` of each chunk of a PNG file, in order."""
+    if png[:8] != PNG_SIGNATURE:
+        raise ValueError("not a PNG file")
+    at = 8
+    while at + 8 <= len(png):
+        n = int.from_bytes(png[at:at + 4], "big")
+        yield png[at + 4:at + 8], png[at + 8:at + 8 + n]
+        at += 12 + n
+
+
+def _png_size(png: bytes) -> tuple:
+    """``(width, height)`` in pixels of a PNG, from its header."""
+    head = png[16:24]
+    return int.from_bytes(head[:4], "big"), int.from_bytes(head[4:], "big")
+
+
+def _png_rgb(png: bytes):
+    """A PNG's pixels, rows from the top, as an 8-bit RGB array (an alpha channel dropped)."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _png_idat(png: bytes):
+    """``(width, height, compressed rows)`` of an 8-bit RGB, non-interlaced PNG (rows as PDF's PNG predictors
+    take them), or None for another PNG."""
+    (kind, head), *_ = _png_chunks(png)
+    if kind != b"IHDR" or head[8:10] != b"\x08\x02" or head[12] != 0:  # bit depth 8, colour type RGB, no interlace
+        return None
+    w, h = _png_size(png)
+    return w, h, b"".join(data for kind, data in _png_chunks(png) if kind == b"IDAT")
+
+
+@functools.cache
+def _pdf_classes():
+    """``(PdfPages, PdfFile)`` subclasses for a report's PDF: its file embeds a :class:`PageImage`'s PNG as
+    one image object of its own (see :meth:`png_image`)."""
+    from matplotlib.backends.backend_pdf import Name, PdfFile, PdfPages
+
+    class ReportPdfFile(PdfFile):
+        def png_image(self, png: bytes):
+            """The name of the image object of ``png`` (one per PNG, written when the file is finished)."""
+            entry = self._images.get(id(png))
+            if entry is None:
+                entry = self._images[id(png)] = (png, next(self._image_seq), self.reserveObject("image"))
+            return entry[1]
+
+        def writeImages(self):
+            images = self._images
+            self._images = {k: v for k, v in images.items() if not isinstance(v[0], bytes)}
+            try:
+                super().writeImages()
+            finally:
+                self._images = images
+            for png, _, ob in (v for v in images.values() if isinstance(v[0], bytes)):
+                self._write_png(png, ob)
+
+        def _write_png(self, png, ob):
+            """An RGB PNG's rows as they are compressed in it (PNG predictors); another's 8-bit RGB pixels,
+            compressed as the file's streams are."""
+            obj = {"Type": Name("XObject"), "Subtype": Name("Image"), "ColorSpace": Name("DeviceRGB"),
+                   "BitsPerComponent": 8}
+            idat = _png_idat(png)
+            if idat is not None:
+                w, h, rows = idat
+                self.beginStream(ob.id, self.reserveObject("length of image stream"), dict(obj, Width=w, Height=h),
+                                 png={"Predictor": 10, "Colors": 3, "Columns": w})
+            else:
+                rgb = _png_rgb(png)
+                h, w = rgb.shape[:2]
+                rows = rgb.tobytes()
+                self.beginStream(ob.id, self.reserveObject("length of image stream"), dict(obj, Width=w, Height=h))
+            self.currentstream.write(rows)
+            self.endStream()
+
+    class ReportPdfPages(PdfPages):
+        def _ensure_file(self):
+            if self._file is None:
+                self._file = ReportPdfFile(self._filename, metadata=self._metadata)
+            return self._file
+
+    return ReportPdfPages, ReportPdfFile
 
 
 def _ft2font(family, weight):
@@ -725,10 +828,8 @@ def layout_pdf(title: str, sections: list, subtitle: str = "") -> list:
 
 def render_pdf(title: str, sections: list, subtitle: str = "") -> bytes:
     """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly."""
-    from matplotlib.backends.backend_pdf import PdfPages
-
     buf = io.BytesIO()
-    with PdfPages(buf, metadata={"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}) as pdf:
+    with _pdf_classes()[0](buf, metadata={"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}) as pdf:
         for fig in layout_pdf(title, sections, subtitle):
             pdf.savefig(fig)
     return buf.getvalue()
