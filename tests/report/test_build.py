@@ -257,6 +257,30 @@ def test_lines_are_drawn_by_the_backend_where_it_writes_them_otherwise(monkeypat
     assert len(calls) == len(replays.tails) + drawn + 2 * len(plain)  # the first drawings, the plain document
 
 
+def test_a_line_is_its_words_laid_out_end_to_end_as_the_font_lays_out_the_line():
+    """Every line of the documents (symbols, several fonts and sizes, double spaces), from its words' layouts
+    (what the layout measures and the PDF writes): glyph for glyph, position and kern, the font's own layout
+    of the whole line (what draw_text writes), and its width the width matplotlib measures for the text."""
+    from matplotlib.ft2font import LoadFlags
+
+    pg = build._Pages()
+    lines = {(it[2], *it[3:6]) for doc in (document(), _symbol_document(), ("a  b   c", [], ""))
+             for fig in layout_pdf(*doc) for a in fig.artists if isinstance(a, PageText) for it in a.items}
+    lines.add(("double  spaced   text,  kerned: AVAV To", 9.0, "sans-serif", "normal"))
+    assert len({ln[1:] for ln in lines}) >= 5
+    for text, size, family, weight in lines:
+        font = pg.shaper.font(family, weight)
+        font.clear()
+        font.set_size(size, 72)
+        whole = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern)
+                 for it in font._layout(text, LoadFlags.NO_HINTING)]
+        assert pg.shaper.line(text, size, family, weight) == whole, text
+        font.set_text(text or " ", 0.0, flags=LoadFlags.NO_HINTING)
+        width = font.get_width_height()[0] / 64 if text else 0.0
+        assert pg.shaper.width(text, size, family, weight) == width, text
+    assert any(k for ln in lines for *_, k in pg.shaper.line(*ln) if abs(k) > 0.1)  # real kerns among them
+
+
 def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
     """Where draw_text does not start a line with ``q`` and the line's placement (another matplotlib), every
     line is the backend's own drawing: as many draw_text calls as lines, the PDF as with replays off."""

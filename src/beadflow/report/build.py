@@ -202,8 +202,94 @@ def figures_of(sections) -> list:
 A4 = (8.27, 11.69)  # inches
 MARGIN = 0.6  # inches, every side
 PT = 1 / 72  # inch
-#: Font size (points) at which each word's width is measured once.
-REF_SIZE = 100.0
+
+
+class _Shaper:
+    """Each word's glyphs as the PDF backend lays them out (the font's own layout, unhinted, at the size drawn),
+    found once per word, size and font; a line's glyphs and width are its words' put end to end.
+
+    A word's layout gives its glyphs (font, characters, glyph index, pen position, kern before it) and its
+    advance, the pen's end (the last glyph's position and rounded advance): the width matplotlib gives a text.
+    A line of words and single spaces is laid out as the font lays out the whole line (no kerning or shaping
+    across a space in the report's fonts: tests/report/test_build.py checks it glyph for glyph), so the width
+    the layout measures is the width drawn, and the PDF writes a line's glyphs from its words' layouts.
+    A word with a glyph of a fallback font or off the baseline has no glyphs here (None): its line is laid
+    out whole where it is drawn.
+    """
+
+    def __init__(self):
+        self._fonts = {}
+        self._words = {}
+        self._metrics = {}
+
+    def font(self, family, weight):
+        """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
+        key = (family, weight)
+        if key not in self._fonts:
+            self._fonts[key] = _ft2font(family, weight)
+        return self._fonts[key]
+
+    def word(self, word: str, size, family="sans-serif", weight="normal"):
+        """``(advance in points, glyphs or None)`` of ``word``; glyphs as ``(ft_object, char, glyph_index, x,
+        prev_kern)``, ``x`` from the word's start."""
+        key = (word, size, family, weight)
+        out = self._words.get(key)
+        if out is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font = self.font(family, weight)
+            font.clear()
+            font.set_size(size, 72)
+            items = font._layout(word, LoadFlags.NO_HINTING) if word else []
+            glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
+            end = glyphs[-1][3] + self._metric(font, size, glyphs[-1][2])[0] if glyphs else 0.0
+            if any(it.y or it.ft_object is not font for it in items):
+                glyphs = None
+            out = self._words[key] = (end, glyphs)
+        return out
+
+    def _metric(self, font, size, glyph):
+        """``(rounded advance, linear advance)`` in points of a glyph of ``font`` at ``size``."""
+        key = (id(font), size, glyph)
+        m = self._metrics.get(key)
+        if m is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font.set_size(size, 72)
+            g = font.load_glyph(glyph, flags=LoadFlags.NO_HINTING)
+            m = self._metrics[key] = (g.horiAdvance / 64, g.linearHoriAdvance / 65536)
+        return m
+
+    def width(self, text: str, size, family="sans-serif", weight="normal") -> float:
+        """Width of ``text`` in points (its words' advances and the spaces')."""
+        words = str(text).split(" ")
+        return (sum(self.word(w, size, family, weight)[0] for w in words)
+                + (len(words) - 1) * self.word(" ", size, family, weight)[0])
+
+    def line(self, text: str, size, family="sans-serif", weight="normal"):
+        """The glyphs of ``text`` as the font lays the whole line out, ``(ft_object, char, glyph_index, x,
+        prev_kern)`` (``x`` from the line's start; a kern is how far the pen moved beyond the previous glyph's
+        linear advance, as the layout gives it), or None where a word has none."""
+        font = self.font(family, weight)
+        space_end, space = self.word(" ", size, family, weight)
+        out, x0 = [], 0.0
+
+        def put(glyphs, x0):
+            for j, (ft, ch, g, x, kern) in enumerate(glyphs):
+                if j == 0:  # after a word boundary (or first): what the pen moved beyond the last glyph
+                    kern = x0 + x - out[-1][3] - self._metric(font, size, out[-1][2])[1] if out else 0.0
+                out.append((ft, ch, g, x0 + x, kern))
+
+        for k, word in enumerate(str(text).split(" ")):
+            end, glyphs = self.word(word, size, family, weight)
+            if glyphs is None or space is None:
+                return None
+            if k:
+                put(space, x0)
+                x0 += space_end
+            put(glyphs, x0)
+            x0 += end
+        return out
 
 
 class _Pages:
@@ -212,10 +298,8 @@ class _Pages:
     def __init__(self):
         self.pages = []
         self.width = A4[0] - 2 * MARGIN
-        self._widths = {}
-        self._ems = {}
-        self._fonts = {}
-        self.replays = _Replays()
+        self.shaper = _Shaper()
+        self.replays = _Replays(self.shaper)
         self._new_page()
 
     def _new_page(self):
@@ -225,55 +309,32 @@ class _Pages:
         self.y = A4[1] - MARGIN  # inches from the bottom
 
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
-        """Width in inches of ``text`` at ``size`` points, as the PDF draws it: the sum of its words' widths,
-        each measured once per font (unhinted, as the PDF backend lays text out, with its font fallbacks)
-        at :data:`REF_SIZE` and scaled to ``size`` (unhinted widths are proportional to the size), plus 1%.
-        The sum (in ems) is kept per text and font."""
-        key = (text, family, weight)
-        em = self._ems.get(key)
-        if em is None:
-            words = str(text).split(" ")
-            em = self._ems[key] = (sum(self._word_width(w, family, weight) for w in words)
-                                   + (len(words) - 1) * self._word_width(" ", family, weight))
-        return 1.01 * em * size * PT
-
-    def _word_width(self, word: str, family, weight) -> float:
-        """Width of ``word`` in ems (cached on the pages, as is the font of each family and weight)."""
-        key = (word, family, weight)
-        if key not in self._widths:
-            from matplotlib import ft2font
-
-            font = self._font(family, weight)
-            font.clear()
-            font.set_size(REF_SIZE, 72)
-            font.set_text(word or " ", 0.0, flags=ft2font.LoadFlags.NO_HINTING)
-            self._widths[key] = font.get_width_height()[0] / 64 / REF_SIZE
-        return self._widths[key]
-
-    def _font(self, family, weight):
-        """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
-        key = (family, weight)
-        if key not in self._fonts:
-            self._fonts[key] = _ft2font(family, weight)
-        return self._fonts[key]
+        """Width in inches of ``text`` at ``size`` points as the PDF draws it (:meth:`_Shaper.width`), plus 1%."""
+        return 1.01 * self.shaper.width(text, size, family, weight) * PT
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
-        """Greedy word wrap to ``width`` inches (measured); over-long words are broken by characters."""
+        """Greedy word wrap to ``width`` inches (measured: a line's width is its words' and spaces' advances,
+        :meth:`text_width`); over-long words are broken by characters."""
+        def fits(points):
+            return 1.01 * points * PT <= width + 1e-9
+
+        space = self.shaper.word(" ", size, family, weight)[0]
         lines = []
         for para in str(text).split("\n"):
-            line = ""
+            line, at = "", 0.0  # the line so far and its width (points)
             for word in para.split(" "):
-                trial = f"{line} {word}" if line else word
-                if self.text_width(trial, size, family, weight) <= width + 1e-9:
-                    line = trial
+                w = self.shaper.word(word, size, family, weight)[0]
+                if fits(at + space + w if line else w):
+                    line, at = (f"{line} {word}", at + space + w) if line else (word, w)
                     continue
                 if line:
                     lines.append(line)
-                if self.text_width(word, size, family, weight) > width + 1e-9:
+                if not fits(w):
                     pieces = self._break_word(word, width, size, family, weight)
                     lines += pieces[:-1]
                     word = pieces[-1]
-                line = word
+                    w = self.shaper.word(word, size, family, weight)[0]
+                line, at = word, w
             lines.append(line)
         return lines
 
@@ -363,14 +424,21 @@ class _Pages:
     def _fit_columns(self, t: Table, size, pad):
         """Font size and column widths (inches) so that the table fits the page width: the natural widths
         if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared.
-        Text widths are proportional to the size (:meth:`text_width`), so they are measured at ``size`` only."""
-        text = [max([self.text_width(t.columns[j], size, weight="bold")] + [self.text_width(r[j], size) for r in t.rows])
-                for j in range(len(t.columns))]
+        Natural widths are measured at ``size``, and again at a smaller size where scaled to it (widths are
+        nearly proportional to the size) they nearly fit."""
+        def natural(s):
+            return [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
+                    + 2 * pad for j in range(len(t.columns))]
+
+        text = [w - 2 * pad for w in natural(size)]
         for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
             nat = [w * s / size + 2 * pad for w in text]
-            if s <= size and sum(nat) <= self.width:
-                return s, nat
+            if s <= size and sum(nat) <= 1.002 * self.width:
+                nat = natural(s) if s != size else nat
+                if sum(nat) <= self.width:
+                    return s, nat
         s = 5.0
+        nat = natural(s)
         words = [max(self.text_width(w, s, weight="bold") for w in t.columns[j].split(" ")) for j in range(len(nat))]
         words = [max([w] + [self.text_width(x, s) for r in t.rows for x in str(r[j]).split(" ")]) + 2 * pad
                  for j, w in enumerate(words)]
@@ -664,11 +732,11 @@ class _Replays:
     recording that does not start with the placement is not replayed.
     """
 
-    def __init__(self):
+    def __init__(self, shaper: _Shaper):
+        self.shaper = shaper
         self.file = None
         self.tails = {}
         self.own = None  # this file's first drawings by _write_line (None: not yet compared with draw_text)
-        self._fonts = {}
 
     def draw(self, renderer, gc, at, text, key, prop):
         file = renderer.file
@@ -678,14 +746,15 @@ class _Replays:
         tail = self.tails.get((text, key))
         if tail is None:
             head = _taped(file, lambda: _place(file, at))
-            if self.own:
-                tail = _taped(file, lambda: self._write_line(renderer, text, key, prop))
+            glyphs = self._glyphs(text, key) if self.own is not False else None
+            if self.own and glyphs is not None:
+                tail = _taped(file, lambda: self._write_line(renderer, glyphs, prop))
                 drawn = head + tail
             else:
                 drawn = _taped(file, lambda: renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False))
                 tail = drawn[len(head):] if drawn.startswith(head) else False
-                if self.own is None:
-                    self.own = tail is not False and self._writes_as_backend(renderer, text, key, prop, tail)
+                if self.own is None and glyphs is not None:
+                    self.own = tail is not False and self._writes_as_backend(renderer, glyphs, prop, tail)
             file.write(drawn)
             self.tails[(text, key)] = tail
         elif tail is False:
@@ -694,15 +763,31 @@ class _Replays:
             _place(file, at)
             file.write(tail)
 
-    def _writes_as_backend(self, renderer, text, key, prop, tail) -> bool:
+    def _writes_as_backend(self, renderer, glyphs, prop, tail) -> bool:
         """Whether :meth:`_write_line` writes ``tail``, what ``draw_text`` wrote for the line (its glyphs'
         codes and fonts are the file's now: writing them again changes nothing)."""
         try:
-            return _taped(renderer.file, lambda: self._write_line(renderer, text, key, prop)) == tail
+            return _taped(renderer.file, lambda: self._write_line(renderer, glyphs, prop)) == tail
         except (AttributeError, TypeError, ImportError):  # a matplotlib without the internals it calls
             return False
 
-    def _write_line(self, renderer, text, key, prop):
+    def _glyphs(self, text, key):
+        """The glyphs of a line (:meth:`_Shaper.line`; where a word has none, the whole line laid out by its
+        font), or None where one is off the baseline (a line ``draw_text`` draws)."""
+        glyphs = self.shaper.line(text, *key)
+        if glyphs is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font = self.shaper.font(*key[1:])
+            font.clear()
+            font.set_size(key[0], 72)
+            items = font._layout(text, LoadFlags.NO_HINTING)
+            if any(it.y for it in items):
+                return None
+            glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
+        return glyphs
+
+    def _write_line(self, renderer, glyphs, prop):
         """A line's operators after its placement, as ``draw_text`` writes them for horizontal text in an
         embedded TrueType font: one text object; per run of glyphs of one font subset, the font and the
         run's offset, then its glyph codes with the kerns between them."""
@@ -711,13 +796,9 @@ class _Replays:
         import matplotlib as mpl
         from matplotlib.backends.backend_pdf import Op
         from matplotlib.font_manager import FontPath
-        from matplotlib.ft2font import LoadFlags
 
         file, size = renderer.file, prop.get_size_in_points()
         fonttype = mpl.rcParams["pdf.fonttype"]
-        font = self._font(key, prop)
-        font.clear()
-        font.set_size(size, 72)
         track, output = file._character_tracker.track_glyph, file.output
         chunk, prev_font, prev_x = [], None, 0
 
@@ -728,30 +809,19 @@ class _Replays:
                 chunk.clear()
 
         output(Op.begin_text)
-        for item in font._layout(text, LoadFlags.NO_HINTING):
-            if item.y:
-                raise TypeError("a glyph off the baseline: drawn by draw_text")
-            subset, code = track(item.ft_object, item.char, item.glyph_index)
-            if (item.ft_object, subset) != prev_font:
+        for ft, char, glyph, x, kern in glyphs:
+            subset, code = track(ft, char, glyph)
+            if (ft, subset) != prev_font:
                 flush()
-                output(file.fontName(FontPath(item.ft_object.fname, item.ft_object.face_index), subset), size,
-                       Op.selectfont)
-                output(item.x - prev_x, 0, Op.textpos)
-                prev_font, prev_x = (item.ft_object, subset), item.x
-            if item.prev_kern:
-                chunk.append(item.prev_kern)
+                output(file.fontName(FontPath(ft.fname, ft.face_index), subset), size, Op.selectfont)
+                output(x - prev_x, 0, Op.textpos)
+                prev_font, prev_x = (ft, subset), x
+            if kern:
+                chunk.append(kern)
             chunk.append(code)
         flush()
         output(Op.end_text)
         output(Op.grestore)
-
-    def _font(self, key, prop):
-        """The FT2Font ``draw_text`` lays ``prop`` out with (found once per font of ``key``)."""
-        if key[1:] not in self._fonts:
-            from matplotlib import font_manager
-
-            self._fonts[key[1:]] = font_manager.get_font(font_manager.fontManager._find_fonts_by_props(prop))
-        return self._fonts[key[1:]]
 
 
 def _place(file, at):
