@@ -281,6 +281,32 @@ def test_a_line_is_its_words_laid_out_end_to_end_as_the_font_lays_out_the_line()
     assert any(k for ln in lines for *_, k in pg.shaper.line(*ln) if abs(k) > 0.1)  # real kerns among them
 
 
+def test_a_table_gets_the_size_measuring_every_size_would_give_it():
+    """Tables are measured only at the sizes their estimate says may fit: the size and widths chosen are those
+    of measuring every size (the first size down from 7.5 pt whose natural widths fit the page), and the
+    estimate is within 2% of the measured width for every cell wider than 5 pt."""
+    pg = build._Pages()
+    tables = [p for doc in (document(), _symbol_document()) for s in doc[1] for p in s.parts if isinstance(p, Table)]
+    text = "0.149983 ± 0.000024 " * 4
+    tables += [Table([f"c{j}" for j in range(4)], [[text[:n]] * 4]) for n in range(20, 80, 3)]  # ever wider cells
+    sizes = set()
+    for t in tables:
+        size, widths = pg._fit_columns(t, 7.5, 0.06)
+        for s in (7.5, 7.0, 6.5, 6.0, 5.5, 5.0):
+            nat = [max([pg.text_width(t.columns[j], s, weight="bold")] + [pg.text_width(r[j], s) for r in t.rows])
+                   + 0.12 for j in range(len(t.columns))]
+            if sum(nat) <= pg.width:
+                assert (size, widths) == (s, nat)
+                break
+        else:
+            assert size == 5.0
+        sizes.add(size)
+        for cell in [c for r in [t.columns] + t.rows for c in r]:
+            w = pg.shaper.width(cell, 7.5)
+            assert w <= 5 or abs(pg.shaper.estimate(cell) * 7.5 - w) <= 0.02 * w, cell
+    assert len(sizes) >= 3  # tables at their size, at a smaller one, and at the smallest
+
+
 def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
     """Where draw_text does not start a line with ``q`` and the line's placement (another matplotlib), every
     line is the backend's own drawing: as many draw_text calls as lines, the PDF as with replays off."""

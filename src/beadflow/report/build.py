@@ -221,6 +221,7 @@ class _Shaper:
         self._fonts = {}
         self._words = {}
         self._metrics = {}
+        self._chars = {}
 
     def font(self, family, weight):
         """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
@@ -259,6 +260,20 @@ class _Shaper:
             g = font.load_glyph(glyph, flags=LoadFlags.NO_HINTING)
             m = self._metrics[key] = (g.horiAdvance / 64, g.linearHoriAdvance / 65536)
         return m
+
+    def estimate(self, text: str, family="sans-serif", weight="normal") -> float:
+        """Width of ``text`` in ems, estimated: its characters' linear advances summed (no kerning, no
+        ligatures: within a percent or so of :meth:`width` over the size), each character's found once."""
+        font = self.font(family, weight)
+        ems = self._chars.setdefault((family, weight), {})
+        missing = set(str(text)) - ems.keys()
+        if missing:
+            from matplotlib.ft2font import LoadFlags
+
+            font.set_size(100, 72)
+            for ch in missing:
+                ems[ch] = font.load_char(ord(ch), flags=LoadFlags.NO_HINTING).linearHoriAdvance / 65536 / 100
+        return sum(ems[ch] for ch in str(text))
 
     def width(self, text: str, size, family="sans-serif", weight="normal") -> float:
         """Width of ``text`` in points (its words' advances and the spaces')."""
@@ -311,6 +326,10 @@ class _Pages:
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
         """Width in inches of ``text`` at ``size`` points as the PDF draws it (:meth:`_Shaper.width`), plus 1%."""
         return 1.01 * self.shaper.width(text, size, family, weight) * PT
+
+    def _estimate(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
+        """:meth:`text_width` estimated without laying ``text`` out (:meth:`_Shaper.estimate`)."""
+        return 1.01 * self.shaper.estimate(text, family, weight) * size * PT
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
         """Greedy word wrap to ``width`` inches (measured: a line's width is its words' and spaces' advances,
@@ -424,17 +443,15 @@ class _Pages:
     def _fit_columns(self, t: Table, size, pad):
         """Font size and column widths (inches) so that the table fits the page width: the natural widths
         if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared.
-        Natural widths are measured at ``size``, and again at a smaller size where scaled to it (widths are
-        nearly proportional to the size) they nearly fit."""
-        def natural(s):
-            return [max([self.text_width(t.columns[j], s, weight="bold")] + [self.text_width(r[j], s) for r in t.rows])
-                    + 2 * pad for j in range(len(t.columns))]
+        Natural widths are measured at the sizes where their estimate (:meth:`_Shaper.estimate`, within 2%)
+        says they may fit."""
+        def natural(s, width=self.text_width):
+            return [max([width(t.columns[j], s, weight="bold")] + [width(r[j], s) for r in t.rows]) + 2 * pad
+                    for j in range(len(t.columns))]
 
-        text = [w - 2 * pad for w in natural(size)]
-        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
-            nat = [w * s / size + 2 * pad for w in text]
-            if s <= size and sum(nat) <= 1.002 * self.width:
-                nat = natural(s) if s != size else nat
+        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):  # measured at a size where the estimate says it may fit
+            if s <= size and sum(natural(s, self._estimate)) <= 1.02 * self.width:
+                nat = natural(s)
                 if sum(nat) <= self.width:
                     return s, nat
         s = 5.0
