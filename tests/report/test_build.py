@@ -419,6 +419,22 @@ def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path, mode):
     _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), "pdf")
 
 
+def test_the_pdf_is_the_same_whether_its_figures_are_decoded_in_a_child_or_here(monkeypatch):
+    """RGBA figures are decoded and compressed in a forked child while the pages are drawn: the same bytes
+    where no child can be forked (they are then made here), and where the child fails."""
+    from beadflow import forked
+
+    doc, _ = _flag_document("RGBA")
+    made = render_pdf(*doc)
+    monkeypatch.setattr(forked, "can_fork", lambda: False)
+    assert render_pdf(*doc) == made
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "_image_streams", lambda pngs, level: 1 / 0 if forked.os.getpid() != parent
+                        else [build._image_stream(p, level) for p in pngs])
+    parent = forked.os.getpid()
+    assert render_pdf(*doc) == made
+
+
 @pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="pdftoppm (poppler-utils) is not installed")
 def test_a_plain_pdf_of_the_pages_shows_the_figure_as_the_report_pdf_does(tmp_path):
     """The pages saved by matplotlib's own PdfPages (no report file: the figure as matplotlib embeds pixels)

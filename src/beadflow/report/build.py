@@ -655,6 +655,30 @@ def _png_idat(png: bytes):
     return w, h, b"".join(data for kind, data in _png_chunks(png) if kind == b"IDAT")
 
 
+def _image_stream(png: bytes, level: int) -> tuple:
+    """``(width, height, data, PNG predictor parameters or None)`` of a PNG as a PDF image of 8-bit RGB: an
+    RGB PNG's own compressed rows; another's pixels decoded, each row after a PNG filter byte "none",
+    compressed at zlib ``level`` (0: the pixels as they are, no parameters)."""
+    idat = _png_idat(png)
+    if idat is not None:
+        w, h, data = idat
+        return w, h, data, {"Predictor": 10, "Colors": 3, "Columns": w}
+    import zlib
+
+    rgb = _png_rgb(png)
+    h, w = rgb.shape[:2]
+    if not level:
+        return w, h, rgb.tobytes(), None
+    rows = np.zeros((h, 3 * w + 1), np.uint8)
+    rows[:, 1:] = rgb.reshape(h, 3 * w)
+    return w, h, zlib.compress(rows.tobytes(), level), {"Predictor": 10, "Colors": 3, "Columns": w}
+
+
+def _image_streams(pngs: list, level: int) -> list:
+    """:func:`_image_stream` of each PNG."""
+    return [_image_stream(png, level) for png in pngs]
+
+
 @functools.cache
 def _pdf_classes():
     """``(PdfPages, PdfFile)`` subclasses for a report's PDF: its file embeds a :class:`PageImage`'s PNG as
@@ -680,27 +704,29 @@ def _pdf_classes():
                 self._write_png(png, ob)
 
         def _write_png(self, png, ob):
-            """An RGB PNG's rows as they are compressed in it (PNG predictors); another's 8-bit RGB pixels,
-            compressed as the file's streams are."""
-            obj = {"Type": Name("XObject"), "Subtype": Name("Image"), "ColorSpace": Name("DeviceRGB"),
-                   "BitsPerComponent": 8}
-            idat = _png_idat(png)
-            if idat is not None:
-                w, h, rows = idat
-                self.beginStream(ob.id, self.reserveObject("length of image stream"), dict(obj, Width=w, Height=h),
-                                 png={"Predictor": 10, "Colors": 3, "Columns": w})
-            else:
-                rgb = _png_rgb(png)
-                h, w = rgb.shape[:2]
-                rows = rgb.tobytes()
-                self.beginStream(ob.id, self.reserveObject("length of image stream"), dict(obj, Width=w, Height=h))
-            self.currentstream.write(rows)
+            """The PNG as an image object (:func:`_image_stream`; computed already where ``ready`` has it)."""
+            from matplotlib import rcParams
+
+            ready = self.ready() if self.ready is not None else {}
+            w, h, data, params = ready.get(png) or _image_stream(png, rcParams["pdf.compression"])
+            self.beginStream(ob.id, self.reserveObject("length of image stream"),
+                             {"Type": Name("XObject"), "Subtype": Name("Image"), "Width": w, "Height": h,
+                              "ColorSpace": Name("DeviceRGB"), "BitsPerComponent": 8}, png=params)
+            self.currentstream.write(data)
             self.endStream()
 
     class ReportPdfPages(PdfPages):
+        """``ready``, if given, is a function of no argument giving ``{png: image stream}`` for PNGs of the
+        document (asked for once the pages are drawn)."""
+
+        def __init__(self, filename, *, metadata=None, ready=None):
+            super().__init__(filename, metadata=metadata)
+            self.ready = ready
+
         def _ensure_file(self):
             if self._file is None:
                 self._file = ReportPdfFile(self._filename, metadata=self._metadata)
+                self._file.ready = functools.cache(self.ready) if self.ready is not None else None
             return self._file
 
     return ReportPdfPages, ReportPdfFile
@@ -914,11 +940,28 @@ def layout_pdf(title: str, sections: list, subtitle: str = "") -> list:
 
 
 def render_pdf(title: str, sections: list, subtitle: str = "") -> bytes:
-    """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly."""
+    """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly. The
+    figures that are not RGB PNGs are decoded and compressed for it in a forked child (:mod:`beadflow.forked`)
+    while the pages are laid out and drawn."""
+    from matplotlib import rcParams
+
+    from beadflow import forked
+
+    pngs = list({f.png: None for f in figures_of(sections) if _png_idat(f.png) is None})
+    level = rcParams["pdf.compression"]
+    streams = forked.start(_image_streams, pngs, level) if pngs else list  # decoded in a child meanwhile
+
+    def ready():
+        return dict(zip(pngs, streams()))
+
     buf = io.BytesIO()
-    with _pdf_classes()[0](buf, metadata={"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}) as pdf:
-        for fig in layout_pdf(title, sections, subtitle):
-            pdf.savefig(fig)
+    metadata = {"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}
+    try:
+        with _pdf_classes()[0](buf, metadata=metadata, ready=ready) as pdf:
+            for fig in layout_pdf(title, sections, subtitle):
+                pdf.savefig(fig)
+    finally:
+        getattr(streams, "cancel", lambda: None)()
     return buf.getvalue()
 
 
