@@ -495,8 +495,8 @@ class PageText(Artist):
     bottom-left corner) and drawn with its baseline one font ascent below the top, where a ``va="top"``
     Text puts it (the font's typographic ascender, as :meth:`matplotlib.text.Text._get_layout` takes it).
     :meth:`texts` gives the same lines as Text objects placed alike (for checks, not for drawing).
-    In a PDF, ``replays`` (shared by a document's pages) writes each line the PDF backend has drawn once
-    again by its bytes (see :class:`_Replays`).
+    In a PDF, ``replays`` (shared by a document's pages) writes each line's operators from the glyphs the
+    layout measured, and a line drawn once again by its bytes (see :class:`_Replays`).
     """
 
     def __init__(self, replays: "_Replays | None" = None):
@@ -769,10 +769,11 @@ class _Replays:
     codes and font names are fixed for the file once used); it lays the line out glyph by glyph and loads
     every glyph (most of a report's PDF time). A later drawing of a line writes the placement for its place
     and the recorded rest: the bytes ``draw_text`` would write there. A line's first drawing is written by
-    :meth:`_write_line` from one layout of the line (the font's own, as ``draw_text`` takes it), with the
-    calls ``draw_text`` makes; the file's first line is drawn by ``draw_text`` too and the two compared, and
-    a file where they differ (another backend version) gets every first drawing from ``draw_text``. A
-    recording that does not start with the placement is not replayed.
+    :meth:`_write_line` from the line's glyphs as the layout measured them (``shaper``, :class:`_Shaper`: the
+    font's own layout, as ``draw_text`` takes it), with the calls ``draw_text`` makes; the file's first line
+    is drawn by ``draw_text`` too and the two compared, and a file where they differ (another backend
+    version) gets every first drawing from ``draw_text``. A recording that does not start with the placement
+    is not replayed.
     """
 
     def __init__(self, shaper: _Shaper):
