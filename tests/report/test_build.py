@@ -225,8 +225,86 @@ def test_replayed_lines_write_the_bytes_the_pdf_backend_writes():
     assert len(lines) - len(set(lines)) > 50  # the document repeats lines, in several sizes
     pdf = _pdf_of(replayed)
     assert pdf == _pdf_of(plain)
-    tails = replayed[0].artists[0].replays.tails
-    assert len(tails) == len({ln for ln in lines if ln[0]}) and all(tails.values())  # every line replayable
+    replays = replayed[0].artists[0].replays
+    assert len(replays.tails) == len({ln for ln in lines if ln[0]}) and all(replays.tails.values())  # replayable
+    assert replays.own  # first drawings written from the line's layout: the bytes draw_text writes
+
+
+def test_lines_are_drawn_by_the_backend_where_it_writes_them_otherwise(monkeypatch):
+    """A draw_text that writes a line's operators otherwise after the placement (another matplotlib): the
+    file's first line, drawn by both, differs, and every first drawing is draw_text's (as many calls as
+    distinct lines), replayed where it comes back; the PDF as with replays off."""
+    from matplotlib.backends.backend_pdf import RendererPdf
+
+    real, calls = RendererPdf.draw_text, []
+
+    def other(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        calls.append(s)
+        real(self, gc, x, y, s, prop, angle, ismath, mtext)
+        self.file.output(b"% drawn otherwise")
+
+    monkeypatch.setattr(RendererPdf, "draw_text", other)
+    doc = _symbol_document()
+    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
+    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
+    for a in texts:
+        a.replays = None
+    pdf = _pdf_of(replayed)
+    assert pdf == _pdf_of(plain)
+    replays = replayed[0].artists[0].replays
+    assert replays.own is False and all(replays.tails.values())
+    drawn = sum(1 for a in texts for it in a.items if it[2])
+    assert len(calls) == len(replays.tails) + drawn + 2 * len(plain)  # the first drawings, the plain document
+
+
+def test_a_line_is_its_words_laid_out_end_to_end_as_the_font_lays_out_the_line():
+    """Every line of the documents (symbols, several fonts and sizes, double spaces), from its words' layouts
+    (what the layout measures and the PDF writes): glyph for glyph, position and kern, the font's own layout
+    of the whole line (what draw_text writes), and its width the width matplotlib measures for the text."""
+    from matplotlib.ft2font import LoadFlags
+
+    pg = build._Pages()
+    lines = {(it[2], *it[3:6]) for doc in (document(), _symbol_document(), ("a  b   c", [], ""))
+             for fig in layout_pdf(*doc) for a in fig.artists if isinstance(a, PageText) for it in a.items}
+    lines.add(("double  spaced   text,  kerned: AVAV To", 9.0, "sans-serif", "normal"))
+    assert len({ln[1:] for ln in lines}) >= 5
+    for text, size, family, weight in lines:
+        font = pg.shaper.font(family, weight)
+        font.clear()
+        font.set_size(size, 72)
+        whole = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern)
+                 for it in font._layout(text, LoadFlags.NO_HINTING)]
+        assert pg.shaper.line(text, size, family, weight) == whole, text
+        font.set_text(text or " ", 0.0, flags=LoadFlags.NO_HINTING)
+        width = font.get_width_height()[0] / 64 if text else 0.0
+        assert pg.shaper.width(text, size, family, weight) == width, text
+    assert any(k for ln in lines for *_, k in pg.shaper.line(*ln) if abs(k) > 0.1)  # real kerns among them
+
+
+def test_a_table_gets_the_size_measuring_every_size_would_give_it():
+    """Tables are measured only at the sizes their estimate says may fit: the size and widths chosen are those
+    of measuring every size (the first size down from 7.5 pt whose natural widths fit the page), and the
+    estimate is within 2% of the measured width for every cell wider than 5 pt."""
+    pg = build._Pages()
+    tables = [p for doc in (document(), _symbol_document()) for s in doc[1] for p in s.parts if isinstance(p, Table)]
+    text = "0.149983 ± 0.000024 " * 4
+    tables += [Table([f"c{j}" for j in range(4)], [[text[:n]] * 4]) for n in range(20, 80, 3)]  # ever wider cells
+    sizes = set()
+    for t in tables:
+        size, widths = pg._fit_columns(t, 7.5, 0.06)
+        for s in (7.5, 7.0, 6.5, 6.0, 5.5, 5.0):
+            nat = [max([pg.text_width(t.columns[j], s, weight="bold")] + [pg.text_width(r[j], s) for r in t.rows])
+                   + 0.12 for j in range(len(t.columns))]
+            if sum(nat) <= pg.width:
+                assert (size, widths) == (s, nat)
+                break
+        else:
+            assert size == 5.0
+        sizes.add(size)
+        for cell in [c for r in [t.columns] + t.rows for c in r]:
+            w = pg.shaper.width(cell, 7.5)
+            assert w <= 5 or abs(pg.shaper.estimate(cell) * 7.5 - w) <= 0.02 * w, cell
+    assert len(sizes) >= 3  # tables at their size, at a smaller one, and at the smallest
 
 
 def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
@@ -251,7 +329,8 @@ def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
     assert _pdf_of(replayed) == _pdf_of(plain)
     drawn = sum(1 for a in texts for it in a.items if it[2])
     assert len(calls) == 2 * drawn + 2 * len(plain)  # every line of both documents, and the page numbers
-    assert not any(replayed[0].artists[0].replays.tails.values())
+    replays = replayed[0].artists[0].replays
+    assert not any(replays.tails.values()) and replays.own is False
 
 
 @pytest.mark.skipif(shutil.which("pdftotext") is None, reason="pdftotext (poppler-utils) is not installed")
@@ -272,8 +351,9 @@ def test_pdftotext_reads_every_symbol_of_every_line(tmp_path):
     assert "DejaVuSans" in fonts and "DejaVuSans-Bold" in fonts and "DejaVuSansMono" in fonts
 
 
-def _flag_png() -> bytes:
-    """A 60 x 40 pixel image that shows its orientation: red above blue, a green block at the top left."""
+def _flag_png(mode="RGB") -> bytes:
+    """A 60 x 40 pixel image that shows its orientation: red above blue, a green block at the top left (as an
+    RGB PNG, or with ``mode="RGBA"`` one with an opaque alpha channel, as matplotlib writes them)."""
     from PIL import Image
 
     px = np.zeros((40, 60, 3), np.uint8)
@@ -281,12 +361,12 @@ def _flag_png() -> bytes:
     px[20:] = (30, 30, 220)
     px[:10, :10] = (30, 200, 30)
     buf = io.BytesIO()
-    Image.fromarray(px).save(buf, format="png")
+    Image.fromarray(px).convert(mode).save(buf, format="png")
     return buf.getvalue(), px
 
 
-def _flag_document():
-    png, px = _flag_png()
+def _flag_document(mode="RGB"):
+    png, px = _flag_png(mode)
     s = Section("Image", anchor="image").add(Text("above the image")).add(Figure("flag", png, "the flag"))
     return ("Images", [s], ""), px
 
@@ -318,21 +398,56 @@ def _check_flag(page, box, where):
 
 @pytest.mark.skipif(shutil.which("pdfimages") is None or shutil.which("pdftoppm") is None,
                     reason="pdfimages and pdftoppm (poppler-utils) are not installed")
-def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path):
-    """The PDF holds the figure's own pixels (pdfimages gives them back unchanged) and poppler paints them
-    over the rectangle the layout gave, the right way up: green top left, red above blue, margins white."""
+@pytest.mark.parametrize("mode", ["RGB", "RGBA"])
+def test_a_figure_is_embedded_pixel_for_pixel_and_upright(tmp_path, mode):
+    """The PDF holds the figure's own pixels, rows from the top (pdfimages gives them back unchanged; an RGB
+    PNG's compressed rows are in the file as they are in the PNG) and poppler paints them over the rectangle
+    the layout gave, the right way up: green top left, red above blue, margins white."""
     from PIL import Image
 
-    doc, px = _flag_document()
+    doc, px = _flag_document(mode)
     path = tmp_path / "f.pdf"
     path.write_bytes(render_pdf(*doc))
     subprocess.run(["pdfimages", "-png", str(path), str(tmp_path / "img")], check=True)
     (embedded,) = sorted(tmp_path.glob("img-*.png"))
-    # stored bottom row first under a matrix that flips it, as matplotlib's PDF backend stores every image
-    assert np.array_equal(np.asarray(Image.open(embedded).convert("RGB")), px[::-1])
+    assert np.array_equal(np.asarray(Image.open(embedded).convert("RGB")), px)
+    png = doc[1][0].parts[1].png
+    idat = b"".join(data for kind, data in build._png_chunks(png) if kind == b"IDAT")
+    assert (idat in path.read_bytes()) == (mode == "RGB")  # the RGBA PNG's pixels are decoded, then compressed
     subprocess.run(["pdftoppm", "-r", "72", "-png", "-singlefile", str(path), str(tmp_path / "page")], check=True)
     page = np.asarray(Image.open(tmp_path / "page.png").convert("RGB"))
     _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), "pdf")
+
+
+def test_the_pdf_is_the_same_whether_its_figures_are_decoded_in_a_child_or_here(monkeypatch):
+    """RGBA figures are decoded and compressed in a forked child while the pages are drawn: the same bytes
+    where no child can be forked (they are then made here), and where the child fails."""
+    from beadflow import forked
+
+    doc, _ = _flag_document("RGBA")
+    made = render_pdf(*doc)
+    monkeypatch.setattr(forked, "can_fork", lambda: False)
+    assert render_pdf(*doc) == made
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "_image_streams", lambda pngs, level: 1 / 0 if forked.os.getpid() != parent
+                        else [build._image_stream(p, level) for p in pngs])
+    parent = forked.os.getpid()
+    assert render_pdf(*doc) == made
+
+
+@pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="pdftoppm (poppler-utils) is not installed")
+def test_a_plain_pdf_of_the_pages_shows_the_figure_as_the_report_pdf_does(tmp_path):
+    """The pages saved by matplotlib's own PdfPages (no report file: the figure as matplotlib embeds pixels)
+    look as in the report's PDF."""
+    from PIL import Image
+
+    doc, _ = _flag_document()
+    for name, pdf in (("own", render_pdf(*doc)), ("plain", _pdf_of(layout_pdf(*doc)))):
+        (tmp_path / f"{name}.pdf").write_bytes(pdf)
+        subprocess.run(["pdftoppm", "-r", "72", "-png", "-singlefile", str(tmp_path / f"{name}.pdf"),
+                        str(tmp_path / name)], check=True)
+        page = np.asarray(Image.open(tmp_path / f"{name}.png").convert("RGB"))
+        _check_flag(page, _page_box(layout_pdf(*doc)[0], 72), name)
 
 
 def test_a_page_drawn_by_agg_shows_the_figure_upright_where_the_pdf_does():

@@ -10,6 +10,7 @@ identical reruns are listed in :data:`VOLATILE` (timestamps and timings).
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import io
 import json
@@ -201,8 +202,109 @@ def figures_of(sections) -> list:
 A4 = (8.27, 11.69)  # inches
 MARGIN = 0.6  # inches, every side
 PT = 1 / 72  # inch
-#: Font size (points) at which each word's width is measured once.
-REF_SIZE = 100.0
+
+
+class _Shaper:
+    """Each word's glyphs as the PDF backend lays them out (the font's own layout, unhinted, at the size drawn),
+    found once per word, size and font; a line's glyphs and width are its words' put end to end.
+
+    A word's layout gives its glyphs (font, characters, glyph index, pen position, kern before it) and its
+    advance, the pen's end (the last glyph's position and rounded advance): the width matplotlib gives a text.
+    A line of words and single spaces is laid out as the font lays out the whole line (no kerning or shaping
+    across a space in the report's fonts: tests/report/test_build.py checks it glyph for glyph), so the width
+    the layout measures is the width drawn, and the PDF writes a line's glyphs from its words' layouts.
+    A word with a glyph of a fallback font or off the baseline has no glyphs here (None): its line is laid
+    out whole where it is drawn.
+    """
+
+    def __init__(self):
+        self._fonts = {}
+        self._words = {}
+        self._metrics = {}
+        self._chars = {}
+
+    def font(self, family, weight):
+        """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
+        key = (family, weight)
+        if key not in self._fonts:
+            self._fonts[key] = _ft2font(family, weight)
+        return self._fonts[key]
+
+    def word(self, word: str, size, family="sans-serif", weight="normal"):
+        """``(advance in points, glyphs or None)`` of ``word``; glyphs as ``(ft_object, char, glyph_index, x,
+        prev_kern)``, ``x`` from the word's start."""
+        key = (word, size, family, weight)
+        out = self._words.get(key)
+        if out is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font = self.font(family, weight)
+            font.clear()
+            font.set_size(size, 72)
+            items = font._layout(word, LoadFlags.NO_HINTING) if word else []
+            glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
+            end = glyphs[-1][3] + self._metric(font, size, glyphs[-1][2])[0] if glyphs else 0.0
+            if any(it.y or it.ft_object is not font for it in items):
+                glyphs = None
+            out = self._words[key] = (end, glyphs)
+        return out
+
+    def _metric(self, font, size, glyph):
+        """``(rounded advance, linear advance)`` in points of a glyph of ``font`` at ``size``."""
+        key = (id(font), size, glyph)
+        m = self._metrics.get(key)
+        if m is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font.set_size(size, 72)
+            g = font.load_glyph(glyph, flags=LoadFlags.NO_HINTING)
+            m = self._metrics[key] = (g.horiAdvance / 64, g.linearHoriAdvance / 65536)
+        return m
+
+    def estimate(self, text: str, family="sans-serif", weight="normal") -> float:
+        """Width of ``text`` in ems, estimated: its characters' linear advances summed (no kerning, no
+        ligatures: within a percent or so of :meth:`width` over the size), each character's found once."""
+        font = self.font(family, weight)
+        ems = self._chars.setdefault((family, weight), {})
+        missing = set(str(text)) - ems.keys()
+        if missing:
+            from matplotlib.ft2font import LoadFlags
+
+            font.set_size(100, 72)
+            for ch in missing:
+                ems[ch] = font.load_char(ord(ch), flags=LoadFlags.NO_HINTING).linearHoriAdvance / 65536 / 100
+        return sum(ems[ch] for ch in str(text))
+
+    def width(self, text: str, size, family="sans-serif", weight="normal") -> float:
+        """Width of ``text`` in points (its words' advances and the spaces')."""
+        words = str(text).split(" ")
+        return (sum(self.word(w, size, family, weight)[0] for w in words)
+                + (len(words) - 1) * self.word(" ", size, family, weight)[0])
+
+    def line(self, text: str, size, family="sans-serif", weight="normal"):
+        """The glyphs of ``text`` as the font lays the whole line out, ``(ft_object, char, glyph_index, x,
+        prev_kern)`` (``x`` from the line's start; a kern is how far the pen moved beyond the previous glyph's
+        linear advance, as the layout gives it), or None where a word has none."""
+        font = self.font(family, weight)
+        space_end, space = self.word(" ", size, family, weight)
+        out, x0 = [], 0.0
+
+        def put(glyphs, x0):
+            for j, (ft, ch, g, x, kern) in enumerate(glyphs):
+                if j == 0:  # after a word boundary (or first): what the pen moved beyond the last glyph
+                    kern = x0 + x - out[-1][3] - self._metric(font, size, out[-1][2])[1] if out else 0.0
+                out.append((ft, ch, g, x0 + x, kern))
+
+        for k, word in enumerate(str(text).split(" ")):
+            end, glyphs = self.word(word, size, family, weight)
+            if glyphs is None or space is None:
+                return None
+            if k:
+                put(space, x0)
+                x0 += space_end
+            put(glyphs, x0)
+            x0 += end
+        return out
 
 
 class _Pages:
@@ -211,10 +313,8 @@ class _Pages:
     def __init__(self):
         self.pages = []
         self.width = A4[0] - 2 * MARGIN
-        self._widths = {}
-        self._ems = {}
-        self._fonts = {}
-        self.replays = _Replays()
+        self.shaper = _Shaper()
+        self.replays = _Replays(self.shaper)
         self._new_page()
 
     def _new_page(self):
@@ -224,55 +324,36 @@ class _Pages:
         self.y = A4[1] - MARGIN  # inches from the bottom
 
     def text_width(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
-        """Width in inches of ``text`` at ``size`` points, as the PDF draws it: the sum of its words' widths,
-        each measured once per font (unhinted, as the PDF backend lays text out, with its font fallbacks)
-        at :data:`REF_SIZE` and scaled to ``size`` (unhinted widths are proportional to the size), plus 1%.
-        The sum (in ems) is kept per text and font."""
-        key = (text, family, weight)
-        em = self._ems.get(key)
-        if em is None:
-            words = str(text).split(" ")
-            em = self._ems[key] = (sum(self._word_width(w, family, weight) for w in words)
-                                   + (len(words) - 1) * self._word_width(" ", family, weight))
-        return 1.01 * em * size * PT
+        """Width in inches of ``text`` at ``size`` points as the PDF draws it (:meth:`_Shaper.width`), plus 1%."""
+        return 1.01 * self.shaper.width(text, size, family, weight) * PT
 
-    def _word_width(self, word: str, family, weight) -> float:
-        """Width of ``word`` in ems (cached on the pages, as is the font of each family and weight)."""
-        key = (word, family, weight)
-        if key not in self._widths:
-            from matplotlib import ft2font
-
-            font = self._font(family, weight)
-            font.clear()
-            font.set_size(REF_SIZE, 72)
-            font.set_text(word or " ", 0.0, flags=ft2font.LoadFlags.NO_HINTING)
-            self._widths[key] = font.get_width_height()[0] / 64 / REF_SIZE
-        return self._widths[key]
-
-    def _font(self, family, weight):
-        """The FT2Font the PDF backend draws ``family`` and ``weight`` with (found once)."""
-        key = (family, weight)
-        if key not in self._fonts:
-            self._fonts[key] = _ft2font(family, weight)
-        return self._fonts[key]
+    def _estimate(self, text: str, size: float, family="sans-serif", weight="normal") -> float:
+        """:meth:`text_width` estimated without laying ``text`` out (:meth:`_Shaper.estimate`)."""
+        return 1.01 * self.shaper.estimate(text, family, weight) * size * PT
 
     def wrap(self, text: str, width: float, size: float, family="sans-serif", weight="normal") -> list:
-        """Greedy word wrap to ``width`` inches (measured); over-long words are broken by characters."""
+        """Greedy word wrap to ``width`` inches (measured: a line's width is its words' and spaces' advances,
+        :meth:`text_width`); over-long words are broken by characters."""
+        def fits(points):
+            return 1.01 * points * PT <= width + 1e-9
+
+        space = self.shaper.word(" ", size, family, weight)[0]
         lines = []
         for para in str(text).split("\n"):
-            line = ""
+            line, at = "", 0.0  # the line so far and its width (points)
             for word in para.split(" "):
-                trial = f"{line} {word}" if line else word
-                if self.text_width(trial, size, family, weight) <= width + 1e-9:
-                    line = trial
+                w = self.shaper.word(word, size, family, weight)[0]
+                if fits(at + space + w if line else w):
+                    line, at = (f"{line} {word}", at + space + w) if line else (word, w)
                     continue
                 if line:
                     lines.append(line)
-                if self.text_width(word, size, family, weight) > width + 1e-9:
+                if not fits(w):
                     pieces = self._break_word(word, width, size, family, weight)
                     lines += pieces[:-1]
                     word = pieces[-1]
-                line = word
+                    w = self.shaper.word(word, size, family, weight)[0]
+                line, at = word, w
             lines.append(line)
         return lines
 
@@ -362,14 +443,19 @@ class _Pages:
     def _fit_columns(self, t: Table, size, pad):
         """Font size and column widths (inches) so that the table fits the page width: the natural widths
         if they fit at some size down to 5 pt, else each column at least its longest word, the rest shared.
-        Text widths are proportional to the size (:meth:`text_width`), so they are measured at ``size`` only."""
-        text = [max([self.text_width(t.columns[j], size, weight="bold")] + [self.text_width(r[j], size) for r in t.rows])
-                for j in range(len(t.columns))]
-        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):
-            nat = [w * s / size + 2 * pad for w in text]
-            if s <= size and sum(nat) <= self.width:
-                return s, nat
+        Natural widths are measured at the sizes where their estimate (:meth:`_Shaper.estimate`, within 2%)
+        says they may fit."""
+        def natural(s, width=self.text_width):
+            return [max([width(t.columns[j], s, weight="bold")] + [width(r[j], s) for r in t.rows]) + 2 * pad
+                    for j in range(len(t.columns))]
+
+        for s in (size, 7.0, 6.5, 6.0, 5.5, 5.0):  # measured at a size where the estimate says it may fit
+            if s <= size and sum(natural(s, self._estimate)) <= 1.02 * self.width:
+                nat = natural(s)
+                if sum(nat) <= self.width:
+                    return s, nat
         s = 5.0
+        nat = natural(s)
         words = [max(self.text_width(w, s, weight="bold") for w in t.columns[j].split(" ")) for j in range(len(nat))]
         words = [max([w] + [self.text_width(x, s) for r in t.rows for x in str(r[j]).split(" ")]) + 2 * pad
                  for j, w in enumerate(words)]
@@ -380,11 +466,7 @@ class _Pages:
         return s, [m + spare * e / sum(extra) for m, e in zip(words, extra)]
 
     def figure(self, f: Figure, size=8.0):
-        from PIL import Image
-
-        with Image.open(io.BytesIO(f.png)) as im:  # 8-bit RGB: embeds several times faster than float RGBA
-            img = np.asarray(im.convert("RGB"))
-        h_px, w_px = img.shape[:2]
+        w_px, h_px = _png_size(f.png)
         cap = self.wrap(f.caption, self.width, size)
         cap_h = len(cap) * 1.3 * size * PT + 0.1
         w = self.width
@@ -398,7 +480,7 @@ class _Pages:
                 w, h = w * h2 / h, h2
             else:
                 self._new_page()
-        self.fig.add_artist(PageImage(img, (MARGIN + (self.width - w) / 2, self.y - h, w, h)))
+        self.fig.add_artist(PageImage(f.png, (MARGIN + (self.width - w) / 2, self.y - h, w, h)))
         self.y -= h + 0.08
         self.lines(cap, size, color="#51606d")
         self.y -= 0.1
@@ -413,8 +495,8 @@ class PageText(Artist):
     bottom-left corner) and drawn with its baseline one font ascent below the top, where a ``va="top"``
     Text puts it (the font's typographic ascender, as :meth:`matplotlib.text.Text._get_layout` takes it).
     :meth:`texts` gives the same lines as Text objects placed alike (for checks, not for drawing).
-    In a PDF, ``replays`` (shared by a document's pages) writes each line the PDF backend has drawn once
-    again by its bytes (see :class:`_Replays`).
+    In a PDF, ``replays`` (shared by a document's pages) writes each line's operators from the glyphs the
+    layout measured, and a line drawn once again by its bytes (see :class:`_Replays`).
     """
 
     def __init__(self, replays: "_Replays | None" = None):
@@ -477,19 +559,29 @@ class PageText(Artist):
 
 
 class PageImage(Artist):
-    """A report figure's pixels on a page: ``rgb`` (rows from the top, 8-bit RGB) over the rectangle ``box``
-    = (left, bottom, width, height), inches from the page's bottom-left corner.
+    """A report figure on a page: the PNG ``png`` over the rectangle ``box`` = (left, bottom, width, height),
+    inches from the page's bottom-left corner.
 
-    A renderer that scales images (the PDF's) gets the pixels as they are, every one kept, under the matrix
-    that stretches them over the rectangle, as an ``imshow(rgb, interpolation="none")`` on axes filling the
-    rectangle would draw them, without building the axes. Another (Agg) gets them resampled to its pixels
-    (nearest pixel).
+    In a report's PDF (:func:`render_pdf`) the figure is one image object of the file (:func:`_pdf_classes`):
+    an 8-bit RGB PNG's own compressed rows (its IDAT data; nothing decoded or encoded again), another PNG's
+    pixels as 8-bit RGB. Another renderer that scales images (a plain PDF) gets the RGB pixels, every one kept,
+    under the matrix that stretches them over the rectangle, as an ``imshow(rgb, interpolation="none")`` on
+    axes filling the rectangle would draw them, without building the axes. Another (Agg) gets them resampled
+    to its pixels (nearest pixel).
     """
 
-    def __init__(self, rgb, box):
+    def __init__(self, png: bytes, box):
         super().__init__()
-        self.rgb = rgb
+        self.png = png
         self.box = tuple(box)
+        self._rgb = None
+
+    @property
+    def rgb(self):
+        """The pixels, rows from the top, as 8-bit RGB (decoded once)."""
+        if self._rgb is None:
+            self._rgb = _png_rgb(self.png)
+        return self._rgb
 
     def get_window_extent(self, renderer=None):
         from matplotlib.transforms import Bbox
@@ -504,7 +596,14 @@ class PageImage(Artist):
 
         x, y, w, h = (v * self.figure.dpi for v in self.box)
         gc = renderer.new_gc()
-        if renderer.option_scale_image():  # the unit square onto the rectangle, first row at the top
+        file = getattr(renderer, "file", None)
+        if isinstance(file, _pdf_classes()[1]):  # the PNG as an image of the file, its first row at the top
+            from matplotlib.backends.backend_pdf import Op
+
+            renderer.check_gc(gc)
+            file.output(Op.gsave, w, 0, 0, h, x, y, Op.concat_matrix, file.png_image(self.png), Op.use_xobject,
+                        Op.grestore)
+        elif renderer.option_scale_image():  # the unit square onto the rectangle, first row at the top
             renderer.draw_image(gc, x, y, self.rgb, Affine2D(np.array([[w, 0, 0], [0, -h, h], [0, 0, 1.0]])))
         else:
             x0, y0 = round(x), round(y)
@@ -516,6 +615,121 @@ class PageImage(Artist):
             renderer.draw_image(gc, x0, y0, rgba)
         gc.restore()
         self.stale = False
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunks(png: bytes):
+    """``(type, data)`` of each chunk of a PNG file, in order."""
+    if png[:8] != PNG_SIGNATURE:
+        raise ValueError("not a PNG file")
+    at = 8
+    while at + 8 <= len(png):
+        n = int.from_bytes(png[at:at + 4], "big")
+        yield png[at + 4:at + 8], png[at + 8:at + 8 + n]
+        at += 12 + n
+
+
+def _png_size(png: bytes) -> tuple:
+    """``(width, height)`` in pixels of a PNG, from its header."""
+    head = png[16:24]
+    return int.from_bytes(head[:4], "big"), int.from_bytes(head[4:], "big")
+
+
+def _png_rgb(png: bytes):
+    """A PNG's pixels, rows from the top, as an 8-bit RGB array (an alpha channel dropped)."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _png_idat(png: bytes):
+    """``(width, height, compressed rows)`` of an 8-bit RGB, non-interlaced PNG (rows as PDF's PNG predictors
+    take them), or None for another PNG."""
+    (kind, head), *_ = _png_chunks(png)
+    if kind != b"IHDR" or head[8:10] != b"\x08\x02" or head[12] != 0:  # bit depth 8, colour type RGB, no interlace
+        return None
+    w, h = _png_size(png)
+    return w, h, b"".join(data for kind, data in _png_chunks(png) if kind == b"IDAT")
+
+
+def _image_stream(png: bytes, level: int) -> tuple:
+    """``(width, height, data, PNG predictor parameters or None)`` of a PNG as a PDF image of 8-bit RGB: an
+    RGB PNG's own compressed rows; another's pixels decoded, each row after a PNG filter byte "none",
+    compressed at zlib ``level`` (0: the pixels as they are, no parameters)."""
+    idat = _png_idat(png)
+    if idat is not None:
+        w, h, data = idat
+        return w, h, data, {"Predictor": 10, "Colors": 3, "Columns": w}
+    import zlib
+
+    rgb = _png_rgb(png)
+    h, w = rgb.shape[:2]
+    if not level:
+        return w, h, rgb.tobytes(), None
+    rows = np.zeros((h, 3 * w + 1), np.uint8)
+    rows[:, 1:] = rgb.reshape(h, 3 * w)
+    return w, h, zlib.compress(rows.tobytes(), level), {"Predictor": 10, "Colors": 3, "Columns": w}
+
+
+def _image_streams(pngs: list, level: int) -> list:
+    """:func:`_image_stream` of each PNG."""
+    return [_image_stream(png, level) for png in pngs]
+
+
+@functools.cache
+def _pdf_classes():
+    """``(PdfPages, PdfFile)`` subclasses for a report's PDF: its file embeds a :class:`PageImage`'s PNG as
+    one image object of its own (see :meth:`png_image`)."""
+    from matplotlib.backends.backend_pdf import Name, PdfFile, PdfPages
+
+    class ReportPdfFile(PdfFile):
+        def png_image(self, png: bytes):
+            """The name of the image object of ``png`` (one per PNG, written when the file is finished)."""
+            entry = self._images.get(id(png))
+            if entry is None:
+                entry = self._images[id(png)] = (png, next(self._image_seq), self.reserveObject("image"))
+            return entry[1]
+
+        def writeImages(self):
+            images = self._images
+            self._images = {k: v for k, v in images.items() if not isinstance(v[0], bytes)}
+            try:
+                super().writeImages()
+            finally:
+                self._images = images
+            for png, _, ob in (v for v in images.values() if isinstance(v[0], bytes)):
+                self._write_png(png, ob)
+
+        def _write_png(self, png, ob):
+            """The PNG as an image object (:func:`_image_stream`; computed already where ``ready`` has it)."""
+            from matplotlib import rcParams
+
+            ready = self.ready() if self.ready is not None else {}
+            w, h, data, params = ready.get(png) or _image_stream(png, rcParams["pdf.compression"])
+            self.beginStream(ob.id, self.reserveObject("length of image stream"),
+                             {"Type": Name("XObject"), "Subtype": Name("Image"), "Width": w, "Height": h,
+                              "ColorSpace": Name("DeviceRGB"), "BitsPerComponent": 8}, png=params)
+            self.currentstream.write(data)
+            self.endStream()
+
+    class ReportPdfPages(PdfPages):
+        """``ready``, if given, is a function of no argument giving ``{png: image stream}`` for PNGs of the
+        document (asked for once the pages are drawn)."""
+
+        def __init__(self, filename, *, metadata=None, ready=None):
+            super().__init__(filename, metadata=metadata)
+            self.ready = ready
+
+        def _ensure_file(self):
+            if self._file is None:
+                self._file = ReportPdfFile(self._filename, metadata=self._metadata)
+                self._file.ready = functools.cache(self.ready) if self.ready is not None else None
+            return self._file
+
+    return ReportPdfPages, ReportPdfFile
 
 
 def _ft2font(family, weight):
@@ -547,48 +761,130 @@ class _Tape:
 
 
 class _Replays:
-    """The PDF operators of each line of text the PDF backend has drawn, kept per PDF file to be written
-    again where the same line (text, size, font) comes back, at another place.
+    """The PDF operators of each line of text on a document's pages, written once per PDF file and again by
+    their bytes where the same line (text, size, font) comes back, at another place.
 
-    :meth:`RendererPdf.draw_text` lays a line out glyph by glyph (most of a report's PDF time) and writes
-    ``q``, the line's placement ``1 0 -0 1 x y cm``, then operators that do not depend on the place (the
-    font, glyph codes and kerns, relative to that matrix; the glyphs' subset codes and font names are fixed
-    for the file once used). The first drawing of a line is the backend's own, recorded; a later one writes
-    the backend's placement for its place and the recorded rest, the bytes ``draw_text`` would write there.
-    A recording that does not start with that placement (another backend version) is not replayed.
+    :meth:`RendererPdf.draw_text` writes ``q``, the line's placement ``1 0 -0 1 x y cm``, then operators that
+    do not depend on the place (the font, glyph codes and kerns, relative to that matrix; the glyphs' subset
+    codes and font names are fixed for the file once used); it lays the line out glyph by glyph and loads
+    every glyph (most of a report's PDF time). A later drawing of a line writes the placement for its place
+    and the recorded rest: the bytes ``draw_text`` would write there. A line's first drawing is written by
+    :meth:`_write_line` from the line's glyphs as the layout measured them (``shaper``, :class:`_Shaper`: the
+    font's own layout, as ``draw_text`` takes it), with the calls ``draw_text`` makes; the file's first line
+    is drawn by ``draw_text`` too and the two compared, and a file where they differ (another backend
+    version) gets every first drawing from ``draw_text``. A recording that does not start with the placement
+    is not replayed.
     """
 
-    def __init__(self):
+    def __init__(self, shaper: _Shaper):
+        self.shaper = shaper
         self.file = None
         self.tails = {}
+        self.own = None  # this file's first drawings by _write_line (None: not yet compared with draw_text)
 
     def draw(self, renderer, gc, at, text, key, prop):
-        from matplotlib.backends.backend_pdf import Op
-
         file = renderer.file
         if file is not self.file:
-            self.file, self.tails = file, {}
+            self.file, self.tails, self.own = file, {}, None
         renderer.check_gc(gc, gc.get_rgb())  # what draw_text does first: its own check then writes nothing
         tail = self.tails.get((text, key))
         if tail is None:
-            tape, stream = _Tape(), file.currentstream
-            file.currentstream = tape
-            try:
-                file.output(Op.gsave)
-                file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
-                head = tape.take()
-                renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
-            finally:
-                file.currentstream = stream
-            drawn = tape.take()
+            head = _taped(file, lambda: _place(file, at))
+            glyphs = self._glyphs(text, key) if self.own is not False else None
+            if self.own and glyphs is not None:
+                tail = _taped(file, lambda: self._write_line(renderer, glyphs, prop))
+                drawn = head + tail
+            else:
+                drawn = _taped(file, lambda: renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False))
+                tail = drawn[len(head):] if drawn.startswith(head) else False
+                if self.own is None and glyphs is not None:
+                    self.own = tail is not False and self._writes_as_backend(renderer, glyphs, prop, tail)
             file.write(drawn)
-            self.tails[(text, key)] = drawn[len(head):] if drawn.startswith(head) else False
+            self.tails[(text, key)] = tail
         elif tail is False:
             renderer.draw_text(gc, *at, text, prop, 0.0, ismath=False)
         else:
-            file.output(Op.gsave)
-            file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+            _place(file, at)
             file.write(tail)
+
+    def _writes_as_backend(self, renderer, glyphs, prop, tail) -> bool:
+        """Whether :meth:`_write_line` writes ``tail``, what ``draw_text`` wrote for the line (its glyphs'
+        codes and fonts are the file's now: writing them again changes nothing)."""
+        try:
+            return _taped(renderer.file, lambda: self._write_line(renderer, glyphs, prop)) == tail
+        except (AttributeError, TypeError, ImportError):  # a matplotlib without the internals it calls
+            return False
+
+    def _glyphs(self, text, key):
+        """The glyphs of a line (:meth:`_Shaper.line`; where a word has none, the whole line laid out by its
+        font), or None where one is off the baseline (a line ``draw_text`` draws)."""
+        glyphs = self.shaper.line(text, *key)
+        if glyphs is None:
+            from matplotlib.ft2font import LoadFlags
+
+            font = self.shaper.font(*key[1:])
+            font.clear()
+            font.set_size(key[0], 72)
+            items = font._layout(text, LoadFlags.NO_HINTING)
+            if any(it.y for it in items):
+                return None
+            glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
+        return glyphs
+
+    def _write_line(self, renderer, glyphs, prop):
+        """A line's operators after its placement, as ``draw_text`` writes them for horizontal text in an
+        embedded TrueType font: one text object; per run of glyphs of one font subset, the font and the
+        run's offset, then its glyph codes with the kerns between them."""
+        from itertools import groupby
+
+        import matplotlib as mpl
+        from matplotlib.backends.backend_pdf import Op
+        from matplotlib.font_manager import FontPath
+
+        file, size = renderer.file, prop.get_size_in_points()
+        fonttype = mpl.rcParams["pdf.fonttype"]
+        track, output = file._character_tracker.track_glyph, file.output
+        chunk, prev_font, prev_x = [], None, 0
+
+        def flush():
+            if chunk:
+                output([(-1000 * next(group) / size) if tp == float else renderer._encode_glyphs(group, fonttype)
+                        for tp, group in groupby(chunk, type)], Op.showkern)
+                chunk.clear()
+
+        output(Op.begin_text)
+        for ft, char, glyph, x, kern in glyphs:
+            subset, code = track(ft, char, glyph)
+            if (ft, subset) != prev_font:
+                flush()
+                output(file.fontName(FontPath(ft.fname, ft.face_index), subset), size, Op.selectfont)
+                output(x - prev_x, 0, Op.textpos)
+                prev_font, prev_x = (ft, subset), x
+            if kern:
+                chunk.append(kern)
+            chunk.append(code)
+        flush()
+        output(Op.end_text)
+        output(Op.grestore)
+
+
+def _place(file, at):
+    """``q`` and the placement ``draw_text`` writes for horizontal text at ``at``."""
+    from matplotlib.backends.backend_pdf import Op
+
+    file.output(Op.gsave)
+    file.output(1.0, 0.0, -0.0, 1.0, *at, Op.concat_matrix)
+
+
+def _taped(file, write) -> bytes:
+    """What ``write()`` writes to ``file``'s current stream, kept from it."""
+    tape, stream = _Tape(), file.currentstream
+    file.currentstream = tape
+    try:
+        write()
+    finally:
+        file.currentstream = stream
+    return tape.take()
 
 
 def _rect(x, y, w, h, fig):
@@ -645,13 +941,28 @@ def layout_pdf(title: str, sections: list, subtitle: str = "") -> list:
 
 
 def render_pdf(title: str, sections: list, subtitle: str = "") -> bytes:
-    """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly."""
-    from matplotlib.backends.backend_pdf import PdfPages
+    """The whole report as a multi-page PDF (same text, tables and figures as the HTML), reproducibly. The
+    figures that are not RGB PNGs are decoded and compressed for it in a forked child (:mod:`beadflow.forked`)
+    while the pages are laid out and drawn."""
+    from matplotlib import rcParams
+
+    from beadflow import forked
+
+    pngs = list({f.png: None for f in figures_of(sections) if _png_idat(f.png) is None})
+    level = rcParams["pdf.compression"]
+    streams = forked.start(_image_streams, pngs, level) if pngs else list  # decoded in a child meanwhile
+
+    def ready():
+        return dict(zip(pngs, streams()))
 
     buf = io.BytesIO()
-    with PdfPages(buf, metadata={"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}) as pdf:
-        for fig in layout_pdf(title, sections, subtitle):
-            pdf.savefig(fig)
+    metadata = {"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}
+    try:
+        with _pdf_classes()[0](buf, metadata=metadata, ready=ready) as pdf:
+            for fig in layout_pdf(title, sections, subtitle):
+                pdf.savefig(fig)
+    finally:
+        getattr(streams, "cancel", lambda: None)()
     return buf.getvalue()
 
 
