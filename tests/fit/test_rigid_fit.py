@@ -41,6 +41,24 @@ def test_profile_intervals_match_the_standard_errors_of_a_well_determined_fit(ex
         assert (hi - lo) / 2 == pytest.approx(err, rel=0.1)
 
 
+def test_each_profile_limit_has_its_levels_delta_chi_square(example_fit):
+    """The limits are where the profile reaches Delta chi^2 = 1 and 4 (errors trusted): checked by lmfit's own
+    minimisation of the other parameter at every limit (independent of the profile search that found it)."""
+    import math
+
+    from beadflow.fit.profile import profile_chi2
+
+    r = example_fit.result
+
+    def residual(p):
+        return r.userfcn(p, *r.userargs, **r.userkws)
+
+    for name, key, to_x in (("Phi", "Phi", float), ("log10_E_s", "E_s_Pa", math.log10)):
+        for level, target in (("1sigma", 1.0), ("2sigma", 4.0)):
+            for limit in example_fit.intervals[key][level]:
+                chi, _ = profile_chi2(residual, r.params, name, to_x(limit))
+                assert chi - r.chisqr == pytest.approx(target, abs=0.01), (key, level, limit)
+
 @pytest.mark.slow
 def test_coverage_of_the_reported_uncertainties_over_seeds(tmp_path):
     """Generated rigid runs (every artefact on, 10 steps of 30 s): the truth lies within 1.96 reported standard

@@ -12,8 +12,8 @@ from contextlib import contextmanager
 
 #: Typical model evaluations of the Levenberg-Marquardt fit (the example needs about 10).
 PLAN_FIT = 20
-#: Typical model evaluations of one profile (one parameter, one side, one level; the example needs about 60).
-PLAN_PROFILE = 60
+#: Typical model evaluations of one profile (one parameter, one side, one level; the example needs about 3).
+PLAN_PROFILE = 3
 
 
 class FitProgress:
