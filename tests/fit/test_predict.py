@@ -196,6 +196,28 @@ def test_predict_reports_progress_in_slices_that_do_not_change_the_result(exampl
     assert (sliced.table["status"] == whole.table["status"]).all()
 
 
+def test_slices_solved_in_a_forked_child_are_those_solved_here(monkeypatch):
+    """The later half of the slices is solved in a forked child: bit for bit what solving every slice in this
+    process gives (forking off: beadflow.forked runs it inline), with progress after each slice in order."""
+    import importlib
+
+    from beadflow import forked
+
+    predict_module = importlib.import_module("beadflow.fit.predict")
+    monkeypatch.setattr(predict_module, "SOLVE_SLICE", 4)
+    n = 11
+    groups = dict(P=np.linspace(0.1, 1.5, n), L=np.full(n, 0.0356), S=np.full(n, 8.39), T=1.6e-7,
+                  Phi=np.full(n, 0.15), wall="coupled")
+    seen = []
+    both = predict_module._solve_in_slices(groups, n, 1e-8, lambda done, total: seen.append((done, total)))
+    monkeypatch.setattr(forked, "can_fork", lambda: False)
+    here = predict_module._solve_in_slices(groups, n, 1e-8)
+    assert seen == [(4, n), (8, n), (11, n)]
+    for name in ("Q", "status", "max_strain"):
+        np.testing.assert_array_equal(both[name], here[name])
+    assert np.all(both["status"] == "ok") and np.all(np.diff(both["Q"]) > 0)  # the flow grows with P
+
+
 def test_verdict_rule_on_shapes():
     assert plateau_verdict(P, 1e-7 * (P + W), W)["verdict"] == "darcy"
     assert plateau_verdict(P, 1e-7 * (1 - np.exp(-P / 2e4)), W)["verdict"] == "plateau"

@@ -372,19 +372,47 @@ def _sci(x) -> str:
 
 def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
     """:func:`beadflow.model.solve.solve` of the ``n`` points of ``groups`` in slices of :data:`SOLVE_SLICE`,
-    calling ``progress(done, n)`` after each; the fields a prediction reads, as flat arrays."""
+    calling ``progress(done, n)`` after each; the fields a prediction reads, as flat arrays.
+
+    With more than one slice, the later half of the slices is solved in a forked child (:mod:`beadflow.forked`:
+    a second core's worth) while this process solves the first half: the same slices, so the same answers bit
+    for bit (and where forking is not safe, all of them here); ``progress`` hears of the child's slices when
+    they are back."""
+    from beadflow import forked
+
+    slices = [slice(a, min(a + SOLVE_SLICE, n)) for a in range(0, n, SOLVE_SLICE)]
+    half = (len(slices) + 1) // 2
+    mine, theirs = slices[:half], slices[half:]
+    other = forked.start(_solve_slices, groups, n, theirs, rtol) if theirs else None
+    done = 0
+
+    def tick(sl):
+        nonlocal done
+        done += sl.stop - sl.start
+        if progress is not None:
+            progress(done, n)
+
+    parts = dict(zip((sl.start for sl in mine), _solve_slices(groups, n, mine, rtol, tick)))
+    if other is not None:
+        parts.update(zip((sl.start for sl in theirs), other()))
+        for sl in theirs:
+            tick(sl)
+    out = {name: np.concatenate([np.atleast_1d(parts[sl.start][name]) for sl in slices]) for name in _SOLVED}
+    out["Q"] = out["Q"].astype(float)
+    return out
+
+
+def _solve_slices(groups: dict, n: int, slices, rtol: float, tick=None) -> list:
+    """The fields a prediction reads of each slice of the ``n`` points of ``groups``, one solve each."""
     from beadflow.model.solve import solve
 
-    parts = []
-    for start in range(0, n, SOLVE_SLICE):
-        sl = slice(start, min(start + SOLVE_SLICE, n))
+    out = []
+    for sl in slices:
         part = {k: v[sl] if isinstance(v, np.ndarray) and v.shape == (n,) else v for k, v in groups.items()}
         r = solve(**part, rtol=rtol, errors="flag", profiles=False)
-        parts.append({name: np.asarray(getattr(r, name)) for name in _SOLVED})
-        if progress is not None:
-            progress(sl.stop, n)
-    out = {name: np.concatenate([np.atleast_1d(d[name]) for d in parts]) for name in _SOLVED}
-    out["Q"] = out["Q"].astype(float)
+        out.append({name: np.asarray(getattr(r, name)) for name in _SOLVED})
+        if tick is not None:
+            tick(sl)
     return out
 
 
