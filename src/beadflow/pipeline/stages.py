@@ -113,7 +113,7 @@ def predict_body(fit_dir: Path, run_out: Path, kind: str, settings):
         pset = PredictSettings(kind=kind, wall=wall, gravity=o["gravity"] == "on", bending=o.get("bending", "on") == "on",
                                n_samples=ps["band_samples"], seed=ps["seed"], n_grid=ps["grid_points"],
                                rtol=settings["solver"]["rtol"])
-        pred = predict(fit_dir, run_out, pset, **_with_progress(predict, progress))
+        pred = predict(fit, run_out, pset, **_with_progress(predict, progress))  # the fit loaded once
         pred.save(tmp)
         write_json(tmp / "effects.json", {"stage": "predict", "kind": kind,
                                           "ledgers": [_ledger_json(run_out.name, ledger, fit.Phi, fit.E_s)]})
