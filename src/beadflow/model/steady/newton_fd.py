@@ -10,7 +10,8 @@ with the tridiagonal Jacobian from ``sqrt((Phi^2 - varphi^2) z + varphi^2)`` unt
 relative step are below ``tol_it = 1e-6``; grid doubling from ``M = 625`` until the relative L1 change of
 ``phi`` (previous grid interpolated cubically) is below ``tol_grid`` (1e-4); ``Q`` is the mean of the
 central half of the flux vector. The coupled wall alternates this with a solve of eq. nonDFvk2 written as the
-second-order pair ``chi'' = m``, ``T S m'' + (S + 6G) chi = rhs`` (:func:`fd_bending`, a sparse solve).
+second-order pair ``chi'' = m``, ``T S m'' + (S + 6G) chi = rhs`` (:func:`fd_bending`, a sparse solve, LU-factored
+once per grid for all its Picard iterations).
 A converged porosity on one of Newton's clips (:data:`PHI_CLIP`) or a flux vector that is not constant
 on its central half (:data:`FLUX_TOL`) is rejected: such a grid is reported not converged, never ``ok``.
 
@@ -116,8 +117,15 @@ def fd_bending(z, rhs, S, T, G):
     the 1/h^4 of the five-point stencil, which loses all digits at M ~ 10^4); ``chi' = 0`` enters through
     the ghost node ``chi_{-1} = chi_1``, so ``m_0 = 2 chi_1 / h^2``. Returns ``chi, chi', chi''``.
     """
+    return fd_bending_operator(z, S, T, G)(rhs)
+
+
+def fd_bending_operator(z, S, T, G):
+    """:func:`fd_bending` on the grid ``z`` for any right-hand side: ``rhs -> (chi, chi', chi'')``, the sparse
+    matrix assembled and LU-factored (SuperLU, as ``spsolve`` does) once for every forcing (the coupled
+    wall's Picard iterations solve it again and again)."""
     from scipy.sparse import coo_matrix
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse.linalg import splu
 
     M = z.size
     h = z[1] - z[0]
@@ -139,14 +147,19 @@ def fd_bending(z, rhs, S, T, G):
     cols += [i, M + i - 1]
     vals += [np.full(i.size, -1.0), np.full(i.size, A)]
     mat = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_eq, n_eq)).tocsc()
-    b = np.zeros(n_eq)
-    b[r2] = rhs[1:-1]
-    x = spsolve(mat, b)
-    chi = np.concatenate([[0.0], x[M:], [0.0]])
-    d2chi = x[:M].copy()
-    dchi = np.gradient(chi, h, edge_order=2)
-    dchi[0] = dchi[-1] = 0.0
-    return chi, dchi, d2chi
+    lu = splu(mat)
+
+    def apply(rhs):
+        b = np.zeros(n_eq)
+        b[r2] = rhs[1:-1]
+        x = lu.solve(b)
+        chi = np.concatenate([[0.0], x[M:], [0.0]])
+        d2chi = x[:M].copy()
+        dchi = np.gradient(chi, h, edge_order=2)
+        dchi[0] = dchi[-1] = 0.0
+        return chi, dchi, d2chi
+
+    return apply
 
 
 def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
@@ -164,6 +177,7 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
         # Picard between phi (Newton) and chi (the split second-order bending solve); its differences carry
         # rounding noise of order 1e-6 at large M, so stop below TOL_CHI or once the change stops falling
         base = P + L * (1.0 - z)
+        bend = fd_bending_operator(z, S, T, G)
         v = v_guess
         ok = False
         last_change = np.inf
@@ -172,7 +186,7 @@ def _solve_grid(M, p, wall, closure, v_guess=None, bending=True):
             total += it
             if not okn:
                 break
-            new = fd_bending(z, base + 2.0 * G * (v - Phi) / (1.0 - Phi), S, T, G)
+            new = bend(base + 2.0 * G * (v - Phi) / (1.0 - Phi))
             change = np.max(np.abs(new[0] - chi)) / max(np.max(np.abs(new[0])), 1e-300)
             chi, dchi, d2chi = new
             if change < TOL_CHI or (change < 1e-5 and change > 0.5 * last_change):
