@@ -392,7 +392,12 @@ def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
         if progress is not None:
             progress(done, n)
 
-    parts = dict(zip((sl.start for sl in mine), _solve_slices(groups, n, mine, rtol, tick)))
+    try:
+        parts = dict(zip((sl.start for sl in mine), _solve_slices(groups, n, mine, rtol, tick)))
+    except BaseException:  # leaving on an error: no child computes on (holding this process's open files)
+        if other is not None:
+            other.cancel()
+        raise
     if other is not None:
         parts.update(zip((sl.start for sl in theirs), other()))
         for sl in theirs:
