@@ -2,6 +2,7 @@
 import os
 
 import numpy as np
+import pytest
 
 from beadflow import forked, plotting
 
@@ -109,9 +110,9 @@ def test_the_margins_layout_places_the_panels_as_constrained_layout_does():
 
 
 def test_a_png_laid_out_before_drawing_has_the_pixels_of_a_dry_drawing_layout():
-    """figure_bytes lays a margins figure out itself and saves it without the engine (one drawing, not two)
-    and with its ticks limited to the view: the pixels of matplotlib's own way (the engine run in a dry
-    drawing, every tick the locators give)."""
+    """figure_bytes lays a margins figure out itself and draws it without the engine (one drawing, not two, on
+    one renderer) and with its ticks limited to the view: the pixels of matplotlib's own way (savefig: the
+    engine run in a dry drawing, every tick the locators give)."""
     import io
 
     from PIL import Image
@@ -124,10 +125,12 @@ def test_a_png_laid_out_before_drawing_has_the_pixels_of_a_dry_drawing_layout():
             plotting.fit_margins(f, self._params["pad"], renderer)
 
     fig.set_layout_engine(Slow())
+    plotting.plain_text_ticks(fig)  # as figure_bytes labels log axes
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=80, metadata=plotting.figure_metadata("png"))
     a, b = (np.asarray(Image.open(io.BytesIO(png))) for png in (fast, buf.getvalue()))
-    assert a.shape == b.shape and (a == b).all()
+    assert b.shape == a.shape[:2] + (4,) and (b[..., 3] == 255).all()  # an opaque figure: written as RGB
+    assert a.shape[2] == 3 and (a == b[..., :3]).all()
     assert plotting.figure_bytes(fig, "png", dpi=80) == fast  # and the figure is left as it was: the same again
 
 
@@ -173,3 +176,62 @@ def test_text_shown_as_written_is_measured_as_written():
     ax.set_title(r"$\\frac{a$ run", parse_math=False)
     png = plotting.figure_bytes(fig, "png", dpi=50)
     assert png[:4] == b"\x89PNG"
+
+
+def test_a_figure_with_transparency_keeps_its_alpha():
+    fig, ax = plotting.subplots(figsize=(2, 1.5))
+    fig.patch.set_alpha(0.0)
+    ax.plot([0, 1], [0, 1])
+    from PIL import Image
+    import io
+
+    with Image.open(io.BytesIO(plotting.figure_bytes(fig, "png", dpi=40))) as im:
+        assert im.mode == "RGBA" and im.getextrema()[3][0] == 0
+
+
+def _labels(fig, ax):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    return [t.get_text() for t in ax.get_xticklabels() + ax.get_xticklabels(minor=True) if t.get_text()]
+
+
+@pytest.mark.parametrize("lims", [(1e-5, 1e3), (20, 90), (0.3, 0.5), (2e-3, 5e-3)])
+def test_plain_log_ticks_label_what_matplotlib_labels_without_mathtext(lims):
+    """The same ticks labelled as by matplotlib's own log labels, the same values, written in plain text."""
+    fig, ax = plotting.subplots()
+    ax.set_xscale("log")
+    ax.set_xlim(*lims)
+    theirs = _labels(fig, ax)
+    plotting.plain_text_ticks(fig)
+    mine = _labels(fig, ax)
+    assert len(mine) == len(theirs) > 1 and not any("$" in t for t in mine)
+
+    def value(text):  # '2×10⁻³' -> 2e-3, '10⁴' -> 1e4
+        text = text.translate(str.maketrans("\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079",
+                                            "-0123456789"))
+        coeff, _, power = text.rpartition("\u00d710") if "\u00d7" in text else ("1", "", text[2:])
+        return float(coeff) * 10.0 ** int(power)
+
+    def mathtext_value(text):  # '$\\mathdefault{2\\times10^{-3}}$'
+        import re
+
+        coeff, power = re.fullmatch(r"\$\\mathdefault\{(?:([\d.]+)\\times)?10\^\{(-?\d+)\}\}\$", text).groups()
+        return float(coeff or 1) * 10.0 ** int(power)
+
+    assert [value(t) for t in mine] == pytest.approx([mathtext_value(t) for t in theirs], rel=1e-12)
+
+
+def test_plain_log_ticks_are_written_with_glyphs_of_the_font():
+    """Every character of a plain log label is in DejaVu Sans (none drawn as a missing-glyph box)."""
+    from matplotlib import font_manager
+    from matplotlib.ft2font import FT2Font
+
+    font = FT2Font(font_manager.findfont("DejaVu Sans"))
+    f = plotting._matplotlib_parts()["PlainLog"](labelOnlyBase=False, minor_thresholds=(np.inf, np.inf))
+    fig, ax = plotting.subplots()
+    ax.set_xscale("log")
+    f.set_axis(ax.xaxis)
+    text = "".join(f(x) for x in (1e-9, 2e-3, 0.5, 1.0, 30.0, 4e5, 6e7, 8e-8, 9e11))
+    assert "\u207b" in text and "\u00d7" in text
+    assert all(font.get_char_index(ord(c)) for c in set(text)), text

@@ -7,7 +7,6 @@ backend (``MPLBACKEND=Agg`` unless the user set one).
 """
 from __future__ import annotations
 
-import contextlib
 import functools
 import io
 from pathlib import Path
@@ -76,13 +75,21 @@ def _in_view(base, axis):
     return _matplotlib_parts()["InView"](base, axis)
 
 
+def _plain_log(base, label_only_base, minor_thresholds, linthresh):
+    return _matplotlib_parts()["PlainLog"](base=base, labelOnlyBase=label_only_base,
+                                           minor_thresholds=minor_thresholds, linthresh=linthresh)
+
+
 @functools.lru_cache(maxsize=1)
 def _matplotlib_parts() -> dict:
     """The classes that subclass matplotlib's (defined at first use: importing this module does not import
     matplotlib)."""
+    import math
+
+    import matplotlib
     import numpy as np
     from matplotlib.layout_engine import ConstrainedLayoutEngine, LayoutEngine
-    from matplotlib.ticker import Locator
+    from matplotlib.ticker import Locator, LogFormatter
 
     class MarginsLayout(LayoutEngine):
         _adjust_compatible = True
@@ -145,7 +152,58 @@ def _matplotlib_parts() -> dict:
                 raise AttributeError(name)
             return getattr(self.base, name)
 
-    return {"MarginsLayout": MarginsLayout, "InView": InView}
+    class PlainLog(LogFormatter):
+        """matplotlib's log tick labels (:class:`~matplotlib.ticker.LogFormatterSciNotation`: which ticks get
+        a label, ``10⁻²`` at a decade, ``2×10⁻²`` between) as plain text, not mathtext: mathtext is parsed
+        (pyparsing) for every label of every drawing, and its parser is built once per process at a high
+        cost, for labels that Unicode superscripts write as well."""
+
+        def __reduce__(self):  # picklable (a figure pickles its formatters), though defined in a function
+            return _plain_log, (self._base, self.labelOnlyBase, self.minor_thresholds, self._linthresh), self.__dict__
+
+        def __call__(self, x, pos=None):
+            if x == 0:
+                return "0"
+            sign = "\u2212" if x < 0 else ""
+            x = abs(x)
+            fx = math.log(x) / math.log(self._base)
+            decade = abs(fx - round(fx)) < 1e-10
+            exponent = round(fx) if decade else math.floor(fx)
+            coeff = self._base ** (fx - exponent)
+            if (self.labelOnlyBase and not decade) or (self._sublabels is not None
+                                                        and round(coeff) not in self._sublabels):
+                return ""
+            if abs(fx) < matplotlib.rcParams["axes.formatter.min_exponent"]:
+                return f"{sign}{x:g}"
+            power = f"{self._base:g}" + superscript(exponent)
+            if decade:
+                return sign + power
+            return f"{sign}{round(coeff) if abs(coeff - round(coeff)) < 1e-10 else coeff:g}\u00d7{power}"
+
+    return {"MarginsLayout": MarginsLayout, "InView": InView, "PlainLog": PlainLog}
+
+
+def plain_text_ticks(fig) -> None:
+    """Give every axis of ``fig`` (and of its inset axes) that carries matplotlib's default log tick labels
+    (mathtext) the same labels as plain text (:func:`_matplotlib_parts`' ``PlainLog``): the same ticks labelled,
+    ``10⁻²`` rather than ``$\\mathdefault{10^{-2}}$``. :func:`figure_bytes` does it to every figure it renders."""
+    from matplotlib.ticker import LogFormatterMathtext
+
+    pending = list(fig.axes)
+    while pending:
+        ax = pending.pop()
+        pending.extend(ax.child_axes)
+        for axis in (ax.xaxis, ax.yaxis):
+            for ticker in (axis.major, axis.minor):
+                f = ticker.formatter
+                if isinstance(f, LogFormatterMathtext):
+                    new = _plain_log(f._base, f.labelOnlyBase, f.minor_thresholds, f._linthresh)
+                    (axis.set_major_formatter if ticker is axis.major else axis.set_minor_formatter)(new)
+
+
+def superscript(k: int) -> str:
+    """An integer in Unicode superscript digits (``-2`` as ``⁻²``), as :func:`decade_label` writes exponents."""
+    return str(k).translate(_SUPERSCRIPT)
 
 
 def fit_margins(fig, pad: float = MARGIN_PAD, renderer=None) -> bool:
@@ -376,44 +434,64 @@ def figure_metadata(suffix: str, tag: str | None = None):
     return None
 
 
+#: zlib level of the PNGs :func:`figure_bytes` writes: 3 encodes in about half the time of zlib's default 6, and
+#: an RGB figure at 3 is no larger than matplotlib's RGBA at 6.
+PNG_COMPRESSION = 3
+
+
 def figure_bytes(fig, fmt: str = "png", dpi: int = 150, tag: str | None = None) -> bytes:
     """The figure rendered to ``fmt`` (``png``, ``svg``, ``pdf``) as bytes, reproducibly (a PNG carries
-    ``tag``, see :func:`png_tag`)."""
+    ``tag``, see :func:`png_tag`), its log axes labelled in plain text (:func:`plain_text_ticks`)."""
     import matplotlib
 
+    plain_text_ticks(fig)
+    if fmt == "png":
+        return _png(fig, dpi, figure_metadata("png", tag))
     buf = io.BytesIO()
     # SVG element ids are hashes salted with a random uuid unless a salt is set: fixed, they repeat
-    with matplotlib.rc_context({"svg.hashsalt": "beadflow"}), _laid_out(fig, fmt, dpi):
+    with matplotlib.rc_context({"svg.hashsalt": "beadflow"}):
         fig.savefig(buf, format=fmt, dpi=dpi, metadata=figure_metadata(fmt, tag))
     return buf.getvalue()
 
 
-@contextlib.contextmanager
-def _laid_out(fig, fmt, dpi):
-    """A PNG of a :func:`margins_layout` figure laid out here, with the Agg renderer it is drawn with, and
-    saved without its layout engine: matplotlib draws a figure that has one twice (a dry drawing to lay it
-    out, then the drawing), which is some 15 % of a small figure's cost. The same pixels; the engine is back
-    after."""
+def _png(fig, dpi, metadata) -> bytes:
+    """``fig`` drawn once on one Agg canvas and encoded as a PNG: what ``savefig`` writes, at less cost.
+
+    A :func:`margins_layout` figure is laid out here with the very renderer it is then drawn with (matplotlib
+    keeps text metrics per renderer: the text is measured once) and drawn without its engine (matplotlib
+    would draw it twice: a dry drawing to lay it out, then the drawing); another engine lays the figure out
+    in its drawing, as in ``savefig``. A figure opaque everywhere is written as RGB (the alpha channel of
+    such a figure says nothing), at zlib level :data:`PNG_COMPRESSION`. The figure's dpi, canvas and
+    engine are back after."""
     import matplotlib
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image, PngImagePlugin
 
     engine = fig.get_layout_engine()
-    if fmt != "png" or not isinstance(engine, _matplotlib_parts()["MarginsLayout"]):
-        yield
-        return
-    from matplotlib.backends.backend_agg import RendererAgg
-
-    own = fig.dpi
-    fig.set_dpi(dpi)
+    margins = isinstance(engine, _matplotlib_parts()["MarginsLayout"])
+    own_canvas, own_dpi = fig.canvas, fig.dpi
+    canvas = FigureCanvasAgg(fig)
     try:
-        engine.execute(fig, RendererAgg(int(fig.bbox.width), int(fig.bbox.height), dpi))
+        fig.dpi = dpi
+        if margins:
+            engine.execute(fig, canvas.get_renderer())
+            with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+                fig.set_layout_engine(None)  # (with those off, None is no engine rather than the rc's)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
     finally:
-        fig.set_dpi(own)
-    with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
-        fig.set_layout_engine(None)  # (with those off, None is no engine rather than the rc's)
-    try:
-        yield
-    finally:
-        fig.set_layout_engine(engine)
+        if margins:
+            fig.set_layout_engine(engine)
+        fig.dpi = own_dpi
+        fig.set_canvas(own_canvas)
+    image = Image.fromarray(rgba[..., :3] if (rgba[..., 3] == 255).all() else rgba)
+    info = PngImagePlugin.PngInfo()
+    for key, value in metadata.items():
+        info.add_text(key, value)
+    buf = io.BytesIO()
+    image.save(buf, format="png", pnginfo=info, dpi=(dpi, dpi), compress_level=PNG_COMPRESSION)
+    return buf.getvalue()
 
 
 def save_figure(fig, path, dpi: int = 150, tag: str | None = None) -> Path:
@@ -459,7 +537,7 @@ def decade_label(x, pos=None) -> str:
     k = round(e)
     if abs(e - k) > 1e-9:
         return ""
-    return {0: "1", 1: "10"}.get(k, "10" + str(k).translate(_SUPERSCRIPT))
+    return {0: "1", 1: "10"}.get(k, "10" + superscript(k))
 
 
 def plain_log_ticks(ax) -> None:

@@ -10,13 +10,13 @@ from beadflow.plotting import new_figure, plain_log_ticks
 
 # ---------------------------------------------------------------------------------------------- plot
 def class_axes(m, ax, legend: bool):
-    """The figure and axes of a class map (a fixed layout, with room for the legend below; constrained
-    layout would cost more than drawing the map), the cells' classes, their codes, colour map and norm."""
+    """The figure and axes of a class map (laid out by :func:`beadflow.plotting.margins_layout`, with the
+    legend below), the cells' classes, their codes, colour map and norm."""
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
     if ax is None:
-        fig = new_figure(figsize=(7.6, 6.4) if legend else (6.4, 5.0))
-        ax = fig.add_axes([0.11, 0.235, 0.86, 0.715] if legend else [0.12, 0.1, 0.84, 0.82])
+        fig = new_figure(figsize=(7.6, 6.4) if legend else (6.4, 5.0), layout="margins")
+        ax = fig.add_subplot()
     else:
         fig = ax.figure
     names = [c[0] for c in CLASSES]
@@ -89,7 +89,7 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
 
     if m.edge is not None and np.any(np.isfinite(m.edge)):
         ax.plot(m.S, m.edge, color="k", lw=1.6, zorder=4)
-        handles.append(Line2D([], [], color="k", lw=1.6, label="edge of existence $P^*(S)$"))
+        handles.append(Line2D([], [], color="k", lw=1.6, label="edge of existence P*(S)"))
 
     if m.transects is not None and overlays:
         _transects(m, ax, handles)
@@ -106,12 +106,12 @@ def plot_map(m: RegimeMap, ax=None, *, marks=(), inset_map: RegimeMap | None = N
         sub.set_xlabel("S", fontsize=7, labelpad=0)
         sub.set_ylabel(inset_map.load_name, fontsize=7, labelpad=0)
     if labels:
-        ax.set_xlabel(r"stiffness ratio $\mathcal{S}$")
-        ax.set_ylabel(r"pressure $\mathcal{P}$" if m.load_name == "P" else r"gravity $\mathcal{L}$")
+        ax.set_xlabel("stiffness ratio S")  # plain text: mathtext costs more than the map's drawing
+        ax.set_ylabel("pressure P" if m.load_name == "P" else "gravity L")
     ax.set_title(f"Flow-rate regimes, {_fixed_text(m)}" if title is None else title, fontsize=10)
     if legend:
-        fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.005), ncol=3, fontsize=7,
-                   frameon=True, facecolor="0.8", edgecolor="0.8")
+        fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=7, frameon=True, facecolor="0.8",
+                   edgecolor="0.8")
     return fig
 
 
@@ -145,7 +145,7 @@ def draw_overlays(ax, X, Y, r, ok, handles) -> None:
     comp = _indicator(np.asarray(r.compacted, dtype=bool), ok)
     if 0 < np.nanmean(comp) < 1:
         ax.contour(X, Y, comp, levels=[0.5], colors="k", linestyles="-.", linewidths=1.3)
-        handles.append(Line2D([], [], color="k", ls="-.", lw=1.3, label=r"edge of $\phi_0 \leq \Phi$ everywhere"))
+        handles.append(Line2D([], [], color="k", ls="-.", lw=1.3, label="edge of \u03c6\u2080 \u2264 \u03a6 everywhere"))
 
 
 def _fixed_text(m: RegimeMap, short: bool = False) -> str:

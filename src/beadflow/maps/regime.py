@@ -63,9 +63,9 @@ COLUMNS = ("P", "L", "S", "T", "Phi", "Q", "Q_darcy", "Q_plateau", "regime", "st
 
 #: Classes drawn on a map: (name, colour, legend label). ``none`` splits by status.
 CLASSES = (
-    ("darcy", "#3a6fb0", "Darcy (within 0.1% of $Q_D$)"),
+    ("darcy", "#3a6fb0", "Darcy (within 0.1% of the Darcy flow)"),
     ("sub-darcy", "#4f9a55", "sub-Darcy"),
-    ("plateau", "#f08a24", "plateau (within 2.5% of $Q_p$)"),
+    ("plateau", "#f08a24", "plateau (within 2.5% of the plateau flow)"),
     ("super-darcy", "#f2d024", "super-Darcy"),
     ("no-steady-state", "#c8c8c8", "no steady state"),
     ("not-converged", "#6e6e6e", "not converged"),

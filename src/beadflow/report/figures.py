@@ -93,6 +93,8 @@ def validity_figure(tables: dict, units: DisplayUnits, walls: dict | None = None
     ax2.set_xscale("log")
     ax2.set_xlabel(f"inlet pressure ({u.pressure_unit})")
     ax2.set_title("validity checks (green: holds; red, purple, grey: fails)", fontsize=9)
+    for a in (ax, ax2):
+        _plain_log_ticks(a)
     caption = ("Left: the largest strain along each predicted curve (line: dense curve, dots: the measured steps) "
                "with the small-strain limit. Right: at every pressure of the dense curve, whether small strain, "
                "wall contact and global compaction (phi <= Phi) hold.")
