@@ -485,7 +485,9 @@ def _png(fig, dpi, metadata) -> bytes:
             fig.set_layout_engine(engine)
         fig.dpi = own_dpi
         fig.set_canvas(own_canvas)
-    image = Image.fromarray(rgba[..., :3] if (rgba[..., 3] == 255).all() else rgba)
+    image = Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba, "raw", "RGBA", 0, 1)
+    if (rgba[..., 3] == 255).all():
+        image = image.convert("RGB")
     info = PngImagePlugin.PngInfo()
     for key, value in metadata.items():
         info.add_text(key, value)

@@ -52,7 +52,7 @@ def qc_figure(analysis, path) -> None:
     shifts = [s["t_s"] for d in a.diagnostics for s in d.get("level_shifts", [])]
     if shifts:
         ax_m.plot(shifts, np.interp(shifts, tb, cum * 1e3), "k|", ms=12, label="level shift (split)")
-    ax_m.set_ylabel("collected mass [g]")
+    ax_m.set_ylabel("collected mass (g)")
     ax_m.set_title(f"{a.scene.run_id} ({a.scene.wall}): windows start {a.settings['settle']:g} s after each change",
                    parse_math=False)  # run text is shown as written: '$' is no mathtext
     p = a.pressure
@@ -62,8 +62,8 @@ def qc_figure(analysis, path) -> None:
     if a.settings["hydrostatic"]:
         inlet = p.read + a.scene.head_pressure(a.level)
         ax_p.plot(*envelope(p.t, inlet / 100.0), lw=0.8, color="tab:orange", label="inlet (+ reservoir head)")
-    ax_p.set_ylabel("pressure [mbar]")
-    ax_p.set_xlabel("time on the pressure clock [s]")
+    ax_p.set_ylabel("pressure (mbar)")
+    ax_p.set_xlabel("time on the pressure clock (s)")
     ax_p.legend(loc="upper left", fontsize=8)
     ax_m.legend(loc="upper left", fontsize=8)
     for flag, colour, label in ((True, "tab:green", "steady"), (False, "tab:red", "not steady")):
@@ -71,8 +71,8 @@ def qc_figure(analysis, path) -> None:
         if len(rows):
             ax_q.errorbar(rows["p_inlet_Pa"] / 100.0, rows["q_m3_per_s"] * 6e7, yerr=2 * rows["q_stderr_m3_per_s"] * 6e7,
                           fmt="o", ms=4, color=colour, label=label)
-    ax_q.set_xlabel("inlet pressure [mbar]")
-    ax_q.set_ylabel("flow rate [mL/min]")
+    ax_q.set_xlabel("inlet pressure (mbar)")
+    ax_q.set_ylabel("flow rate (mL/min)")
     ax_q.legend(loc="upper left", fontsize=8)
     plotting.save_figure(fig, path, dpi=100)
 
