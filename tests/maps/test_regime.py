@@ -196,6 +196,28 @@ def test_plot_draws_each_class_with_its_colour(ps, ls):
     assert len(fig.axes[0].child_axes) == 2  # the transect inset and the (L, S) inset
 
 
+def test_a_map_is_drawn_and_laid_out_without_mathtext(ps, ls, monkeypatch):
+    """Every text of a map (labels, legend, ticks, the insets') is plain text: mathtext, parsed by pyparsing at
+    every drawing, would cost more than the map; and the margins layout keeps the legend below the axes."""
+    import matplotlib.mathtext
+
+    from beadflow import plotting
+
+    def refuse(self, s, *a, **k):
+        raise AssertionError(f"mathtext parsed: {s!r}")
+
+    monkeypatch.setattr(matplotlib.mathtext.MathTextParser, "parse", refuse)
+    fig = plot_map(ps, inset_map=ls, marks=[Mark(S=1e4, load=890.0, label="a star")])
+    assert plotting.figure_bytes(fig, "png", dpi=60)[:4] == b"\x89PNG"
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    legend, ax = fig.legends[0].get_window_extent(r), fig.axes[0]
+    labels = [t.get_window_extent(r) for t in ax.get_xticklabels() + [ax.xaxis.label] if t.get_text()]
+    assert fig.bbox.y0 <= legend.y0 and legend.y1 < min(b.y0 for b in labels)
+
+
 def test_plane_and_option_errors():
     with pytest.raises(OptionError, match="allowed: P-S, L-S"):
         check_plane("S-P")
