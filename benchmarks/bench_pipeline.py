@@ -7,7 +7,9 @@ not touched) and runs ``beadflow run --force pipeline.toml`` there in a fresh pr
 with what the CLI runs by default: process start, imports, every stage and the report (HTML, JSON, PDF).
 Reported: the median wall time and CPU seconds of the whole process (user + system of it and of every
 child it waited for, from ``getrusage``: work done in forked children counts), the CPU seconds of each
-stage in the main process (imports a stage triggers count in that stage), and the second, skipping run.
+stage (imports a stage triggers count in that stage; so do the children it forked: the report's sections,
+the prediction's slices, and a stage run beside another in a forked child, counted from the end of the
+other one, after which the child is reaped), and the second, skipping run.
 ``--against`` alternates every repeat with the same run on another source tree (e.g. ``git archive`` of an
 older commit unpacked, its ``src/``; its example campaign, or this tree's when it has none), so both see the
 same machine load; ``uptime`` is printed. The stage
@@ -30,14 +32,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Runs the CLI's `run` command in this process, noting the CPU time at every stage message.
 DRIVER = r"""
-import json, sys, time
+import json, resource, sys, time
+def cpu():  # this process and the children it has waited for (the forked stages and report sections)
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 c0, w0 = time.process_time(), time.perf_counter()
 import beadflow.cli as cli
 import beadflow.cli.cmd_run as cmd_run
 marks = []
 say = cmd_run._say
 def _say(msg):
-    marks.append((msg, time.process_time(), time.perf_counter()))
+    marks.append((msg, cpu(), time.perf_counter()))
     say(msg)
 cmd_run._say = _say
 record = sys.argv[0] + ".json"
@@ -75,13 +80,21 @@ def one_run(src: Path, root: Path, force: bool = True, where: Path | None = None
         raise SystemExit(f"`beadflow run` failed ({src}):\n{out.stderr[-2000:]}")
     rec = json.loads((tmp / "driver.py.json").read_text())
     rec["cpu_all"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    stages, start = {}, None
+    # a stage's CPU: this process's and its waited-for children's, from its start to its end; a stage run
+    # beside another (in a forked child, reaped after the other ends) from the other's end to its own
+    stages, start, after = {}, {}, {}
     for msg, cpu, _wall in rec["marks"]:
         name, _, what = msg.partition(": ")
         if what.startswith("running"):
-            start = cpu
-        elif what.startswith("done") and start is not None:
-            stages[name] = cpu - start
+            other = what.partition(", beside ")[2]
+            if other:
+                after[other] = name
+            else:
+                start[name] = cpu
+        elif what.startswith("done") and name in start:
+            stages[name] = cpu - start[name]
+            if name in after:
+                start[after.pop(name)] = cpu
     rec["stages"] = stages
     rec["dir"] = tmp
     return rec
@@ -129,7 +142,7 @@ def main() -> None:
     for n in names:
         print(f"| {n} | " + " | ".join(f"{med(recs, lambda r: r['stages'].get(n, float('nan'))):.1f}"
                                        for recs in runs.values()) + " |")
-    print("| outside the stages (start, imports, checks, children) | " + " | ".join(
+    print("| outside the stages (start, imports, checks) | " + " | ".join(
         f"{med(recs, lambda r: r['cpu_all'] - sum(r['stages'].values())):.1f}" for recs in runs.values()) + " |")
     print("| whole process | " + " | ".join(f"{med(recs, lambda r: r['cpu_all']):.1f}" for recs in runs.values()) + " |")
     if len(runs) == 2:
