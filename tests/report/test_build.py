@@ -243,18 +243,27 @@ def test_lines_are_drawn_by_the_backend_where_it_writes_them_otherwise(monkeypat
         real(self, gc, x, y, s, prop, angle, ismath, mtext)
         self.file.output(b"% drawn otherwise")
 
-    monkeypatch.setattr(RendererPdf, "draw_text", other)
-    doc = _symbol_document()
-    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
-    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
-    for a in texts:
-        a.replays = None
+    replayed, plain, texts = _replayed_and_plain(monkeypatch, other)
     pdf = _pdf_of(replayed)
     assert pdf == _pdf_of(plain)
     replays = replayed[0].artists[0].replays
     assert replays.own is False and all(replays.tails.values())
     drawn = sum(1 for a in texts for it in a.items if it[2])
     assert len(calls) == len(replays.tails) + drawn + 2 * len(plain)  # the first drawings, the plain document
+
+
+def _replayed_and_plain(monkeypatch, draw_text):
+    """The symbol document laid out twice with the PDF backend's ``draw_text`` replaced: once with replays,
+    once without (``texts``: its page texts)."""
+    from matplotlib.backends.backend_pdf import RendererPdf
+
+    monkeypatch.setattr(RendererPdf, "draw_text", draw_text)
+    doc = _symbol_document()
+    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
+    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
+    for a in texts:
+        a.replays = None
+    return replayed, plain, texts
 
 
 def test_a_line_is_its_words_laid_out_end_to_end_as_the_font_lays_out_the_line():
@@ -320,12 +329,7 @@ def test_a_backend_that_writes_lines_otherwise_is_never_replayed(monkeypatch):
         self.file.output(Op.gsave, Op.grestore)  # an empty group first: not the placement replays expect
         return real(self, gc, x, y, s, prop, angle, ismath, mtext)
 
-    monkeypatch.setattr(RendererPdf, "draw_text", other)
-    doc = _symbol_document()
-    replayed, plain = layout_pdf(*doc), layout_pdf(*doc)
-    texts = [a for fig in plain for a in fig.artists if isinstance(a, PageText)]
-    for a in texts:
-        a.replays = None
+    replayed, plain, texts = _replayed_and_plain(monkeypatch, other)
     assert _pdf_of(replayed) == _pdf_of(plain)
     drawn = sum(1 for a in texts for it in a.items if it[2])
     assert len(calls) == 2 * drawn + 2 * len(plain)  # every line of both documents, and the page numbers
