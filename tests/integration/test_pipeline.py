@@ -3,6 +3,7 @@ import base64
 import html.parser
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -87,8 +88,8 @@ def campaign(tmp_path_factory):
 def ran(path, *args):
     res = runner.invoke(app, ["run", str(path), *args])
     assert res.exit_code == 0, res.output
-    return [line.split(":", 2)[0] + (":" + line.split(":", 2)[1] if line.startswith(("ingest:", "predict:")) else "")
-            for line in res.stderr.splitlines() if line.endswith(")") and ": running (" in line]
+    # "STAGE: running (REASONS)", or "..., beside OTHER" for a stage run at once with the one before it
+    return [m[1] for line in res.stderr.splitlines() if (m := re.fullmatch(r"(.+?): running \(.*\)(, beside .+)?", line))]
 
 
 def test_the_main_command_leaves_the_report(campaign):
