@@ -77,6 +77,24 @@ def test_cancel_stops_a_child_nobody_will_ask(tmp_path):
     assert _gone(pid)
 
 
+def test_running_stops_the_child_when_its_block_fails_and_gives_results_otherwise(tmp_path):
+    pidfile = tmp_path / "pid"
+
+    def slow():
+        pidfile.write_text(str(os.getpid()))
+        time.sleep(600)
+        return 1
+
+    with pytest.raises(ZeroDivisionError):
+        with forked.running(slow):
+            pid = _pid(pidfile)
+            assert not _gone(pid)
+            1 / 0
+    assert _gone(pid)
+    with forked.running(sum, [1, 2, 3]) as result:
+        assert result() == 6
+
+
 def test_a_result_is_the_same_forked_or_not(monkeypatch):
     assert forked.start(sum, [1, 2, 3])() == 6
     monkeypatch.setattr(forked, "can_fork", lambda: False)

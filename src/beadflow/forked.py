@@ -11,6 +11,7 @@ computes, this process writes.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 
@@ -64,6 +65,18 @@ def start(fn, *args):
 
     result.cancel = cancel
     return result
+
+
+@contextlib.contextmanager
+def running(fn, *args):
+    """:func:`start` as a context: yields the result function, and on leaving the block stops the child
+    if its result was not asked for (an error on the way out: no child computes on, holding this process's
+    open files, a run lock among them; after the result, stopping is a no-op)."""
+    result = start(fn, *args)
+    try:
+        yield result
+    finally:
+        result.cancel()
 
 
 def _child(send, fn, args, recv):

@@ -15,6 +15,7 @@ The plateau verdict (:func:`plateau_verdict`) reads the curve's shape, not the s
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import warnings as _warnings
@@ -383,7 +384,6 @@ def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
     slices = [slice(a, min(a + SOLVE_SLICE, n)) for a in range(0, n, SOLVE_SLICE)]
     half = (len(slices) + 1) // 2
     mine, theirs = slices[:half], slices[half:]
-    other = forked.start(_solve_slices, groups, n, theirs, rtol) if theirs else None
     done = 0
 
     def tick(sl):
@@ -392,16 +392,13 @@ def _solve_in_slices(groups: dict, n: int, rtol: float, progress=None) -> dict:
         if progress is not None:
             progress(done, n)
 
-    try:
+    # the child is stopped if this process fails; one slice is solved here alone
+    child = forked.running(_solve_slices, groups, n, theirs, rtol) if theirs else contextlib.nullcontext(list)
+    with child as other:
         parts = dict(zip((sl.start for sl in mine), _solve_slices(groups, n, mine, rtol, tick)))
-    except BaseException:  # leaving on an error: no child computes on (holding this process's open files)
-        if other is not None:
-            other.cancel()
-        raise
-    if other is not None:
         parts.update(zip((sl.start for sl in theirs), other()))
-        for sl in theirs:
-            tick(sl)
+    for sl in theirs:
+        tick(sl)
     out = {name: np.concatenate([np.atleast_1d(parts[sl.start][name]) for sl in slices]) for name in _SOLVED}
     out["Q"] = out["Q"].astype(float)
     return out

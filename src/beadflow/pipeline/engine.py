@@ -181,8 +181,7 @@ def execute(stages: list[Stage], lock: Lock, base: Path, *, force=False, only=No
                 o_tmp = later.enter_context(atomic_dir(other.out))
                 for name in other.warm:  # imported here, before the fork: once for both processes
                     importlib.import_module(name)
-                o_result = forked.start(_timed, other.body, o_tmp)
-                later.callback(o_result.cancel)
+                o_result = later.enter_context(forked.running(_timed, other.body, o_tmp))
             with atomic_dir(st.out) as tmp, progress(st.name) as tick:
                 if tick is not None and _accepts(st.body, "progress"):
                     st.body(tmp, progress=tick)

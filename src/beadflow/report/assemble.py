@@ -8,6 +8,7 @@ the list (or passed to :func:`assemble` as ``sections``).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import subprocess
@@ -414,13 +415,13 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *,
     c = read_campaign(pl, ingest_out, fit_out, predicted)
     groups = [[b for b in builders if b in group] for group in LATER]
     pending = {}
-    for g in groups:
-        if g:
-            result = forked.start(_build, c, g)
-            pending.update((b, (g, result)) for b in g)
     done = {}
     built = []
-    try:
+    with contextlib.ExitStack() as children:  # leaving on an error: no child computes on for a result nobody reads
+        for g in groups:
+            if g:
+                result = children.enter_context(forked.running(_build, c, g))
+                pending.update((b, (g, result)) for b in g)
         for k, b in enumerate(builders):
             if b in pending:
                 group, result = pending[b]
@@ -432,10 +433,6 @@ def assemble(pl, ingest_out: dict, fit_out: Path, predicted: list, out: Path, *,
             else:
                 built.append(b(c))
             tick(k + 1, total, getattr(b, "__name__", "section").removesuffix("_section").replace("_", " "))
-    finally:  # leaving on an error: no child computes on for a result nobody reads
-        for g in groups:
-            if g and g[0] not in done:
-                pending[g[0]][1].cancel()
     s, rec = pl.settings, c.provenance
     title = s["report"]["title"] or f"beadflow report: {s['campaign']['name']}"
     subtitle = f"campaign {s['campaign']['name']} · beadflow {rec['versions']['beadflow']} · {rec['when']}"

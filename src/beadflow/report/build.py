@@ -10,6 +10,7 @@ identical reruns are listed in :data:`VOLATILE` (timestamps and timings).
 from __future__ import annotations
 
 import base64
+import contextlib
 import functools
 import html
 import io
@@ -950,19 +951,14 @@ def render_pdf(title: str, sections: list, subtitle: str = "") -> bytes:
 
     pngs = list({f.png: None for f in figures_of(sections) if _png_idat(f.png) is None})
     level = rcParams["pdf.compression"]
-    streams = forked.start(_image_streams, pngs, level) if pngs else list  # decoded in a child meanwhile
-
-    def ready():
-        return dict(zip(pngs, streams()))
-
     buf = io.BytesIO()
     metadata = {"Title": title, "Creator": "beadflow", "CreationDate": None, "ModDate": None}
-    try:
-        with _pdf_classes()[0](buf, metadata=metadata, ready=ready) as pdf:
+    # decoded in a child meanwhile (stopped if the pages fail)
+    child = forked.running(_image_streams, pngs, level) if pngs else contextlib.nullcontext(list)
+    with child as streams:
+        with _pdf_classes()[0](buf, metadata=metadata, ready=lambda: dict(zip(pngs, streams()))) as pdf:
             for fig in layout_pdf(title, sections, subtitle):
                 pdf.savefig(fig)
-    finally:
-        getattr(streams, "cancel", lambda: None)()
     return buf.getvalue()
 
 
