@@ -237,18 +237,24 @@ class _Shaper:
         key = (word, size, family, weight)
         out = self._words.get(key)
         if out is None:
-            from matplotlib.ft2font import LoadFlags
-
             font = self.font(family, weight)
-            font.clear()
-            font.set_size(size, 72)
-            items = font._layout(word, LoadFlags.NO_HINTING) if word else []
+            items = self.layout(word, size, family, weight) if word else []
             glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
             end = glyphs[-1][3] + self._metric(font, size, glyphs[-1][2])[0] if glyphs else 0.0
             if any(it.y or it.ft_object is not font for it in items):
                 glyphs = None
             out = self._words[key] = (end, glyphs)
         return out
+
+    def layout(self, text: str, size, family="sans-serif", weight="normal") -> list:
+        """The font's own layout of ``text`` at ``size`` (unhinted, its fallbacks included): the glyph items
+        matplotlib's PDF backend draws."""
+        from matplotlib.ft2font import LoadFlags
+
+        font = self.font(family, weight)
+        font.clear()
+        font.set_size(size, 72)
+        return font._layout(text, LoadFlags.NO_HINTING)
 
     def _metric(self, font, size, glyph):
         """``(rounded advance, linear advance)`` in points of a glyph of ``font`` at ``size``."""
@@ -821,12 +827,7 @@ class _Replays:
         font), or None where one is off the baseline (a line ``draw_text`` draws)."""
         glyphs = self.shaper.line(text, *key)
         if glyphs is None:
-            from matplotlib.ft2font import LoadFlags
-
-            font = self.shaper.font(*key[1:])
-            font.clear()
-            font.set_size(key[0], 72)
-            items = font._layout(text, LoadFlags.NO_HINTING)
+            items = self.shaper.layout(text, *key)
             if any(it.y for it in items):
                 return None
             glyphs = [(it.ft_object, it.char, it.glyph_index, it.x, it.prev_kern) for it in items]
