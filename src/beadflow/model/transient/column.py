@@ -5,6 +5,7 @@ import numpy as np
 
 from beadflow.errors import SolverError
 from beadflow.model import chebyshev as cheb
+from beadflow.model.laws.closure import _ONE
 from beadflow.model.wall import bending_response
 
 #: Default number of finite-volume cells (faces at the Chebyshev nodes of this order).
@@ -71,13 +72,12 @@ class _Column:
             Eq = cheb.interpolation_matrix(N, self.zq.ravel())
             nq = self.zq.size
             # chi at zx, chi and chi' at the quadrature points from h in one matrix product (h @ BT), and
-            # the blocks as views of it: (N+2, N+1) and (6, N+1, N+1) indexed [point, interval, face]
+            # the quadrature blocks as views of it: (6, N+1, N+1) indexed [point, interval, face]
             BT = np.empty((N + 1, nx + 2 * nq))
             BT[:, :nx] = (cheb.interpolation_matrix(N, self.zx) @ B).T
             BT[:, nx:nx + nq] = (Eq @ B).T
             BT[:, nx + nq:] = (Eq @ dB).T
             self.BT = BT
-            self.Bx = BT[:, :nx].T
             self.Bq = BT[:, nx:nx + nq].reshape(N + 1, *self.zq.shape).transpose(1, 2, 0)
             self.dBq = BT[:, nx + nq:].reshape(N + 1, *self.zq.shape).transpose(1, 2, 0)
             Ih = np.zeros((N + 1, N))
@@ -345,8 +345,6 @@ class _Work:
             self.pq = np.empty(lead + col.qw.shape)
             self.ddx_q, self.px_lq = self.ddx[..., None, :], self.px_l[..., None, :]
 
-
-_ONE = np.array(1.0)
 
 
 def _inverse_fourth(x):
