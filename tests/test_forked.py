@@ -62,15 +62,18 @@ def test_a_child_whose_caller_died_stops_once_computed(tmp_path):
     assert _wait_gone(pid), f"the orphaned child {pid} is still running"
 
 
-def test_cancel_stops_a_child_nobody_will_ask(tmp_path):
-    pidfile = tmp_path / "pid"
-
+def _sleeper(pidfile: Path):
+    """A function that writes its process's id to ``pidfile`` and sleeps ten minutes."""
     def slow():
         pidfile.write_text(str(os.getpid()))
         time.sleep(600)
         return 1
+    return slow
 
-    result = forked.start(slow)
+
+def test_cancel_stops_a_child_nobody_will_ask(tmp_path):
+    pidfile = tmp_path / "pid"
+    result = forked.start(_sleeper(pidfile))
     pid = _pid(pidfile)
     assert not _gone(pid)
     result.cancel()
@@ -79,14 +82,8 @@ def test_cancel_stops_a_child_nobody_will_ask(tmp_path):
 
 def test_running_stops_the_child_when_its_block_fails_and_gives_results_otherwise(tmp_path):
     pidfile = tmp_path / "pid"
-
-    def slow():
-        pidfile.write_text(str(os.getpid()))
-        time.sleep(600)
-        return 1
-
     with pytest.raises(ZeroDivisionError):
-        with forked.running(slow):
+        with forked.running(_sleeper(pidfile)):
             pid = _pid(pidfile)
             assert not _gone(pid)
             1 / 0
