@@ -36,7 +36,10 @@ SCENE = ROOT / "data" / "raw" / "example" / "silicone-sleeve" / "run.toml"
 PHI, E_S = 0.15, 25e3
 P_MBAR = [20.0, 23.9, 28.5, 33.9, 40.5, 48.3, 57.6, 68.7, 81.9, 97.7, 116.5, 139.0]
 
-#: One timed run of the six-step protocol at the defaults, in a child process (prints one JSON line).
+#: One timed run in a child process (prints one JSON line): the six-step protocol at the defaults, or (last
+#: argument "coupled") the coupled wall as the report's hold check runs it (fit/holdcheck.py,
+#: report/transient.py): 64 cells, rtol 1e-8, no error estimate, 64 samples in the second half of every hold
+#: and 40 log-spaced before it. Each warms up on fewer cells first.
 CHILD = r"""
 import json, sys, time
 import numpy as np
@@ -47,35 +50,19 @@ scene = Scene.load(sys.argv[1])
 p = np.array(json.loads(sys.argv[2])) * 100.0 + scene.head_pressure(scene.level0)
 proto = step_protocol(scene, float(sys.argv[3]), p, "30 s")
 g = scene.groups(float(sys.argv[3]))
-kw = dict(L=g["L"], S=g["S"], T=g["T"], Phi=float(sys.argv[4]), wall="membrane")
-simulate(proto, cells=32, error_estimate=False, **kw)
+kw = dict(L=g["L"], S=g["S"], T=g["T"], Phi=float(sys.argv[4]))
+if sys.argv[5] == "coupled":
+    segs = proto.segments()
+    times = np.unique(np.concatenate([np.linspace(a + 0.5 * (b - a), b * (1 - 1e-12), 64) for a, b, *_ in segs]
+                                     + [a + np.geomspace(1e-4 * (b - a), 0.5 * (b - a), 40) for a, b, *_ in segs]))
+    kw.update(wall="coupled", rtol=1e-8, error_estimate=False, times=times)
+    warm, timed = dict(cells=16), dict(cells=64)
+else:
+    kw.update(wall="membrane")
+    warm, timed = dict(cells=32, error_estimate=False), {}
+simulate(proto, **{**kw, **warm})
 t0, c0 = time.perf_counter(), time.process_time()
-r = simulate(proto, **kw)
-print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0, steps=r.diagnostics["steps"],
-                      est=r.estimated_rel_error, Q_end=[h["Q_end"] for h in r.holds],
-                      settling=[h["settling_time"]["0.1%"] for h in r.holds])))
-"""
-
-
-#: The coupled wall as the report's hold check runs it (fit/holdcheck.py, report/transient.py): 64 cells,
-#: rtol 1e-8, no error estimate, 64 samples in the second half of every hold and 40 log-spaced before it.
-CHILD_COUPLED = r"""
-import json, sys, time
-import numpy as np
-from beadflow.lab.protocol import step_protocol
-from beadflow.lab.scene import Scene
-from beadflow.model.transient import simulate
-scene = Scene.load(sys.argv[1])
-p = np.array(json.loads(sys.argv[2])) * 100.0 + scene.head_pressure(scene.level0)
-proto = step_protocol(scene, float(sys.argv[3]), p, "30 s")
-g = scene.groups(float(sys.argv[3]))
-kw = dict(L=g["L"], S=g["S"], T=g["T"], Phi=float(sys.argv[4]), wall="coupled", rtol=1e-8, error_estimate=False)
-segs = proto.segments()
-times = np.unique(np.concatenate([np.linspace(a + 0.5 * (b - a), b * (1 - 1e-12), 64) for a, b, *_ in segs]
-                                 + [a + np.geomspace(1e-4 * (b - a), 0.5 * (b - a), 40) for a, b, *_ in segs]))
-simulate(proto, times=times, cells=16, **kw)
-t0, c0 = time.perf_counter(), time.process_time()
-r = simulate(proto, times=times, cells=64, **kw)
+r = simulate(proto, **{**kw, **timed})
 print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0, steps=r.diagnostics["steps"],
                       est=r.estimated_rel_error, Q_end=[h["Q_end"] for h in r.holds],
                       settling=[h["settling_time"]["0.1%"] for h in r.holds])))
@@ -84,8 +71,8 @@ print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c
 
 def child(src: str, coupled: bool = False) -> dict:
     env = dict(os.environ, PYTHONPATH=src)
-    args = [sys.executable, "-c", CHILD_COUPLED if coupled else CHILD, str(SCENE),
-            json.dumps(P_MBAR if coupled else P_MBAR[::2]), str(E_S), str(PHI)]
+    args = [sys.executable, "-c", CHILD, str(SCENE), json.dumps(P_MBAR if coupled else P_MBAR[::2]), str(E_S), str(PHI),
+            "coupled" if coupled else "membrane"]
     out = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
