@@ -142,6 +142,22 @@ class Closure:
         el = self.elastic
         return np.pi * (d2lam * el.dsigma(phi, Phi) + 2.0 * dlam * el.d2sigma(phi, Phi) + lam * el.d3sigma(phi, Phi))
 
+    #: Whether ``a`` is analytic on ``[0, 1)`` (its one pole at ``phi = 1``), so that a few Gauss points integrate
+    #: it across any interval the transient model's cells span: then that model takes ``W(phi_b) - W(phi_a)``
+    #: from the flux's own points (:meth:`c_minus_a`); otherwise (``a`` may be singular at ``phi = 0``) from
+    #: :meth:`W_difference`.
+    a_analytic = False
+
+    def ca_weights(self, Phi, wc, wa):
+        """The weights :meth:`c_minus_a` takes for ``wc`` and ``wa``: prepared once for many evaluations (the
+        closed form's constants folded in); here the weights themselves."""
+        return wc, wa
+
+    def c_minus_a(self, phi, Phi, wc, wa):
+        """``wc c(phi) - wa a(phi)`` elementwise, the weights prepared by :meth:`ca_weights`: the integrand of an
+        interval's flux, ``int (c chi' - a phi') dz``, at its Gauss points."""
+        return wc * self.c(phi, Phi) - wa * self.a(phi, Phi)
+
     def dc_over_a(self, phi, Phi):
         """``c'(phi)/a(phi) = dc/dW`` (0 where ``a`` vanishes)."""
         a = self.a(phi, Phi)
@@ -259,6 +275,24 @@ class PaperClosure(Closure):
 
     def dc(self, phi, Phi):
         return 4.0 * np.pi * phi**2 * (3.0 - 2.0 * phi) / (3.0 * (1.0 - phi) ** 2 * (1.0 - Phi))
+
+    #: ``a = kappa phi/(1 - phi)``: analytic on ``[0, 1)``.
+    a_analytic = True
+
+    def ca_weights(self, Phi, wc, wa):
+        """``(4 pi/(3 (1 - Phi))) wc`` and ``kappa wa``: the constants of ``c`` and ``a``."""
+        return wc * (4.0 * np.pi / (3.0 * (1.0 - Phi))), wa * self.kappa(Phi)
+
+    def c_minus_a(self, phi, Phi, wc, wa):
+        # c = C phi^3/(1 - phi), a = kappa phi/(1 - phi): phi/(1 - phi) (C wc phi^2 - kappa wa), six array operations
+        # (the transient's flux function runs this on six points of every interval per call)
+        t = phi * phi
+        t *= wc
+        t -= wa
+        r = np.subtract(_ONE, phi)
+        np.divide(phi, r, out=r)
+        t *= r
+        return t
 
     def d2c(self, phi, Phi):
         return 8.0 * np.pi * phi * (3.0 - 3.0 * phi + phi**2) / (3.0 * (1.0 - phi) ** 3 * (1.0 - Phi))

@@ -22,7 +22,10 @@ class _Column:
 
         F_f = [ cbar_f (chi(right) - chi(left)) - (W(right) - W(left)) ] / int_{I_f} (1 + chi)^-4 dz,
 
-    with the last integral by 6-point Gauss-Legendre. Rigid wall: ``F_f = -Delta W / |I_f|`` (exact at steady state).
+    with ``phi`` linear on ``I_f`` and the integrals by 6-point Gauss-Legendre: the numerator as
+    ``int (c chi' - a phi') dz`` at the same points where the closure's ``a`` is analytic on ``[0, 1)``
+    (:attr:`~beadflow.model.laws.closure.Closure.a_analytic`, the paper's closure), ``int c chi' dz`` less the
+    closure's ``W_difference`` otherwise. Rigid wall: ``F_f = -Delta W / |I_f|`` (exact at steady state).
     """
 
     def __init__(self, N, g, wall, closure, chi_rtol=1e-10):
@@ -50,6 +53,7 @@ class _Column:
         gx, gw = np.polynomial.legendre.leggauss(6)
         # quadrature points in rows, intervals in columns: sums over the points are sums of 6 rows
         self.qw = 0.5 * gw[:, None] * self.d[None, :]  # (6, N+1)
+        self.qwc, self.qwa = closure.ca_weights(Phi, self.qw, self.qw / self.d)  # the weights of c chi' and a phi'
         self.zq = self.zx[None, :-1] + 0.5 * (gx[:, None] + 1.0) * self.d[None, :]
         # chi is linear in (P, L): chi = P chi_P + L chi_L (+ the porosity response for the coupled wall)
         z_all = np.concatenate([self.zx, self.zq.ravel()])
@@ -127,6 +131,7 @@ class _Column:
             st.tau = first.tau
             st.tau_q = np.repeat(first.tau, st.N + 1, axis=1)
             st.qw = join("qw", first.qw[:, :1] / first.d[0])  # a unit interval: the dummy's int (1+chi)^-4 is 1
+            st.qwc, st.qwa = first.closure.ca_weights(first.Phi, st.qw, st.qw / st.d)
             zero = np.zeros((first.qw.shape[0], 1))
             for name in ("chiP_q", "chiL_q", "dchiP_q", "dchiL_q"):
                 setattr(st, name, join(name, zero))
@@ -162,16 +167,37 @@ class _Column:
         P = np.asarray(P, dtype=float)
         varphi, d_out, _ = self.outlet(P)
         if not self.deformable:
-            return _Load(P, varphi, d_out, None, None, None, None, self.d, None)
+            return _Load(P, varphi, d_out, None, None, None, None, self.d, None, None)
         Pb = P[..., None, None]
         chix = P[..., None] * self.chiP_x + self.L * self.chiL_x
         chiq = Pb * self.chiP_q + self.L * self.chiL_q
         dchiq = Pb * self.dchiP_q + self.L * self.dchiL_q
-        gq = Ig = None
-        if not self.coupled:
-            gq = _inverse_fourth(1.0 + chiq)
-            Ig = np.add.reduce(self.qw * gq, axis=-2)
-        return _Load(P, varphi, d_out, chix, chiq, dchiq, gq, Ig, None if self.coupled else self.qw * dchiq)
+        if self.coupled:
+            return _Load(P, varphi, d_out, chix, chiq, dchiq, None, None, None, None)
+        gq = _inverse_fourth(1.0 + chiq)
+        Ig = np.add.reduce(self.qw * gq, axis=-2)
+        return _Load(P, varphi, d_out, chix, chiq, dchiq, gq, Ig, *self._weights(dchiq, Ig))
+
+    def _weights(self, dchiq, Ig, j=slice(None)):
+        """The weights of ``c`` and ``a`` at the Gauss points of intervals ``j`` (all, or a slice of one), divided by
+        ``int (1 + chi)^-4`` (:meth:`_numerator`)."""
+        Ig = Ig[..., None, :]
+        wc = self.qwc[:, j] * dchiq
+        wc /= Ig
+        return wc, self.qwa[:, j] / Ig
+
+    def _numerator(self, pq, ddx, wc, wa, pa, pb, Ig, out=None):
+        """The deformable wall's interval fluxes from the porosities ``pq`` at the Gauss points (points in the
+        second last axis), the jumps ``ddx`` and the weights of :meth:`_weights`: ``int (c chi' - a phi') dz`` at
+        the points (``a`` analytic), or ``int c chi' dz`` there less ``W(pb) - W(pa)``, over ``int (1 + chi)^-4``."""
+        cl = self.closure
+        if self.closure.a_analytic:
+            return np.add.reduce(cl.c_minus_a(pq, self.Phi, wc, wa * ddx[..., None, :]), axis=-2, out=out)
+        V = cl.c(pq, self.Phi)
+        V *= wc
+        F = np.add.reduce(V, axis=-2, out=out)
+        F -= self.delta_W(pa, pb, ddx) / Ig
+        return F
 
     def forcing(self, phi, varphi):
         """The coupled wall's forcing ``h = 2G (phi - Phi)/(1 - Phi)`` at the faces (rows of a batch alike):
@@ -232,23 +258,19 @@ class _Column:
         px = np.add(dx, self._Phi, out=w.px)
         phi = w.phi
         np.subtract(w.dx_r, w.dx_l, out=ddx)
-        if self.pin_in is not None:  # the dummy intervals joining the stacked columns: no jump (a cheap Delta W)
+        if self.pin_in is not None:  # the dummy intervals joining the stacked columns: no jump
             for i in self.pin_in:
                 ddx[..., i] = 0.0
-        dW = self.delta_W(w.px_l, w.px_r, ddx)
         if not self.deformable:
-            F = np.divide(dW, self.neg_d, out=w.F)
+            F = np.divide(self.delta_W(w.px_l, w.px_r, ddx), self.neg_d, out=w.F)
             Ig = self.d
         else:
             _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
-            # int c chi' over the interval, phi linear between its ends
+            wc, wa = (ld.wc, ld.wa) if ld.wc is not None else self._weights(dchiq, Ig)
+            # phi linear on the interval
             pq = np.multiply(w.ddx_q, self.tau_q, out=w.pq)
             pq += w.px_lq
-            cq = cl.c(pq, Phi)
-            cq *= self.qw * dchiq if ld.wd is None else ld.wd
-            F = np.add.reduce(cq, axis=-2, out=w.F)
-            F -= dW
-            F /= Ig
+            F = self._numerator(pq, ddx, wc, wa, w.px_l, w.px_r, Ig, out=w.F)
         if not jac:
             return F, phi
         dphi = (1.0 - phi) ** 2 / (1.0 - Phi)
@@ -296,31 +318,32 @@ class _Column:
     def _end_flux(self, j, dl, dr, P, hf=None):
         """The flux across interval ``j`` from ``phi - Phi`` at its ends, for many states (rows); ``hf``: the
         coupled wall's forcing at the faces (rows alike)."""
-        cl, Phi = self.closure, self.Phi
+        Phi = self.Phi
         ddx = dr - dl
-        pl = Phi + dl
-        dW = self.delta_W(pl, Phi + dr, ddx)
+        pl, pr = Phi + dl, Phi + dr
         if not self.deformable:
-            return dW / self.neg_d[j]
-        pq = pl[:, None] + ddx[:, None] * self.tau[:, 0]
-        dchiq = P[:, None] * self.dchiP_q[:, j] + self.L * self.dchiL_q[:, j]
-        chiq = P[:, None] * self.chiP_q[:, j] + self.L * self.chiL_q[:, j]
+            return self.delta_W(pl, pr, ddx) / self.neg_d[j]
+        # points in rows and the states in columns, as the fluxes' (points, intervals): the same sums
+        jj = slice(j, j + 1) if j >= 0 else slice(j, None)
+        pq = ddx * self.tau
+        pq += pl
+        dchiq = P * self.dchiP_q[:, jj] + self.L * self.dchiL_q[:, jj]
+        chiq = P * self.chiP_q[:, jj] + self.L * self.chiL_q[:, jj]
         if hf is not None:
-            chiq += hf @ self.Bq[:, j, :].T
-            dchiq += hf @ self.dBq[:, j, :].T
-        V = np.sum(self.qw[:, j] * cl.c(pq, Phi) * dchiq, axis=1)
-        Ig = np.sum(self.qw[:, j] * _inverse_fourth(1.0 + chiq), axis=1)
-        return (V - dW) / Ig
+            chiq += (hf @ self.Bq[:, j, :].T).T
+            dchiq += (hf @ self.dBq[:, j, :].T).T
+        Ig = np.add.reduce(self.qw[:, jj] * _inverse_fourth(1.0 + chiq), axis=-2)
+        return self._numerator(pq, ddx, *self._weights(dchiq, Ig, jj), pl, pr, Ig)
 
 
 class _Load:
     """What one pressure (or one per row of a batch) fixes in a column; see :meth:`_Column.load`."""
 
-    __slots__ = ("P", "varphi", "d_out", "chix", "chiq", "dchiq", "gq", "Ig", "wd")
+    __slots__ = ("P", "varphi", "d_out", "chix", "chiq", "dchiq", "gq", "Ig", "wc", "wa")
 
-    def __init__(self, P, varphi, d_out, chix, chiq, dchiq, gq, Ig, wd):
+    def __init__(self, P, varphi, d_out, chix, chiq, dchiq, gq, Ig, wc, wa):
         self.P, self.varphi, self.d_out = P, varphi, d_out
-        self.chix, self.chiq, self.dchiq, self.gq, self.Ig, self.wd = chix, chiq, dchiq, gq, Ig, wd
+        self.chix, self.chiq, self.dchiq, self.gq, self.Ig, self.wc, self.wa = chix, chiq, dchiq, gq, Ig, wc, wa
 
 
 class _Work:
