@@ -85,9 +85,9 @@ def test_a_stack_of_columns_is_the_columns_side_by_side():
         e0 = [_steady_state(c, 0.5, _initial_profile(c, 0.5)) for c in cols]
         stack = _Column.stack(cols)
         for seg in [(0.0, 1.0, 1.3, 1.3), (0.0, 1.0, 0.5, 2.0)]:
-            one = [_Segment(c, seg, e, 0.01) for c, e in zip(cols, e0)]
-            both = _Segment(stack, seg, np.concatenate([e0[0], [0.0, 0.0], e0[1]]), 0.01)
-            y = [rng.standard_normal(c.N + 2) for c in cols]
+            one = [_Segment(c, seg, e) for c, e in zip(cols, e0)]
+            both = _Segment(stack, seg, np.concatenate([e0[0], [0.0, 0.0], e0[1]]))
+            y = [0.01 * rng.standard_normal(c.N + 2) for c in cols]
             assert np.array_equal(both.rhs(np.concatenate(y), 0.3), np.concatenate([s.rhs(x, 0.3) for s, x in zip(one, y)]))
             assert np.array_equal(both.jac(np.concatenate(y), 0.3), np.concatenate([s.jac(x, 0.3) for s, x in zip(one, y)], axis=1))
 

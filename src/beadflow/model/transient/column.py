@@ -11,6 +11,11 @@ from beadflow.model.wall import bending_response
 #: Default number of finite-volume cells (faces at the Chebyshev nodes of this order).
 N_DEFAULT = 256
 RTOL_DEFAULT = 1e-6
+#: Gauss-Legendre points per interval for the deformable wall's integrals. Against 6 points, on 96-256 cells at
+#: rtol 1e-10: the example sleeve's six steps, a soft membrane's (S = 0.5) steps up and down and the coupled wall's
+#: moved by at most 4e-9 of the flow; a stiff membrane's step from rest to P = 100 (its outlet porosity Phi/200)
+#: by 1.6e-7. The arrays at the points are most of the flux function's arithmetic.
+GAUSS_POINTS = 4
 
 
 class _Column:
@@ -22,7 +27,7 @@ class _Column:
 
         F_f = [ cbar_f (chi(right) - chi(left)) - (W(right) - W(left)) ] / int_{I_f} (1 + chi)^-4 dz,
 
-    with ``phi`` linear on ``I_f`` and the integrals by 6-point Gauss-Legendre: the numerator as
+    with ``phi`` linear on ``I_f`` and the integrals by Gauss-Legendre (:data:`GAUSS_POINTS`): the numerator as
     ``int (c chi' - a phi') dz`` at the same points where the closure's ``a`` is analytic on ``[0, 1)``
     (:attr:`~beadflow.model.laws.closure.Closure.a_analytic`, the paper's closure), ``int c chi' dz`` less the
     closure's ``W_difference`` otherwise. Rigid wall: ``F_f = -Delta W / |I_f|`` (exact at steady state).
@@ -50,9 +55,9 @@ class _Column:
         self.y_out, self.y_in, self.pin_in, self.pin_out = np.array([0]), np.array([N + 1]), None, None
         if not self.deformable:
             return
-        gx, gw = np.polynomial.legendre.leggauss(6)
-        # quadrature points in rows, intervals in columns: sums over the points are sums of 6 rows
-        self.qw = 0.5 * gw[:, None] * self.d[None, :]  # (6, N+1)
+        gx, gw = np.polynomial.legendre.leggauss(GAUSS_POINTS)
+        # quadrature points in rows, intervals in columns: sums over the points are sums of rows
+        self.qw = 0.5 * gw[:, None] * self.d[None, :]  # (points, N+1)
         self.qwc, self.qwa = closure.ca_weights(Phi, self.qw, self.qw / self.d)  # the weights of c chi' and a phi'
         self.zq = self.zx[None, :-1] + 0.5 * (gx[:, None] + 1.0) * self.d[None, :]
         # chi is linear in (P, L): chi = P chi_P + L chi_L (+ the porosity response for the coupled wall)
@@ -61,7 +66,7 @@ class _Column:
         nx = N + 2
         sP = wall.shape(z_all, one, 0 * one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
         sL = wall.shape(z_all, 0 * one, one, self.S * one, self.T * one, self.G, bending=True, rtol=chi_rtol)
-        self.tau = 0.5 * (gx + 1.0)[:, None]  # position of the quadrature points in their interval (6, 1)
+        self.tau = 0.5 * (gx + 1.0)[:, None]  # position of the quadrature points in their interval (points, 1)
         self.tau_q = np.repeat(self.tau, N + 1, axis=1)  # the same for every interval (a broadcast costs a copy)
         self.chiP_x, self.chiP_q = sP.chi[0, :nx], sP.chi[0, nx:].reshape(self.zq.shape)
         self.chiL_x, self.chiL_q = sL.chi[0, :nx], sL.chi[0, nx:].reshape(self.zq.shape)
@@ -76,7 +81,7 @@ class _Column:
             Eq = cheb.interpolation_matrix(N, self.zq.ravel())
             nq = self.zq.size
             # chi at zx, chi and chi' at the quadrature points from h in one matrix product (h @ BT), and
-            # the quadrature blocks as views of it: (6, N+1, N+1) indexed [point, interval, face]
+            # the quadrature blocks as views of it: (points, N+1, N+1) indexed [point, interval, face]
             BT = np.empty((N + 1, nx + 2 * nq))
             BT[:, :nx] = (cheb.interpolation_matrix(N, self.zx) @ B).T
             BT[:, nx:nx + nq] = (Eq @ B).T
@@ -144,7 +149,7 @@ class _Column:
         """``phi - Phi = (1 - Phi) e/(1 + e)`` (into ``out`` if given, ``1 + e`` into ``tmp``): the one conversion
         the fluxes, the end flows and the histories share (the same operations, so their porosities agree to the
         bit)."""
-        out = np.divide(e, np.add(e, _ONE, out=tmp), out=out)
+        out = np.divide(e, np.add(e, _ONE, tmp), out)
         out *= self._omPhi
         return out
 
@@ -248,19 +253,19 @@ class _Column:
         ld = self.load(P) if load is None else load
         e = np.asarray(e, dtype=float)
         w = _Work(self, e.shape[:-1]) if work is None else work
-        dx, ddx = w.dx, w.ddx  # dx: phi - Phi at the outlet, the centres and the inlet
-        dx[..., 0] = ld.d_out
+        dx, ddx, at = w.dx, w.ddx, w.at  # dx: phi - Phi at the outlet, the centres and the inlet
+        dx[at[0]] = ld.d_out
         self.delta_of_e(e, out=w.dx_c, tmp=w.tmp)
         if self.pin_in is not None:
             for i, o in zip(self.pin_in, self.pin_out):
-                dx[..., i] = 0.0
-                dx[..., o] = ld.d_out
-        px = np.add(dx, self._Phi, out=w.px)
+                dx[at[i]] = 0.0
+                dx[at[o]] = ld.d_out
+        px = np.add(dx, self._Phi, w.px)
         phi = w.phi
-        np.subtract(w.dx_r, w.dx_l, out=ddx)
+        np.subtract(w.dx_r, w.dx_l, ddx)
         if self.pin_in is not None:  # the dummy intervals joining the stacked columns: no jump
             for i in self.pin_in:
-                ddx[..., i] = 0.0
+                ddx[at[i]] = 0.0
         if not self.deformable:
             F = np.divide(self.delta_W(w.px_l, w.px_r, ddx), self.neg_d, out=w.F)
             Ig = self.d
@@ -268,7 +273,7 @@ class _Column:
             _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
             wc, wa = (ld.wc, ld.wa) if ld.wc is not None else self._weights(dchiq, Ig)
             # phi linear on the interval
-            pq = np.multiply(w.ddx_q, self.tau_q, out=w.pq)
+            pq = np.multiply(w.ddx_q, self.tau_q, w.pq)
             pq += w.px_lq
             F = self._numerator(pq, ddx, wc, wa, w.px_l, w.px_r, Ig, out=w.F)
         if not jac:
@@ -286,8 +291,8 @@ class _Column:
             upper += dV_right[:-1] * dphi / Ig[:-1]
             if self.coupled:
                 dh = self.hscale * self.Ih * dphi[None, :]  # dh/de (faces x cells)
-                wc = self.qw * cl.c(pq, Phi)  # cq was weighted in place
-                # sums over the points of products with the (6, N+1, N+1) blocks (einsum's loop is ten times slower)
+                wc = self.qw * cl.c(pq, Phi)  # c itself at the points
+                # sums over the points of products with the (points, N+1, N+1) blocks (einsum's loop is ten times slower)
                 dVc = np.add.reduce(wc[:, :, None] * self.dBq, axis=0)  # dV/dh through chi'
                 dIg = np.add.reduce((-4.0 * self.qw * gq / (1.0 + chiq))[:, :, None] * self.Bq, axis=0)  # dIg/dh
                 dense = ((dVc / Ig[:, None]) - (F / Ig)[:, None] * dIg) @ dh
@@ -355,6 +360,8 @@ class _Work:
         N = col.N
         self.e = np.empty(lead + (N,))
         self.tmp = np.empty(lead + (N,))
+        # the index of an entry of the last axis (an int for one state: numpy's fastest)
+        self.at = range(N + 2) if lead == () else [(Ellipsis, i) for i in range(N + 2)]
         self.dx = np.empty(lead + (N + 2,))
         self.dx[..., -1] = 0.0  # the inlet: phi = Phi
         self.dx_c, self.dx_l, self.dx_r = self.dx[..., 1:-1], self.dx[..., :-1], self.dx[..., 1:]
@@ -380,24 +387,23 @@ def _inverse_fourth(x):
 class _Segment:
     """The method of lines on one segment of a pressure history, in the integrator's ordering.
 
-    The state is ``y = [V_out, (e - e_base)/s, V_in]``: the cumulative outflow first and the cumulative
+    The state is ``y = [V_out, e - e_base, V_in]``: the cumulative outflow first and the cumulative
     inflow last, beside the cells they depend on, so that the Jacobian stays tridiagonal (banded,
     ``ml = mu = 1``) for the rigid and membrane walls; the coupled wall's is dense.
     """
 
-    def __init__(self, col: _Column, seg, e_base, s):
+    def __init__(self, col: _Column, seg, e_base):
         ta, tb, Pa, Pb = seg
-        self.col, self.e_base, self.s = col, e_base, s
+        self.col, self.e_base = col, e_base
         self.ta, self.Pa = ta, Pa
         self.slope = (Pb - Pa) / (tb - ta) if tb > ta else 0.0
         self.fixed = col.load(Pa) if self.slope == 0.0 else None  # a hold: the wall is fixed for the segment
-        self.inv = 1.0 / (np.pi * col.h * s)
+        self.inv = 1.0 / (np.pi * col.h)
         # V_out' = -F_0 and V_in' = -F_N: the net inflows at a column's ends (the interval joining two stacked
         # columns carries no flux) times 1 and -1
         self.rate = np.concatenate([[1.0], self.inv, [-1.0]])
         self.rate[col.y_out], self.rate[col.y_in] = 1.0, -1.0
         self.banded = not col.coupled
-        self._s = np.array(s)
         self.work = _Work(col)
 
     def P_of(self, t):
@@ -407,13 +413,12 @@ class _Segment:
 
     def e_of(self, y):
         """The cells' ``e = J - 1`` from states (one, or a batch in rows)."""
-        return self.e_base + self.s * y[..., 1:-1]
+        return self.e_base + y[..., 1:-1]
 
     def rhs(self, y, t):
         P = self.Pa if self.fixed is not None else self.P_of(t)
         w = self.work
-        e = np.multiply(y[1:-1], self._s, out=w.e)
-        e += self.e_base
+        e = np.add(y[1:-1], self.e_base, w.e)
         self.col.fluxes(e, P, load=self.fixed, work=w)
         out = np.subtract(w.Fx_l, w.Fx_r)  # a cell's net inflow; at a column's ends -F_0 and F_N
         out *= self.rate
@@ -421,7 +426,7 @@ class _Segment:
 
     def jac(self, y, t):
         """``d rhs/dy``: banded storage ``ab[1 + i - j, j]`` (3 rows), or the full matrix for the coupled wall."""
-        N, s, inv = self.col.N, self.s, self.inv
+        N, inv = self.col.N, self.inv
         F, phi, lower, upper, dense = self.col.fluxes(self.e_of(y), self.P_of(t), load=self.fixed, jac=True,
                                                       work=self.work)
         if dense is not None:
@@ -429,18 +434,18 @@ class _Segment:
             dF[np.arange(N), np.arange(N)] += upper
             dF[np.arange(1, N + 1), np.arange(N)] += lower
             M = np.zeros((N + 2, N + 2))
-            M[1:-1, 1:-1] = (dF[:-1] - dF[1:]) * (inv * s)[:, None]
-            M[0, 1:-1] = -dF[0] * s
-            M[-1, 1:-1] = -dF[-1] * s
+            M[1:-1, 1:-1] = (dF[:-1] - dF[1:]) * inv[:, None]
+            M[0, 1:-1] = -dF[0]
+            M[-1, 1:-1] = -dF[-1]
             return M
         # row i of the cells uses F_i (e_{i-1}, e_i) and F_{i+1} (e_i, e_{i+1})
         ab = np.zeros((3, N + 2))
-        ab[1, 1:-1] = (upper - lower) * inv * s
-        ab[2, 1:N] = lower[:-1] * inv[1:] * s  # d rhs_i/d e_{i-1}, i = 1..N-1
-        ab[0, 2:N + 1] = -upper[1:] * inv[:-1] * s  # d rhs_i/d e_{i+1}, i = 0..N-2
+        ab[1, 1:-1] = (upper - lower) * inv
+        ab[2, 1:N] = lower[:-1] * inv[1:]  # d rhs_i/d e_{i-1}, i = 1..N-1
+        ab[0, 2:N + 1] = -upper[1:] * inv[:-1]  # d rhs_i/d e_{i+1}, i = 0..N-2
         y_out, y_in = self.col.y_out, self.col.y_in
-        ab[0, y_out + 1] = -upper[y_out] * s  # V_out' = -F_0(e_0)
-        ab[2, y_in - 1] = -lower[y_in - 2] * s  # V_in' = -F_N(e_{N-1})
+        ab[0, y_out + 1] = -upper[y_out]  # V_out' = -F_0(e_0)
+        ab[2, y_in - 1] = -lower[y_in - 2]  # V_in' = -F_N(e_{N-1})
         return ab
 
     def solve(self, M, b):
@@ -457,7 +462,7 @@ def _steady_state(col: _Column, P, e_guess, max_iter=60):
     N = col.N
     e = e_guess.copy()
     emin, emax = col.e_of_phi(1e-12), col.e_of_phi(0.999)
-    sys = _Segment(col, (0.0, 1.0, P, P), np.zeros(N), 1.0)
+    sys = _Segment(col, (0.0, 1.0, P, P), np.zeros(N))
     pad = lambda x: np.concatenate([[0.0], x, [0.0]])
     resid = lambda x: np.max(np.abs(sys.rhs(pad(x), 0.0)[1:-1] * col.h))
     for it in range(max_iter):

@@ -94,9 +94,12 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
     # every component under error control, the cumulative volumes too: left out of it (an atol of 1e300),
     # VODE's Newton never corrects them on the coupled wall's full Jacobian and they come out as garbage.
     # VODE's error norm is the RMS over all components: a stacked column's share is scaled by sqrt(its
-    # size / the whole), so that the stack's norm is the root-sum-square of the columns' norms on their own
+    # size / the whole), so that the stack's norm is the root-sum-square of the columns' norms on their own.
+    # The cells' absolute tolerance is in units of s (the state is e - e_base itself)
     sizes = [c.N + 2 for c in cols]
     tol = np.concatenate([np.full(m, RTOL_SHARE * r * np.sqrt(m / (N + 2))) for m, r in zip(sizes, rtols)])
+    scale = np.full(N + 2, s)
+    scale[col.y_out], scale[col.y_in] = 1.0, 1.0
     y = np.zeros(N + 2)
     out = np.full((len(times), N + 2), np.nan)
     t_grid, y_grid, P_grid = [], [], []
@@ -104,7 +107,7 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
     segs = protocol.segments()
     for k, seg in enumerate(segs):
         ta, tb = seg[0], seg[1]
-        sys = _Segment(col, seg, e0, s)
+        sys = _Segment(col, seg, e0)
         sel = np.flatnonzero((times >= ta) & (times <= tb))
         grid = _settle_grid(ta, tb) if settle else np.empty(0)
         tt, where = _output_times(ta, np.concatenate([grid, times[sel]]))
@@ -113,7 +116,7 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
         # jac[i, j] = df_i/dy_j it stalls; the banded layout it reads as documented): the coupled wall hands
         # it the transpose. tests/model/test_transient.py bounds the coupled wall's steps, which sees a change.
         r = ode(lambda t, y: sys.rhs(y, t), (lambda t, y: sys.jac(y, t)) if sys.banded else (lambda t, y: sys.jac(y, t).T))
-        r.set_integrator("vode", method="bdf", rtol=tol, atol=tol, nsteps=MAX_STEPS, with_jacobian=True, **band)
+        r.set_integrator("vode", method="bdf", rtol=tol, atol=tol * scale, nsteps=MAX_STEPS, with_jacobian=True, **band)
         r.set_initial_value(y, ta)
         Y = np.empty((tt.size, N + 2))
         Y[0] = y
@@ -142,7 +145,7 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
         if progress is not None:
             progress(k + 1, len(segs))
     parts = [slice(a, b + 1) for a, b in zip(col.y_out, col.y_in)]
-    return [dict(out=out[:, p], e_base=e, s=s, t_steps=t_grid, y_steps=[x[:, p] for x in y_grid], P_steps=P_grid,
+    return [dict(out=out[:, p], e_base=e, t_steps=t_grid, y_steps=[x[:, p] for x in y_grid], P_steps=P_grid,
                  segments=segs, stats=stats) for p, e in zip(parts, e0s)]
 
 
@@ -161,7 +164,7 @@ def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
         at = np.flatnonzero(which == k)
         for a in range(0, at.size, chunk):
             rows = at[a:a + chunk]
-            e = run["e_base"] + run["s"] * Y[rows, 1:-1]
+            e = run["e_base"] + Y[rows, 1:-1]
             Q_out[rows], Q_in[rows] = col.end_flows(e, np.full(rows.size, P))  # the end intervals only
             if flows_only:
                 continue
@@ -174,7 +177,7 @@ def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
             phi_prof[rows, 0], phi_prof[rows, 1:-1], phi_prof[rows, -1] = ld.varphi, phi, col.Phi
     if flows_only:
         return dict(Q_out=Q_out, Q_in=Q_in)
-    vol = np.pi * run["s"] * (Y[:, 1:-1] @ col.h)
+    vol = np.pi * (Y[:, 1:-1] @ col.h)
     return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, 0], fluid_in=Y[:, -1],
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
 

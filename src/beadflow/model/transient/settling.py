@@ -30,7 +30,7 @@ def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
         # the samples inside the hold (at its start: the state just after the step)
         sel = np.flatnonzero((seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb))
         tt = t_steps[sel]
-        e = run["e_base"] + run["s"] * y_steps[sel, 1:-1]
+        e = run["e_base"] + y_steps[sel, 1:-1]
         Q = col.end_flows(e, P_steps[sel])[0]
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
