@@ -1,14 +1,16 @@
 """Time the time-dependent model: a six-step protocol at the defaults against another source tree (same
 run, alternated), and the accuracy each number of cells buys against a fine reference.
 
-    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--baseline /tmp/tbase/src] [--cells 64,128,256] [--coupled]
+    .venv/bin/python benchmarks/bench_transient.py [--repeats 5] [--runs 1] [--baseline /tmp/tbase/src] [--cells 64,128,256] [--coupled]
 
 Scene ``data/raw/example/silicone-sleeve`` with its true ``Phi = 0.15``, ``E_s = 25 kPa`` (membrane wall).
 
 * **Speed** (``--baseline``): six inlet pressures from 20 to 117 mbar (every other set point of the example
   run) held 30 s each, from rest, ``simulate`` at its defaults (256 cells, rtol 1e-6, error estimate on).
   Each repeat runs one child process per tree, alternated (this tree first, then the baseline); a child
-  warms up on 32 cells, then times one run (wall and CPU). Medians over the repeats.
+  warms up on 32 cells, then times one run (wall and CPU), or the median of ``--runs`` runs (a run of this tree
+  is short enough for one pause of the shared host to move it by a fifth). Medians over the repeats, and the
+  range of the repeats' own ratios.
 * **The coupled wall** (``--baseline`` with ``--coupled``): twelve steps (20 to 139 mbar, 30 s each), the coupled
   wall as the report's hold check runs it (64 cells, rtol 1e-8, no estimate; the window and log-spaced output
   times), alternated the same way.
@@ -61,39 +63,47 @@ else:
     kw.update(wall="membrane")
     warm, timed = dict(cells=32, error_estimate=False), {}
 simulate(proto, **{**kw, **warm})
-t0, c0 = time.perf_counter(), time.process_time()
-r = simulate(proto, **{**kw, **timed})
-print(json.dumps(dict(wall=time.perf_counter() - t0, cpu=time.process_time() - c0, steps=r.diagnostics["steps"],
+walls, cpus = [], []
+for _ in range(int(sys.argv[6])):
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = simulate(proto, **{**kw, **timed})
+    walls.append(time.perf_counter() - t0)
+    cpus.append(time.process_time() - c0)
+print(json.dumps(dict(wall=float(np.median(walls)), cpu=float(np.median(cpus)), steps=r.diagnostics["steps"],
                       est=r.estimated_rel_error, Q_end=[h["Q_end"] for h in r.holds],
                       settling=[h["settling_time"]["0.1%"] for h in r.holds])))
 """
 
 
-def child(src: str, coupled: bool = False) -> dict:
+def child(src: str, coupled: bool = False, runs: int = 1) -> dict:
     env = dict(os.environ, PYTHONPATH=src)
     args = [sys.executable, "-c", CHILD, str(SCENE), json.dumps(P_MBAR if coupled else P_MBAR[::2]), str(E_S), str(PHI),
-            "coupled" if coupled else "membrane"]
+            "coupled" if coupled else "membrane", str(runs)]
     out = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def speed(baseline: str, repeats: int, coupled: bool = False) -> None:
+def speed(baseline: str, repeats: int, coupled: bool = False, per_child: int = 1) -> None:
     here = str(ROOT / "src")
     runs = {here: [], baseline: []}
     for _ in range(repeats):
         for src in (here, baseline):
-            runs[src].append(child(src, coupled))
+            runs[src].append(child(src, coupled, per_child))
     if coupled:
         print(f"twelve steps (P = {P_MBAR} mbar + head, 30 s each), coupled wall as the report's hold check "
               f"(64 cells, rtol 1e-8, no estimate); {repeats} alternated runs")
     else:
         print(f"six steps (P = {P_MBAR[::2]} mbar + head, 30 s each), membrane, defaults; {repeats} alternated runs")
+    if per_child > 1:
+        print(f"each child's time: the median of its {per_child} runs")
     print(f"{'tree':>30} {'median wall s':>14} {'median cpu s':>13} {'steps':>6} {'estimate':>9}")
     med = {}
     for src, rs in runs.items():
         med[src] = (statistics.median(r["wall"] for r in rs), statistics.median(r["cpu"] for r in rs))
         print(f"{src:>30} {med[src][0]:>14.3f} {med[src][1]:>13.3f} {rs[0]['steps']:>6} {rs[0]['est']:>9.2e}")
     print(f"speed-up: wall {med[baseline][0] / med[here][0]:.1f}x, cpu {med[baseline][1] / med[here][1]:.1f}x")
+    pairs = [b["cpu"] / a["cpu"] for a, b in zip(runs[here], runs[baseline])]
+    print(f"the repeats' own cpu ratios: {min(pairs):.1f}x .. {max(pairs):.1f}x")
     a, b = runs[here][0], runs[baseline][0]
     dq = max(abs(x / y - 1) for x, y in zip(a["Q_end"], b["Q_end"]))
     ds = max(abs(x / y - 1) for x, y in zip(a["settling"], b["settling"]))
@@ -144,13 +154,14 @@ def accuracy(cells, repeats: int) -> None:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=1, help="timed runs per child process, their median its time (default 1)")
     ap.add_argument("--baseline", help="another tree's src/ (e.g. a worktree of the start of the round)")
     ap.add_argument("--cells", default="", help="comma-separated cell counts for the accuracy table (default: none)")
     ap.add_argument("--coupled", action="store_true", help="time the coupled wall as the report's hold check runs it")
     args = ap.parse_args(argv)
     print("load average before (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.baseline:
-        speed(args.baseline, args.repeats, args.coupled)
+        speed(args.baseline, args.repeats, args.coupled, args.runs)
     if args.cells:
         accuracy([int(x) for x in args.cells.split(",")], args.repeats)
     print("load average after (1, 5, 15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))

@@ -191,13 +191,15 @@ class _Column:
         wc /= Ig
         return wc, self.qwa[:, j] / Ig
 
-    def _numerator(self, pq, ddx, wc, wa, pa, pb, Ig, out=None):
+    def _numerator(self, pq, ddx, wc, wa, pa, pb, Ig, out=None, ddx_q=None):
         """The deformable wall's interval fluxes from the porosities ``pq`` at the Gauss points (points in the
         second last axis), the jumps ``ddx`` and the weights of :meth:`_weights`: ``int (c chi' - a phi') dz`` at
-        the points (``a`` analytic), or ``int c chi' dz`` there less ``W(pb) - W(pa)``, over ``int (1 + chi)^-4``."""
+        the points (``a`` analytic), or ``int c chi' dz`` there less ``W(pb) - W(pa)``, over ``int (1 + chi)^-4``
+        (``ddx_q``: ``ddx[..., None, :]``, if at hand)."""
         cl = self.closure
-        if self.closure.a_analytic:
-            return np.add.reduce(cl.c_minus_a(pq, self.Phi, wc, wa * ddx[..., None, :]), axis=-2, out=out)
+        if cl.a_analytic:
+            wa = wa * (ddx[..., None, :] if ddx_q is None else ddx_q)
+            return np.add.reduce(cl.c_minus_a(pq, self.Phi, wc, wa), axis=-2, out=out)
         V = cl.c(pq, self.Phi)
         V *= wc
         F = np.add.reduce(V, axis=-2, out=out)
@@ -270,12 +272,15 @@ class _Column:
             F = np.divide(self.delta_W(w.px_l, w.px_r, ddx), self.neg_d, out=w.F)
             Ig = self.d
         else:
-            _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
-            wc, wa = (ld.wc, ld.wa) if ld.wc is not None else self._weights(dchiq, Ig)
+            if ld.wc is not None:  # the wall fixed by the pressure alone
+                chiq, dchiq, gq, Ig, wc, wa = ld.chiq, ld.dchiq, ld.gq, ld.Ig, ld.wc, ld.wa
+            else:
+                _, chiq, dchiq, gq, Ig = self.wall_state(P, phi, ld.varphi, ld)
+                wc, wa = self._weights(dchiq, Ig)
             # phi linear on the interval
             pq = np.multiply(w.ddx_q, self.tau_q, w.pq)
             pq += w.px_lq
-            F = self._numerator(pq, ddx, wc, wa, w.px_l, w.px_r, Ig, out=w.F)
+            F = self._numerator(pq, ddx, wc, wa, w.px_l, w.px_r, Ig, out=w.F, ddx_q=w.ddx_q)
         if not jac:
             return F, phi
         dphi = (1.0 - phi) ** 2 / (1.0 - Phi)

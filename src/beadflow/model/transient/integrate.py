@@ -69,9 +69,9 @@ def _output_times(ta, t):
 def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=True):
     """Integrate the protocol on one column, or on several at once (a run and its error estimate's rerun at
     fewer cells: :meth:`_Column.stack`, one flux evaluation and one step sequence for both; the coupled
-    wall's one after the other). Returns per column the states at ``times`` and on every segment's settling
-    grid (none with ``settle=False``, or for the coupled wall's rerun: the estimate needs only the flows at
-    ``times``).
+    wall's one after the other). Returns per column the states at ``times``, and for the first column the
+    outflow on every segment's settling grid (none with ``settle=False``: the estimate's rerun needs only
+    the flows at ``times``).
 
     Time stepping is VODE's variable-order BDF (``scipy.integrate.ode``: error control, step and order
     selection and interpolation in compiled code) on the analytic Jacobian, banded for the rigid and
@@ -102,7 +102,11 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
     scale[col.y_out], scale[col.y_in] = 1.0, 1.0
     y = np.zeros(N + 2)
     out = np.full((len(times), N + 2), np.nan)
-    t_grid, y_grid, P_grid = [], [], []
+    t_grid, Q_grid = [], []
+    # the first column's outflow on the settling grid needs its end cells alone, but for the coupled wall (chi
+    # from the whole profile)
+    first = cols[0]
+    ends = np.arange(1, first.N + 1) if first.coupled else np.array([1, first.N])
     stats = dict(steps=0, nfev=0, njev=0)
     segs = protocol.segments()
     for k, seg in enumerate(segs):
@@ -139,14 +143,14 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
         stats["njev"] += int(iwork[12])
         out[sel] = Y[where[grid.size:]]
         t_grid.append(grid)
-        y_grid.append(Y[where[:grid.size]])
-        P_grid.append(sys.P_of(grid))
+        Q_grid.append(first.end_flows(e0s[0][ends - 1] + Y[where[:grid.size, None], ends],
+                                      np.broadcast_to(sys.P_of(grid), grid.shape))[0])
         y = Y[-1].copy()
         if progress is not None:
             progress(k + 1, len(segs))
     parts = [slice(a, b + 1) for a, b in zip(col.y_out, col.y_in)]
-    return [dict(out=out[:, p], e_base=e, t_steps=t_grid, y_steps=[x[:, p] for x in y_grid], P_steps=P_grid,
-                 segments=segs, stats=stats) for p, e in zip(parts, e0s)]
+    return [dict(out=out[:, p], e_base=e, t_steps=t_grid, Q_steps=Q_grid if k == 0 else None, segments=segs,
+                 stats=stats) for k, (p, e) in enumerate(zip(parts, e0s))]
 
 
 def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
@@ -321,7 +325,7 @@ def simulate(
         levels = tuple(SETTLING_LEVELS) + tuple(float(x) for x in settling_levels if float(x) not in SETTLING_LEVELS)
         if any(not (0 < x < 1) for x in levels):
             raise OptionError("settling_levels", settling_levels, message="settling levels must be fractions in (0, 1)")
-        holds = _settling(col, run, protocol, Q_steady_of, levels)
+        holds = _settling(run, protocol, Q_steady_of, levels)
     est = float("nan")
     if error_estimate:
         # relative to the larger of the flow and the steady flows around its hold (Q_in passes through 0)

@@ -14,7 +14,7 @@ def _level_key(level: float) -> str:
     return f"{100.0 * level:g}%"
 
 
-def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
+def _settling(run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
     """Per hold: steady flow, hold-end flow, the settling times to each level and whether the outflow turns
     negative (an unloading step draws water back in through the outlet), sampled on the settling grid."""
     holds = []
@@ -22,16 +22,14 @@ def _settling(col, run, protocol, Q_steady_of, levels=SETTLING_LEVELS):
     seg_ta = np.array([sg[0] for sg in run["segments"]])
     seg_tb = np.array([sg[1] for sg in run["segments"]])
     t_steps = np.concatenate(run["t_steps"])
-    y_steps = np.concatenate(run["y_steps"])
-    P_steps = np.concatenate(run["P_steps"])
+    Q_steps = np.concatenate(run["Q_steps"])
     for ta, tb, P, P_before in protocol.holds():
         Qss = Q_steady_of(P)
         Qss_before = Q_steady_of(P_before)
         # the samples inside the hold (at its start: the state just after the step)
         sel = np.flatnonzero((seg_ta[seg_of] >= ta) & (seg_tb[seg_of] <= tb))
         tt = t_steps[sel]
-        e = run["e_base"] + y_steps[sel, 1:-1]
-        Q = col.end_flows(e, P_steps[sel])[0]
+        Q = Q_steps[sel]
         scale = abs(Qss) if Qss != 0 else max(abs(Qss_before), 1e-300)
         dev = np.abs(Q - Qss) / scale
         st, ok = {}, {}
