@@ -154,24 +154,31 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
 
 
 def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
-    """Fluxes, volumes, profiles at the output times from the integrated states (batched over the times
-    of one pressure); with ``flows_only`` the end flows alone (what the error estimate compares)."""
+    """Fluxes, volumes, profiles at the output times from the integrated states (the end flows batched over
+    all the times, the profiles over the times of one pressure, ``chunk`` at a time where whole profiles are
+    needed); with ``flows_only`` the end flows alone (what the error estimate compares)."""
     N = col.N
     Y = run["out"]
     Pt = protocol.pressure(times)
     Q_out, Q_in, Lc = np.empty(len(times)), np.empty(len(times)), np.empty(len(times))
+    # the end flows need the end cells alone, but for the coupled wall (its chi from the whole profile)
+    ends = None if col.coupled else np.array([0, N - 1])
+    step = chunk if col.coupled else max(len(times), 1)
+    for a in range(0, len(times), step):
+        rows = slice(a, a + step)
+        e = run["e_base"] + Y[rows, 1:-1] if ends is None else run["e_base"][ends] + Y[rows, ends + 1]
+        Q_out[rows], Q_in[rows] = col.end_flows(e, Pt[rows])
+    if flows_only:
+        return dict(Q_out=Q_out, Q_in=Q_in)
     phi_prof = np.empty((len(times), N + 2))
     max_strain = 0.0
     levels, which = np.unique(Pt, return_inverse=True)
-    for k, P in enumerate(levels):
+    for k, P in enumerate(levels):  # the wall's part fixed by the pressure: one load per level
         ld = col.load(P)
         at = np.flatnonzero(which == k)
         for a in range(0, at.size, chunk):
             rows = at[a:a + chunk]
             e = run["e_base"] + Y[rows, 1:-1]
-            Q_out[rows], Q_in[rows] = col.end_flows(e, np.full(rows.size, P))  # the end intervals only
-            if flows_only:
-                continue
             phi = col.delta_of_e(e)
             phi += col.Phi
             chix = col.wall_state(P, phi, ld.varphi, ld)[0]
@@ -179,8 +186,6 @@ def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
             Lc[rows] = eps @ col.h
             max_strain = max(max_strain, float(np.max(np.abs(eps))))
             phi_prof[rows, 0], phi_prof[rows, 1:-1], phi_prof[rows, -1] = ld.varphi, phi, col.Phi
-    if flows_only:
-        return dict(Q_out=Q_out, Q_in=Q_in)
     vol = np.pi * (Y[:, 1:-1] @ col.h)
     return dict(Q_out=Q_out, Q_in=Q_in, volume_change=vol, fluid_expelled=Y[:, 0], fluid_in=Y[:, -1],
                 length_change=Lc, phi=phi_prof, P=Pt, max_strain=max_strain)
