@@ -472,7 +472,7 @@ def _steady_state(col: _Column, P, e_guess, max_iter=60):
     resid = lambda x: np.max(np.abs(sys.rhs(pad(x), 0.0)[1:-1] * col.h))
     for it in range(max_iter):
         f = sys.rhs(pad(e), 0.0)[1:-1]
-        F_scale = np.max(np.abs(col.fluxes(e, P, load=sys.fixed)[0])) + 1e-300
+        F_scale = np.max(np.abs(sys.work.F)) + 1e-300  # the fluxes that rhs just evaluated at e
         r0 = np.max(np.abs(f * col.h))
         if r0 <= 1e-14 * F_scale:
             return e
