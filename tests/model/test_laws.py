@@ -94,6 +94,40 @@ def test_generic_closure_path_reproduces_the_closed_forms():
     np.testing.assert_allclose(slow.W_inverse(y, Phi), phi, rtol=1e-11)
 
 
+@pytest.mark.parametrize("closure", [Closure(), Closure(GenericMackenzie(), GenericKC()),
+                                     Closure(PowerLawStiffness(1.5), PowerLawPermeability(3.0))])
+def test_the_flux_integrand_is_wc_c_minus_wa_a(closure):
+    # the transient's interval integrand at its Gauss points: the paper closure's six-operation form (its
+    # constants folded into the weights once) against the closure's own c and a
+    rng = np.random.default_rng(3)
+    phi = rng.uniform(1e-4, 0.95, (4, 50))
+    wc, wa = rng.standard_normal((2, 4, 50))
+    Phi = 0.15
+    got = closure.c_minus_a(phi, Phi, *closure.ca_weights(Phi, wc, wa))
+    want = wc * closure.c(phi, Phi) - wa * closure.a(phi, Phi)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14 * np.max(np.abs(want)))
+
+
+def test_a_few_gauss_points_integrate_the_paper_closures_a():
+    # a_analytic: W(b) - W(a) as the transient's Gauss sum of a over the interval, against W_difference (the
+    # closed form, to 4e-15 of mpmath above): neighbouring cells, and the outlet interval right after a step
+    from beadflow.model.transient.column import GAUSS_POINTS
+
+    cl = Closure()
+    assert cl.a_analytic and not Closure(GenericMackenzie(), GenericKC()).a_analytic
+    x, w = np.polynomial.legendre.leggauss(GAUSS_POINTS)
+    tau, g = 0.5 * (x + 1.0), 0.5 * w
+    rng = np.random.default_rng(7)
+    Phi = 0.15
+    for spread, tol in ((1e-2, 1e-14), (0.1, 2e-9)):  # measured 5.6e-16 and 2.5e-10
+        a = rng.uniform(0.01, 0.6, 200)
+        d = spread * rng.uniform(-1.0, 1.0, a.size)
+        b = a + d
+        quad = d * np.sum(g[:, None] * cl.a(a + d * tau[:, None], Phi), axis=0)
+        exact = cl.W_difference(a, b, d, Phi)
+        assert np.max(np.abs(quad / exact - 1)) < tol
+
+
 def test_power_law_n1_equals_mackenzie():
     a = Closure(PowerLawStiffness(1.0))
     b = Closure()

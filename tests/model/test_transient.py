@@ -45,6 +45,21 @@ def test_the_collected_volume_is_the_time_integral_of_the_outflow(wall, S, cells
     assert np.max(np.abs((V[k:] - V[k]) - (quad[k:] - quad[k]))) < tol * (quad[-1] - quad[k])
 
 
+@pytest.mark.parametrize("wall", ["membrane", "coupled"])
+def test_the_numerator_as_one_gauss_sum_agrees_with_W_difference(wall):
+    # the paper closure's interval numerator is one Gauss sum of c chi' - a phi'; the same laws as a generic
+    # closure (not the class the closed forms recognise) take Delta W from W_difference instead: two routes
+    from tests.model.test_laws import GenericKC, GenericMackenzie
+
+    kw = dict(wall=wall, S=5.0, T=1e-4, Phi=PHI, cells=48, rtol=1e-10, error_estimate=False,
+              times=np.geomspace(1e-4, 20.0, 40))
+    fast = step(0.3, 1.0, 20.0, **kw)
+    slow = step(0.3, 1.0, 20.0, elastic_law=GenericMackenzie(), permeability_law=GenericKC(), **kw)
+    # measured: 2e-13 (membrane) and 1.4e-13 (coupled) of the outflow, 1e-15 of the inflow, 978 steps both
+    assert np.max(np.abs(fast.Q_out / slow.Q_out - 1)) < 1e-11
+    assert np.max(np.abs(fast.Q_in - slow.Q_in)) < 1e-11 * np.max(np.abs(slow.Q_in))
+
+
 @pytest.mark.parametrize("wall", ["rigid", "membrane", "coupled"])
 def test_the_end_flows_are_the_fluxes_end_intervals(wall):
     # the histories and the settling analysis take Q_out and Q_in from the two end intervals alone

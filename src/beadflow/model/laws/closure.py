@@ -12,8 +12,10 @@ What a method may ask of any closure: ``G``, ``sigma``, ``outlet_porosity``/``ou
 their derivatives, ``dc_over_a``, ``W``, ``W_inverse``, ``W_min`` (``W`` at zero porosity: 0, or ``-inf`` for
 type-1 media), ``delta_W`` (the rigid flow), ``W_difference`` (between two porosities), ``plateau``
 (``W(Phi) - W_min``), ``phi_cap`` (the largest porosity of a steady state), ``c_of_W`` (``c`` as a function of
-``W``, for the march), ``kappa`` (``None`` where the potential has no such scale), and
-:meth:`Closure.supports` (``"u-form"``, ``"asymptotic"``: methods written for the paper's closure only).
+``W``, for the march), ``kappa`` (``None`` where the potential has no such scale), ``c_minus_a`` with its
+``ca_weights`` and ``a_analytic`` (the transient model's interval integrand at its Gauss points, and whether
+``a`` may be integrated by them), and :meth:`Closure.supports` (``"u-form"``, ``"asymptotic"``: methods written
+for the paper's closure only).
 """
 from __future__ import annotations
 
