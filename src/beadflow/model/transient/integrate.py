@@ -103,10 +103,7 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
     y = np.zeros(N + 2)
     out = np.full((len(times), N + 2), np.nan)
     t_grid, Q_grid = [], []
-    # the first column's outflow on the settling grid needs its end cells alone, but for the coupled wall (chi
-    # from the whole profile)
-    first = cols[0]
-    ends = np.arange(1, first.N + 1) if first.coupled else np.array([1, first.N])
+    first = cols[0]  # the settling grid's outflow: the first column's (the stack's first states)
     stats = dict(steps=0, nfev=0, njev=0)
     segs = protocol.segments()
     for k, seg in enumerate(segs):
@@ -143,7 +140,7 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
         stats["njev"] += int(iwork[12])
         out[sel] = Y[where[grid.size:]]
         t_grid.append(grid)
-        Q_grid.append(first.end_flows(e0s[0][ends - 1] + Y[where[:grid.size, None], ends],
+        Q_grid.append(first.end_flows(_end_cells(first, e0s[0], Y, where[:grid.size]),
                                       np.broadcast_to(sys.P_of(grid), grid.shape))[0])
         y = Y[-1].copy()
         if progress is not None:
@@ -151,6 +148,14 @@ def _integrate(cols, protocol: Protocol, times, rtols, progress=None, settle=Tru
     parts = [slice(a, b + 1) for a, b in zip(col.y_out, col.y_in)]
     return [dict(out=out[:, p], e_base=e, t_steps=t_grid, Q_steps=Q_grid if k == 0 else None, segments=segs,
                  stats=stats) for k, (p, e) in enumerate(zip(parts, e0s))]
+
+
+def _end_cells(col: _Column, e_base, Y, rows):
+    """``e`` of the cells :meth:`_Column.end_flows` reads, for the states ``Y[rows]`` (``rows`` a slice or an index
+    array; the column's ``[V_out, cells, V_in]`` first in each row): the two end cells, or every cell for the
+    coupled wall (its ``chi`` comes from the whole profile)."""
+    cells = np.arange(col.N) if col.coupled else np.array([0, col.N - 1])
+    return e_base[cells] + Y[rows[:, None] if isinstance(rows, np.ndarray) else rows, cells + 1]
 
 
 def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
@@ -161,13 +166,10 @@ def _histories(col: _Column, run, times, protocol, chunk=256, flows_only=False):
     Y = run["out"]
     Pt = protocol.pressure(times)
     Q_out, Q_in, Lc = np.empty(len(times)), np.empty(len(times)), np.empty(len(times))
-    # the end flows need the end cells alone, but for the coupled wall (its chi from the whole profile)
-    ends = None if col.coupled else np.array([0, N - 1])
-    step = chunk if col.coupled else max(len(times), 1)
+    step = chunk if col.coupled else max(len(times), 1)  # the coupled wall's end flows take whole profiles
     for a in range(0, len(times), step):
         rows = slice(a, a + step)
-        e = run["e_base"] + Y[rows, 1:-1] if ends is None else run["e_base"][ends] + Y[rows, ends + 1]
-        Q_out[rows], Q_in[rows] = col.end_flows(e, Pt[rows])
+        Q_out[rows], Q_in[rows] = col.end_flows(_end_cells(col, run["e_base"], Y, rows), Pt[rows])
     if flows_only:
         return dict(Q_out=Q_out, Q_in=Q_in)
     phi_prof = np.empty((len(times), N + 2))
